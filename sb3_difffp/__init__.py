@@ -1,0 +1,13 @@
+"""sb3-difffp: fictitious play in continuous two-player games with diffusion best responses, on Stable-Baselines3."""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
+from sb3_difffp.diffusion_ql import DiffusionQL
+
+try:
+    __version__ = version("sb3-difffp")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0"
+
+__all__ = ["DiffusionNStepReplayBuffer", "DiffusionQL", "DiffusionReplayBuffer", "__version__"]

@@ -1,0 +1,94 @@
+"""Replay buffers whose samples carry their indices and a second, rewritable store of actions.
+
+DIPO's action-gradient improvement (arXiv 2305.13122, DESIGN.md §2) keeps two action stores: the
+actions actually taken, from which the critic learns, and refined actions, initialised with the
+taken ones, from which the diffusion actor learns. Writing refined actions back needs the rows a
+batch came from, which SB3's ``sample()`` does not return. :class:`RefinedActionsMixin` adds both
+to any SB3 replay buffer that samples through ``_get_samples``: :class:`DiffusionReplayBuffer`
+(over ``ReplayBuffer``) and :class:`DiffusionNStepReplayBuffer` (over ``NStepReplayBuffer``).
+"""
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+
+class DiffusionReplayBufferSamples(NamedTuple):
+    """SB3's ``ReplayBufferSamples`` fields, plus the refined actions of the same rows and where the rows are."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None
+    refined_actions: th.Tensor
+    batch_indices: np.ndarray
+    env_indices: np.ndarray
+
+
+class RefinedActionsMixin:
+    """
+    Adds a refined-action store and sample indices to an SB3 replay buffer.
+
+    Put it first in the bases, before the SB3 buffer class. ``refined_actions`` has the shape of
+    ``actions`` and receives a copy of every action added; only :meth:`set_refined_actions` changes
+    it afterwards, and nothing here ever writes ``actions``.
+    """
+
+    actions: np.ndarray
+    n_envs: int
+    pos: int
+    action_dim: int
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[call-arg]
+        self.refined_actions = np.zeros_like(self.actions)
+
+    def add(self, obs: Any, next_obs: Any, action: np.ndarray, reward: np.ndarray, done: np.ndarray, infos: Any) -> None:
+        pos = self.pos  # the parent advances (and wraps) pos
+        super().add(obs, next_obs, action, reward, done, infos)  # type: ignore[misc]
+        self.refined_actions[pos] = np.array(action).reshape((self.n_envs, self.action_dim))
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> DiffusionReplayBufferSamples:
+        # SB3 draws the env index of each row inside _get_samples, from the global NumPy RNG, as its first draw.
+        # Replaying that draw from the saved state recovers exactly the indices it used, without copying its
+        # (n-step) sampling code, and leaves the RNG where the parent left it: batches match SAC's for a seed.
+        rng_state = np.random.get_state()
+        samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
+        rng_after = np.random.get_state()
+        np.random.set_state(rng_state)
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        np.random.set_state(rng_after)
+        refined = self.to_torch(self.refined_actions[batch_inds, env_indices])  # type: ignore[attr-defined]
+        return DiffusionReplayBufferSamples(
+            observations=samples.observations,
+            actions=samples.actions,
+            next_observations=samples.next_observations,
+            dones=samples.dones,
+            rewards=samples.rewards,
+            discounts=samples.discounts,
+            refined_actions=refined,
+            batch_indices=batch_inds,
+            env_indices=env_indices,
+        )
+
+    def set_refined_actions(self, batch_indices: np.ndarray, env_indices: np.ndarray, actions: np.ndarray) -> None:
+        """
+        Write refined actions back into the second store, row by row.
+
+        The assignment goes through the fancy index itself (``a[i, j] = v``): DIPO's released write-back
+        assigned into ``a[i][j]``-style copies and so changed nothing.
+        """
+        self.refined_actions[batch_indices, env_indices] = actions
+
+
+class DiffusionReplayBuffer(RefinedActionsMixin, ReplayBuffer):
+    """SB3's ``ReplayBuffer`` with refined actions and sample indices (see :class:`RefinedActionsMixin`)."""
+
+
+class DiffusionNStepReplayBuffer(RefinedActionsMixin, NStepReplayBuffer):
+    """SB3's ``NStepReplayBuffer`` (n-step returns) with refined actions and sample indices."""

@@ -1,0 +1,270 @@
+"""The diffusion pieces shared by every diffusion policy of the package.
+
+A DDPM (Ho et al. 2020, arXiv 2006.11239) over actions in SB3's normalised action scale [-1, 1],
+conditioned on the observation's features:
+
+- :func:`make_beta_schedule`: the noise schedules ("vp", "cosine", "linear"), each reaching
+  ``abar_T`` close to 0 for any number of steps T, so that the reverse chain may start from N(0, I);
+- :class:`NoiseSchedule`: the schedule's constants, the forward process ``q(a_t | a_0)`` and the
+  DDPM loss;
+- :class:`SinusoidalTimeEmbedding` and :class:`Denoiser`: ``eps_theta(a_t, t, s)``;
+- :func:`ddpm_sample`: the ancestral reverse chain. It is the one sampler of the package:
+  DiffusionQL, QSM and opponent inference all call it.
+
+Speed (DESIGN.md §2): the chain runs the denoiser T times per action and per target action, so the
+denoiser's first layer is split. Its observation part and its time part do not depend on ``a_t``:
+they are computed once per chain (the time part once per call, for the T steps only), and each
+denoising step only adds the small ``W_a a_t`` term before the hidden layers.
+"""
+
+import itertools
+import math
+from typing import Literal
+
+import numpy as np
+import torch as th
+from torch import nn
+from torch.nn import functional as F
+
+BETA_SCHEDULES = ("vp", "cosine", "linear")
+SAMPLE_CLIPS = ("x0", "xt", "none")
+SampleClip = Literal["x0", "xt", "none"]
+
+# Largest single-step beta: keeps every posterior coefficient finite while letting short schedules reach abar_T ~ 0.
+MAX_BETA = 0.999
+
+
+def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
+    """
+    The variances ``beta_1..beta_T`` of the forward process, in float64.
+
+    - ``"vp"``: the discretised variance-preserving SDE of Diffusion-QL (arXiv 2208.06193), with
+      ``b_min = 0.1`` and ``b_max = 10``: ``alpha_t = exp(-b_min / T - (b_max - b_min) (2t - 1) / (2 T^2))``,
+      so ``abar_T = exp(-(b_min + b_max) / 2) ~ 0.0064`` whatever T.
+    - ``"cosine"``: Nichol & Dhariwal (arXiv 2102.09672), ``s = 0.008``, as in DIPO; ``abar_T ~ 0`` by construction.
+    - ``"linear"``: DDPM's 1e-4 .. 0.02, scaled by ``1000 / T`` (Nichol & Dhariwal §3.2). Unscaled, T = 5 gives
+      ``abar_5 = 0.95``: the chain would start far from N(0, I).
+
+    Every beta is clipped to at most 0.999.
+
+    :param name: one of ``"vp"``, ``"cosine"``, ``"linear"``
+    :param n_steps: the number of diffusion steps T (at least 1)
+    :return: array of shape (T,)
+    """
+    if not isinstance(n_steps, (int, np.integer)) or isinstance(n_steps, bool) or n_steps < 1:
+        raise ValueError(f"n_diffusion_steps must be an integer >= 1, got {n_steps!r}.")
+    t_count = int(n_steps)
+    if name == "vp":
+        b_min, b_max = 0.1, 10.0
+        t = np.arange(1, t_count + 1, dtype=np.float64)
+        alphas = np.exp(-b_min / t_count - 0.5 * (b_max - b_min) * (2 * t - 1) / t_count**2)
+        betas = 1.0 - alphas
+    elif name == "cosine":
+        s = 0.008
+        steps = np.linspace(0, t_count, t_count + 1, dtype=np.float64)
+        alphas_cumprod = np.cos((steps / t_count + s) / (1 + s) * math.pi * 0.5) ** 2
+        alphas_cumprod = alphas_cumprod / alphas_cumprod[0]
+        betas = 1.0 - alphas_cumprod[1:] / alphas_cumprod[:-1]
+    elif name == "linear":
+        scale = 1000.0 / t_count
+        # With T = 1 the single step takes the schedule's end value, so abar_1 is small too.
+        betas = np.linspace(scale * 1e-4, scale * 0.02, t_count, dtype=np.float64) if t_count > 1 else np.array([scale * 0.02])
+    else:
+        raise ValueError(f"Unknown beta_schedule {name!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
+    return np.clip(betas, 1e-8, MAX_BETA)
+
+
+class NoiseSchedule(nn.Module):
+    """
+    The constants of a DDPM with T steps, the forward process and the training loss.
+
+    Tensors that enter batched arithmetic are buffers (they follow ``.to(device)``); the per-step
+    coefficients of the reverse chain are also kept as Python floats, because the chain indexes
+    one step at a time and a float multiplies a tensor without a device round trip.
+
+    :param beta_schedule: ``"vp"``, ``"cosine"`` or ``"linear"`` (see :func:`make_beta_schedule`)
+    :param n_steps: the number of diffusion steps T
+    """
+
+    sqrt_alphas_cumprod: th.Tensor
+    sqrt_one_minus_alphas_cumprod: th.Tensor
+
+    def __init__(self, beta_schedule: str, n_steps: int):
+        super().__init__()
+        betas = make_beta_schedule(beta_schedule, n_steps)
+        self.beta_schedule = beta_schedule
+        self.n_steps = len(betas)
+        alphas = 1.0 - betas
+        alphas_cumprod = np.cumprod(alphas)
+        alphas_cumprod_prev = np.append(1.0, alphas_cumprod[:-1])
+        self.betas = betas
+        self.alphas_cumprod = alphas_cumprod
+
+        self.register_buffer("sqrt_alphas_cumprod", th.as_tensor(np.sqrt(alphas_cumprod), dtype=th.float32), persistent=False)
+        self.register_buffer(
+            "sqrt_one_minus_alphas_cumprod", th.as_tensor(np.sqrt(1.0 - alphas_cumprod), dtype=th.float32), persistent=False
+        )
+        # Reverse chain (Ho et al. Eq. 7 and 15): x0 = a_t / sqrt(abar_t) - sqrt(1 / abar_t - 1) eps,
+        # posterior mean = c0 x0 + ct a_t, posterior variance beta_t (1 - abar_{t-1}) / (1 - abar_t).
+        self.recip_sqrt_abar = np.sqrt(1.0 / alphas_cumprod).tolist()
+        self.sqrt_recipm1_abar = np.sqrt(1.0 / alphas_cumprod - 1.0).tolist()
+        self.posterior_coef_x0 = (betas * np.sqrt(alphas_cumprod_prev) / (1.0 - alphas_cumprod)).tolist()
+        self.posterior_coef_xt = ((1.0 - alphas_cumprod_prev) * np.sqrt(alphas) / (1.0 - alphas_cumprod)).tolist()
+        # Same mean in the noise form (Ho et al. Eq. 11), used when x0 is not clipped.
+        self.eps_coef = (betas / np.sqrt(1.0 - alphas_cumprod)).tolist()
+        self.recip_sqrt_alpha = (1.0 / np.sqrt(alphas)).tolist()
+        posterior_variance = betas * (1.0 - alphas_cumprod_prev) / (1.0 - alphas_cumprod)
+        self.posterior_std = np.sqrt(posterior_variance).tolist()
+
+    def q_sample(self, x0: th.Tensor, t: th.Tensor, noise: th.Tensor) -> th.Tensor:
+        """Forward process: ``a_t = sqrt(abar_t) a_0 + sqrt(1 - abar_t) eps`` (Ho et al. Eq. 4), ``t`` 0-based."""
+        return self.sqrt_alphas_cumprod[t].unsqueeze(-1) * x0 + self.sqrt_one_minus_alphas_cumprod[t].unsqueeze(-1) * noise
+
+    def sample_timesteps(self, batch_size: int, device: th.device) -> th.Tensor:
+        """Uniform step indices in ``{0, ..., T - 1}``, one per row."""
+        return th.randint(0, self.n_steps, (batch_size,), device=device)
+
+
+class SinusoidalTimeEmbedding(nn.Module):
+    """Transformer-style sinusoidal embedding of the (0-based) diffusion step, as in DDPM and Diffusion-QL."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        if dim < 2 or dim % 2:
+            raise ValueError(f"time_embedding_dim must be an even integer >= 2, got {dim!r}.")
+        self.dim = dim
+
+    def forward(self, t: th.Tensor) -> th.Tensor:
+        half = self.dim // 2
+        freqs = th.exp(-math.log(10000.0) * th.arange(half, device=t.device, dtype=th.float32) / max(half - 1, 1))
+        angles = t.float().unsqueeze(-1) * freqs
+        return th.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+class Denoiser(nn.Module):
+    """
+    The noise predictor ``eps_theta(a_t, t, s)`` of Diffusion-QL and DIPO: a small MLP embeds the
+    sinusoidal step embedding, which is concatenated with ``a_t`` and the observation features and
+    passed through an MLP that outputs a noise estimate of the action's shape.
+
+    The first layer acts on ``[a_t, emb(t), features]``; it is stored as one ``nn.Linear`` but applied
+    in parts (see the module docstring): ``W [a; e; f] + b = W_a a + W_e e + (W_f f + b)``.
+
+    :param action_dim: dimension of the action
+    :param features_dim: dimension of the observation features
+    :param n_steps: number of diffusion steps T
+    :param net_arch: hidden layer sizes (at least one layer)
+    :param activation_fn: activation of the hidden layers and of the time MLP
+    :param time_embedding_dim: size of the sinusoidal embedding and of the time MLP's output
+    """
+
+    def __init__(
+        self,
+        action_dim: int,
+        features_dim: int,
+        n_steps: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        time_embedding_dim: int = 16,
+    ):
+        super().__init__()
+        if len(net_arch) == 0:
+            raise ValueError("The denoiser needs at least one hidden layer: net_arch=[] is not allowed, try [256, 256].")
+        self.action_dim = action_dim
+        self.features_dim = features_dim
+        self.n_steps = n_steps
+        self.time_mlp = nn.Sequential(
+            SinusoidalTimeEmbedding(time_embedding_dim),
+            nn.Linear(time_embedding_dim, 2 * time_embedding_dim),
+            activation_fn(),
+            nn.Linear(2 * time_embedding_dim, time_embedding_dim),
+        )
+        self.input_layer = nn.Linear(action_dim + time_embedding_dim + features_dim, net_arch[0])
+        layers: list[nn.Module] = [activation_fn()]
+        for in_size, out_size in itertools.pairwise(net_arch):
+            layers += [nn.Linear(in_size, out_size), activation_fn()]
+        layers.append(nn.Linear(net_arch[-1], action_dim))
+        self.body = nn.Sequential(*layers)
+        self.register_buffer("steps", th.arange(n_steps), persistent=False)
+        self._time_slice = slice(action_dim, action_dim + time_embedding_dim)
+        self._features_slice = slice(action_dim + time_embedding_dim, None)
+
+    def condition(self, features: th.Tensor) -> th.Tensor:
+        """The first layer's observation part, ``W_f f + b``: once per chain, not once per step."""
+        return F.linear(features, self.input_layer.weight[:, self._features_slice], self.input_layer.bias)
+
+    def time_table(self) -> th.Tensor:
+        """The first layer's time part ``W_e emb(t)`` for every step t, shape (T, hidden): T rows, not one per sample."""
+        return F.linear(self.time_mlp(self.steps), self.input_layer.weight[:, self._time_slice])
+
+    def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
+        """Noise estimate from the precomputed parts: ``body(W_a a_t + time_part + condition)``."""
+        return self.body(F.linear(x_t, self.input_layer.weight[:, : self.action_dim]) + time_part + condition)
+
+    def forward(self, x_t: th.Tensor, t: th.Tensor, features: th.Tensor) -> th.Tensor:
+        """``eps_theta(a_t, t, s)`` for a batch, with one 0-based step index per row."""
+        return self.denoise(x_t, self.time_table()[t], self.condition(features))
+
+
+def ddpm_sample(
+    denoiser: Denoiser,
+    schedule: NoiseSchedule,
+    features: th.Tensor,
+    noise: th.Tensor | None = None,
+    generator: th.Generator | None = None,
+    clip: SampleClip = "x0",
+) -> th.Tensor:
+    """
+    Ancestral sampling of the reverse chain (Ho et al. Algorithm 2) from ``a_T ~ N(0, I)``.
+
+    Gradients flow through the chain when grad mode is on (Diffusion-QL's Q-loss needs them);
+    callers that only act wrap the call in ``th.inference_mode()``.
+
+    :param denoiser: the noise predictor
+    :param schedule: the noise schedule (with the same T as the denoiser)
+    :param features: observation features, shape (batch, features_dim)
+    :param noise: optional Gaussian noise of shape (T + 1, batch, action_dim): row T starts the chain and
+        row t (t >= 1) perturbs step t. Drawn here (from ``generator``) when not given.
+    :param generator: torch generator for the noise (the global RNG if None)
+    :param clip: ``"x0"`` clamps the predicted clean action to [-1, 1] at each step (Diffusion-QL, DIPO);
+        ``"xt"`` clamps the iterate itself (QSM); ``"none"`` clamps only the final action.
+    :return: actions in [-1, 1], shape (batch, action_dim)
+    """
+    if clip not in SAMPLE_CLIPS:
+        raise ValueError(f"Unknown sample clip {clip!r}: choose one of {', '.join(map(repr, SAMPLE_CLIPS))}.")
+    n_steps = schedule.n_steps
+    batch_size = features.shape[0]
+    if noise is None:
+        # One draw for the whole chain: T calls to randn would cost more than the small tensors they fill.
+        noise = th.randn(
+            (n_steps + 1, batch_size, denoiser.action_dim), device=features.device, dtype=features.dtype, generator=generator
+        )
+    condition = denoiser.condition(features)
+    time_table = denoiser.time_table()
+    x = noise[n_steps]
+    for t in reversed(range(n_steps)):
+        eps = denoiser.denoise(x, time_table[t], condition)
+        if clip == "x0":
+            x0 = (schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps).clamp(-1.0, 1.0)
+            mean = schedule.posterior_coef_x0[t] * x0 + schedule.posterior_coef_xt[t] * x
+        else:
+            mean = schedule.recip_sqrt_alpha[t] * (x - schedule.eps_coef[t] * eps)
+        x = mean + schedule.posterior_std[t] * noise[t] if t > 0 else mean
+        if clip == "xt":
+            x = x.clamp(-1.0, 1.0)
+    return x.clamp(-1.0, 1.0)
+
+
+def ddpm_loss(
+    denoiser: Denoiser,
+    schedule: NoiseSchedule,
+    actions: th.Tensor,
+    features: th.Tensor,
+) -> th.Tensor:
+    """
+    The DDPM loss ``E || eps - eps_theta(sqrt(abar_t) a + sqrt(1 - abar_t) eps, t, s) ||^2`` (Ho et al. Eq. 14),
+    with t uniform over the steps, averaged over the batch and the action dimensions.
+    """
+    t = schedule.sample_timesteps(actions.shape[0], actions.device)
+    noise = th.randn_like(actions)
+    return F.mse_loss(denoiser(schedule.q_sample(actions, t, noise), t, features), noise)

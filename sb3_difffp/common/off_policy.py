@@ -1,0 +1,145 @@
+"""What DiffusionQL and QSM share as SB3 off-policy algorithms: input checks, the replay buffer, target updates, saving."""
+
+import warnings
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.utils import get_parameters_by_name
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer, RefinedActionsMixin
+from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
+from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy
+
+
+def check_positive_learning_rate(learning_rate: Any) -> None:
+    """Refuse a learning rate (or a schedule's value at the start and end of training) that is not > 0."""
+    values = [learning_rate(1.0), learning_rate(0.0)] if callable(learning_rate) else [learning_rate]
+    for value in values:
+        if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool) or not value > 0:
+            raise ValueError(f"learning_rate must be a positive number or a schedule of positive numbers, got {value!r}.")
+
+
+def check_diffusion_arguments(n_diffusion_steps: Any, beta_schedule: Any) -> None:
+    """Refuse an unknown noise schedule or a number of diffusion steps below 1, before any environment is built."""
+    if beta_schedule not in BETA_SCHEDULES:
+        raise ValueError(f"Unknown beta_schedule {beta_schedule!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
+    make_beta_schedule(beta_schedule, n_diffusion_steps)  # raises on n_diffusion_steps < 1 or a non-integer
+
+
+class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
+    """
+    Base of the diffusion actor-critic algorithms (DiffusionQL, QSM).
+
+    Subclasses implement ``train()``. This class checks the action space (a bounded Box: the DDPM
+    works in SB3's [-1, 1] scale), picks the replay buffer (:class:`~sb3_difffp.common.buffers.DiffusionReplayBuffer`,
+    or its n-step variant when ``n_steps > 1``, which SB3 would not do for a custom buffer class),
+    refuses ``HerReplayBuffer``, and saves every network and optimizer.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {}
+    policy: DiffusionPolicy
+    actor: DiffusionActor
+    actor_target: DiffusionActor
+    critic: ContinuousCritic
+    critic_target: ContinuousCritic
+
+    def _check_spaces(self) -> None:
+        name = type(self).__name__
+        if self.action_space is not None:
+            if not isinstance(self.action_space, spaces.Box):
+                raise ValueError(
+                    f"{name} supports only continuous Box action spaces (its DDPM denoises real-valued actions), "
+                    f"but the environment has {self.action_space}. For discrete actions use an algorithm such as DQN or PPO."
+                )
+            if not (np.all(np.isfinite(self.action_space.low)) and np.all(np.isfinite(self.action_space.high))):
+                raise ValueError(
+                    f"{name} needs a Box action space with finite bounds (actions are sampled in [-1, 1] and rescaled), "
+                    f"got low={self.action_space.low}, high={self.action_space.high}. "
+                    "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
+                )
+        if self.observation_space is not None and isinstance(self.observation_space, spaces.Dict):
+            raise ValueError(
+                f"{name} supports Box, Discrete and MultiBinary observations with 'MlpPolicy', not Dict observations. "
+                "Wrap the environment with gymnasium.wrappers.FlattenObservation."
+            )
+
+    def _setup_replay_buffer_class(self) -> None:
+        """Choose the buffer class and its arguments before SB3 builds it."""
+        if self.replay_buffer_class is None:
+            self.replay_buffer_class = DiffusionNStepReplayBuffer if self.n_steps > 1 else DiffusionReplayBuffer
+        if issubclass(self.replay_buffer_class, HerReplayBuffer):
+            raise ValueError(
+                f"{type(self).__name__} does not support HerReplayBuffer: its goal relabelling rewrites transitions that the "
+                "refined-action store indexes. Use replay_buffer_class=None (DiffusionReplayBuffer) or a subclass of "
+                "RefinedActionsMixin."
+            )
+        if not issubclass(self.replay_buffer_class, RefinedActionsMixin):
+            raise ValueError(
+                f"replay_buffer_class must be DiffusionReplayBuffer, DiffusionNStepReplayBuffer or another subclass of "
+                f"RefinedActionsMixin (samples must carry their indices), got {self.replay_buffer_class.__name__}."
+            )
+        if self.n_steps > 1:
+            if not issubclass(self.replay_buffer_class, NStepReplayBuffer):
+                raise ValueError(
+                    f"n_steps={self.n_steps} needs an n-step buffer (DiffusionNStepReplayBuffer), "
+                    f"got {self.replay_buffer_class.__name__}."
+                )
+            if self.optimize_memory_usage:
+                raise ValueError(
+                    "optimize_memory_usage=True cannot be combined with n_steps > 1 (SB3's n-step buffer does not support it)."
+                )
+            # SB3 passes n_steps to its own NStepReplayBuffer only; for ours we do it.
+            self.replay_buffer_kwargs = {"n_steps": self.n_steps, "gamma": self.gamma, **self.replay_buffer_kwargs}
+
+    def _setup_model(self) -> None:
+        self._check_spaces()
+        self._setup_replay_buffer_class()
+        with warnings.catch_warnings():
+            # SB3 warns that n_steps is ignored with a custom buffer class; _setup_replay_buffer_class passed it on.
+            warnings.filterwarnings("ignore", message=r"`n_steps=.*` is ignored")
+            super()._setup_model()
+        self._create_aliases()
+        self._target_pairs = self._make_target_pairs()
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    def _make_target_pairs(self) -> tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor], list[th.Tensor]]:
+        # With a shared features extractor its target copy is reached through both targets; list each tensor once.
+        sources: list[th.Tensor] = []
+        targets: list[th.Tensor] = []
+        seen: set[int] = set()
+        for online, target in ((self.critic, self.critic_target), (self.actor, self.actor_target)):
+            for param, target_param in zip(online.parameters(), target.parameters()):
+                if id(target_param) not in seen:
+                    seen.add(id(target_param))
+                    sources.append(param)
+                    targets.append(target_param)
+        stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(self.actor, ["running_"])
+        stats_target = get_parameters_by_name(self.critic_target, ["running_"]) + get_parameters_by_name(
+            self.actor_target, ["running_"]
+        )
+        return sources, targets, stats, stats_target
+
+    def _update_targets(self) -> None:
+        """Polyak updates ``theta' <- (1 - tau) theta' + tau theta`` of the critic and of the EMA actor, in one fused call."""
+        sources, targets, stats, stats_target = self._target_pairs
+        with th.no_grad():
+            th._foreach_lerp_(targets, sources, self.tau)
+            for stat, stat_target in zip(stats, stats_target):  # batch-norm running statistics are copied, as in SB3
+                stat_target.copy_(stat)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actor", "actor_target", "critic", "critic_target", "_target_pairs"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "actor.optimizer", "critic.optimizer"], []

@@ -1,0 +1,275 @@
+"""The diffusion actor and the actor-critic policy shared by DiffusionQL and QSM.
+
+The layout follows SB3's TD3 policy, so tools written for SAC/TD3 find what they expect:
+``policy.actor``, ``policy.actor_target``, ``policy.critic``, ``policy.critic_target``, each with
+its own features extractor unless ``share_features_extractor``; ``net_arch`` as a list or as
+``dict(pi=..., qf=...)``; ``n_critics``.
+"""
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, get_actor_critic_arch
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from sb3_difffp.common.diffusion import SAMPLE_CLIPS, Denoiser, NoiseSchedule, SampleClip, ddpm_loss, ddpm_sample
+
+
+class DiffusionActor(BasePolicy):
+    """
+    A diffusion policy: a DDPM over actions in [-1, 1] conditioned on the observation (DESIGN.md §2).
+
+    Acting runs the reverse chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`). With
+    ``deterministic=True`` the chain draws its noise from a private generator re-seeded to
+    ``deterministic_seed`` at every call: the same observation gives the same action every time,
+    and that action is still a sample of the policy. A chain run without noise is not: on a reward
+    with two peaks it lands in the valley between them.
+
+    :param observation_space: observation space
+    :param action_space: action space (a bounded Box)
+    :param net_arch: hidden layers of the denoiser
+    :param features_extractor: network that extracts features from the observation
+    :param features_dim: number of features
+    :param n_diffusion_steps: number of diffusion steps T
+    :param beta_schedule: ``"vp"``, ``"cosine"`` or ``"linear"``
+    :param sample_clip: ``"x0"``, ``"xt"`` or ``"none"`` (see :func:`~sb3_difffp.common.diffusion.ddpm_sample`)
+    :param activation_fn: activation of the denoiser
+    :param time_embedding_dim: size of the diffusion-step embedding
+    :param deterministic_seed: seed of the noise of deterministic predictions
+    :param normalize_images: whether to divide image observations by 255
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: nn.Module,
+        features_dim: int,
+        n_diffusion_steps: int = 5,
+        beta_schedule: str = "vp",
+        sample_clip: SampleClip = "x0",
+        activation_fn: type[nn.Module] = nn.ReLU,
+        time_embedding_dim: int = 16,
+        deterministic_seed: int = 0,
+        normalize_images: bool = True,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor=features_extractor,
+            normalize_images=normalize_images,
+            squash_output=True,
+        )
+        if sample_clip not in SAMPLE_CLIPS:
+            raise ValueError(f"Unknown sample_clip {sample_clip!r}: choose one of {', '.join(map(repr, SAMPLE_CLIPS))}.")
+        self.net_arch = net_arch
+        self.features_dim = features_dim
+        self.n_diffusion_steps = n_diffusion_steps
+        self.beta_schedule = beta_schedule
+        self.sample_clip = sample_clip
+        self.activation_fn = activation_fn
+        self.time_embedding_dim = time_embedding_dim
+        self.deterministic_seed = deterministic_seed
+        self.schedule = NoiseSchedule(beta_schedule, n_diffusion_steps)
+        self.denoiser = Denoiser(
+            get_action_dim(self.action_space), features_dim, n_diffusion_steps, net_arch, activation_fn, time_embedding_dim
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                features_dim=self.features_dim,
+                n_diffusion_steps=self.n_diffusion_steps,
+                beta_schedule=self.beta_schedule,
+                sample_clip=self.sample_clip,
+                activation_fn=self.activation_fn,
+                time_embedding_dim=self.time_embedding_dim,
+                deterministic_seed=self.deterministic_seed,
+                features_extractor=self.features_extractor,
+            )
+        )
+        return data
+
+    def sample(self, obs: PyTorchObs, generator: th.Generator | None = None) -> th.Tensor:
+        """Actions in [-1, 1] from the reverse chain; differentiable when grad mode is on."""
+        features = self.extract_features(obs, self.features_extractor)
+        return ddpm_sample(self.denoiser, self.schedule, features, generator=generator, clip=self.sample_clip)
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        generator = None
+        if deterministic:
+            generator = th.Generator(device=self.device)
+            generator.manual_seed(self.deterministic_seed)
+        return self.sample(obs, generator=generator)
+
+    def loss(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """The DDPM loss of ``actions`` (in [-1, 1]) given the observations (Ho et al. Eq. 14)."""
+        features = self.extract_features(obs, self.features_extractor)
+        return ddpm_loss(self.denoiser, self.schedule, actions, features)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        # inference_mode skips autograd's version counters as well as the graph: the chain is T passes per action.
+        with th.inference_mode():
+            return self(observation, deterministic=deterministic)
+
+
+class DiffusionPolicy(BasePolicy):
+    """
+    Diffusion actor, its target (EMA) copy, and twin critics with their Polyak targets.
+
+    :param observation_space: observation space
+    :param action_space: action space
+    :param lr_schedule: learning-rate schedule (of the actor and critic optimizers)
+    :param net_arch: hidden layers, a list for both networks or ``dict(pi=[...], qf=[...])``
+    :param activation_fn: activation of every network
+    :param n_diffusion_steps: number of diffusion steps T of the actor
+    :param beta_schedule: noise schedule of the actor: ``"vp"``, ``"cosine"`` or ``"linear"``
+    :param sample_clip: clipping of the reverse chain: ``"x0"``, ``"xt"`` or ``"none"``
+    :param time_embedding_dim: size of the diffusion-step embedding
+    :param deterministic_seed: seed of the noise of deterministic predictions
+    :param features_extractor_class: features extractor to use
+    :param features_extractor_kwargs: keyword arguments of the features extractor
+    :param normalize_images: whether to divide image observations by 255
+    :param optimizer_class: optimizer of the actor and of the critics
+    :param optimizer_kwargs: keyword arguments of the optimizer, besides the learning rate
+    :param n_critics: number of critic networks
+    :param share_features_extractor: whether the critic uses the actor's features extractor
+    """
+
+    actor: DiffusionActor
+    actor_target: DiffusionActor
+    critic: ContinuousCritic
+    critic_target: ContinuousCritic
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        n_diffusion_steps: int = 5,
+        beta_schedule: str = "vp",
+        sample_clip: SampleClip = "x0",
+        time_embedding_dim: int = 16,
+        deterministic_seed: int = 0,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+            normalize_images=normalize_images,
+        )
+        if net_arch is None:
+            net_arch = [256, 256]
+        actor_arch, critic_arch = get_actor_critic_arch(net_arch)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.n_critics = n_critics
+        self.share_features_extractor = share_features_extractor
+        common = {
+            "observation_space": self.observation_space,
+            "action_space": self.action_space,
+            "activation_fn": activation_fn,
+            "normalize_images": normalize_images,
+        }
+        self.actor_kwargs = {
+            **common,
+            "net_arch": actor_arch,
+            "n_diffusion_steps": n_diffusion_steps,
+            "beta_schedule": beta_schedule,
+            "sample_clip": sample_clip,
+            "time_embedding_dim": time_embedding_dim,
+            "deterministic_seed": deterministic_seed,
+        }
+        self.critic_kwargs = {
+            **common,
+            "net_arch": critic_arch,
+            "n_critics": n_critics,
+            "share_features_extractor": share_features_extractor,
+        }
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.actor = self.make_actor()
+        self.actor_target = self.make_actor()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+        if self.share_features_extractor:
+            self.critic = self.make_critic(features_extractor=self.actor.features_extractor)
+            # The critic target shares the actor target's extractor, as in SB3's TD3: both move by Polyak updates.
+            self.critic_target = self.make_critic(features_extractor=self.actor_target.features_extractor)
+            # The shared extractor learns from the actor loss only (ContinuousCritic computes its features without grad).
+            critic_parameters = [param for name, param in self.critic.named_parameters() if "features_extractor" not in name]
+        else:
+            self.critic = self.make_critic()
+            self.critic_target = self.make_critic()
+            critic_parameters = list(self.critic.parameters())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic.optimizer = self.optimizer_class(critic_parameters, lr=lr_schedule(1), **self.optimizer_kwargs)
+
+        # Target networks are never trained directly.
+        self.actor_target.set_training_mode(False)
+        self.critic_target.set_training_mode(False)
+        self.actor_target.requires_grad_(False)
+        self.critic_target.requires_grad_(False)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                n_diffusion_steps=self.actor_kwargs["n_diffusion_steps"],
+                beta_schedule=self.actor_kwargs["beta_schedule"],
+                sample_clip=self.actor_kwargs["sample_clip"],
+                time_embedding_dim=self.actor_kwargs["time_embedding_dim"],
+                deterministic_seed=self.actor_kwargs["deterministic_seed"],
+                n_critics=self.n_critics,
+                lr_schedule=self._dummy_schedule,  # not needed to load the policy alone
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+                share_features_extractor=self.share_features_extractor,
+            )
+        )
+        return data
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DiffusionActor:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return DiffusionActor(**actor_kwargs).to(self.device)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return ContinuousCritic(**critic_kwargs).to(self.device)
+
+    def forward(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._predict(observation, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self.actor._predict(observation, deterministic=deterministic)
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actor.set_training_mode(mode)
+        self.critic.set_training_mode(mode)
+        self.training = mode

@@ -1,0 +1,271 @@
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from torch.nn import functional as F
+
+from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, check_diffusion_arguments, check_positive_learning_rate
+from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy, MlpPolicy
+
+SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
+
+POLICY_IMPROVEMENTS = ("action_gradient", "q_loss")
+
+
+class DiffusionQL(DiffusionOffPolicyAlgorithm):
+    """
+    Diffusion policy with double Q-learning, the best-response learner of DiffFP (paper §3).
+
+    A DDPM actor over actions in [-1, 1], twin critics with Polyak targets whose target
+    ``y = r + gamma (1 - done) min_j Q'_j(s', a')`` uses ``a'`` sampled from the EMA target actor,
+    and one of two policy improvements (DESIGN.md §2):
+
+    - ``"action_gradient"`` (DIPO, Yang et al. 2023, arXiv 2305.13122, the improvement DiffFP uses): the
+      batch's refined actions take ``action_gradient_steps`` Adam steps up ``min_j Q_j(s, a)``, with the
+      gradient norm clipped and the actions clamped to [-1, 1]; the actor then fits them with the DDPM
+      loss. The critic always learns from the actions actually taken; refined actions live in a second
+      store of the replay buffer and are written back only with ``persist_refined_actions=True``.
+    - ``"q_loss"`` (Diffusion-QL, Wang et al. 2022, arXiv 2208.06193): actor loss = DDPM loss on the replay
+      actions + ``eta * (-Q_1(s, a_new) / mean|Q_2(s, a_new)|)``, ``a_new`` sampled through the reverse
+      chain with gradients.
+
+    Order of one gradient step: critic, then refinement and actor, then the targets.
+
+    :param policy: the policy model to use ("MlpPolicy" or a DiffusionQLPolicy subclass)
+    :param env: the environment to learn from (if registered in Gymnasium, can be str)
+    :param learning_rate: learning rate of the actor and critic Adam optimizers, or a schedule of the
+        remaining progress (1 to 0)
+    :param buffer_size: size of the replay buffer
+    :param learning_starts: how many uniform-random steps to collect before learning starts
+    :param batch_size: minibatch size of each gradient step
+    :param tau: Polyak coefficient of the critic targets and of the EMA target actor
+    :param gamma: discount factor
+    :param train_freq: update the model every ``train_freq`` steps, or a tuple such as ``(5, "step")``
+        or ``(2, "episode")``
+    :param gradient_steps: gradient steps after each rollout (-1: as many as environment steps)
+    :param action_noise: optional exploration noise added to the sampled action (the chain already samples)
+    :param replay_buffer_class: a subclass of :class:`~sb3_difffp.common.buffers.RefinedActionsMixin`
+        (default: DiffusionReplayBuffer, or DiffusionNStepReplayBuffer when ``n_steps > 1``)
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer
+    :param optimize_memory_usage: SB3's memory-efficient replay buffer (needs ``handle_timeout_termination=False``)
+    :param n_steps: n-step returns for the critic target (1: one-step TD)
+    :param policy_improvement: ``"action_gradient"`` (DIPO) or ``"q_loss"`` (Diffusion-QL)
+    :param n_diffusion_steps: number of diffusion steps T (Diffusion-QL uses 5, DIPO 100)
+    :param beta_schedule: noise schedule: ``"vp"`` (Diffusion-QL), ``"cosine"`` (DIPO) or ``"linear"``
+    :param action_gradient_steps: Adam steps K on the refined actions per gradient step (DIPO: 20)
+    :param action_lr: learning rate of those Adam steps (DIPO: 0.03)
+    :param action_grad_norm: maximum norm of the batch's action gradient, or ``"auto"`` for
+        ``0.1 * action_dim`` (DIPO)
+    :param persist_refined_actions: write the refined actions back into the buffer's refined store, so
+        refinement accumulates over updates (DIPO's paper); False refines the stored actions afresh each
+        time (DIPO's released code, whose write-back has no effect)
+    :param eta: weight of the Q term of ``"q_loss"``
+    :param stats_window_size: window of the rollout statistics
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments of the policy (``net_arch``, ``activation_fn``, ``sample_clip``, ...)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: seed of the pseudo-random generators
+    :param device: device of the networks ("auto", "cpu", "cuda")
+    :param _init_setup_model: whether to build the networks on creation
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: DiffusionQLPolicy
+
+    def __init__(
+        self,
+        policy: str | type[DiffusionQLPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 3e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        policy_improvement: str = "action_gradient",
+        n_diffusion_steps: int = 5,
+        beta_schedule: str = "vp",
+        action_gradient_steps: int = 2,
+        action_lr: float = 0.03,
+        action_grad_norm: float | str = "auto",
+        persist_refined_actions: bool = False,
+        eta: float = 1.0,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        # Bad arguments fail here, before SB3 builds the environment.
+        if policy_improvement not in POLICY_IMPROVEMENTS:
+            allowed = ", ".join(map(repr, POLICY_IMPROVEMENTS))
+            raise ValueError(f"Unknown policy_improvement {policy_improvement!r}: choose one of {allowed}.")
+        check_diffusion_arguments(n_diffusion_steps, beta_schedule)
+        check_positive_learning_rate(learning_rate)
+        if not isinstance(action_gradient_steps, (int, np.integer)) or action_gradient_steps < 0:
+            raise ValueError(f"action_gradient_steps must be an integer >= 0, got {action_gradient_steps!r}.")
+        if not action_lr > 0:
+            raise ValueError(f"action_lr must be > 0, got {action_lr!r}.")
+        if action_grad_norm != "auto" and not (isinstance(action_grad_norm, (int, float)) and action_grad_norm > 0):
+            raise ValueError(f"action_grad_norm must be 'auto' or a number > 0, got {action_grad_norm!r}.")
+        if not eta >= 0:
+            raise ValueError(f"eta must be >= 0, got {eta!r}.")
+
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            # Checked by _check_spaces with a message that says what to do instead.
+            supported_action_spaces=None,
+            support_multi_env=True,
+        )
+        self.policy_improvement = policy_improvement
+        self.n_diffusion_steps = n_diffusion_steps
+        self.beta_schedule = beta_schedule
+        self.action_gradient_steps = int(action_gradient_steps)
+        self.action_lr = action_lr
+        self.action_grad_norm = action_grad_norm
+        self.persist_refined_actions = persist_refined_actions
+        self.eta = eta
+        # The actor owns its schedule: a policy saved alone must sample the same way.
+        self.policy_kwargs["n_diffusion_steps"] = n_diffusion_steps
+        self.policy_kwargs["beta_schedule"] = beta_schedule
+
+        if _init_setup_model:
+            self._setup_model()
+
+    def _max_action_grad_norm(self) -> float:
+        if self.action_grad_norm == "auto":
+            return 0.1 * float(np.prod(self.action_space.shape))  # DIPO: action_grad_norm = 0.1 * action_dim
+        return float(self.action_grad_norm)
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+
+        critic_losses, actor_losses, q_values, refinement_shifts = [], [], [], []
+        for _ in range(gradient_steps):
+            replay_data: DiffusionReplayBufferSamples = self.replay_buffer.sample(  # type: ignore[union-attr,assignment]
+                batch_size, env=self._vec_normalize_env
+            )
+            # n-step buffers give gamma ** (steps actually taken) per row
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+
+            # Critic: y = r + gamma (1 - d) min_j Q'_j(s', a'), a' ~ target (EMA) actor, on the actions actually taken.
+            with th.no_grad():
+                next_actions = self.actor_target.sample(replay_data.next_observations)
+                next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                next_q, _ = th.min(next_q, dim=1, keepdim=True)
+                target_q = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q
+            current_q = self.critic(replay_data.observations, replay_data.actions)
+            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+            assert isinstance(critic_loss, th.Tensor)
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+            critic_losses.append(critic_loss.item())
+            q_values.append(current_q[0].mean().item())
+
+            if self.policy_improvement == "action_gradient":
+                refined = self._refine_actions(replay_data.observations, replay_data.refined_actions)
+                refinement_shifts.append((refined - replay_data.refined_actions).abs().mean().item())
+                if self.persist_refined_actions:
+                    self.replay_buffer.set_refined_actions(  # type: ignore[union-attr]
+                        replay_data.batch_indices, replay_data.env_indices, refined.cpu().numpy()
+                    )
+                actor_loss = self.actor.loss(replay_data.observations, refined)
+            else:
+                actor_loss = self._q_loss(replay_data.observations, replay_data.actions)
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            actor_losses.append(actor_loss.item())
+
+            self._update_targets()
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/q_value", np.mean(q_values))
+        if refinement_shifts:
+            self.logger.record("train/action_refinement", np.mean(refinement_shifts))
+
+    def _refine_actions(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        DIPO's action gradient: K Adam steps of the batch's actions up ``min_j Q_j(s, a)``, the batch's gradient
+        norm clipped to ``action_grad_norm``, the actions clamped to [-1, 1] after each step.
+        """
+        refined = actions.clone().requires_grad_(True)
+        if self.action_gradient_steps == 0:
+            return refined.detach()
+        optimizer = th.optim.Adam([refined], lr=self.action_lr, eps=1e-5)
+        max_norm = self._max_action_grad_norm()
+        for _ in range(self.action_gradient_steps):
+            min_q, _ = th.min(th.cat(self.critic(observations, refined), dim=1), dim=1)
+            # Gradient with respect to the actions only: the critic's weights need none here.
+            (grad,) = th.autograd.grad(-min_q.sum(), refined)
+            refined.grad = grad * (max_norm / (grad.norm() + 1e-6)).clamp(max=1.0)
+            optimizer.step()
+            with th.no_grad():
+                refined.clamp_(-1.0, 1.0)
+        return refined.detach()
+
+    def _q_loss(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """Diffusion-QL's actor loss: DDPM loss + eta * (-Q_1(s, a_new) / mean|Q_2(s, a_new)|), a_new through the chain."""
+        bc_loss = self.actor.loss(observations, actions)
+        new_actions = self.actor.sample(observations)
+        q_values = self.critic(observations, new_actions)
+        q_loss = -q_values[0].mean() / q_values[-1].abs().mean().detach()
+        return bc_loss + self.eta * q_loss
+
+    def learn(
+        self: SelfDiffusionQL,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DiffusionQL",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDiffusionQL:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
