@@ -62,8 +62,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param action_grad_norm: maximum norm of the batch's action gradient, or ``"auto"`` for
         ``0.1 * action_dim`` (DIPO)
     :param persist_refined_actions: write the refined actions back into the buffer's refined store, so
-        refinement accumulates over updates (DIPO's paper); False refines the stored actions afresh each
-        time (DIPO's released code, whose write-back has no effect)
+        refinement accumulates over updates (DIPO's paper; the default, see benchmarks/RESULTS.md); False
+        refines the stored actions afresh each time (DIPO's released code, whose write-back has no effect)
     :param eta: weight of the Q term of ``"q_loss"``
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
@@ -100,7 +100,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         action_gradient_steps: int = 2,
         action_lr: float = 0.03,
         action_grad_norm: float | str = "auto",
-        persist_refined_actions: bool = False,
+        persist_refined_actions: bool = True,
         eta: float = 1.0,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
