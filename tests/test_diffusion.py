@@ -1,0 +1,187 @@
+import numpy as np
+import pytest
+import torch as th
+from conftest import PointMassOracle
+
+from sb3_difffp.common.diffusion import (
+    BETA_SCHEDULES,
+    SAMPLE_CLIPS,
+    Denoiser,
+    NoiseSchedule,
+    SinusoidalTimeEmbedding,
+    ddpm_loss,
+    ddpm_sample,
+    make_beta_schedule,
+)
+
+N_STEPS = [1, 2, 3, 5, 10, 20, 100, 1000]
+
+
+@pytest.mark.parametrize("name", BETA_SCHEDULES)
+@pytest.mark.parametrize("n_steps", N_STEPS)
+def test_schedule_reaches_noise(name, n_steps):
+    betas = make_beta_schedule(name, n_steps)
+    assert betas.shape == (n_steps,)
+    assert betas.dtype == np.float64
+    assert np.all(betas > 0) and np.all(betas < 1)
+    schedule = NoiseSchedule(name, n_steps)
+    abar = schedule.alphas_cumprod
+    assert np.all(np.diff(abar) < 0)
+    assert abar[-1] < 0.01
+
+
+def test_linear_schedule_is_ddpm_at_1000_steps():
+    np.testing.assert_allclose(make_beta_schedule("linear", 1000), np.linspace(1e-4, 0.02, 1000), rtol=1e-12)
+
+
+@pytest.mark.parametrize("n_steps", N_STEPS)
+def test_vp_final_alpha_bar(n_steps):
+    abar_final = NoiseSchedule("vp", n_steps).alphas_cumprod[-1]
+    np.testing.assert_allclose(abar_final, np.exp(-(0.1 + 10.0) / 2), rtol=1e-9)
+
+
+def test_unknown_schedule():
+    with pytest.raises(ValueError, match="'vp', 'cosine', 'linear'"):
+        make_beta_schedule("quadratic", 5)
+    with pytest.raises(ValueError, match="'vp', 'cosine', 'linear'"):
+        NoiseSchedule("quadratic", 5)
+
+
+@pytest.mark.parametrize("n_steps", [0, -1, 2.5, True])
+def test_bad_number_of_steps(n_steps):
+    with pytest.raises(ValueError, match="integer >= 1"):
+        make_beta_schedule("vp", n_steps)
+
+
+@pytest.mark.parametrize("name", BETA_SCHEDULES)
+def test_posterior_mean_forms_agree(name):
+    # The x0 form (Ho et al. Eq. 7) and the noise form (Eq. 11) of the posterior mean are the same quantity.
+    schedule = NoiseSchedule(name, 10)
+    rng = np.random.default_rng(0)
+    x, eps = rng.normal(size=(2, 32))
+    for t in range(schedule.n_steps):
+        x0 = schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps
+        mean_x0 = schedule.posterior_coef_x0[t] * x0 + schedule.posterior_coef_xt[t] * x
+        mean_eps = schedule.recip_sqrt_alpha[t] * (x - schedule.eps_coef[t] * eps)
+        np.testing.assert_allclose(mean_x0, mean_eps, rtol=1e-9, atol=1e-9)
+
+
+def test_time_embedding_dim():
+    embedding = SinusoidalTimeEmbedding(8)
+    assert embedding(th.arange(5)).shape == (5, 8)
+    for dim in (0, 1, 7):
+        with pytest.raises(ValueError, match="even integer >= 2"):
+            SinusoidalTimeEmbedding(dim)
+
+
+def test_denoiser_needs_a_hidden_layer():
+    with pytest.raises(ValueError, match="at least one hidden layer"):
+        Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[])
+
+
+@pytest.mark.parametrize("net_arch", [[16], [16, 8]])
+def test_denoiser_split_first_layer(net_arch):
+    th.manual_seed(0)
+    n_steps, batch_size = 7, 11
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=n_steps, net_arch=net_arch, activation_fn=th.nn.Mish)
+    x = th.randn(batch_size, 2)
+    t = th.randint(0, n_steps, (batch_size,))
+    features = th.randn(batch_size, 3)
+    naive = denoiser.body(denoiser.input_layer(th.cat([x, denoiser.time_mlp(t), features], dim=-1)))
+    th.testing.assert_close(denoiser(x, t, features), naive, rtol=1e-5, atol=1e-6)
+
+
+def test_q_sample():
+    schedule = NoiseSchedule("cosine", 10)
+    x0 = th.randn(6, 2)
+    noise = th.randn(6, 2)
+    t = th.tensor([0, 1, 3, 5, 8, 9])
+    abar = th.as_tensor(schedule.alphas_cumprod[t.numpy()], dtype=th.float32).unsqueeze(-1)
+    expected = abar.sqrt() * x0 + (1 - abar).sqrt() * noise
+    th.testing.assert_close(schedule.q_sample(x0, t, noise), expected)
+
+
+@pytest.mark.parametrize("clip", SAMPLE_CLIPS)
+@pytest.mark.parametrize("name", BETA_SCHEDULES)
+@pytest.mark.parametrize("n_steps", [1, 5, 20])
+def test_oracle_denoiser_samples_the_point_mass(clip, name, n_steps):
+    schedule = NoiseSchedule(name, n_steps)
+    target = np.array([0.3, -0.7])
+    oracle = PointMassOracle(schedule, target)
+    generator = th.Generator().manual_seed(0)
+    samples = ddpm_sample(oracle, schedule, th.zeros(64, 1), generator=generator, clip=clip)
+    assert samples.shape == (64, 2)
+    np.testing.assert_allclose(samples.numpy(), np.broadcast_to(target, (64, 2)), atol=1e-4)
+
+
+@pytest.mark.parametrize("name", BETA_SCHEDULES)
+def test_oracle_denoiser_has_zero_loss(name):
+    schedule = NoiseSchedule(name, 5)
+    target = np.array([0.3, -0.7])
+    oracle = PointMassOracle(schedule, target)
+    th.manual_seed(0)
+    actions = th.as_tensor(target, dtype=th.float32).expand(256, 2)
+    assert ddpm_loss(oracle, schedule, actions, th.zeros(256, 1)).item() < 1e-6
+
+
+@pytest.mark.parametrize("clip", SAMPLE_CLIPS)
+def test_samples_in_bounds(clip):
+    th.manual_seed(0)
+    schedule = NoiseSchedule("vp", 5)
+    denoiser = Denoiser(action_dim=3, features_dim=4, n_steps=5, net_arch=[32, 32])
+    with th.no_grad():
+        for param in denoiser.parameters():
+            param.mul_(10.0)  # a wild, untrained denoiser still gives actions in [-1, 1]
+    with th.inference_mode():
+        samples = ddpm_sample(denoiser, schedule, 10 * th.randn(128, 4), clip=clip)
+    assert samples.shape == (128, 3)
+    assert samples.min() >= -1.0 and samples.max() <= 1.0
+
+
+@pytest.mark.parametrize("clip", SAMPLE_CLIPS)
+def test_samples_seeded(clip):
+    th.manual_seed(0)
+    schedule = NoiseSchedule("vp", 5)
+    denoiser = Denoiser(action_dim=3, features_dim=4, n_steps=5, net_arch=[32, 32])
+    with th.no_grad():
+        for param in denoiser.parameters():
+            param.mul_(0.1)  # keeps the chain inside [-1, 1], where different noise gives different actions
+    features = th.randn(128, 4)
+    with th.inference_mode():
+        first = ddpm_sample(denoiser, schedule, features, generator=th.Generator().manual_seed(3), clip=clip)
+        second = ddpm_sample(denoiser, schedule, features, generator=th.Generator().manual_seed(3), clip=clip)
+        other = ddpm_sample(denoiser, schedule, features, generator=th.Generator().manual_seed(4), clip=clip)
+    assert th.equal(first, second)
+    assert not th.allclose(first, other)
+
+
+def test_given_noise_matches_generator():
+    # The chain's noise is one (T + 1, batch, action_dim) draw: passing it is the same as passing the generator.
+    th.manual_seed(0)
+    schedule = NoiseSchedule("vp", 5)
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[16])
+    features = th.randn(8, 3)
+    noise = th.randn(6, 8, 2, generator=th.Generator().manual_seed(1))
+    with th.inference_mode():
+        from_noise = ddpm_sample(denoiser, schedule, features, noise=noise)
+        from_generator = ddpm_sample(denoiser, schedule, features, generator=th.Generator().manual_seed(1))
+    assert th.equal(from_noise, from_generator)
+
+
+def test_sample_is_differentiable():
+    th.manual_seed(0)
+    schedule = NoiseSchedule("vp", 5)
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[16])
+    with th.no_grad():
+        for param in denoiser.parameters():
+            param.mul_(0.1)
+    ddpm_sample(denoiser, schedule, th.randn(8, 3), clip="x0").sum().backward()
+    assert denoiser.input_layer.weight.grad is not None
+    assert denoiser.input_layer.weight.grad.abs().sum() > 0
+
+
+def test_unknown_clip():
+    schedule = NoiseSchedule("vp", 5)
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[16])
+    with pytest.raises(ValueError, match="'x0', 'xt', 'none'"):
+        ddpm_sample(denoiser, schedule, th.zeros(4, 3), clip="x_0")

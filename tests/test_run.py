@@ -1,0 +1,289 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.preprocessing import get_flattened_obs_dim
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from sb3_difffp import DiffusionNStepReplayBuffer, DiffusionQL, DiffusionReplayBuffer
+
+SMALL = dict(net_arch=[32, 32])
+
+
+def short_pendulum(max_episode_steps=50):
+    return Monitor(gym.make("Pendulum-v1", max_episode_steps=max_episode_steps))
+
+
+class SmallExtractor(BaseFeaturesExtractor):
+    def __init__(self, observation_space, features_dim=8):
+        super().__init__(observation_space, features_dim)
+        self.net = nn.Sequential(nn.Linear(get_flattened_obs_dim(observation_space), features_dim), nn.Tanh())
+
+    def forward(self, observations):
+        return self.net(observations)
+
+
+def test_defaults():
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1")
+    model.learn(150)
+    assert model.num_timesteps == 150
+    assert model._n_updates > 0
+
+
+@pytest.mark.parametrize("policy_improvement", ["action_gradient", "q_loss"])
+@pytest.mark.parametrize("beta_schedule", ["vp", "cosine", "linear"])
+def test_policy_improvement_and_schedule(policy_improvement, beta_schedule):
+    model = DiffusionQL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=100,
+        policy_improvement=policy_improvement,
+        beta_schedule=beta_schedule,
+        policy_kwargs=SMALL,
+        seed=0,
+    )
+    model.learn(150)
+    assert model._n_updates == 50
+    assert model.actor.schedule.beta_schedule == beta_schedule
+
+
+@pytest.mark.parametrize("persist_refined_actions", [True, False])
+@pytest.mark.parametrize("action_gradient_steps", [0, 3])
+def test_refinement_options(persist_refined_actions, action_gradient_steps):
+    model = DiffusionQL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=100,
+        persist_refined_actions=persist_refined_actions,
+        action_gradient_steps=action_gradient_steps,
+        policy_kwargs=SMALL,
+    )
+    model.learn(150)
+    buffer = model.replay_buffer
+    refined_unchanged = np.array_equal(buffer.refined_actions[: buffer.pos], buffer.actions[: buffer.pos])
+    assert refined_unchanged == (not persist_refined_actions or action_gradient_steps == 0)
+
+
+@pytest.mark.parametrize("n_diffusion_steps", [1, 10])
+def test_n_diffusion_steps(n_diffusion_steps):
+    model = DiffusionQL(
+        "MlpPolicy", "Pendulum-v1", learning_starts=100, n_diffusion_steps=n_diffusion_steps, policy_kwargs=SMALL
+    )
+    model.learn(150)
+    assert model.actor.schedule.n_steps == n_diffusion_steps
+    assert model.actor_target.denoiser.n_steps == n_diffusion_steps
+
+
+@pytest.mark.parametrize("action_grad_norm", ["auto", 0.5])
+def test_action_grad_norm(action_grad_norm):
+    model = DiffusionQL(
+        "MlpPolicy", "Pendulum-v1", learning_starts=100, action_grad_norm=action_grad_norm, policy_kwargs=SMALL
+    )
+    model.learn(150)
+
+
+def test_multi_env():
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+    model = DiffusionQL("MlpPolicy", env, learning_starts=100, policy_kwargs=SMALL, seed=0)
+    model.learn(150)
+    assert model.replay_buffer.n_envs == 2
+    assert model.replay_buffer.refined_actions.shape == model.replay_buffer.actions.shape
+
+
+def test_n_steps():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, n_steps=3, policy_kwargs=SMALL)
+        model.learn(150)
+    assert isinstance(model.replay_buffer, DiffusionNStepReplayBuffer)
+    assert model.replay_buffer.n_steps == 3
+    assert model.replay_buffer.gamma == model.gamma
+    assert not [w for w in caught if "n_steps" in str(w.message)]
+
+
+def test_optimize_memory_usage():
+    model = DiffusionQL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=100,
+        optimize_memory_usage=True,
+        replay_buffer_kwargs=dict(handle_timeout_termination=False),
+        policy_kwargs=SMALL,
+    )
+    model.learn(150)
+    assert isinstance(model.replay_buffer, DiffusionReplayBuffer)
+    assert model.replay_buffer.optimize_memory_usage
+
+
+def test_action_noise():
+    action_noise = NormalActionNoise(np.zeros(1), 0.1 * np.ones(1))
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, action_noise=action_noise, policy_kwargs=SMALL)
+    model.learn(150)
+
+
+@pytest.mark.parametrize("gradient_steps", [-1, 2])
+def test_train_freq_episode(gradient_steps):
+    model = DiffusionQL(
+        "MlpPolicy",
+        short_pendulum(),
+        learning_starts=100,
+        train_freq=(1, "episode"),
+        gradient_steps=gradient_steps,
+        policy_kwargs=SMALL,
+    )
+    model.learn(150)
+    # Training starts after the episode that ends at step 150: as many gradient steps as env steps, or 2.
+    assert model._n_updates == (50 if gradient_steps == -1 else 2)
+
+
+@pytest.mark.parametrize("net_arch", [[32], [32, 16], dict(pi=[32], qf=[32, 32])])
+def test_net_arch(net_arch):
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=dict(net_arch=net_arch))
+    model.learn(150)
+    pi_arch = net_arch["pi"] if isinstance(net_arch, dict) else net_arch
+    qf_arch = net_arch["qf"] if isinstance(net_arch, dict) else net_arch
+    assert model.actor.net_arch == pi_arch
+    linear_layers = [m for m in model.critic.q_networks[0] if isinstance(m, nn.Linear)]
+    assert [layer.out_features for layer in linear_layers[:-1]] == qf_arch
+
+
+def test_activation_fn():
+    model = DiffusionQL(
+        "MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=dict(net_arch=[32, 32], activation_fn=nn.Mish)
+    )
+    model.learn(150)
+    assert any(isinstance(m, nn.Mish) for m in model.actor.denoiser.modules())
+    assert any(isinstance(m, nn.Mish) for m in model.critic.modules())
+
+
+@pytest.mark.parametrize("sample_clip", ["x0", "xt", "none"])
+def test_sample_clip(sample_clip):
+    model = DiffusionQL(
+        "MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=dict(net_arch=[32, 32], sample_clip=sample_clip)
+    )
+    model.learn(150)
+    assert model.actor.sample_clip == sample_clip
+    actions, _ = model.predict(np.zeros((16, 3), dtype=np.float32))
+    assert np.all(np.abs(actions) <= 2.0)
+
+
+def test_n_critics():
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=dict(net_arch=[32, 32], n_critics=3))
+    model.learn(150)
+    assert len(model.critic.q_networks) == 3
+    assert len(model.critic_target.q_networks) == 3
+
+
+@pytest.mark.parametrize("share_features_extractor", [True, False])
+def test_custom_features_extractor(share_features_extractor):
+    model = DiffusionQL(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=100,
+        policy_kwargs=dict(
+            net_arch=[32, 32],
+            features_extractor_class=SmallExtractor,
+            features_extractor_kwargs=dict(features_dim=6),
+            share_features_extractor=share_features_extractor,
+        ),
+    )
+    extractor_before = [p.detach().clone() for p in model.actor.features_extractor.parameters()]
+    model.learn(150)
+    for network in (model.actor, model.actor_target, model.critic, model.critic_target):
+        assert isinstance(network.features_extractor, SmallExtractor)
+        assert network.features_extractor.features_dim == 6
+    assert (model.critic.features_extractor is model.actor.features_extractor) == share_features_extractor
+    assert (model.critic_target.features_extractor is model.actor_target.features_extractor) == share_features_extractor
+    # The actor loss trains the actor's extractor.
+    extractor_after = list(model.actor.features_extractor.parameters())
+    assert any(not th.equal(before, after) for before, after in zip(extractor_before, extractor_after))
+    if share_features_extractor:
+        critic_optimized = {id(p) for group in model.critic.optimizer.param_groups for p in group["params"]}
+        assert not critic_optimized & {id(p) for p in model.actor.features_extractor.parameters()}
+
+
+def test_share_features_extractor_mlp():
+    model = DiffusionQL(
+        "MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=dict(net_arch=[32, 32], share_features_extractor=True)
+    )
+    model.learn(150)
+    assert model.critic.features_extractor is model.actor.features_extractor
+
+
+def test_learning_rate_schedule():
+    def schedule(progress_remaining):
+        return 1e-3 * (0.5 + 0.5 * progress_remaining)
+
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, learning_rate=schedule, policy_kwargs=SMALL)
+    model.learn(150)
+    expected = schedule(model._current_progress_remaining)
+    for optimizer in (model.actor.optimizer, model.critic.optimizer):
+        assert optimizer.param_groups[0]["lr"] == pytest.approx(expected)
+    assert expected < 1e-3
+
+
+def test_lambda_learning_rate():
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, learning_rate=lambda _: 1e-3, policy_kwargs=SMALL)
+    model.learn(150)
+
+
+@pytest.mark.filterwarnings("ignore::tqdm.TqdmExperimentalWarning")
+def test_progress_bar():
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=SMALL)
+    model.learn(150, progress_bar=True)
+
+
+def test_callbacks(tmp_path):
+    eval_callback = EvalCallback(
+        short_pendulum(), n_eval_episodes=1, eval_freq=75, log_path=str(tmp_path / "eval"), best_model_save_path=str(tmp_path)
+    )
+    checkpoint_callback = CheckpointCallback(save_freq=75, save_path=str(tmp_path / "checkpoints"))
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=SMALL)
+    model.learn(150, callback=[eval_callback, checkpoint_callback])
+    evaluations = np.load(tmp_path / "eval" / "evaluations.npz")
+    np.testing.assert_array_equal(evaluations["timesteps"], [75, 150])
+    assert (tmp_path / "best_model.zip").exists()
+    assert (tmp_path / "checkpoints" / "rl_model_75_steps.zip").exists()
+    assert (tmp_path / "checkpoints" / "rl_model_150_steps.zip").exists()
+    DiffusionQL.load(tmp_path / "checkpoints" / "rl_model_150_steps.zip")
+
+
+def test_tensorboard(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    model = DiffusionQL("MlpPolicy", short_pendulum(), learning_starts=100, tensorboard_log=str(tmp_path), policy_kwargs=SMALL)
+    model.learn(150, log_interval=1)
+    log_dirs = list(tmp_path.glob("DiffusionQL_*"))
+    assert len(log_dirs) == 1
+    accumulator = EventAccumulator(str(log_dirs[0]))
+    accumulator.Reload()
+    scalars = accumulator.Tags()["scalars"]
+    for key in ("train/critic_loss", "train/actor_loss", "train/q_value", "train/action_refinement"):
+        assert key in scalars, key
+    assert all(np.isfinite(event.value) for event in accumulator.Scalars("train/critic_loss"))
+
+
+def test_evaluate_policy():
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=SMALL)
+    model.learn(150)
+    mean_reward, std_reward = evaluate_policy(model, short_pendulum(), n_eval_episodes=2)
+    assert np.isfinite(mean_reward) and np.isfinite(std_reward)
+    assert mean_reward <= 0  # Pendulum's rewards are never positive
+
+
+@pytest.mark.skipif(not th.cuda.is_available(), reason="CUDA not available")
+def test_cuda():
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=SMALL, device="cuda")
+    model.learn(150)
+    assert model.actor.device.type == "cuda"
+    actions, _ = model.predict(np.zeros((4, 3), dtype=np.float32), deterministic=True)
+    again, _ = model.predict(np.zeros((4, 3), dtype=np.float32), deterministic=True)
+    np.testing.assert_array_equal(actions, again)
