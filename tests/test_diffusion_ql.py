@@ -29,11 +29,6 @@ def test_discrete_actions_refused(env):
         DiffusionQL("MlpPolicy", env)
 
 
-@pytest.mark.xfail(
-    reason="SB3's BaseAlgorithm.__init__ asserts finite bounds (AssertionError, no hint) before DiffusionQL's check runs",
-    raises=AssertionError,
-    strict=True,
-)
 def test_unbounded_actions_refused():
     env = SpacesEnv(BOX, spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float32))
     with pytest.raises(ValueError, match=r"finite bounds.*RescaleAction"):
@@ -46,12 +41,6 @@ def test_dict_observations_refused_policy_class():
         DiffusionQL(DiffusionQLPolicy, env)
 
 
-@pytest.mark.xfail(
-    reason="with 'MlpPolicy', SB3's BaseAlgorithm.__init__ raises first and points to MultiInputPolicy, "
-    "which DiffusionQL does not have",
-    raises=AssertionError,
-    strict=True,
-)
 def test_dict_observations_refused():
     env = SpacesEnv(spaces.Dict(position=BOX), BOX)
     with pytest.raises(ValueError, match="FlattenObservation"):
@@ -95,12 +84,6 @@ def test_bad_replay_buffer(kwargs, match):
         DiffusionQL("MlpPolicy", "Pendulum-v1", **kwargs)
 
 
-@pytest.mark.xfail(
-    reason="the learning-rate check evaluates the schedule at progress 0, so SB3's documented linear_schedule "
-    "(progress_remaining * initial_value, also rl-zoo3's lin_3e-4) is refused",
-    raises=ValueError,
-    strict=True,
-)
 def test_linear_schedule_to_zero_accepted():
     DiffusionQL("MlpPolicy", "Pendulum-v1", learning_rate=lambda progress_remaining: 3e-4 * progress_remaining)
 
@@ -217,11 +200,6 @@ def test_targets_follow_polyak():
         th.testing.assert_close(target, (1 - model.tau) * before + model.tau * online)
 
 
-@pytest.mark.xfail(
-    reason="the deterministic chain draws one (T + 1, batch, action_dim) noise tensor from a re-seeded generator, "
-    "so an observation's deterministic action depends on the batch it is predicted in",
-    strict=True,
-)
 def test_deterministic_action_does_not_depend_on_batch():
     model = DiffusionQL("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
     space = model.observation_space

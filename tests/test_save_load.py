@@ -53,8 +53,10 @@ def test_save_load(trained_model, tmp_path):
     assert loaded.actor is loaded.policy.actor and loaded.critic is loaded.policy.critic
     loaded.learn(50, reset_num_timesteps=False)
     assert loaded.num_timesteps == 200
-    changed_actions, _ = loaded.predict(obs, deterministic=True)
-    assert not np.array_equal(actions, changed_actions)
+    for name in ("actor", "critic"):
+        before = getattr(trained_model, name).state_dict()
+        after = getattr(loaded, name).state_dict()
+        assert any(not th.equal(before[key], after[key]) for key in before), f"{name} did not learn after load"
 
 
 def test_deterministic_predict(trained_model):

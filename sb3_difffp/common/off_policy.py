@@ -6,9 +6,11 @@ from typing import Any, ClassVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
@@ -18,11 +20,39 @@ from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy
 
 
 def check_positive_learning_rate(learning_rate: Any) -> None:
-    """Refuse a learning rate (or a schedule's value at the start and end of training) that is not > 0."""
-    values = [learning_rate(1.0), learning_rate(0.0)] if callable(learning_rate) else [learning_rate]
-    for value in values:
-        if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool) or not value > 0:
-            raise ValueError(f"learning_rate must be a positive number or a schedule of positive numbers, got {value!r}.")
+    """
+    Refuse a learning rate that is not > 0. A schedule must start > 0 and never be negative: SB3's linear
+    schedule (rl-zoo3's ``lin_3e-4``) reaches 0 at the end of training, which is allowed.
+    """
+
+    def is_number(value: Any) -> bool:
+        return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+
+    start, end = (learning_rate(1.0), learning_rate(0.0)) if callable(learning_rate) else (learning_rate, learning_rate)
+    if not (is_number(start) and start > 0 and is_number(end) and end >= 0):
+        shown = start if not (is_number(start) and start > 0) else end
+        raise ValueError(f"learning_rate must be a positive number or a schedule of positive numbers, got {shown!r}.")
+
+
+def check_spaces(name: str, observation_space: spaces.Space | None, action_space: spaces.Space | None) -> None:
+    """Refuse the spaces a diffusion actor-critic cannot handle, with what to do instead."""
+    if action_space is not None:
+        if not isinstance(action_space, spaces.Box):
+            raise ValueError(
+                f"{name} supports only continuous Box action spaces (its DDPM denoises real-valued actions), "
+                f"but the environment has {action_space}. For discrete actions use an algorithm such as DQN or PPO."
+            )
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError(
+                f"{name} needs a Box action space with finite bounds (actions are sampled in [-1, 1] and rescaled), "
+                f"got low={action_space.low}, high={action_space.high}. "
+                "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
+            )
+    if observation_space is not None and isinstance(observation_space, spaces.Dict):
+        raise ValueError(
+            f"{name} supports Box, Discrete and MultiBinary observations with 'MlpPolicy', not Dict observations. "
+            "Wrap the environment with gymnasium.wrappers.FlattenObservation."
+        )
 
 
 def check_diffusion_arguments(n_diffusion_steps: Any, beta_schedule: Any) -> None:
@@ -49,25 +79,13 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
     critic: ContinuousCritic
     critic_target: ContinuousCritic
 
-    def _check_spaces(self) -> None:
-        name = type(self).__name__
-        if self.action_space is not None:
-            if not isinstance(self.action_space, spaces.Box):
-                raise ValueError(
-                    f"{name} supports only continuous Box action spaces (its DDPM denoises real-valued actions), "
-                    f"but the environment has {self.action_space}. For discrete actions use an algorithm such as DQN or PPO."
-                )
-            if not (np.all(np.isfinite(self.action_space.low)) and np.all(np.isfinite(self.action_space.high))):
-                raise ValueError(
-                    f"{name} needs a Box action space with finite bounds (actions are sampled in [-1, 1] and rescaled), "
-                    f"got low={self.action_space.low}, high={self.action_space.high}. "
-                    "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
-                )
-        if self.observation_space is not None and isinstance(self.observation_space, spaces.Dict):
-            raise ValueError(
-                f"{name} supports Box, Discrete and MultiBinary observations with 'MlpPolicy', not Dict observations. "
-                "Wrap the environment with gymnasium.wrappers.FlattenObservation."
-            )
+    def __init__(self, policy: Any, env: GymEnv | str | None, *args: Any, **kwargs: Any):
+        # SB3 asserts on some of these spaces before any algorithm code runs, with messages that do not say what to
+        # do (an unbounded Box, or MultiInputPolicy, which we do not have): build the env here and check it first.
+        if env is not None:
+            env = maybe_make_env(env, kwargs.get("verbose", 0))
+            check_spaces(type(self).__name__, env.observation_space, env.action_space)
+        super().__init__(policy, env, *args, **kwargs)
 
     def _setup_replay_buffer_class(self) -> None:
         """Choose the buffer class and its arguments before SB3 builds it."""
@@ -98,7 +116,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             self.replay_buffer_kwargs = {"n_steps": self.n_steps, "gamma": self.gamma, **self.replay_buffer_kwargs}
 
     def _setup_model(self) -> None:
-        self._check_spaces()
+        check_spaces(type(self).__name__, self.observation_space, self.action_space)
         self._setup_replay_buffer_class()
         with warnings.catch_warnings():
             # SB3 warns that n_steps is ignored with a custom buffer class; _setup_replay_buffer_class passed it on.

@@ -19,15 +19,19 @@ from torch import nn
 from sb3_difffp.common.diffusion import SAMPLE_CLIPS, Denoiser, NoiseSchedule, SampleClip, ddpm_loss, ddpm_sample
 
 
+def _batch_size(obs: PyTorchObs) -> int:
+    return next(iter(obs.values())).shape[0] if isinstance(obs, dict) else obs.shape[0]
+
+
 class DiffusionActor(BasePolicy):
     """
     A diffusion policy: a DDPM over actions in [-1, 1] conditioned on the observation (DESIGN.md §2).
 
     Acting runs the reverse chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`). With
     ``deterministic=True`` the chain draws its noise from a private generator re-seeded to
-    ``deterministic_seed`` at every call: the same observation gives the same action every time,
-    and that action is still a sample of the policy. A chain run without noise is not: on a reward
-    with two peaks it lands in the valley between them.
+    ``deterministic_seed`` at every call, the same noise for every row: the same observation gives
+    the same action every time, in any batch, and that action is still a sample of the policy. A
+    chain run without noise is not: on a reward with two peaks it lands in the valley between them.
 
     :param observation_space: observation space
     :param action_space: action space (a bounded Box)
@@ -97,17 +101,23 @@ class DiffusionActor(BasePolicy):
         )
         return data
 
-    def sample(self, obs: PyTorchObs, generator: th.Generator | None = None) -> th.Tensor:
+    def sample(self, obs: PyTorchObs, noise: th.Tensor | None = None) -> th.Tensor:
         """Actions in [-1, 1] from the reverse chain; differentiable when grad mode is on."""
         features = self.extract_features(obs, self.features_extractor)
-        return ddpm_sample(self.denoiser, self.schedule, features, generator=generator, clip=self.sample_clip)
+        return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip)
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        generator = None
+        noise = None
         if deterministic:
+            # One noise sequence from the re-seeded generator, shared by every row: a row's action depends on its
+            # observation only, not on the batch it came in or its place there.
             generator = th.Generator(device=self.device)
             generator.manual_seed(self.deterministic_seed)
-        return self.sample(obs, generator=generator)
+            action_dim = self.denoiser.action_dim
+            shape = (self.n_diffusion_steps + 1, 1, action_dim)
+            noise = th.randn(shape, generator=generator, device=self.device)
+            noise = noise.expand(-1, _batch_size(obs), -1)
+        return self.sample(obs, noise=noise)
 
     def loss(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """The DDPM loss of ``actions`` (in [-1, 1]) given the observations (Ho et al. Eq. 14)."""
