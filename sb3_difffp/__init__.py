@@ -4,10 +4,11 @@ from importlib.metadata import PackageNotFoundError, version
 
 from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
 from sb3_difffp.diffusion_ql import DiffusionQL
+from sb3_difffp.qsm import QSM
 
 try:
     __version__ = version("sb3-difffp")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
-__all__ = ["DiffusionNStepReplayBuffer", "DiffusionQL", "DiffusionReplayBuffer", "__version__"]
+__all__ = ["QSM", "DiffusionNStepReplayBuffer", "DiffusionQL", "DiffusionReplayBuffer", "__version__"]

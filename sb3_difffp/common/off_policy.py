@@ -1,6 +1,7 @@
 """What DiffusionQL and QSM share as SB3 off-policy algorithms: input checks, the replay buffer, target updates, saving."""
 
 import warnings
+from collections import defaultdict
 from typing import Any, ClassVar
 
 import numpy as np
@@ -13,8 +14,14 @@ from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+from torch.nn import functional as F
 
-from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer, RefinedActionsMixin
+from sb3_difffp.common.buffers import (
+    DiffusionNStepReplayBuffer,
+    DiffusionReplayBuffer,
+    DiffusionReplayBufferSamples,
+    RefinedActionsMixin,
+)
 from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
 from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy
 
@@ -124,6 +131,56 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             super()._setup_model()
         self._create_aliases()
         self._target_pairs = self._make_target_pairs()
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        """
+        ``gradient_steps`` updates, each: the critics on the actions actually taken, then the actor on the loss
+        of the subclass (:meth:`_actor_loss`), then the Polyak / EMA targets.
+        """
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        logs: dict[str, list[float]] = defaultdict(list)
+        for _ in range(gradient_steps):
+            replay_data: DiffusionReplayBufferSamples = self.replay_buffer.sample(  # type: ignore[union-attr,assignment]
+                batch_size, env=self._vec_normalize_env
+            )
+            self._train_critic(replay_data, logs)
+            actor_loss = self._actor_loss(replay_data, logs)
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            logs["actor_loss"].append(actor_loss.item())
+            self._update_targets()
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            self.logger.record(f"train/{key}", np.mean(values))
+
+    def _target_actions(self, next_observations: th.Tensor) -> th.Tensor:
+        """The actions ``a'`` of the critic target, sampled from the EMA target actor (called without grad)."""
+        return self.actor_target.sample(next_observations)
+
+    def _train_critic(self, replay_data: DiffusionReplayBufferSamples, logs: dict[str, list[float]]) -> None:
+        """One step on ``sum_j (Q_j(s, a) - y)^2``, ``y = r + gamma (1 - d) min_j Q'_j(s', a')``, ``a`` the action taken."""
+        # n-step buffers give gamma ** (steps actually taken) per row
+        discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+        with th.no_grad():
+            next_actions = self._target_actions(replay_data.next_observations)
+            next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+            next_q, _ = th.min(next_q, dim=1, keepdim=True)
+            target_q = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q
+        current_q = self.critic(replay_data.observations, replay_data.actions)
+        critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+        assert isinstance(critic_loss, th.Tensor)
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
+        logs["critic_loss"].append(critic_loss.item())
+        logs["q_value"].append(current_q[0].mean().item())
+
+    def _actor_loss(self, replay_data: DiffusionReplayBufferSamples, logs: dict[str, list[float]]) -> th.Tensor:
+        """The loss the actor's optimizer minimises for this batch (after the critic step)."""
+        raise NotImplementedError
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor

@@ -124,6 +124,11 @@ class DiffusionActor(BasePolicy):
         features = self.extract_features(obs, self.features_extractor)
         return ddpm_loss(self.denoiser, self.schedule, actions, features)
 
+    def noise_prediction(self, obs: PyTorchObs, noisy_actions: th.Tensor, t: th.Tensor) -> th.Tensor:
+        """``eps_theta(a_t, t, s)`` for noised actions ``a_t`` at 0-based steps ``t`` (one per row)."""
+        features = self.extract_features(obs, self.features_extractor)
+        return self.denoiser(noisy_actions, t, features)
+
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         # inference_mode skips autograd's version counters as well as the graph: the chain is T passes per action.
         with th.inference_mode():

@@ -6,7 +6,6 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from torch.nn import functional as F
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, check_diffusion_arguments, check_positive_learning_rate
@@ -172,57 +171,16 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             return 0.1 * float(np.prod(self.action_space.shape))  # DIPO: action_grad_norm = 0.1 * action_dim
         return float(self.action_grad_norm)
 
-    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
-        self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
-
-        critic_losses, actor_losses, q_values, refinement_shifts = [], [], [], []
-        for _ in range(gradient_steps):
-            replay_data: DiffusionReplayBufferSamples = self.replay_buffer.sample(  # type: ignore[union-attr,assignment]
-                batch_size, env=self._vec_normalize_env
+    def _actor_loss(self, replay_data: DiffusionReplayBufferSamples, logs: dict[str, list[float]]) -> th.Tensor:
+        if self.policy_improvement == "q_loss":
+            return self._q_loss(replay_data.observations, replay_data.actions)
+        refined = self._refine_actions(replay_data.observations, replay_data.refined_actions)
+        logs["action_refinement"].append((refined - replay_data.refined_actions).abs().mean().item())
+        if self.persist_refined_actions:
+            self.replay_buffer.set_refined_actions(  # type: ignore[union-attr]
+                replay_data.batch_indices, replay_data.env_indices, refined.cpu().numpy()
             )
-            # n-step buffers give gamma ** (steps actually taken) per row
-            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
-
-            # Critic: y = r + gamma (1 - d) min_j Q'_j(s', a'), a' ~ target (EMA) actor, on the actions actually taken.
-            with th.no_grad():
-                next_actions = self.actor_target.sample(replay_data.next_observations)
-                next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
-                next_q, _ = th.min(next_q, dim=1, keepdim=True)
-                target_q = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q
-            current_q = self.critic(replay_data.observations, replay_data.actions)
-            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            assert isinstance(critic_loss, th.Tensor)
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-            critic_losses.append(critic_loss.item())
-            q_values.append(current_q[0].mean().item())
-
-            if self.policy_improvement == "action_gradient":
-                refined = self._refine_actions(replay_data.observations, replay_data.refined_actions)
-                refinement_shifts.append((refined - replay_data.refined_actions).abs().mean().item())
-                if self.persist_refined_actions:
-                    self.replay_buffer.set_refined_actions(  # type: ignore[union-attr]
-                        replay_data.batch_indices, replay_data.env_indices, refined.cpu().numpy()
-                    )
-                actor_loss = self.actor.loss(replay_data.observations, refined)
-            else:
-                actor_loss = self._q_loss(replay_data.observations, replay_data.actions)
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
-            actor_losses.append(actor_loss.item())
-
-            self._update_targets()
-
-        self._n_updates += gradient_steps
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/q_value", np.mean(q_values))
-        if refinement_shifts:
-            self.logger.record("train/action_refinement", np.mean(refinement_shifts))
+        return self.actor.loss(replay_data.observations, refined)
 
     def _refine_actions(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """

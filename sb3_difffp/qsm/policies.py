@@ -1,0 +1,17 @@
+from typing import Any
+
+from sb3_difffp.common.policies import DiffusionPolicy
+
+
+class QSMPolicy(DiffusionPolicy):
+    """
+    Policy of :class:`~sb3_difffp.QSM`: the diffusion actor and critics of
+    :class:`~sb3_difffp.common.policies.DiffusionPolicy`, with QSM's sampler, which clips the iterate
+    ``a_t`` to [-1, 1] at each step (``sample_clip="xt"``, the official code's ``clip_sampler``).
+    """
+
+    def __init__(self, *args: Any, sample_clip: str = "xt", **kwargs: Any):
+        super().__init__(*args, sample_clip=sample_clip, **kwargs)  # type: ignore[arg-type]
+
+
+MlpPolicy = QSMPolicy
