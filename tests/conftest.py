@@ -5,7 +5,12 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from sb3_difffp import QSM, DiffusionQL
 from sb3_difffp.common.diffusion import Denoiser, NoiseSchedule
+
+# The algorithms that share the diffusion actor-critic base class: generic tests run for each of them.
+MODEL_LIST = [DiffusionQL, QSM]
+SMALL = dict(net_arch=[32, 32])
 
 
 class SpacesEnv(gym.Env):

@@ -1,122 +1,26 @@
 import numpy as np
 import pytest
-import torch as th
-from conftest import SpacesEnv
-from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+from conftest import SMALL
 
-from sb3_difffp import DiffusionNStepReplayBuffer, DiffusionQL, DiffusionReplayBuffer
-from sb3_difffp.diffusion_ql import DiffusionQLPolicy
+from sb3_difffp import DiffusionQL
 from sb3_difffp.envs import TwoPeakBandit
-
-BOX = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-SMALL = dict(net_arch=[32, 32])
-
-
-@pytest.mark.parametrize(
-    "env",
-    [
-        "CartPole-v1",
-        SpacesEnv(BOX, spaces.Discrete(3)),
-        SpacesEnv(BOX, spaces.MultiDiscrete([2, 3])),
-        SpacesEnv(BOX, spaces.MultiBinary(2)),
-    ],
-    ids=["CartPole", "Discrete", "MultiDiscrete", "MultiBinary"],
-)
-def test_discrete_actions_refused(env):
-    with pytest.raises(ValueError, match="supports only continuous Box action spaces"):
-        DiffusionQL("MlpPolicy", env)
-
-
-def test_unbounded_actions_refused():
-    env = SpacesEnv(BOX, spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float32))
-    with pytest.raises(ValueError, match=r"finite bounds.*RescaleAction"):
-        DiffusionQL("MlpPolicy", env)
-
-
-def test_dict_observations_refused_policy_class():
-    env = SpacesEnv(spaces.Dict(position=BOX), BOX)
-    with pytest.raises(ValueError, match="FlattenObservation"):
-        DiffusionQL(DiffusionQLPolicy, env)
-
-
-def test_dict_observations_refused():
-    env = SpacesEnv(spaces.Dict(position=BOX), BOX)
-    with pytest.raises(ValueError, match="FlattenObservation"):
-        DiffusionQL("MlpPolicy", env)
 
 
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(beta_schedule="quadratic"), r"beta_schedule.*'vp', 'cosine', 'linear'"),
         (dict(policy_improvement="bc"), r"policy_improvement.*'action_gradient', 'q_loss'"),
-        (dict(n_diffusion_steps=0), "n_diffusion_steps must be an integer >= 1"),
-        (dict(n_diffusion_steps=2.5), "n_diffusion_steps must be an integer >= 1"),
-        (dict(learning_rate=0), "learning_rate must be a positive number"),
-        (dict(learning_rate=-1), "learning_rate must be a positive number"),
-        (dict(learning_rate=lambda _: 0.0), "learning_rate must be a positive number"),
         (dict(action_gradient_steps=-1), "action_gradient_steps must be an integer >= 0"),
+        (dict(action_gradient_steps=1.5), "action_gradient_steps must be an integer >= 0"),
         (dict(action_lr=0.0), "action_lr must be > 0"),
         (dict(action_grad_norm=0.0), "action_grad_norm must be 'auto' or a number > 0"),
         (dict(action_grad_norm="max"), "action_grad_norm must be 'auto' or a number > 0"),
         (dict(eta=-1), "eta must be >= 0"),
-        (dict(policy_kwargs=dict(sample_clip="x_0")), r"sample_clip.*'x0', 'xt', 'none'"),
     ],
 )
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         DiffusionQL("MlpPolicy", "Pendulum-v1", **kwargs)
-
-
-@pytest.mark.parametrize(
-    "kwargs, match",
-    [
-        (dict(replay_buffer_class=HerReplayBuffer), "does not support HerReplayBuffer"),
-        (dict(replay_buffer_class=ReplayBuffer), "RefinedActionsMixin"),
-        (dict(n_steps=3, replay_buffer_class=DiffusionReplayBuffer), "DiffusionNStepReplayBuffer"),
-        (dict(n_steps=3, optimize_memory_usage=True), "optimize_memory_usage=True cannot be combined with n_steps > 1"),
-    ],
-)
-def test_bad_replay_buffer(kwargs, match):
-    with pytest.raises(ValueError, match=match):
-        DiffusionQL("MlpPolicy", "Pendulum-v1", **kwargs)
-
-
-def test_linear_schedule_to_zero_accepted():
-    DiffusionQL("MlpPolicy", "Pendulum-v1", learning_rate=lambda progress_remaining: 3e-4 * progress_remaining)
-
-
-def test_n_step_buffer_class_given():
-    model = DiffusionQL(
-        "MlpPolicy", "Pendulum-v1", buffer_size=1000, n_steps=4, replay_buffer_class=DiffusionNStepReplayBuffer, gamma=0.9
-    )
-    assert model.replay_buffer.n_steps == 4
-    assert model.replay_buffer.gamma == 0.9
-
-
-@pytest.mark.parametrize("policy_improvement", ["action_gradient", "q_loss"])
-def test_same_seed_same_parameters(policy_improvement):
-    def run():
-        model = DiffusionQL(
-            "MlpPolicy",
-            "Pendulum-v1",
-            learning_starts=100,
-            policy_improvement=policy_improvement,
-            persist_refined_actions=True,
-            policy_kwargs=SMALL,
-            seed=3,
-        )
-        return model.learn(300)
-
-    first, second = run(), run()
-    first_params, second_params = first.policy.state_dict(), second.policy.state_dict()
-    assert first_params.keys() == second_params.keys()
-    for key, value in first_params.items():
-        assert th.equal(value, second_params[key]), key
-    np.testing.assert_array_equal(first.replay_buffer.actions, second.replay_buffer.actions)
-    np.testing.assert_array_equal(first.replay_buffer.refined_actions, second.replay_buffer.refined_actions)
 
 
 def collect(persist_refined_actions, **kwargs):
@@ -187,27 +91,6 @@ def test_q_loss_leaves_buffer_alone():
     np.testing.assert_array_equal(model.replay_buffer.refined_actions, model.replay_buffer.actions)
     assert "train/action_refinement" not in model.logger.name_to_value
     assert np.isfinite(model.logger.name_to_value["train/actor_loss"])
-
-
-def test_targets_follow_polyak():
-    model = collect(persist_refined_actions=False)
-    critic_target_before = [p.clone() for p in model.critic_target.parameters()]
-    actor_target_before = [p.clone() for p in model.actor_target.parameters()]
-    model.train(gradient_steps=1, batch_size=64)
-    pairs = list(zip(model.critic.parameters(), model.critic_target.parameters(), critic_target_before))
-    pairs += list(zip(model.actor.parameters(), model.actor_target.parameters(), actor_target_before))
-    for online, target, before in pairs:
-        th.testing.assert_close(target, (1 - model.tau) * before + model.tau * online)
-
-
-def test_deterministic_action_does_not_depend_on_batch():
-    model = DiffusionQL("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
-    space = model.observation_space
-    space.seed(0)
-    obs = np.stack([space.sample() for _ in range(4)])
-    batch_actions, _ = model.predict(obs, deterministic=True)
-    single_actions = np.concatenate([model.predict(obs[i : i + 1], deterministic=True)[0] for i in range(4)])
-    np.testing.assert_allclose(batch_actions, single_actions, rtol=1e-5)
 
 
 def test_two_peak_bandit_keeps_both_peaks():

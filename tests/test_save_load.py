@@ -2,10 +2,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-
-from sb3_difffp import DiffusionQL
-
-MODEL_LIST = [DiffusionQL]
+from conftest import MODEL_LIST
 
 
 def make_model(model_class, **kwargs):
@@ -34,6 +31,8 @@ def test_save_load(trained_model, tmp_path):
     loaded = model_class.load(tmp_path / "model.zip", env=gym.make("Pendulum-v1"))
     loaded_actions, _ = loaded.predict(obs, deterministic=True)
     np.testing.assert_array_equal(actions, loaded_actions)
+    for name in ("n_diffusion_steps", "beta_schedule", "sample_clip"):
+        assert getattr(loaded.actor, name) == getattr(trained_model.actor, name), name
 
     original_params = trained_model.policy.state_dict()
     loaded_params = loaded.policy.state_dict()
@@ -108,6 +107,7 @@ def test_policy_save_load(trained_model, tmp_path):
     np.testing.assert_array_equal(actions, policy_actions)
     assert policy.actor.n_diffusion_steps == trained_model.actor.n_diffusion_steps
     assert policy.actor.beta_schedule == trained_model.actor.beta_schedule
+    assert policy.actor.sample_clip == trained_model.actor.sample_clip
 
 
 def test_load_incompatible_env(trained_model, tmp_path):

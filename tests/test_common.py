@@ -1,0 +1,140 @@
+"""Behaviour every diffusion actor-critic shares through DiffusionOffPolicyAlgorithm: input checks, seeding, targets."""
+
+import numpy as np
+import pytest
+import torch as th
+from conftest import MODEL_LIST, SMALL, SpacesEnv
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from sb3_difffp import QSM, DiffusionNStepReplayBuffer, DiffusionQL, DiffusionReplayBuffer
+
+BOX = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize(
+    "env",
+    [
+        "CartPole-v1",
+        SpacesEnv(BOX, spaces.Discrete(3)),
+        SpacesEnv(BOX, spaces.MultiDiscrete([2, 3])),
+        SpacesEnv(BOX, spaces.MultiBinary(2)),
+    ],
+    ids=["CartPole", "Discrete", "MultiDiscrete", "MultiBinary"],
+)
+def test_discrete_actions_refused(model_class, env):
+    with pytest.raises(ValueError, match=f"{model_class.__name__} supports only continuous Box action spaces"):
+        model_class("MlpPolicy", env)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_unbounded_actions_refused(model_class):
+    env = SpacesEnv(BOX, spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float32))
+    with pytest.raises(ValueError, match=r"finite bounds.*RescaleAction"):
+        model_class("MlpPolicy", env)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("by_class", [False, True], ids=["alias", "class"])
+def test_dict_observations_refused(model_class, by_class):
+    env = SpacesEnv(spaces.Dict(position=BOX), BOX)
+    policy = model_class.policy_aliases["MlpPolicy"] if by_class else "MlpPolicy"
+    with pytest.raises(ValueError, match="FlattenObservation"):
+        model_class(policy, env)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(beta_schedule="quadratic"), r"beta_schedule.*'vp', 'cosine', 'linear'"),
+        (dict(n_diffusion_steps=0), "n_diffusion_steps must be an integer >= 1"),
+        (dict(n_diffusion_steps=2.5), "n_diffusion_steps must be an integer >= 1"),
+        (dict(learning_rate=0), "learning_rate must be a positive number"),
+        (dict(learning_rate=-1), "learning_rate must be a positive number"),
+        (dict(learning_rate=lambda _: 0.0), "learning_rate must be a positive number"),
+        (dict(policy_kwargs=dict(sample_clip="x_0")), r"sample_clip.*'x0', 'xt', 'none'"),
+    ],
+)
+def test_bad_arguments(model_class, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        model_class("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(replay_buffer_class=HerReplayBuffer), "does not support HerReplayBuffer"),
+        (dict(replay_buffer_class=ReplayBuffer), "RefinedActionsMixin"),
+        (dict(n_steps=3, replay_buffer_class=DiffusionReplayBuffer), "DiffusionNStepReplayBuffer"),
+        (dict(n_steps=3, optimize_memory_usage=True), "optimize_memory_usage=True cannot be combined with n_steps > 1"),
+    ],
+)
+def test_bad_replay_buffer(model_class, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        model_class("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_linear_schedule_to_zero_accepted(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", learning_rate=lambda progress_remaining: 3e-4 * progress_remaining)
+    assert model.actor.optimizer.param_groups[0]["lr"] == pytest.approx(3e-4)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_n_step_buffer_class_given(model_class):
+    model = model_class(
+        "MlpPolicy", "Pendulum-v1", buffer_size=1000, n_steps=4, replay_buffer_class=DiffusionNStepReplayBuffer, gamma=0.9
+    )
+    assert model.replay_buffer.n_steps == 4
+    assert model.replay_buffer.gamma == 0.9
+
+
+@pytest.mark.parametrize(
+    "model_class, kwargs",
+    [
+        pytest.param(DiffusionQL, dict(policy_improvement="action_gradient"), id="DiffusionQL-action_gradient"),
+        pytest.param(DiffusionQL, dict(policy_improvement="q_loss"), id="DiffusionQL-q_loss"),
+        pytest.param(QSM, {}, id="QSM"),
+    ],
+)
+def test_same_seed_same_parameters(model_class, kwargs):
+    def run():
+        model = model_class("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=SMALL, seed=3, **kwargs)
+        return model.learn(300)
+
+    first, second = run(), run()
+    first_params, second_params = first.policy.state_dict(), second.policy.state_dict()
+    assert first_params.keys() == second_params.keys()
+    for key, value in first_params.items():
+        assert th.equal(value, second_params[key]), key
+    np.testing.assert_array_equal(first.replay_buffer.actions, second.replay_buffer.actions)
+    np.testing.assert_array_equal(first.replay_buffer.refined_actions, second.replay_buffer.refined_actions)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_targets_follow_polyak(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", learning_starts=200, policy_kwargs=SMALL, seed=0)
+    model.learn(200)
+    assert model._n_updates == 0
+    critic_target_before = [p.clone() for p in model.critic_target.parameters()]
+    actor_target_before = [p.clone() for p in model.actor_target.parameters()]
+    model.train(gradient_steps=1, batch_size=64)
+    pairs = list(zip(model.critic.parameters(), model.critic_target.parameters(), critic_target_before))
+    pairs += list(zip(model.actor.parameters(), model.actor_target.parameters(), actor_target_before))
+    for online, target, before in pairs:
+        th.testing.assert_close(target, (1 - model.tau) * before + model.tau * online)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_deterministic_action_does_not_depend_on_batch(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
+    space = model.observation_space
+    space.seed(0)
+    obs = np.stack([space.sample() for _ in range(4)])
+    batch_actions, _ = model.predict(obs, deterministic=True)
+    single_actions = np.concatenate([model.predict(obs[i : i + 1], deterministic=True)[0] for i in range(4)])
+    np.testing.assert_allclose(batch_actions, single_actions, rtol=1e-5)
