@@ -5,7 +5,7 @@ from typing import Any
 import torch as th
 from stable_baselines3 import SAC, TD3
 
-from sb3_difffp import DiffusionQL
+from sb3_difffp import QSM, DiffusionQL
 
 NET_ARCH = [256, 256]
 
@@ -20,8 +20,10 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
         {"persist_refined_actions": False, "action_gradient_steps": 20},
     ),
     "DiffusionQL q_loss": (DiffusionQL, {"policy_improvement": "q_loss"}),
+    "QSM": (QSM, {}),
     "DiffusionQL T=10": (DiffusionQL, {"n_diffusion_steps": 10}),
     "DiffusionQL K=5": (DiffusionQL, {"action_gradient_steps": 5}),
+    "DiffusionQL cosine": (DiffusionQL, {"beta_schedule": "cosine"}),
     "DiffusionQL Mish": (DiffusionQL, {"policy_kwargs": {"activation_fn": th.nn.Mish}}),
     # DIPO's published settings (arXiv 2305.13122, its released agent): T 100 cosine, K 20, Mish 3 x 256,
     # refinement that does not persist (its write-back has no effect).
