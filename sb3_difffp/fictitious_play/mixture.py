@@ -1,0 +1,392 @@
+"""The average strategy of fictitious play as one policy with SB3's ``predict``.
+
+FP's average strategy ``pi_k`` is not distilled into a network: it is the mixture of the past best responses
+with the weights of the FP update (DESIGN.md §4). An opponent plays it by drawing ONE member per episode with
+probability equal to its weight and keeping that member until the episode ends; redrawing every step (one of
+the mistakes of the authors' released MPE code) plays a different, per-step mixture.
+
+- :class:`MixturePolicy`: the mixture, with SB3's ``predict(observation, state, episode_start, deterministic)``.
+  The member drawn for each row is the recurrent ``state`` that SB3's API already passes back and forth.
+- :class:`UniformRandomPolicy`: the initial member ``pi_0`` of both players' pools, uniform over a Box.
+- :func:`seeded_predict`: one member's ``predict`` under a given seed, without touching torch's global RNG.
+- :func:`validate_weights`: the one check of a weight vector, shared with the checkpoint pool.
+"""
+
+from collections.abc import Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.utils import is_vectorized_observation
+
+Observation = np.ndarray | dict[str, np.ndarray]
+
+# th.manual_seed takes seeds below 2**64; numpy's integers() draws int64, so stay below 2**63.
+_SEED_BOUND = 2**63 - 1
+
+
+@runtime_checkable
+class SupportsPredict(Protocol):
+    """Anything with SB3's ``predict``: an algorithm, a policy, or a :class:`UniformRandomPolicy`."""
+
+    def predict(
+        self,
+        observation: Observation,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+def validate_weights(weights: Any, name: str = "weights") -> np.ndarray:
+    """
+    Check a vector of mixture weights and return it as a float64 array (not normalised).
+
+    A weight vector is invalid only if an entry is negative, NaN or infinite, or if all entries are zero
+    (DESIGN.md §4): a member of weight 0 is allowed, it is never drawn. This is what the FP update produces for
+    the initial member once the first best response joins (``alpha_0 = 1``).
+
+    :param weights: a one-dimensional sequence of numbers
+    :param name: what the weights are, for the error message
+    :return: the weights, as a new float64 array
+    :raises ValueError: with the vector shown, if the weights are invalid
+    """
+    try:
+        vector = np.array(weights, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a one-dimensional sequence of numbers, got {weights!r}.") from error
+    if vector.ndim != 1 or vector.size == 0:
+        raise ValueError(f"{name} must be a non-empty one-dimensional sequence of numbers, got {weights!r}.")
+    if np.isnan(vector).any():
+        problem = "contain NaN"
+    elif np.isinf(vector).any():
+        problem = "contain an infinite entry"
+    elif (vector < 0).any():
+        problem = "contain a negative entry"
+    elif not (vector > 0).any():
+        problem = "are all zero"
+    else:
+        return vector
+    raise ValueError(
+        f"Invalid {name} {np.array2string(vector, separator=', ')}: they {problem}. "
+        "Weights must be finite and >= 0 with at least one > 0 (single zero entries are fine)."
+    )
+
+
+def _is_vectorized(observation: Observation, observation_space: spaces.Space | None) -> bool:
+    """
+    Whether ``observation`` is a batch, by SB3's rule when the observation space is known.
+
+    Without an observation space, an array with at least two dimensions (a dict: its first value) is a batch
+    along its first axis and anything smaller is one observation: the rule for flat Box observations.
+    """
+    if observation_space is not None:
+        return is_vectorized_observation(observation, observation_space)
+    first = next(iter(observation.values())) if isinstance(observation, dict) else observation
+    return np.ndim(first) >= 2
+
+
+def _n_rows(observation: Observation) -> int:
+    first = next(iter(observation.values())) if isinstance(observation, dict) else observation
+    return len(first)
+
+
+def _take_rows(observation: Observation, rows: np.ndarray) -> Observation:
+    if isinstance(observation, dict):
+        return {key: value[rows] for key, value in observation.items()}
+    return observation[rows]
+
+
+def _add_batch_axis(observation: Observation) -> Observation:
+    if isinstance(observation, dict):
+        return {key: np.asarray(value)[np.newaxis] for key, value in observation.items()}
+    return np.asarray(observation)[np.newaxis]
+
+
+def _as_observation(observation: Any) -> Observation:
+    if isinstance(observation, dict):
+        return {key: np.asarray(value) for key, value in observation.items()}
+    if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+        raise ValueError(
+            "predict() got a tuple (observation, info) instead of an observation: "
+            "pass the observation of `obs, info = env.reset()`, not the tuple."
+        )
+    return np.asarray(observation)
+
+
+def _check_seed(seed: Any) -> int | None:
+    if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}.")
+    return None if seed is None else int(seed)
+
+
+def check_box(action_space: Any, what: str) -> spaces.Box:
+    """Refuse anything but a Box with finite bounds: a uniform distribution needs both."""
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(f"{what} needs a gymnasium.spaces.Box action space, got {action_space!r}.")
+    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        raise ValueError(
+            f"{what} needs a Box with finite bounds (it samples uniformly between them), "
+            f"got low={action_space.low}, high={action_space.high}. "
+            "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
+        )
+    return action_space
+
+
+class UniformRandomPolicy:
+    """
+    The uniform distribution over a Box action space, with SB3's ``predict``: the initial member ``pi_0`` of both
+    players' pools (DESIGN.md §4). An untrained network would be a different ``pi_0`` for every algorithm; this is
+    the same for all of them, and it needs no file: a pool's manifest stores its seed and bounds.
+
+    Actions come from the policy's own ``numpy.random.Generator``, started from ``seed``; :meth:`reseed` restarts
+    it from another seed (a mixture does so before every call, see :func:`seeded_predict`) and leaves ``seed``, the
+    policy's identity in a manifest, as it is. With ``deterministic=True`` every call returns the same actions
+    (a generator started from ``seed``, or 0, at each call), the way DiffusionQL's deterministic prediction is a
+    fixed sample rather than a mean: the mean of a uniform policy is a point it would almost never play.
+
+    :param action_space: a Box with finite bounds
+    :param seed: seed of the generator (None: fresh entropy)
+    :param observation_space: used only to tell a batch of observations from a single one (SB3's rule);
+        without it an array of at least two dimensions is a batch
+    """
+
+    def __init__(self, action_space: spaces.Box, seed: int | None = None, observation_space: spaces.Space | None = None):
+        self.action_space = check_box(action_space, "UniformRandomPolicy")
+        self.observation_space = observation_space
+        self.seed = _check_seed(seed)
+        self._rng = np.random.default_rng(self.seed)
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart the generator from ``seed`` (None: fresh entropy)."""
+        self._rng = np.random.default_rng(_check_seed(seed))
+
+    def sample(self, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
+        """``n`` uniform actions, shape ``(n, *action_space.shape)``, from ``rng`` (default: the own generator)."""
+        rng = self._rng if rng is None else rng
+        low = self.action_space.low.astype(np.float64)
+        high = self.action_space.high.astype(np.float64)
+        return rng.uniform(low, high, size=(n, *self.action_space.shape)).astype(self.action_space.dtype)
+
+    def predict(
+        self,
+        observation: Observation,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
+        """
+        One uniform action per observation; the observation's values are ignored.
+
+        :return: ``(actions, state)``: shape ``(n, *action_space.shape)`` for a batch of n observations, the
+            action shape for a single one; ``state`` is passed through
+        """
+        observation = _as_observation(observation)
+        vectorized = _is_vectorized(observation, self.observation_space)
+        n = _n_rows(observation) if vectorized else 1
+        rng = np.random.default_rng(0 if self.seed is None else self.seed) if deterministic else None
+        actions = self.sample(n, rng)
+        return (actions if vectorized else actions[0]), state
+
+    def __repr__(self) -> str:
+        return f"UniformRandomPolicy(low={self.action_space.low}, high={self.action_space.high}, seed={self.seed})"
+
+
+def _fork_devices() -> list[int]:
+    # Only CUDA devices that are already in use have a state worth restoring; forking the others would start CUDA.
+    return list(range(th.cuda.device_count())) if th.cuda.is_available() and th.cuda.is_initialized() else []
+
+
+def seeded_predict(
+    policy: SupportsPredict,
+    observation: Observation,
+    seed: int,
+    deterministic: bool = False,
+    state: Any = None,
+    episode_start: np.ndarray | None = None,
+) -> tuple[np.ndarray, Any]:
+    """
+    ``policy.predict`` with torch's RNG seeded to ``seed``, leaving torch's global RNG as it was.
+
+    SB3 models (SAC, TD3, DiffusionQL sampling) draw their noise from torch's global generator, so an opponent
+    that calls them plainly changes the learner's random stream and gives different actions on a replay:
+    gymnasium's step-determinism check (run by SB3's ``check_env``) fails. Here the call runs inside
+    ``torch.random.fork_rng`` after ``manual_seed(seed)``. A policy with its own generator (a ``reseed(seed)``
+    method, such as :class:`UniformRandomPolicy`) is re-seeded with ``seed`` instead, which changes only its own
+    generator.
+
+    :param policy: anything with SB3's ``predict``
+    :param observation: its input
+    :param seed: the seed of this call, in [0, 2**64)
+    :param deterministic: passed to ``predict``
+    :param state: passed to ``predict``
+    :param episode_start: passed to ``predict``
+    :return: what ``predict`` returns
+    """
+    reseed = getattr(policy, "reseed", None)
+    if callable(reseed):
+        reseed(seed)
+    devices = _fork_devices()
+    with th.random.fork_rng(devices=devices):
+        # th.manual_seed would also queue a seed for CUDA devices not yet started, which outlives the fork.
+        th.default_generator.manual_seed(seed)
+        for device in devices:
+            th.cuda.default_generators[device].manual_seed(seed)
+        return policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+class MixturePolicy:
+    """
+    FP's average strategy: a mixture of policies, with one member drawn per episode (DESIGN.md §4).
+
+    ``predict`` follows SB3's recurrent-policy convention. The ``state`` it returns holds, per row, the id of
+    the member that row plays; pass it back with ``episode_start`` (one bool per row, as SB3's ``evaluate_policy``
+    does) and a row keeps its member until its next ``episode_start``, when it draws again with probability equal
+    to the weights. ``episode_start=None`` or ``state=None`` means a first call: every row draws. Rows that play
+    the same member go through one ``predict`` call together.
+
+    Draws come from the mixture's own ``numpy.random.Generator``. With ``isolate_torch_rng`` (the default) each
+    member call also runs under :func:`seeded_predict` with a seed drawn from that generator, so a seeded mixture
+    gives the same actions for the same calls and leaves torch's global RNG untouched.
+
+    ``deterministic`` is passed to the members; the member draw stays random, since it is the average strategy.
+
+    :param policies: the members, each with SB3's ``predict``
+    :param weights: one weight per member, >= 0 with a positive sum (normalised here); a zero-weight member is
+        never drawn but may still be played by a row whose ``state`` names it
+    :param seed: seed of the mixture's generator (None: fresh entropy)
+    :param member_ids: the ids that ``state`` uses for the members (default ``0..n-1``; a pool passes its own
+        member indices, so a state names the pool member)
+    :param observation_space: tells a batch of observations from a single one; default: the
+        ``observation_space`` of the first member that has one
+    :param isolate_torch_rng: run each member call under :func:`seeded_predict`
+    """
+
+    def __init__(
+        self,
+        policies: Sequence[SupportsPredict],
+        weights: Sequence[float] | np.ndarray,
+        seed: int | None = None,
+        member_ids: Sequence[int] | np.ndarray | None = None,
+        observation_space: spaces.Space | None = None,
+        isolate_torch_rng: bool = True,
+    ):
+        self.policies = list(policies)
+        if not self.policies:
+            raise ValueError("MixturePolicy needs at least one policy.")
+        for index, policy in enumerate(self.policies):
+            if not callable(getattr(policy, "predict", None)):
+                raise TypeError(f"Mixture member {index} ({type(policy).__name__}) has no predict() method.")
+        weights = validate_weights(weights, "mixture weights")
+        if len(weights) != len(self.policies):
+            raise ValueError(f"Got {len(self.policies)} policies but {len(weights)} weights: give one weight per policy.")
+        self.weights = weights / weights.sum()
+
+        ids = np.arange(len(self.policies)) if member_ids is None else np.asarray(member_ids)
+        distinct = ids.ndim == 1 and len(np.unique(ids)) == len(ids)
+        if ids.shape != (len(self.policies),) or not np.issubdtype(ids.dtype, np.integer) or not distinct:
+            raise ValueError(f"member_ids must be {len(self.policies)} distinct integers, one per policy, got {member_ids!r}.")
+        self.member_ids = ids.astype(np.int64)
+        self._position = {member_id: position for position, member_id in enumerate(self.member_ids.tolist())}
+
+        if observation_space is None:
+            observation_space = next(
+                (space for space in (getattr(p, "observation_space", None) for p in self.policies) if space is not None), None
+            )
+        self.observation_space = observation_space
+        self.isolate_torch_rng = bool(isolate_torch_rng)
+        self.reseed(seed)
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart the mixture's generator from ``seed`` (None: fresh entropy); ``self.seed`` records it."""
+        self.seed = _check_seed(seed)
+        self._rng = np.random.default_rng(self.seed)
+
+    def __len__(self) -> int:
+        return len(self.policies)
+
+    def draw(self, n: int) -> np.ndarray:
+        """The member ids of ``n`` new episodes, each drawn independently with probability equal to its weight."""
+        positions = self._rng.choice(len(self.policies), size=n, p=self.weights)
+        return self.member_ids[positions]
+
+    def _positions(self, state: Any, n: int, episode_start: Any) -> np.ndarray:
+        """Each row's member position: kept from ``state``, drawn anew where the episode starts."""
+        if episode_start is None or state is None:
+            return self._rng.choice(len(self.policies), size=n, p=self.weights)
+        starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+        if starts.shape != (n,):
+            raise ValueError(f"episode_start must hold one bool per observation ({n}), got shape {np.shape(episode_start)}.")
+        ids = np.asarray(state).reshape(-1)
+        if ids.shape != (n,):
+            raise ValueError(
+                f"state must hold one member id per observation ({n}), got shape {np.shape(state)}: "
+                "pass back the state that the previous predict() returned."
+            )
+        positions = np.empty(n, dtype=np.int64)
+        keep = ~starts
+        try:
+            positions[keep] = [self._position[int(member_id)] for member_id in ids[keep]]
+        except (KeyError, ValueError, TypeError) as error:
+            raise ValueError(
+                f"state {ids.tolist()} names a member that is not in this mixture (member ids {self.member_ids.tolist()})."
+            ) from error
+        positions[starts] = self._rng.choice(len(self.policies), size=int(starts.sum()), p=self.weights)
+        return positions
+
+    def predict(
+        self,
+        observation: Observation,
+        state: np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Actions of the average strategy.
+
+        :param observation: one observation or a batch (a dict of arrays for Dict observations)
+        :param state: the member ids that the previous call returned, or None
+        :param episode_start: one bool per row: True where an episode starts and the row draws a new member;
+            None: every row draws
+        :param deterministic: passed to the members
+        :return: ``(actions, state)``: one action per row (the action alone for a single observation) and the
+            member id of every row, an int64 array of shape ``(n,)`` (``(1,)`` for a single observation)
+        """
+        observation = _as_observation(observation)
+        vectorized = _is_vectorized(observation, self.observation_space)
+        if not vectorized:
+            observation = _add_batch_axis(observation)
+        n = _n_rows(observation)
+        positions = self._positions(state, n, episode_start)
+
+        groups = [(position, np.flatnonzero(positions == position)) for position in np.unique(positions)]
+        results = []
+        for position, rows in groups:
+            policy = self.policies[position]
+            rows_obs = _take_rows(observation, rows)
+            if self.isolate_torch_rng:
+                seed = int(self._rng.integers(_SEED_BOUND))
+                actions, _ = seeded_predict(policy, rows_obs, seed, deterministic=deterministic)
+            else:
+                actions, _ = policy.predict(rows_obs, deterministic=deterministic)
+            actions = np.asarray(actions)
+            if actions.ndim == 0 or len(actions) != len(rows):
+                raise ValueError(
+                    f"Mixture member {self.member_ids[position]} ({type(policy).__name__}) returned actions of shape "
+                    f"{actions.shape} for {len(rows)} observations: a member must return one action per row of a batch."
+                )
+            results.append(actions)
+        shapes = {actions.shape[1:] for actions in results}
+        if len(shapes) > 1:
+            raise ValueError(f"Mixture members return actions of different shapes {sorted(shapes)}: they must share one.")
+
+        out = np.empty((n, *results[0].shape[1:]), dtype=np.result_type(*results))
+        for (_, rows), actions in zip(groups, results):
+            out[rows] = actions
+        member_ids = self.member_ids[positions]
+        return (out if vectorized else out[0]), member_ids
+
+    def __repr__(self) -> str:
+        members = ", ".join(f"{member_id}: {weight:.4g}" for member_id, weight in zip(self.member_ids, self.weights))
+        return f"MixturePolicy({{{members}}}, seed={self.seed})"
