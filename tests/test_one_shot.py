@@ -315,9 +315,9 @@ def test_bad_step_actions():
 
 def test_bad_fictitious_play_arguments(games):
     game = games["saddle"]
-    with pytest.raises(ValueError, match="Unknown weighting 'uniform'"):
+    with pytest.raises(ValueError, match="Unknown weighting rule 'uniform'"):
         game.grid_fictitious_play(5, "uniform")
-    with pytest.raises(ValueError, match=r"alpha\(0\) must lie in \[0, 1\]"):
+    with pytest.raises(ValueError, match=r"alpha_0 = 2.0: a mixing rate must lie in \(0, 1\]"):
         game.grid_fictitious_play(5, lambda k: 2.0)
     with pytest.raises(ValueError, match="n_iterations must be an integer >= 1"):
         game.grid_fictitious_play(0)

@@ -17,6 +17,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from scipy.optimize import linprog
 
+from sb3_difffp.fictitious_play.weighting import mixing_rate
+
 Payoff = Callable[[np.ndarray, np.ndarray], np.ndarray]
 StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
 
@@ -28,14 +30,6 @@ DEFAULT_GRID_SIZE = {1: 401, 2: 41}
 
 # Payoff evaluations are done in blocks of about this many (a, b) pairs, to bound memory on large samples.
 PAIRS_PER_BLOCK = 1 << 20
-
-# Step sizes alpha_k of pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1} (Algorithm 1, line 5), with alpha_0 = 1
-# so the initial uniform strategy drops out once the first best response joins (DESIGN.md §4).
-WEIGHTING_RULES: dict[str, Callable[[int], float]] = {
-    "fictitious": lambda k: 1.0 / (k + 1),
-    "linear": lambda k: 2.0 / (k + 2),
-    "self_play": lambda k: 1.0,
-}
 
 
 class OneShotZeroSumGame(ParallelEnv):
@@ -317,12 +311,12 @@ class OneShotZeroSumGame(ParallelEnv):
 
         :param n_iterations: the number of iterations K (>= 1)
         :param weighting: the step size rule: "fictitious" (alpha_k = 1 / (k + 1), Algorithm 1), "linear"
-            (alpha_k = 2 / (k + 2)), "self_play" (alpha_k = 1), or a callable ``alpha(k)`` with values in [0, 1]
+            (alpha_k = 2 / (k + 2)), "self_play" (alpha_k = 1), or a callable ``alpha(k)`` with values in (0, 1]
+            (see :mod:`sb3_difffp.fictitious_play.weighting`)
         :return: the NashConv of the average profile ``(pi_{k+1}^0, pi_{k+1}^1)`` after each iteration, shape (K,)
         """
         if isinstance(n_iterations, bool) or not isinstance(n_iterations, int | np.integer) or n_iterations < 1:
             raise ValueError(f"n_iterations must be an integer >= 1, got {n_iterations!r}.")
-        alpha = _weighting_rule(weighting)
         matrix = self.payoff_matrix()
         n = len(matrix)
         average_0 = np.full(n, 1.0 / n)
@@ -337,7 +331,7 @@ class OneShotZeroSumGame(ParallelEnv):
             best_0 = int(np.argmax(payoffs_0))
             best_1 = int(np.argmin(payoffs_1))
             # update_average_policies
-            step = alpha(k)
+            step = mixing_rate(weighting, k)
             average_0 *= 1.0 - step
             average_0[best_0] += step
             average_1 *= 1.0 - step
@@ -421,23 +415,6 @@ def _as_probabilities(vector: np.ndarray) -> np.ndarray:
     vector = vector / vector.sum()
     vector.setflags(write=False)
     return vector
-
-
-def _weighting_rule(weighting: str | Callable[[int], float]) -> Callable[[int], float]:
-    if isinstance(weighting, str):
-        if weighting not in WEIGHTING_RULES:
-            raise ValueError(f"Unknown weighting {weighting!r}: use one of {sorted(WEIGHTING_RULES)} or a callable alpha(k).")
-        return WEIGHTING_RULES[weighting]
-    if not callable(weighting):
-        raise TypeError(f"weighting must be one of {sorted(WEIGHTING_RULES)} or a callable alpha(k), got {weighting!r}.")
-
-    def checked(k: int) -> float:
-        step = float(weighting(k))
-        if not 0.0 <= step <= 1.0:
-            raise ValueError(f"The step size alpha({k}) must lie in [0, 1], got {step!r}.")
-        return step
-
-    return checked
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -1,17 +1,8 @@
 """Fictitious play: one player's average strategy as a pool of checkpoints, and as a mixture policy."""
 
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, seeded_predict, validate_weights
-from sb3_difffp.fictitious_play.pool import (
-    WEIGHTING_RULES,
-    CheckpointIntegrityError,
-    CheckpointPool,
-    ManifestError,
-    PoolMember,
-    fp_weights,
-    mixing_rate,
-    parameter_hash,
-    resolve_weighting,
-)
+from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, ManifestError, PoolMember, parameter_hash
+from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES, fp_weights, mixing_rate, resolve_weighting
 
 __all__ = [
     "WEIGHTING_RULES",

@@ -1,0 +1,110 @@
+"""The fictitious-play weighting rules: ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` (Algorithm 1, line 5).
+
+``k`` counts the best responses already in the average and ``alpha_0 = 1``, so the initial member ``pi_0``
+(a uniform-random policy) has weight 0 once the first best response joins (DESIGN.md §4). Used by
+:class:`~sb3_difffp.fictitious_play.pool.CheckpointPool` and by the exact grid fictitious play of the one-shot games.
+"""
+
+from collections.abc import Callable
+
+import numpy as np
+
+MixingRate = Callable[[int], float]
+
+
+def fictitious_rate(k: int) -> float:
+    """Classical FP: ``alpha_k = 1 / (k + 1)``, so after k best responses each has weight ``1 / k``."""
+    return 1.0 / (k + 1)
+
+
+def linear_rate(k: int) -> float:
+    """
+    Linear averaging: ``alpha_k = 2 / (k + 2)``, so after k best responses ``BR_j`` has weight ``2 j / (k (k + 1))``
+    (1/6, 1/3, 1/2 at k = 3). This is the weighting of the authors' code and of STLGame, where the n-th best
+    response gets ``2 / (n + 1)`` with n not counting the initial member.
+    """
+    return 2.0 / (k + 2)
+
+
+def self_play_rate(k: int) -> float:
+    """Self-play: ``alpha_k = 1``, the latest best response is the whole average strategy."""
+    return 1.0
+
+
+# The named weighting rules, by the name ``weighting=`` takes. Any callable ``alpha(k) -> (0, 1]`` is accepted too:
+# generalised weakened FP (Leslie & Collins 2006) converges for alpha_k -> 0 with sum_k alpha_k = inf.
+WEIGHTING_RULES: dict[str, MixingRate] = {
+    "fictitious": fictitious_rate,
+    "linear": linear_rate,
+    "self_play": self_play_rate,
+}
+
+
+def resolve_weighting(weighting: str | MixingRate) -> MixingRate:
+    """
+    The mixing-rate function of a weighting rule.
+
+    :param weighting: a name in :data:`WEIGHTING_RULES` or a callable ``alpha(k) -> float``
+    :raises ValueError: for an unknown name, listing the known ones
+    """
+    if isinstance(weighting, str):
+        if weighting not in WEIGHTING_RULES:
+            raise ValueError(
+                f"Unknown weighting rule {weighting!r}: choose one of {', '.join(map(repr, WEIGHTING_RULES))}, "
+                "or pass a callable alpha(k) returning a mixing rate in (0, 1]."
+            )
+        return WEIGHTING_RULES[weighting]
+    if callable(weighting):
+        return weighting
+    raise ValueError(
+        f"weighting must be one of {', '.join(map(repr, WEIGHTING_RULES))} or a callable alpha(k), got {weighting!r}."
+    )
+
+
+def _weighting_name(weighting: str | MixingRate) -> str:
+    return weighting if isinstance(weighting, str) else getattr(weighting, "__qualname__", repr(weighting))
+
+
+def mixing_rate(weighting: str | MixingRate, k: int) -> float:
+    """
+    ``alpha_k``: the weight that the best response ``BR_{k+1}`` gets when it joins a pool of k best responses.
+
+    :param weighting: a rule name or a callable ``alpha(k)``
+    :param k: the number of best responses already in the pool (0 for the first one)
+    :raises ValueError: if the rule gives a value outside (0, 1] or NaN, naming the value
+    """
+    alpha = resolve_weighting(weighting)(k)
+    try:
+        value = float(alpha)
+    except (TypeError, ValueError) as error:
+        name = _weighting_name(weighting)
+        raise ValueError(f"Weighting rule {name} returned alpha_{k} = {alpha!r}, not a number.") from error
+    if not 0.0 < value <= 1.0:  # also False for NaN
+        raise ValueError(
+            f"Weighting rule {_weighting_name(weighting)} returned alpha_{k} = {alpha!r}: a mixing rate must lie in (0, 1]."
+        )
+    return value
+
+
+def _mix(weights: np.ndarray, alpha: float) -> np.ndarray:
+    """The FP update on weights: the old members scaled by ``1 - alpha``, the new one appended with ``alpha``."""
+    return np.append((1.0 - alpha) * weights, alpha)
+
+
+def fp_weights(weighting: str | MixingRate, n_best_responses: int) -> np.ndarray:
+    """
+    The weights of ``[pi_0, BR_1, ..., BR_k]`` after k best responses, by the update of the module docstring.
+
+    These are the weights a :class:`CheckpointPool` holds after k calls of :meth:`CheckpointPool.add`, computed by
+    the same arithmetic.
+
+    :param weighting: a rule name or a callable ``alpha(k)``
+    :param n_best_responses: k >= 0
+    :return: array of shape (k + 1,), the initial member first
+    """
+    if not isinstance(n_best_responses, (int, np.integer)) or isinstance(n_best_responses, bool) or n_best_responses < 0:
+        raise ValueError(f"n_best_responses must be an integer >= 0, got {n_best_responses!r}.")
+    weights = np.ones(1)
+    for k in range(int(n_best_responses)):
+        weights = _mix(weights, mixing_rate(weighting, k))
+    return weights
