@@ -1,0 +1,223 @@
+"""A two-player game as a single-agent Gymnasium environment: the learner's view, with the opponent inside.
+
+Fictitious play trains each best response against the other player's average strategy (Algorithm 1, line 4).
+:class:`FPOpponentWrapper` puts that opponent inside the environment, so any SB3 off-policy algorithm (SAC, TD3,
+DiffusionQL, QSM) learns a best response without knowing that it plays a game (DESIGN.md §1, §4):
+
+- the opponent (a :class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`, a
+  :class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy`, an SB3 model, or any object with SB3's
+  ``predict``) is drawn ONCE PER EPISODE, with probability equal to its mixture weight, from the wrapper's
+  ``np_random``; its own sampling is seeded from ``np_random`` too, with torch's global RNG left untouched, so
+  the environment is deterministic given its seed (gymnasium's step-determinism check, run by SB3's
+  ``check_env``, fails otherwise);
+- terminal transitions are reported as terminal (``terminated``), truncations as truncations, so the learner's
+  critic stops bootstrapping where the game ends;
+- ``info["opponent_id"]`` names the member played this episode.
+
+:class:`FPOpponentVecEnv` runs n such environments and batches the opponent's inference across them: at each
+step the rows are grouped by the member they drew, and each member runs one forward pass for its rows, instead
+of one forward pass per environment.
+"""
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
+from sb3_difffp.fictitious_play.pool import CheckpointPool
+
+# Seeds handed to the opponent's sampling: numpy's integers() takes an exclusive upper bound below 2**63.
+_SEED_BOUND = 2**63 - 1
+
+
+class Opponent:
+    """
+    The opponent's members, weights and ids, taken once from whatever was given as the opponent.
+
+    :param opponent: a CheckpointPool (its current mixture), a MixturePolicy, or one policy with ``predict``
+    """
+
+    def __init__(self, opponent: Any):
+        if isinstance(opponent, Opponent):
+            self.policies, self.weights, self.member_ids = opponent.policies, opponent.weights, opponent.member_ids
+            return
+        if isinstance(opponent, CheckpointPool):
+            opponent = opponent.mixture()
+        if isinstance(opponent, MixturePolicy):
+            self.policies = list(opponent.policies)
+            self.weights = np.asarray(opponent.weights, dtype=np.float64)
+            self.member_ids = np.asarray(opponent.member_ids, dtype=np.int64)
+        elif callable(getattr(opponent, "predict", None)):
+            self.policies = [opponent]
+            self.weights = np.ones(1)
+            self.member_ids = np.zeros(1, dtype=np.int64)
+        else:
+            raise TypeError(
+                f"The opponent must be a CheckpointPool, a MixturePolicy, an SB3 model or any object with SB3's "
+                f"predict(observation, state, episode_start, deterministic), got {type(opponent).__name__}."
+            )
+
+    def draw(self, rng: np.random.Generator) -> int:
+        """The position of the member of a new episode, drawn with probability equal to its weight."""
+        return int(rng.choice(len(self.policies), p=self.weights))
+
+    def act(self, position: int, observations: np.ndarray, rng: np.random.Generator, deterministic: bool) -> np.ndarray:
+        """One forward pass of member ``position`` on a batch, its sampling seeded from ``rng``."""
+        seed = int(rng.integers(_SEED_BOUND))
+        actions, _ = seeded_predict(self.policies[position], observations, seed, deterministic=deterministic)
+        return np.asarray(actions)
+
+
+def check_two_player_env(env: ParallelEnv, learner: str) -> str:
+    """
+    Refuse what the two-player protocol (DESIGN.md §5) does not cover; return the opponent's agent name.
+
+    :param env: a PettingZoo ParallelEnv
+    :param learner: the agent the wrapped environment is for
+    """
+    agents = list(getattr(env, "possible_agents", []))
+    if len(agents) != 2:
+        raise ValueError(
+            f"FPOpponentWrapper needs a two-player ParallelEnv (exactly two possible_agents), got {len(agents)}: {agents}. "
+            "For teams, expose each team as one agent with a joint observation and action."
+        )
+    if learner not in agents:
+        raise ValueError(f"Unknown learner {learner!r}: this environment's players are {agents[0]!r} and {agents[1]!r}.")
+    for agent in agents:
+        for kind, space in (("observation", env.observation_space(agent)), ("action", env.action_space(agent))):
+            if not isinstance(space, spaces.Box):
+                raise ValueError(
+                    f"Player {agent!r} has a {type(space).__name__} {kind} space: the two-player protocol needs Box spaces."
+                )
+    return agents[1] if agents[0] == learner else agents[0]
+
+
+class FPOpponentWrapper(gym.Env):
+    """
+    The single-agent environment of ``learner`` in a two-player ParallelEnv, the other player played by ``opponent``.
+
+    :param env: a two-player PettingZoo ParallelEnv with Box spaces
+    :param learner: the learner's agent name (one of ``env.possible_agents``)
+    :param opponent: a CheckpointPool, a MixturePolicy, an SB3 model, or any object with SB3's ``predict``; it is
+        queried only through ``predict``, in its own action space
+    :param deterministic_opponent: passed to the opponent's ``predict``
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
+
+    def __init__(self, env: ParallelEnv, learner: str, opponent: Any, deterministic_opponent: bool = False):
+        self.env = env
+        self.learner = learner
+        self.opponent_agent = check_two_player_env(env, learner)
+        self.opponent = Opponent(opponent)
+        self.deterministic_opponent = deterministic_opponent
+        self.observation_space = env.observation_space(learner)
+        self.action_space = env.action_space(learner)
+        self.render_mode = getattr(env, "render_mode", None)
+        self._member = 0
+        self._observations: dict[str, np.ndarray] = {}
+        self._pending_opponent_action: np.ndarray | None = None
+
+    @property
+    def opponent_id(self) -> int:
+        """The id of the member the opponent plays in the current episode."""
+        return int(self.opponent.member_ids[self._member])
+
+    def opponent_observation(self) -> np.ndarray:
+        """What the opponent sees now."""
+        return self._observations[self.opponent_agent]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        # The game and the opponent's draw both come from np_random: one seed fixes the whole sequence of episodes.
+        self._observations, infos = self.env.reset(seed=int(self.np_random.integers(2**31 - 1)), options=options)
+        self._member = self.opponent.draw(self.np_random)
+        info = dict(infos.get(self.learner, {}))
+        info["opponent_id"] = self.opponent_id
+        return self._observation(self.learner), info
+
+    def set_opponent_action(self, action: np.ndarray) -> None:
+        """The opponent's action for the next step, computed outside (batched by :class:`FPOpponentVecEnv`)."""
+        self._pending_opponent_action = action
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        actions = {self.learner: np.asarray(action, dtype=self.action_space.dtype)}
+        if self.opponent_agent in self.env.agents:
+            if self._pending_opponent_action is None:
+                observation = self.opponent_observation()[None]
+                opponent_action = self.opponent.act(self._member, observation, self.np_random, self.deterministic_opponent)[0]
+            else:
+                opponent_action = self._pending_opponent_action
+            actions[self.opponent_agent] = opponent_action
+        self._pending_opponent_action = None
+        self._observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        info = dict(infos.get(self.learner, {}))
+        info["opponent_id"] = self.opponent_id
+        terminated = bool(terminations.get(self.learner, False))
+        truncated = bool(truncations.get(self.learner, False)) and not terminated
+        if self.learner not in self.env.agents and not (terminated or truncated):
+            terminated = True  # the learner left the game without a flag: the episode is over for it
+        return self._observation(self.learner), float(rewards.get(self.learner, 0.0)), terminated, truncated, info
+
+    def _observation(self, agent: str) -> np.ndarray:
+        space = self.observation_space if agent == self.learner else self.env.observation_space(agent)
+        observation = self._observations.get(agent)
+        if observation is None:  # the agent has left: PettingZoo returns no observation for it
+            return np.zeros(space.shape, dtype=space.dtype)
+        return np.asarray(observation, dtype=space.dtype)
+
+    def render(self) -> Any:
+        return self.env.render()
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class FPOpponentVecEnv(DummyVecEnv):
+    """
+    n copies of a two-player game for one learner, with the opponent's inference batched across them.
+
+    Each copy is an :class:`FPOpponentWrapper` (wrapped in SB3's ``Monitor`` unless ``monitor=False``) that draws
+    its member once per episode. At each step the rows that play the same member go through one ``predict``
+    call, seeded from the first of those rows' ``np_random``; everything else is SB3's ``DummyVecEnv``
+    (auto-reset, ``terminal_observation``, seeding by ``seed()``).
+
+    :param env_fns: functions that each build one two-player ParallelEnv
+    :param learner: the learner's agent name
+    :param opponent: as for :class:`FPOpponentWrapper`, shared by every copy
+    :param deterministic_opponent: passed to the opponent's ``predict``
+    :param monitor: wrap each copy in SB3's ``Monitor`` (episode returns for the logger)
+    """
+
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], ParallelEnv]],
+        learner: str,
+        opponent: Any,
+        deterministic_opponent: bool = False,
+        monitor: bool = True,
+    ):
+        self.opponent = Opponent(opponent)
+        self.fp_envs = [FPOpponentWrapper(make(), learner, self.opponent, deterministic_opponent) for make in env_fns]
+        self.deterministic_opponent = deterministic_opponent
+        envs = [Monitor(env) if monitor else env for env in self.fp_envs]
+        super().__init__([lambda env=env: env for env in envs])
+
+    def step_wait(self) -> Any:
+        live = [i for i, env in enumerate(self.fp_envs) if env.opponent_agent in env.env.agents]
+        if live:
+            observations = np.stack([self.fp_envs[i].opponent_observation() for i in live])
+            members = np.array([self.fp_envs[i]._member for i in live])
+            for member in np.unique(members):
+                rows = np.flatnonzero(members == member)
+                first = self.fp_envs[live[rows[0]]]
+                actions = self.opponent.act(int(member), observations[rows], first.np_random, self.deterministic_opponent)
+                for row, action in zip(rows, actions):
+                    self.fp_envs[live[row]].set_opponent_action(action)
+        return super().step_wait()
