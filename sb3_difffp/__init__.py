@@ -4,6 +4,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
 from sb3_difffp.diffusion_ql import DiffusionQL
+from sb3_difffp.fictitious_play import CheckpointPool, FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
 from sb3_difffp.qsm import QSM
 
 try:
@@ -11,4 +12,14 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
-__all__ = ["QSM", "DiffusionNStepReplayBuffer", "DiffusionQL", "DiffusionReplayBuffer", "__version__"]
+__all__ = [
+    "QSM",
+    "CheckpointPool",
+    "DiffusionNStepReplayBuffer",
+    "DiffusionQL",
+    "DiffusionReplayBuffer",
+    "FPOpponentVecEnv",
+    "FPOpponentWrapper",
+    "MixturePolicy",
+    "__version__",
+]

@@ -3,11 +3,14 @@
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, seeded_predict, validate_weights
 from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, ManifestError, PoolMember, parameter_hash
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES, fp_weights, mixing_rate, resolve_weighting
+from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, FPOpponentWrapper
 
 __all__ = [
     "WEIGHTING_RULES",
     "CheckpointIntegrityError",
     "CheckpointPool",
+    "FPOpponentVecEnv",
+    "FPOpponentWrapper",
     "ManifestError",
     "MixturePolicy",
     "PoolMember",
