@@ -4,7 +4,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
 from sb3_difffp.diffusion_ql import DiffusionQL
-from sb3_difffp.fictitious_play import CheckpointPool, FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
+from sb3_difffp.fictitious_play import CheckpointPool, FictitiousPlay, FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
 from sb3_difffp.qsm import QSM
 
 try:
@@ -20,6 +20,7 @@ __all__ = [
     "DiffusionReplayBuffer",
     "FPOpponentVecEnv",
     "FPOpponentWrapper",
+    "FictitiousPlay",
     "MixturePolicy",
     "__version__",
 ]

@@ -1,7 +1,9 @@
 """Fictitious play: one player's average strategy as a pool of checkpoints, and as a mixture policy."""
 
+from sb3_difffp.fictitious_play.evaluation import expected_return, play_episodes
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, seeded_predict, validate_weights
 from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, ManifestError, PoolMember, parameter_hash
+from sb3_difffp.fictitious_play.trainer import FictitiousPlay
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES, fp_weights, mixing_rate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, FPOpponentWrapper
 
@@ -11,13 +13,16 @@ __all__ = [
     "CheckpointPool",
     "FPOpponentVecEnv",
     "FPOpponentWrapper",
+    "FictitiousPlay",
     "ManifestError",
     "MixturePolicy",
     "PoolMember",
     "UniformRandomPolicy",
+    "expected_return",
     "fp_weights",
     "mixing_rate",
     "parameter_hash",
+    "play_episodes",
     "resolve_weighting",
     "seeded_predict",
     "validate_weights",

@@ -1,0 +1,381 @@
+"""Fictitious play with learned best responses: Algorithm 1 of the paper, resumable.
+
+One iteration k, in OpenSpiel's two named steps:
+
+1. :meth:`FictitiousPlay.compute_best_responses`: each player i trains a best response ``BR^i_{k+1}`` to the other
+   player's average strategy ``pi^-i_k`` (a pool of past best responses, one member drawn per episode inside
+   :class:`~sb3_difffp.fictitious_play.wrapper.FPOpponentVecEnv`), with any SB3 off-policy algorithm, seeded from
+   (seed, k, player). The two best responses are independent: both see ``pi_k``.
+2. :meth:`FictitiousPlay.update_average_policies`: ``pi^i_{k+1} = (1 - alpha_k) pi^i_k + alpha_k BR^i_{k+1}``, by the
+   weighting rule of the pools.
+
+Between the two, the profile ``pi_k`` the best responses were trained against is scored (Eq. 3):
+``eps_i = f_i(BR^i_{k+1}, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, undiscounted, every mixture evaluated exactly by its
+weights over the same evaluation seeds. On games with an exact analysis (``nash_conv``, the one-shot games) the
+exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
+
+Nothing is lost when a run is killed: each best response is saved (to a temporary name, then renamed) as soon as
+it is trained, the evaluation likewise, the pools' manifests and the history are written atomically, and
+:meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk.
+"""
+
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_difffp.fictitious_play.evaluation import expected_return, mixture_members
+from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
+from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
+from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, check_two_player_env
+
+RUN_FILE = "run.json"
+HISTORY_FILE = "history.json"
+PROGRESS_FILE = "progress.csv"
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write to a temporary name and rename: a killed run leaves the old file or the new one, never half of one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def _is_int_at_least(value: Any, minimum: int) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= minimum
+
+
+def best_response_seed(seed: int, iteration: int, player: int) -> int:
+    """The seed of player ``player``'s best response at ``iteration``: independent streams from (seed, k, i)."""
+    return int(np.random.SeedSequence([seed, iteration, player]).generate_state(1)[0])
+
+
+class FictitiousPlay:
+    """
+    Fictitious play in a two-player game, each best response learned from scratch by an SB3 algorithm.
+
+    :param env_fn: builds one two-player PettingZoo ParallelEnv (Box spaces)
+    :param algo: the best-response learner, an SB3 off-policy algorithm class (DiffusionQL, QSM, SAC, TD3, ...), or
+        a dict agent -> class to use a different one per player
+    :param algo_kwargs: keyword arguments of the learner (besides policy, env, seed), or a dict agent -> kwargs
+    :param n_iterations: number of FP iterations K
+    :param br_timesteps: environment steps of each best response, or a function of the iteration k (0-based)
+    :param weighting: the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k)
+    :param save_dir: where pools, best responses, history and logs live; a run started again on it resumes
+    :param seed: seed of the run; best response i of iteration k is seeded with ``best_response_seed(seed, k, i)``
+    :param eval_episodes: evaluation episodes per pair of mixture members
+    :param n_envs: parallel copies of the game per best response (opponent inference batched across them)
+    :param warm_start: start each best response from that player's previous one instead of a fresh learner
+    :param keep_replay_buffer: with ``warm_start``, also keep the previous best response's replay buffer
+    :param policy: the policy alias or class given to the learner
+    :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
+    :param progress_bar: show a progress bar over iterations
+    :param verbose: 0 silent, 1 one line per iteration
+    """
+
+    def __init__(
+        self,
+        env_fn: Callable[[], ParallelEnv],
+        algo: type[BaseAlgorithm] | dict[str, type[BaseAlgorithm]],
+        algo_kwargs: dict[str, Any] | dict[str, dict[str, Any]] | None = None,
+        n_iterations: int = 10,
+        br_timesteps: int | Callable[[int], int] = 10_000,
+        weighting: str | MixingRate = "fictitious",
+        save_dir: str | os.PathLike = "fp_run",
+        seed: int = 0,
+        eval_episodes: int = 100,
+        n_envs: int = 1,
+        warm_start: bool = False,
+        keep_replay_buffer: bool = False,
+        policy: str | type = "MlpPolicy",
+        torch_threads: int | None = 1,
+        progress_bar: bool = False,
+        verbose: int = 0,
+    ):
+        env = env_fn()
+        self.agents = list(getattr(env, "possible_agents", []))
+        check_two_player_env(env, self.agents[0] if self.agents else "")
+        self.env_fn = env_fn
+        self.observation_spaces = {agent: env.observation_space(agent) for agent in self.agents}
+        self.action_spaces = {agent: env.action_space(agent) for agent in self.agents}
+        self._exact = env if callable(getattr(env, "nash_conv", None)) else None
+        if self._exact is None:
+            env.close()
+
+        self.algos = self._per_agent(algo, "algo", is_value=lambda value: isinstance(value, type))
+        for agent, algo_class in self.algos.items():
+            if not (isinstance(algo_class, type) and issubclass(algo_class, OffPolicyAlgorithm)):
+                raise ValueError(
+                    f"The best-response learner of {agent!r} must be an SB3 off-policy algorithm class (DiffusionQL, QSM, "
+                    f"SAC, TD3, ...), got {algo_class!r}."
+                )
+        kwargs = algo_kwargs or {}
+        per_agent = bool(kwargs) and set(kwargs) <= set(self.agents) and all(isinstance(v, dict) for v in kwargs.values())
+        self.algo_kwargs = {agent: dict(kwargs.get(agent, {})) if per_agent else dict(kwargs) for agent in self.agents}
+        for agent, agent_kwargs in self.algo_kwargs.items():
+            for reserved in ("policy", "env", "seed"):
+                if reserved in agent_kwargs:
+                    raise ValueError(f"algo_kwargs of {agent!r} sets {reserved!r}, which FictitiousPlay sets itself.")
+
+        for name, value, minimum in (
+            ("n_iterations", n_iterations, 0),
+            ("eval_episodes", eval_episodes, 1),
+            ("n_envs", n_envs, 1),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+                raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
+        if not callable(br_timesteps) and (
+            isinstance(br_timesteps, bool) or not isinstance(br_timesteps, (int, np.integer)) or br_timesteps < 1
+        ):
+            raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
+        resolve_weighting(weighting)  # refuses an unknown rule now
+        if keep_replay_buffer and not warm_start:
+            raise ValueError("keep_replay_buffer=True needs warm_start=True: a fresh learner starts with an empty buffer.")
+
+        self.n_iterations = int(n_iterations)
+        self.br_timesteps = br_timesteps
+        self.weighting = weighting
+        self.save_dir = Path(save_dir)
+        self.seed = int(seed)
+        self.eval_episodes = int(eval_episodes)
+        self.n_envs = int(n_envs)
+        self.warm_start = warm_start
+        self.keep_replay_buffer = keep_replay_buffer
+        self.policy = policy
+        self.torch_threads = torch_threads
+        self.progress_bar = progress_bar
+        self.verbose = verbose
+
+        self.save_dir.mkdir(parents=True, exist_ok=True)
+        self._staging = self.save_dir / "staging"
+        self._staging.mkdir(exist_ok=True)
+        self._check_run_file()
+        self.pools = {agent: self._open_pool(agent) for agent in self.agents}
+        history_path = self.save_dir / HISTORY_FILE
+        self.history: list[dict[str, Any]] = json.loads(history_path.read_text()) if history_path.exists() else []
+
+    # -- set-up ---------------------------------------------------------------------------------------------------
+
+    def _per_agent(self, value: Any, name: str, is_value: Callable[[Any], bool]) -> dict[str, Any]:
+        if isinstance(value, dict):
+            unknown = set(value) - set(self.agents)
+            missing = set(self.agents) - set(value)
+            if unknown or missing:
+                raise ValueError(f"{name} as a dict needs exactly the players {self.agents}, got {sorted(value)}.")
+            return dict(value)
+        return dict.fromkeys(self.agents, value)
+
+    def _check_run_file(self) -> None:
+        config = {
+            "agents": self.agents,
+            "seed": self.seed,
+            "weighting": self.weighting
+            if isinstance(self.weighting, str)
+            else getattr(self.weighting, "__qualname__", "callable"),
+            "algos": {agent: f"{cls.__module__}:{cls.__qualname__}" for agent, cls in self.algos.items()},
+        }
+        path = self.save_dir / RUN_FILE
+        if path.exists():
+            stored = json.loads(path.read_text())
+            for key, value in config.items():
+                if stored.get(key) != value:
+                    raise ValueError(
+                        f"{path} was written by a run with {key}={stored.get(key)!r}, this one has {key}={value!r}: "
+                        "resume with the same settings or choose another save_dir."
+                    )
+        else:
+            _write_json(path, config)
+
+    def _open_pool(self, agent: str) -> CheckpointPool:
+        directory = self.save_dir / "pools" / agent
+        if (directory / "manifest.json").exists():
+            return CheckpointPool.load(directory, weighting=None if isinstance(self.weighting, str) else self.weighting)
+        # Both pools start from the same kind of member: a uniform-random policy seeded with the run's seed.
+        return CheckpointPool(
+            directory,
+            agent,
+            self.action_spaces[agent],
+            weighting=self.weighting,
+            seed=self.seed,
+            observation_space=self.observation_spaces[agent],
+        )
+
+    def _other(self, agent: str) -> str:
+        return self.agents[1] if agent == self.agents[0] else self.agents[0]
+
+    def _timesteps(self, iteration: int) -> int:
+        steps = self.br_timesteps(iteration) if callable(self.br_timesteps) else self.br_timesteps
+        if not _is_int_at_least(steps, 1):
+            raise ValueError(f"br_timesteps({iteration}) must be an integer >= 1, got {steps!r}.")
+        return int(steps)
+
+    # -- Algorithm 1 ----------------------------------------------------------------------------------------------
+
+    @property
+    def iteration(self) -> int:
+        """The number of completed iterations."""
+        return len(self.history)
+
+    def learn(self, n_iterations: int | None = None) -> "FictitiousPlay":
+        """
+        Run iterations until ``n_iterations`` (default: the constructor's) are complete, resuming from ``save_dir``.
+        """
+        target = self.n_iterations if n_iterations is None else int(n_iterations)
+        threads = th.get_num_threads()
+        if self.torch_threads is not None:
+            th.set_num_threads(self.torch_threads)
+        progress = None
+        if self.progress_bar:
+            from tqdm.auto import tqdm
+
+            progress = tqdm(total=target, initial=min(self.iteration, target), desc="fictitious play", unit="iteration")
+        try:
+            while self.iteration < target:
+                record = self._run_iteration(self.iteration)
+                if progress is not None:
+                    progress.update(1)
+                    progress.set_postfix(exploitability=f"{record['exploitability']:.3g}")
+                if self.verbose:
+                    exact = f", exact NashConv {record['nash_conv']:.4f}" if "nash_conv" in record else ""
+                    print(f"iteration {record['iteration']}: exploitability {record['exploitability']:.4f}{exact}")
+        finally:
+            if progress is not None:
+                progress.close()
+            th.set_num_threads(threads)
+        return self
+
+    def _run_iteration(self, k: int) -> dict[str, Any]:
+        start = time.perf_counter()
+        best_responses = self.compute_best_responses(k)
+        record = self.evaluate(k, best_responses)
+        self.update_average_policies(k, best_responses)
+        if self._exact is not None:
+            record["nash_conv"] = self.exact_nash_conv()
+        record["seconds"] = time.perf_counter() - start + record.get("seconds", 0.0)
+        self.history.append(record)
+        _write_json(self.save_dir / HISTORY_FILE, self.history)
+        self._write_progress()
+        for path in self._staging.glob(f"iteration_{k + 1:04d}_*"):
+            path.unlink()
+        return record
+
+    def compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm]:
+        """Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now)."""
+        return {agent: self._best_response(agent, k) for agent in self.agents}
+
+    def _staged(self, k: int, agent: str, suffix: str) -> Path:
+        return self._staging / f"iteration_{k + 1:04d}_{agent}{suffix}"
+
+    def _best_response(self, agent: str, k: int) -> BaseAlgorithm:
+        algo = self.algos[agent]
+        path = self._staged(k, agent, ".zip")
+        env = FPOpponentVecEnv([self.env_fn] * self.n_envs, agent, self.pools[self._other(agent)])
+        if path.exists():  # trained before the run was interrupted
+            return algo.load(path, env=env, device="cpu")
+        seed = best_response_seed(self.seed, k, self.agents.index(agent))
+        env.seed(seed)
+        previous = self.pools[agent].latest
+        if self.warm_start and previous.kind == "checkpoint":
+            model = algo.load(self.pools[agent].directory / previous.path, env=env, device="cpu")
+            model.set_random_seed(seed)
+            buffer = self._buffer_path(agent)
+            if self.keep_replay_buffer and buffer.exists():
+                model.load_replay_buffer(buffer)
+        else:
+            model = algo(self.policy, env, seed=seed, **self.algo_kwargs[agent])
+        model.learn(self._timesteps(k), reset_num_timesteps=not self.warm_start)
+        tmp = path.with_name(path.stem + ".tmp.zip")
+        model.save(tmp)
+        os.replace(tmp, path)
+        if self.keep_replay_buffer:
+            tmp_buffer = self._buffer_path(agent).with_suffix(".tmp.pkl")
+            model.save_replay_buffer(tmp_buffer)
+            os.replace(tmp_buffer, self._buffer_path(agent))
+        return model
+
+    def _buffer_path(self, agent: str) -> Path:
+        return self.save_dir / "buffers" / f"{agent}.pkl"
+
+    def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm]) -> None:
+        """Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k``."""
+        for agent, model in best_responses.items():
+            # Iteration numbers start at 1: the uniform initial member is iteration 0. Re-adding the latest iteration
+            # (a run killed between the two players' adds) replaces it idempotently.
+            self.pools[agent].add(model, iteration=k + 1)
+
+    def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm]) -> dict[str, Any]:
+        """
+        Eq. 3 for the profile ``pi_k`` the best responses were trained against:
+        ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors.
+        """
+        path = self._staged(k, "profile", ".json")
+        if path.exists():
+            return json.loads(path.read_text())
+        start = time.perf_counter()
+        eval_seed = best_response_seed(self.seed, k, len(self.agents))
+        record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
+        total, variance = 0.0, 0.0
+        for agent in self.agents:
+            average = self.average_policy(agent)
+            opponent = self.average_policy(self._other(agent))
+            br_value, br_se = expected_return(
+                self.env_fn, agent, best_responses[agent], opponent, self.eval_episodes, eval_seed
+            )
+            value, se = expected_return(self.env_fn, agent, average, opponent, self.eval_episodes, eval_seed)
+            record[f"{agent}/best_response_return"] = br_value
+            record[f"{agent}/average_return"] = value
+            record[f"{agent}/exploitability"] = br_value - value
+            record[f"{agent}/exploitability_se"] = float(np.hypot(br_se, se))
+            total += br_value - value
+            variance += br_se**2 + se**2
+        record["exploitability"] = total
+        record["exploitability_se"] = float(np.sqrt(variance))
+        record["seconds"] = time.perf_counter() - start
+        _write_json(path, record)
+        return record
+
+    def average_policy(self, agent: str, seed: int | None = None) -> MixturePolicy:
+        """Player ``agent``'s average strategy: the mixture of its pool (one member drawn per episode)."""
+        if agent not in self.pools:
+            raise ValueError(f"Unknown player {agent!r}: the players are {self.agents}.")
+        return self.pools[agent].mixture(seed=seed)
+
+    def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
+        """
+        The exact NashConv of the current average profile on a game with an exact analysis (the one-shot games):
+        each member's actions are sampled on the game's constant observation, weighted by the member's weight.
+        """
+        if self._exact is None:
+            raise ValueError("This game has no exact analysis (no nash_conv method): use the learned exploitability.")
+        n = samples_per_member or self.eval_episodes
+        samples = {}
+        for index, agent in enumerate(self.agents):
+            members, weights = mixture_members(self.average_policy(agent))
+            observation = np.zeros((n, *self.observation_spaces[agent].shape), dtype=self.observation_spaces[agent].dtype)
+            actions, action_weights = [], []
+            for position, (member, weight) in enumerate(zip(members, weights)):
+                seed = best_response_seed(self.seed, 10_000 + index, position)
+                member_actions, _ = seeded_predict(member, observation, seed, deterministic=False)
+                actions.append(np.asarray(member_actions).reshape(n, -1))
+                action_weights.append(np.full(n, weight / n))
+            samples[agent] = (np.concatenate(actions), np.concatenate(action_weights))
+        (actions_0, weights_0), (actions_1, weights_1) = samples[self.agents[0]], samples[self.agents[1]]
+        return float(self._exact.nash_conv(actions_0, actions_1, weights_0, weights_1))
+
+    def _write_progress(self) -> None:
+        keys = sorted({key for record in self.history for key in record}, key=lambda key: (key != "iteration", key))
+        lines = [",".join(keys)]
+        lines += [",".join(str(record.get(key, "")) for key in keys) for record in self.history]
+        path = self.save_dir / PROGRESS_FILE
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("\n".join(lines) + "\n")
+        os.replace(tmp, path)
