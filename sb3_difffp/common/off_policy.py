@@ -86,13 +86,39 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
     critic: ContinuousCritic
     critic_target: ContinuousCritic
 
-    def __init__(self, policy: Any, env: GymEnv | str | None, *args: Any, **kwargs: Any):
+    def __init__(
+        self,
+        policy: Any,
+        env: GymEnv | str | None,
+        learning_rate: Any,
+        *args: Any,
+        n_diffusion_steps: int,
+        beta_schedule: str,
+        **kwargs: Any,
+    ):
+        # Bad arguments fail here, before any environment is built.
+        check_diffusion_arguments(n_diffusion_steps, beta_schedule)
+        check_positive_learning_rate(learning_rate)
         # SB3 asserts on some of these spaces before any algorithm code runs, with messages that do not say what to
         # do (an unbounded Box, or MultiInputPolicy, which we do not have): build the env here and check it first.
         if env is not None:
             env = maybe_make_env(env, kwargs.get("verbose", 0))
             check_spaces(type(self).__name__, env.observation_space, env.action_space)
-        super().__init__(policy, env, *args, **kwargs)
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            *args,
+            sde_support=False,
+            supported_action_spaces=None,  # checked by check_spaces, with a message that says what to do instead
+            support_multi_env=True,
+            **kwargs,
+        )
+        self.n_diffusion_steps = n_diffusion_steps
+        self.beta_schedule = beta_schedule
+        # The actor owns its schedule: a policy saved alone must sample the same way.
+        self.policy_kwargs["n_diffusion_steps"] = n_diffusion_steps
+        self.policy_kwargs["beta_schedule"] = beta_schedule
 
     def _setup_replay_buffer_class(self) -> None:
         """Choose the buffer class and its arguments before SB3 builds it."""

@@ -8,7 +8,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, check_diffusion_arguments, check_positive_learning_rate
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy, MlpPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
@@ -113,8 +113,6 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         if policy_improvement not in POLICY_IMPROVEMENTS:
             allowed = ", ".join(map(repr, POLICY_IMPROVEMENTS))
             raise ValueError(f"Unknown policy_improvement {policy_improvement!r}: choose one of {allowed}.")
-        check_diffusion_arguments(n_diffusion_steps, beta_schedule)
-        check_positive_learning_rate(learning_rate)
         if not isinstance(action_gradient_steps, (int, np.integer)) or action_gradient_steps < 0:
             raise ValueError(f"action_gradient_steps must be an integer >= 0, got {action_gradient_steps!r}.")
         if not action_lr > 0:
@@ -146,22 +144,15 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             verbose=verbose,
             device=device,
             seed=seed,
-            sde_support=False,
-            # Checked by _check_spaces with a message that says what to do instead.
-            supported_action_spaces=None,
-            support_multi_env=True,
+            n_diffusion_steps=n_diffusion_steps,
+            beta_schedule=beta_schedule,
         )
         self.policy_improvement = policy_improvement
-        self.n_diffusion_steps = n_diffusion_steps
-        self.beta_schedule = beta_schedule
         self.action_gradient_steps = int(action_gradient_steps)
         self.action_lr = action_lr
         self.action_grad_norm = action_grad_norm
         self.persist_refined_actions = persist_refined_actions
         self.eta = eta
-        # The actor owns its schedule: a policy saved alone must sample the same way.
-        self.policy_kwargs["n_diffusion_steps"] = n_diffusion_steps
-        self.policy_kwargs["beta_schedule"] = beta_schedule
 
         if _init_setup_model:
             self._setup_model()

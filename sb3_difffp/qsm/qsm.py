@@ -9,7 +9,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from torch.nn import functional as F
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, check_diffusion_arguments, check_positive_learning_rate
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.qsm.policies import MlpPolicy, QSMPolicy
 
 SelfQSM = TypeVar("SelfQSM", bound="QSM")
@@ -97,8 +97,6 @@ class QSM(DiffusionOffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        check_diffusion_arguments(n_diffusion_steps, beta_schedule)
-        check_positive_learning_rate(learning_rate)
         if not q_score_scale > 0:
             raise ValueError(f"q_score_scale (M_q) must be > 0, got {q_score_scale!r}.")
         for name, value in (
@@ -131,18 +129,13 @@ class QSM(DiffusionOffPolicyAlgorithm):
             verbose=verbose,
             device=device,
             seed=seed,
-            sde_support=False,
-            supported_action_spaces=None,  # checked by check_spaces, with a message that says what to do instead
-            support_multi_env=True,
+            n_diffusion_steps=n_diffusion_steps,
+            beta_schedule=beta_schedule,
         )
-        self.n_diffusion_steps = n_diffusion_steps
-        self.beta_schedule = beta_schedule
         self.q_score_scale = q_score_scale
         self.target_policy_noise = target_policy_noise
         self.target_noise_clip = target_noise_clip
         self.exploration_noise_std = exploration_noise_std
-        self.policy_kwargs["n_diffusion_steps"] = n_diffusion_steps
-        self.policy_kwargs["beta_schedule"] = beta_schedule
 
         if _init_setup_model:
             self._setup_model()
