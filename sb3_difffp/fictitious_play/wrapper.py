@@ -205,6 +205,13 @@ class FPOpponentVecEnv(DummyVecEnv):
     ):
         self.opponent = Opponent(opponent)
         self.fp_envs = [FPOpponentWrapper(make(), learner, self.opponent, deterministic_opponent) for make in env_fns]
+        # DummyVecEnv refuses a repeated env instance, but each copy here is a new wrapper: check the games themselves.
+        if len({id(env.env) for env in self.fp_envs}) != len(self.fp_envs):
+            raise ValueError(
+                "env_fns returned the same ParallelEnv instance more than once, so the copies would share one game. "
+                "Pass functions that build a new game at every call, e.g. [hide_and_seek] * n_envs, "
+                "not [lambda: game] * n_envs."
+            )
         self.deterministic_opponent = deterministic_opponent
         envs = [Monitor(env) if monitor else env for env in self.fp_envs]
         super().__init__([lambda env=env: env for env in envs])
