@@ -44,6 +44,8 @@ def run_job(config: str, seed: int, timesteps: int, checkpoints: list[int], eval
 
     th.set_num_threads(1)
     path = job_path(Path(out), config, seed)
+    if path.exists():  # finished by another run meanwhile
+        return str(path)
     model = make_model(config, "Pendulum-v1", seed)
     record: dict = {"config": config, "seed": seed, "timesteps": timesteps, "evals": {}, "train_seconds": {}}
     train_seconds = 0.0
