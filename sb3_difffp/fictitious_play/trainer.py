@@ -256,11 +256,14 @@ class FictitiousPlay:
     def _run_iteration(self, k: int) -> dict[str, Any]:
         start = time.perf_counter()
         best_responses = self.compute_best_responses(k)
+        # An evaluation staged by an interrupted run took its seconds in that run: count them too. One made now is
+        # already inside this iteration's time.
+        evaluated_before = self._staged(k, "profile", ".json").exists()
         record = self.evaluate(k, best_responses)
         self.update_average_policies(k, best_responses)
         if self._exact is not None:
             record["nash_conv"] = self.exact_nash_conv()
-        record["seconds"] = time.perf_counter() - start + record.get("seconds", 0.0)
+        record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
         self.history.append(record)
         _write_json(self.save_dir / HISTORY_FILE, self.history)
         self._write_progress()
@@ -297,6 +300,7 @@ class FictitiousPlay:
         model.save(tmp)
         os.replace(tmp, path)
         if self.keep_replay_buffer:
+            self._buffer_path(agent).parent.mkdir(exist_ok=True)
             tmp_buffer = self._buffer_path(agent).with_suffix(".tmp.pkl")
             model.save_replay_buffer(tmp_buffer)
             os.replace(tmp_buffer, self._buffer_path(agent))

@@ -1,0 +1,447 @@
+import json
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.save_util import load_from_pkl
+
+from sb3_difffp import DiffusionQL
+from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
+from sb3_difffp.fictitious_play import CheckpointPool, FictitiousPlay, MixturePolicy, fp_weights, parameter_hash, trainer
+from sb3_difffp.fictitious_play.trainer import best_response_seed
+
+AGENTS = ["player_0", "player_1"]
+BOX = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+BR_TIMESTEPS = 100
+
+
+def tiny_kwargs(**overrides: Any) -> dict[str, Any]:
+    # A fresh dict per run: SB3 writes into policy_kwargs.
+    return dict(policy_kwargs=dict(net_arch=[16]), learning_starts=50, buffer_size=1000, **overrides)
+
+
+def make_fp(save_dir: Path, **overrides: Any) -> FictitiousPlay:
+    """Two iterations of SAC best responses on hide and seek: the configuration every comparison shares."""
+    kwargs: dict[str, Any] = dict(
+        env_fn=hide_and_seek,
+        algo=SAC,
+        algo_kwargs=tiny_kwargs(),
+        n_iterations=2,
+        br_timesteps=BR_TIMESTEPS,
+        eval_episodes=20,
+        save_dir=save_dir,
+        seed=0,
+    )
+    kwargs.update(overrides)
+    return FictitiousPlay(**kwargs)
+
+
+def on_disk(save_dir: Path) -> tuple[dict[str, list[tuple]], list[dict[str, Any]]]:
+    """The pools' members and the history as a resumed run would read them (wall-clock times left out)."""
+    pools = {
+        agent: [(m.kind, m.iteration, m.weight, m.param_hash) for m in CheckpointPool.load(save_dir / "pools" / agent).members]
+        for agent in AGENTS
+    }
+    history = json.loads((save_dir / "history.json").read_text())
+    return pools, [{key: value for key, value in record.items() if key != "seconds"} for record in history]
+
+
+class TinyGame(ParallelEnv):
+    """A one-step game with any number of players and any action space, and no exact analysis."""
+
+    metadata: dict[str, Any] = {"name": "tiny_game", "render_modes": []}  # noqa: RUF012
+
+    def __init__(self, n_players: int = 2, action_space: spaces.Space = BOX):
+        self.possible_agents = [f"player_{i}" for i in range(n_players)]
+        self.agents: list[str] = []
+        self._action_space = action_space
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        return BOX
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._action_space
+
+    def reset(self, seed=None, options=None):
+        self.agents = list(self.possible_agents)
+        return {agent: np.zeros(1, dtype=np.float32) for agent in self.agents}, {agent: {} for agent in self.agents}
+
+    def step(self, actions):
+        u = float(np.abs(np.asarray(actions["player_0"]) - np.asarray(actions["player_1"])).sum())
+        rewards = {agent: (u if agent == "player_0" else -u) for agent in self.agents}
+        self.agents = []
+        done = dict.fromkeys(rewards, True)
+        return {a: np.zeros(1, dtype=np.float32) for a in rewards}, rewards, done, dict.fromkeys(rewards, False), {}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run: what every resumed run must reproduce."""
+    threads = th.get_num_threads()
+    fp = make_fp(tmp_path_factory.mktemp("reference")).learn()
+    assert th.get_num_threads() == threads
+    return fp
+
+
+# -- what a run leaves ----------------------------------------------------------------------------------------------
+
+
+def test_pools_follow_the_fictitious_rule(reference):
+    for agent in AGENTS:
+        pool = reference.pools[agent]
+        assert [m.kind for m in pool.members] == ["uniform", "checkpoint", "checkpoint"]
+        assert [m.iteration for m in pool.members] == [0, 1, 2]
+        np.testing.assert_allclose(pool.weights, fp_weights("fictitious", 2), rtol=0, atol=1e-15)
+        assert pool.members[1].algorithm == "stable_baselines3.sac.sac:SAC"
+        assert pool.members[1].param_hash != pool.members[2].param_hash
+
+
+@pytest.mark.parametrize("rule", ["linear", "self_play"])
+def test_pools_follow_other_rules(tmp_path, rule):
+    fp = make_fp(tmp_path, weighting=rule, n_iterations=3, br_timesteps=60, eval_episodes=4).learn()
+    expected = {"linear": [0, 1 / 6, 1 / 3, 1 / 2], "self_play": [0, 0, 0, 1]}[rule]
+    np.testing.assert_allclose(fp_weights(rule, 3), expected, rtol=0, atol=1e-15)
+    for agent in AGENTS:
+        assert [m.iteration for m in fp.pools[agent].members] == [0, 1, 2, 3]
+        np.testing.assert_allclose(fp.pools[agent].weights, expected, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(CheckpointPool.load(tmp_path / "pools" / agent).weights, expected, rtol=0, atol=1e-15)
+    assert json.loads((tmp_path / "run.json").read_text())["weighting"] == rule
+
+
+def test_history_records(reference):
+    history = reference.history
+    assert reference.iteration == len(history) == 2
+    assert [record["iteration"] for record in history] == [1, 2]
+    per_player = ["exploitability", "exploitability_se", "best_response_return", "average_return"]
+    expected_keys = {"iteration", "br_timesteps", "exploitability", "exploitability_se", "seconds", "nash_conv"}
+    expected_keys |= {f"{agent}/{key}" for agent in AGENTS for key in per_player}
+    for record in history:
+        assert set(record) == expected_keys
+        assert record["br_timesteps"] == BR_TIMESTEPS
+        assert isinstance(record["nash_conv"], float) and record["nash_conv"] >= -0.01
+        assert record["exploitability_se"] > 0 and record["seconds"] > 0
+        # Both players' average returns come from the same evaluation episodes of a zero-sum game.
+        assert record["player_0/average_return"] == -record["player_1/average_return"]
+    assert json.loads((reference.save_dir / "history.json").read_text()) == history
+
+
+def test_exploitability_is_eq_3(reference):
+    for record in reference.history:
+        for agent in AGENTS:
+            gap = record[f"{agent}/best_response_return"] - record[f"{agent}/average_return"]
+            assert record[f"{agent}/exploitability"] == pytest.approx(gap, abs=1e-12)
+        total = record["player_0/exploitability"] + record["player_1/exploitability"]
+        assert record["exploitability"] == pytest.approx(total, abs=1e-12)
+        se = np.hypot(record["player_0/exploitability_se"], record["player_1/exploitability_se"])
+        assert record["exploitability_se"] == pytest.approx(se, rel=1e-12)
+
+
+def test_files(reference):
+    save_dir = reference.save_dir
+    for agent in AGENTS:
+        manifest = json.loads((save_dir / "pools" / agent / "manifest.json").read_text())
+        assert manifest["agent"] == agent and manifest["weighting"] == "fictitious"
+        assert [(save_dir / "pools" / agent / m["path"]).is_file() for m in manifest["members"][1:]] == [True, True]
+    run = json.loads((save_dir / "run.json").read_text())
+    assert run["seed"] == 0 and run["agents"] == AGENTS
+    assert run["algos"] == dict.fromkeys(AGENTS, "stable_baselines3.sac.sac:SAC")
+    lines = (save_dir / "progress.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2
+    header = lines[0].split(",")
+    assert header[0] == "iteration" and set(header) == set(reference.history[0])
+    for line, record in zip(lines[1:], reference.history):
+        row = dict(zip(header, line.split(",")))
+        assert int(row["iteration"]) == record["iteration"]
+        assert float(row["exploitability"]) == record["exploitability"]
+    assert list((save_dir / "staging").iterdir()) == []
+
+
+def test_average_policy(reference):
+    pool = reference.pools["player_1"]
+    mixture = reference.average_policy("player_1", seed=3)
+    assert isinstance(mixture, MixturePolicy)
+    assert mixture.seed == 3
+    np.testing.assert_array_equal(mixture.member_ids, [1, 2])  # the uniform member has weight 0
+    np.testing.assert_allclose(mixture.weights, [0.5, 0.5])
+    assert [parameter_hash(policy) for policy in mixture.policies] == [m.param_hash for m in pool.members[1:]]
+    actions, state = mixture.predict(np.zeros((6, 1), dtype=np.float32))
+    assert actions.shape == (6, 1) and set(state) <= {1, 2}
+    with pytest.raises(ValueError, match=r"Unknown player 'player_2'.*\['player_0', 'player_1'\]"):
+        reference.average_policy("player_2")
+
+
+# -- exact NashConv --------------------------------------------------------------------------------------------------
+
+
+def test_exact_nash_conv_of_the_uniform_profile(tmp_path):
+    # Both players uniform on [-1, 1]: max_a E|a - b| = (1 + 1) / 2 = 1 at a = +-1, min_b E|a - b| = 1/2 at b = 0.
+    fp = make_fp(tmp_path)
+    game = hide_and_seek()
+    rng = np.random.default_rng(123)
+    uniform = game.nash_conv(rng.uniform(-1, 1, size=(5000, 1)), rng.uniform(-1, 1, size=(5000, 1)))
+    assert uniform == pytest.approx(0.5, abs=0.05)
+    value = fp.exact_nash_conv(samples_per_member=5000)
+    assert value == pytest.approx(0.5, abs=0.05)
+    assert value == pytest.approx(uniform, abs=0.05)
+    assert fp.exact_nash_conv(samples_per_member=5000) == value
+    assert fp.exact_nash_conv() == fp.exact_nash_conv(samples_per_member=fp.eval_episodes)
+
+
+def test_exact_nash_conv_is_recorded_for_the_updated_profile(reference):
+    assert reference.exact_nash_conv() == reference.history[-1]["nash_conv"]
+
+
+def test_no_exact_analysis(tmp_path):
+    fp = FictitiousPlay(TinyGame, SAC, tiny_kwargs(), save_dir=tmp_path)
+    with pytest.raises(ValueError, match="no exact analysis"):
+        fp.exact_nash_conv()
+
+
+# -- seeding and resuming --------------------------------------------------------------------------------------------
+
+
+def test_best_response_seed():
+    seeds = {best_response_seed(0, k, i) for k in range(5) for i in range(3)}
+    assert len(seeds) == 15
+    assert best_response_seed(7, 2, 1) == best_response_seed(7, 2, 1) != best_response_seed(8, 2, 1)
+
+
+def test_same_seed_same_run(tmp_path, reference):
+    make_fp(tmp_path / "again").learn()
+    assert on_disk(tmp_path / "again") == on_disk(reference.save_dir)
+    make_fp(tmp_path / "other", seed=1, n_iterations=1).learn()
+    for agent in AGENTS:
+        assert CheckpointPool.load(tmp_path / "other" / "pools" / agent)[1].param_hash != reference.pools[agent][1].param_hash
+
+
+def count_learn_calls(monkeypatch) -> list[int]:
+    calls = []
+    learn = SAC.learn
+
+    def counting(self, total_timesteps, *args, **kwargs):
+        calls.append(total_timesteps)
+        return learn(self, total_timesteps, *args, **kwargs)
+
+    monkeypatch.setattr(SAC, "learn", counting)
+    return calls
+
+
+def test_resume_after_a_crash_between_best_responses(tmp_path, reference, monkeypatch):
+    fp = make_fp(tmp_path)
+    train = fp._best_response
+
+    def crash(agent, k):
+        if (agent, k) == ("player_1", 1):
+            assert (tmp_path / "staging" / "iteration_0002_player_0.zip").is_file()
+            raise KeyboardInterrupt
+        return train(agent, k)
+
+    monkeypatch.setattr(fp, "_best_response", crash)
+    with pytest.raises(KeyboardInterrupt):
+        fp.learn()
+    assert fp.iteration == 1 and [len(pool) for pool in fp.pools.values()] == [2, 2]
+
+    calls = count_learn_calls(monkeypatch)
+    resumed = make_fp(tmp_path)
+    assert resumed.iteration == 1
+    resumed.learn()
+    assert calls == [BR_TIMESTEPS], "player_0's staged best response should be loaded, not trained again"
+    assert on_disk(tmp_path) == on_disk(reference.save_dir)
+    assert list((tmp_path / "staging").iterdir()) == []
+
+
+def test_resume_after_a_crash_between_the_pools_updates(tmp_path, reference, monkeypatch):
+    fp = make_fp(tmp_path)
+    add = fp.pools["player_1"].add
+
+    def crash(model, iteration):
+        if iteration == 2:
+            raise KeyboardInterrupt
+        return add(model, iteration)
+
+    monkeypatch.setattr(fp.pools["player_1"], "add", crash)
+    with pytest.raises(KeyboardInterrupt):
+        fp.learn()
+    assert [m.iteration for m in CheckpointPool.load(tmp_path / "pools" / "player_0").members] == [0, 1, 2]
+    assert [m.iteration for m in CheckpointPool.load(tmp_path / "pools" / "player_1").members] == [0, 1]
+
+    calls = count_learn_calls(monkeypatch)
+    resumed = make_fp(tmp_path).learn()
+    assert calls == [], "both staged best responses should be loaded, not trained again"
+    assert resumed.iteration == 2
+    assert on_disk(tmp_path) == on_disk(reference.save_dir)
+
+
+def test_more_iterations_continue_the_run(tmp_path, reference, capsys, monkeypatch):
+    first = make_fp(tmp_path, n_iterations=1).learn()
+    assert first.iteration == 1
+    record = dict(first.history[0])
+
+    calls = count_learn_calls(monkeypatch)
+    assert make_fp(tmp_path, n_iterations=1).learn().iteration == 1
+    assert calls == []
+    capsys.readouterr()
+    resumed = make_fp(tmp_path, n_iterations=2, verbose=1).learn()
+    assert resumed.iteration == 2 and len(calls) == 2
+    assert resumed.history[0] == record
+    assert [len(pool) for pool in resumed.pools.values()] == [3, 3]
+    assert on_disk(tmp_path) == on_disk(reference.save_dir)
+    out = capsys.readouterr().out
+    assert "iteration 2: exploitability" in out and "exact NashConv" in out and "iteration 1" not in out
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (dict(seed=1), "seed=0, this one has seed=1"),
+        (dict(weighting="linear"), "weighting='fictitious', this one has weighting='linear'"),
+        (dict(algo=DiffusionQL), "algos="),
+    ],
+)
+def test_a_different_run_is_refused(tmp_path, change, match):
+    make_fp(tmp_path)
+    with pytest.raises(ValueError, match=match):
+        make_fp(tmp_path, **change)
+    assert json.loads((tmp_path / "run.json").read_text())["seed"] == 0
+
+
+# -- options ---------------------------------------------------------------------------------------------------------
+
+
+def test_warm_start_keeps_timesteps_and_replay_buffer(tmp_path):
+    fp = make_fp(tmp_path, warm_start=True, keep_replay_buffer=True).learn()
+    for agent in AGENTS:
+        pool = fp.pools[agent]
+        first = SAC.load(tmp_path / "pools" / agent / pool[1].path, device="cpu")
+        second = SAC.load(tmp_path / "pools" / agent / pool[2].path, device="cpu")
+        assert first.num_timesteps == BR_TIMESTEPS
+        assert second.num_timesteps == 2 * BR_TIMESTEPS
+        buffer = load_from_pkl(tmp_path / "buffers" / f"{agent}.pkl")
+        assert buffer.size() == 2 * BR_TIMESTEPS > BR_TIMESTEPS
+
+
+def test_keep_replay_buffer_needs_warm_start(tmp_path):
+    with pytest.raises(ValueError, match="keep_replay_buffer=True needs warm_start=True"):
+        make_fp(tmp_path, keep_replay_buffer=True)
+
+
+def test_per_player_algorithms(tmp_path):
+    algo_kwargs = dict(player_0=tiny_kwargs(gamma=0.5), player_1=tiny_kwargs(n_diffusion_steps=3))
+    fp = make_fp(tmp_path, algo=dict(player_0=SAC, player_1=DiffusionQL), algo_kwargs=algo_kwargs, n_iterations=1)
+    fp.learn()
+    assert fp.pools["player_0"][1].algorithm == "stable_baselines3.sac.sac:SAC"
+    assert fp.pools["player_1"][1].algorithm == "sb3_difffp.diffusion_ql.diffusion_ql:DiffusionQL"
+    sac, diffusion_ql = (fp.pools[agent].policy(1) for agent in AGENTS)
+    assert type(sac) is SAC and sac.gamma == 0.5
+    assert type(diffusion_ql) is DiffusionQL and diffusion_ql.n_diffusion_steps == 3
+    assert json.loads((tmp_path / "run.json").read_text())["algos"] == {
+        "player_0": "stable_baselines3.sac.sac:SAC",
+        "player_1": "sb3_difffp.diffusion_ql.diffusion_ql:DiffusionQL",
+    }
+
+
+def test_br_timesteps_schedule(tmp_path):
+    fp = make_fp(tmp_path, env_fn=saddle_game, br_timesteps=lambda k: 60 + 20 * k, eval_episodes=4).learn()
+    assert [record["br_timesteps"] for record in fp.history] == [60, 80]
+    for agent in AGENTS:
+        assert [fp.pools[agent].policy(i).num_timesteps for i in (1, 2)] == [60, 80]
+
+
+def test_parallel_envs_and_progress_bar(tmp_path):
+    fp = make_fp(tmp_path, env_fn=saddle_game, n_envs=2, n_iterations=1, eval_episodes=4, progress_bar=True).learn()
+    assert fp.pools["player_0"].policy(1).num_timesteps == BR_TIMESTEPS
+    assert fp.pools["player_0"].policy(1).n_envs == 2
+
+
+def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
+    # A fake clock that only the best responses (10 s each) and the evaluations (1 s per pairing) move.
+    clock = SimpleNamespace(now=0.0)
+    monkeypatch.setattr(trainer, "time", SimpleNamespace(perf_counter=lambda: clock.now))
+    learn, evaluate = SAC.learn, trainer.expected_return
+
+    def slow_learn(self, *args, **kwargs):
+        clock.now += 10.0
+        return learn(self, *args, **kwargs)
+
+    def slow_evaluate(*args, **kwargs):
+        clock.now += 1.0
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(SAC, "learn", slow_learn)
+    monkeypatch.setattr(trainer, "expected_return", slow_evaluate)
+    fp = make_fp(tmp_path, n_iterations=1, eval_episodes=4).learn()
+    # Two best responses, and two players x (best response, average) pairings of one member each.
+    assert fp.history[0]["seconds"] == 2 * 10.0 + 4 * 1.0
+
+
+def test_bad_br_timesteps_schedule(tmp_path):
+    fp = make_fp(tmp_path, br_timesteps=lambda k: 0)
+    with pytest.raises(ValueError, match=r"br_timesteps\(0\) must be an integer >= 1, got 0"):
+        fp.learn()
+
+
+# -- convergence -----------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_fictitious_play_converges_on_hide_and_seek(tmp_path):
+    # Exact best responses on the grid: NashConv 1.0 after the first iteration, 0.5 after the tenth.
+    grid = hide_and_seek().grid_fictitious_play(10)
+    assert grid[0] == pytest.approx(1.0) and grid[-1] == pytest.approx(0.5, abs=0.01)
+    # TD3's deterministic best responses are nearly pure, like the grid's: the first profile is as exploitable as the
+    # grid's and the average improves from there. (SAC's and DiffusionQL's stochastic best responses at this budget
+    # start out barely exploitable, about 0.4 to 0.6, and leave no room to show the decrease.) Measured with seed 0:
+    # 1.505, 1.124, 0.95, 0.969, 0.922, 0.83, 0.767, 0.667, 0.64, 0.668.
+    fp = FictitiousPlay(
+        hide_and_seek,
+        TD3,
+        dict(policy_kwargs=dict(net_arch=[16]), learning_starts=100, buffer_size=1000),
+        n_iterations=10,
+        br_timesteps=300,
+        eval_episodes=5,
+        save_dir=tmp_path,
+        seed=0,
+    ).learn()
+    curve = [record["nash_conv"] for record in fp.history]
+    assert curve[0] >= 1.0
+    assert curve[-1] < 0.6 * curve[0]
+    assert curve[-1] < 0.8
+
+
+# -- refusals --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (dict(algo=PPO), "must be an SB3 off-policy algorithm class"),
+        (dict(algo="SAC"), "must be an SB3 off-policy algorithm class"),
+        (dict(algo=lambda *args, **kwargs: None), "must be an SB3 off-policy algorithm class"),
+        (dict(algo=dict(player_0=SAC)), r"algo as a dict needs exactly the players \['player_0', 'player_1'\]"),
+        (dict(algo=dict(player_0=SAC, player_1=PPO)), "learner of 'player_1' must be"),
+        (dict(n_iterations=-1), "n_iterations must be an integer >= 0, got -1"),
+        (dict(n_iterations=1.5), "n_iterations must be an integer >= 0"),
+        (dict(eval_episodes=0), "eval_episodes must be an integer >= 1, got 0"),
+        (dict(n_envs=0), "n_envs must be an integer >= 1, got 0"),
+        (dict(n_envs=True), "n_envs must be an integer >= 1"),
+        (dict(br_timesteps=0), "br_timesteps must be an integer >= 1 or a function of the iteration, got 0"),
+        (dict(br_timesteps=10.0), "br_timesteps must be an integer >= 1"),
+        (dict(algo_kwargs=dict(env="Pendulum-v1")), "sets 'env', which FictitiousPlay sets itself"),
+        (dict(algo_kwargs=dict(seed=3)), "sets 'seed', which FictitiousPlay sets itself"),
+        (dict(algo_kwargs=dict(policy="MlpPolicy")), "sets 'policy'"),
+        (dict(algo_kwargs=dict(player_0={}, player_1=dict(seed=3))), "algo_kwargs of 'player_1' sets 'seed'"),
+        (dict(weighting="fp"), "Unknown weighting rule 'fp'"),
+        (dict(env_fn=lambda: TinyGame(n_players=3)), "two-player ParallelEnv.*got 3"),
+        (dict(env_fn=lambda: TinyGame(action_space=spaces.Discrete(3))), "Discrete action space"),
+    ],
+)
+def test_bad_arguments(tmp_path, overrides, match):
+    with pytest.raises(ValueError, match=match):
+        make_fp(tmp_path / "run", **overrides)
+    assert not (tmp_path / "run").exists()
