@@ -445,3 +445,40 @@ def test_bad_arguments(tmp_path, overrides, match):
     with pytest.raises(ValueError, match=match):
         make_fp(tmp_path / "run", **overrides)
     assert not (tmp_path / "run").exists()
+
+
+def test_reference_learner_scores_every_profile(tmp_path):
+    fp = make_fp(tmp_path, n_iterations=1, reference_learner=TD3, reference_kwargs=tiny_kwargs(), reference_timesteps=80)
+    plain = make_fp(tmp_path / "plain", n_iterations=1).learn()
+    record = fp.learn().history[0]
+    for agent in AGENTS:
+        expected = record[f"reference/{agent}/best_response_return"] - record[f"{agent}/average_return"]
+        assert record[f"reference/{agent}/exploitability"] == pytest.approx(expected)
+    assert record["reference/exploitability"] == pytest.approx(sum(record[f"reference/{a}/exploitability"] for a in AGENTS))
+    # The reference learner has seeds of its own: the run's best responses and pools do not change.
+    assert on_disk(tmp_path)[0] == on_disk(tmp_path / "plain")[0]
+    assert record["exploitability"] == plain.history[0]["exploitability"]
+    assert not list((tmp_path / "staging").iterdir())
+
+
+def test_tensorboard_log(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    make_fp(tmp_path / "run", n_iterations=2, tensorboard_log=tmp_path / "tb").learn()
+    events = EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    scalars = events.Tags()["scalars"]
+    assert "fp/exploitability" in scalars and "fp/nash_conv" in scalars
+    assert [event.step for event in events.Scalars("fp/exploitability")] == [1, 2]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(reference_learner=PPO), "reference_learner must be an SB3 off-policy algorithm class"),
+        (dict(reference_learner=TD3, reference_timesteps=0), "reference_timesteps must be an integer >= 1"),
+    ],
+)
+def test_bad_reference_learner(tmp_path, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make_fp(tmp_path, **kwargs)

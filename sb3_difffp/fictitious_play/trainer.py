@@ -79,6 +79,13 @@ class FictitiousPlay:
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
+    :param reference_learner: optional second scoring of every profile: a fresh best response of this SB3 off-policy
+        algorithm class against ``pi^-i_k`` replaces ``BR_i`` in Eq. 3 (keys ``reference/...``). Each algorithm's own
+        best response flatters a weak learner (the paper's "apparent" convergence of SAC and TD3); one shared, strong
+        learner scores every run on the same scale.
+    :param reference_kwargs: keyword arguments of the reference learner
+    :param reference_timesteps: its training steps (default: ``br_timesteps``)
+    :param tensorboard_log: a folder for tensorboard logs of the history (None: none)
     :param verbose: 0 silent, 1 one line per iteration
     """
 
@@ -99,6 +106,10 @@ class FictitiousPlay:
         policy: str | type = "MlpPolicy",
         torch_threads: int | None = 1,
         progress_bar: bool = False,
+        reference_learner: type[BaseAlgorithm] | None = None,
+        reference_kwargs: dict[str, Any] | None = None,
+        reference_timesteps: int | Callable[[int], int] | None = None,
+        tensorboard_log: str | os.PathLike | None = None,
         verbose: int = 0,
     ):
         env = env_fn()
@@ -154,6 +165,17 @@ class FictitiousPlay:
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
         self.verbose = verbose
+        if reference_learner is not None and not (
+            isinstance(reference_learner, type) and issubclass(reference_learner, OffPolicyAlgorithm)
+        ):
+            raise ValueError(f"reference_learner must be an SB3 off-policy algorithm class, got {reference_learner!r}.")
+        if reference_timesteps is not None and not (callable(reference_timesteps) or _is_int_at_least(reference_timesteps, 1)):
+            raise ValueError(f"reference_timesteps must be an integer >= 1 or a function, got {reference_timesteps!r}.")
+        self.reference_learner = reference_learner
+        self.reference_kwargs = dict(reference_kwargs or {})
+        self.reference_timesteps = reference_timesteps
+        self.tensorboard_log = tensorboard_log
+        self._tensorboard: Any = None
 
         self.save_dir.mkdir(parents=True, exist_ok=True)
         self._staging = self.save_dir / "staging"
@@ -212,10 +234,12 @@ class FictitiousPlay:
     def _other(self, agent: str) -> str:
         return self.agents[1] if agent == self.agents[0] else self.agents[0]
 
-    def _timesteps(self, iteration: int) -> int:
-        steps = self.br_timesteps(iteration) if callable(self.br_timesteps) else self.br_timesteps
+    def _timesteps(self, iteration: int, reference: bool = False) -> int:
+        budget = self.reference_timesteps if reference and self.reference_timesteps is not None else self.br_timesteps
+        steps = budget(iteration) if callable(budget) else budget
         if not _is_int_at_least(steps, 1):
-            raise ValueError(f"br_timesteps({iteration}) must be an integer >= 1, got {steps!r}.")
+            name = "reference_timesteps" if budget is self.reference_timesteps else "br_timesteps"
+            raise ValueError(f"{name}({iteration}) must be an integer >= 1, got {steps!r}.")
         return int(steps)
 
     # -- Algorithm 1 ----------------------------------------------------------------------------------------------
@@ -267,6 +291,7 @@ class FictitiousPlay:
         self.history.append(record)
         _write_json(self.save_dir / HISTORY_FILE, self.history)
         self._write_progress()
+        self._write_tensorboard(record)
         for path in self._staging.glob(f"iteration_{k + 1:04d}_*"):
             path.unlink()
         return record
@@ -278,14 +303,27 @@ class FictitiousPlay:
     def _staged(self, k: int, agent: str, suffix: str) -> Path:
         return self._staging / f"iteration_{k + 1:04d}_{agent}{suffix}"
 
-    def _best_response(self, agent: str, k: int) -> BaseAlgorithm:
-        algo = self.algos[agent]
-        path = self._staged(k, agent, ".zip")
+    def _best_response(self, agent: str, k: int, reference: bool = False) -> BaseAlgorithm:
+        """
+        A best response of ``agent`` to ``pi^-agent_k``, trained (or reloaded from the staging folder if an interrupted
+        run trained it) with the player's learner, or with the reference learner.
+        """
+        algo = self.reference_learner if reference else self.algos[agent]
+        assert algo is not None
+        path = self._staged(k, agent, "_reference.zip" if reference else ".zip")
         env = FPOpponentVecEnv([self.env_fn] * self.n_envs, agent, self.pools[self._other(agent)])
         if path.exists():  # trained before the run was interrupted
             return algo.load(path, env=env, device="cpu")
-        seed = best_response_seed(self.seed, k, self.agents.index(agent))
+        # The reference learner's seeds are a stream of their own, so adding it leaves the run's best responses as they were.
+        seed = best_response_seed(self.seed, k, self.agents.index(agent) + (len(self.agents) + 1 if reference else 0))
         env.seed(seed)
+        if reference:
+            model = algo(self.policy, env, seed=seed, **self.reference_kwargs)
+            model.learn(self._timesteps(k, reference=True))
+            tmp = path.with_name(path.stem + ".tmp.zip")
+            model.save(tmp)
+            os.replace(tmp, path)
+            return model
         previous = self.pools[agent].latest
         if self.warm_start and previous.kind == "checkpoint":
             model = algo.load(self.pools[agent].directory / previous.path, env=env, device="cpu")
@@ -343,6 +381,16 @@ class FictitiousPlay:
             variance += br_se**2 + se**2
         record["exploitability"] = total
         record["exploitability_se"] = float(np.sqrt(variance))
+        if self.reference_learner is not None:
+            total = 0.0
+            for agent in self.agents:
+                opponent = self.average_policy(self._other(agent))
+                reference = self._best_response(agent, k, reference=True)
+                value, _ = expected_return(self.env_fn, agent, reference, opponent, self.eval_episodes, eval_seed)
+                record[f"reference/{agent}/best_response_return"] = value
+                record[f"reference/{agent}/exploitability"] = value - record[f"{agent}/average_return"]
+                total += record[f"reference/{agent}/exploitability"]
+            record["reference/exploitability"] = total
         record["seconds"] = time.perf_counter() - start
         _write_json(path, record)
         return record
@@ -374,6 +422,18 @@ class FictitiousPlay:
             samples[agent] = (np.concatenate(actions), np.concatenate(action_weights))
         (actions_0, weights_0), (actions_1, weights_1) = samples[self.agents[0]], samples[self.agents[1]]
         return float(self._exact.nash_conv(actions_0, actions_1, weights_0, weights_1))
+
+    def _write_tensorboard(self, record: dict[str, Any]) -> None:
+        if self.tensorboard_log is None:
+            return
+        if self._tensorboard is None:
+            from stable_baselines3.common.logger import configure
+
+            self._tensorboard = configure(str(self.tensorboard_log), ["tensorboard"])
+        for key, value in record.items():
+            if key != "iteration" and isinstance(value, (int, float)):
+                self._tensorboard.record(f"fp/{key}", value)
+        self._tensorboard.dump(step=record["iteration"])
 
     def _write_progress(self) -> None:
         keys = sorted({key for record in self.history for key in record}, key=lambda key: (key != "iteration", key))
