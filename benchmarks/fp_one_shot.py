@@ -1,0 +1,143 @@
+"""Fictitious play on the one-shot games with known answers: exact NashConv per iteration for each best-response learner.
+
+For every (game, learner, weighting, seed) one ``FictitiousPlay`` run writes its history under
+``<out>/<game>/<learner>_<weighting>/seed<k>/`` (resumable: a run started again continues where it stopped);
+``summary`` prints, per game, the mean exact NashConv per iteration across seeds beside FP with exact best
+responses on the grid (the ideal curve), and the environment steps until the NashConv first falls under a
+threshold.
+
+    python benchmarks/fp_one_shot.py run --games hide_and_seek saddle sum_game_2d --algos DiffusionQL QSM SAC TD3 \
+        --seeds 0 1 2 --iterations 10 --br-timesteps 800 --workers 2
+    python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --weightings self_play --seeds 0 1 2
+    python benchmarks/fp_one_shot.py summary --threshold 0.3
+"""
+
+import argparse
+import json
+import multiprocessing
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_OUT = Path(__file__).parent / "logs" / "fp_one_shot"
+GAMES = ("hide_and_seek", "saddle", "sum_game_2d")
+ALGOS = ("DiffusionQL", "QSM", "SAC", "TD3")
+
+
+def game_fn(name: str):
+    from sb3_difffp import envs
+
+    return {"hide_and_seek": envs.hide_and_seek, "saddle": envs.saddle_game, "sum_game_2d": envs.sum_game_2d}[name]
+
+
+def run_job(game: str, algo: str, weighting: str, seed: int, iterations: int, br_timesteps: int, out: str) -> str:
+    import torch as th
+    from stable_baselines3 import SAC, TD3
+
+    from sb3_difffp import QSM, DiffusionQL, FictitiousPlay
+
+    th.set_num_threads(1)
+    classes = {"DiffusionQL": DiffusionQL, "QSM": QSM, "SAC": SAC, "TD3": TD3}
+    save_dir = Path(out) / game / f"{algo}_{weighting}" / f"seed{seed}"
+    # One-shot games: every step is an episode, gamma is irrelevant; the same small networks for every learner.
+    kwargs = {"learning_starts": 100, "policy_kwargs": {"net_arch": [64, 64]}}
+    fp = FictitiousPlay(
+        game_fn(game),
+        classes[algo],
+        kwargs,
+        n_iterations=iterations,
+        br_timesteps=br_timesteps,
+        weighting=weighting,
+        save_dir=save_dir,
+        seed=seed,
+        eval_episodes=100,
+    )
+    fp.learn()
+    return str(save_dir)
+
+
+def run(args: argparse.Namespace) -> None:
+    jobs = [
+        (game, algo, weighting, seed, args.iterations, args.br_timesteps, args.out)
+        for seed in args.seeds
+        for game in args.games
+        for weighting in args.weightings
+        for algo in args.algos
+    ]
+    with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
+        for result in pool.starmap(run_job, jobs, chunksize=1):
+            print("finished", result, flush=True)
+
+
+def summary(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    for game_dir in sorted(p for p in out.iterdir() if p.is_dir()):
+        game = game_fn(game_dir.name)()
+        runs = {}
+        for config_dir in sorted(p for p in game_dir.iterdir() if p.is_dir()):
+            curves = [
+                [record["nash_conv"] for record in json.loads((seed_dir / "history.json").read_text())]
+                for seed_dir in sorted(config_dir.glob("seed*"))
+                if (seed_dir / "history.json").exists()
+            ]
+            steps = [
+                [record["br_timesteps"] for record in json.loads((seed_dir / "history.json").read_text())]
+                for seed_dir in sorted(config_dir.glob("seed*"))
+                if (seed_dir / "history.json").exists()
+            ]
+            if curves:
+                n = min(len(c) for c in curves)
+                runs[config_dir.name] = (np.array([c[:n] for c in curves]), np.array([s[:n] for s in steps]))
+        if not runs:
+            continue
+        n_iterations = max(curve.shape[1] for curve, _ in runs.values())
+        ideal = game.grid_fictitious_play(n_iterations)
+        print(f"\n### {game_dir.name}: exact NashConv per iteration (mean ± standard error over seeds)\n")
+        print(
+            "| learner | seeds | "
+            + " | ".join(str(k + 1) for k in range(n_iterations))
+            + f" | env steps to < {args.threshold} |"
+        )
+        print("|---" * (n_iterations + 3) + "|")
+        print("| exact best responses (grid) | - | " + " | ".join(f"{v:.3f}" for v in ideal) + " | - |")
+        for name, (curves, steps) in runs.items():
+            mean = curves.mean(axis=0)
+            se = curves.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros_like(mean)
+            cells = [f"{m:.3f} ± {s:.3f}" for m, s in zip(mean, se)]
+            # Both players train a best response per iteration: the environment steps of k iterations are 2 sum(br).
+            crossing = []
+            for curve, budget in zip(curves, steps):
+                below = np.flatnonzero(curve < args.threshold)
+                crossing.append(2 * budget[: below[0] + 1].sum() if len(below) else np.nan)
+            reached = [c for c in crossing if not np.isnan(c)]
+            cell = (
+                f"{np.mean(reached):.0f} ({len(reached)}/{len(crossing)} seeds)"
+                if reached
+                else f"not reached (0/{len(crossing)})"
+            )
+            print(f"| {name} | {len(curves)} | " + " | ".join(cells) + f" | {cell} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+    run_parser = commands.add_parser("run")
+    run_parser.add_argument("--games", nargs="*", default=list(GAMES), choices=GAMES)
+    run_parser.add_argument("--algos", nargs="*", default=list(ALGOS), choices=ALGOS)
+    run_parser.add_argument("--weightings", nargs="*", default=["fictitious"])
+    run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
+    run_parser.add_argument("--iterations", type=int, default=10)
+    run_parser.add_argument("--br-timesteps", type=int, default=800)
+    run_parser.add_argument("--workers", type=int, default=2)
+    run_parser.add_argument("--out", default=str(DEFAULT_OUT))
+    run_parser.set_defaults(handler=run)
+    summary_parser = commands.add_parser("summary")
+    summary_parser.add_argument("--out", default=str(DEFAULT_OUT))
+    summary_parser.add_argument("--threshold", type=float, default=0.3)
+    summary_parser.set_defaults(handler=summary)
+    args = parser.parse_args()
+    args.handler(args)
+
+
+if __name__ == "__main__":
+    main()
