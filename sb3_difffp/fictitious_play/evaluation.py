@@ -13,9 +13,7 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.fictitious_play.mixture import MixturePolicy, SupportsPredict, seeded_predict
-
-_SEED_BOUND = 2**63 - 1
+from sb3_difffp.fictitious_play.mixture import _SEED_BOUND, MixturePolicy, SupportsPredict, seeded_predict
 
 
 def play_episodes(

@@ -170,7 +170,7 @@ def _global_rngs_preserved() -> Iterator[None]:
         np.random.set_state(numpy_state)
 
 
-def _write_atomically(path: Path, data: bytes) -> None:
+def write_atomically(path: Path, data: bytes) -> None:
     """Write ``data`` to a temporary file beside ``path``, flush it to disk, then rename it onto ``path``."""
     fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -183,6 +183,13 @@ def _write_atomically(path: Path, data: bytes) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(temporary)
         raise
+
+
+def save_atomically(model: BaseAlgorithm, path: Path) -> None:
+    """``model.save(path)`` through memory and :func:`write_atomically`: a killed save leaves no half-written zip."""
+    buffer = io.BytesIO()
+    model.save(buffer)
+    write_atomically(path, buffer.getvalue())
 
 
 class CheckpointPool:
@@ -513,9 +520,7 @@ class CheckpointPool:
             weight = float(weights[-1])
         digest = parameter_hash(model)
         filename = f"iteration_{iteration:04d}.zip"
-        buffer = io.BytesIO()
-        model.save(buffer)
-        _write_atomically(self.directory / filename, buffer.getvalue())
+        save_atomically(model, self.directory / filename)
 
         new = PoolMember(
             kind="checkpoint", iteration=iteration, weight=weight, path=filename, algorithm=algorithm, param_hash=digest
@@ -566,4 +571,4 @@ class CheckpointPool:
     def _write_manifest(self, members: list[PoolMember]) -> None:
         assert all(math.isfinite(member.weight) for member in members)
         text = json.dumps(self._manifest(members), indent=2) + "\n"
-        _write_atomically(self.manifest_path, text.encode("utf-8"))
+        write_atomically(self.manifest_path, text.encode("utf-8"))

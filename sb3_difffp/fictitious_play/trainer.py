@@ -34,7 +34,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.fictitious_play.evaluation import expected_return, mixture_members
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
-from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.pool import CheckpointPool, save_atomically, write_atomically
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, check_two_player_env
 
@@ -44,10 +44,7 @@ PROGRESS_FILE = "progress.csv"
 
 
 def _write_json(path: Path, data: Any) -> None:
-    """Write to a temporary name and rename: a killed run leaves the old file or the new one, never half of one."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    write_atomically(path, json.dumps(data, indent=2).encode("utf-8"))
 
 
 def _is_int_at_least(value: Any, minimum: int) -> bool:
@@ -320,9 +317,7 @@ class FictitiousPlay:
         if reference:
             model = algo(self.policy, env, seed=seed, **self.reference_kwargs)
             model.learn(self._timesteps(k, reference=True))
-            tmp = path.with_name(path.stem + ".tmp.zip")
-            model.save(tmp)
-            os.replace(tmp, path)
+            save_atomically(model, path)
             return model
         previous = self.pools[agent].latest
         if self.warm_start and previous.kind == "checkpoint":
@@ -334,9 +329,7 @@ class FictitiousPlay:
         else:
             model = algo(self.policy, env, seed=seed, **self.algo_kwargs[agent])
         model.learn(self._timesteps(k), reset_num_timesteps=not self.warm_start)
-        tmp = path.with_name(path.stem + ".tmp.zip")
-        model.save(tmp)
-        os.replace(tmp, path)
+        save_atomically(model, path)
         if self.keep_replay_buffer:
             self._buffer_path(agent).parent.mkdir(exist_ok=True)
             tmp_buffer = self._buffer_path(agent).with_suffix(".tmp.pkl")
@@ -439,7 +432,4 @@ class FictitiousPlay:
         keys = sorted({key for record in self.history for key in record}, key=lambda key: (key != "iteration", key))
         lines = [",".join(keys)]
         lines += [",".join(str(record.get(key, "")) for key in keys) for record in self.history]
-        path = self.save_dir / PROGRESS_FILE
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text("\n".join(lines) + "\n")
-        os.replace(tmp, path)
+        write_atomically(self.save_dir / PROGRESS_FILE, ("\n".join(lines) + "\n").encode("utf-8"))

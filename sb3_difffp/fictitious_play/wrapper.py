@@ -29,11 +29,8 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
+from sb3_difffp.fictitious_play.mixture import _SEED_BOUND, MixturePolicy, seeded_predict
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-
-# Seeds handed to the opponent's sampling: numpy's integers() takes an exclusive upper bound below 2**63.
-_SEED_BOUND = 2**63 - 1
 
 
 class Opponent:
