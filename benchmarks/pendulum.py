@@ -97,19 +97,17 @@ def summary(args: argparse.Namespace) -> None:
     for record in records:
         by_config.setdefault(record["config"], []).append(record)
     checkpoints = sorted({int(c) for r in records for c in r["evals"]})
-    sac_time = {r["seed"]: r["seconds_per_step"] for r in by_config.get("SAC", [])}
     header = "| configuration | seeds | " + " | ".join(f"return at {c // 1000}k" for c in checkpoints)
-    print(header + " | ms per env step | x SAC (same seeds) |")
-    print("|---" * (len(checkpoints) + 4) + "|")
+    # Wall time of whole learn() loops: jobs ran two at a time under varying load, so compare speed with speed.py.
+    print(header + " | ms per env step |")
+    print("|---" * (len(checkpoints) + 3) + "|")
     for config, rows in by_config.items():
         cells = []
         for c in checkpoints:
             values = [r["evals"][str(c)] for r in rows if str(c) in r["evals"]]
             cells.append(mean_ci(values) if values else "")
         ms = 1e3 * np.mean([r["seconds_per_step"] for r in rows])
-        ratios = [r["seconds_per_step"] / sac_time[r["seed"]] for r in rows if r["seed"] in sac_time]
-        ratio = f"{np.mean(ratios):.2f}" if ratios else ""
-        print(f"| {config} | {len(rows)} | " + " | ".join(cells) + f" | {ms:.1f} | {ratio} |")
+        print(f"| {config} | {len(rows)} | " + " | ".join(cells) + f" | {ms:.1f} |")
 
 
 def main() -> None:

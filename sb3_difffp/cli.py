@@ -21,8 +21,7 @@ ALGORITHMS = {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3}
 
 
 def _train(args: argparse.Namespace) -> int:
-    if args.threads is not None:
-        th.set_num_threads(args.threads)
+    th.set_num_threads(args.threads)
     model_class = ALGORITHMS[args.algo]
     model = model_class("MlpPolicy", args.env, seed=args.seed, verbose=args.verbose, device=args.device)
     start = time.perf_counter()
@@ -51,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes (default: 5)")
     train.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     train.add_argument("--device", default="auto", help="torch device: auto, cpu or cuda (default: auto)")
-    train.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    # One thread: these networks are small, and torch's threads spin against any other load on the cores.
+    train.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     train.add_argument("--save", default=None, help="save the trained model to this path")
     train.add_argument("--progress-bar", action="store_true", help="show a progress bar")
     train.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
@@ -67,6 +67,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.timesteps < 1:
         parser.error(f"--timesteps must be >= 1, got {args.timesteps}")
+    if args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
     return args.handler(args)
 
 

@@ -25,6 +25,7 @@ def test_no_command_prints_help(capsys):
     [
         (["train", "--timesteps", "0"], "--timesteps must be >= 1"),
         (["train", "--algo", "ppo"], "invalid choice: 'ppo'"),
+        (["train", "--threads", "0"], "--threads must be >= 1"),
     ],
 )
 def test_bad_arguments(argv, message, capsys):
