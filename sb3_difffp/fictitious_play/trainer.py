@@ -47,6 +47,11 @@ def _write_json(path: Path, data: Any) -> None:
     write_atomically(path, json.dumps(data, indent=2).encode("utf-8"))
 
 
+def _is_off_policy_class(value: Any) -> bool:
+    """An SB3 off-policy algorithm class: the learners FictitiousPlay accepts (DiffusionQL, QSM, SAC, TD3, ...)."""
+    return isinstance(value, type) and issubclass(value, OffPolicyAlgorithm)
+
+
 def _is_int_at_least(value: Any, minimum: int) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= minimum
 
@@ -119,9 +124,9 @@ class FictitiousPlay:
         if self._exact is None:
             env.close()
 
-        self.algos = self._per_agent(algo, "algo", is_value=lambda value: isinstance(value, type))
+        self.algos = self._per_agent(algo, "algo")
         for agent, algo_class in self.algos.items():
-            if not (isinstance(algo_class, type) and issubclass(algo_class, OffPolicyAlgorithm)):
+            if not _is_off_policy_class(algo_class):
                 raise ValueError(
                     f"The best-response learner of {agent!r} must be an SB3 off-policy algorithm class (DiffusionQL, QSM, "
                     f"SAC, TD3, ...), got {algo_class!r}."
@@ -162,9 +167,7 @@ class FictitiousPlay:
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
         self.verbose = verbose
-        if reference_learner is not None and not (
-            isinstance(reference_learner, type) and issubclass(reference_learner, OffPolicyAlgorithm)
-        ):
+        if reference_learner is not None and not _is_off_policy_class(reference_learner):
             raise ValueError(f"reference_learner must be an SB3 off-policy algorithm class, got {reference_learner!r}.")
         if reference_timesteps is not None and not (callable(reference_timesteps) or _is_int_at_least(reference_timesteps, 1)):
             raise ValueError(f"reference_timesteps must be an integer >= 1 or a function, got {reference_timesteps!r}.")
@@ -184,7 +187,7 @@ class FictitiousPlay:
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
-    def _per_agent(self, value: Any, name: str, is_value: Callable[[Any], bool]) -> dict[str, Any]:
+    def _per_agent(self, value: Any, name: str) -> dict[str, Any]:
         if isinstance(value, dict):
             unknown = set(value) - set(self.agents)
             missing = set(self.agents) - set(value)
