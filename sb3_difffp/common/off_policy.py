@@ -116,7 +116,9 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         )
         self.n_diffusion_steps = n_diffusion_steps
         self.beta_schedule = beta_schedule
-        # The actor owns its schedule: a policy saved alone must sample the same way.
+        # The actor owns its schedule: a policy saved alone must sample the same way. A copy, as SB3 keeps the
+        # caller's dict: one dict given to several learners must not carry these keys to a SAC or TD3.
+        self.policy_kwargs = dict(self.policy_kwargs)
         self.policy_kwargs["n_diffusion_steps"] = n_diffusion_steps
         self.policy_kwargs["beta_schedule"] = beta_schedule
 

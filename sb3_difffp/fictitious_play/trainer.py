@@ -19,6 +19,7 @@ it is trained, the evaluation likewise, the pools' manifests and the history are
 :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk.
 """
 
+import copy
 import json
 import os
 import time
@@ -318,7 +319,7 @@ class FictitiousPlay:
         seed = best_response_seed(self.seed, k, self.agents.index(agent) + (len(self.agents) + 1 if reference else 0))
         env.seed(seed)
         if reference:
-            model = algo(self.policy, env, seed=seed, **self.reference_kwargs)
+            model = algo(self.policy, env, seed=seed, **copy.deepcopy(self.reference_kwargs))
             model.learn(self._timesteps(k, reference=True))
             save_atomically(model, path)
             return model
@@ -330,7 +331,8 @@ class FictitiousPlay:
             if self.keep_replay_buffer and buffer.exists():
                 model.load_replay_buffer(buffer)
         else:
-            model = algo(self.policy, env, seed=seed, **self.algo_kwargs[agent])
+            # A deep copy: SB3 keeps (and SAC writes into) the policy_kwargs dict it is given, shared by both players.
+            model = algo(self.policy, env, seed=seed, **copy.deepcopy(self.algo_kwargs[agent]))
         model.learn(self._timesteps(k), reset_num_timesteps=not self.warm_start)
         save_atomically(model, path)
         if self.keep_replay_buffer:

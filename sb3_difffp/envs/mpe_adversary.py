@@ -1,0 +1,270 @@
+"""
+MPE-adversary as a two-player zero-sum game: the team of good agents ("ego") against the adversary.
+
+Built on ``mpe2.simple_adversary_v3`` with continuous actions (``pettingzoo.mpe`` moved to mpe2). N good agents
+and one adversary move on the plane among N landmarks, one of which is the true goal: the good agents know which,
+the adversary does not. Fictitious play and its wrapper need exactly two players (DESIGN.md §5), so the good
+agents form one player whose observation and action are the concatenation of theirs.
+
+The outcome is the paper's (Section 5, Table 1): ego wins if a good agent reaches the true goal without being
+intercepted; the adversary wins only if it intercepts the goal-directed good agent; catching a decoy is the
+adversary's failure. mpe2's agents do not collide, so interception is decided here, by distance.
+"""
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
+
+EGO, ADVERSARY = "ego", "adversary"
+ACTION_MODES = ("xy", "raw")
+REWARD_MODES = ("shaped", "sparse")
+DECOY_CATCH_MODES = ("failure", "ignore")
+RENDER_MODES = ("rgb_array",)
+
+# mpe2's continuous action per agent: [no-op, left, right, down, up] in [0, 1]; the force is (right - left, up - down).
+RAW_ACTION_DIM = 5
+
+
+class MPEAdversaryEnv(ParallelEnv):
+    """
+    Two players, ``"ego"`` (the team of ``N`` good agents) and ``"adversary"``, on mpe2's simple_adversary.
+
+    **Observations** (float32; mpe2's own, all positions relative to the observing agent, nobody sees velocities).
+    Good agent ``agent_i`` sees ``2 + 4N`` values: the true goal (2), the N landmarks (2 each, landmark order),
+    the other agents (2 each: the adversary first, then the other good agents in order). ``"ego"`` observes the
+    concatenation of ``agent_0, ..., agent_{N-1}``: ``N (2 + 4N)`` values, 20 at N = 2, ``agent_i``'s block at
+    ``[i (2 + 4N), (i + 1) (2 + 4N))``. ``"adversary"`` sees ``4N`` values: the N landmarks, then the N good
+    agents (8 at N = 2); it does not observe which landmark is the goal.
+
+    **Actions.** ``action_mode="xy"`` (default): 2 values per agent in [-1, 1], the force along x and y, so
+    ``"ego"`` acts in Box(-1, 1, (2N,)) as ``[x_0, y_0, x_1, y_1, ...]`` and ``"adversary"`` in Box(-1, 1, (2,)).
+    ``action_mode="raw"``: mpe2's 5 values per agent in [0, 1] (``[no-op, left, right, down, up]``, the force is
+    ``(right - left, up - down)``, so the no-op and one of each opposite pair are dead dimensions), concatenated
+    in agent order: Box(0, 1, (5N,)) and Box(0, 1, (5,)). Both modes give the same force for the same intent.
+    At full force an agent nears mpe2's terminal speed of 2 units/s per axis (0.2 per step) in about 10 steps.
+
+    **Outcome**, decided after every step from the positions (checked in this order):
+
+    1. the adversary is within ``capture_radius`` of the goal-directed good agent (the one nearest the true goal):
+       the adversary wins (``reason="capture"``);
+    2. a good agent is within ``goal_radius`` of the true goal: ego wins (``"goal"``);
+    3. the adversary is within ``capture_radius`` of another good agent, a decoy: ego wins (``"decoy_capture"``),
+       unless ``decoy_catch="ignore"``, where play goes on;
+    4. after ``max_cycles`` steps with none of these: a draw (``"time"``), reported as a truncation.
+
+    The episode terminates at an outcome. The final info of each player holds ``"outcome"`` (in {"win", "loss",
+    "draw"}, from that player's side) and ``"reason"``.
+
+    Defaults, and why: ``goal_radius=0.15`` is a good agent's body radius (the goal's centre is under the agent);
+    ``capture_radius=0.3`` is the sum of two agents' radii (the bodies touch); ``max_cycles=25`` (mpe2's default)
+    lets a good agent cross the whole field with time to spare: all positions start uniform in [-1, 1]^2, and from rest at full
+    force an agent covers the field's width (2) in 14 steps, and its diagonal in the same time (the force is per
+    axis). Capture is checked before the goal,
+    so an adversary guarding the right landmark intercepts an agent coming to it.
+
+    **Rewards**, zero-sum: the adversary receives the negative of ego's reward. ``reward="shaped"`` (default): the
+    good agents' shared shaped reward from mpe2 (the adversary's distance to the goal minus the nearest good
+    agent's distance to it), counted once for the team, plus ``outcome_bonus`` at a win and minus it at a loss.
+    ``reward="sparse"``: +1 for a win, -1 for a loss, 0 for a draw, at the last step only.
+
+    :param N: the number of good agents, and of landmarks (>= 1)
+    :param max_cycles: the number of steps before a draw (>= 1)
+    :param action_mode: ``"xy"`` or ``"raw"`` (see above)
+    :param reward: ``"shaped"`` or ``"sparse"``
+    :param goal_radius: distance from the true goal at which a good agent has reached it (> 0)
+    :param capture_radius: distance between the adversary and a good agent at which it is caught (> 0)
+    :param decoy_catch: ``"failure"`` (catching a decoy is an ego win) or ``"ignore"`` (play goes on)
+    :param outcome_bonus: the shaped reward's bonus for a win, and penalty for a loss (>= 0)
+    :param render_mode: ``None`` or ``"rgb_array"``
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012
+        "name": "mpe_adversary_v0",
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        N: int = 2,
+        max_cycles: int = 25,
+        action_mode: str = "xy",
+        reward: str = "shaped",
+        goal_radius: float = 0.15,
+        capture_radius: float = 0.3,
+        decoy_catch: str = "failure",
+        outcome_bonus: float = 10.0,
+        render_mode: str | None = None,
+    ):
+        _check_positive_int("N", N)
+        _check_positive_int("max_cycles", max_cycles)
+        for name, value, allowed in (
+            ("action_mode", action_mode, ACTION_MODES),
+            ("reward", reward, REWARD_MODES),
+            ("decoy_catch", decoy_catch, DECOY_CATCH_MODES),
+        ):
+            if value not in allowed:
+                raise ValueError(f"Unknown {name} {value!r}: choose one of {', '.join(map(repr, allowed))}.")
+        for name, value in (("goal_radius", goal_radius), ("capture_radius", capture_radius)):
+            if not _is_real(value) or not np.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be a finite distance > 0, got {value!r}.")
+        if not _is_real(outcome_bonus) or not np.isfinite(outcome_bonus) or outcome_bonus < 0:
+            raise ValueError(f"outcome_bonus must be a finite number >= 0, got {outcome_bonus!r}.")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"Unknown render_mode {render_mode!r}: choose None or {', '.join(map(repr, RENDER_MODES))}.")
+        try:
+            from mpe2 import simple_adversary_v3
+        except ImportError as error:  # an optional dependency: the games extra
+            raise ImportError("MPEAdversaryEnv needs mpe2: pip install 'sb3-difffp[games]'.") from error
+
+        self.N = int(N)
+        self.max_cycles = int(max_cycles)
+        self.action_mode = action_mode
+        self.reward_mode = reward
+        self.goal_radius = float(goal_radius)
+        self.capture_radius = float(capture_radius)
+        self.decoy_catch = decoy_catch
+        self.outcome_bonus = float(outcome_bonus)
+        self.render_mode = render_mode
+        self._env = simple_adversary_v3.parallel_env(N=self.N, continuous_actions=True, render_mode=render_mode)
+        self._world = self._env.unwrapped.world
+        self._good_agents = [f"agent_{i}" for i in range(self.N)]
+        self._adversary_agent = "adversary_0"
+
+        self.possible_agents = [EGO, ADVERSARY]
+        self.agents: list[str] = []
+        good_obs_dim = 2 + 4 * self.N
+        per_agent = 2 if action_mode == "xy" else RAW_ACTION_DIM
+        low = -1.0 if action_mode == "xy" else 0.0
+        # One space object per agent, returned as is by the space methods: PettingZoo requires the same object.
+        self.observation_spaces = {
+            EGO: spaces.Box(-np.inf, np.inf, shape=(self.N * good_obs_dim,), dtype=np.float32),
+            ADVERSARY: spaces.Box(-np.inf, np.inf, shape=(4 * self.N,), dtype=np.float32),
+        }
+        self.action_spaces = {
+            EGO: spaces.Box(low, 1.0, shape=(self.N * per_agent,), dtype=np.float32),
+            ADVERSARY: spaces.Box(low, 1.0, shape=(per_agent,), dtype=np.float32),
+        }
+        self._steps = 0
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        # mpe2 truncates at its own max_cycles: one step more than ours, so that the outcome is always decided here
+        # (set at every reset, as PettingZoo's API test changes max_cycles on the environment).
+        self._env.unwrapped.max_cycles = self.max_cycles + 1
+        observations, _ = self._env.reset(seed=seed, options=options)
+        self.agents = list(self.possible_agents)
+        self._steps = 0
+        return self._observations(observations), {EGO: {}, ADVERSARY: {}}
+
+    def step(self, actions: dict[str, np.ndarray]) -> StepResult:
+        if not self.agents:
+            raise RuntimeError("The episode is over: call reset() before step().")
+        if set(actions) != set(self.possible_agents):
+            raise ValueError(f"step() needs one action for each of {self.possible_agents}, got actions for {sorted(actions)}.")
+        ego_action = self._check_action(actions[EGO], EGO).reshape(self.N, -1)
+        mpe_actions = {agent: self._raw(ego_action[i]) for i, agent in enumerate(self._good_agents)}
+        mpe_actions[self._adversary_agent] = self._raw(self._check_action(actions[ADVERSARY], ADVERSARY))
+        observations, mpe_rewards, _, _, _ = self._env.step(mpe_actions)
+        self._steps += 1
+
+        ego_outcome, reason = self._outcome()
+        terminated = ego_outcome is not None
+        truncated = not terminated and self._steps >= self.max_cycles
+        if truncated:
+            ego_outcome, reason = "draw", "time"
+        if self.reward_mode == "shaped":
+            # Every good agent gets the same shared reward from mpe2: the team counts it once.
+            ego_reward = float(mpe_rewards[self._good_agents[0]])
+            ego_reward += self.outcome_bonus * {"win": 1.0, "loss": -1.0}.get(ego_outcome, 0.0)
+        else:
+            ego_reward = {"win": 1.0, "loss": -1.0}.get(ego_outcome, 0.0)
+
+        infos: dict[str, dict[str, Any]] = {EGO: {}, ADVERSARY: {}}
+        if ego_outcome is not None:
+            adversary_outcome = {"win": "loss", "loss": "win", "draw": "draw"}[ego_outcome]
+            infos = {
+                EGO: {"outcome": ego_outcome, "reason": reason},
+                ADVERSARY: {"outcome": adversary_outcome, "reason": reason},
+            }
+            self.agents = []
+        return (
+            self._observations(observations),
+            {EGO: ego_reward, ADVERSARY: -ego_reward},
+            dict.fromkeys(self.possible_agents, terminated),
+            dict.fromkeys(self.possible_agents, truncated),
+            infos,
+        )
+
+    def _outcome(self) -> tuple[str | None, str | None]:
+        """Ego's outcome after this step, and why, or (None, None) while play goes on."""
+        adversary, good = self._world.agents[0], self._world.agents[1:]
+        goal = adversary.goal_a.state.p_pos
+        positions = np.array([agent.state.p_pos for agent in good])
+        to_goal = np.linalg.norm(positions - goal, axis=1)
+        to_adversary = np.linalg.norm(positions - adversary.state.p_pos, axis=1)
+        directed = int(np.argmin(to_goal))
+        if to_adversary[directed] <= self.capture_radius:
+            return "loss", "capture"
+        if to_goal[directed] <= self.goal_radius:
+            return "win", "goal"
+        if self.decoy_catch == "failure" and np.any(to_adversary <= self.capture_radius):
+            return "win", "decoy_capture"
+        return None, None
+
+    def _observations(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        ego = np.concatenate([observations[agent] for agent in self._good_agents]).astype(np.float32)
+        return {EGO: ego, ADVERSARY: np.asarray(observations[self._adversary_agent], dtype=np.float32)}
+
+    def _check_action(self, action: Any, agent: str) -> np.ndarray:
+        space = self.action_spaces[agent]
+        action = np.asarray(action, dtype=np.float32)
+        if action.size != space.shape[0]:
+            raise ValueError(
+                f"{agent}'s action must hold {space.shape[0]} values (action_mode={self.action_mode!r}, action space "
+                f"{space}), got shape {action.shape}."
+            )
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"{agent}'s action must be finite, got {action}.")
+        return np.clip(action.reshape(-1), space.low, space.high)
+
+    def _raw(self, action: np.ndarray) -> np.ndarray:
+        """One agent's action in mpe2's 5-value layout."""
+        if self.action_mode == "raw":
+            return action
+        x, y = action
+        return np.array([0.0, max(-x, 0.0), max(x, 0.0), max(-y, 0.0), max(y, 0.0)], dtype=np.float32)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        return self._env.render()
+
+    def close(self) -> None:
+        self._env.close()
+
+
+def parallel_env(**kwargs: Any) -> MPEAdversaryEnv:
+    """The environment, PettingZoo's way: ``mpe_adversary_v0.parallel_env(N=2, action_mode="xy", ...)``."""
+    return MPEAdversaryEnv(**kwargs)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+
+
+def _check_positive_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")
