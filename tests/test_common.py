@@ -138,3 +138,15 @@ def test_deterministic_action_does_not_depend_on_batch(model_class):
     batch_actions, _ = model.predict(obs, deterministic=True)
     single_actions = np.concatenate([model.predict(obs[i : i + 1], deterministic=True)[0] for i in range(4)])
     np.testing.assert_allclose(batch_actions, single_actions, rtol=1e-5)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_policy_kwargs_of_the_caller_left_as_given(model_class):
+    # One dict handed to a diffusion learner and then to TD3 (as fictitious play does for two players) must not
+    # carry the diffusion keys over.
+    from stable_baselines3 import TD3
+
+    policy_kwargs = {"net_arch": [8]}
+    model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs)
+    assert policy_kwargs == {"net_arch": [8]}
+    TD3("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs)
