@@ -326,6 +326,31 @@ def test_warm_start_keeps_timesteps_and_replay_buffer(tmp_path):
         assert buffer.size() == 2 * BR_TIMESTEPS > BR_TIMESTEPS
 
 
+def test_resume_with_kept_replay_buffers_matches_an_uninterrupted_run(tmp_path, monkeypatch):
+    options = dict(warm_start=True, keep_replay_buffer=True, n_iterations=3)
+    reference = make_fp(tmp_path / "reference", **options).learn()
+    save = SAC.save_replay_buffer
+    calls = []
+
+    def crash(self, path):
+        calls.append(path)
+        if len(calls) == 3:  # player_0's buffer of the second iteration: trained, not yet stored
+            raise KeyboardInterrupt
+        return save(self, path)
+
+    monkeypatch.setattr(SAC, "save_replay_buffer", crash)
+    with pytest.raises(KeyboardInterrupt):
+        make_fp(tmp_path / "run", **options).learn()
+    monkeypatch.setattr(SAC, "save_replay_buffer", save)
+    resumed = make_fp(tmp_path / "run", **options).learn()
+    assert on_disk(resumed.save_dir) == on_disk(reference.save_dir)
+    for agent in AGENTS:
+        kept, expected = (load_from_pkl(run / "buffers" / f"{agent}.pkl") for run in (resumed.save_dir, reference.save_dir))
+        assert kept.size() == expected.size() == 3 * BR_TIMESTEPS
+        np.testing.assert_array_equal(kept.observations, expected.observations)
+        np.testing.assert_array_equal(kept.actions, expected.actions)
+
+
 def test_keep_replay_buffer_needs_warm_start(tmp_path):
     with pytest.raises(ValueError, match="keep_replay_buffer=True needs warm_start=True"):
         make_fp(tmp_path, keep_replay_buffer=True)

@@ -286,6 +286,7 @@ class FictitiousPlay:
         evaluated_before = self._staged(k, "profile", ".json").exists()
         record = self.evaluate(k, best_responses)
         self.update_average_policies(k, best_responses)
+        self._commit_buffers(k)
         if self._exact is not None:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
@@ -334,13 +335,23 @@ class FictitiousPlay:
             # A deep copy: SB3 keeps (and SAC writes into) the policy_kwargs dict it is given, shared by both players.
             model = algo(self.policy, env, seed=seed, **copy.deepcopy(self.algo_kwargs[agent]))
         model.learn(self._timesteps(k), reset_num_timesteps=not self.warm_start)
-        save_atomically(model, path)
         if self.keep_replay_buffer:
-            self._buffer_path(agent).parent.mkdir(exist_ok=True)
-            tmp_buffer = self._buffer_path(agent).with_suffix(".tmp.pkl")
+            # Staged before the model, and committed with the iteration (_commit_buffers): a run killed at any point
+            # resumes with the buffer an uninterrupted run would have had.
+            staged_buffer = self._staged(k, agent, "_buffer.pkl")
+            tmp_buffer = staged_buffer.with_suffix(".tmp.pkl")
             model.save_replay_buffer(tmp_buffer)
-            os.replace(tmp_buffer, self._buffer_path(agent))
+            os.replace(tmp_buffer, staged_buffer)
+        save_atomically(model, path)
         return model
+
+    def _commit_buffers(self, k: int) -> None:
+        """Make the replay buffers of iteration ``k``'s best responses the ones the next warm starts load."""
+        for agent in self.agents:
+            staged_buffer = self._staged(k, agent, "_buffer.pkl")
+            if staged_buffer.exists():  # absent when a resumed run had committed it already
+                self._buffer_path(agent).parent.mkdir(exist_ok=True)
+                os.replace(staged_buffer, self._buffer_path(agent))
 
     def _buffer_path(self, agent: str) -> Path:
         return self.save_dir / "buffers" / f"{agent}.pkl"
