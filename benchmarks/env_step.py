@@ -17,8 +17,9 @@ import numpy as np
 
 
 def environments() -> dict:
-    from sb3_difffp.envs import mpe_adversary_v0
     from mpe2 import simple_adversary_v3
+
+    from sb3_difffp.envs import mpe_adversary_v0
 
     envs = {
         "mpe2 simple_adversary_v3 (stock, continuous)": lambda: simple_adversary_v3.parallel_env(continuous_actions=True),
