@@ -283,3 +283,18 @@ def test_one_zero_weight_is_fine(saved_pool):
     pool = CheckpointPool.load(saved_pool)
     assert pool.weights.tolist() == [0.0, 1.0]
     assert pool.mixture(seed=0).member_ids.tolist() == [1]
+
+
+@pytest.mark.parametrize("rule", ["fictitious", "linear", "self_play"])
+def test_mixture_of_an_earlier_iteration(tmp_path, sac, rule):
+    pool = CheckpointPool(tmp_path, "p0", ACTION_SPACE, weighting=rule)
+    for iteration in (1, 2, 3):
+        pool.add(sac, iteration)
+    for k in range(4):
+        mixture = CheckpointPool.load(tmp_path).mixture(n_best_responses=k)
+        expected = fp_weights(rule, k)
+        np.testing.assert_array_equal(mixture.member_ids, np.flatnonzero(expected > 0))
+        np.testing.assert_allclose(mixture.weights, expected[expected > 0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(pool.mixture(n_best_responses=3).weights, pool.mixture().weights, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="n_best_responses must be between 0 and 3"):
+        pool.mixture(n_best_responses=4)

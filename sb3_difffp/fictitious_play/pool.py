@@ -47,7 +47,7 @@ from sb3_difffp.fictitious_play.mixture import (
     check_box,
     validate_weights,
 )
-from sb3_difffp.fictitious_play.weighting import MixingRate, _mix, _weighting_name, mixing_rate, resolve_weighting
+from sb3_difffp.fictitious_play.weighting import MixingRate, _mix, _weighting_name, fp_weights, mixing_rate, resolve_weighting
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
@@ -448,19 +448,32 @@ class CheckpointPool:
             )
         return model
 
-    def mixture(self, seed: int | None = None, **kwargs: Any) -> MixturePolicy:
+    def mixture(self, seed: int | None = None, n_best_responses: int | None = None, **kwargs: Any) -> MixturePolicy:
         """
         The average strategy: a :class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy` over the members of
         non-zero weight, whose ``state`` holds pool member indices. Loads those members.
 
         :param seed: seed of the mixture's generator
+        :param n_best_responses: the average strategy of an earlier iteration: the first ``n_best_responses``
+            best responses and the uniform member, weighted by the pool's rule as they were then (default: now)
         :param kwargs: further arguments of ``MixturePolicy`` (``isolate_torch_rng``, ``observation_space``)
         """
-        indices = np.flatnonzero(self.weights > 0)
+        weights = self.weights
+        if n_best_responses is not None:
+            if not 0 <= n_best_responses <= self.n_best_responses:
+                raise ValueError(
+                    f"n_best_responses must be between 0 and {self.n_best_responses} (the pool's best responses), "
+                    f"got {n_best_responses!r}."
+                )
+            if self.weighting is None:
+                raise ValueError(
+                    f"The pool at {self.directory} was built with the weighting callable {self._weighting_callable!r}: "
+                    f"reopen it with CheckpointPool.load({str(self.directory)!r}, weighting=...) to rebuild past weights."
+                )
+            weights = fp_weights(self.weighting, int(n_best_responses))
+        indices = np.flatnonzero(weights > 0)
         kwargs.setdefault("observation_space", self.observation_space)
-        return MixturePolicy(
-            [self.policy(int(i)) for i in indices], self.weights[indices], seed=seed, member_ids=indices, **kwargs
-        )
+        return MixturePolicy([self.policy(int(i)) for i in indices], weights[indices], seed=seed, member_ids=indices, **kwargs)
 
     # ----------------------------------------------------------------------------------------------- writing
 
