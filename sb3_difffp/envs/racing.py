@@ -1,0 +1,670 @@
+"""
+Racing: two cars on highway-env's race tracks, as a two-player game of relative progress.
+
+The attacker starts behind the defender; each is paid for the arclength it gains on the other, and loses the
+race by leaving the track or by running into the other car from behind. highway-env (an optional dependency,
+the ``games`` extra) simulates the cars and the road; this module places the cars, measures progress, scores
+both cars, ends the episode and builds each driver's observation from highway-env's state, since the stock
+environment scores and checks only its first car and its stock observations are not a driver's view.
+
+PettingZoo's way works too: ``racing_v0.parallel_env(track="oval")`` is ``racing_v0(track="oval")``, and the
+module-level :func:`parallel_env` is the same factory.
+"""
+
+import functools
+import math
+from bisect import bisect_right
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
+
+AGENTS = ("attacker", "defender")
+
+TRACKS = ("racetrack", "oval", "large")
+"""
+The tracks, all highway-env's, with lanes 5 m wide:
+
+- ``"racetrack"``: ``racetrack-v0``, 2 lanes, a 345 m lap (along its lane 0) of nine segments, with a chicane
+  and turns of 15 to 25 m radius; the training track;
+- ``"oval"``: ``racetrack-oval-v0`` with its straight fixed at 100 m and 3 lanes, a 380 m lap of two long
+  straights and four 90-degree turns; unseen, for evaluation;
+- ``"large"``: ``racetrack-large-v0``, 3 lanes, a 549 m lap, the racetrack's layout with longer straights and
+  one more lane; unseen, for evaluation.
+"""
+
+# Both cars start on the first segment, "a" -> "b", the start-finish straight of every track, and arclength is
+# measured from its start.
+START_SEGMENT = ("a", "b")
+# The attacker's start along the start straight [m]: clear of the last turn, and leaving room for the gap.
+ATTACKER_START = (5.0, 15.0)
+
+SIMULATION_FREQUENCY = 15  # [Hz], highway-env's integration rate
+POLICY_FREQUENCY = 5  # [Hz], one env step = 3 integration steps = 0.2 s
+DT = 1.0 / POLICY_FREQUENCY
+
+CAR_LENGTH = 5.0  # [m], highway-env's Vehicle.LENGTH
+# The reward's unit of progress: gaining one car length on the other car is worth 1.
+PROGRESS_UNIT = CAR_LENGTH
+# A crash between cars level within this distance, or a race level within it at max_steps, is a draw [m].
+DRAW_TOLERANCE = 0.5
+
+# Observation scales: the distances and curvatures that map to about 1.
+LOOKAHEAD = (0.0, 10.0, 30.0)  # [m] ahead along the track, where the curvature is observed
+CURVATURE_SCALE = 15.0  # [m]: the tightest reference-lane turn (15 m radius) observes as +-1
+POSITION_SCALE = 25.0  # [m]: the other car's offset, through tanh
+ARCLENGTH_SCALE = 50.0  # [m]: the relative arclength, through tanh
+OBSERVATION_LAYOUT = (
+    "own speed / max_speed",
+    "sin(heading error)",
+    "cos(heading error)",
+    "lateral offset to the nearest lane centre / half a lane width",
+    "lateral position across the road / half the road width",
+    *(f"curvature {ahead:g} m ahead * {CURVATURE_SCALE:g} m" for ahead in LOOKAHEAD),
+    f"other car's forward offset, tanh(dx / {POSITION_SCALE:g} m)",
+    f"other car's lateral offset, tanh(dy / {POSITION_SCALE:g} m)",
+    "other car's forward relative velocity / max_speed",
+    "other car's lateral relative velocity / max_speed",
+    f"relative arclength (own - other's), tanh(ds / {ARCLENGTH_SCALE:g} m)",
+)
+OBSERVATION_SIZE = len(OBSERVATION_LAYOUT)
+
+
+def unwrap_arclength(previous: float, track_position: float, lap_length: float) -> float:
+    """
+    The lap-aware arclength of a car now at ``track_position`` (in ``[0, lap_length)``) whose arclength was
+    ``previous``: the previous value plus the shortest signed move around the lap that reaches the new position,
+    so crossing the start line adds to the count instead of jumping back by a lap. Exact as long as a car moves
+    less than half a lap between two calls (at most a few metres per step here).
+
+    :param previous: the arclength at the last call [m], any real (``floor(previous / lap_length)`` laps done)
+    :param track_position: the position along the lap now [m]
+    :param lap_length: the length of one lap [m]
+    """
+    move = (track_position - previous) % lap_length
+    if move >= lap_length / 2:
+        move -= lap_length
+    return previous + move
+
+
+class _Track:
+    """
+    The reference line of a track, along which arclength is measured: lane 0 of each segment, in driving order
+    from the start of ``START_SEGMENT``. Measuring every car along this one line (not along its own lane) makes
+    progress comparable across lanes: on a turn the inside lane gains on the outside one, as on a real track.
+
+    :param network: the track's highway-env ``RoadNetwork``, a single loop of segments through ``START_SEGMENT``
+    """
+
+    def __init__(self, network: Any):
+        graph = network.graph
+        self.segments: list[tuple[str, str]] = []
+        node = START_SEGMENT[0]
+        while True:
+            successors = list(graph.get(node, {}))
+            if len(successors) != 1:
+                raise ValueError(f"The track must be a single loop of segments, but node {node!r} leads to {successors}.")
+            self.segments.append((node, successors[0]))
+            node = successors[0]
+            if node == START_SEGMENT[0]:
+                break
+        if self.segments[0] != START_SEGMENT:
+            raise ValueError(f"The track must start with segment {START_SEGMENT}, got {self.segments[0]}.")
+        self.index = {segment: k for k, segment in enumerate(self.segments)}
+        self.lanes = [graph[a][b] for a, b in self.segments]
+        self.reference = [lanes[0] for lanes in self.lanes]
+        # highway-env's segments overlap by up to 1.3 m (a lane ends past the start of the next one): each segment
+        # counts up to where the next one starts, so that the lap is as long as the line and progress does not jump
+        # forward at a junction.
+        following = self.reference[1:] + self.reference[:1]
+        self.lengths = np.array(
+            [float(lane.local_coordinates(after.position(0.0, 0.0))[0]) for lane, after in zip(self.reference, following)]
+        )
+        self.starts = np.concatenate([[0.0], np.cumsum(self.lengths)[:-1]])
+        self._starts = self.starts.tolist()  # for bisect, which is slow on an array
+        self.lap_length = float(self.lengths.sum())
+        self.lane_width = float(self.reference[0].width_at(0.0))
+        # Each lane's centre as a lateral offset from the reference lane (0, 5, 10, ... m on highway-env's tracks),
+        # taken halfway along the segment, where parallel lanes are at their nominal spacing.
+        self.centres = [
+            np.array([ref.local_coordinates(lane.position(lane.length / 2, 0.0))[1] for lane in lanes])
+            for ref, lanes in zip(self.reference, self.lanes)
+        ]
+        self.curvatures = np.array([_curvature(lane) for lane in self.reference])
+
+    def locate(self, car: Any) -> tuple[float, float, float, int]:
+        """``(track_position, lateral, heading_error, segment)`` of a car, on the reference line of its segment."""
+        segment = self.index.get(tuple(car.lane_index[:2]), 0)
+        ref = self.reference[segment]
+        longitudinal, lateral = ref.local_coordinates(car.position)
+        # Not clipped to the segment: a car in the overlap at a junction, still on the last segment for highway-env,
+        # counts on past the next one's start, as it will once on the next segment. Only a guard, at highway-env's
+        # own tolerance for being on a lane (a car length past either end).
+        longitudinal = min(max(float(longitudinal), -CAR_LENGTH), float(ref.length) + CAR_LENGTH)
+        heading_error = float(ref.local_angle(car.heading, longitudinal))
+        return (float(self.starts[segment]) + longitudinal) % self.lap_length, float(lateral), heading_error, segment
+
+    def curvature_at(self, track_position: float) -> float:
+        """The reference line's curvature at a position along the lap [1/m]."""
+        segment = bisect_right(self._starts, track_position % self.lap_length) - 1
+        return float(self.curvatures[segment])
+
+
+def _curvature(lane: Any) -> float:
+    """
+    The curvature ``d heading / d s`` of a lane [1/m], in highway-env's sign convention: positive where the
+    lane bends towards positive lateral offsets (the side positive steering turns to).
+    """
+    radius = getattr(lane, "radius", None)
+    if radius is not None:  # CircularLane: heading = phase + direction * pi / 2, phase = direction * s / radius
+        return float(lane.direction) / float(radius)
+    if lane.heading_at(0.0) == lane.heading_at(lane.length):  # StraightLane, or any lane of constant heading
+        return 0.0
+    # Any other lane: the mean curvature over the lane.
+    return float((lane.heading_at(lane.length) - lane.heading_at(0.0)) / lane.length)
+
+
+@functools.cache
+def _simulators() -> dict[str, type]:
+    """highway-env's track environments, with the cars placed by :class:`RacingEnv`; imported on first use."""
+    try:
+        from highway_env.envs.racetrack_env import RacetrackEnv, RacetrackEnvLarge, RacetrackEnvOval
+        from highway_env.vehicle.kinematics import Vehicle
+    except ImportError as error:  # pragma: no cover - depends on the installation
+        raise ImportError(
+            "racing_v0 runs on highway-env, an optional dependency: pip install 'sb3-difffp[games]' (or highway-env>=1.10)."
+        ) from error
+
+    class Car(Vehicle):
+        """highway-env's kinematic car, whose speed stays inside its speed range."""
+
+        def step(self, dt: float) -> None:
+            super().step(dt)
+            # highway-env holds the speed range by clipping the acceleration only once the speed is outside it, so a
+            # full brake near standstill overshoots below MIN_SPEED (to -0.3 m/s with MIN_SPEED 0) and the car rolls
+            # back about 0.3 m over a few seconds: clamp the speed after integrating instead.
+            self.speed = min(max(self.speed, self.MIN_SPEED), self.MAX_SPEED)
+
+    class TwoCars:
+        """
+        Puts the two cars on the road with ``place_cars(env, car_class)`` instead of highway-env's stock spawn,
+        which puts any car but the first 20 to 50 m along a random lane of the whole network, past the end of the
+        shorter lanes (off the road about a quarter of the time on the racetrack), and adds scripted traffic.
+        """
+
+        def __init__(self, place_cars: Callable[[Any, type], list[Any]], config: dict[str, Any], render_mode: str | None):
+            self._place_cars = place_cars
+            super().__init__(config=config, render_mode=render_mode)
+
+        def _make_vehicles(self) -> None:
+            self.controlled_vehicles = self._place_cars(self, Car)
+            self.road.vehicles.extend(self.controlled_vehicles)
+
+    return {
+        "racetrack": type("RacingRacetrack", (TwoCars, RacetrackEnv), {}),
+        "oval": type("RacingOval", (TwoCars, RacetrackEnvOval), {}),
+        "large": type("RacingLarge", (TwoCars, RacetrackEnvLarge), {}),
+    }
+
+
+def highway_config(track: str, max_steps: int, max_speed: float) -> dict[str, Any]:
+    """
+    The highway-env configuration of a race: every key given here is one that highway-env reads (it silently
+    ignores unknown ones; the tests check that each of these has its effect).
+
+    :param track: one of :data:`TRACKS`
+    :param max_steps: the race's length in env steps, so that highway-env's own time limit never comes first
+    :param max_speed: the cars' top speed [m/s]
+    """
+    config: dict[str, Any] = {
+        # The stock observation is computed at every step and thrown away: an empty one costs nothing.
+        "observation": {"type": "AttributesObservation", "attributes": []},
+        "action": {
+            "type": "MultiAgentAction",
+            "action_config": {
+                "type": "ContinuousAction",
+                # The stock racetrack action is steering only, at a fixed speed: give each car its throttle too.
+                "longitudinal": True,
+                "lateral": True,
+                # The stock speed range (-40, 40) m/s lets a braking car reverse.
+                "speed_range": [0.0, float(max_speed)],
+            },
+        },
+        "simulation_frequency": SIMULATION_FREQUENCY,
+        "policy_frequency": POLICY_FREQUENCY,
+        # highway-env truncates at time >= duration [s]: one step past the race, so that it never does.
+        "duration": (int(max_steps) + 1) / POLICY_FREQUENCY,
+    }
+    if track == "oval":
+        # length 0 would draw the straight's length from an unseeded RNG (no_lanes 0 likewise, and it crashes).
+        config.update({"length": 100, "no_lanes": 3})
+    return config
+
+
+class RacingEnv(ParallelEnv):
+    """
+    Two cars, ``"attacker"`` and ``"defender"``, race on one of highway-env's tracks (:data:`TRACKS`).
+
+    **Start.** Both cars start on the start straight, each on a lane of its own random choice (the same lane or
+    not), at ``start_speed`` and aligned with the lane; the attacker starts 5 to 15 m along the straight and the
+    defender a random ``gap`` (in ``gap_range``, centre to centre) ahead of it. Everything is drawn from the seed
+    of ``reset``. ``reset(options=...)`` may fix ``"gap"`` [m], ``"attacker_lane"`` and ``"defender_lane"``
+    (0 = lane 0 of the track); other keys are ignored.
+
+    **Actions.** ``Box(-1, 1, (2,))`` per car: ``[throttle, steering]``, mapped by highway-env to an acceleration
+    in [-5, 5] m/s^2 and a steering angle in [-pi/4, pi/4] (positive steering turns towards positive lateral
+    offsets), held for one step of 0.2 s (3 integration steps at 15 Hz). Speeds stay in ``[0, max_speed]``:
+    cars cannot reverse.
+
+    **Arclength.** Each car's progress is measured along one reference line, lane 0 of every segment, from the
+    start of the start straight, and accumulated across laps (:func:`unwrap_arclength`): crossing the start line
+    counts on, and ``laps = floor(arclength / lap_length)``.
+
+    **Reward**, per step, for a car ``i`` against the other car ``j``:
+
+    - the change of ``(arclength_i - arclength_j)`` over the step, in car lengths (5 m), so gaining a car length
+      on the other car is worth 1 (at most about 0.8 per step at the default top speed);
+    - ``-off_track_penalty`` on the step a car leaves the track, ``-crash_penalty`` to the car blamed for a crash;
+    - ``-slow_penalty`` on each step a car ends below ``min_speed``.
+
+    With ``zero_sum=True`` only the zero-sum terms remain: the relative term, and the loser's penalty paid to the
+    winner (the attacker gets ``x`` and the defender exactly ``-x``). The transfer keeps "leave the track" from
+    being a free way out for a car that is falling behind, since the episode ends there.
+
+    **End.** The episode terminates when a car leaves the track (highway-env's ``on_road``: its centre is off the
+    lane it is closest to, which on these tracks means off the road; it loses, the other car wins) or on a crash
+    between the cars: the car behind along the track is to blame and loses (level within
+    0.5 m: a draw), so ramming never pays and the follower must keep its distance. If both cars lose on the same
+    step, it is a draw. After ``max_steps`` steps the episode is truncated, and the car ahead in arclength wins
+    (level within 0.5 m: a draw). ``info[agent]["outcome"]`` ("win", "loss" or "draw") and
+    ``info[agent]["ended_by"]`` ("off_track", "crash" or "max_steps") come with the last step;
+    ``info[agent]`` carries ``arclength``, ``laps``, ``track_position``, ``relative_arclength``, ``speed``,
+    ``on_road`` and ``crashed`` at every step and at reset.
+
+    **Observation**, ``Box(-1, 1, (13,))`` float32 per car, from its own point of view (the "other car" is the
+    opponent); lateral quantities are positive on the side positive steering turns to:
+
+    ====  ====================================================================================================
+    0     own speed / ``max_speed``
+    1     sin(heading error), the car's heading minus the track's, so 0 when aligned
+    2     cos(heading error)
+    3     lateral offset to the nearest lane centre / half a lane width (2.5 m)
+    4     lateral position across the road / half the road width: -1 and +1 are the edges
+    5     curvature of the reference line here, times 15 m (the tightest turn gives +-1)
+    6     the same, 10 m ahead along the track
+    7     the same, 30 m ahead
+    8     the other car's offset ahead along the own car's heading, ``tanh(dx / 25 m)``
+    9     the other car's offset sideways in the own car's frame, ``tanh(dy / 25 m)``
+    10    the other car's velocity minus the own car's, along the own heading, / ``max_speed``
+    11    the same, sideways
+    12    the relative arclength, own minus other's, ``tanh(ds / 50 m)``: positive when ahead
+    ====  ====================================================================================================
+
+    Values are clipped to [-1, 1]. (:data:`OBSERVATION_LAYOUT` holds the same list.)
+
+    :param track: ``"racetrack"`` (training), ``"oval"`` or ``"large"`` (unseen, for evaluation); see :data:`TRACKS`
+    :param zero_sum: keep only the zero-sum reward terms (see above)
+    :param max_steps: the episode's length limit in steps of 0.2 s (default 300, one minute: up to about three
+        and a half laps of the racetrack, two of the large track)
+    :param render_mode: None or ``"rgb_array"`` (``render()`` returns highway-env's 600 x 600 view, centred on the
+        attacker, as an H x W x 3 uint8 array)
+    :param max_speed: the cars' top speed [m/s] (default 20: 4 m, under a car length, per decision; highway-env's
+        cars have no grip limit, so any speed takes any turn, but a simple lane-follower deciding 5 times a second
+        stays within about 1.3 m of its lane centre at 20 m/s on all three tracks)
+    :param min_speed: the speed below which a car pays ``slow_penalty`` [m/s] (default 5, a quarter of top speed)
+    :param start_speed: both cars' speed at the start [m/s] (default 10)
+    :param gap_range: the range of the defender's start ahead of the attacker [m] (default 10 to 25: two to five car
+        lengths, centre to centre); at least 6 (a car length and a metre)
+    :param off_track_penalty: the penalty for leaving the track (default 10: losing ten car lengths)
+    :param crash_penalty: the penalty to the car to blame for a crash (default 10)
+    :param slow_penalty: the penalty per step below ``min_speed`` (default 0.1)
+    """
+
+    metadata: dict[str, Any] = {"name": "racing_v0", "render_modes": ["rgb_array"], "render_fps": POLICY_FREQUENCY}  # noqa: RUF012
+
+    def __init__(
+        self,
+        track: str = "racetrack",
+        zero_sum: bool = False,
+        max_steps: int = 300,
+        render_mode: str | None = None,
+        max_speed: float = 20.0,
+        min_speed: float = 5.0,
+        start_speed: float = 10.0,
+        gap_range: tuple[float, float] = (10.0, 25.0),
+        off_track_penalty: float = 10.0,
+        crash_penalty: float = 10.0,
+        slow_penalty: float = 0.1,
+    ):
+        if track not in TRACKS:
+            raise ValueError(f"Unknown track {track!r}: the tracks are {', '.join(repr(name) for name in TRACKS)}.")
+        if not isinstance(zero_sum, bool | np.bool_):
+            raise ValueError(f"zero_sum must be True or False, got {zero_sum!r}.")
+        if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
+            raise ValueError(f"max_steps must be an integer >= 1 (steps of {DT:g} s), got {max_steps!r}.")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}.")
+        if not _is_real(max_speed) or max_speed <= 0:
+            raise ValueError(f"max_speed must be a number > 0 [m/s], got {max_speed!r}.")
+        if not _is_real(min_speed) or not 0 <= min_speed < max_speed:
+            raise ValueError(f"min_speed must be a number in [0, max_speed) = [0, {max_speed}) [m/s], got {min_speed!r}.")
+        if not _is_real(start_speed) or not 0 <= start_speed <= max_speed:
+            raise ValueError(f"start_speed must be a number in [0, max_speed] = [0, {max_speed}] [m/s], got {start_speed!r}.")
+        for name, value in (
+            ("off_track_penalty", off_track_penalty),
+            ("crash_penalty", crash_penalty),
+            ("slow_penalty", slow_penalty),
+        ):
+            if not _is_real(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0 (it is subtracted from the reward), got {value!r}.")
+        self.track_name = track
+        self.zero_sum = bool(zero_sum)
+        self.max_steps = int(max_steps)
+        self.render_mode = render_mode
+        self.max_speed = float(max_speed)
+        self.min_speed = float(min_speed)
+        self.start_speed = float(start_speed)
+        self.off_track_penalty = float(off_track_penalty)
+        self.crash_penalty = float(crash_penalty)
+        self.slow_penalty = float(slow_penalty)
+        # The start straight's length is known once the road is built: the gap range is checked against it below.
+        self.gap_range = _check_gap_range(gap_range, max_gap=math.inf)
+        self._options: dict[str, Any] = {}
+
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        # One space object per agent, returned as is by the space methods: PettingZoo requires the same object,
+        # so that seeding a space sticks.
+        self.observation_spaces = {
+            agent: spaces.Box(-1.0, 1.0, shape=(OBSERVATION_SIZE,), dtype=np.float32) for agent in AGENTS
+        }
+        self.action_spaces = {agent: spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32) for agent in AGENTS}
+
+        # highway-env resets once on construction, which places the cars: the start parameters above come first.
+        self.sim = _simulators()[track](self._place_cars, highway_config(track, self.max_steps, self.max_speed), render_mode)
+        self.track = _Track(self.sim.road.network)
+        self.max_gap = self._start_straight_length() - CAR_LENGTH - ATTACKER_START[1]
+        self.gap_range = _check_gap_range(gap_range, max_gap=self.max_gap)
+
+        self._cars: dict[str, Any] = {}
+        self._arclengths = dict.fromkeys(AGENTS, 0.0)
+        self._poses: dict[str, tuple[float, float, float, int]] = {}
+        self._steps = 0
+
+    # ------------------------------------------------------------------------------------------------------------
+    # The PettingZoo ParallelEnv
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    @property
+    def lap_length(self) -> float:
+        """The length of one lap along the reference line [m]."""
+        return self.track.lap_length
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        self._options = self._check_options(options or {})
+        self.sim.reset(seed=seed)
+        # The road is rebuilt at every reset: measure on the new one (same geometry, new lane objects).
+        self.track = _Track(self.sim.road.network)
+        self._cars = dict(zip(AGENTS, self.sim.controlled_vehicles))
+        self._locate()
+        self._arclengths = {agent: self._poses[agent][0] for agent in AGENTS}
+        self._steps = 0
+        self.agents = list(self.possible_agents)
+        return self._observations(), self._infos()
+
+    def step(self, actions: dict[str, np.ndarray]) -> StepResult:
+        if not self.agents:
+            raise RuntimeError("The race is over: call reset() before step().")
+        if set(actions) != set(AGENTS):
+            raise ValueError(f"step() needs one action for each of {list(AGENTS)}, got actions for {sorted(actions)}.")
+        before = self._arclengths["attacker"] - self._arclengths["defender"]
+        self.sim.step(tuple(self._as_env_action(actions[agent], agent) for agent in AGENTS))
+        self._steps += 1
+        self._locate()
+        for agent in AGENTS:
+            self._arclengths[agent] = unwrap_arclength(self._arclengths[agent], self._poses[agent][0], self.lap_length)
+        after = self._arclengths["attacker"] - self._arclengths["defender"]
+
+        off_track = {agent: not self._cars[agent].on_road for agent in AGENTS}
+        blamed = self._blamed_for_crash()
+        penalties = {
+            agent: self.off_track_penalty * off_track[agent] + self.crash_penalty * (agent in blamed) for agent in AGENTS
+        }
+        relative = (after - before) / PROGRESS_UNIT
+        if self.zero_sum:
+            # The attacker's reward, and exactly its negation for the defender: the loser pays the winner.
+            attacker = relative - penalties["attacker"] + penalties["defender"]
+            rewards = {"attacker": attacker, "defender": -attacker}
+        else:
+            rewards = {
+                agent: sign * relative - penalties[agent] - self.slow_penalty * (self._cars[agent].speed < self.min_speed)
+                for agent, sign in zip(AGENTS, (1.0, -1.0))
+            }
+        rewards = {agent: float(reward) for agent, reward in rewards.items()}
+
+        losers = {agent for agent in AGENTS if off_track[agent] or agent in blamed}
+        terminated = bool(losers)
+        truncated = not terminated and self._steps >= self.max_steps
+        infos = self._infos()
+        if terminated or truncated:
+            if terminated:
+                ended_by = "off_track" if any(off_track.values()) else "crash"
+                outcomes = self._outcomes(losers)
+            else:
+                ended_by = "max_steps"
+                # At the time limit the race goes to the car ahead, laps counted.
+                outcomes = self._outcomes(_behind(-after))
+            for agent in AGENTS:
+                infos[agent]["outcome"] = outcomes[agent]
+                infos[agent]["ended_by"] = ended_by
+            self.agents = []
+        observations = self._observations()
+        return (
+            observations,
+            rewards,
+            dict.fromkeys(AGENTS, terminated),
+            dict.fromkeys(AGENTS, truncated),
+            infos,
+        )
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() was called without a render_mode: build the env with render_mode='rgb_array'.")
+            return None
+        image = self.sim.render()
+        # highway-env takes a render() as the start of a recording and would also draw the next step's intermediate
+        # frames, for nothing here.
+        self.sim.enable_auto_render = False
+        return image
+
+    def close(self) -> None:
+        self.sim.close()
+
+    # ------------------------------------------------------------------------------------------------------------
+    # The race
+
+    def _place_cars(self, sim: Any, car_class: type) -> list[Any]:
+        """The fair start: both cars in lanes on the start straight, the attacker a random gap behind."""
+        rng = sim.np_random
+        lanes = sim.road.network.graph[START_SEGMENT[0]][START_SEGMENT[1]]
+        # Every draw is made whatever the options, so that the options change only what they name.
+        attacker_start = rng.uniform(*ATTACKER_START)
+        gap = rng.uniform(*self.gap_range)
+        lane_ids = {agent: int(rng.integers(len(lanes))) for agent in AGENTS}
+        gap = self._options.get("gap", gap)
+        for agent in AGENTS:
+            lane_ids[agent] = self._options.get(f"{agent}_lane", lane_ids[agent])
+        starts = {"attacker": attacker_start, "defender": attacker_start + gap}
+        cars = []
+        for agent in AGENTS:
+            lane = lanes[lane_ids[agent]]
+            car = car_class(sim.road, lane.position(starts[agent], 0.0), lane.heading_at(starts[agent]), self.start_speed)
+            car.color = (50, 200, 0) if agent == "attacker" else (200, 0, 150)
+            cars.append(car)
+        return cars
+
+    def _start_straight_length(self) -> float:
+        return float(min(lane.length for lane in self.track.lanes[0]))
+
+    def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict, got {type(options).__name__}.")
+        checked: dict[str, Any] = {}
+        if "gap" in options:
+            gap = options["gap"]
+            if not _is_real(gap) or not CAR_LENGTH + 1.0 <= gap <= self.max_gap:
+                raise ValueError(
+                    f"options['gap'] must be a number in [{CAR_LENGTH + 1.0:g}, {self.max_gap:g}] m on the {self.track_name} "
+                    f"track (at least a car length and a metre, and both cars on the start straight), got {gap!r}."
+                )
+            checked["gap"] = float(gap)
+        n_lanes = len(self.track.lanes[0])
+        for agent in AGENTS:
+            key = f"{agent}_lane"
+            if key in options:
+                lane = options[key]
+                if isinstance(lane, bool) or not isinstance(lane, int | np.integer) or not 0 <= lane < n_lanes:
+                    raise ValueError(
+                        f"options[{key!r}] must be a lane of the {self.track_name} track, an integer in 0..{n_lanes - 1}, "
+                        f"got {lane!r}."
+                    )
+                checked[key] = int(lane)
+        return checked
+
+    def _locate(self) -> None:
+        self._poses = {agent: self.track.locate(self._cars[agent]) for agent in AGENTS}
+
+    def _blamed_for_crash(self) -> set[str]:
+        """Nobody without a crash; else the car behind along the track, or both when level within the tolerance."""
+        if not any(car.crashed for car in self._cars.values()):
+            return set()
+        # Who is behind is a matter of where the cars are on the lap, not of laps done: a lapped car ahead on the
+        # track that is hit from behind is not to blame.
+        ahead = self._poses["defender"][0] - self._poses["attacker"][0]
+        return _behind((ahead + self.lap_length / 2) % self.lap_length - self.lap_length / 2)
+
+    @staticmethod
+    def _outcomes(losers: set[str]) -> dict[str, str]:
+        if len(losers) == 1:
+            return {agent: "loss" if agent in losers else "win" for agent in AGENTS}
+        return dict.fromkeys(AGENTS, "draw")
+
+    def _as_env_action(self, action: Any, agent: str) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float64)
+        if action.size != 2:
+            raise ValueError(f"{agent}'s action must hold 2 values, [throttle, steering], got shape {action.shape}.")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"{agent}'s action must be finite, got {action}.")
+        return np.clip(action.reshape(2), -1.0, 1.0)
+
+    # ------------------------------------------------------------------------------------------------------------
+    # What each car sees
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        return {agent: self._observe(agent, other) for agent, other in zip(AGENTS, AGENTS[::-1])}
+
+    def _observe(self, agent: str, other: str) -> np.ndarray:
+        car, rival = self._cars[agent], self._cars[other]
+        track_position, lateral, heading_error, segment = self._poses[agent]
+        centres = self.track.centres[segment]
+        half_lane = self.track.lane_width / 2
+        lane_offset = lateral - centres[np.argmin(np.abs(centres - lateral))]
+        road_middle = (centres[0] + centres[-1]) / 2
+        road_half_width = (abs(centres[-1] - centres[0]) + self.track.lane_width) / 2
+        curvatures = [self.track.curvature_at(track_position + ahead) * CURVATURE_SCALE for ahead in LOOKAHEAD]
+        # The other car in the own car's frame: x along the heading, y to the side of positive steering.
+        cos, sin = math.cos(car.heading), math.sin(car.heading)
+        offset = rival.position - car.position
+        velocity = rival.velocity - car.velocity
+        observation = np.array(
+            [
+                car.speed / self.max_speed,
+                math.sin(heading_error),
+                math.cos(heading_error),
+                lane_offset / half_lane,
+                (lateral - road_middle) / road_half_width,
+                *curvatures,
+                math.tanh((cos * offset[0] + sin * offset[1]) / POSITION_SCALE),
+                math.tanh((-sin * offset[0] + cos * offset[1]) / POSITION_SCALE),
+                (cos * velocity[0] + sin * velocity[1]) / self.max_speed,
+                (-sin * velocity[0] + cos * velocity[1]) / self.max_speed,
+                math.tanh((self._arclengths[agent] - self._arclengths[other]) / ARCLENGTH_SCALE),
+            ]
+        )
+        return np.clip(observation, -1.0, 1.0).astype(np.float32)
+
+    def _infos(self) -> dict[str, dict[str, Any]]:
+        infos = {}
+        for agent, other in zip(AGENTS, AGENTS[::-1]):
+            car = self._cars[agent]
+            arclength = self._arclengths[agent]
+            infos[agent] = {
+                "arclength": float(arclength),
+                "laps": math.floor(arclength / self.lap_length),
+                "track_position": float(self._poses[agent][0]),
+                "relative_arclength": float(arclength - self._arclengths[other]),
+                "speed": float(car.speed),
+                "on_road": bool(car.on_road),
+                "crashed": bool(car.crashed),
+            }
+        return infos
+
+
+def racing_v0(
+    track: str = "racetrack", zero_sum: bool = False, max_steps: int = 300, render_mode: str | None = None, **kwargs: Any
+) -> RacingEnv:
+    """
+    The two-car race, a :class:`RacingEnv`; ``racing_v0.parallel_env`` and :func:`parallel_env` are this factory,
+    for PettingZoo's ``xxx_v0.parallel_env()`` habit.
+
+    :param track: ``"racetrack"``, ``"oval"`` or ``"large"`` (see :data:`TRACKS`)
+    :param zero_sum: keep only the zero-sum reward terms
+    :param max_steps: the episode's length limit in steps of 0.2 s
+    :param render_mode: None or ``"rgb_array"``
+    :param kwargs: the other arguments of :class:`RacingEnv` (speeds, gap range, penalties)
+    """
+    return RacingEnv(track=track, zero_sum=zero_sum, max_steps=max_steps, render_mode=render_mode, **kwargs)
+
+
+racing_v0.parallel_env = racing_v0  # type: ignore[attr-defined]
+parallel_env = racing_v0
+
+
+def _behind(defender_ahead: float) -> set[str]:
+    """The car behind, given how far the defender is ahead of the attacker [m]; both when level within the tolerance."""
+    if defender_ahead > DRAW_TOLERANCE:
+        return {"attacker"}
+    if defender_ahead < -DRAW_TOLERANCE:
+        return {"defender"}
+    return set(AGENTS)
+
+
+def _is_real(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating) and math.isfinite(value)
+
+
+def _check_gap_range(gap_range: Any, max_gap: float) -> tuple[float, float]:
+    try:
+        low, high = gap_range
+    except (TypeError, ValueError):
+        raise ValueError(f"gap_range must be a pair (low, high) [m], got {gap_range!r}.") from None
+    min_gap = CAR_LENGTH + 1.0
+    if not (_is_real(low) and _is_real(high)) or not min_gap <= low <= high <= max_gap:
+        allowed = f"[{min_gap:g}, {max_gap:g}]" if math.isfinite(max_gap) else f">= {min_gap:g}"
+        raise ValueError(
+            f"gap_range must be a pair low <= high of numbers in {allowed} m (at least a car length and a metre, and both "
+            f"cars on the start straight), got {gap_range!r}."
+        )
+    return float(low), float(high)
