@@ -11,6 +11,7 @@ pytest.importorskip("highway_env")
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 from stable_baselines3.common.env_checker import check_env
 
+from sb3_difffp.envs import racing_v0
 from sb3_difffp.envs.racing import (
     AGENTS,
     CURVATURE_SCALE,
@@ -20,7 +21,6 @@ from sb3_difffp.envs.racing import (
     TRACKS,
     RacingEnv,
     parallel_env,
-    racing_v0,
     unwrap_arclength,
 )
 from sb3_difffp.fictitious_play import FPOpponentWrapper
@@ -68,13 +68,13 @@ def test_pettingzoo_api(track):
     with warnings.catch_warnings():
         # The API test reports most problems as warnings: none is expected.
         warnings.simplefilter("error")
-        parallel_api_test(racing_v0(track=track, max_steps=25), num_cycles=30)
-        parallel_seed_test(lambda: racing_v0(track=track, max_steps=25), num_cycles=30)
+        parallel_api_test(parallel_env(track=track, max_steps=25), num_cycles=30)
+        parallel_seed_test(lambda: parallel_env(track=track, max_steps=25), num_cycles=30)
 
 
 @pytest.mark.parametrize("track", TRACKS)
 def test_observations_and_infos(track):
-    env = racing_v0(track=track, max_steps=50)
+    env = parallel_env(track=track, max_steps=50)
     observations, infos = env.reset(seed=0)
     for agent in AGENTS:
         env.action_space(agent).seed(1)
@@ -93,7 +93,7 @@ def test_observations_and_infos(track):
 
 
 def test_spaces_metadata_and_factories():
-    env = racing_v0()
+    env = parallel_env()
     assert isinstance(env, RacingEnv)
     assert env.possible_agents == ["attacker", "defender"]
     assert env.metadata["name"] == "racing_v0" and env.metadata["render_modes"] == ["rgb_array"]
@@ -102,14 +102,14 @@ def test_spaces_metadata_and_factories():
         assert env.action_space(agent).shape == (2,) and env.action_space(agent).dtype == np.float32
         assert np.all(env.action_space(agent).low == -1) and np.all(env.action_space(agent).high == 1)
         assert env.observation_space(agent).shape == (13,) and env.observation_space(agent).dtype == np.float32
-    # PettingZoo's habit, two ways.
+    # PettingZoo's habit.
     assert isinstance(racing_v0.parallel_env(track="oval"), RacingEnv)
-    assert parallel_env(track="large", zero_sum=True).zero_sum
+    assert racing_v0.parallel_env(track="large", zero_sum=True).zero_sum
 
 
 def test_single_agent_view_passes_sb3_check_env():
     for learner in AGENTS:
-        wrapped = FPOpponentWrapper(racing_v0(max_steps=20), learner, ZeroOpponent())
+        wrapped = FPOpponentWrapper(parallel_env(max_steps=20), learner, ZeroOpponent())
         check_env(wrapped, warn=True)
 
 
@@ -119,7 +119,7 @@ def test_single_agent_view_passes_sb3_check_env():
 
 @pytest.mark.parametrize("track", TRACKS)
 def test_fair_starts(track):
-    env = racing_v0(track=track)
+    env = parallel_env(track=track)
     gaps, lanes = [], set()
     for seed in range(30):
         observations, infos = env.reset(seed=seed)
@@ -147,7 +147,7 @@ def test_fair_starts(track):
 
 
 def test_reset_options_fix_the_start():
-    env = racing_v0(track="oval")
+    env = parallel_env(track="oval")
     _, infos = env.reset(seed=1, options={"gap": 12.5, "attacker_lane": 2, "defender_lane": 0, "unrelated": 1})
     assert infos["defender"]["arclength"] - infos["attacker"]["arclength"] == pytest.approx(12.5)
     assert [car.lane_index[2] for car in env.sim.controlled_vehicles] == [2, 0]
@@ -163,7 +163,7 @@ def follow_or_brake(env):
 
 
 def test_lane_follower_beats_a_braking_car():
-    env = racing_v0(track="racetrack", max_steps=40)
+    env = parallel_env(track="racetrack", max_steps=40)
     policies = follow_or_brake(env)
     observations, infos = env.reset(seed=0, options={"attacker_lane": 0, "defender_lane": 1})
     total = dict.fromkeys(AGENTS, 0.0)
@@ -184,7 +184,7 @@ def test_lane_follower_beats_a_braking_car():
 
 
 def test_zero_sum_rewards_sum_to_zero_every_step():
-    env = racing_v0(track="racetrack", zero_sum=True, max_steps=40)
+    env = parallel_env(track="racetrack", zero_sum=True, max_steps=40)
     policies = follow_or_brake(env)
     observations, infos = env.reset(seed=0, options={"attacker_lane": 0, "defender_lane": 1})
     start = infos["attacker"]["relative_arclength"]
@@ -198,7 +198,7 @@ def test_zero_sum_rewards_sum_to_zero_every_step():
 
 
 def test_general_sum_penalises_the_slow_car():
-    env = racing_v0(track="racetrack", max_steps=40)
+    env = parallel_env(track="racetrack", max_steps=40)
     policies = follow_or_brake(env)
     observations, infos = env.reset(seed=0, options={"attacker_lane": 0, "defender_lane": 1})
     slow_steps = 0
@@ -217,7 +217,7 @@ def test_general_sum_penalises_the_slow_car():
 
 @pytest.mark.parametrize("zero_sum", [False, True])
 def test_leaving_the_track_ends_the_race_and_loses(zero_sum):
-    env = racing_v0(track="racetrack", zero_sum=zero_sum, max_steps=100)
+    env = parallel_env(track="racetrack", zero_sum=zero_sum, max_steps=100)
     observations, infos = env.reset(seed=3)
     hard_left = np.array([1.0, 1.0], dtype=np.float32)
     steps = 0
@@ -242,7 +242,7 @@ def test_leaving_the_track_ends_the_race_and_loses(zero_sum):
 
 def test_running_into_the_car_ahead_is_the_rear_cars_fault():
     # The defender brake-checks; the attacker, right behind in the same lane, keeps its foot down.
-    env = racing_v0(track="oval", max_steps=100)
+    env = parallel_env(track="oval", max_steps=100)
     _, infos = env.reset(seed=0, options={"gap": 10.0, "attacker_lane": 1, "defender_lane": 1})
     while env.agents:
         previous = infos["attacker"]["relative_arclength"]
@@ -260,7 +260,7 @@ def test_running_into_the_car_ahead_is_the_rear_cars_fault():
 def test_the_defender_is_to_blame_when_it_runs_into_the_attacker():
     # The attacker overtakes in lane 0 while the defender slows down in lane 1, then the attacker moves in front of
     # the defender and stops there; the defender drives into it.
-    env = racing_v0(track="oval", max_steps=150)
+    env = parallel_env(track="oval", max_steps=150)
     observations, infos = env.reset(seed=0, options={"gap": 10.0, "attacker_lane": 0, "defender_lane": 1})
     while env.agents:
         ahead = infos["attacker"]["relative_arclength"]
@@ -291,7 +291,7 @@ def test_unwrap_arclength():
 
 @pytest.mark.parametrize("track", ["racetrack", "oval"])
 def test_arclength_counts_laps(track):
-    env = racing_v0(track=track, max_steps=150)
+    env = parallel_env(track=track, max_steps=150)
     observations, infos = env.reset(seed=0, options={"attacker_lane": 0, "defender_lane": 1, "gap": 10.0})
     attacker = env.sim.controlled_vehicles[0]
     lap = env.lap_length
@@ -315,7 +315,7 @@ def test_arclength_counts_laps(track):
 
 
 def test_highway_env_settings_take_effect():
-    env = racing_v0(track="racetrack", max_speed=12.0)
+    env = parallel_env(track="racetrack", max_speed=12.0)
     env.reset(seed=0, options={"attacker_lane": 0, "defender_lane": 1})
     sim = env.sim
     attacker, defender = sim.controlled_vehicles
@@ -358,7 +358,7 @@ def test_highway_env_settings_take_effect():
 
 
 def test_highway_env_never_truncates_first():
-    env = racing_v0(track="oval", max_steps=10)
+    env = parallel_env(track="oval", max_steps=10)
     stock_truncations = []
     stock_step = env.sim.step
 
@@ -376,8 +376,8 @@ def test_highway_env_never_truncates_first():
 
 def test_oval_is_the_same_track_every_time():
     # highway-env draws the oval's straight from an unseeded RNG unless its length is fixed.
-    laps = {racing_v0(track="oval").lap_length for _ in range(3)}
-    env = racing_v0(track="oval")
+    laps = {parallel_env(track="oval").lap_length for _ in range(3)}
+    env = parallel_env(track="oval")
     for seed in range(3):
         env.reset(seed=seed)
         laps.add(env.lap_length)
@@ -388,7 +388,7 @@ def test_oval_is_the_same_track_every_time():
 
 @pytest.mark.parametrize("track", TRACKS)
 def test_track_shapes(track):
-    env = racing_v0(track=track)
+    env = parallel_env(track=track)
     assert len(env.track.lanes[0]) == N_LANES[track]
     assert env.lap_length == pytest.approx({"racetrack": 345.3, "oval": 380.0, "large": 549.3}[track], abs=0.1)
     # The curvature the cars see: none on the start straight, and turns of 15 to 25 m radius (observed as 1 to 0.6).
@@ -423,11 +423,11 @@ def test_track_shapes(track):
 )
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        racing_v0(**kwargs)
+        parallel_env(**kwargs)
 
 
 def test_bad_options_and_actions():
-    env = racing_v0()
+    env = parallel_env()
     with pytest.raises(ValueError, match=r"options\['gap'\] must be a number in \[6, 38\] m"):
         env.reset(options={"gap": 100.0})
     with pytest.raises(ValueError, match=r"an integer in 0\.\.1"):
@@ -442,14 +442,14 @@ def test_bad_options_and_actions():
 
 
 def test_render_rgb_array():
-    env = racing_v0(render_mode="rgb_array")
+    env = parallel_env(render_mode="rgb_array")
     env.reset(seed=0)
     env.step({agent: np.zeros(2) for agent in AGENTS})
     image = env.render()
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
     assert image.std() > 0, "the road and cars are drawn"
     env.close()
-    quiet = racing_v0()
+    quiet = parallel_env()
     quiet.reset(seed=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

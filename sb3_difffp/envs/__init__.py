@@ -1,21 +1,25 @@
 """
 Environments: the two-peak bandit, the continuous one-shot zero-sum games, and the paper's two benchmarks.
 
-The benchmarks follow PettingZoo's naming: ``mpe_adversary_v0.parallel_env(...)``; they need the ``games`` extra
-(``pip install 'sb3-difffp[games]'``), imported only when an environment is built.
+The benchmarks follow PettingZoo's naming, ``mpe_adversary_v0.parallel_env(...)`` and
+``racing_v0.parallel_env(...)``; they need the ``games`` extra (``pip install 'sb3-difffp[games]'``), imported
+only when an environment is built.
 """
 
-from sb3_difffp.envs import mpe_adversary_v0
+from sb3_difffp.envs import mpe_adversary_v0, racing_v0
 from sb3_difffp.envs.bandit import TwoPeakBandit
 from sb3_difffp.envs.mpe_adversary import MPEAdversaryEnv
 from sb3_difffp.envs.one_shot import OneShotZeroSumGame, hide_and_seek, saddle_game, sum_game_2d
+from sb3_difffp.envs.racing import RacingEnv
 
 __all__ = [
     "MPEAdversaryEnv",
     "OneShotZeroSumGame",
+    "RacingEnv",
     "TwoPeakBandit",
     "hide_and_seek",
     "mpe_adversary_v0",
+    "racing_v0",
     "saddle_game",
     "sum_game_2d",
 ]

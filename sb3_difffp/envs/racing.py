@@ -7,8 +7,7 @@ the ``games`` extra) simulates the cars and the road; this module places the car
 both cars, ends the episode and builds each driver's observation from highway-env's state, since the stock
 environment scores and checks only its first car and its stock observations are not a driver's view.
 
-PettingZoo's way works too: ``racing_v0.parallel_env(track="oval")`` is ``racing_v0(track="oval")``, and the
-module-level :func:`parallel_env` is the same factory.
+PettingZoo's way: ``from sb3_difffp.envs import racing_v0; racing_v0.parallel_env(track="oval")``.
 """
 
 import functools
@@ -622,12 +621,11 @@ class RacingEnv(ParallelEnv):
         return infos
 
 
-def racing_v0(
+def parallel_env(
     track: str = "racetrack", zero_sum: bool = False, max_steps: int = 300, render_mode: str | None = None, **kwargs: Any
 ) -> RacingEnv:
     """
-    The two-car race, a :class:`RacingEnv`; ``racing_v0.parallel_env`` and :func:`parallel_env` are this factory,
-    for PettingZoo's ``xxx_v0.parallel_env()`` habit.
+    The two-car race, PettingZoo's way: ``from sb3_difffp.envs import racing_v0; racing_v0.parallel_env(...)``.
 
     :param track: ``"racetrack"``, ``"oval"`` or ``"large"`` (see :data:`TRACKS`)
     :param zero_sum: keep only the zero-sum reward terms
@@ -636,10 +634,6 @@ def racing_v0(
     :param kwargs: the other arguments of :class:`RacingEnv` (speeds, gap range, penalties)
     """
     return RacingEnv(track=track, zero_sum=zero_sum, max_steps=max_steps, render_mode=render_mode, **kwargs)
-
-
-racing_v0.parallel_env = racing_v0  # type: ignore[attr-defined]
-parallel_env = racing_v0
 
 
 def _behind(defender_ahead: float) -> set[str]:
