@@ -1,5 +1,6 @@
 """Racing on highway-env's tracks: the PettingZoo API, fair starts, scoring, endings, and the highway-env settings."""
 
+import functools
 import math
 import warnings
 
@@ -454,3 +455,25 @@ def test_render_rgb_array():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert quiet.render() is None
+
+
+def test_fictitious_play_runs_on_it_unchanged(tmp_path):
+    from stable_baselines3 import SAC
+
+    from sb3_difffp import DiffusionQL, FictitiousPlay
+
+    fp = FictitiousPlay(
+        functools.partial(parallel_env, max_steps=20),
+        {"attacker": DiffusionQL, "defender": SAC},
+        {"learning_starts": 20, "policy_kwargs": {"net_arch": [16]}},
+        n_iterations=1,
+        br_timesteps=60,
+        save_dir=tmp_path,
+        eval_episodes=3,
+        n_envs=2,
+    )
+    fp.learn()
+    (record,) = fp.history
+    for agent in ("attacker", "defender"):
+        assert np.isfinite(record[f"{agent}/exploitability"])
+        assert list(fp.average_policy(agent).member_ids) == [1]
