@@ -1,14 +1,18 @@
 """The ``sb3-difffp`` command.
 
-``sb3-difffp train`` trains one algorithm on one Gymnasium environment and prints its evaluation
-return; with no arguments it runs a small DiffusionQL job on Pendulum-v1 that finishes in about a
-minute on 2 CPU cores.
+- ``sb3-difffp fp [CONFIG]`` runs (or resumes) a fictitious-play experiment from a YAML config into a results
+  folder; with no config, a small DiffusionQL experiment on hide-and-seek that takes a few minutes on 2 CPU cores.
+- ``sb3-difffp tournament RUN RUN...`` plays the runs' average policies against each other in both roles.
+- ``sb3-difffp plot RUN...`` draws exploitability and normalised returns per iteration.
+- ``sb3-difffp train`` trains one algorithm on one Gymnasium environment and prints its evaluation return.
 """
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch as th
 from stable_baselines3 import SAC, TD3
@@ -38,6 +42,52 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fp(args: argparse.Namespace) -> int:
+    from sb3_difffp.experiments import DEFAULT_EXPERIMENT, load_config, run_experiment
+
+    config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT)
+    name = Path(args.config).stem if args.config is not None else "default"
+    out = Path(args.out) if args.out is not None else Path("runs") / name
+    print(
+        f"fictitious play: {config.game}, {config.algo} best responses, {config.n_iterations} iterations of "
+        f"{config.br_timesteps} steps, seeds {config.seeds} -> {out}"
+    )
+    th.set_num_threads(args.threads)
+    for seed_dir in run_experiment(config, out, seeds=args.seeds, progress_bar=args.progress_bar, verbose=args.verbose):
+        history = json.loads((seed_dir / "history.json").read_text())
+        last = history[-1]
+        exact = f", exact NashConv {last['nash_conv']:.4f}" if "nash_conv" in last else ""
+        print(f"{seed_dir}: iteration {last['iteration']}, exploitability {last['exploitability']:.4f}{exact}")
+    print(f"results in {out}; plot them with: sb3-difffp plot {out}")
+    return 0
+
+
+def _tournament(args: argparse.Namespace) -> int:
+    from sb3_difffp.experiments import load_run, tournament, tournament_csv, tournament_markdown
+
+    th.set_num_threads(args.threads)
+    rows = tournament([load_run(run) for run in args.runs], n_games=args.games, seed=args.seed)
+    table = tournament_markdown(rows)
+    print(table, end="")
+    if args.out is not None:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "tournament.md").write_text(table)
+        (out / "tournament.csv").write_text(tournament_csv(rows))
+        print(f"written to {out / 'tournament.md'} and {out / 'tournament.csv'}")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from sb3_difffp.experiments import load_run, plot_exploitability, plot_normalised_returns
+
+    runs = [load_run(run) for run in args.runs]
+    out = Path(args.out) if args.out is not None else Path(args.runs[0])
+    for path in (plot_exploitability(runs, out / "exploitability.png"), plot_normalised_returns(runs, out / "returns.png")):
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sb3-difffp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -56,6 +106,28 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--progress-bar", action="store_true", help="show a progress bar")
     train.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
     train.set_defaults(handler=_train)
+
+    fp = commands.add_parser("fp", help="run or resume a fictitious-play experiment from a YAML config")
+    fp.add_argument("config", nargs="?", default=None, help="the config (zoo_configs/fp/*.yml); none: a small default")
+    fp.add_argument("--out", default=None, help="results folder (default: runs/<config name>)")
+    fp.add_argument("--seeds", type=int, nargs="+", default=None, help="run only these of the config's seeds")
+    fp.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")
+    fp.add_argument("--verbose", type=int, default=1, help="0 silent, 1 one line per iteration (default: 1)")
+    fp.set_defaults(handler=_fp)
+
+    tourney = commands.add_parser("tournament", help="head-to-head games of saved average policies, in both roles")
+    tourney.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`, two or more")
+    tourney.add_argument("--games", type=int, default=100, help="games per pairing and role (default: 100)")
+    tourney.add_argument("--seed", type=int, default=0, help="seed of the games (default: 0)")
+    tourney.add_argument("--out", default=None, help="also write tournament.md and tournament.csv into this folder")
+    tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    tourney.set_defaults(handler=_tournament)
+
+    plot = commands.add_parser("plot", help="exploitability and normalised returns per iteration, as PNG")
+    plot.add_argument("runs", nargs="+", help="results folders of `sb3-difffp fp`")
+    plot.add_argument("--out", default=None, help="folder for the PNGs (default: the first run's folder)")
+    plot.set_defaults(handler=_plot)
     return parser
 
 
@@ -65,11 +137,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    if args.timesteps < 1:
+    if getattr(args, "timesteps", 1) < 1:
         parser.error(f"--timesteps must be >= 1, got {args.timesteps}")
-    if args.threads < 1:
+    if getattr(args, "threads", 1) < 1:
         parser.error(f"--threads must be >= 1, got {args.threads}")
-    return args.handler(args)
+    if getattr(args, "games", 1) < 1:
+        parser.error(f"--games must be >= 1, got {args.games}")
+    from sb3_difffp.experiments.config import ConfigError
+
+    try:
+        return args.handler(args)
+    except (ConfigError, FileNotFoundError) as error:
+        print(f"sb3-difffp {args.command}: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -24,8 +24,24 @@ def play_episodes(
     deterministic: bool = False,
 ) -> dict[str, np.ndarray]:
     """
-    Undiscounted returns of ``n_episodes`` episodes, one policy per player, all episodes run in lockstep so that
-    each policy makes one batched ``predict`` call per step.
+    Undiscounted returns of ``n_episodes`` episodes, one policy per player: :func:`play_games` without the
+    outcomes.
+
+    :return: agent name -> returns, shape (n_episodes,)
+    """
+    return play_games(env_fn, policies, n_episodes, seed, deterministic)[0]
+
+
+def play_games(
+    env_fn: Callable[[], ParallelEnv],
+    policies: dict[str, SupportsPredict],
+    n_episodes: int,
+    seed: int = 0,
+    deterministic: bool = False,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """
+    Undiscounted returns and outcomes of ``n_episodes`` episodes, one policy per player, all episodes run in
+    lockstep so that each policy makes one batched ``predict`` call per step.
 
     Episode ``e`` resets its game with seed ``seed + e``; the policies' sampling is seeded from ``seed`` and
     leaves torch's global RNG alone, so the same call gives the same returns.
@@ -36,7 +52,8 @@ def play_episodes(
     :param n_episodes: number of episodes
     :param seed: evaluation seed
     :param deterministic: passed to every ``predict``
-    :return: agent name -> returns, shape (n_episodes,)
+    :return: (returns, outcomes): agent name -> returns, shape (n_episodes,), and agent name -> the outcome in the
+        agent's last info (``"win"``, ``"loss"``, ``"draw"``; ``""`` where the game reports none), shape (n_episodes,)
     """
     envs = [env_fn() for _ in range(n_episodes)]
     agents = list(envs[0].possible_agents)
@@ -46,6 +63,7 @@ def play_episodes(
     rng = np.random.default_rng(seed)
     observations = [env.reset(seed=seed + e)[0] for e, env in enumerate(envs)]
     returns = {agent: np.zeros(n_episodes) for agent in agents}
+    outcomes = {agent: np.full(n_episodes, "", dtype=object) for agent in agents}
     states: dict[str, Any] = {}
     for agent in agents:
         policy = policies[agent]
@@ -73,12 +91,15 @@ def play_episodes(
             for e, action in zip(rows, np.asarray(batch_actions)):
                 actions[e][agent] = action
         for e in live:
-            observations[e], rewards, _, _, _ = envs[e].step(actions[e])
+            observations[e], rewards, _, _, infos = envs[e].step(actions[e])
             for agent, reward in rewards.items():
                 returns[agent][e] += float(reward)
+            for agent, info in infos.items():
+                if agent in outcomes and isinstance(info, dict) and "outcome" in info:
+                    outcomes[agent][e] = info["outcome"]
     for env in envs:
         env.close()
-    return returns
+    return returns, outcomes
 
 
 def mixture_members(policy: Any) -> tuple[list[SupportsPredict], np.ndarray]:

@@ -1,0 +1,48 @@
+"""Experiments: fictitious-play configs in YAML, results folders, tournaments and plots (``sb3-difffp fp``)."""
+
+from sb3_difffp.experiments.config import (
+    ALGOS,
+    GAMES,
+    ConfigError,
+    ExperimentConfig,
+    load_config,
+    run_experiment,
+)
+from sb3_difffp.experiments.results import (
+    Run,
+    load_run,
+    plot_exploitability,
+    plot_normalised_returns,
+    tournament,
+    tournament_csv,
+    tournament_markdown,
+)
+
+# `sb3-difffp fp` with no config: DiffusionQL best responses on hide-and-seek, a few minutes on 2 CPU cores.
+DEFAULT_EXPERIMENT = {
+    "game": "hide_and_seek",
+    "algo": "diffusion_ql",
+    "hyperparams": {"learning_starts": 100, "policy_kwargs": "dict(net_arch=[64, 64])"},
+    "n_iterations": 5,
+    "br_timesteps": 600,
+    "weighting": "fictitious",
+    "eval_episodes": 50,
+    "seeds": [0],
+}
+
+__all__ = [
+    "ALGOS",
+    "DEFAULT_EXPERIMENT",
+    "GAMES",
+    "ConfigError",
+    "ExperimentConfig",
+    "Run",
+    "load_config",
+    "load_run",
+    "plot_exploitability",
+    "plot_normalised_returns",
+    "run_experiment",
+    "tournament",
+    "tournament_csv",
+    "tournament_markdown",
+]

@@ -1,0 +1,380 @@
+"""
+Fictitious-play experiments from YAML, in rl-zoo3's habits: one file names the game, the best-response learner and
+its hyperparameters, and the FP schedule; :func:`run_experiment` runs it for every seed into one results folder.
+
+A config (``zoo_configs/fp/*.yml``)::
+
+    game: hide_and_seek            # see GAMES
+    env_kwargs: {}                 # passed to the game's factory
+    algo: diffusion_ql             # diffusion_ql, qsm, sac, td3, "module:Class", or one per player: {ego: ..., adversary: ...}
+    hyperparams:                   # the learner's keyword arguments, rl-zoo3 style (policy_kwargs may be a string)
+      learning_starts: 100
+      policy_kwargs: "dict(net_arch=[64, 64])"
+    n_iterations: 10
+    br_timesteps: 800
+    weighting: fictitious          # fictitious, linear, self_play
+    eval_episodes: 50
+    n_envs: 1
+    warm_start: false
+    seeds: [0, 1, 2]
+
+``hyperparams`` may also be one dict per player (keyed by the game's player names), or ``{zoo: ENV_ID}`` to take
+the entry ``ENV_ID`` (or ``default``) of the learner's rl-zoo3 file in ``zoo_configs/``.
+
+The results folder holds ``config.yml`` (the config it was started with) and one FictitiousPlay ``save_dir`` per
+seed, ``seed<k>/``; started again, every seed resumes where it stopped.
+"""
+
+import copy
+import functools
+import importlib
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
+
+# Game name -> "module:factory"; the factory takes the config's env_kwargs.
+GAMES = {
+    "hide_and_seek": "sb3_difffp.envs.one_shot:hide_and_seek",
+    "saddle": "sb3_difffp.envs.one_shot:saddle_game",
+    "sum_game_2d": "sb3_difffp.envs.one_shot:sum_game_2d",
+    "mpe_adversary": "sb3_difffp.envs.mpe_adversary:parallel_env",
+    "racing": "sb3_difffp.envs.racing:parallel_env",
+}
+ALGOS = {
+    "diffusion_ql": "sb3_difffp:DiffusionQL",
+    "qsm": "sb3_difffp:QSM",
+    "sac": "stable_baselines3:SAC",
+    "td3": "stable_baselines3:TD3",
+}
+CONFIG_FILE = "config.yml"
+REQUIRED_KEYS = ("game", "algo", "n_iterations", "br_timesteps")
+OPTIONAL_KEYS = {
+    "env_kwargs": {},
+    "hyperparams": {},
+    "weighting": "fictitious",
+    "eval_episodes": 50,
+    "n_envs": 1,
+    "warm_start": False,
+    "keep_replay_buffer": False,
+    "seeds": [0],
+    "policy": "MlpPolicy",
+}
+# The learner's arguments that fictitious play sets itself, and rl-zoo3 keys that mean nothing here.
+RESERVED_HYPERPARAMS = ("env", "seed", "policy", "n_timesteps", "n_envs")
+UNSUPPORTED_HYPERPARAMS = ("normalize", "frame_stack", "env_wrapper", "callback", "vec_env_wrapper", "n_envs_eval")
+# What a policy_kwargs string may name, as in rl-zoo3's files: dict(net_arch=[256, 256], activation_fn=nn.ReLU).
+_POLICY_KWARGS_NAMES: dict[str, Any] = {"dict": dict, "list": list, "tuple": tuple}
+
+
+class ConfigError(ValueError):
+    """A fictitious-play config that cannot run: the message names the file, the key and what is allowed."""
+
+
+@dataclass
+class ExperimentConfig:
+    """A validated fictitious-play config (see the module docstring for the keys)."""
+
+    game: str
+    algo: str | dict[str, str]
+    n_iterations: int
+    br_timesteps: int
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    weighting: str = "fictitious"
+    eval_episodes: int = 50
+    n_envs: int = 1
+    warm_start: bool = False
+    keep_replay_buffer: bool = False
+    seeds: list[int] = field(default_factory=lambda: [0])
+    policy: str = "MlpPolicy"
+    source: str = "<dict>"
+
+    def env_fn(self) -> Callable[[], ParallelEnv]:
+        """A picklable factory of the game with its env_kwargs."""
+        return functools.partial(_import(GAMES[self.game]), **self.env_kwargs)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The config as its YAML file holds it."""
+        keys = (*REQUIRED_KEYS, *OPTIONAL_KEYS)
+        return {key: copy.deepcopy(getattr(self, key)) for key in keys}
+
+
+def _import(path: str) -> Any:
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _yaml() -> Any:
+    try:
+        import yaml
+    except ImportError as error:  # pragma: no cover - pyyaml is a dependency
+        raise ImportError("Fictitious-play configs need PyYAML: pip install pyyaml.") from error
+    return yaml
+
+
+def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
+    """
+    Read and check a config, from a YAML file or a dict: every error names the key and what is allowed, before any
+    environment or learner is built.
+
+    :raises ConfigError: on a missing or unknown key, a bad value, an unknown game, learner or weighting
+    """
+    if isinstance(source, dict):
+        data, where = copy.deepcopy(source), "<dict>"
+    else:
+        where = str(source)
+        try:
+            data = _yaml().safe_load(Path(source).read_text())
+        except FileNotFoundError as error:
+            raise ConfigError(f"No config file at {where}.") from error
+        except _yaml().YAMLError as error:
+            raise ConfigError(f"{where} is not valid YAML: {error}") from error
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{where}: a config is a mapping of keys ({', '.join(REQUIRED_KEYS)}, ...), got {type(data).__name__}."
+        )
+
+    def fail(key: str, message: str) -> ConfigError:
+        return ConfigError(f"{where}: {key!r} {message}")
+
+    unknown = sorted(set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}: allowed keys are {sorted((*REQUIRED_KEYS, *OPTIONAL_KEYS))}.")
+    missing = [key for key in REQUIRED_KEYS if key not in data]
+    if missing:
+        raise ConfigError(f"{where}: missing key(s) {missing} (required: {list(REQUIRED_KEYS)}).")
+    values = {key: data.get(key, copy.deepcopy(default)) for key, default in OPTIONAL_KEYS.items()}
+    values.update({key: data[key] for key in REQUIRED_KEYS})
+
+    if values["game"] not in GAMES:
+        raise fail("game", f"is {values['game']!r}: choose one of {', '.join(GAMES)}.")
+    if not isinstance(values["env_kwargs"], dict):
+        raise fail("env_kwargs", f"must be a mapping of the game's keyword arguments, got {values['env_kwargs']!r}.")
+    for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
+        if not _is_int(values[key]) or values[key] < 1:
+            raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
+    for key in ("warm_start", "keep_replay_buffer"):
+        if not isinstance(values[key], bool):
+            raise fail(key, f"must be true or false, got {values[key]!r}.")
+    if values["weighting"] not in WEIGHTING_RULES:
+        raise fail("weighting", f"is {values['weighting']!r}: choose one of {', '.join(WEIGHTING_RULES)}.")
+    seeds = values["seeds"]
+    if _is_int(seeds):
+        seeds = [seeds]
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(_is_int(s) and s >= 0 for s in seeds)
+        or len(set(seeds)) != len(seeds)
+    ):
+        raise fail("seeds", f"must be a list of distinct integers >= 0, got {values['seeds']!r}.")
+    values["seeds"] = [int(s) for s in seeds]
+
+    try:
+        players = list(_import(GAMES[values["game"]])(**values["env_kwargs"]).possible_agents)
+    except ImportError as error:
+        raise ConfigError(f"{where}: game {values['game']!r} needs an optional dependency: {error}") from error
+    except (TypeError, ValueError) as error:
+        raise fail("env_kwargs", f"are not accepted by game {values['game']!r}: {error}") from error
+
+    algo = values["algo"]
+    per_player_algo = isinstance(algo, dict)
+    if per_player_algo and set(algo) != set(players):
+        raise fail("algo", f"per player must name exactly the game's players {players}, got {sorted(algo)}.")
+    for name in algo.values() if per_player_algo else [algo]:
+        resolve_algo(name, where)
+    hyperparams = values["hyperparams"]
+    if not isinstance(hyperparams, dict):
+        raise fail("hyperparams", f"must be a mapping (the learner's keyword arguments), got {hyperparams!r}.")
+    if hyperparams and set(hyperparams) == set(players):
+        for player, player_kwargs in hyperparams.items():
+            algo_name = algo[player] if per_player_algo else algo
+            hyperparams[player] = preprocess_hyperparams(player_kwargs, algo_name, f"{where}: hyperparams of {player!r}")
+    else:  # one set for both players, checked against each learner it is given to
+        names = set(algo.values()) if per_player_algo else {algo}
+        for name in names:
+            preprocess_hyperparams(hyperparams, name, f"{where}: hyperparams")
+    return ExperimentConfig(**values, source=where)
+
+
+def resolve_algo(name: Any, where: str = "<config>") -> type[BaseAlgorithm]:
+    """A learner class from its short name (diffusion_ql, qsm, sac, td3) or ``"module:Class"``."""
+    if not isinstance(name, str):
+        raise ConfigError(f"{where}: 'algo' must be a name ({', '.join(ALGOS)}) or 'module:Class', got {name!r}.")
+    path = ALGOS.get(name, name)
+    if ":" not in path:
+        raise ConfigError(f"{where}: unknown algo {name!r}: choose one of {', '.join(ALGOS)}, or give 'module:Class'.")
+    try:
+        cls = _import(path)
+    except (ImportError, AttributeError) as error:
+        raise ConfigError(f"{where}: cannot import algo {name!r} ({error}).") from error
+    if not (isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)):
+        raise ConfigError(f"{where}: algo {name!r} is not an SB3 off-policy algorithm; best responses need one (e.g. SAC).")
+    return cls
+
+
+def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -> dict[str, Any]:
+    """
+    The learner's keyword arguments from rl-zoo3-style hyperparameters: ``{zoo: ENV_ID}`` is replaced by that entry
+    of the learner's zoo file; a ``policy_kwargs`` string is evaluated (``dict``, ``nn.*``, ``th.*`` allowed);
+    ``"lin_X"`` learning rates become linear schedules; rl-zoo3's ``noise_type``/``noise_std`` become an action noise.
+    Keys fictitious play sets itself (env, seed, policy, n_timesteps, n_envs) are dropped.
+    """
+    if not isinstance(hyperparams, dict):
+        raise ConfigError(f"{where} must be a mapping, got {hyperparams!r}.")
+    kwargs = copy.deepcopy(hyperparams)
+    if "zoo" in kwargs:
+        if len(kwargs) != 1:
+            raise ConfigError(f"{where}: {{zoo: ENV_ID}} takes the whole zoo entry; give no other key beside it.")
+        kwargs = zoo_hyperparams(algo, kwargs["zoo"], where)
+    unsupported = sorted(set(kwargs) & set(UNSUPPORTED_HYPERPARAMS))
+    if unsupported:
+        raise ConfigError(f"{where}: {unsupported} not supported in fictitious play (the game is not a Gymnasium env id).")
+    for key in RESERVED_HYPERPARAMS:
+        kwargs.pop(key, None)
+    if isinstance(kwargs.get("policy_kwargs"), str):
+        import torch as th
+        from torch import nn
+
+        try:
+            kwargs["policy_kwargs"] = eval(
+                kwargs["policy_kwargs"], {"__builtins__": {}, "nn": nn, "th": th, **_POLICY_KWARGS_NAMES}
+            )
+        except Exception as error:
+            raise ConfigError(f"{where}: policy_kwargs {kwargs['policy_kwargs']!r} cannot be read ({error}).") from error
+    for key in ("learning_rate", "action_lr"):
+        value = kwargs.get(key)
+        if isinstance(value, str):
+            if not value.startswith("lin_"):
+                raise ConfigError(f"{where}: {key} {value!r}: give a number or 'lin_<initial value>'.")
+            from stable_baselines3.common.utils import LinearSchedule
+
+            kwargs[key] = LinearSchedule(float(value[4:]), 0.0, 1.0)
+    if "train_freq" in kwargs and isinstance(kwargs["train_freq"], list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
+    if noise_type is not None:
+        kwargs["action_noise"] = _ActionNoiseSpec(noise_type, float(noise_std or 0.1), where)
+    return kwargs
+
+
+@dataclass(frozen=True)
+class _ActionNoiseSpec:
+    """rl-zoo3's ``noise_type``/``noise_std``, turned into an SB3 action noise once the action size is known."""
+
+    kind: str
+    std: float
+    where: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("normal", "ornstein-uhlenbeck"):
+            raise ConfigError(f"{self.where}: noise_type {self.kind!r}: choose 'normal' or 'ornstein-uhlenbeck'.")
+
+    def build(self, n_actions: int) -> Any:
+        import numpy as np
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+        noise = NormalActionNoise if self.kind == "normal" else OrnsteinUhlenbeckActionNoise
+        return noise(np.zeros(n_actions), self.std * np.ones(n_actions))
+
+
+def zoo_hyperparams(algo: str, env_id: str, where: str = "<config>") -> dict[str, Any]:
+    """The entry ``env_id`` (else ``default``) of ``zoo_configs/<algo>.yml``."""
+    from sb3_difffp.zoo import config_path
+
+    path = config_path(algo)
+    entries = _yaml().safe_load(Path(path).read_text()) or {}
+    entry = entries.get(env_id, entries.get("default"))
+    if entry is None:
+        raise ConfigError(f"{where}: {path} has no entry {env_id!r} and no 'default' entry.")
+    return dict(entry)
+
+
+def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorithm]] | type[BaseAlgorithm], dict[str, Any]]:
+    """The ``algo`` and ``algo_kwargs`` arguments of FictitiousPlay for this config."""
+    env = config.env_fn()()
+    players = list(env.possible_agents)
+
+    def kwargs_for(player: str) -> dict[str, Any]:
+        algo_name = config.algo[player] if isinstance(config.algo, dict) else config.algo
+        raw = config.hyperparams.get(player, {}) if set(config.hyperparams) == set(players) else config.hyperparams
+        kwargs = preprocess_hyperparams(raw, algo_name, config.source)
+        if isinstance(kwargs.get("action_noise"), _ActionNoiseSpec):
+            kwargs["action_noise"] = kwargs["action_noise"].build(int(math.prod(env.action_space(player).shape)))
+        return kwargs
+
+    algos = {player: resolve_algo(config.algo[player] if isinstance(config.algo, dict) else config.algo) for player in players}
+    env.close()
+    return algos, {player: kwargs_for(player) for player in players}
+
+
+def run_experiment(
+    config: ExperimentConfig | str | os.PathLike | dict[str, Any],
+    out: str | os.PathLike,
+    seeds: list[int] | None = None,
+    progress_bar: bool = False,
+    verbose: int = 0,
+) -> list[Path]:
+    """
+    Run (or resume) fictitious play for every seed of ``config`` into ``out/seed<k>``.
+
+    The first start writes ``out/config.yml``; a later start on the same folder must give the same config, except
+    for a larger ``n_iterations`` (the run goes on) or more seeds.
+
+    :return: the seed folders
+    """
+    from sb3_difffp.fictitious_play import FictitiousPlay
+
+    if not isinstance(config, ExperimentConfig):
+        config = load_config(config)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stored_path = out / CONFIG_FILE
+    current = config.as_dict()
+    if stored_path.exists():
+        stored = load_config(stored_path).as_dict()
+        changed = [key for key in current if key not in ("n_iterations", "seeds") and current[key] != stored[key]]
+        if changed:
+            raise ConfigError(
+                f"{stored_path} was written by a config with other {changed}: resume with the same config (n_iterations "
+                "and seeds may grow), or choose another results folder."
+            )
+    from sb3_difffp.fictitious_play.pool import write_atomically
+
+    write_atomically(stored_path, _yaml().safe_dump(current, sort_keys=False).encode())
+    algos, algo_kwargs = learner_kwargs(config)
+    folders = []
+    for seed in config.seeds if seeds is None else seeds:
+        save_dir = out / f"seed{seed}"
+        FictitiousPlay(
+            config.env_fn(),
+            algos,
+            algo_kwargs,
+            n_iterations=config.n_iterations,
+            br_timesteps=config.br_timesteps,
+            weighting=config.weighting,
+            save_dir=save_dir,
+            seed=seed,
+            eval_episodes=config.eval_episodes,
+            n_envs=config.n_envs,
+            warm_start=config.warm_start,
+            keep_replay_buffer=config.keep_replay_buffer,
+            policy=config.policy,
+            progress_bar=progress_bar,
+            verbose=verbose,
+        ).learn()
+        folders.append(save_dir)
+    return folders
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)

@@ -1,0 +1,235 @@
+"""
+Reading results folders, head-to-head tournaments of their average policies (the paper's Table 1), and plots.
+
+A *run* is a results folder written by :func:`~sb3_difffp.experiments.config.run_experiment` (``config.yml`` and
+``seed<k>/``), or one of its seed folders.
+"""
+
+import csv
+import io
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_difffp.experiments.config import CONFIG_FILE, ExperimentConfig, load_config
+from sb3_difffp.fictitious_play.evaluation import play_games
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.pool import CheckpointPool
+
+HISTORY_FILE = "history.json"
+
+
+@dataclass
+class Run:
+    """One results folder: its name, config, and seed folders (each a FictitiousPlay save_dir)."""
+
+    name: str
+    config: ExperimentConfig
+    seed_dirs: list[Path]
+
+    def histories(self) -> list[list[dict[str, Any]]]:
+        """The history of every seed that has completed at least one iteration."""
+        found = [json.loads((d / HISTORY_FILE).read_text()) for d in self.seed_dirs if (d / HISTORY_FILE).exists()]
+        return [history for history in found if history]
+
+    def average_policy(self, seed_dir: Path, agent: str, seed: int, n_best_responses: int | None = None) -> MixturePolicy:
+        """The average strategy of ``agent`` in one seed folder, now or after ``n_best_responses`` iterations."""
+        return CheckpointPool.load(seed_dir / "pools" / agent).mixture(seed=seed, n_best_responses=n_best_responses)
+
+
+def load_run(path: str | os.PathLike, name: str | None = None) -> Run:
+    """
+    A run from its results folder or one seed folder of it.
+
+    :raises FileNotFoundError: if neither the folder nor its parent holds a ``config.yml``, or no seed has a pool
+    """
+    path = Path(path)
+    if (path / CONFIG_FILE).exists():
+        root, seed_dirs = path, sorted(p for p in path.glob("seed*") if (p / "pools").is_dir())
+    elif (path.parent / CONFIG_FILE).exists() and (path / "pools").is_dir():
+        root, seed_dirs = path.parent, [path]
+    else:
+        raise FileNotFoundError(f"{path} is not a results folder: no {CONFIG_FILE} in it or above it (see `sb3-difffp fp`).")
+    if not seed_dirs:
+        raise FileNotFoundError(f"{path} has no seed folder with pools yet: has `sb3-difffp fp` run on it?")
+    label = name or (root.name if root == path else f"{root.name}/{path.name}")
+    return Run(label, load_config(root / CONFIG_FILE), seed_dirs)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Tournaments
+
+
+def tournament(runs: list[Run], n_games: int = 100, seed: int = 0, deterministic: bool = False) -> list[dict[str, Any]]:
+    """
+    Head-to-head games of the runs' final average policies, every ordered pair of distinct runs, so each run plays
+    both roles. Games are spread over the runs' seeds in turn (game g pairs seed ``g mod m`` of one run with seed
+    ``g mod n`` of the other). The outcome is the game's own (``info["outcome"]``), or by the higher return for a
+    game without outcomes.
+
+    :return: one row per pairing: first, second (run names), games, first_wins, second_wins, draws
+    """
+    if len(runs) < 2:
+        raise ValueError(f"A tournament needs at least two runs, got {len(runs)}.")
+    games = {(run.config.game, json.dumps(run.config.env_kwargs, sort_keys=True)) for run in runs}
+    if len(games) != 1:
+        raise ValueError(f"All runs of a tournament must play the same game with the same env_kwargs, got {sorted(games)}.")
+    if not isinstance(n_games, int) or n_games < 1:
+        raise ValueError(f"n_games must be an integer >= 1, got {n_games!r}.")
+    env_fn = runs[0].config.env_fn()
+    first_agent, second_agent = env_fn().possible_agents
+    rows = []
+    for i, first in enumerate(runs):
+        for j, second in enumerate(runs):
+            if i == j:
+                continue
+            counts = {"win": 0, "loss": 0, "draw": 0}
+            pairs: dict[tuple[int, int], int] = {}
+            for g in range(n_games):
+                key = (g % len(first.seed_dirs), g % len(second.seed_dirs))
+                pairs[key] = pairs.get(key, 0) + 1
+            for (a, b), n in sorted(pairs.items()):
+                # Each pairing plays its own episodes: the same seeds for both orders of the same two runs.
+                game_seed = seed + 1000 * (a * len(second.seed_dirs) + b)
+                policies = {
+                    first_agent: first.average_policy(first.seed_dirs[a], first_agent, game_seed),
+                    second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1),
+                }
+                returns, outcomes = play_games(env_fn, policies, n, seed=game_seed, deterministic=deterministic)
+                for e in range(n):
+                    outcome = outcomes[first_agent][e]
+                    if outcome not in counts:
+                        difference = returns[first_agent][e] - returns[second_agent][e]
+                        outcome = "win" if difference > 0 else "loss" if difference < 0 else "draw"
+                    counts[outcome] += 1
+            rows.append(
+                {
+                    "first": first.name,
+                    "second": second.name,
+                    "first_agent": first_agent,
+                    "second_agent": second_agent,
+                    "games": n_games,
+                    "first_wins": counts["win"],
+                    "second_wins": counts["loss"],
+                    "draws": counts["draw"],
+                }
+            )
+    return rows
+
+
+def tournament_markdown(rows: list[dict[str, Any]]) -> str:
+    """Table 1's layout: one line per pairing, the first player's and second player's wins, and draws."""
+    first, second = rows[0]["first_agent"], rows[0]["second_agent"]
+    lines = [
+        f"| {first} | {second} | {first} wins | {second} wins | draws |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(f"| {row['first']} | {row['second']} | {row['first_wins']} | {row['second_wins']} | {row['draws']} |")
+    return "\n".join(lines) + "\n"
+
+
+def tournament_csv(rows: list[dict[str, Any]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Plots
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+    except ImportError as error:
+        raise ImportError("Plots need matplotlib: pip install matplotlib (it comes with 'sb3-difffp[games]').") from error
+    matplotlib.use("Agg")  # files only: no display needed
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def curves(run: Run, key: str) -> np.ndarray:
+    """``key`` per iteration for every seed, shape (seeds, iterations), cut to the shortest history."""
+    histories = [h for h in run.histories() if key in h[0]]
+    if not histories:
+        return np.zeros((0, 0))
+    n = min(len(h) for h in histories)
+    return np.array([[record[key] for record in h[:n]] for h in histories], dtype=np.float64)
+
+
+def mean_and_standard_error(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Across seeds (axis 0); the standard error is 0 with one seed."""
+    mean = values.mean(axis=0)
+    se = values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else np.zeros_like(mean)
+    return mean, se
+
+
+def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
+    """Exploitability (Eq. 3) per iteration, mean and standard error across seeds; exact NashConv beside it if known."""
+    plt = _pyplot()
+    keys = [("exploitability", "exploitability (Eq. 3, own best responses)")]
+    if any(curves(run, "nash_conv").size for run in runs):
+        keys.append(("nash_conv", "exact NashConv (grid)"))
+    figure, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 4), squeeze=False)
+    for axis, (key, title) in zip(axes[0], keys):
+        for run in runs:
+            values = curves(run, key)
+            if not values.size:
+                continue
+            mean, se = mean_and_standard_error(values)
+            iterations = np.arange(1, len(mean) + 1)
+            axis.plot(iterations, mean, marker="o", label=f"{run.name} ({len(values)} seeds)")
+            axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
+        axis.set_xlabel("fictitious-play iteration")
+        axis.set_title(title + ", mean ± s.e.")
+        axis.legend()
+    return _save(figure, plt, path)
+
+
+def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
+    """
+    Each player's return of its average policy against the other's, per iteration, normalised per game to [0, 1]
+    by the lowest and highest episodic return seen across all methods and iterations (average policies and best
+    responses alike).
+    """
+    plt = _pyplot()
+    agents = list(runs[0].config.env_fn()().possible_agents)
+    figure, axes = plt.subplots(1, len(agents), figsize=(6 * len(agents), 4), squeeze=False)
+    for axis, agent in zip(axes[0], agents):
+        seen = [curves(run, f"{agent}/{kind}") for run in runs for kind in ("average_return", "best_response_return")]
+        seen = [values for values in seen if values.size]
+        low, high = min(v.min() for v in seen), max(v.max() for v in seen)
+        scale = high - low if high > low else 1.0
+        for run in runs:
+            values = curves(run, f"{agent}/average_return")
+            if not values.size:
+                continue
+            mean, se = mean_and_standard_error((values - low) / scale)
+            iterations = np.arange(1, len(mean) + 1)
+            axis.plot(iterations, mean, marker="o", label=run.name)
+            axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
+        axis.set_title(f"{agent}: normalised return of the average policy")
+        axis.set_xlabel("fictitious-play iteration")
+        axis.set_ylabel(f"(return - {low:.3g}) / {scale:.3g}")
+        axis.legend()
+    figure.suptitle("Normalised by the lowest and highest episodic return seen across all methods and iterations", fontsize=9)
+    return _save(figure, plt, path)
+
+
+def _save(figure: Any, plt: Any, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    figure.savefig(tmp, dpi=100)
+    plt.close(figure)
+    os.replace(tmp, path)
+    return path

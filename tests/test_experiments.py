@@ -1,0 +1,174 @@
+"""Fictitious-play experiments from YAML: config checks, `sb3-difffp fp` end to end and resumed, tournaments, plots."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.utils import LinearSchedule
+
+from sb3_difffp.cli import main
+from sb3_difffp.experiments import ConfigError, load_config, load_run, run_experiment, tournament, tournament_markdown
+from sb3_difffp.experiments.config import learner_kwargs, preprocess_hyperparams
+
+TINY = {
+    "game": "hide_and_seek",
+    "algo": "td3",
+    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
+    "n_iterations": 2,
+    "br_timesteps": 50,
+    "eval_episodes": 5,
+    "seeds": [0],
+}
+
+
+def write(path: Path, config: dict) -> Path:
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+@pytest.fixture(scope="module")
+def mpe_runs(tmp_path_factory):
+    """Two one-iteration runs on MPE-adversary with different learners: the tournament's players."""
+    root = tmp_path_factory.mktemp("mpe")
+    runs = []
+    for algo in ("td3", "sac"):
+        config = dict(TINY, game="mpe_adversary", algo=algo, n_iterations=1, br_timesteps=40, eval_episodes=2)
+        run_experiment(config, root / algo)
+        runs.append(root / algo)
+    return runs
+
+
+def test_fp_command_runs_and_resumes(tmp_path, capsys):
+    config = write(tmp_path / "tiny.yml", TINY)
+    out = tmp_path / "results"
+    assert main(["fp", str(config), "--out", str(out), "--no-progress-bar"]) == 0
+    history = json.loads((out / "seed0" / "history.json").read_text())
+    assert [record["iteration"] for record in history] == [1, 2]
+    assert "exact NashConv" in capsys.readouterr().out
+    assert load_config(out / "config.yml").as_dict() == load_config(config).as_dict()
+
+    # Started again with more iterations, it goes on from iteration 2, the first two records unchanged.
+    write(config, dict(TINY, n_iterations=3))
+    assert main(["fp", str(config), "--out", str(out), "--no-progress-bar", "--verbose", "0"]) == 0
+    resumed = json.loads((out / "seed0" / "history.json").read_text())
+    assert len(resumed) == 3 and resumed[:2] == history
+
+    # Another config on the same folder is refused before any training.
+    write(config, dict(TINY, br_timesteps=60))
+    assert main(["fp", str(config), "--out", str(out)]) == 2
+    assert "br_timesteps" in capsys.readouterr().err
+    assert len(json.loads((out / "seed0" / "history.json").read_text())) == 3
+
+
+def test_config_defaults_and_per_player_learners():
+    config = load_config(
+        dict(
+            TINY,
+            game="mpe_adversary",
+            env_kwargs={"max_cycles": 10},
+            algo={"ego": "diffusion_ql", "adversary": "sac"},
+            hyperparams={"ego": {"n_diffusion_steps": 3}, "adversary": {"noise_type": "normal", "noise_std": 0.2}},
+        )
+    )
+    assert config.weighting == "fictitious" and config.n_envs == 1 and config.warm_start is False
+    assert config.env_fn()().max_cycles == 10
+    algos, kwargs = learner_kwargs(config)
+    assert {agent: cls.__name__ for agent, cls in algos.items()} == {"ego": "DiffusionQL", "adversary": "SAC"}
+    assert kwargs["ego"] == {"n_diffusion_steps": 3}
+    noise = kwargs["adversary"]["action_noise"]
+    assert isinstance(noise, NormalActionNoise) and noise._sigma.shape == (2,) and np.all(noise._sigma == 0.2)
+
+
+def test_rl_zoo_style_hyperparams():
+    kwargs = preprocess_hyperparams(
+        {
+            "policy_kwargs": "dict(net_arch=[64, 64], activation_fn=nn.ReLU)",
+            "learning_rate": "lin_0.001",
+            "train_freq": [1, "step"],
+            "n_timesteps": 1000,
+            "policy": "MlpPolicy",
+        },
+        "sac",
+        "test",
+    )
+    from torch import nn
+
+    assert kwargs["policy_kwargs"] == {"net_arch": [64, 64], "activation_fn": nn.ReLU}
+    assert isinstance(kwargs["learning_rate"], LinearSchedule) and kwargs["learning_rate"](1.0) == pytest.approx(0.001)
+    assert kwargs["train_freq"] == (1, "step")
+    assert "n_timesteps" not in kwargs and "policy" not in kwargs
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"gamee": "x"}, r"unknown key\(s\) \['gamee'\]: allowed keys are"),
+        ({"game": "chess"}, "'game' is 'chess': choose one of hide_and_seek, saddle, sum_game_2d, mpe_adversary, racing"),
+        ({"algo": "ppo"}, "unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3"),
+        ({"algo": "stable_baselines3:PPO"}, "not an SB3 off-policy algorithm"),
+        ({"algo": {"player_0": "sac"}}, r"per player must name exactly the game's players \['player_0', 'player_1'\]"),
+        ({"weighting": "uniform"}, "'weighting' is 'uniform': choose one of fictitious, linear, self_play"),
+        ({"n_iterations": 0}, "'n_iterations' must be an integer >= 1"),
+        ({"br_timesteps": 1.5}, "'br_timesteps' must be an integer >= 1"),
+        ({"seeds": [0, 0]}, "'seeds' must be a list of distinct integers >= 0"),
+        ({"warm_start": "yes"}, "'warm_start' must be true or false"),
+        ({"env_kwargs": {"grid_size": 1}}, "'env_kwargs' are not accepted by game 'hide_and_seek'"),
+        ({"hyperparams": {"policy_kwargs": "dict(net_arch="}}, "policy_kwargs .* cannot be read"),
+        ({"hyperparams": {"normalize": True}}, r"\['normalize'\] not supported in fictitious play"),
+        ({"hyperparams": {"learning_rate": "exp_0.1"}}, "give a number or 'lin_<initial value>'"),
+        ({"hyperparams": {"noise_type": "pink"}}, "noise_type 'pink': choose 'normal' or 'ornstein-uhlenbeck'"),
+    ],
+)
+def test_bad_configs_fail_before_training(tmp_path, change, match):
+    config = dict(TINY, **change)
+    with pytest.raises(ConfigError, match=match):
+        load_config(config)
+    with pytest.raises(ConfigError, match=match):
+        run_experiment(config, tmp_path / "never")
+    assert not (tmp_path / "never").exists()
+
+
+def test_bad_config_files(tmp_path):
+    with pytest.raises(ConfigError, match="No config file at"):
+        load_config(tmp_path / "missing.yml")
+    (tmp_path / "broken.yml").write_text("game: [unclosed")
+    with pytest.raises(ConfigError, match=r"broken\.yml is not valid YAML"):
+        load_config(tmp_path / "broken.yml")
+    write(tmp_path / "short.yml", {"game": "saddle"})
+    with pytest.raises(ConfigError, match=r"short\.yml: missing key\(s\) \['algo', 'n_iterations', 'br_timesteps'\]"):
+        load_config(tmp_path / "short.yml")
+
+
+def test_tournament_counts_add_up_in_both_roles(mpe_runs, tmp_path, capsys):
+    runs = [load_run(path) for path in mpe_runs]
+    rows = tournament(runs, n_games=6, seed=1)
+    assert [(row["first"], row["second"]) for row in rows] == [("td3", "sac"), ("sac", "td3")]
+    for row in rows:
+        assert row["first_wins"] + row["second_wins"] + row["draws"] == row["games"] == 6
+    assert tournament(runs, n_games=6, seed=1) == rows  # same seed, same games
+    assert tournament_markdown(rows).splitlines()[0] == "| ego | adversary | ego wins | adversary wins | draws |"
+
+    assert main(["tournament", *map(str, mpe_runs), "--games", "4", "--out", str(tmp_path)]) == 0
+    table = (tmp_path / "tournament.md").read_text()
+    assert table in capsys.readouterr().out and len(table.splitlines()) == 4
+    csv_lines = (tmp_path / "tournament.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("first,second,") and len(csv_lines) == 3
+
+
+def test_tournament_refuses_different_games_and_one_run(mpe_runs, tmp_path):
+    run_experiment(dict(TINY, n_iterations=1), tmp_path / "one_shot")
+    with pytest.raises(ValueError, match="same game"):
+        tournament([load_run(mpe_runs[0]), load_run(tmp_path / "one_shot")])
+    with pytest.raises(ValueError, match="at least two runs"):
+        tournament([load_run(mpe_runs[0])])
+    assert main(["tournament", str(tmp_path / "nothing"), str(mpe_runs[0])]) == 2
+
+
+def test_plot_writes_pngs(mpe_runs, tmp_path):
+    assert main(["plot", *map(str, mpe_runs), "--out", str(tmp_path)]) == 0
+    for name in ("exploitability.png", "returns.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data.startswith(b"\x89PNG") and len(data) > 5000
