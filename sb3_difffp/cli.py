@@ -83,7 +83,14 @@ def _plot(args: argparse.Namespace) -> int:
 
     runs = [load_run(run) for run in args.runs]
     out = Path(args.out) if args.out is not None else Path(args.runs[0])
-    for path in (plot_exploitability(runs, out / "exploitability.png"), plot_normalised_returns(runs, out / "returns.png")):
+    paths = [plot_exploitability(runs, out / "exploitability.png"), plot_normalised_returns(runs, out / "returns.png")]
+    if args.trajectories:
+        from sb3_difffp.experiments.results import plot_trajectories
+
+        for run in runs:
+            name = run.name.replace("/", "_")
+            paths.append(plot_trajectories(run, args.trajectories, out / f"trajectories_{name}.png", seed=args.seed))
+    for path in paths:
         print(f"wrote {path}")
     return 0
 
@@ -127,6 +134,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot = commands.add_parser("plot", help="exploitability and normalised returns per iteration, as PNG")
     plot.add_argument("runs", nargs="+", help="results folders of `sb3-difffp fp`")
     plot.add_argument("--out", default=None, help="folder for the PNGs (default: the first run's folder)")
+    plot.add_argument(
+        "--trajectories", type=int, nargs="+", default=None, help="racing: also draw one race of these iterations (e.g. 1 8)"
+    )
+    plot.add_argument("--seed", type=int, default=0, help="seed of the drawn races (default: 0)")
     plot.set_defaults(handler=_plot)
     return parser
 

@@ -172,3 +172,24 @@ def test_plot_writes_pngs(mpe_runs, tmp_path):
     for name in ("exploitability.png", "returns.png"):
         data = (tmp_path / name).read_bytes()
         assert data.startswith(b"\x89PNG") and len(data) > 5000
+
+
+def test_racing_trajectories(tmp_path):
+    config = dict(TINY, game="racing", env_kwargs={"max_steps": 15}, n_iterations=2, br_timesteps=30, eval_episodes=2)
+    run_experiment(config, tmp_path / "race")
+    run = load_run(tmp_path / "race")
+    from sb3_difffp.experiments.results import trajectory
+
+    first, again = trajectory(run, 1, seed=3), trajectory(run, 1, seed=3)
+    for agent in ("attacker", "defender"):
+        assert first[agent].shape[1] == 2 and 2 <= len(first[agent]) <= 16
+        np.testing.assert_array_equal(first[agent], again[agent])  # same seed, same race
+    assert main(["plot", str(tmp_path / "race"), "--trajectories", "0", "2", "--out", str(tmp_path / "png")]) == 0
+    assert (tmp_path / "png" / "trajectories_race.png").read_bytes().startswith(b"\x89PNG")
+    with pytest.raises(ValueError, match="no positions"):
+        trajectory(_one_shot_run(tmp_path), 1)
+
+
+def _one_shot_run(tmp_path: Path):
+    run_experiment(dict(TINY, n_iterations=1), tmp_path / "one_shot")
+    return load_run(tmp_path / "one_shot")

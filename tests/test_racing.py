@@ -79,11 +79,12 @@ def test_observations_and_infos(track):
     observations, infos = env.reset(seed=0)
     for agent in AGENTS:
         env.action_space(agent).seed(1)
-    keys = {"arclength", "laps", "track_position", "relative_arclength", "speed", "on_road", "crashed"}
+    keys = {"arclength", "laps", "track_position", "relative_arclength", "speed", "on_road", "crashed", "position"}
     for _ in range(120):
         for agent in AGENTS:
             assert env.observation_space(agent).contains(observations[agent])
             assert keys <= set(infos[agent])
+            np.testing.assert_array_equal(infos[agent]["position"], env._cars[agent].position)
         if not env.agents:
             assert {infos[agent]["outcome"] for agent in AGENTS} <= {"win", "loss", "draw"}
             observations, infos = env.reset()

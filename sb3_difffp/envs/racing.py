@@ -283,7 +283,7 @@ class RacingEnv(ParallelEnv):
     (level within 0.5 m: a draw). ``info[agent]["outcome"]`` ("win", "loss" or "draw") and
     ``info[agent]["ended_by"]`` ("off_track", "crash" or "max_steps") come with the last step;
     ``info[agent]`` carries ``arclength``, ``laps``, ``track_position``, ``relative_arclength``, ``speed``,
-    ``on_road`` and ``crashed`` at every step and at reset.
+    ``on_road``, ``crashed`` and ``position`` (the car's world x, y [m], for plotting) at every step and at reset.
 
     **Observation**, ``Box(-1, 1, (13,))`` float32 per car, from its own point of view (the "other car" is the
     opponent); lateral quantities are positive on the side positive steering turns to:
@@ -617,6 +617,7 @@ class RacingEnv(ParallelEnv):
                 "speed": float(car.speed),
                 "on_road": bool(car.on_road),
                 "crashed": bool(car.crashed),
+                "position": (float(car.position[0]), float(car.position[1])),
             }
         return infos
 

@@ -224,6 +224,60 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
     return _save(figure, plt, path)
 
 
+def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | None = None) -> dict[str, np.ndarray]:
+    """
+    One episode of both players' average policies as they were after ``n_best_responses`` iterations, with the
+    positions the game reports in ``info[agent]["position"]`` (the racing cars' x, y).
+
+    :return: agent name -> positions, shape (steps + 1, 2)
+    """
+    env = run.config.env_fn()()
+    seed_dir = run.seed_dirs[0] if seed_dir is None else seed_dir
+    policies = {
+        agent: run.average_policy(seed_dir, agent, seed + i, n_best_responses) for i, agent in enumerate(env.possible_agents)
+    }
+    observations, infos = env.reset(seed=seed)
+    if not all("position" in infos.get(agent, {}) for agent in env.possible_agents):
+        raise ValueError(f"Game {run.config.game!r} reports no positions in its infos: trajectories are for racing.")
+    paths = {agent: [infos[agent]["position"]] for agent in env.possible_agents}
+    states = dict.fromkeys(env.possible_agents)
+    start = True
+    while env.agents:
+        actions = {}
+        for agent in env.agents:
+            action, states[agent] = policies[agent].predict(
+                observations[agent][None], state=states[agent], episode_start=np.array([start])
+            )
+            actions[agent] = action[0]
+        start = False
+        observations, _, _, _, infos = env.step(actions)
+        for agent in paths:
+            paths[agent].append(infos[agent]["position"])
+    env.close()
+    return {agent: np.asarray(points, dtype=np.float64) for agent, points in paths.items()}
+
+
+def plot_trajectories(run: Run, iterations: list[int], path: str | os.PathLike, seed: int = 0) -> Path:
+    """Fig. 1's view: one race of the average policies of each chosen iteration, on the track's centre line."""
+    plt = _pyplot()
+    figure, axes = plt.subplots(1, len(iterations), figsize=(5 * len(iterations), 5), squeeze=False)
+    env = run.config.env_fn()()
+    track = getattr(env, "track", None)
+    for axis, k in zip(axes[0], iterations):
+        if track is not None:  # the reference lane, sampled every metre
+            for lane, length in zip(track.reference, track.lengths):
+                centre = np.array([lane.position(s, 0.0) for s in np.linspace(0.0, length, max(2, int(length)))])
+                axis.plot(centre[:, 0], centre[:, 1], color="0.8", linewidth=6, zorder=0)
+        for agent, points in trajectory(run, k, seed).items():
+            axis.plot(points[:, 0], points[:, 1], label=agent)
+            axis.plot(points[0, 0], points[0, 1], "o", color=axis.lines[-1].get_color())
+        axis.set_title(f"{run.name}: iteration {k}")
+        axis.set_aspect("equal")
+        axis.legend()
+    env.close()
+    return _save(figure, plt, path)
+
+
 def _save(figure: Any, plt: Any, path: str | os.PathLike) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
