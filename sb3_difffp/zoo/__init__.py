@@ -1,0 +1,223 @@
+"""
+rl-zoo3 integration: DiffusionQL and QSM as rl-zoo3 algorithms, with hyperparameter files and optuna samplers.
+
+``python -m sb3_difffp.zoo train --algo diffusion_ql --env Pendulum-v1 [any rl-zoo3 train flag]`` runs rl-zoo3's
+own train script, and ``python -m sb3_difffp.zoo enjoy ...`` its enjoy script, after :func:`register` has added:
+
+- ``"diffusion_ql"`` and ``"qsm"`` to ``rl_zoo3.ALGOS``;
+- their optuna samplers (``-optimize``) to ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER``, and the conversion of
+  a stored trial's parameters (``--storage ... --trial-id``) to ``HYPERPARAMS_CONVERTER``;
+- the single-agent views of the two-player games (``sb3_difffp/Saddle-v0``, ...) to Gymnasium's registry
+  (:mod:`sb3_difffp.envs.registration`).
+
+Without ``--conf-file`` the hyperparameters come from this package's ``zoo_configs/<algo>.yml``
+(:func:`config_path`); for SAC and TD3 only on the ids listed there, other ids keep rl-zoo3's own tuned files.
+
+rl-zoo3 is an optional dependency: ``pip install 'sb3-difffp[zoo]'``. ``import sb3_difffp`` does not import it.
+"""
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+try:
+    import optuna
+    import rl_zoo3.train
+    from rl_zoo3 import hyperparams_opt
+    from rl_zoo3.exp_manager import ExperimentManager
+    from rl_zoo3.utils import ALGOS
+except ImportError as error:
+    raise ImportError(
+        f"sb3_difffp.zoo needs rl-zoo3, the 'zoo' extra: pip install 'sb3-difffp[zoo]' (importing it failed: {error})."
+    ) from error
+
+from sb3_difffp.diffusion_ql import DiffusionQL
+from sb3_difffp.envs.registration import register_envs
+from sb3_difffp.qsm import QSM
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+"""The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
+
+ZOO_ALGOS = {"diffusion_ql": DiffusionQL, "qsm": QSM}
+"""The algorithms this package adds to rl-zoo3, by rl-zoo3 name."""
+
+CONFIG_ALGOS = ("diffusion_ql", "qsm", "sac", "td3")
+"""The algorithms with a hyperparameter file in :data:`CONFIG_DIR`."""
+
+
+def config_path(algo: str) -> Path:
+    """
+    The hyperparameter file of ``algo`` in this package's ``zoo_configs``.
+
+    :param algo: one of :data:`CONFIG_ALGOS`
+    :return: the path of ``zoo_configs/<algo>.yml``
+    :raises ValueError: for an algorithm without a file
+    """
+    path = CONFIG_DIR / f"{algo}.yml"
+    if algo not in CONFIG_ALGOS or not path.is_file():
+        raise ValueError(f"No sb3-difffp zoo config for algo {algo!r}: there are {', '.join(map(repr, CONFIG_ALGOS))}.")
+    return path
+
+
+def default_config(algo: str, env_id: str) -> str | None:
+    """
+    The hyperparameter file rl-zoo3 reads for ``algo`` on ``env_id`` when no ``--conf-file`` is given.
+
+    Our own algorithms always read ours (rl-zoo3 has none for them). SAC and TD3 read ours for the ids it lists
+    (Pendulum-v1 as in the benchmarks, the game ids), and rl-zoo3's own file otherwise: its ``default`` entry
+    would hide rl-zoo3's tuned entries (HalfCheetah, ...) that a zoo user expects.
+
+    :param algo: the rl-zoo3 algorithm name
+    :param env_id: the Gymnasium id
+    :return: a path, or None for rl-zoo3's own file
+    """
+    if algo in ZOO_ALGOS:
+        return str(config_path(algo))
+    if algo in CONFIG_ALGOS:
+        path = config_path(algo)
+        if env_id in yaml.safe_load(path.read_text()):
+            return str(path)
+    return None
+
+
+class ZooExperimentManager(ExperimentManager):
+    """rl-zoo3's ExperimentManager, whose hyperparameter file defaults to :func:`default_config`."""
+
+    def __init__(self, args: Any, algo: str, env_id: str, *positional: Any, config: str | None = None, **kwargs: Any):
+        super().__init__(args, algo, env_id, *positional, config=config or default_config(algo, env_id), **kwargs)
+
+
+def _sample_off_policy_params(trial: optuna.Trial) -> dict[str, Any]:
+    """The off-policy parameters, named and ranged as rl-zoo3's SAC sampler does, plus the buffer size."""
+    one_minus_gamma = trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True)
+    # From 2**5 = 32 to 2**10 = 1024 (rl-zoo3's SAC sampler: 4 to 2048): each row of the denoiser's loss draws one
+    # noise level, so a batch of 4 leaves most of the chain's levels out of every update.
+    batch_size_pow = trial.suggest_int("batch_size_pow", 5, 10)
+    learning_rate = trial.suggest_float("learning_rate", 1e-5, 0.002, log=True)
+    buffer_size = trial.suggest_categorical("buffer_size", [10_000, 100_000, 1_000_000])
+    train_freq = trial.suggest_int("train_freq", 1, 10)
+    # Polyak coefficient of the critic targets and of the EMA target actor
+    tau = trial.suggest_float("tau", 0.001, 0.08, log=True)
+    net_arch = trial.suggest_categorical("net_arch", ["small", "medium", "big"])
+    # As rl-zoo3 does: the values passed to the model, next to the sampled ones they derive from.
+    trial.set_user_attr("gamma", 1 - one_minus_gamma)
+    trial.set_user_attr("batch_size", 2**batch_size_pow)
+    return {
+        "one_minus_gamma": one_minus_gamma,
+        "learning_rate": learning_rate,
+        "batch_size_pow": batch_size_pow,
+        "buffer_size": buffer_size,
+        "train_freq": train_freq,
+        "tau": tau,
+        "net_arch": net_arch,
+    }
+
+
+def sample_diffusion_ql_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Sampler for DiffusionQL hyperparameters: the off-policy ones, the chain length and the action refinement.
+
+    :param trial: an optuna trial
+    :param n_actions: the action dimension (unused: the chain samples, no action noise)
+    :param n_envs: the number of environments (unused)
+    :param additional_args: rl-zoo3's extra arguments (HER settings; unused, the replay buffer is our own)
+    :return: keyword arguments of DiffusionQL, with ``policy_kwargs`` as a dict
+    """
+    sampled = _sample_off_policy_params(trial)
+    sampled["n_diffusion_steps"] = trial.suggest_int("n_diffusion_steps", 2, 20, log=True)
+    sampled["action_lr"] = trial.suggest_float("action_lr", 0.003, 0.3, log=True)
+    # Each refinement step is one more critic forward and backward pass per update (default K = 2, DIPO's 20).
+    sampled["action_gradient_steps"] = trial.suggest_int("action_gradient_steps", 1, 10)
+    return hyperparams_opt.convert_offpolicy_params(sampled)
+
+
+def sample_qsm_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Sampler for QSM hyperparameters: the off-policy ones, the chain length and the score scale M_q.
+
+    :param trial: an optuna trial
+    :param n_actions: the action dimension (unused: QSM adds its own exploration noise)
+    :param n_envs: the number of environments (unused)
+    :param additional_args: rl-zoo3's extra arguments (HER settings; unused, the replay buffer is our own)
+    :return: keyword arguments of QSM, with ``policy_kwargs`` as a dict
+    """
+    sampled = _sample_off_policy_params(trial)
+    sampled["n_diffusion_steps"] = trial.suggest_int("n_diffusion_steps", 2, 20, log=True)
+    sampled["q_score_scale"] = trial.suggest_float("q_score_scale", 1.0, 200.0, log=True)
+    return hyperparams_opt.convert_offpolicy_params(sampled)
+
+
+SAMPLERS = {"diffusion_ql": sample_diffusion_ql_params, "qsm": sample_qsm_params}
+
+
+def register() -> None:
+    """
+    Add DiffusionQL and QSM, their samplers and the game ids to rl-zoo3 and Gymnasium; calling it again changes
+    nothing.
+
+    rl-zoo3's scripts build ``--algo``'s choices from ``ALGOS`` when they parse their arguments, so this must run
+    before them: rl-zoo3's ``--gym-packages`` is imported too late for that, hence ``python -m sb3_difffp.zoo``.
+    """
+    # In place: rl-zoo3's modules each hold these very dicts (``from rl_zoo3.utils import ALGOS``).
+    ALGOS.update(ZOO_ALGOS)
+    hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
+    # The samplers' parameter names are rl-zoo3's off-policy ones; the extra knobs pass through unchanged.
+    hyperparams_opt.HYPERPARAMS_CONVERTER.update(dict.fromkeys(ZOO_ALGOS, hyperparams_opt.convert_offpolicy_params))
+    register_envs()
+
+
+def train(argv: Sequence[str]) -> None:
+    """
+    rl-zoo3's train script on ``argv`` (its own flags), with :func:`register` done and our configs the default.
+
+    :param argv: the arguments after ``train``, e.g. ``["--algo", "qsm", "--env", "Pendulum-v1", "-n", "1000"]``
+    """
+    register()
+    # train() parses sys.argv and builds rl_zoo3.train.ExperimentManager: both are swapped for the call only.
+    saved = sys.argv, rl_zoo3.train.ExperimentManager
+    sys.argv = ["python -m sb3_difffp.zoo train", *argv]
+    rl_zoo3.train.ExperimentManager = ZooExperimentManager
+    try:
+        rl_zoo3.train.train()
+    finally:
+        sys.argv, rl_zoo3.train.ExperimentManager = saved
+
+
+def enjoy(argv: Sequence[str]) -> None:
+    """
+    rl-zoo3's enjoy script on ``argv`` (its own flags), with :func:`register` done.
+
+    :param argv: the arguments after ``enjoy``, e.g. ``["--algo", "diffusion_ql", "--env", "Pendulum-v1", "-f", "logs"]``
+    """
+    try:
+        from rl_zoo3.enjoy import enjoy as rl_zoo3_enjoy
+    except ModuleNotFoundError as error:
+        # rl-zoo3's enjoy imports its Hugging Face download code, which needs requests without declaring it.
+        raise ImportError(
+            f"rl-zoo3's enjoy script needs {error.name!r}, which rl-zoo3 does not install: pip install {error.name}."
+        ) from error
+    register()
+    saved = sys.argv
+    sys.argv = ["python -m sb3_difffp.zoo enjoy", *argv]
+    try:
+        rl_zoo3_enjoy()
+    finally:
+        sys.argv = saved
+
+
+__all__ = [
+    "CONFIG_ALGOS",
+    "CONFIG_DIR",
+    "ZOO_ALGOS",
+    "ZooExperimentManager",
+    "config_path",
+    "default_config",
+    "enjoy",
+    "register",
+    "sample_diffusion_ql_params",
+    "sample_qsm_params",
+    "train",
+]

@@ -1,0 +1,86 @@
+# rl-zoo3 hyperparameters of DiffusionQL (sb3_difffp.DiffusionQL), keyed by environment id.
+#
+#   python -m sb3_difffp.zoo train --algo diffusion_ql --env Pendulum-v1
+#
+# This file is the default of `python -m sb3_difffp.zoo train --algo diffusion_ql` (no --conf-file needed).
+# The game ids (sb3_difffp/...) are one player against a uniform-random opponent, see sb3_difffp.envs.registration.
+
+# Default hyperparameters for environments not listed: the algorithm's own defaults
+default:
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+
+# The defaults of DiffusionQL, spelled out: about -220 mean return at 20k steps (benchmarks/RESULTS.md, 5 seeds;
+# SAC: about -140)
+Pendulum-v1:
+  n_timesteps: 20000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 3e-4
+  buffer_size: 1000000
+  learning_starts: 100
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  policy_improvement: 'action_gradient'
+  n_diffusion_steps: 5
+  beta_schedule: 'vp'
+  action_gradient_steps: 2
+  action_lr: 0.03
+  persist_refined_actions: True
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+# One-shot games: one step per episode, a constant observation; the best response to the uniform opponent is a
+# point (saddle) or the ends of the interval (hide and seek). Not tuned.
+sb3_difffp/HideAndSeek-v0: &one-shot
+  n_timesteps: 2000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 3e-4
+  buffer_size: 2000
+  learning_starts: 100
+  batch_size: 256
+  n_diffusion_steps: 5
+  beta_schedule: 'vp'
+  action_gradient_steps: 2
+  action_lr: 0.03
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+sb3_difffp/Saddle-v0:
+  <<: *one-shot
+
+# MPE-adversary: 25-step episodes. Not tuned.
+sb3_difffp/MPEAdversaryEgo-v0: &mpe
+  n_timesteps: 20000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 3e-4
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 256
+  gamma: 0.95
+  n_diffusion_steps: 5
+  beta_schedule: 'vp'
+  action_gradient_steps: 2
+  action_lr: 0.03
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+sb3_difffp/MPEAdversaryAdversary-v0:
+  <<: *mpe
+
+# Racing: episodes of up to 300 steps (one minute). Not tuned.
+sb3_difffp/RacingAttacker-v0: &racing
+  n_timesteps: 50000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 3e-4
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 256
+  gamma: 0.99
+  n_diffusion_steps: 5
+  beta_schedule: 'vp'
+  action_gradient_steps: 2
+  action_lr: 0.03
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+sb3_difffp/RacingDefender-v0:
+  <<: *racing
