@@ -9,7 +9,7 @@ threshold.
     python benchmarks/fp_one_shot.py run --games hide_and_seek saddle sum_game_2d --algos DiffusionQL QSM SAC TD3 \
         --seeds 0 1 2 --iterations 10 --br-timesteps 800 --workers 2
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --weightings self_play --seeds 0 1 2
-    python benchmarks/fp_one_shot.py summary --threshold 0.3
+    python benchmarks/fp_one_shot.py summary --game-threshold hide_and_seek=0.5 saddle=0.05 sum_game_2d=0.6
 """
 
 import argparse
@@ -71,6 +71,8 @@ def run(args: argparse.Namespace) -> None:
 
 def summary(args: argparse.Namespace) -> None:
     out = Path(args.out)
+    thresholds = dict(item.split("=") for item in args.game_threshold)
+    thresholds = {game: float(value) for game, value in thresholds.items()}
     for game_dir in sorted(p for p in out.iterdir() if p.is_dir()):
         game = game_fn(game_dir.name)()
         runs = {}
@@ -96,18 +98,23 @@ def summary(args: argparse.Namespace) -> None:
         print(
             "| learner | seeds | "
             + " | ".join(str(k + 1) for k in range(n_iterations))
-            + f" | env steps to < {args.threshold} |"
+            + f" | env steps to < {thresholds.get(game_dir.name, args.threshold)} |"
         )
         print("|---" * (n_iterations + 3) + "|")
-        print("| exact best responses (grid) | - | " + " | ".join(f"{v:.3f}" for v in ideal) + " | - |")
+        threshold = thresholds.get(game_dir.name, args.threshold)
+        below = np.flatnonzero(ideal < threshold)
+        # Exact best responses take no environment steps: their cell gives the iteration instead.
+        ideal_cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
+        print("| exact best responses (grid) | - | " + " | ".join(f"{v:.3f}" for v in ideal) + f" | {ideal_cell} |")
         for name, (curves, steps) in runs.items():
             mean = curves.mean(axis=0)
             se = curves.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros_like(mean)
-            cells = [f"{m:.3f} ± {s:.3f}" for m, s in zip(mean, se)]
+            # Runs still going have fewer iterations: their missing cells are dashes.
+            cells = [f"{m:.3f} ± {s:.3f}" for m, s in zip(mean, se)] + ["-"] * (n_iterations - len(mean))
             # Both players train a best response per iteration: the environment steps of k iterations are 2 sum(br).
             crossing = []
             for curve, budget in zip(curves, steps):
-                below = np.flatnonzero(curve < args.threshold)
+                below = np.flatnonzero(curve < threshold)
                 crossing.append(2 * budget[: below[0] + 1].sum() if len(below) else np.nan)
             reached = [c for c in crossing if not np.isnan(c)]
             cell = (
@@ -134,6 +141,9 @@ def main() -> None:
     summary_parser = commands.add_parser("summary")
     summary_parser.add_argument("--out", default=str(DEFAULT_OUT))
     summary_parser.add_argument("--threshold", type=float, default=0.3)
+    summary_parser.add_argument(
+        "--game-threshold", nargs="*", default=[], help="per-game thresholds, e.g. hide_and_seek=0.5 saddle=0.05"
+    )
     summary_parser.set_defaults(handler=summary)
     args = parser.parse_args()
     args.handler(args)
