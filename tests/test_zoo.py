@@ -2,7 +2,7 @@
 
 import argparse
 import csv
-import importlib
+import functools
 import importlib.util
 import subprocess
 import sys
@@ -146,18 +146,21 @@ def test_register_is_idempotent():
 
 def test_importing_sb3_difffp_does_not_import_rl_zoo3_and_registration_registers():
     code = (
-        "import sys, gymnasium, sb3_difffp, sb3_difffp.envs.registration\n"
+        "import sys, gymnasium, sb3_difffp, sb3_difffp.envs.registration, sb3_difffp.zoo\n"
+        "assert sb3_difffp.zoo.config_path('qsm').is_file()\n"
         "assert 'rl_zoo3' not in sys.modules, 'rl_zoo3 imported'\n"
         "assert 'sb3_difffp/Saddle-v0' in gymnasium.registry, 'not registered on import'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
 
 
-def test_missing_rl_zoo3_names_the_extra(monkeypatch):
-    monkeypatch.setitem(sys.modules, "rl_zoo3", None)  # makes `import rl_zoo3` fail
-    monkeypatch.delitem(sys.modules, "sb3_difffp.zoo")
+@pytest.mark.parametrize("use", [zoo.register, lambda: zoo.train([]), lambda: zoo.ZooExperimentManager])
+def test_missing_rl_zoo3_names_the_extra(use, monkeypatch):
+    for name in [name for name in sys.modules if name == "rl_zoo3" or name.startswith("rl_zoo3.")]:
+        monkeypatch.setitem(sys.modules, name, None)  # makes importing it fail
+    monkeypatch.setattr(zoo, "_zoo_experiment_manager", functools.cache(zoo._zoo_experiment_manager.__wrapped__))
     with pytest.raises(ImportError, match=r"pip install 'sb3-difffp\[zoo\]'"):
-        importlib.import_module("sb3_difffp.zoo")
+        use()
 
 
 def test_enjoy_without_requests_says_what_to_install(monkeypatch):

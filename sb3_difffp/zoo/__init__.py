@@ -13,30 +13,24 @@ own train script, and ``python -m sb3_difffp.zoo enjoy ...`` its enjoy script, a
 Without ``--conf-file`` the hyperparameters come from this package's ``zoo_configs/<algo>.yml``
 (:func:`config_path`); for SAC and TD3 only on the ids listed there, other ids keep rl-zoo3's own tuned files.
 
-rl-zoo3 is an optional dependency: ``pip install 'sb3-difffp[zoo]'``. ``import sb3_difffp`` does not import it.
+rl-zoo3 is an optional dependency: ``pip install 'sb3-difffp[zoo]'``. Neither ``import sb3_difffp`` nor this module
+imports it: :func:`config_path` and :func:`default_config` work without it, the rest imports it when first used.
 """
 
+import functools
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
-
-try:
-    import optuna
-    import rl_zoo3.train
-    from rl_zoo3 import hyperparams_opt
-    from rl_zoo3.exp_manager import ExperimentManager
-    from rl_zoo3.utils import ALGOS
-except ImportError as error:
-    raise ImportError(
-        f"sb3_difffp.zoo needs rl-zoo3, the 'zoo' extra: pip install 'sb3-difffp[zoo]' (importing it failed: {error})."
-    ) from error
 
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.envs.registration import register_envs
 from sb3_difffp.qsm import QSM
+
+if TYPE_CHECKING:
+    import optuna
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 """The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
@@ -83,14 +77,43 @@ def default_config(algo: str, env_id: str) -> str | None:
     return None
 
 
-class ZooExperimentManager(ExperimentManager):
-    """rl-zoo3's ExperimentManager, whose hyperparameter file defaults to :func:`default_config`."""
+def _require_rl_zoo3() -> None:
+    """Import the parts of rl-zoo3 used here, or say which extra brings it."""
+    try:
+        import rl_zoo3.exp_manager
+        import rl_zoo3.hyperparams_opt
+        import rl_zoo3.train
+        import rl_zoo3.utils  # noqa: F401
+    except ImportError as error:
+        raise ImportError(
+            f"sb3_difffp.zoo needs rl-zoo3, the 'zoo' extra: pip install 'sb3-difffp[zoo]' (importing it failed: {error})."
+        ) from error
 
-    def __init__(self, args: Any, algo: str, env_id: str, *positional: Any, config: str | None = None, **kwargs: Any):
-        super().__init__(args, algo, env_id, *positional, config=config or default_config(algo, env_id), **kwargs)
+
+@functools.cache
+def _zoo_experiment_manager() -> type:
+    _require_rl_zoo3()
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    class ZooExperimentManager(ExperimentManager):
+        """rl-zoo3's ExperimentManager, whose hyperparameter file defaults to :func:`default_config`."""
+
+        def __init__(self, args: Any, algo: str, env_id: str, *positional: Any, config: str | None = None, **kwargs: Any):
+            super().__init__(args, algo, env_id, *positional, config=config or default_config(algo, env_id), **kwargs)
+
+    ZooExperimentManager.__module__, ZooExperimentManager.__qualname__ = __name__, "ZooExperimentManager"
+    return ZooExperimentManager
 
 
-def _sample_off_policy_params(trial: optuna.Trial) -> dict[str, Any]:
+def __getattr__(name: str) -> Any:
+    # ZooExperimentManager subclasses rl-zoo3's class: it is built on first access, so that importing this module
+    # (for config_path) does not import rl-zoo3.
+    if name == "ZooExperimentManager":
+        return _zoo_experiment_manager()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _sample_off_policy_params(trial: "optuna.Trial") -> dict[str, Any]:
     """The off-policy parameters, named and ranged as rl-zoo3's SAC sampler does, plus the buffer size."""
     one_minus_gamma = trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True)
     # From 2**5 = 32 to 2**10 = 1024 (rl-zoo3's SAC sampler: 4 to 2048): each row of the denoiser's loss draws one
@@ -116,7 +139,7 @@ def _sample_off_policy_params(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
-def sample_diffusion_ql_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+def sample_diffusion_ql_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
     Sampler for DiffusionQL hyperparameters: the off-policy ones, the chain length and the action refinement.
 
@@ -131,10 +154,12 @@ def sample_diffusion_ql_params(trial: optuna.Trial, n_actions: int, n_envs: int,
     sampled["action_lr"] = trial.suggest_float("action_lr", 0.003, 0.3, log=True)
     # Each refinement step is one more critic forward and backward pass per update (default K = 2, DIPO's 20).
     sampled["action_gradient_steps"] = trial.suggest_int("action_gradient_steps", 1, 10)
-    return hyperparams_opt.convert_offpolicy_params(sampled)
+    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+
+    return convert_offpolicy_params(sampled)
 
 
-def sample_qsm_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+def sample_qsm_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
     Sampler for QSM hyperparameters: the off-policy ones, the chain length and the score scale M_q.
 
@@ -147,7 +172,9 @@ def sample_qsm_params(trial: optuna.Trial, n_actions: int, n_envs: int, addition
     sampled = _sample_off_policy_params(trial)
     sampled["n_diffusion_steps"] = trial.suggest_int("n_diffusion_steps", 2, 20, log=True)
     sampled["q_score_scale"] = trial.suggest_float("q_score_scale", 1.0, 200.0, log=True)
-    return hyperparams_opt.convert_offpolicy_params(sampled)
+    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+
+    return convert_offpolicy_params(sampled)
 
 
 SAMPLERS = {"diffusion_ql": sample_diffusion_ql_params, "qsm": sample_qsm_params}
@@ -161,6 +188,10 @@ def register() -> None:
     rl-zoo3's scripts build ``--algo``'s choices from ``ALGOS`` when they parse their arguments, so this must run
     before them: rl-zoo3's ``--gym-packages`` is imported too late for that, hence ``python -m sb3_difffp.zoo``.
     """
+    _require_rl_zoo3()
+    from rl_zoo3 import hyperparams_opt
+    from rl_zoo3.utils import ALGOS
+
     # In place: rl-zoo3's modules each hold these very dicts (``from rl_zoo3.utils import ALGOS``).
     ALGOS.update(ZOO_ALGOS)
     hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
@@ -176,10 +207,12 @@ def train(argv: Sequence[str]) -> None:
     :param argv: the arguments after ``train``, e.g. ``["--algo", "qsm", "--env", "Pendulum-v1", "-n", "1000"]``
     """
     register()
+    import rl_zoo3.train
+
     # train() parses sys.argv and builds rl_zoo3.train.ExperimentManager: both are swapped for the call only.
     saved = sys.argv, rl_zoo3.train.ExperimentManager
     sys.argv = ["python -m sb3_difffp.zoo train", *argv]
-    rl_zoo3.train.ExperimentManager = ZooExperimentManager
+    rl_zoo3.train.ExperimentManager = _zoo_experiment_manager()
     try:
         rl_zoo3.train.train()
     finally:
@@ -192,6 +225,7 @@ def enjoy(argv: Sequence[str]) -> None:
 
     :param argv: the arguments after ``enjoy``, e.g. ``["--algo", "diffusion_ql", "--env", "Pendulum-v1", "-f", "logs"]``
     """
+    _require_rl_zoo3()
     try:
         from rl_zoo3.enjoy import enjoy as rl_zoo3_enjoy
     except ModuleNotFoundError as error:
