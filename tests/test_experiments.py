@@ -193,3 +193,25 @@ def test_racing_trajectories(tmp_path):
 def _one_shot_run(tmp_path: Path):
     run_experiment(dict(TINY, n_iterations=1), tmp_path / "one_shot")
     return load_run(tmp_path / "one_shot")
+
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "zoo_configs" / "fp"
+
+
+@pytest.mark.parametrize("path", sorted(CONFIG_DIR.glob("*.yml")), ids=lambda p: p.name)
+def test_shipped_configs_load_and_build_their_learners(path):
+    from sb3_difffp.fictitious_play import FPOpponentWrapper
+    from sb3_difffp.fictitious_play.mixture import UniformRandomPolicy
+
+    config = load_config(path)
+    algos, kwargs = learner_kwargs(config)
+    env = config.env_fn()()
+    for agent, algo in algos.items():
+        other = next(a for a in env.possible_agents if a != agent)
+        wrapped = FPOpponentWrapper(config.env_fn()(), agent, UniformRandomPolicy(env.action_space(other)))
+        model = algo(config.policy, wrapped, **kwargs[agent])
+        assert model.action_space == env.action_space(agent)
+
+
+def test_configs_are_shipped():
+    assert {p.name for p in CONFIG_DIR.glob("*.yml")} >= {"hide_and_seek.yml", "mpe_adversary_diffusion_ql.yml"}

@@ -3,10 +3,15 @@ Environments: the two-peak bandit, the continuous one-shot zero-sum games, and t
 
 The benchmarks follow PettingZoo's naming, ``mpe_adversary_v0.parallel_env(...)`` and
 ``racing_v0.parallel_env(...)``; they need the ``games`` extra (``pip install 'sb3-difffp[games]'``), imported
-only when an environment is built.
+only when an environment is built. Importing this package registers each game's single-agent views (one player
+against a uniform-random opponent) as Gymnasium ids, ``gymnasium.make("sb3_difffp/MPEAdversaryEgo-v0")``.
 """
 
-from sb3_difffp.envs import mpe_adversary_v0, racing_v0
+from sb3_difffp.envs import (
+    mpe_adversary_v0,
+    racing_v0,
+    registration,  # noqa: F401 (importing it registers the sb3_difffp/... Gymnasium ids)
+)
 from sb3_difffp.envs.bandit import TwoPeakBandit
 from sb3_difffp.envs.mpe_adversary import MPEAdversaryEnv
 from sb3_difffp.envs.one_shot import OneShotZeroSumGame, hide_and_seek, saddle_game, sum_game_2d

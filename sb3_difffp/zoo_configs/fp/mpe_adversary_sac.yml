@@ -1,0 +1,18 @@
+# Fictitious play on MPE-adversary with sac best responses: the exploitability study of benchmarks/RESULTS.md,
+# sized for 2 CPU cores (2 x 64 networks).
+#
+#   sb3-difffp fp zoo_configs/fp/mpe_adversary_sac.yml --out runs/mpe_adversary_sac
+game: mpe_adversary
+env_kwargs: {action_mode: xy, reward: shaped}
+algo: sac
+hyperparams:
+  learning_starts: 500
+  batch_size: 256
+  gamma: 0.95
+  buffer_size: 100000
+  policy_kwargs: "dict(net_arch=[64, 64])"
+n_iterations: 8
+br_timesteps: 5000
+weighting: fictitious
+eval_episodes: 50
+seeds: [0, 1, 2]
