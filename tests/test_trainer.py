@@ -13,7 +13,15 @@ from stable_baselines3.common.save_util import load_from_pkl
 
 from sb3_difffp import DiffusionQL
 from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
-from sb3_difffp.fictitious_play import CheckpointPool, FictitiousPlay, MixturePolicy, fp_weights, parameter_hash, trainer
+from sb3_difffp.fictitious_play import (
+    CheckpointPool,
+    FictitiousPlay,
+    MixturePolicy,
+    executors,
+    fp_weights,
+    parameter_hash,
+    trainer,
+)
 from sb3_difffp.fictitious_play.trainer import best_response_seed
 
 AGENTS = ["player_0", "player_1"]
@@ -234,17 +242,18 @@ def count_learn_calls(monkeypatch) -> list[int]:
 
 def test_resume_after_a_crash_between_best_responses(tmp_path, reference, monkeypatch):
     fp = make_fp(tmp_path)
-    train = fp._best_response
+    train = executors.train_best_response
 
-    def crash(agent, k):
-        if (agent, k) == ("player_1", 1):
+    def crash(job):
+        if (job.agent, job.path.name) == ("player_1", "iteration_0002_player_1.zip"):
             assert (tmp_path / "staging" / "iteration_0002_player_0.zip").is_file()
             raise KeyboardInterrupt
-        return train(agent, k)
+        return train(job)
 
-    monkeypatch.setattr(fp, "_best_response", crash)
+    monkeypatch.setattr(executors, "train_best_response", crash)
     with pytest.raises(KeyboardInterrupt):
         fp.learn()
+    monkeypatch.setattr(executors, "train_best_response", train)
     assert fp.iteration == 1 and [len(pool) for pool in fp.pools.values()] == [2, 2]
 
     calls = count_learn_calls(monkeypatch)

@@ -145,15 +145,17 @@ def tournament_csv(rows: list[dict[str, Any]]) -> str:
 # Plots
 
 
-def _pyplot() -> Any:
+def _figure(n_panels: int, panel_size: tuple[float, float]) -> tuple[Any, Any]:
+    """
+    A matplotlib Figure with ``n_panels`` axes side by side, made without pyplot, so that no backend is switched
+    (a notebook keeps its inline plots) and nothing needs a display.
+    """
     try:
-        import matplotlib
+        from matplotlib.figure import Figure
     except ImportError as error:
         raise ImportError("Plots need matplotlib: pip install matplotlib (it comes with 'sb3-difffp[games]').") from error
-    matplotlib.use("Agg")  # files only: no display needed
-    import matplotlib.pyplot as plt
-
-    return plt
+    figure = Figure(figsize=(panel_size[0] * n_panels, panel_size[1]))
+    return figure, figure.subplots(1, n_panels, squeeze=False)
 
 
 def curves(run: Run, key: str) -> np.ndarray:
@@ -174,11 +176,10 @@ def mean_and_standard_error(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
     """Exploitability (Eq. 3) per iteration, mean and standard error across seeds; exact NashConv beside it if known."""
-    plt = _pyplot()
     keys = [("exploitability", "exploitability (Eq. 3, own best responses)")]
     if any(curves(run, "nash_conv").size for run in runs):
         keys.append(("nash_conv", "exact NashConv (grid)"))
-    figure, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 4), squeeze=False)
+    figure, axes = _figure(len(keys), (6, 4))
     for axis, (key, title) in zip(axes[0], keys):
         for run in runs:
             values = curves(run, key)
@@ -191,7 +192,7 @@ def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
         axis.set_xlabel("fictitious-play iteration")
         axis.set_title(title + ", mean ± s.e.")
         axis.legend()
-    return _save(figure, plt, path)
+    return _save(figure, path)
 
 
 def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
@@ -200,9 +201,8 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
     by the lowest and highest episodic return seen across all methods and iterations (average policies and best
     responses alike).
     """
-    plt = _pyplot()
     agents = list(runs[0].config.env_fn()().possible_agents)
-    figure, axes = plt.subplots(1, len(agents), figsize=(6 * len(agents), 4), squeeze=False)
+    figure, axes = _figure(len(agents), (6, 4))
     for axis, agent in zip(axes[0], agents):
         seen = [curves(run, f"{agent}/{kind}") for run in runs for kind in ("average_return", "best_response_return")]
         seen = [values for values in seen if values.size]
@@ -221,7 +221,7 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
         axis.set_ylabel(f"(return - {low:.3g}) / {scale:.3g}")
         axis.legend()
     figure.suptitle("Normalised by the lowest and highest episodic return seen across all methods and iterations", fontsize=9)
-    return _save(figure, plt, path)
+    return _save(figure, path)
 
 
 def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | None = None) -> dict[str, np.ndarray]:
@@ -259,8 +259,7 @@ def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | 
 
 def plot_trajectories(run: Run, iterations: list[int], path: str | os.PathLike, seed: int = 0) -> Path:
     """Fig. 1's view: one race of the average policies of each chosen iteration, on the track's centre line."""
-    plt = _pyplot()
-    figure, axes = plt.subplots(1, len(iterations), figsize=(5 * len(iterations), 5), squeeze=False)
+    figure, axes = _figure(len(iterations), (5, 5))
     env = run.config.env_fn()()
     track = getattr(env, "track", None)
     for axis, k in zip(axes[0], iterations):
@@ -275,15 +274,14 @@ def plot_trajectories(run: Run, iterations: list[int], path: str | os.PathLike, 
         axis.set_aspect("equal")
         axis.legend()
     env.close()
-    return _save(figure, plt, path)
+    return _save(figure, path)
 
 
-def _save(figure: Any, plt: Any, path: str | os.PathLike) -> Path:
+def _save(figure: Any, path: str | os.PathLike) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")
     figure.savefig(tmp, dpi=100)
-    plt.close(figure)
     os.replace(tmp, path)
     return path

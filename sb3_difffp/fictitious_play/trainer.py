@@ -19,7 +19,6 @@ it is trained, the evaluation likewise, the pools' manifests and the history are
 :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk.
 """
 
-import copy
 import json
 import os
 import time
@@ -34,10 +33,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.fictitious_play.evaluation import expected_return, mixture_members
+from sb3_difffp.fictitious_play.executors import BestResponseJob, check_executor, run_jobs, train_best_response
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
-from sb3_difffp.fictitious_play.pool import CheckpointPool, save_atomically, write_atomically
+from sb3_difffp.fictitious_play.pool import CheckpointPool, write_atomically
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
-from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, check_two_player_env
+from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 
 RUN_FILE = "run.json"
 HISTORY_FILE = "history.json"
@@ -90,6 +90,9 @@ class FictitiousPlay:
     :param reference_timesteps: its training steps (default: ``br_timesteps``)
     :param tensorboard_log: a folder for tensorboard logs of the history (None: none)
     :param verbose: 0 silent, 1 one line per iteration
+    :param executor: ``"local"`` trains the two best responses of an iteration one after the other in this process;
+        ``"ray"`` as two parallel Ray tasks (``save_dir`` must then be a path every Ray worker reads and writes)
+    :param ray_address: the Ray cluster to use with ``executor="ray"`` (default: ``RAY_ADDRESS``, else a local Ray)
     """
 
     def __init__(
@@ -114,6 +117,8 @@ class FictitiousPlay:
         reference_timesteps: int | Callable[[int], int] | None = None,
         tensorboard_log: str | os.PathLike | None = None,
         verbose: int = 0,
+        executor: str = "local",
+        ray_address: str | None = None,
     ):
         env = env_fn()
         self.agents = list(getattr(env, "possible_agents", []))
@@ -177,6 +182,9 @@ class FictitiousPlay:
         self.reference_timesteps = reference_timesteps
         self.tensorboard_log = tensorboard_log
         self._tensorboard: Any = None
+        check_executor(executor)
+        self.executor = executor
+        self.ray_address = ray_address
 
         self.save_dir.mkdir(parents=True, exist_ok=True)
         self._staging = self.save_dir / "staging"
@@ -299,51 +307,57 @@ class FictitiousPlay:
         return record
 
     def compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm]:
-        """Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now)."""
-        return {agent: self._best_response(agent, k) for agent in self.agents}
+        """
+        Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now).
+        Both train at once with ``executor="ray"``; one after the other with ``"local"``.
+        """
+        models: dict[str, BaseAlgorithm] = {}
+        jobs = []
+        for agent in self.agents:
+            job = self._best_response_job(agent, k)
+            if job.path.exists():  # trained before the run was interrupted
+                models[agent] = job.algo.load(job.path, env=job.environment(), device="cpu")
+            else:
+                jobs.append(job)
+        for job, model in zip(jobs, run_jobs(jobs, self.executor, self.ray_address)):
+            models[job.agent] = model
+        return {agent: models[agent] for agent in self.agents}
 
     def _staged(self, k: int, agent: str, suffix: str) -> Path:
         return self._staging / f"iteration_{k + 1:04d}_{agent}{suffix}"
 
-    def _best_response(self, agent: str, k: int, reference: bool = False) -> BaseAlgorithm:
-        """
-        A best response of ``agent`` to ``pi^-agent_k``, trained (or reloaded from the staging folder if an interrupted
-        run trained it) with the player's learner, or with the reference learner.
-        """
-        algo = self.reference_learner if reference else self.algos[agent]
-        assert algo is not None
-        path = self._staged(k, agent, "_reference.zip" if reference else ".zip")
-        env = FPOpponentVecEnv([self.env_fn] * self.n_envs, agent, self.pools[self._other(agent)])
-        if path.exists():  # trained before the run was interrupted
-            return algo.load(path, env=env, device="cpu")
+    def _best_response_job(self, agent: str, k: int, reference: bool = False) -> BestResponseJob:
+        """The job of ``agent``'s best response to ``pi^-agent_k``, with the player's learner or the reference learner."""
         # The reference learner's seeds are a stream of their own, so adding it leaves the run's best responses as they were.
         seed = best_response_seed(self.seed, k, self.agents.index(agent) + (len(self.agents) + 1 if reference else 0))
-        env.seed(seed)
-        if reference:
-            model = algo(self.policy, env, seed=seed, **copy.deepcopy(self.reference_kwargs))
-            model.learn(self._timesteps(k, reference=True))
-            save_atomically(model, path)
-            return model
+        job = BestResponseJob(
+            env_fn=self.env_fn,
+            agent=agent,
+            algo=self.reference_learner if reference else self.algos[agent],  # type: ignore[arg-type]
+            policy=self.policy,
+            algo_kwargs=self.reference_kwargs if reference else self.algo_kwargs[agent],
+            seed=seed,
+            timesteps=self._timesteps(k, reference=reference),
+            opponent_pool=self.pools[self._other(agent)].directory,
+            n_envs=self.n_envs,
+            path=self._staged(k, agent, "_reference.zip" if reference else ".zip"),
+            torch_threads=self.torch_threads,
+        )
         previous = self.pools[agent].latest
-        if self.warm_start and previous.kind == "checkpoint":
-            model = algo.load(self.pools[agent].directory / previous.path, env=env, device="cpu")
-            model.set_random_seed(seed)
-            buffer = self._buffer_path(agent)
-            if self.keep_replay_buffer and buffer.exists():
-                model.load_replay_buffer(buffer)
-        else:
-            # A deep copy: SB3 keeps (and SAC writes into) the policy_kwargs dict it is given, shared by both players.
-            model = algo(self.policy, env, seed=seed, **copy.deepcopy(self.algo_kwargs[agent]))
-        model.learn(self._timesteps(k), reset_num_timesteps=not self.warm_start)
-        if self.keep_replay_buffer:
-            # Staged before the model, and committed with the iteration (_commit_buffers): a run killed at any point
-            # resumes with the buffer an uninterrupted run would have had.
-            staged_buffer = self._staged(k, agent, "_buffer.pkl")
-            tmp_buffer = staged_buffer.with_suffix(".tmp.pkl")
-            model.save_replay_buffer(tmp_buffer)
-            os.replace(tmp_buffer, staged_buffer)
-        save_atomically(model, path)
-        return model
+        if not reference and self.warm_start and previous.kind == "checkpoint":
+            job.warm_start_from = self.pools[agent].directory / previous.path
+            if self.keep_replay_buffer:
+                job.load_buffer = self._buffer_path(agent)
+        if not reference and self.keep_replay_buffer:
+            job.stage_buffer = self._staged(k, agent, "_buffer.pkl")
+        return job
+
+    def _best_response(self, agent: str, k: int, reference: bool = False) -> BaseAlgorithm:
+        """One best response, trained here (or reloaded from the staging folder if an interrupted run trained it)."""
+        job = self._best_response_job(agent, k, reference)
+        if job.path.exists():
+            return job.algo.load(job.path, env=job.environment(), device="cpu")
+        return train_best_response(job)
 
     def _commit_buffers(self, k: int) -> None:
         """Make the replay buffers of iteration ``k``'s best responses the ones the next warm starts load."""
