@@ -2,6 +2,7 @@
 
 - ``sb3-difffp fp [CONFIG]`` runs (or resumes) a fictitious-play experiment from a YAML config into a results
   folder; with no config, a small DiffusionQL experiment on hide-and-seek that takes a few minutes on 2 CPU cores.
+- ``sb3-difffp sweep CONFIG`` runs seeds x algorithms x games of a config as Ray tasks, into the same folders.
 - ``sb3-difffp tournament RUN RUN...`` plays the runs' average policies against each other in both roles.
 - ``sb3-difffp plot RUN...`` draws exploitability and normalised returns per iteration.
 - ``sb3-difffp train`` trains one algorithm on one Gymnasium environment and prints its evaluation return.
@@ -59,6 +60,18 @@ def _fp(args: argparse.Namespace) -> int:
         exact = f", exact NashConv {last['nash_conv']:.4f}" if "nash_conv" in last else ""
         print(f"{seed_dir}: iteration {last['iteration']}, exploitability {last['exploitability']:.4f}{exact}")
     print(f"results in {out}; plot them with: sb3-difffp plot {out}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from sb3_difffp.experiments.sweep import expand_sweep, run_sweep
+
+    configs = expand_sweep(args.config)
+    out = Path(args.out) if args.out is not None else Path("runs") / Path(args.config).stem
+    print(f"sweep: {len(configs)} configs ({', '.join(configs)}) -> {out}, executor {args.executor}")
+    for line in run_sweep(args.config, out, executor=args.executor, ray_address=args.ray_address, torch_threads=args.threads):
+        print("finished", line)
+    print(f"results in {out}; compare them with: sb3-difffp plot {out}/*")
     return 0
 
 
@@ -122,6 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")
     fp.add_argument("--verbose", type=int, default=1, help="0 silent, 1 one line per iteration (default: 1)")
     fp.set_defaults(handler=_fp)
+
+    sweep = commands.add_parser("sweep", help="seeds x algorithms x games of a config, as Ray tasks (resumable)")
+    sweep.add_argument("config", help="a fictitious-play config whose game and algo may be lists")
+    sweep.add_argument("--out", default=None, help="results folder (default: runs/<config name>), one folder per config")
+    sweep.add_argument("--executor", choices=["ray", "local"], default="ray", help="ray (default) or local")
+    sweep.add_argument("--ray-address", default=None, help="a Ray cluster (default: RAY_ADDRESS, else a local Ray)")
+    sweep.add_argument("--threads", type=int, default=1, help="torch CPU threads per task (default: 1)")
+    sweep.set_defaults(handler=_sweep)
 
     tourney = commands.add_parser("tournament", help="head-to-head games of saved average policies, in both roles")
     tourney.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`, two or more")

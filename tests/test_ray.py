@@ -6,6 +6,7 @@ import pytest
 from stable_baselines3 import SAC
 
 from sb3_difffp.envs import hide_and_seek
+from sb3_difffp.experiments import ConfigError
 from sb3_difffp.fictitious_play import CheckpointPool, FictitiousPlay
 
 
@@ -69,3 +70,58 @@ def test_ray_executor_without_ray_says_how_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now fails
     with pytest.raises(ImportError, match=r"pip install 'sb3-difffp\[ray\]'"):
         make_fp(tmp_path, executor="ray")
+
+
+SWEEP = {
+    "game": ["hide_and_seek", "saddle"],
+    "algo": ["sac", "td3"],
+    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
+    "n_iterations": 1,
+    "br_timesteps": 40,
+    "eval_episodes": 4,
+    "seeds": [0, 1],
+}
+
+
+def test_sweep_expands_games_and_algorithms():
+    from sb3_difffp.experiments.sweep import expand_sweep
+
+    configs = expand_sweep(SWEEP)
+    assert sorted(configs) == ["hide_and_seek_sac", "hide_and_seek_td3", "saddle_sac", "saddle_td3"]
+    assert configs["saddle_td3"].game == "saddle" and configs["saddle_td3"].algo == "td3"
+    assert list(expand_sweep(dict(SWEEP, game="saddle"))) == ["sac", "td3"]
+    with pytest.raises(ConfigError, match=r"\(hide_and_seek_ppo\): unknown algo 'ppo'"):
+        expand_sweep(dict(SWEEP, algo=["sac", "ppo"]))
+    with pytest.raises(ConfigError, match="'algo' is an empty list"):
+        expand_sweep(dict(SWEEP, algo=[]))
+
+
+def test_sweep_on_ray_writes_the_folders_of_fp(tmp_path, local_ray):
+    from sb3_difffp.experiments import load_run, run_experiment
+    from sb3_difffp.experiments.sweep import expand_sweep, run_sweep
+
+    sweep = dict(SWEEP, game="hide_and_seek")
+    assert len(run_sweep(sweep, tmp_path / "sweep")) == 4  # 2 algorithms x 2 seeds
+    for name, config in expand_sweep(sweep).items():
+        run = load_run(tmp_path / "sweep" / name)
+        assert [d.name for d in run.seed_dirs] == ["seed0", "seed1"]
+        # The same results as `sb3-difffp fp` of that config.
+        run_experiment(config, tmp_path / "fp" / name, seeds=[1])
+        assert pools(tmp_path / "sweep" / name / "seed1") == pools(tmp_path / "fp" / name / "seed1")
+    # Started again, nothing is left to do: every seed resumes complete.
+    assert len(run_sweep(sweep, tmp_path / "sweep", executor="local")) == 4
+
+
+def test_sweep_command(tmp_path, capsys):
+    import yaml
+
+    from sb3_difffp.cli import main
+
+    config = tmp_path / "sweep.yml"
+    config.write_text(yaml.safe_dump(dict(SWEEP, game="saddle", algo=["td3"], seeds=[0])))
+    assert main(["sweep", str(config), "--executor", "local", "--out", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "td3" / "seed0" / "history.json").exists()
+    assert "1 configs (td3)" in capsys.readouterr().out
+    config.write_text(yaml.safe_dump(dict(SWEEP, algo=["td3", "a2c"])))
+    assert main(["sweep", str(config), "--executor", "local", "--out", str(tmp_path / "bad")]) == 2
+    assert "unknown algo 'a2c'" in capsys.readouterr().err

@@ -113,14 +113,11 @@ def check_executor(executor: Any) -> None:
             raise ImportError("executor='ray' needs Ray: pip install 'sb3-difffp[ray]'.") from error
 
 
-def run_jobs(jobs: list[BestResponseJob], executor: str, ray_address: str | None = None) -> list[BaseAlgorithm]:
+def connect_ray(ray_address: str | None = None) -> Any:
     """
-    Train the jobs; return the learners in the jobs' order. ``"ray"`` runs them as parallel tasks (one CPU each) on
-    the Ray cluster at ``ray_address`` (default: ``RAY_ADDRESS``, else a local Ray started here, unless one runs
-    already), then loads each learner from its checkpoint.
+    The ``ray`` module, connected: to the Ray that runs already, else to the cluster at ``ray_address`` (default
+    ``RAY_ADDRESS``), else to a local Ray started here.
     """
-    if executor == "local" or len(jobs) == 0:
-        return [train_best_response(job) for job in jobs]
     import ray
 
     if not ray.is_initialized():
@@ -130,6 +127,18 @@ def run_jobs(jobs: list[BestResponseJob], executor: str, ray_address: str | None
             # niced workers starve behind any other job on a shared machine (20x slower here, on 2 loaded cores).
             os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    return ray
+
+
+def run_jobs(jobs: list[BestResponseJob], executor: str, ray_address: str | None = None) -> list[BaseAlgorithm]:
+    """
+    Train the jobs; return the learners in the jobs' order. ``"ray"`` runs them as parallel tasks (one CPU each) on
+    the Ray cluster at ``ray_address`` (default: ``RAY_ADDRESS``, else a local Ray started here, unless one runs
+    already), then loads each learner from its checkpoint.
+    """
+    if executor == "local" or len(jobs) == 0:
+        return [train_best_response(job) for job in jobs]
+    ray = connect_ray(ray_address)
     task = ray.remote(num_cpus=1)(_train_and_return_path)
     paths = ray.get([task.remote(job) for job in jobs])
     return [job.algo.load(path, env=job.environment(), device="cpu") for job, path in zip(jobs, paths)]
