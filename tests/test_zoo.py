@@ -163,12 +163,12 @@ def test_missing_rl_zoo3_names_the_extra(use, monkeypatch):
         use()
 
 
-def test_enjoy_without_requests_says_what_to_install(monkeypatch):
-    monkeypatch.setitem(sys.modules, "requests", None)
-    for name in ("rl_zoo3.enjoy", "rl_zoo3.load_from_hub"):
-        monkeypatch.delitem(sys.modules, name, raising=False)
-    with pytest.raises(ImportError, match="pip install requests"):
-        zoo.enjoy(["--algo", "diffusion_ql"])
+def test_enjoy_without_requests_says_what_to_install():
+    # In a fresh interpreter: in this one, modules imported by other tests (Ray's) can hold on to requests.
+    code = "import sys; sys.modules['requests'] = None\nfrom sb3_difffp import zoo\nzoo.enjoy(['--algo', 'diffusion_ql'])\n"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert "ImportError" in result.stderr and "pip install requests" in result.stderr
 
 
 @pytest.mark.parametrize(("algo", "model_class"), [("diffusion_ql", DiffusionQL), ("qsm", QSM)])
