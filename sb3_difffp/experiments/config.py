@@ -121,12 +121,11 @@ def _yaml() -> Any:
     return yaml
 
 
-def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
+def read_mapping(source: str | os.PathLike | dict[str, Any], what: str) -> tuple[dict[str, Any], str]:
     """
-    Read and check a config, from a YAML file or a dict: every error names the key and what is allowed, before any
-    environment or learner is built.
+    A config's raw keys, from a YAML file or a dict (copied), and where they come from, for error messages.
 
-    :raises ConfigError: on a missing or unknown key, a bad value, an unknown game, learner or weighting
+    :raises ConfigError: if the file is missing, is not YAML, or does not hold a mapping
     """
     if isinstance(source, dict):
         data, where = copy.deepcopy(source), "<dict>"
@@ -135,13 +134,24 @@ def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
         try:
             data = _yaml().safe_load(Path(source).read_text())
         except FileNotFoundError as error:
-            raise ConfigError(f"No config file at {where}.") from error
+            raise ConfigError(f"No {what} file at {where}.") from error
         except _yaml().YAMLError as error:
             raise ConfigError(f"{where} is not valid YAML: {error}") from error
     if not isinstance(data, dict):
         raise ConfigError(
-            f"{where}: a config is a mapping of keys ({', '.join(REQUIRED_KEYS)}, ...), got {type(data).__name__}."
+            f"{where}: a {what} is a mapping of keys ({', '.join(REQUIRED_KEYS)}, ...), got {type(data).__name__}."
         )
+    return data, where
+
+
+def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
+    """
+    Read and check a config, from a YAML file or a dict: every error names the key and what is allowed, before any
+    environment or learner is built.
+
+    :raises ConfigError: on a missing or unknown key, a bad value, an unknown game, learner or weighting
+    """
+    data, where = read_mapping(source, "config")
 
     def fail(key: str, message: str) -> ConfigError:
         return ConfigError(f"{where}: {key!r} {message}")

@@ -14,12 +14,11 @@ It expands into one config per (game, algo), whose results folder is ``<out>/<ga
 ``plot`` read them. Every task resumes its seed where it stopped, so a sweep started again finishes what is left.
 """
 
-import copy
 import os
 from pathlib import Path
 from typing import Any
 
-from sb3_difffp.experiments.config import ConfigError, ExperimentConfig, _yaml, load_config, run_experiment
+from sb3_difffp.experiments.config import ConfigError, ExperimentConfig, load_config, read_mapping, run_experiment
 from sb3_difffp.fictitious_play.executors import check_executor, connect_ray
 
 
@@ -29,16 +28,7 @@ def expand_sweep(source: str | os.PathLike | dict[str, Any]) -> dict[str, Experi
 
     :raises ConfigError: on a bad entry (named with the expanded game and algo) or an empty list
     """
-    if isinstance(source, dict):
-        data, where = copy.deepcopy(source), "<dict>"
-    else:
-        where = str(source)
-        try:
-            data = _yaml().safe_load(Path(source).read_text())
-        except FileNotFoundError as error:
-            raise ConfigError(f"No sweep config at {where}.") from error
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: a sweep config is a mapping of keys, got {type(data).__name__}.")
+    data, where = read_mapping(source, "sweep config")
     axes = {key: data.get(key) for key in ("game", "algo")}
     for key, value in axes.items():
         if isinstance(value, list) and not value:
