@@ -179,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return args.handler(args)
-    except (ConfigError, FileNotFoundError) as error:
+    except (ConfigError, FileNotFoundError, ImportError) as error:
         print(f"sb3-difffp {args.command}: {error}", file=sys.stderr)
         return 2
 
