@@ -215,3 +215,9 @@ def test_shipped_configs_load_and_build_their_learners(path):
 
 def test_configs_are_shipped():
     assert {p.name for p in CONFIG_DIR.glob("*.yml")} >= {"hide_and_seek.yml", "mpe_adversary_diffusion_ql.yml"}
+
+
+def test_seeds_outside_the_config_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match=r"seeds \[7\] are not among the config's seeds \[0\]"):
+        run_experiment(TINY, tmp_path / "out", seeds=[0, 7])
+    assert not (tmp_path / "out").exists()

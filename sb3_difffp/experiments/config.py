@@ -346,6 +346,8 @@ def run_experiment(
 
     if not isinstance(config, ExperimentConfig):
         config = load_config(config)
+    if seeds is not None and not set(seeds) <= set(config.seeds):
+        raise ConfigError(f"seeds {sorted(set(seeds) - set(config.seeds))} are not among the config's seeds {config.seeds}.")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     stored_path = out / CONFIG_FILE
