@@ -7,7 +7,7 @@ from stable_baselines3 import SAC
 
 from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
 from sb3_difffp.fictitious_play import MixturePolicy, UniformRandomPolicy, expected_return, play_episodes
-from sb3_difffp.fictitious_play.evaluation import mixture_members
+from sb3_difffp.fictitious_play.evaluation import expected_returns, mixture_members
 
 BOX = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
@@ -156,3 +156,16 @@ def test_expected_return_uses_the_same_episodes_for_every_pair():
     single = expected_return(hide_and_seek, "player_0", uniform, ConstantPolicy(0.3), 20, seed=6)[0]
     mixed = expected_return(hide_and_seek, "player_0", mixture, ConstantPolicy(0.3), 20, seed=6)[0]
     assert mixed == pytest.approx(single, abs=1e-12)
+
+
+def test_expected_returns_of_a_profile_are_each_players_expected_return():
+    game = hide_and_seek()
+    space = game.action_space("player_0")
+    hider = MixturePolicy([UniformRandomPolicy(space, seed=1), UniformRandomPolicy(space, seed=2)], [0.3, 0.7])
+    seeker = MixturePolicy([UniformRandomPolicy(space, seed=3), UniformRandomPolicy(space, seed=4)], [0.5, 0.5])
+    both = expected_returns(hide_and_seek, {"player_0": hider, "player_1": seeker}, 20, seed=5)
+    alone_0 = expected_return(hide_and_seek, "player_0", hider, seeker, 20, seed=5)
+    alone_1 = expected_return(hide_and_seek, "player_1", seeker, hider, 20, seed=5)
+    np.testing.assert_allclose(both["player_0"], alone_0, rtol=1e-12)
+    np.testing.assert_allclose(both["player_1"], alone_1, rtol=1e-12)
+    assert both["player_0"][0] == pytest.approx(-both["player_1"][0])  # zero-sum

@@ -397,21 +397,25 @@ def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
     # A fake clock that only the best responses (10 s each) and the evaluations (1 s per pairing) move.
     clock = SimpleNamespace(now=0.0)
     monkeypatch.setattr(trainer, "time", SimpleNamespace(perf_counter=lambda: clock.now))
-    learn, evaluate = SAC.learn, trainer.expected_return
+    learn, evaluate, evaluate_profile = SAC.learn, trainer.expected_return, trainer.expected_returns
 
     def slow_learn(self, *args, **kwargs):
         clock.now += 10.0
         return learn(self, *args, **kwargs)
 
-    def slow_evaluate(*args, **kwargs):
-        clock.now += 1.0
-        return evaluate(*args, **kwargs)
+    def slow(function):
+        def timed(*args, **kwargs):
+            clock.now += 1.0
+            return function(*args, **kwargs)
+
+        return timed
 
     monkeypatch.setattr(SAC, "learn", slow_learn)
-    monkeypatch.setattr(trainer, "expected_return", slow_evaluate)
+    monkeypatch.setattr(trainer, "expected_return", slow(evaluate))
+    monkeypatch.setattr(trainer, "expected_returns", slow(evaluate_profile))
     fp = make_fp(tmp_path, n_iterations=1, eval_episodes=4).learn()
-    # Two best responses, and two players x (best response, average) pairings of one member each.
-    assert fp.history[0]["seconds"] == 2 * 10.0 + 4 * 1.0
+    # Two best responses, each player's best response against the other's average, and the average profile once.
+    assert fp.history[0]["seconds"] == 2 * 10.0 + 3 * 1.0
 
 
 def test_bad_br_timesteps_schedule(tmp_path):

@@ -109,6 +109,39 @@ def mixture_members(policy: Any) -> tuple[list[SupportsPredict], np.ndarray]:
     return [policy], np.ones(1)
 
 
+def expected_returns(
+    env_fn: Callable[[], ParallelEnv],
+    policies: dict[str, Any],
+    n_episodes: int,
+    seed: int = 0,
+) -> dict[str, tuple[float, float]]:
+    """
+    Both players' expected undiscounted returns of a profile, exact over both mixtures' weights: every pair of
+    members plays the same ``n_episodes`` seeded episodes, once, and each player's return is weighted by the pair's
+    weight. The standard errors combine the pairs' by their weights, as if independent.
+
+    :param policies: agent name -> a policy or a MixturePolicy, one per player
+    :return: agent name -> (mean, standard error)
+    """
+    agents = list(policies)
+    if len(agents) != 2:
+        raise ValueError(f"expected_returns needs one policy for each of two players, got {agents}.")
+    (first, second), members = agents, {agent: mixture_members(policies[agent]) for agent in agents}
+    means, variances = dict.fromkeys(agents, 0.0), dict.fromkeys(agents, 0.0)
+    for member, weight in zip(*members[first]):
+        if weight == 0:
+            continue
+        for other_member, other_weight in zip(*members[second]):
+            if other_weight == 0:
+                continue
+            returns = play_episodes(env_fn, {first: member, second: other_member}, n_episodes, seed)
+            w = weight * other_weight
+            for agent in agents:
+                means[agent] += w * returns[agent].mean()
+                variances[agent] += w**2 * returns[agent].var(ddof=1) / n_episodes if n_episodes > 1 else 0.0
+    return {agent: (float(means[agent]), float(np.sqrt(variances[agent]))) for agent in agents}
+
+
 def expected_return(
     env_fn: Callable[[], ParallelEnv],
     agent: str,
@@ -119,25 +152,11 @@ def expected_return(
 ) -> tuple[float, float]:
     """
     ``f_agent(policy, opponent)``: the agent's expected undiscounted return, exact over both mixtures' weights
-    (every pair of members plays the same ``n_episodes`` seeded episodes), with its standard error (the pairs'
-    standard errors combined by their weights as if independent).
+    (see :func:`expected_returns`), with its standard error.
 
     :return: (mean, standard error)
     """
-    members, weights = mixture_members(policy)
-    opponent_members, opponent_weights = mixture_members(opponent)
     env = env_fn()
     other = next(a for a in env.possible_agents if a != agent)
     env.close()
-    mean, variance = 0.0, 0.0
-    for member, weight in zip(members, weights):
-        if weight == 0:
-            continue
-        for opponent_member, opponent_weight in zip(opponent_members, opponent_weights):
-            if opponent_weight == 0:
-                continue
-            returns = play_episodes(env_fn, {agent: member, other: opponent_member}, n_episodes, seed)[agent]
-            w = weight * opponent_weight
-            mean += w * returns.mean()
-            variance += w**2 * returns.var(ddof=1) / n_episodes if n_episodes > 1 else 0.0
-    return float(mean), float(np.sqrt(variance))
+    return expected_returns(env_fn, {agent: policy, other: opponent}, n_episodes, seed)[agent]

@@ -32,7 +32,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.fictitious_play.evaluation import expected_return, mixture_members
+from sb3_difffp.fictitious_play.evaluation import expected_return, expected_returns, mixture_members
 from sb3_difffp.fictitious_play.executors import BestResponseJob, check_executor, run_jobs, train_best_response
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
 from sb3_difffp.fictitious_play.pool import CheckpointPool, write_atomically
@@ -389,13 +389,17 @@ class FictitiousPlay:
         eval_seed = best_response_seed(self.seed, k, len(self.agents))
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
         total, variance = 0.0, 0.0
+        # f_i(pi^i_k, pi^-i_k) for both players from one set of games: the profile's k x k pairs of members are the
+        # larger part of the evaluation.
+        profile = expected_returns(
+            self.env_fn, {agent: self.average_policy(agent) for agent in self.agents}, self.eval_episodes, eval_seed
+        )
         for agent in self.agents:
-            average = self.average_policy(agent)
             opponent = self.average_policy(self._other(agent))
             br_value, br_se = expected_return(
                 self.env_fn, agent, best_responses[agent], opponent, self.eval_episodes, eval_seed
             )
-            value, se = expected_return(self.env_fn, agent, average, opponent, self.eval_episodes, eval_seed)
+            value, se = profile[agent]
             record[f"{agent}/best_response_return"] = br_value
             record[f"{agent}/average_return"] = value
             record[f"{agent}/exploitability"] = br_value - value
