@@ -53,6 +53,12 @@ def _saddle(**kwargs: Any) -> ParallelEnv:
     return saddle_game(**kwargs)
 
 
+def _sum_game_2d(**kwargs: Any) -> ParallelEnv:
+    from sb3_difffp.envs.one_shot import sum_game_2d
+
+    return sum_game_2d(**kwargs)
+
+
 def _mpe_adversary(**kwargs: Any) -> ParallelEnv:
     from sb3_difffp.envs import mpe_adversary_v0
 
@@ -75,6 +81,7 @@ class Game(NamedTuple):
 GAMES: dict[str, Game] = {
     "hide_and_seek": Game(_hide_and_seek, renders=False),
     "saddle": Game(_saddle, renders=False),
+    "sum_game_2d": Game(_sum_game_2d, renders=False),
     "mpe_adversary": Game(_mpe_adversary, renders=True),
     "racing": Game(_racing, renders=True),
 }
@@ -106,7 +113,8 @@ def single_agent_env(
     """
     The single-agent environment of ``learner`` in a two-player game, the other player played by ``opponent``.
 
-    :param game: a name in :data:`GAMES`: ``"hide_and_seek"``, ``"saddle"``, ``"mpe_adversary"`` or ``"racing"``
+    :param game: a name in :data:`GAMES`: ``"hide_and_seek"``, ``"saddle"``, ``"sum_game_2d"``, ``"mpe_adversary"``
+        or ``"racing"``
     :param learner: the learner's agent name in that game (e.g. ``"player_0"``, ``"ego"``, ``"attacker"``)
     :param opponent: ``"random"`` (uniform over the opponent's action box) or anything
         :class:`~sb3_difffp.fictitious_play.FPOpponentWrapper` takes: an SB3 model, a MixturePolicy, a

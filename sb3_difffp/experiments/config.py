@@ -39,16 +39,9 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_difffp.envs.registration import GAMES
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
 
-# Game name -> "module:factory"; the factory takes the config's env_kwargs.
-GAMES = {
-    "hide_and_seek": "sb3_difffp.envs.one_shot:hide_and_seek",
-    "saddle": "sb3_difffp.envs.one_shot:saddle_game",
-    "sum_game_2d": "sb3_difffp.envs.one_shot:sum_game_2d",
-    "mpe_adversary": "sb3_difffp.envs.mpe_adversary:parallel_env",
-    "racing": "sb3_difffp.envs.racing:parallel_env",
-}
 ALGOS = {
     "diffusion_ql": "sb3_difffp:DiffusionQL",
     "qsm": "sb3_difffp:QSM",
@@ -100,7 +93,7 @@ class ExperimentConfig:
 
     def env_fn(self) -> Callable[[], ParallelEnv]:
         """A picklable factory of the game with its env_kwargs."""
-        return functools.partial(_import(GAMES[self.game]), **self.env_kwargs)
+        return functools.partial(GAMES[self.game].make, **self.env_kwargs)
 
     def as_dict(self) -> dict[str, Any]:
         """The config as its YAML file holds it."""
@@ -190,7 +183,7 @@ def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
     values["seeds"] = [int(s) for s in seeds]
 
     try:
-        players = list(_import(GAMES[values["game"]])(**values["env_kwargs"]).possible_agents)
+        players = list(GAMES[values["game"]].make(**values["env_kwargs"]).possible_agents)
     except ImportError as error:
         raise ConfigError(f"{where}: game {values['game']!r} needs an optional dependency: {error}") from error
     except (TypeError, ValueError) as error:
