@@ -41,21 +41,32 @@ def run(args: argparse.Namespace) -> None:
 
 def summary(args: argparse.Namespace) -> None:
     from sb3_difffp.experiments import load_run
-    from sb3_difffp.experiments.results import curves, mean_and_standard_error
 
     runs = [load_run(folder) for folder in sorted(Path(args.out).iterdir()) if (folder / "config.yml").exists()]
-    n = max((curves(run, "exploitability").shape[1] for run in runs), default=0)
-    print("| best response | seeds | " + " | ".join(str(k + 1) for k in range(n)) + " |")
+    histories = {run.name: run.histories() for run in runs}
+    n = max((len(h) for hs in histories.values() for h in hs), default=0)
+    print("| best response | seeds done | " + " | ".join(str(k + 1) for k in range(n)) + " |")
     print("|---" * (n + 2) + "|")
-    for run in runs:
-        values = curves(run, "exploitability")
-        if not values.size:
-            continue
-        mean, se = mean_and_standard_error(values)
-        cells = [f"{m:.2f} ± {s:.2f}" for m, s in zip(mean, se)] + ["-"] * (n - len(mean))
-        print(f"| {run.name} | {len(values)} | " + " | ".join(cells) + " |")
-    seconds = {run.name: np.sum(curves(run, "seconds"), axis=1) for run in runs if curves(run, "seconds").size}
-    print("\nwall time per seed [s]: " + ", ".join(f"{name} {np.mean(s):.0f}" for name, s in seconds.items()))
+    for name, seeds in histories.items():
+        # Per iteration, the seeds that have reached it: a study still running shows its finished seeds' curve.
+        cells = []
+        for k in range(n):
+            values = np.array([h[k]["exploitability"] for h in seeds if len(h) > k])
+            if not len(values):
+                cells.append("-")
+                continue
+            se = values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0.0
+            cells.append(f"{values.mean():.2f} ± {se:.2f}")
+        done = sum(len(h) == n for h in seeds)
+        print(f"| {name} | {done} | " + " | ".join(cells) + " |")
+    print(
+        "\nwall time per finished seed [min]: "
+        + ", ".join(
+            f"{name} {np.mean([sum(r['seconds'] for r in h) for h in seeds if len(h) == n]) / 60:.0f}"
+            for name, seeds in histories.items()
+            if any(len(h) == n for h in seeds)
+        )
+    )
 
 
 def main() -> None:
