@@ -61,3 +61,29 @@ class PointMassOracle(Denoiser):
 
 # The test networks are tiny: one intra-op thread is faster than several, and does not fight other jobs for the cores.
 th.set_num_threads(1)
+
+
+def check_one_fictitious_play_iteration(env_fn: Any, algos: dict[str, type], save_dir: Any) -> None:
+    """
+    One tiny FP iteration with a different learner per player runs on a game unchanged: both players get a finite
+    exploitability, and their average is the new best response alone (fictitious weights after one iteration give
+    the uniform start weight 0).
+    """
+    from sb3_difffp import FictitiousPlay
+
+    fp = FictitiousPlay(
+        env_fn,
+        algos,
+        {"learning_starts": 20, "policy_kwargs": {"net_arch": [16]}},
+        n_iterations=1,
+        br_timesteps=60,
+        save_dir=save_dir,
+        eval_episodes=3,
+        n_envs=2,
+    )
+    fp.learn()
+    (record,) = fp.history
+    assert record["iteration"] == 1
+    for agent in algos:
+        assert np.isfinite(record[f"{agent}/exploitability"])
+        assert list(fp.average_policy(agent).member_ids) == [1]

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import check_one_fictitious_play_iteration
 
 pytest.importorskip("mpe2")
 
@@ -258,22 +259,6 @@ def test_bad_actions():
 def test_fictitious_play_runs_on_it_unchanged(tmp_path):
     from stable_baselines3 import TD3
 
-    from sb3_difffp import DiffusionQL, FictitiousPlay
+    from sb3_difffp import DiffusionQL
 
-    fp = FictitiousPlay(
-        mpe_adversary_v0.parallel_env,
-        {"ego": DiffusionQL, "adversary": TD3},
-        {"learning_starts": 20, "policy_kwargs": {"net_arch": [16]}},
-        n_iterations=1,
-        br_timesteps=60,
-        save_dir=tmp_path,
-        eval_episodes=3,
-        n_envs=2,
-    )
-    fp.learn()
-    (record,) = fp.history
-    assert record["iteration"] == 1
-    for agent in ("ego", "adversary"):
-        assert np.isfinite(record[f"{agent}/exploitability"])
-        # Fictitious weights after one iteration: the new best response alone (the uniform start has weight 0).
-        assert list(fp.average_policy(agent).member_ids) == [1]
+    check_one_fictitious_play_iteration(mpe_adversary_v0.parallel_env, {"ego": DiffusionQL, "adversary": TD3}, tmp_path)

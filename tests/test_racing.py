@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import check_one_fictitious_play_iteration
 
 pytest.importorskip("highway_env")
 
@@ -461,20 +462,7 @@ def test_render_rgb_array():
 def test_fictitious_play_runs_on_it_unchanged(tmp_path):
     from stable_baselines3 import SAC
 
-    from sb3_difffp import DiffusionQL, FictitiousPlay
+    from sb3_difffp import DiffusionQL
 
-    fp = FictitiousPlay(
-        functools.partial(parallel_env, max_steps=20),
-        {"attacker": DiffusionQL, "defender": SAC},
-        {"learning_starts": 20, "policy_kwargs": {"net_arch": [16]}},
-        n_iterations=1,
-        br_timesteps=60,
-        save_dir=tmp_path,
-        eval_episodes=3,
-        n_envs=2,
-    )
-    fp.learn()
-    (record,) = fp.history
-    for agent in ("attacker", "defender"):
-        assert np.isfinite(record[f"{agent}/exploitability"])
-        assert list(fp.average_policy(agent).member_ids) == [1]
+    env_fn = functools.partial(parallel_env, max_steps=20)
+    check_one_fictitious_play_iteration(env_fn, {"attacker": DiffusionQL, "defender": SAC}, tmp_path)

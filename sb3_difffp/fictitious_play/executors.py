@@ -68,6 +68,13 @@ class BestResponseJob:
         """The learner's vectorised environment against the opponent pool as it is on disk."""
         return FPOpponentVecEnv([self.env_fn] * self.n_envs, self.agent, CheckpointPool.load(self.opponent_pool))
 
+    def load_trained(self) -> BaseAlgorithm:
+        """
+        The learner this job saved. Without an environment: it is only evaluated and added to its pool, and building
+        one would load every checkpoint of the opponent's pool.
+        """
+        return self.algo.load(self.path, device="cpu")
+
 
 def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
     """Train one best response and save it (and its replay buffer) under the job's paths; return the learner."""
@@ -97,9 +104,9 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         th.set_num_threads(threads)
 
 
-def _train_and_return_path(job: BestResponseJob) -> str:
+def _train_on_a_worker(job: BestResponseJob) -> None:
+    # The learner stays on disk (job.path): the driver loads it from there, rather than Ray sending it back.
     train_best_response(job)
-    return str(job.path)
 
 
 def check_executor(executor: Any) -> None:
@@ -139,6 +146,6 @@ def run_jobs(jobs: list[BestResponseJob], executor: str, ray_address: str | None
     if executor == "local" or len(jobs) == 0:
         return [train_best_response(job) for job in jobs]
     ray = connect_ray(ray_address)
-    task = ray.remote(num_cpus=1)(_train_and_return_path)
-    paths = ray.get([task.remote(job) for job in jobs])
-    return [job.algo.load(path, env=job.environment(), device="cpu") for job, path in zip(jobs, paths)]
+    task = ray.remote(num_cpus=1)(_train_on_a_worker)
+    ray.get([task.remote(job) for job in jobs])
+    return [job.load_trained() for job in jobs]

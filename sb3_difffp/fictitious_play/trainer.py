@@ -316,7 +316,7 @@ class FictitiousPlay:
         for agent in self.agents:
             job = self._best_response_job(agent, k)
             if job.path.exists():  # trained before the run was interrupted
-                models[agent] = job.algo.load(job.path, env=job.environment(), device="cpu")
+                models[agent] = job.load_trained()
             else:
                 jobs.append(job)
         for job, model in zip(jobs, run_jobs(jobs, self.executor, self.ray_address)):
@@ -356,7 +356,7 @@ class FictitiousPlay:
         """One best response, trained here (or reloaded from the staging folder if an interrupted run trained it)."""
         job = self._best_response_job(agent, k, reference)
         if job.path.exists():
-            return job.algo.load(job.path, env=job.environment(), device="cpu")
+            return job.load_trained()
         return train_best_response(job)
 
     def _commit_buffers(self, k: int) -> None:
