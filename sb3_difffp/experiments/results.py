@@ -158,6 +158,14 @@ def _figure(n_panels: int, panel_size: tuple[float, float]) -> tuple[Any, Any]:
     return figure, figure.subplots(1, n_panels, squeeze=False)
 
 
+def _iteration_axis(axis: Any) -> None:
+    """Iterations are whole numbers: no ticks at 1.5."""
+    from matplotlib.ticker import MaxNLocator
+
+    axis.set_xlabel("fictitious-play iteration")
+    axis.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
 def curves(run: Run, key: str) -> np.ndarray:
     """``key`` per iteration for every seed, shape (seeds, iterations), cut to the shortest history."""
     histories = [h for h in run.histories() if key in h[0]]
@@ -189,7 +197,7 @@ def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
             iterations = np.arange(1, len(mean) + 1)
             axis.plot(iterations, mean, marker="o", label=f"{run.name} ({len(values)} seeds)")
             axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
-        axis.set_xlabel("fictitious-play iteration")
+        _iteration_axis(axis)
         axis.set_title(title + ", mean ± s.e.")
         axis.legend()
     return _save(figure, path)
@@ -217,7 +225,7 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
             axis.plot(iterations, mean, marker="o", label=run.name)
             axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
         axis.set_title(f"{agent}: normalised return of the average policy")
-        axis.set_xlabel("fictitious-play iteration")
+        _iteration_axis(axis)
         axis.set_ylabel(f"(return - {low:.3g}) / {scale:.3g}")
         axis.legend()
     figure.suptitle("Normalised by the lowest and highest episodic return seen across all methods and iterations", fontsize=9)
@@ -258,19 +266,37 @@ def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | 
 
 
 def plot_trajectories(run: Run, iterations: list[int], path: str | os.PathLike, seed: int = 0) -> Path:
-    """Fig. 1's view: one race of the average policies of each chosen iteration, on the track's centre line."""
-    figure, axes = _figure(len(iterations), (5, 5))
+    """
+    Fig. 1's view: one race of the average policies of each chosen iteration, drawn over the track's reference lane,
+    with each car's start (dot) and end (cross).
+    """
     env = run.config.env_fn()()
     track = getattr(env, "track", None)
+    # The reference lane, sampled every metre; the panels take the track's proportions.
+    centres = (
+        [
+            np.array([lane.position(s, 0.0) for s in np.linspace(0.0, length, max(2, int(length)))])
+            for lane, length in zip(track.reference, track.lengths)
+        ]
+        if track is not None
+        else []
+    )
+    aspect = 1.0
+    if centres:
+        extent = np.ptp(np.concatenate(centres), axis=0)
+        aspect = float(np.clip(extent[1] / max(extent[0], 1e-6), 0.3, 2.0))
+    figure, axes = _figure(len(iterations), (6, 6 * aspect + 1))
     for axis, k in zip(axes[0], iterations):
-        if track is not None:  # the reference lane, sampled every metre
-            for lane, length in zip(track.reference, track.lengths):
-                centre = np.array([lane.position(s, 0.0) for s in np.linspace(0.0, length, max(2, int(length)))])
-                axis.plot(centre[:, 0], centre[:, 1], color="0.8", linewidth=6, zorder=0)
-        for agent, points in trajectory(run, k, seed).items():
+        for centre in centres:
+            axis.plot(centre[:, 0], centre[:, 1], color="0.8", linewidth=6, zorder=0)
+        paths = trajectory(run, k, seed)
+        for agent, points in paths.items():
             axis.plot(points[:, 0], points[:, 1], label=agent)
-            axis.plot(points[0, 0], points[0, 1], "o", color=axis.lines[-1].get_color())
-        axis.set_title(f"{run.name}: iteration {k}")
+            colour = axis.lines[-1].get_color()
+            axis.plot(points[0, 0], points[0, 1], "o", color=colour)  # start
+            axis.plot(points[-1, 0], points[-1, 1], "x", color=colour, markersize=9)  # where the race ended
+        steps = max(len(points) for points in paths.values()) - 1
+        axis.set_title(f"{run.name}: iteration {k}, {steps} steps")
         axis.set_aspect("equal")
         axis.legend()
     env.close()
