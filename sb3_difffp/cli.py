@@ -3,7 +3,8 @@
 - ``sb3-difffp fp [CONFIG]`` runs (or resumes) a fictitious-play experiment from a YAML config into a results
   folder; with no config, a small DiffusionQL experiment on hide-and-seek that takes a few minutes on 2 CPU cores.
 - ``sb3-difffp sweep CONFIG`` runs seeds x algorithms x games of a config as Ray tasks, into the same folders.
-- ``sb3-difffp tournament RUN RUN...`` plays the runs' average policies against each other in both roles.
+- ``sb3-difffp tournament RUN RUN... [--env-kwargs track:oval]`` plays the runs' average policies against each other
+  in both roles, on their own game or a variant of it.
 - ``sb3-difffp plot RUN...`` draws exploitability and normalised returns per iteration.
 - ``sb3-difffp train`` trains one algorithm on one Gymnasium environment and prints its evaluation return.
 """
@@ -14,6 +15,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import torch as th
 from stable_baselines3 import SAC, TD3
@@ -79,7 +81,14 @@ def _tournament(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import load_run, tournament, tournament_csv, tournament_markdown
 
     th.set_num_threads(args.threads)
-    rows = tournament([load_run(run) for run in args.runs], n_games=args.games, seed=args.seed)
+    runs = [load_run(run) for run in args.runs]
+    if args.env_kwargs:
+        print(f"games on {runs[0].config.game} with env_kwargs {args.env_kwargs} in place of the runs' own")
+    try:
+        rows = tournament(runs, n_games=args.games, seed=args.seed, env_kwargs=args.env_kwargs)
+    except ValueError as error:  # runs of different games, or env_kwargs the policies cannot play
+        print(f"sb3-difffp tournament: {error}", file=sys.stderr)
+        return 2
     table = tournament_markdown(rows)
     print(table, end="")
     if args.out is not None:
@@ -106,6 +115,28 @@ def _plot(args: argparse.Namespace) -> int:
     for path in paths:
         print(f"wrote {path}")
     return 0
+
+
+def _key_value(text: str) -> tuple[str, Any]:
+    """``key:value`` as rl-zoo3 writes env kwargs, the value read as YAML (``oval``, ``400``, ``0.2``, ``true``)."""
+    import yaml
+
+    key, colon, value = text.partition(":")
+    if not colon or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY:VALUE (e.g. track:oval), got {text!r}")
+    try:
+        return key, yaml.safe_load(value)
+    except yaml.YAMLError as error:
+        raise argparse.ArgumentTypeError(f"the value of {key!r} is not valid YAML: {value!r}") from error
+
+
+class _MergeKeyValues(argparse.Action):
+    """Collects ``KEY:VALUE`` items into one dict."""
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
+    ) -> None:
+        setattr(namespace, self.dest, {**(getattr(namespace, self.dest) or {}), **dict(values)})
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -149,6 +180,15 @@ def build_parser() -> argparse.ArgumentParser:
     tourney.add_argument("--games", type=int, default=100, help="games per pairing and role (default: 100)")
     tourney.add_argument("--seed", type=int, default=0, help="seed of the games (default: 0)")
     tourney.add_argument("--out", default=None, help="also write tournament.md and tournament.csv into this folder")
+    tourney.add_argument(
+        "--env-kwargs",
+        type=_key_value,
+        nargs="+",
+        action=_MergeKeyValues,
+        default=None,
+        metavar="KEY:VALUE",
+        help="play a variant of the runs' game, e.g. --env-kwargs track:oval (values are read as YAML)",
+    )
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     tourney.set_defaults(handler=_tournament)
 

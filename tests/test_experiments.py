@@ -158,6 +158,27 @@ def test_tournament_counts_add_up_in_both_roles(mpe_runs, tmp_path, capsys):
     assert csv_lines[0].startswith("first,second,") and len(csv_lines) == 3
 
 
+def test_tournament_on_a_variant_of_the_game(mpe_runs, capsys):
+    runs = [load_run(path) for path in mpe_runs]
+    # A goal as wide as the field and a capture radius of nothing: ego wins every game at its first step.
+    variant = {"goal_radius": 10.0, "capture_radius": 1e-6}
+    assert [row["first_wins"] for row in tournament(runs, n_games=4, env_kwargs=variant)] == [4, 4]
+    assert [row["first_wins"] for row in tournament(runs, n_games=4)] != [4, 4]
+    with pytest.raises(ValueError, match=r"change ego's observation shape from \(20,\)"):
+        tournament(runs, n_games=1, env_kwargs={"N": 3})
+    with pytest.raises(ValueError, match="do not fit the 'mpe_adversary' game"):
+        tournament(runs, n_games=1, env_kwargs={"wheels": 4})
+
+    args = ["tournament", *map(str, mpe_runs), "--games", "2"]
+    assert main([*args, "--env-kwargs", "goal_radius:10", "capture_radius:0.000001"]) == 0
+    assert "| td3 | sac | 2 | 0 | 0 |" in capsys.readouterr().out
+    assert main([*args, "--env-kwargs", "N:3"]) == 2
+    assert "observation shape" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*args, "--env-kwargs", "goal_radius"])
+    assert "expected KEY:VALUE" in capsys.readouterr().err
+
+
 def test_tournament_refuses_different_games_and_one_run(mpe_runs, tmp_path):
     run_experiment(dict(TINY, n_iterations=1), tmp_path / "one_shot")
     with pytest.raises(ValueError, match="same game"):

@@ -91,9 +91,9 @@ class ExperimentConfig:
     policy: str = "MlpPolicy"
     source: str = "<dict>"
 
-    def env_fn(self) -> Callable[[], ParallelEnv]:
-        """A picklable factory of the game with its env_kwargs."""
-        return functools.partial(GAMES[self.game].make, **self.env_kwargs)
+    def env_fn(self, **overrides: Any) -> Callable[[], ParallelEnv]:
+        """A picklable factory of the game with its env_kwargs, any of them replaced by ``overrides``."""
+        return functools.partial(GAMES[self.game].make, **{**self.env_kwargs, **overrides})
 
     def as_dict(self) -> dict[str, Any]:
         """The config as its YAML file holds it."""

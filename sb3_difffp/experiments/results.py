@@ -9,11 +9,13 @@ import csv
 import io
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pettingzoo import ParallelEnv
 
 from sb3_difffp.experiments.config import CONFIG_FILE, ExperimentConfig, load_config
 from sb3_difffp.fictitious_play.evaluation import play_games
@@ -64,13 +66,48 @@ def load_run(path: str | os.PathLike, name: str | None = None) -> Run:
 # Tournaments
 
 
-def tournament(runs: list[Run], n_games: int = 100, seed: int = 0, deterministic: bool = False) -> list[dict[str, Any]]:
+def game_variant(config: ExperimentConfig, env_kwargs: dict[str, Any]) -> Callable[[], ParallelEnv]:
+    """
+    A factory of the config's game with some of its env_kwargs replaced (another racing track, say), checked to
+    give every player the observation and action shapes its saved policies were trained on.
+
+    :raises ValueError: if the game refuses the kwargs, or they change a player's spaces
+    """
+    make = config.env_fn(**env_kwargs)
+    try:
+        variant = make()
+    except TypeError as error:  # an unknown keyword
+        raise ValueError(f"env_kwargs {env_kwargs} do not fit the {config.game!r} game: {error}") from error
+    trained = config.env_fn()()
+    for agent in trained.possible_agents:
+        for kind in ("observation", "action"):
+            before = getattr(trained, f"{kind}_space")(agent).shape
+            after = getattr(variant, f"{kind}_space")(agent).shape
+            if before != after:
+                raise ValueError(
+                    f"env_kwargs {env_kwargs} change {agent}'s {kind} shape from {before} to {after}: the saved "
+                    f"policies cannot play that game. Change only what keeps the spaces (a racing track, a radius)."
+                )
+    trained.close()
+    variant.close()
+    return make
+
+
+def tournament(
+    runs: list[Run],
+    n_games: int = 100,
+    seed: int = 0,
+    deterministic: bool = False,
+    env_kwargs: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
     """
     Head-to-head games of the runs' final average policies, every ordered pair of distinct runs, so each run plays
     both roles. Games are spread over the runs' seeds in turn (game g pairs seed ``g mod m`` of one run with seed
     ``g mod n`` of the other). The outcome is the game's own (``info["outcome"]``), or by the higher return for a
     game without outcomes.
 
+    :param env_kwargs: play a variant of the runs' game: these env_kwargs replace theirs (e.g. ``{"track": "oval"}``
+        for racing on a track none of them trained on), see :func:`game_variant`
     :return: one row per pairing: first, second (run names), games, first_wins, second_wins, draws
     """
     if len(runs) < 2:
@@ -80,7 +117,7 @@ def tournament(runs: list[Run], n_games: int = 100, seed: int = 0, deterministic
         raise ValueError(f"All runs of a tournament must play the same game with the same env_kwargs, got {sorted(games)}.")
     if not isinstance(n_games, int) or n_games < 1:
         raise ValueError(f"n_games must be an integer >= 1, got {n_games!r}.")
-    env_fn = runs[0].config.env_fn()
+    env_fn = game_variant(runs[0].config, env_kwargs) if env_kwargs else runs[0].config.env_fn()
     first_agent, second_agent = env_fn().possible_agents
     rows = []
     for i, first in enumerate(runs):
