@@ -5,6 +5,8 @@
 - ``sb3-difffp sweep CONFIG`` runs seeds x algorithms x games of a config as Ray tasks, into the same folders.
 - ``sb3-difffp tournament RUN RUN... [--env-kwargs track:oval]`` plays the runs' average policies against each other
   in both roles, on their own game or a variant of it.
+- ``sb3-difffp exploitability RUN... [--learner sac]`` scores saved average profiles with one learner, the same for
+  every run.
 - ``sb3-difffp plot RUN...`` draws exploitability and normalised returns per iteration.
 - ``sb3-difffp train`` trains one algorithm on one Gymnasium environment and prints its evaluation return.
 """
@@ -100,6 +102,30 @@ def _tournament(args: argparse.Namespace) -> int:
     return 0
 
 
+def _exploitability(args: argparse.Namespace) -> int:
+    from sb3_difffp.experiments import load_run, score_runs, scores_markdown
+    from sb3_difffp.experiments.results import rows_csv
+
+    th.set_num_threads(args.threads)
+    runs = [load_run(run) for run in args.runs]
+    budget = f"{args.timesteps} steps" if args.timesteps else "each run's br_timesteps"
+    print(f"scoring {len(runs)} run(s) with {args.learner} best responses of {budget}")
+    try:
+        rows = score_runs(runs, args.learner, args.hyperparams, args.timesteps, args.iterations, args.eval_episodes)
+    except ValueError as error:  # a profile the runs do not have; ConfigError is one too
+        print(f"sb3-difffp exploitability: {error}", file=sys.stderr)
+        return 2
+    table = scores_markdown(rows)
+    print(table, end="")
+    if args.out is not None:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "exploitability.md").write_text(table)
+        (out / "exploitability.csv").write_text(rows_csv(rows))
+        print(f"written to {out / 'exploitability.md'} and {out / 'exploitability.csv'}")
+    return 0
+
+
 def _plot(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import load_run, plot_exploitability, plot_normalised_returns
 
@@ -192,6 +218,29 @@ def build_parser() -> argparse.ArgumentParser:
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     tourney.set_defaults(handler=_tournament)
 
+    score = commands.add_parser(
+        "exploitability", help="Eq. 3 for saved average profiles, every run scored by the same learner and budget"
+    )
+    score.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`")
+    score.add_argument("--learner", default="sac", help="the scoring learner: diffusion_ql, qsm, sac, td3 (default: sac)")
+    score.add_argument("--timesteps", type=int, default=None, help="its training steps (default: each run's br_timesteps)")
+    score.add_argument(
+        "--hyperparams",
+        type=_key_value,
+        nargs="+",
+        action=_MergeKeyValues,
+        default=None,
+        metavar="KEY:VALUE",
+        help="its hyperparameters, e.g. learning_starts:500 'policy_kwargs:dict(net_arch=[64, 64])'",
+    )
+    score.add_argument(
+        "--iterations", type=int, nargs="+", default=None, help="score the average after these iterations (default: the last)"
+    )
+    score.add_argument("--eval-episodes", type=int, default=None, help="episodes per pair of members (default: each run's)")
+    score.add_argument("--out", default=None, help="also write exploitability.md and exploitability.csv into this folder")
+    score.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    score.set_defaults(handler=_exploitability)
+
     plot = commands.add_parser("plot", help="exploitability and normalised returns per iteration, as PNG")
     plot.add_argument("runs", nargs="+", help="results folders of `sb3-difffp fp`")
     plot.add_argument("--out", default=None, help="folder for the PNGs (default: the first run's folder)")
@@ -209,12 +258,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    if getattr(args, "timesteps", 1) < 1:
-        parser.error(f"--timesteps must be >= 1, got {args.timesteps}")
-    if getattr(args, "threads", 1) < 1:
-        parser.error(f"--threads must be >= 1, got {args.threads}")
-    if getattr(args, "games", 1) < 1:
-        parser.error(f"--games must be >= 1, got {args.games}")
+    for name in ("timesteps", "threads", "games", "eval_episodes"):
+        value = getattr(args, name, None)
+        if value is not None and value < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     from sb3_difffp.experiments.config import ConfigError
 
     try:

@@ -1,4 +1,4 @@
-"""Fictitious-play experiments from YAML: config checks, `sb3-difffp fp` end to end and resumed, tournaments, plots."""
+"""Fictitious-play experiments from YAML: config checks, `sb3-difffp fp` end to end and resumed, tournaments, scores, plots."""
 
 import json
 from pathlib import Path
@@ -10,7 +10,15 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_difffp.cli import main
-from sb3_difffp.experiments import ConfigError, load_config, load_run, run_experiment, tournament, tournament_markdown
+from sb3_difffp.experiments import (
+    ConfigError,
+    load_config,
+    load_run,
+    run_experiment,
+    score_runs,
+    tournament,
+    tournament_markdown,
+)
 from sb3_difffp.experiments.config import learner_kwargs, preprocess_hyperparams
 
 TINY = {
@@ -186,6 +194,38 @@ def test_tournament_refuses_different_games_and_one_run(mpe_runs, tmp_path):
     with pytest.raises(ValueError, match="at least two runs"):
         tournament([load_run(mpe_runs[0])])
     assert main(["tournament", str(tmp_path / "nothing"), str(mpe_runs[0])]) == 2
+
+
+def test_exploitability_of_runs_on_one_scale(mpe_runs, tmp_path, capsys):
+    runs = [load_run(path) for path in mpe_runs]
+    hyperparams = {"learning_starts": 10, "batch_size": 16, "policy_kwargs": "dict(net_arch=[16])"}
+    rows = score_runs(runs, "td3", hyperparams, timesteps=40, n_best_responses=[0, 1])
+    assert [(row["run"], row["seed"], row["n_best_responses"]) for row in rows] == [
+        ("td3", 0, 0),
+        ("td3", 0, 1),
+        ("sac", 0, 0),
+        ("sac", 0, 1),
+    ]
+    # Both runs start from the same uniform profile (same seed): one scoring learner gives it the same score,
+    # though the runs' own learners differ.
+    assert rows[0]["exploitability"] == rows[2]["exploitability"]
+    assert rows[1]["exploitability"] != rows[3]["exploitability"]
+    # The profile after 0 iterations is the one the run's iteration 1 evaluated: the same returns.
+    history = json.loads((mpe_runs[0] / "seed0" / "history.json").read_text())
+    assert rows[0]["ego/average_return"] == history[0]["ego/average_return"]
+    with pytest.raises(ConfigError, match="unknown algo 'ppo'"):
+        score_runs(runs, "ppo")
+
+    args = ["exploitability", *map(str, mpe_runs), "--learner", "td3", "--timesteps", "40"]
+    args += ["--hyperparams", "learning_starts:10", "batch_size:16", "--out", str(tmp_path)]
+    assert main(args) == 0
+    table = (tmp_path / "exploitability.md").read_text()
+    assert table in capsys.readouterr().out
+    assert table.splitlines()[0] == "| run | after iteration | seeds | exploitability | ego | adversary |"
+    assert [line.split(" | ")[:3] for line in table.splitlines()[2:]] == [["| td3", "1", "1"], ["| sac", "1", "1"]]
+    assert (tmp_path / "exploitability.csv").read_text().startswith("run,seed,n_best_responses,")
+    assert main([*args[:-2], "--iterations", "2"]) == 2
+    assert "n_best_responses must be an integer from 0 to 1" in capsys.readouterr().err
 
 
 def test_plot_writes_pngs(mpe_runs, tmp_path):

@@ -126,7 +126,8 @@ def test_history_records(reference):
     history = reference.history
     assert reference.iteration == len(history) == 2
     assert [record["iteration"] for record in history] == [1, 2]
-    per_player = ["exploitability", "exploitability_se", "best_response_return", "average_return"]
+    per_player = ["exploitability", "best_response_return", "average_return"]
+    per_player += [f"{key}_se" for key in per_player]
     expected_keys = {"iteration", "br_timesteps", "exploitability", "exploitability_se", "seconds", "nash_conv"}
     expected_keys |= {f"{agent}/{key}" for agent in AGENTS for key in per_player}
     for record in history:
@@ -136,6 +137,9 @@ def test_history_records(reference):
         assert record["exploitability_se"] > 0 and record["seconds"] > 0
         # Both players' average returns come from the same evaluation episodes of a zero-sum game.
         assert record["player_0/average_return"] == -record["player_1/average_return"]
+        for agent in AGENTS:
+            se = np.hypot(record[f"{agent}/best_response_return_se"], record[f"{agent}/average_return_se"])
+            assert record[f"{agent}/exploitability_se"] == pytest.approx(se)
     assert json.loads((reference.save_dir / "history.json").read_text()) == history
 
 
@@ -497,6 +501,46 @@ def test_reference_learner_scores_every_profile(tmp_path):
     assert on_disk(tmp_path)[0] == on_disk(tmp_path / "plain")[0]
     assert record["exploitability"] == plain.history[0]["exploitability"]
     assert not list((tmp_path / "staging").iterdir())
+
+
+def test_score_afterwards_equals_the_reference_learner(tmp_path):
+    # A run scored by TD3 as it went, and the same run scored afterwards: the same numbers, profile by profile.
+    reference = dict(reference_learner=TD3, reference_kwargs=tiny_kwargs(), reference_timesteps=80)
+    scored = make_fp(tmp_path / "scored", **reference).learn()
+    plain = make_fp(tmp_path / "plain").learn()
+    for n in (0, 1):
+        score = plain.score(TD3, tiny_kwargs(), timesteps=80, n_best_responses=n)
+        assert score["n_best_responses"] == n
+        for key in ("exploitability", "exploitability_se", *(f"{a}/best_response_return" for a in AGENTS)):
+            assert score[key] == scored.history[n][f"reference/{key}"]
+        assert score["exploitability"] == pytest.approx(sum(score[f"{a}/exploitability"] for a in AGENTS))
+        for agent in AGENTS:
+            assert score[f"{agent}/average_return"] == plain.history[n][f"{agent}/average_return"]
+
+    # Without the history's standard errors the profile is played again, on the same games.
+    first = plain.score(TD3, tiny_kwargs(), timesteps=80, n_best_responses=1)
+    plain.history[1] = {key: value for key, value in plain.history[1].items() if not key.endswith("average_return_se")}
+    assert plain.score(TD3, tiny_kwargs(), timesteps=80, n_best_responses=1) == first
+
+    # The final average, which no iteration scored; the same seed gives the same score, and nothing is left on disk.
+    final = plain.score(TD3, tiny_kwargs(), timesteps=80)
+    assert final["n_best_responses"] == 2 and np.isfinite(final["exploitability"])
+    assert final == plain.score(TD3, tiny_kwargs(), timesteps=80)
+    assert not list(plain.save_dir.glob("score_*"))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(learner=TD3, n_best_responses=3), r"n_best_responses must be an integer from 0 to 2"),
+        (dict(learner=PPO), "must be an SB3 off-policy algorithm class"),
+        (dict(learner=TD3, eval_episodes=0), "eval_episodes must be an integer >= 1"),
+        (dict(learner=TD3, timesteps=0), "timesteps must be an integer >= 1"),
+    ],
+)
+def test_bad_score(reference, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        reference.score(**kwargs)
 
 
 def test_tensorboard_log(tmp_path):

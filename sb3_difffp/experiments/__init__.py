@@ -1,10 +1,11 @@
-"""Experiments: fictitious-play configs in YAML, results folders, tournaments and plots (``sb3-difffp fp``)."""
+"""Experiments: fictitious-play configs in YAML, results folders, tournaments, exploitability on one scale, plots."""
 
 from sb3_difffp.experiments.config import (
     ALGOS,
     GAMES,
     ConfigError,
     ExperimentConfig,
+    fictitious_play,
     load_config,
     run_experiment,
 )
@@ -13,6 +14,8 @@ from sb3_difffp.experiments.results import (
     load_run,
     plot_exploitability,
     plot_normalised_returns,
+    score_runs,
+    scores_markdown,
     tournament,
     tournament_csv,
     tournament_markdown,
@@ -37,11 +40,14 @@ __all__ = [
     "ConfigError",
     "ExperimentConfig",
     "Run",
+    "fictitious_play",
     "load_config",
     "load_run",
     "plot_exploitability",
     "plot_normalised_returns",
     "run_experiment",
+    "score_runs",
+    "scores_markdown",
     "tournament",
     "tournament_csv",
     "tournament_markdown",

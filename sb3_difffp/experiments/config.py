@@ -335,8 +335,6 @@ def run_experiment(
 
     :return: the seed folders
     """
-    from sb3_difffp.fictitious_play import FictitiousPlay
-
     if not isinstance(config, ExperimentConfig):
         config = load_config(config)
     if seeds is not None and not set(seeds) <= set(config.seeds):
@@ -356,29 +354,40 @@ def run_experiment(
     from sb3_difffp.fictitious_play.pool import write_atomically
 
     write_atomically(stored_path, _yaml().safe_dump(current, sort_keys=False).encode())
-    algos, algo_kwargs = learner_kwargs(config)
     folders = []
     for seed in config.seeds if seeds is None else seeds:
         save_dir = out / f"seed{seed}"
-        FictitiousPlay(
-            config.env_fn(),
-            algos,
-            algo_kwargs,
-            n_iterations=config.n_iterations,
-            br_timesteps=config.br_timesteps,
-            weighting=config.weighting,
-            save_dir=save_dir,
-            seed=seed,
-            eval_episodes=config.eval_episodes,
-            n_envs=config.n_envs,
-            warm_start=config.warm_start,
-            keep_replay_buffer=config.keep_replay_buffer,
-            policy=config.policy,
-            progress_bar=progress_bar,
-            verbose=verbose,
-        ).learn()
+        fictitious_play(config, save_dir, seed, progress_bar=progress_bar, verbose=verbose).learn()
         folders.append(save_dir)
     return folders
+
+
+def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed: int, **kwargs: Any) -> Any:
+    """
+    The :class:`~sb3_difffp.fictitious_play.FictitiousPlay` of one seed of ``config`` in ``save_dir``; on a seed
+    folder of a results folder, it opens that run where it stands.
+
+    :param kwargs: further FictitiousPlay arguments (progress_bar, verbose, executor, ...)
+    """
+    from sb3_difffp.fictitious_play import FictitiousPlay
+
+    algos, algo_kwargs = learner_kwargs(config)
+    return FictitiousPlay(
+        config.env_fn(),
+        algos,
+        algo_kwargs,
+        n_iterations=config.n_iterations,
+        br_timesteps=config.br_timesteps,
+        weighting=config.weighting,
+        save_dir=save_dir,
+        seed=seed,
+        eval_episodes=config.eval_episodes,
+        n_envs=config.n_envs,
+        warm_start=config.warm_start,
+        keep_replay_buffer=config.keep_replay_buffer,
+        policy=config.policy,
+        **kwargs,
+    )
 
 
 def _is_int(value: Any) -> bool:

@@ -41,6 +41,8 @@ class BestResponseJob:
     :param seed: the learner's and the environments' seed
     :param timesteps: the training budget
     :param opponent_pool: the other player's pool directory (its mixture ``pi^-agent_k``)
+    :param opponent_best_responses: play the opponent's average strategy as it was after this many iterations
+        (default: its pool as it is)
     :param n_envs: copies of the game, opponent inference batched across them
     :param path: where the trained learner is saved
     :param warm_start_from: a checkpoint to continue from instead of a fresh learner
@@ -63,10 +65,15 @@ class BestResponseJob:
     load_buffer: Path | None = None
     stage_buffer: Path | None = None
     torch_threads: int | None = 1
+    opponent_best_responses: int | None = None
 
     def environment(self) -> FPOpponentVecEnv:
         """The learner's vectorised environment against the opponent pool as it is on disk."""
-        return FPOpponentVecEnv([self.env_fn] * self.n_envs, self.agent, CheckpointPool.load(self.opponent_pool))
+        pool = CheckpointPool.load(self.opponent_pool)
+        opponent = (
+            pool if self.opponent_best_responses is None else pool.mixture(n_best_responses=self.opponent_best_responses)
+        )
+        return FPOpponentVecEnv([self.env_fn] * self.n_envs, self.agent, opponent)
 
     def load_trained(self) -> BaseAlgorithm:
         """

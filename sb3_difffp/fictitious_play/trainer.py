@@ -21,6 +21,7 @@ it is trained, the evaluation likewise, the pools' manifests and the history are
 
 import json
 import os
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -85,7 +86,7 @@ class FictitiousPlay:
     :param reference_learner: optional second scoring of every profile: a fresh best response of this SB3 off-policy
         algorithm class against ``pi^-i_k`` replaces ``BR_i`` in Eq. 3 (keys ``reference/...``). Each algorithm's own
         best response flatters a weak learner (the paper's "apparent" convergence of SAC and TD3); one shared, strong
-        learner scores every run on the same scale.
+        learner scores every run on the same scale. :meth:`score` does the same afterwards, for any profile.
     :param reference_kwargs: keyword arguments of the reference learner
     :param reference_timesteps: its training steps (default: ``br_timesteps``)
     :param tensorboard_log: a folder for tensorboard logs of the history (None: none)
@@ -326,38 +327,29 @@ class FictitiousPlay:
     def _staged(self, k: int, agent: str, suffix: str) -> Path:
         return self._staging / f"iteration_{k + 1:04d}_{agent}{suffix}"
 
-    def _best_response_job(self, agent: str, k: int, reference: bool = False) -> BestResponseJob:
-        """The job of ``agent``'s best response to ``pi^-agent_k``, with the player's learner or the reference learner."""
-        # The reference learner's seeds are a stream of their own, so adding it leaves the run's best responses as they were.
-        seed = best_response_seed(self.seed, k, self.agents.index(agent) + (len(self.agents) + 1 if reference else 0))
+    def _best_response_job(self, agent: str, k: int) -> BestResponseJob:
+        """The job of ``agent``'s best response to ``pi^-agent_k``, with the player's own learner."""
         job = BestResponseJob(
             env_fn=self.env_fn,
             agent=agent,
-            algo=self.reference_learner if reference else self.algos[agent],  # type: ignore[arg-type]
+            algo=self.algos[agent],
             policy=self.policy,
-            algo_kwargs=self.reference_kwargs if reference else self.algo_kwargs[agent],
-            seed=seed,
-            timesteps=self._timesteps(k, reference=reference),
+            algo_kwargs=self.algo_kwargs[agent],
+            seed=best_response_seed(self.seed, k, self.agents.index(agent)),
+            timesteps=self._timesteps(k),
             opponent_pool=self.pools[self._other(agent)].directory,
             n_envs=self.n_envs,
-            path=self._staged(k, agent, "_reference.zip" if reference else ".zip"),
+            path=self._staged(k, agent, ".zip"),
             torch_threads=self.torch_threads,
         )
         previous = self.pools[agent].latest
-        if not reference and self.warm_start and previous.kind == "checkpoint":
+        if self.warm_start and previous.kind == "checkpoint":
             job.warm_start_from = self.pools[agent].directory / previous.path
             if self.keep_replay_buffer:
                 job.load_buffer = self._buffer_path(agent)
-        if not reference and self.keep_replay_buffer:
+        if self.keep_replay_buffer:
             job.stage_buffer = self._staged(k, agent, "_buffer.pkl")
         return job
-
-    def _best_response(self, agent: str, k: int, reference: bool = False) -> BaseAlgorithm:
-        """One best response, trained here (or reloaded from the staging folder if an interrupted run trained it)."""
-        job = self._best_response_job(agent, k, reference)
-        if job.path.exists():
-            return job.load_trained()
-        return train_best_response(job)
 
     def _commit_buffers(self, k: int) -> None:
         """Make the replay buffers of iteration ``k``'s best responses the ones the next warm starts load."""
@@ -401,7 +393,9 @@ class FictitiousPlay:
             )
             value, se = profile[agent]
             record[f"{agent}/best_response_return"] = br_value
+            record[f"{agent}/best_response_return_se"] = br_se
             record[f"{agent}/average_return"] = value
+            record[f"{agent}/average_return_se"] = se
             record[f"{agent}/exploitability"] = br_value - value
             record[f"{agent}/exploitability_se"] = float(np.hypot(br_se, se))
             total += br_value - value
@@ -409,24 +403,141 @@ class FictitiousPlay:
         record["exploitability"] = total
         record["exploitability_se"] = float(np.sqrt(variance))
         if self.reference_learner is not None:
-            total = 0.0
-            for agent in self.agents:
-                opponent = self.average_policy(self._other(agent))
-                reference = self._best_response(agent, k, reference=True)
-                value, _ = expected_return(self.env_fn, agent, reference, opponent, self.eval_episodes, eval_seed)
-                record[f"reference/{agent}/best_response_return"] = value
-                record[f"reference/{agent}/exploitability"] = value - record[f"{agent}/average_return"]
-                total += record[f"reference/{agent}/exploitability"]
-            record["reference/exploitability"] = total
+            scores = self._scores(
+                k,
+                self.reference_learner,
+                self.reference_kwargs,
+                self._timesteps(k, reference=True),
+                self.eval_episodes,
+                profile,
+                self._staging,
+            )
+            record.update({f"reference/{key}": value for key, value in scores.items()})
         record["seconds"] = time.perf_counter() - start
         _write_json(path, record)
         return record
 
-    def average_policy(self, agent: str, seed: int | None = None) -> MixturePolicy:
-        """Player ``agent``'s average strategy: the mixture of its pool (one member drawn per episode)."""
+    def average_policy(self, agent: str, seed: int | None = None, n_best_responses: int | None = None) -> MixturePolicy:
+        """
+        Player ``agent``'s average strategy: the mixture of its pool (one member drawn per episode), now or as it was
+        after ``n_best_responses`` iterations.
+        """
         if agent not in self.pools:
             raise ValueError(f"Unknown player {agent!r}: the players are {self.agents}.")
-        return self.pools[agent].mixture(seed=seed)
+        pool = self.pools[agent]
+        # The pool as it is needs no rebuilt weights (a weighting callable cannot rebuild them).
+        past = None if n_best_responses == pool.n_best_responses else n_best_responses
+        return pool.mixture(seed=seed, n_best_responses=past)
+
+    def score(
+        self,
+        learner: type[BaseAlgorithm],
+        learner_kwargs: dict[str, Any] | None = None,
+        timesteps: int | None = None,
+        n_best_responses: int | None = None,
+        eval_episodes: int | None = None,
+    ) -> dict[str, Any]:
+        """
+        Eq. 3 for the average profile ``pi_n`` after ``n = n_best_responses`` iterations (default: all of them, the
+        final average, which the run's own history never scores), with a best response of ``learner`` trained afresh
+        for each player against the other's ``pi_n``: one learner and budget scores every run on the same scale,
+        where each run's own best responses flatter a weak learner (DESIGN.md §4).
+
+        It scores as ``reference_learner`` does, with the same seeds and games: a run made with
+        ``reference_learner=learner`` records this ``exploitability`` as ``reference/exploitability`` of iteration
+        ``n + 1``. The profile's returns are taken from the history where it played the same games.
+
+        :param learner: an SB3 off-policy algorithm class
+        :param learner_kwargs: its keyword arguments (besides policy, env, seed)
+        :param timesteps: its training steps (default: ``br_timesteps`` of iteration n)
+        :param n_best_responses: which average profile, 0 (the uniform initial members) to the iterations done
+        :param eval_episodes: evaluation episodes per pair of members (default: the run's)
+        :return: ``n_best_responses``, per player ``{agent}/best_response_return``, ``{agent}/average_return``,
+            ``{agent}/exploitability`` (each with ``_se``), and the total ``exploitability`` with ``exploitability_se``
+        """
+        done = min(pool.n_best_responses for pool in self.pools.values())
+        n = done if n_best_responses is None else n_best_responses
+        if not _is_int_at_least(n, 0) or n > done:
+            raise ValueError(f"n_best_responses must be an integer from 0 to {done} (the iterations done), got {n!r}.")
+        if not _is_off_policy_class(learner):
+            raise ValueError(f"The scoring learner must be an SB3 off-policy algorithm class, got {learner!r}.")
+        episodes = self.eval_episodes if eval_episodes is None else eval_episodes
+        if not _is_int_at_least(episodes, 1):
+            raise ValueError(f"eval_episodes must be an integer >= 1, got {episodes!r}.")
+        if timesteps is not None and not _is_int_at_least(timesteps, 1):
+            raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
+        steps = self._timesteps(n) if timesteps is None else int(timesteps)
+        threads = th.get_num_threads()
+        if self.torch_threads is not None:
+            th.set_num_threads(self.torch_threads)
+        try:
+            profile = self._profile(int(n), episodes)
+            with tempfile.TemporaryDirectory(prefix="score_", dir=self.save_dir) as directory:
+                scores = self._scores(int(n), learner, dict(learner_kwargs or {}), steps, episodes, profile, Path(directory))
+        finally:
+            th.set_num_threads(threads)
+        return {"n_best_responses": int(n), **scores}
+
+    def _profile(self, k: int, episodes: int) -> dict[str, tuple[float, float]]:
+        """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
+        if k < len(self.history) and episodes == self.eval_episodes:
+            record = self.history[k]
+            if all(f"{agent}/average_return_se" in record for agent in self.agents):
+                return {
+                    agent: (record[f"{agent}/average_return"], record[f"{agent}/average_return_se"]) for agent in self.agents
+                }
+        policies = {agent: self.average_policy(agent, n_best_responses=k) for agent in self.agents}
+        return expected_returns(self.env_fn, policies, episodes, best_response_seed(self.seed, k, len(self.agents)))
+
+    def _scores(
+        self,
+        k: int,
+        learner: type[BaseAlgorithm],
+        learner_kwargs: dict[str, Any],
+        timesteps: int,
+        episodes: int,
+        profile: dict[str, tuple[float, float]],
+        directory: Path,
+    ) -> dict[str, Any]:
+        """
+        Eq. 3 for ``pi_k`` with best responses of ``learner`` (checkpoints kept in ``directory``, so an interrupted
+        scoring reuses them), given the profile's returns.
+        """
+        eval_seed = best_response_seed(self.seed, k, len(self.agents))
+        record: dict[str, Any] = {}
+        total, variance = 0.0, 0.0
+        for index, agent in enumerate(self.agents):
+            other = self._other(agent)
+            opponent = self.average_policy(other, n_best_responses=k)
+            job = BestResponseJob(
+                env_fn=self.env_fn,
+                agent=agent,
+                algo=learner,
+                policy=self.policy,
+                algo_kwargs=learner_kwargs,
+                # A seed stream of its own: scoring leaves the run's best responses as they were.
+                seed=best_response_seed(self.seed, k, index + len(self.agents) + 1),
+                timesteps=timesteps,
+                opponent_pool=self.pools[other].directory,
+                opponent_best_responses=None if k == self.pools[other].n_best_responses else k,
+                n_envs=self.n_envs,
+                path=directory / f"iteration_{k + 1:04d}_{agent}_reference.zip",
+                torch_threads=self.torch_threads,
+            )
+            model = job.load_trained() if job.path.exists() else train_best_response(job)
+            value, se = expected_return(self.env_fn, agent, model, opponent, episodes, eval_seed)
+            average, average_se = profile[agent]
+            record[f"{agent}/best_response_return"] = value
+            record[f"{agent}/best_response_return_se"] = se
+            record[f"{agent}/average_return"] = average
+            record[f"{agent}/average_return_se"] = average_se
+            record[f"{agent}/exploitability"] = value - average
+            record[f"{agent}/exploitability_se"] = float(np.hypot(se, average_se))
+            total += value - average
+            variance += se**2 + average_se**2
+        record["exploitability"] = total
+        record["exploitability_se"] = float(np.sqrt(variance))
+        return record
 
     def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
         """
