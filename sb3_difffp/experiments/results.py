@@ -225,7 +225,10 @@ def score_runs(
 
 
 def scores_markdown(rows: list[dict[str, Any]]) -> str:
-    """One line per run and profile: the total and each player's exploitability, mean ± standard error over seeds."""
+    """
+    One line per run and profile: the total and each player's exploitability, mean ± standard error over seeds (with
+    one seed, ± the standard error of its evaluation).
+    """
     agents = [key.split("/")[0] for key in rows[0] if key.endswith("/exploitability")]
     lines = [
         "| run | after iteration | seeds | exploitability | " + " | ".join(agents) + " |",
@@ -238,7 +241,8 @@ def scores_markdown(rows: list[dict[str, Any]]) -> str:
         cells = []
         for key in ("exploitability", *(f"{agent}/exploitability" for agent in agents)):
             mean, se = mean_and_standard_error(np.array([[row[key]] for row in group]))
-            cells.append(f"{mean[0]:.3g} ± {se[0]:.2g}")
+            spread = se[0] if len(group) > 1 else group[0][f"{key}_se"]
+            cells.append(f"{mean[0]:.3g} ± {spread:.2g}")
         lines.append(f"| {name} | {n} | {len(group)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
