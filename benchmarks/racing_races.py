@@ -1,0 +1,87 @@
+"""
+What the racing runs' average policies do on the track, iteration by iteration: the length of a race, how it ends,
+the distance each car covers and its mean speed (the paper's Fig. 1 reads "completion time" off such races).
+
+    python benchmarks/racing_races.py benchmarks/logs/racing_study/racing_* --iterations 1 3 6 --races 10 \\
+        --out benchmarks/logs/racing_study/races.json
+
+Each (run, seed, iteration) plays the same seeded starts; both players' average strategies draw one member per race.
+"""
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+
+def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -> dict:
+    """``n_races`` races of the two average strategies after ``n_best_responses`` iterations, summarised."""
+    env = run.config.env_fn()()
+    agents = list(env.possible_agents)
+    policies = {agent: run.average_policy(seed_dir, agent, seed + i, n_best_responses) for i, agent in enumerate(agents)}
+    lengths, endings, outcomes = [], Counter(), Counter()
+    distance = {agent: [] for agent in agents}
+    speed = {agent: [] for agent in agents}
+    for race in range(n_races):
+        observations, infos = env.reset(seed=seed + race)
+        start = {agent: infos[agent]["arclength"] for agent in agents}
+        states, first, steps, speeds = dict.fromkeys(agents), True, 0, {agent: [] for agent in agents}
+        while env.agents:
+            actions = {}
+            for agent in env.agents:
+                action, states[agent] = policies[agent].predict(
+                    observations[agent][None], state=states[agent], episode_start=np.array([first])
+                )
+                actions[agent] = action[0]
+            first = False
+            observations, _, _, _, infos = env.step(actions)
+            steps += 1
+            for agent in agents:
+                speeds[agent].append(infos[agent]["speed"])
+        lengths.append(steps)
+        endings[infos[agents[0]].get("ended_by", "?")] += 1
+        outcomes[infos[agents[0]].get("outcome", "?")] += 1
+        for agent in agents:
+            distance[agent].append(infos[agent]["arclength"] - start[agent])
+            speed[agent].append(float(np.mean(speeds[agent])))
+    env.close()
+    return {
+        "mean_steps": float(np.mean(lengths)),
+        "ended_by": dict(endings),
+        f"{agents[0]}_outcomes": dict(outcomes),
+        **{f"{agent}_distance_m": float(np.mean(distance[agent])) for agent in agents},
+        **{f"{agent}_speed_ms": float(np.mean(speed[agent])) for agent in agents},
+    }
+
+
+def main() -> None:
+    import torch as th
+
+    from sb3_difffp.experiments import load_run
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", help="racing results folders of `sb3-difffp fp`")
+    parser.add_argument("--iterations", type=int, nargs="+", default=[1, 6])
+    parser.add_argument("--races", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    results = []
+    for path in args.runs:
+        run = load_run(path)
+        for seed_dir in run.seed_dirs:
+            for k in args.iterations:
+                row = {"run": run.name, "seed_dir": seed_dir.name, "iteration": k}
+                row.update(races(run, seed_dir, k, args.races, args.seed))
+                results.append(row)
+                print(json.dumps(row))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
