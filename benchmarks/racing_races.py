@@ -18,6 +18,8 @@ import numpy as np
 
 def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -> dict:
     """``n_races`` races of the two average strategies after ``n_best_responses`` iterations, summarised."""
+    from sb3_difffp.experiments.results import episode_infos
+
     env = run.config.env_fn()()
     agents = list(env.possible_agents)
     policies = {agent: run.average_policy(seed_dir, agent, seed + i, n_best_responses) for i, agent in enumerate(agents)}
@@ -25,27 +27,14 @@ def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -
     distance = {agent: [] for agent in agents}
     speed = {agent: [] for agent in agents}
     for race in range(n_races):
-        observations, infos = env.reset(seed=seed + race)
-        start = {agent: infos[agent]["arclength"] for agent in agents}
-        states, first, steps, speeds = dict.fromkeys(agents), True, 0, {agent: [] for agent in agents}
-        while env.agents:
-            actions = {}
-            for agent in env.agents:
-                action, states[agent] = policies[agent].predict(
-                    observations[agent][None], state=states[agent], episode_start=np.array([first])
-                )
-                actions[agent] = action[0]
-            first = False
-            observations, _, _, _, infos = env.step(actions)
-            steps += 1
-            for agent in agents:
-                speeds[agent].append(infos[agent]["speed"])
-        lengths.append(steps)
-        endings[infos[agents[0]].get("ended_by", "?")] += 1
-        outcomes[infos[agents[0]].get("outcome", "?")] += 1
+        steps = episode_infos(env, policies, seed + race)
+        first, last = steps[0], steps[-1]
+        lengths.append(len(steps) - 1)
+        endings[last[agents[0]].get("ended_by", "?")] += 1
+        outcomes[last[agents[0]].get("outcome", "?")] += 1
         for agent in agents:
-            distance[agent].append(infos[agent]["arclength"] - start[agent])
-            speed[agent].append(float(np.mean(speeds[agent])))
+            distance[agent].append(last[agent]["arclength"] - first[agent]["arclength"])
+            speed[agent].append(float(np.mean([infos[agent]["speed"] for infos in steps[1:]])))
     env.close()
     return {
         "mean_steps": float(np.mean(lengths)),

@@ -91,14 +91,7 @@ def _tournament(args: argparse.Namespace) -> int:
     except ValueError as error:  # runs of different games, or env_kwargs the policies cannot play
         print(f"sb3-difffp tournament: {error}", file=sys.stderr)
         return 2
-    table = tournament_markdown(rows)
-    print(table, end="")
-    if args.out is not None:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "tournament.md").write_text(table)
-        (out / "tournament.csv").write_text(tournament_csv(rows))
-        print(f"written to {out / 'tournament.md'} and {out / 'tournament.csv'}")
+    _print_table(tournament_markdown(rows), tournament_csv(rows), args.out, "tournament")
     return 0
 
 
@@ -115,15 +108,19 @@ def _exploitability(args: argparse.Namespace) -> int:
     except ValueError as error:  # a profile the runs do not have; ConfigError is one too
         print(f"sb3-difffp exploitability: {error}", file=sys.stderr)
         return 2
-    table = scores_markdown(rows)
-    print(table, end="")
-    if args.out is not None:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "exploitability.md").write_text(table)
-        (out / "exploitability.csv").write_text(rows_csv(rows))
-        print(f"written to {out / 'exploitability.md'} and {out / 'exploitability.csv'}")
+    _print_table(scores_markdown(rows), rows_csv(rows), args.out, "exploitability")
     return 0
+
+
+def _print_table(markdown: str, csv: str, out: str | None, name: str) -> None:
+    """Print a results table, and write it as ``name``.md and ``name``.csv into ``out`` if given."""
+    print(markdown, end="")
+    if out is not None:
+        folder = Path(out)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / f"{name}.md").write_text(markdown)
+        (folder / f"{name}.csv").write_text(csv)
+        print(f"written to {folder / f'{name}.md'} and {folder / f'{name}.csv'}")
 
 
 def _plot(args: argparse.Namespace) -> int:

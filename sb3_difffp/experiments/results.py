@@ -347,22 +347,15 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
     return _save(figure, path)
 
 
-def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | None = None) -> dict[str, np.ndarray]:
+def episode_infos(env: ParallelEnv, policies: dict[str, Any], seed: int) -> list[dict[str, dict[str, Any]]]:
     """
-    One episode of both players' average policies as they were after ``n_best_responses`` iterations, with the
-    positions the game reports in ``info[agent]["position"]`` (the racing cars' x, y).
+    One episode of ``policies`` (SB3's ``predict``; a MixturePolicy draws its member as the episode starts), one
+    observation at a time.
 
-    :return: agent name -> positions, shape (steps + 1, 2)
+    :return: the infos of the reset and of every step
     """
-    env = run.config.env_fn()()
-    seed_dir = run.seed_dirs[0] if seed_dir is None else seed_dir
-    policies = {
-        agent: run.average_policy(seed_dir, agent, seed + i, n_best_responses) for i, agent in enumerate(env.possible_agents)
-    }
     observations, infos = env.reset(seed=seed)
-    if not all("position" in infos.get(agent, {}) for agent in env.possible_agents):
-        raise ValueError(f"Game {run.config.game!r} reports no positions in its infos: trajectories are for racing.")
-    paths = {agent: [infos[agent]["position"]] for agent in env.possible_agents}
+    steps = [infos]
     states = dict.fromkeys(env.possible_agents)
     start = True
     while env.agents:
@@ -374,10 +367,27 @@ def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | 
             actions[agent] = action[0]
         start = False
         observations, _, _, _, infos = env.step(actions)
-        for agent in paths:
-            paths[agent].append(infos[agent]["position"])
+        steps.append(infos)
+    return steps
+
+
+def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | None = None) -> dict[str, np.ndarray]:
+    """
+    One episode of both players' average policies as they were after ``n_best_responses`` iterations, with the
+    positions the game reports in ``info[agent]["position"]`` (the racing cars' x, y).
+
+    :return: agent name -> positions, shape (steps + 1, 2)
+    """
+    env = run.config.env_fn()()
+    agents = list(env.possible_agents)
+    _, infos = env.reset(seed=seed)
+    if not all("position" in infos.get(agent, {}) for agent in agents):
+        raise ValueError(f"Game {run.config.game!r} reports no positions in its infos: trajectories are for racing.")
+    seed_dir = run.seed_dirs[0] if seed_dir is None else seed_dir
+    policies = {agent: run.average_policy(seed_dir, agent, seed + i, n_best_responses) for i, agent in enumerate(agents)}
+    steps = episode_infos(env, policies, seed)
     env.close()
-    return {agent: np.asarray(points, dtype=np.float64) for agent, points in paths.items()}
+    return {agent: np.array([infos[agent]["position"] for infos in steps], dtype=np.float64) for agent in agents}
 
 
 def plot_trajectories(run: Run, iterations: list[int], path: str | os.PathLike, seed: int = 0) -> Path:

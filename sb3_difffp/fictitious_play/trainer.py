@@ -58,6 +58,28 @@ def _is_int_at_least(value: Any, minimum: int) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= minimum
 
 
+def _eq3(best_response_returns: dict[str, tuple[float, float]], profile: dict[str, tuple[float, float]]) -> dict[str, float]:
+    """
+    Eq. 3 from both terms, each a (mean, standard error) per player: ``eps_i = f_i(BR_i, pi^-i) - f_i(pi^i, pi^-i)``
+    and the total, with standard errors that combine the terms' as if independent.
+    """
+    record: dict[str, float] = {}
+    total, variance = 0.0, 0.0
+    for agent, (value, se) in best_response_returns.items():
+        average, average_se = profile[agent]
+        record[f"{agent}/best_response_return"] = value
+        record[f"{agent}/best_response_return_se"] = se
+        record[f"{agent}/average_return"] = average
+        record[f"{agent}/average_return_se"] = average_se
+        record[f"{agent}/exploitability"] = value - average
+        record[f"{agent}/exploitability_se"] = float(np.hypot(se, average_se))
+        total += value - average
+        variance += se**2 + average_se**2
+    record["exploitability"] = total
+    record["exploitability_se"] = float(np.sqrt(variance))
+    return record
+
+
 def best_response_seed(seed: int, iteration: int, player: int) -> int:
     """The seed of player ``player``'s best response at ``iteration``: independent streams from (seed, k, i)."""
     return int(np.random.SeedSequence([seed, iteration, player]).generate_state(1)[0])
@@ -380,28 +402,23 @@ class FictitiousPlay:
         start = time.perf_counter()
         eval_seed = best_response_seed(self.seed, k, len(self.agents))
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
-        total, variance = 0.0, 0.0
         # f_i(pi^i_k, pi^-i_k) for both players from one set of games: the profile's k x k pairs of members are the
         # larger part of the evaluation.
         profile = expected_returns(
             self.env_fn, {agent: self.average_policy(agent) for agent in self.agents}, self.eval_episodes, eval_seed
         )
-        for agent in self.agents:
-            opponent = self.average_policy(self._other(agent))
-            br_value, br_se = expected_return(
-                self.env_fn, agent, best_responses[agent], opponent, self.eval_episodes, eval_seed
+        best_response_returns = {
+            agent: expected_return(
+                self.env_fn,
+                agent,
+                best_responses[agent],
+                self.average_policy(self._other(agent)),
+                self.eval_episodes,
+                eval_seed,
             )
-            value, se = profile[agent]
-            record[f"{agent}/best_response_return"] = br_value
-            record[f"{agent}/best_response_return_se"] = br_se
-            record[f"{agent}/average_return"] = value
-            record[f"{agent}/average_return_se"] = se
-            record[f"{agent}/exploitability"] = br_value - value
-            record[f"{agent}/exploitability_se"] = float(np.hypot(br_se, se))
-            total += br_value - value
-            variance += br_se**2 + se**2
-        record["exploitability"] = total
-        record["exploitability_se"] = float(np.sqrt(variance))
+            for agent in self.agents
+        }
+        record.update(_eq3(best_response_returns, profile))
         if self.reference_learner is not None:
             scores = self._scores(
                 k,
@@ -504,8 +521,7 @@ class FictitiousPlay:
         scoring reuses them), given the profile's returns.
         """
         eval_seed = best_response_seed(self.seed, k, len(self.agents))
-        record: dict[str, Any] = {}
-        total, variance = 0.0, 0.0
+        best_response_returns = {}
         for index, agent in enumerate(self.agents):
             other = self._other(agent)
             opponent = self.average_policy(other, n_best_responses=k)
@@ -525,19 +541,8 @@ class FictitiousPlay:
                 torch_threads=self.torch_threads,
             )
             model = job.load_trained() if job.path.exists() else train_best_response(job)
-            value, se = expected_return(self.env_fn, agent, model, opponent, episodes, eval_seed)
-            average, average_se = profile[agent]
-            record[f"{agent}/best_response_return"] = value
-            record[f"{agent}/best_response_return_se"] = se
-            record[f"{agent}/average_return"] = average
-            record[f"{agent}/average_return_se"] = average_se
-            record[f"{agent}/exploitability"] = value - average
-            record[f"{agent}/exploitability_se"] = float(np.hypot(se, average_se))
-            total += value - average
-            variance += se**2 + average_se**2
-        record["exploitability"] = total
-        record["exploitability_se"] = float(np.sqrt(variance))
-        return record
+            best_response_returns[agent] = expected_return(self.env_fn, agent, model, opponent, episodes, eval_seed)
+        return _eq3(best_response_returns, profile)
 
     def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
         """
