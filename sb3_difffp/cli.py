@@ -162,6 +162,19 @@ class _MergeKeyValues(argparse.Action):
         setattr(namespace, self.dest, {**(getattr(namespace, self.dest) or {}), **dict(values)})
 
 
+def _add_key_values(parser: argparse.ArgumentParser, flag: str, help: str) -> None:
+    """An option of ``KEY:VALUE`` items, merged into one dict (None when not given)."""
+    parser.add_argument(
+        flag,
+        type=_key_value,
+        nargs="+",
+        action=_MergeKeyValues,
+        default=None,
+        metavar="KEY:VALUE",
+        help=help + " (YAML values)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sb3-difffp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -203,15 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     tourney.add_argument("--games", type=int, default=100, help="games per pairing and role (default: 100)")
     tourney.add_argument("--seed", type=int, default=0, help="seed of the games (default: 0)")
     tourney.add_argument("--out", default=None, help="also write tournament.md and tournament.csv into this folder")
-    tourney.add_argument(
-        "--env-kwargs",
-        type=_key_value,
-        nargs="+",
-        action=_MergeKeyValues,
-        default=None,
-        metavar="KEY:VALUE",
-        help="play a variant of the runs' game, e.g. --env-kwargs track:oval (values are read as YAML)",
-    )
+    _add_key_values(tourney, "--env-kwargs", "play a variant of the runs' game, e.g. --env-kwargs track:oval")
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     tourney.set_defaults(handler=_tournament)
 
@@ -221,14 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`")
     score.add_argument("--learner", default="sac", help="the scoring learner: diffusion_ql, qsm, sac, td3 (default: sac)")
     score.add_argument("--timesteps", type=int, default=None, help="its training steps (default: each run's br_timesteps)")
-    score.add_argument(
-        "--hyperparams",
-        type=_key_value,
-        nargs="+",
-        action=_MergeKeyValues,
-        default=None,
-        metavar="KEY:VALUE",
-        help="its hyperparameters, e.g. learning_starts:500 'policy_kwargs:dict(net_arch=[64, 64])'",
+    _add_key_values(
+        score, "--hyperparams", "its hyperparameters, e.g. learning_starts:500 'policy_kwargs:dict(net_arch=[64])'"
     )
     score.add_argument(
         "--iterations", type=int, nargs="+", default=None, help="score the average after these iterations (default: the last)"
