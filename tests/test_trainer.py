@@ -1,4 +1,5 @@
 import json
+import shutil
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -22,6 +23,7 @@ from sb3_difffp.fictitious_play import (
     parameter_hash,
     trainer,
 )
+from sb3_difffp.fictitious_play.executors import train_best_response
 from sb3_difffp.fictitious_play.trainer import best_response_seed
 
 AGENTS = ["player_0", "player_1"]
@@ -520,13 +522,42 @@ def test_score_afterwards_equals_the_reference_learner(tmp_path):
     # Without the history's standard errors the profile is played again, on the same games.
     first = plain.score(TD3, tiny_kwargs(), timesteps=80, n_best_responses=1)
     plain.history[1] = {key: value for key, value in plain.history[1].items() if not key.endswith("average_return_se")}
+    shutil.rmtree(plain.save_dir / "scores")
     assert plain.score(TD3, tiny_kwargs(), timesteps=80, n_best_responses=1) == first
 
-    # The final average, which no iteration scored; the same seed gives the same score, and nothing is left on disk.
+    # The final average, which no iteration scored; the same seed gives the same score.
     final = plain.score(TD3, tiny_kwargs(), timesteps=80)
     assert final["n_best_responses"] == 2 and np.isfinite(final["exploitability"])
-    assert final == plain.score(TD3, tiny_kwargs(), timesteps=80)
-    assert not list(plain.save_dir.glob("score_*"))
+    (folder,) = (plain.save_dir / "scores").iterdir()
+    shutil.rmtree(folder)
+    assert plain.score(TD3, tiny_kwargs(), timesteps=80) == final
+
+
+def test_a_killed_score_resumes(tmp_path, monkeypatch):
+    import sb3_difffp.fictitious_play.trainer as trainer_module
+
+    fp = make_fp(tmp_path / "run", n_iterations=1).learn()
+    expected = make_fp(tmp_path / "other", n_iterations=1).learn().score(TD3, tiny_kwargs(), timesteps=80)
+    trained = []
+
+    def train_then_die(job):
+        if trained:
+            raise KeyboardInterrupt  # killed while training the second player's best response
+        trained.append(job.agent)
+        return train_best_response(job)
+
+    monkeypatch.setattr(trainer_module, "train_best_response", train_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        fp.score(TD3, tiny_kwargs(), timesteps=80)
+    monkeypatch.setattr(
+        trainer_module, "train_best_response", lambda job: trained.append(job.agent) or train_best_response(job)
+    )
+    assert fp.score(TD3, tiny_kwargs(), timesteps=80) == expected
+    assert trained == [AGENTS[0], AGENTS[1]]  # the first best response was read back, not trained again
+    # Asked again, the score is read back without any training; other settings get a folder of their own.
+    assert fp.score(TD3, tiny_kwargs(), timesteps=80) == expected and len(trained) == 2
+    fp.score(TD3, tiny_kwargs(), timesteps=60)
+    assert len(list((fp.save_dir / "scores").iterdir())) == 2
 
 
 @pytest.mark.parametrize(

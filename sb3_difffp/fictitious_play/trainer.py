@@ -19,9 +19,9 @@ it is trained, the evaluation likewise, the pools' manifests and the history are
 :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk.
 """
 
+import hashlib
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -462,7 +462,8 @@ class FictitiousPlay:
 
         It scores as ``reference_learner`` does, with the same seeds and games: a run made with
         ``reference_learner=learner`` records this ``exploitability`` as ``reference/exploitability`` of iteration
-        ``n + 1``. The profile's returns are taken from the history where it played the same games.
+        ``n + 1``. The profile's returns are taken from the history where it played the same games. The scoring's best
+        responses and result are kept in ``save_dir/scores/``: killed, it resumes; asked again, it is read back.
 
         :param learner: an SB3 off-policy algorithm class
         :param learner_kwargs: its keyword arguments (besides policy, env, seed)
@@ -484,16 +485,38 @@ class FictitiousPlay:
         if timesteps is not None and not _is_int_at_least(timesteps, 1):
             raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
         steps = self._timesteps(n) if timesteps is None else int(timesteps)
+        kwargs = dict(learner_kwargs or {})
+        directory = self._score_directory(learner, kwargs, steps, episodes)
+        result_path = directory / f"after_{int(n):04d}.json"
+        if result_path.exists():
+            return json.loads(result_path.read_text())
         threads = th.get_num_threads()
         if self.torch_threads is not None:
             th.set_num_threads(self.torch_threads)
         try:
             profile = self._profile(int(n), episodes)
-            with tempfile.TemporaryDirectory(prefix="score_", dir=self.save_dir) as directory:
-                scores = self._scores(int(n), learner, dict(learner_kwargs or {}), steps, episodes, profile, Path(directory))
+            scores = self._scores(int(n), learner, kwargs, steps, episodes, profile, directory)
         finally:
             th.set_num_threads(threads)
-        return {"n_best_responses": int(n), **scores}
+        result = {"n_best_responses": int(n), **scores}
+        _write_json(result_path, result)
+        return result
+
+    def _score_directory(self, learner: type[BaseAlgorithm], kwargs: dict[str, Any], timesteps: int, episodes: int) -> Path:
+        """
+        Where a scoring keeps its best responses and results, one folder per learner, settings and budget: a scoring
+        killed part way goes on from its last saved best response, and one asked again is read back. (Settings whose
+        repr changes from process to process, such as a lambda, get a new folder each time.)
+        """
+        settings = (
+            f"{learner.__module__}:{learner.__qualname__}|{sorted(kwargs.items())!r}|{self.policy!r}|{timesteps}|{episodes}"
+        )
+        digest = hashlib.sha256(settings.encode("utf-8")).hexdigest()[:12]
+        directory = self.save_dir / "scores" / f"{learner.__name__.lower()}_{timesteps}steps_{episodes}episodes_{digest}"
+        directory.mkdir(parents=True, exist_ok=True)
+        if not (directory / "settings.txt").exists():
+            write_atomically(directory / "settings.txt", (settings + "\n").encode("utf-8"))
+        return directory
 
     def _profile(self, k: int, episodes: int) -> dict[str, tuple[float, float]]:
         """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
