@@ -106,6 +106,10 @@ def test_custom_rate_in_pool(tmp_path, sac):
     reopened = CheckpointPool.load(tmp_path / "lambda")
     with pytest.raises(ValueError, match="weighting="):
         reopened.add(sac, 2)
+    # The average as it stands needs no weighting; an earlier one must be rebuilt with it.
+    assert reopened.mixture(n_best_responses=1).weights.tolist() == reopened.mixture().weights.tolist() == [1.0]
+    with pytest.raises(ValueError, match=r"reopen it with CheckpointPool\.load"):
+        reopened.mixture(n_best_responses=0)
     reopened = CheckpointPool.load(tmp_path / "lambda", weighting=lambda k: 1 / (k + 1))
     reopened.add(sac, 2)
     np.testing.assert_allclose(reopened.weights, [0, 0.5, 0.5])

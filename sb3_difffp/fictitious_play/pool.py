@@ -455,11 +455,12 @@ class CheckpointPool:
 
         :param seed: seed of the mixture's generator
         :param n_best_responses: the average strategy of an earlier iteration: the first ``n_best_responses``
-            best responses and the uniform member, weighted by the pool's rule as they were then (default: now)
+            best responses and the uniform member, weighted by the pool's rule as they were then (default, or all the
+            pool's best responses: now, with the stored weights, which a weighting callable needs no reopening for)
         :param kwargs: further arguments of ``MixturePolicy`` (``isolate_torch_rng``, ``observation_space``)
         """
         weights = self.weights
-        if n_best_responses is not None:
+        if n_best_responses is not None and n_best_responses != self.n_best_responses:
             if not 0 <= n_best_responses <= self.n_best_responses:
                 raise ValueError(
                     f"n_best_responses must be between 0 and {self.n_best_responses} (the pool's best responses), "

@@ -441,10 +441,7 @@ class FictitiousPlay:
         """
         if agent not in self.pools:
             raise ValueError(f"Unknown player {agent!r}: the players are {self.agents}.")
-        pool = self.pools[agent]
-        # The pool as it is needs no rebuilt weights (a weighting callable cannot rebuild them).
-        past = None if n_best_responses == pool.n_best_responses else n_best_responses
-        return pool.mixture(seed=seed, n_best_responses=past)
+        return self.pools[agent].mixture(seed=seed, n_best_responses=n_best_responses)
 
     def score(
         self,
@@ -477,6 +474,7 @@ class FictitiousPlay:
         n = done if n_best_responses is None else n_best_responses
         if not _is_int_at_least(n, 0) or n > done:
             raise ValueError(f"n_best_responses must be an integer from 0 to {done} (the iterations done), got {n!r}.")
+        n = int(n)
         if not _is_off_policy_class(learner):
             raise ValueError(f"The scoring learner must be an SB3 off-policy algorithm class, got {learner!r}.")
         episodes = self.eval_episodes if eval_episodes is None else eval_episodes
@@ -487,18 +485,18 @@ class FictitiousPlay:
         steps = self._timesteps(n) if timesteps is None else int(timesteps)
         kwargs = dict(learner_kwargs or {})
         directory = self._score_directory(learner, kwargs, steps, episodes)
-        result_path = directory / f"after_{int(n):04d}.json"
+        result_path = directory / f"after_{n:04d}.json"
         if result_path.exists():
             return json.loads(result_path.read_text())
         threads = th.get_num_threads()
         if self.torch_threads is not None:
             th.set_num_threads(self.torch_threads)
         try:
-            profile = self._profile(int(n), episodes)
-            scores = self._scores(int(n), learner, kwargs, steps, episodes, profile, directory)
+            profile = self._profile(n, episodes)
+            scores = self._scores(n, learner, kwargs, steps, episodes, profile, directory)
         finally:
             th.set_num_threads(threads)
-        result = {"n_best_responses": int(n), **scores}
+        result = {"n_best_responses": n, **scores}
         _write_json(result_path, result)
         return result
 
@@ -558,7 +556,7 @@ class FictitiousPlay:
                 seed=best_response_seed(self.seed, k, index + len(self.agents) + 1),
                 timesteps=timesteps,
                 opponent_pool=self.pools[other].directory,
-                opponent_best_responses=None if k == self.pools[other].n_best_responses else k,
+                opponent_best_responses=k,
                 n_envs=self.n_envs,
                 path=directory / f"iteration_{k + 1:04d}_{agent}_reference.zip",
                 torch_threads=self.torch_threads,
