@@ -13,6 +13,18 @@ NET_ARCH = [256, 256]
 CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "SAC": (SAC, {}),
     "TD3": (TD3, {}),
+    "DiffusionQL": (DiffusionQL, {}),
+    "DiffusionQL noise=0": (DiffusionQL, {"exploration_noise_std": 0.0}),
+    "DiffusionQL noise=0.2": (DiffusionQL, {"exploration_noise_std": 0.2}),
+    "DiffusionQL radius=None": (DiffusionQL, {"refinement_radius": None}),
+    "DiffusionQL radius=0.5": (DiffusionQL, {"refinement_radius": 0.5}),
+    "DiffusionQL T=5": (DiffusionQL, {"n_diffusion_steps": 5}),
+    # The defaults before exploration noise, the DDIM deterministic action and the refinement warm-up.
+    "DiffusionQL previous defaults": (
+        DiffusionQL,
+        {"n_diffusion_steps": 5, "exploration_noise_std": 0.0, "refinement_starts": 0},
+    ),
+    "QSM official": (QSM, {"q_score_normalization": "none", "q_score_scale": 50.0, "n_diffusion_steps": 5}),
     "DiffusionQL action_gradient": (DiffusionQL, {"persist_refined_actions": True}),
     "DiffusionQL action_gradient no-persist": (DiffusionQL, {"persist_refined_actions": False}),
     "DiffusionQL action_gradient no-persist K=20": (

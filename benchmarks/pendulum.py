@@ -2,12 +2,12 @@
 
 Every (configuration, seed) is one job, run in a pool of worker processes with one torch thread each,
 seed-major so that the configurations of a seed run side by side, under the same load. A job trains to
-each checkpoint, evaluates there (deterministic actions, ``--eval-episodes`` episodes on an evaluation
-env seeded identically for every configuration), and writes ``<out>/<config>__seed<k>.json``. Finished
+each checkpoint, evaluates there (deterministic and stochastic actions, ``--eval-episodes`` episodes each on
+an evaluation env seeded identically for every configuration), and writes ``<out>/<config>__seed<k>.json``. Finished
 jobs are skipped, so an interrupted study resumes where it stopped.
 
     python benchmarks/pendulum.py run --seeds 0 1 2 3 4 --timesteps 20000 --workers 2
-    python benchmarks/pendulum.py summary            # markdown table for RESULTS.md
+    python benchmarks/pendulum.py summary            # markdown tables for RESULTS.md (rliable IQM intervals)
 """
 
 import argparse
@@ -36,7 +36,9 @@ def job_path(out: Path, config: str, seed: int) -> Path:
     return out / f"{config.replace(' ', '_').replace('=', '')}__seed{seed}.json"
 
 
-def run_job(config: str, seed: int, timesteps: int, checkpoints: list[int], eval_episodes: int, out: str) -> str:
+def run_job(
+    config: str, seed: int, timesteps: int, checkpoints: list[int], eval_episodes: int, out: str, save_models: bool
+) -> str:
     import torch as th
     from configs import make_model
     from stable_baselines3.common.evaluation import evaluate_policy
@@ -53,13 +55,28 @@ def run_job(config: str, seed: int, timesteps: int, checkpoints: list[int], eval
         start = time.perf_counter()
         model.learn(checkpoint - model.num_timesteps, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - start
-        eval_env = Monitor(gym.make("Pendulum-v1"))
-        eval_env.reset(seed=10_000 + seed)
-        eval_env.action_space.seed(10_000 + seed)
-        mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
-        record["evals"][str(checkpoint)] = float(mean_return)
+        returns = {}
+        for mode in ("deterministic", "stochastic"):
+            eval_env = Monitor(gym.make("Pendulum-v1"))
+            eval_env.reset(seed=10_000 + seed)
+            eval_env.action_space.seed(10_000 + seed)
+            mean_return, _ = evaluate_policy(
+                model, eval_env, n_eval_episodes=eval_episodes, deterministic=mode == "deterministic"
+            )
+            returns[mode] = float(mean_return)
+        record["evals"][str(checkpoint)] = returns["deterministic"]
+        record.setdefault("evals_stochastic", {})[str(checkpoint)] = returns["stochastic"]
         record["train_seconds"][str(checkpoint)] = train_seconds
-        print(f"{config} seed {seed}: {checkpoint} steps, return {mean_return:.1f}, {train_seconds:.0f} s", flush=True)
+        if hasattr(model, "policy_spread"):
+            record.setdefault("policy_spread", {})[str(checkpoint)] = model.logger.name_to_value.get("train/policy_spread")
+        print(
+            f"{config} seed {seed}: {checkpoint} steps, return {returns['deterministic']:.1f} (deterministic), "
+            f"{returns['stochastic']:.1f} (stochastic), {train_seconds:.0f} s",
+            flush=True,
+        )
+    if save_models:
+        (Path(out) / "models").mkdir(exist_ok=True)
+        model.save(Path(out) / "models" / path.stem)
     record["seconds_per_step"] = train_seconds / model.num_timesteps
     record["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
     tmp = path.with_suffix(".tmp")
@@ -72,7 +89,7 @@ def run(args: argparse.Namespace) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [
-        (config, seed, args.timesteps, args.checkpoints, args.eval_episodes, str(out))
+        (config, seed, args.timesteps, args.checkpoints, args.eval_episodes, str(out), args.save_models)
         for seed in args.seeds
         for config in args.configs
         if not job_path(out, config, seed).exists()
@@ -91,23 +108,46 @@ def mean_ci(values: list[float]) -> str:
     return f"{values.mean():.0f} ± {half:.0f}"
 
 
+def iqm_interval(values: list[float], reps: int = 2000) -> str:
+    """The interquartile mean over seeds with rliable's 95% stratified-bootstrap interval."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    scores = {"run": np.asarray(values, dtype=float).reshape(-1, 1)}
+    point, interval = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
+    low, high = interval["run"][:, 0]
+    return f"{point['run'][0]:.0f} [{low:.0f}, {high:.0f}]"
+
+
 def summary(args: argparse.Namespace) -> None:
     records = [json.loads(p.read_text()) for p in sorted(Path(args.out).glob("*.json"))]
     by_config: dict[str, list[dict]] = {}
     for record in records:
         by_config.setdefault(record["config"], []).append(record)
     checkpoints = sorted({int(c) for r in records for c in r["evals"]})
-    header = "| configuration | seeds | " + " | ".join(f"return at {c // 1000}k" for c in checkpoints)
-    # Wall time of whole learn() loops: jobs ran two at a time under varying load, so compare speed with speed.py.
-    print(header + " | ms per env step |")
-    print("|---" * (len(checkpoints) + 3) + "|")
+    for title, key in (("deterministic", "evals"), ("stochastic", "evals_stochastic")):
+        print(f"\n{title} evaluation: mean ± 95% t-interval over seeds; IQM [95% bootstrap interval]\n")
+        header = "| configuration | seeds | " + " | ".join(f"{c // 1000}k mean | {c // 1000}k IQM" for c in checkpoints)
+        print(header + " |")
+        print("|---" * (2 * len(checkpoints) + 2) + "|")
+        for config, rows in by_config.items():
+            cells = []
+            for c in checkpoints:
+                values = [r[key][str(c)] for r in rows if str(c) in r.get(key, {})]
+                cells += [mean_ci(values), iqm_interval(values)] if values else ["", ""]
+            print(f"| {config} | {len(rows)} | " + " | ".join(cells) + " |")
+    print("\nper seed at the last checkpoint (deterministic / stochastic)\n")
+    last = str(checkpoints[-1])
+    seeds = sorted({r["seed"] for r in records})
+    print("| configuration | " + " | ".join(f"seed {s}" for s in seeds) + " |")
+    print("|---" * (len(seeds) + 1) + "|")
     for config, rows in by_config.items():
-        cells = []
-        for c in checkpoints:
-            values = [r["evals"][str(c)] for r in rows if str(c) in r["evals"]]
-            cells.append(mean_ci(values) if values else "")
-        ms = 1e3 * np.mean([r["seconds_per_step"] for r in rows])
-        print(f"| {config} | {len(rows)} | " + " | ".join(cells) + f" | {ms:.1f} |")
+        by_seed = {r["seed"]: r for r in rows}
+        cells = [
+            f"{by_seed[s]['evals'][last]:.0f} / {by_seed[s]['evals_stochastic'][last]:.0f}" if s in by_seed else ""
+            for s in seeds
+        ]
+        print(f"| {config} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:
@@ -121,6 +161,7 @@ def main() -> None:
     run_parser.add_argument("--eval-episodes", type=int, default=10)
     run_parser.add_argument("--workers", type=int, default=2)
     run_parser.add_argument("--out", default=str(DEFAULT_OUT))
+    run_parser.add_argument("--save-models", action="store_true", help="keep each final model in <out>/models")
     run_parser.set_defaults(handler=run)
     summary_parser = commands.add_parser("summary")
     summary_parser.add_argument("--out", default=str(DEFAULT_OUT))

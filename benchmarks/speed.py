@@ -20,6 +20,8 @@ from configs import CONFIGS, make_model
 def make(name: str, seed: int = 0):
     model = make_model(name, "Pendulum-v1", seed, learning_starts=1000)
     model.learn(1000)  # fills the buffer with uniform-random steps, no update yet
+    if hasattr(model, "refinement_starts"):
+        model.refinement_starts = 0  # time the whole update, refinement included, not the first updates without it
     return model
 
 

@@ -3,12 +3,14 @@
 import numpy as np
 import pytest
 import torch as th
-from conftest import MODEL_LIST, SMALL, SpacesEnv
+from conftest import MODEL_LIST, SMALL, PointMassOracle, SpacesEnv
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_difffp import QSM, DiffusionNStepReplayBuffer, DiffusionQL, DiffusionReplayBuffer
+from sb3_difffp.envs import TwoPeakBandit
 
 BOX = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
@@ -150,3 +152,97 @@ def test_policy_kwargs_of_the_caller_left_as_given(model_class):
     model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs)
     assert policy_kwargs == {"net_arch": [8]}
     TD3("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs)
+
+
+DEFAULT_EXPLORATION = {DiffusionQL: 0.1, QSM: 0.1}
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_default_exploration_noise(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
+    assert isinstance(model.action_noise, NormalActionNoise)
+    np.testing.assert_array_equal(model.action_noise._mu, np.zeros(1))
+    np.testing.assert_allclose(model.action_noise._sigma, DEFAULT_EXPLORATION[model_class] * np.ones(1))
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_exploration_noise_options(model_class):
+    assert model_class("MlpPolicy", "Pendulum-v1", exploration_noise_std=0.0).action_noise is None
+    model = model_class("MlpPolicy", "Pendulum-v1", exploration_noise_std=0.3)
+    np.testing.assert_allclose(model.action_noise._sigma, 0.3 * np.ones(1))
+    action_noise = OrnsteinUhlenbeckActionNoise(np.zeros(1), 0.2 * np.ones(1))
+    assert model_class("MlpPolicy", "Pendulum-v1", action_noise=action_noise).action_noise is action_noise
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("value", [-0.1, "0.1", float("nan")])
+def test_bad_exploration_noise(model_class, value):
+    with pytest.raises(ValueError, match="exploration_noise_std must be a number >= 0"):
+        model_class("MlpPolicy", "Pendulum-v1", exploration_noise_std=value)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_exploration_is_logged(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", learning_starts=50, policy_kwargs=SMALL, seed=0, exploration_noise_std=0.2)
+    model.learn(60)
+    values = model.logger.name_to_value
+    assert values["train/exploration_noise_std"] == 0.2
+    # The chain's samples of an untrained denoiser are spread out; the measure is a standard deviation in [-1, 1].
+    assert 0.05 < values["train/policy_spread"] <= 1.0
+    assert values["train/policy_spread"] == pytest.approx(model._policy_spread)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_policy_spread_of_a_point_mass_is_zero(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
+    model.actor.denoiser = PointMassOracle(model.actor.schedule, np.array([0.25]))
+    assert model.policy_spread(th.zeros(4, 3)) < 1e-5
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_deterministic_noise_is_a_function_of_the_observation(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
+    obs = th.tensor([[0.1, 0.2, 0.3], [0.4, 0.5, 0.6], [0.1, 0.2, 0.3]])
+    noise = model.actor.deterministic_noise(obs)
+    steps = model.actor.n_diffusion_steps
+    assert noise.shape == (steps + 1, 3, 1)
+    # The start a_T differs between observations, is the same for equal ones, and nothing is added on the way.
+    assert noise[steps, 0] != noise[steps, 1]
+    assert noise[steps, 0] == noise[steps, 2]
+    assert not noise[:steps].any()
+    th.testing.assert_close(model.actor.deterministic_noise(obs[1:2])[steps, 0], noise[steps, 1])
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_deterministic_action_is_repeatable_and_differs_from_a_sample(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
+    obs = np.tile(np.array([[0.5, -0.5, 0.1]], dtype=np.float32), (64, 1))
+    deterministic, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(deterministic, model.predict(obs, deterministic=True)[0])
+    assert np.all(deterministic == deterministic[0])
+    stochastic, _ = model.predict(obs, deterministic=False)
+    assert np.unique(stochastic).size > 32
+
+
+def test_two_peak_bandit_layouts():
+    env = TwoPeakBandit(peaks=(-0.7, 0.4), widths=(0.2, 0.3))
+    np.testing.assert_allclose(env.reward(np.array([-0.7, 0.4])), [1.0, 1.0])
+    np.testing.assert_allclose(env.reward(np.array([-0.5])), [np.exp(-0.5)])  # one width of the left peak
+    np.testing.assert_allclose(env.reward(np.array([0.7])), [np.exp(-0.5)])  # one width of the right peak
+    obs, reward, terminated, truncated, _ = env.step(np.array([0.4]))
+    assert reward == 1.0 and terminated and not truncated and obs.shape == (1,)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(peaks=(0.6, -0.6)), "peaks must be two increasing positions in"),
+        (dict(peaks=(-1.0, 0.6)), "peaks must be two increasing positions in"),
+        (dict(peaks=(-0.5, 0.0, 0.5)), "peaks must be two increasing positions in"),
+        (dict(widths=0.0), "widths must be > 0"),
+        (dict(widths=(0.2, -0.1)), "widths must be > 0"),
+    ],
+)
+def test_two_peak_bandit_bad_layout(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TwoPeakBandit(**kwargs)

@@ -12,6 +12,7 @@ from sb3_difffp.common.diffusion import (
     ddpm_loss,
     ddpm_sample,
     make_beta_schedule,
+    observation_noise,
 )
 
 N_STEPS = [1, 2, 3, 5, 10, 20, 100, 1000]
@@ -185,3 +186,28 @@ def test_unknown_clip():
     denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[16])
     with pytest.raises(ValueError, match="'x0', 'xt', 'none'"):
         ddpm_sample(denoiser, schedule, th.zeros(4, 3), clip="x_0")
+
+
+def test_observation_noise_is_a_function_of_the_observation():
+    rng = np.random.default_rng(0)
+    observations = rng.normal(size=(6, 3)).astype(np.float32)
+    noise = observation_noise(observations, seed=0, dim=2)
+    assert noise.shape == (6, 2) and noise.dtype == np.float32
+    # The same row gives the same noise alone, in another batch, in float64; another seed gives other noise.
+    np.testing.assert_array_equal(observation_noise(observations[2:3], seed=0, dim=2), noise[2:3])
+    np.testing.assert_array_equal(observation_noise(observations[::-1].astype(np.float64), seed=0, dim=2), noise[::-1])
+    assert not np.any(observation_noise(observations, seed=1, dim=2) == noise)
+    assert len(np.unique(noise)) == noise.size
+    np.testing.assert_array_equal(observation_noise(np.array([[-0.0]]), 0, 1), observation_noise(np.array([[0.0]]), 0, 1))
+
+
+def test_observation_noise_is_standard_normal():
+    observations = np.random.default_rng(0).normal(size=(20_000, 4))
+    noise = observation_noise(observations, seed=0, dim=3).astype(np.float64)
+    np.testing.assert_allclose(noise.mean(axis=0), 0.0, atol=0.03)
+    np.testing.assert_allclose(noise.std(axis=0), 1.0, atol=0.02)
+    # Kolmogorov-Smirnov against N(0, 1): at 60k values a real Gaussian stays well below 0.01.
+    from scipy import stats
+
+    assert stats.kstest(noise.ravel(), "norm").statistic < 0.01
+    assert abs(np.corrcoef(noise.T)[0, 1]) < 0.03

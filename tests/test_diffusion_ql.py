@@ -16,6 +16,10 @@ from sb3_difffp.envs import TwoPeakBandit
         (dict(action_grad_norm=0.0), "action_grad_norm must be 'auto' or a number > 0"),
         (dict(action_grad_norm="max"), "action_grad_norm must be 'auto' or a number > 0"),
         (dict(eta=-1), "eta must be >= 0"),
+        (dict(refinement_starts=-1), r"refinement_starts must be an integer >= 0"),
+        (dict(refinement_starts=2.5), r"refinement_starts must be an integer >= 0"),
+        (dict(refinement_radius=0.0), r"refinement_radius must be None \(no limit\) or a number > 0"),
+        (dict(refinement_radius="0.25"), r"refinement_radius must be None \(no limit\) or a number > 0"),
     ],
 )
 def test_bad_arguments(kwargs, match):
@@ -30,6 +34,7 @@ def collect(persist_refined_actions, **kwargs):
         "Pendulum-v1",
         learning_starts=200,
         persist_refined_actions=persist_refined_actions,
+        refinement_starts=0,
         policy_kwargs=SMALL,
         seed=0,
         **kwargs,
@@ -52,7 +57,7 @@ def record_samples(monkeypatch, buffer):
 
 
 def test_persist_refined_actions(monkeypatch):
-    model = collect(persist_refined_actions=True, action_gradient_steps=3)
+    model = collect(persist_refined_actions=True, action_gradient_steps=3, refinement_radius=None)
     buffer = model.replay_buffer
     actions_before = buffer.actions.copy()
     samples = record_samples(monkeypatch, buffer)
@@ -78,6 +83,35 @@ def test_persist_refined_actions(monkeypatch):
     assert np.all(np.abs(buffer.refined_actions[rows] - actions_before[rows]) <= 6 * model.action_lr * 1.01)
 
 
+@pytest.mark.parametrize("radius", [0.05, 0.2])
+def test_refinement_stays_within_the_radius(radius):
+    # 40 updates of 5 Adam steps of 0.03 could move a row by up to 6: the store stays within the radius of the action
+    # taken, and the rows that were refined reach its edge.
+    model = collect(persist_refined_actions=True, action_gradient_steps=5, refinement_radius=radius)
+    model.train(gradient_steps=40, batch_size=64)
+    buffer = model.replay_buffer
+    shift = np.abs(buffer.refined_actions - buffer.actions)[:200]
+    assert shift.max() <= radius + 1e-6
+    assert shift.max() >= radius - 1e-6
+    assert np.all(np.abs(buffer.refined_actions) <= 1.0)
+
+
+def test_refinement_starts():
+    # The first refinement_starts updates fit the actions taken: the refined store is still the taken actions.
+    model = collect(persist_refined_actions=True)
+    model.refinement_starts = 10
+    model.train(gradient_steps=10, batch_size=64)
+    np.testing.assert_array_equal(model.replay_buffer.refined_actions, model.replay_buffer.actions)
+    model.train(gradient_steps=1, batch_size=64)
+    assert np.any(model.replay_buffer.refined_actions != model.replay_buffer.actions)
+
+
+def test_refinement_without_radius_goes_further():
+    model = collect(persist_refined_actions=True, action_gradient_steps=5, refinement_radius=None)
+    model.train(gradient_steps=40, batch_size=64)
+    assert np.abs(model.replay_buffer.refined_actions - model.replay_buffer.actions).max() > 0.3
+
+
 def test_refined_actions_not_persisted():
     model = collect(persist_refined_actions=False)
     model.train(gradient_steps=5, batch_size=64)
@@ -93,26 +127,23 @@ def test_q_loss_leaves_buffer_alone():
     assert np.isfinite(model.logger.name_to_value["train/actor_loss"])
 
 
-def test_two_peak_bandit_keeps_both_peaks():
+def near_peaks(model, env, n=2000):
+    """The fraction of ``n`` stochastic actions within 0.15 of each peak."""
+    actions, _ = model.predict(np.zeros((n, 1), dtype=np.float32), deterministic=False)
+    return [float(np.mean(np.abs(actions.ravel() - peak) < 0.15)) for peak in env.peaks]
+
+
+@pytest.mark.slow
+def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
+    # Only learning_starts and net_arch set: in at least 4 of 5 seeds, 25% of the samples or more sit at each peak.
+    # benchmarks/two_peak.py measures other layouts (narrow peaks, uneven ones) with the same settings.
     env = TwoPeakBandit()
-    model = DiffusionQL(
-        "MlpPolicy",
-        env,
-        seed=0,
-        learning_starts=1000,
-        gamma=0.0,
-        n_diffusion_steps=10,
-        persist_refined_actions=True,
-        policy_kwargs=dict(net_arch=[64, 64]),
-        learning_rate=3e-3,
-    )
-    model.learn(2500)
-    obs = np.zeros((2000, 1), dtype=np.float32)
-    actions, _ = model.predict(obs, deterministic=False)
-    actions = actions.ravel()
-    near_right = np.mean(np.abs(actions - env.peak) < 0.15)
-    near_left = np.mean(np.abs(actions + env.peak) < 0.15)
-    assert near_right >= 0.2, (near_right, near_left)
-    assert near_left >= 0.2, (near_right, near_left)
-    deterministic_action, _ = model.predict(obs[:1], deterministic=True)
-    assert abs(abs(deterministic_action.item()) - env.peak) < 0.15
+    kept = []
+    for seed in range(5):
+        model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=[128, 128]))
+        model.learn(2500)
+        kept.append(min(near_peaks(model, env)) >= 0.25)
+        # The deterministic action is a sample of the policy, so it lands on a peak, not in the valley between them.
+        deterministic_action, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+        assert np.min(np.abs(deterministic_action.item() - env.peaks)) < 0.15
+    assert sum(kept) >= 4, kept

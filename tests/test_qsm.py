@@ -3,7 +3,6 @@ import pytest
 import torch as th
 from conftest import SMALL, SpacesEnv
 from gymnasium import spaces
-from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from torch import nn
 
 from sb3_difffp import QSM
@@ -44,8 +43,8 @@ def batch(n=4096, seed=0):
     ids=["same-critics", "different-critics"],
 )
 def test_loss_is_zero_when_eps_matches_the_q_score(monkeypatch, q_score_scale, centers):
-    # With Q_j = -0.5 ||a - c_j||^2, -M_q mean_j grad_a Q_j(a_t) = M_q (a_t - mean_j c_j).
-    model = make_qsm(q_score_scale=q_score_scale)
+    # With Q_j = -0.5 ||a - c_j||^2, -M_q mean_j grad_a Q_j(a_t) = M_q (a_t - mean_j c_j) (the official, raw target).
+    model = make_qsm(q_score_scale=q_score_scale, q_score_normalization="none")
     mean_center = th.stack(centers).mean(dim=0)
     monkeypatch.setattr(model, "critic", QuadraticCritic(centers))
     monkeypatch.setattr(
@@ -57,7 +56,7 @@ def test_loss_is_zero_when_eps_matches_the_q_score(monkeypatch, q_score_scale, c
 
 @pytest.mark.parametrize("q_score_scale", [1.0, 50.0])
 def test_loss_with_zero_eps_is_the_squared_target(monkeypatch, q_score_scale):
-    model = make_qsm(q_score_scale=q_score_scale)
+    model = make_qsm(q_score_scale=q_score_scale, q_score_normalization="none")
     monkeypatch.setattr(model, "critic", QuadraticCritic([A_STAR, A_STAR]))
     seen = {}
 
@@ -91,12 +90,95 @@ def test_loss_trains_the_actor_only():
     assert all(param.grad is not None for param in model.actor.denoiser.parameters())
 
 
+def test_normalized_target(monkeypatch):
+    # The default target: -M_q sigma_t J / mean_batch ||J||, with J = mean_j grad_a Q_j(a_t) = -(a_t - c) here.
+    model = make_qsm()
+    monkeypatch.setattr(model, "critic", QuadraticCritic([A_STAR, A_STAR]))
+    seen = {}
+
+    def zero_prediction(observations, noisy_actions, t):
+        seen.update(noisy_actions=noisy_actions.detach().clone(), t=t.clone())
+        return th.zeros_like(noisy_actions)
+
+    monkeypatch.setattr(model.actor, "noise_prediction", zero_prediction)
+    loss = model.q_score_matching_loss(*batch())
+    q_grad = -(seen["noisy_actions"].double() - A_STAR.double())
+    sigma = model.actor.schedule.sqrt_one_minus_alphas_cumprod[seen["t"]].double().unsqueeze(-1)
+    target = -model.q_score_scale * sigma * q_grad / q_grad.norm(dim=1).mean()
+    assert loss.item() == pytest.approx((target**2).mean().item(), rel=1e-5)
+
+
+@pytest.mark.parametrize("normalization, scale_free", [("batch", True), ("none", False)])
+def test_target_is_scale_free_only_when_normalized(monkeypatch, normalization, scale_free):
+    # Q and 100 Q have the same greedy policy: the normalised target is the same for both, the official one 100x larger.
+    losses = []
+    for critic_scale in (0.5, 50.0):
+        model = make_qsm(q_score_normalization=normalization)
+        monkeypatch.setattr(model, "critic", QuadraticCritic([A_STAR, A_STAR], scale=critic_scale))
+        monkeypatch.setattr(
+            model.actor, "noise_prediction", lambda observations, noisy_actions, t: th.zeros_like(noisy_actions)
+        )
+        th.manual_seed(0)
+        losses.append(model.q_score_matching_loss(*batch()).item())
+    if scale_free:
+        assert losses[1] == pytest.approx(losses[0], rel=1e-5)
+    else:
+        assert losses[1] == pytest.approx(1e4 * losses[0], rel=1e-4)
+
+
+def train_on_quadratic_critic(model, critic_scale, seed, steps=300):
+    """The actor alone learns the Q-score of a fixed critic ``Q = -critic_scale ||a - a*||^2`` on uniform actions."""
+    model.critic = QuadraticCritic([A_STAR, A_STAR], scale=critic_scale)
+    generator = th.Generator().manual_seed(seed)
+    for _ in range(steps):
+        actions = th.rand(256, 2, generator=generator) * 2 - 1
+        loss = model.q_score_matching_loss(th.zeros(256, 3), actions)
+        model.actor.optimizer.zero_grad()
+        loss.backward()
+        model.actor.optimizer.step()
+    with th.no_grad():
+        return model.actor.sample(th.zeros(512, 3))
+
+
+@pytest.mark.parametrize("critic_scale", [1.0, 100.0])
+def test_default_target_does_not_saturate(critic_scale):
+    # Whatever the critic's scale, the default chain's samples spread around a*, inside the bounds, and the
+    # deterministic action (the DDIM chain) lands near a* (it started at distance > 0.8).
+    model = make_qsm(learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64]))
+    sampled = train_on_quadratic_critic(model, critic_scale, seed=0)
+    assert (sampled.mean(dim=0) - A_STAR).abs().max().item() < 0.15
+    assert (sampled.abs() > 0.99).float().mean().item() < 0.05
+    deterministic = model.actor(th.zeros(8, 3), deterministic=True).detach()
+    assert (deterministic - A_STAR).norm(dim=1).max().item() < 0.25
+
+
+def test_official_target_saturates():
+    # The official target -M_q grad Q with M_q = 50 (5 steps, vp): the chain overshoots to the bounds.
+    model = make_qsm(
+        q_score_normalization="none",
+        q_score_scale=50.0,
+        n_diffusion_steps=5,
+        learning_rate=1e-3,
+        policy_kwargs=dict(net_arch=[64, 64]),
+    )
+    sampled = train_on_quadratic_critic(model, 1.0, seed=0)
+    assert (sampled.abs() > 0.99).float().mean().item() > 0.5
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_actor_climbs_the_critic(seed):
     # A fixed critic Q = -||a - a*||^2, whose Q-score the denoiser learns on uniform actions: sampling must then
-    # concentrate at a*; with the sign of the target flipped it is pushed to the corners instead. M_q = 1: the 5-step
-    # chain of eps = 2 M_q (a_t - a*) contracts to a* for M_q near 1 and overshoots for M_q much larger.
-    model = make_qsm(q_score_scale=1.0, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64]), seed=seed)
+    # concentrate at a*; with the sign of the target flipped it is pushed to the corners instead. The official target
+    # with M_q = 1: the 5-step chain of eps = 2 M_q (a_t - a*) contracts to a* for M_q near 1 and overshoots for M_q
+    # much larger.
+    model = make_qsm(
+        q_score_scale=1.0,
+        q_score_normalization="none",
+        n_diffusion_steps=5,
+        learning_rate=1e-3,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=seed,
+    )
     model.critic = QuadraticCritic([A_STAR, A_STAR], scale=1.0)
     observations = th.zeros(512, 3)
     generator = th.Generator().manual_seed(seed)
@@ -136,27 +218,6 @@ def test_options(kwargs):
     for key, value in kwargs.items():
         assert getattr(model, key) == value
     assert np.isfinite(model.logger.name_to_value["train/actor_loss"])
-
-
-def test_default_exploration_noise():
-    model = make_qsm()
-    assert isinstance(model.action_noise, NormalActionNoise)
-    np.testing.assert_array_equal(model.action_noise._mu, np.zeros(2))
-    np.testing.assert_allclose(model.action_noise._sigma, 0.1 * np.ones(2))
-
-
-def test_exploration_noise_std():
-    model = make_qsm(exploration_noise_std=0.3)
-    np.testing.assert_allclose(model.action_noise._sigma, 0.3 * np.ones(2))
-
-
-def test_no_exploration_noise():
-    assert make_qsm(exploration_noise_std=0.0).action_noise is None
-
-
-def test_given_action_noise_is_kept():
-    action_noise = OrnsteinUhlenbeckActionNoise(np.zeros(2), 0.2 * np.ones(2))
-    assert make_qsm(action_noise=action_noise, exploration_noise_std=0.3).action_noise is action_noise
 
 
 def test_default_sampler_clips_the_iterate():
@@ -212,7 +273,13 @@ def test_train_leaves_refined_actions_alone():
 
 
 def test_save_load_keeps_the_qsm_parameters(tmp_path):
-    kwargs = dict(q_score_scale=7.0, target_policy_noise=0.2, target_noise_clip=0.3, exploration_noise_std=0.25)
+    kwargs = dict(
+        q_score_scale=7.0,
+        q_score_normalization="none",
+        target_policy_noise=0.2,
+        target_noise_clip=0.3,
+        exploration_noise_std=0.25,
+    )
     make_qsm(**kwargs).save(tmp_path / "qsm.zip")
     loaded = QSM.load(tmp_path / "qsm.zip", env=SpacesEnv(OBS_SPACE, ACTION_SPACE))
     for key, value in kwargs.items():
@@ -229,9 +296,22 @@ def test_save_load_keeps_the_qsm_parameters(tmp_path):
         pytest.param(dict(q_score_scale=float("nan")), r"q_score_scale \(M_q\) must be > 0", id="q_score_scale=nan"),
         pytest.param(dict(target_policy_noise=-0.1), "target_policy_noise must be >= 0", id="target_policy_noise=-0.1"),
         pytest.param(dict(target_noise_clip=-1.0), "target_noise_clip must be >= 0", id="target_noise_clip=-1"),
-        pytest.param(dict(exploration_noise_std=-1.0), "exploration_noise_std must be >= 0", id="exploration_noise_std=-1"),
+        pytest.param(dict(q_score_normalization="max"), "q_score_normalization.*'batch', 'none'", id="q_score_normalization"),
     ],
 )
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         QSM("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+def test_sb3_continuous_identity():
+    # Stable-Baselines3's tests/test_identity.py::test_continuous, with the settings it gives TD3.
+    from stable_baselines3.common.envs import IdentityEnvBox
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    env = IdentityEnvBox(eps=0.5)
+    action_noise = NormalActionNoise(mean=np.zeros(1), sigma=0.1 * np.ones(1))
+    kwargs = dict(policy_kwargs=dict(net_arch=[64, 64]), seed=0, gamma=0.95, action_noise=action_noise)
+    model = QSM("MlpPolicy", env, learning_rate=1e-3, **kwargs).learn(400)
+    evaluate_policy(model, env, n_eval_episodes=20, reward_threshold=90, warn=False)

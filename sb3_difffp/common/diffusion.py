@@ -9,9 +9,10 @@ conditioned on the observation's features:
   DDPM loss;
 - :class:`SinusoidalTimeEmbedding` and :class:`Denoiser`: ``eps_theta(a_t, t, s)``;
 - :func:`ddpm_sample`: the ancestral reverse chain. It is the one sampler of the package:
-  DiffusionQL, QSM and opponent inference all call it.
+  DiffusionQL, QSM and opponent inference all call it;
+- :func:`observation_noise`: Gaussian noise that is a function of the observation, for deterministic actions.
 
-Speed (DESIGN.md §2): the chain runs the denoiser T times per action and per target action, so the
+Speed: the chain runs the denoiser T times per action and per target action, so the
 denoiser's first layer is split. Its observation part and its time part do not depend on ``a_t``:
 they are computed once per chain (the time part once per call, for the T steps only), and each
 denoising step only adds the small ``W_a a_t`` term before the hidden layers.
@@ -113,6 +114,11 @@ class NoiseSchedule(nn.Module):
         # Same mean in the noise form (Ho et al. Eq. 11), used when x0 is not clipped.
         self.eps_coef = (betas / np.sqrt(1.0 - alphas_cumprod)).tolist()
         self.recip_sqrt_alpha = (1.0 / np.sqrt(alphas)).tolist()
+        # DDIM's deterministic step (Song et al. Eq. 12, eta = 0).
+        self.sqrt_alphas_cumprod_list = np.sqrt(alphas_cumprod).tolist()
+        self.sqrt_one_minus_alphas_cumprod_list = np.sqrt(1.0 - alphas_cumprod).tolist()
+        self.sqrt_abar_prev = np.sqrt(alphas_cumprod_prev).tolist()
+        self.sqrt_one_minus_abar_prev = np.sqrt(1.0 - alphas_cumprod_prev).tolist()
         posterior_variance = betas * (1.0 - alphas_cumprod_prev) / (1.0 - alphas_cumprod)
         self.posterior_std = np.sqrt(posterior_variance).tolist()
 
@@ -213,9 +219,13 @@ def ddpm_sample(
     noise: th.Tensor | None = None,
     generator: th.Generator | None = None,
     clip: SampleClip = "x0",
+    ddim: bool = False,
 ) -> th.Tensor:
     """
-    Ancestral sampling of the reverse chain (Ho et al. Algorithm 2) from ``a_T ~ N(0, I)``.
+    Ancestral sampling of the reverse chain (Ho et al. Algorithm 2) from ``a_T ~ N(0, I)``, or with ``ddim=True``
+    the deterministic DDIM chain (Song et al. 2020, arXiv 2010.02502, Eq. 12 with eta = 0):
+    ``a_{t-1} = sqrt(abar_{t-1}) x0 + sqrt(1 - abar_{t-1}) eps``, which maps its start to a sample without adding
+    noise on the way (an ancestral chain run without its noise drifts to the mean of the modes instead).
 
     Gradients flow through the chain when grad mode is on (Diffusion-QL's Q-loss needs them);
     callers that only act wrap the call in ``th.inference_mode()``.
@@ -228,6 +238,7 @@ def ddpm_sample(
     :param generator: torch generator for the noise (the global RNG if None)
     :param clip: ``"x0"`` clamps the predicted clean action to [-1, 1] at each step (Diffusion-QL, DIPO);
         ``"xt"`` clamps the iterate itself (QSM); ``"none"`` clamps only the final action.
+    :param ddim: the deterministic DDIM chain: only row T of ``noise`` is used
     :return: actions in [-1, 1], shape (batch, action_dim)
     """
     if clip not in SAMPLE_CLIPS:
@@ -244,6 +255,16 @@ def ddpm_sample(
     x = noise[n_steps]
     for t in reversed(range(n_steps)):
         eps = denoiser.denoise(x, time_table[t], condition)
+        if ddim:
+            x0 = schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps
+            if clip == "x0":
+                x0 = x0.clamp(-1.0, 1.0)
+                # The noise that the clamped x0 implies, so that the step stays on the line from x0 through a_t.
+                eps = (x - schedule.sqrt_alphas_cumprod_list[t] * x0) / schedule.sqrt_one_minus_alphas_cumprod_list[t]
+            x = schedule.sqrt_abar_prev[t] * x0 + schedule.sqrt_one_minus_abar_prev[t] * eps if t > 0 else x0
+            if clip == "xt":
+                x = x.clamp(-1.0, 1.0)
+            continue
         if clip == "x0":
             x0 = (schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps).clamp(-1.0, 1.0)
             mean = schedule.posterior_coef_x0[t] * x0 + schedule.posterior_coef_xt[t] * x
@@ -253,6 +274,44 @@ def ddpm_sample(
         if clip == "xt":
             x = x.clamp(-1.0, 1.0)
     return x.clamp(-1.0, 1.0)
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    """The finaliser of SplitMix64 (Steele et al. 2014): a bijection of uint64 that mixes every bit into every other."""
+    x = x + _GOLDEN
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def observation_noise(observations: np.ndarray, seed: int, dim: int) -> np.ndarray:
+    """
+    Standard Gaussian noise of shape (batch, dim) that is a function of each row's observation and ``seed``.
+
+    Each row's float32 bytes are hashed (SplitMix64, folded over the row), and the hash drives a counter-based
+    Box-Muller draw: the same observation gets the same noise in any batch and at any call, two observations get
+    independent-looking noise, and no generator state is touched. ``-0.0`` and ``0.0`` hash alike.
+
+    :param observations: array of shape (batch, ...), any real dtype
+    :param seed: mixed into every hash, so that two seeds give two noise functions
+    :param dim: the noise's size per row
+    :return: float32 array of shape (batch, dim)
+    """
+    rows = np.ascontiguousarray(np.asarray(observations, dtype=np.float32).reshape(len(observations), -1) + np.float32(0.0))
+    words = rows.view(np.uint32).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        state = np.full(len(rows), np.uint64(seed % 2**64), dtype=np.uint64)
+        for column in range(words.shape[1]):
+            state = _splitmix64(state ^ words[:, column])
+        counters = state[:, None] + np.arange(1, dim + 1, dtype=np.uint64) * _GOLDEN
+        first, second = _splitmix64(counters), _splitmix64(counters ^ np.uint64(0xD1B54A32D192ED03))
+    # 53 random bits -> uniforms in (0, 1], then Box-Muller.
+    u1 = ((first >> np.uint64(11)).astype(np.float64) + 1.0) / 2.0**53
+    u2 = (second >> np.uint64(11)).astype(np.float64) / 2.0**53
+    return (np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)).astype(np.float32)
 
 
 def ddpm_loss(

@@ -9,6 +9,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
 from stable_baselines3.common.type_aliases import GymEnv
@@ -24,6 +25,12 @@ from sb3_difffp.common.buffers import (
 )
 from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
 from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy
+
+# train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
+# chain samples each (one chain over 128 rows every 250 updates: under 1% of the training time).
+SPREAD_EVERY = 250
+SPREAD_STATES = 16
+SPREAD_SAMPLES = 8
 
 
 def check_positive_learning_rate(learning_rate: Any) -> None:
@@ -94,11 +101,14 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         *args: Any,
         n_diffusion_steps: int,
         beta_schedule: str,
+        exploration_noise_std: float,
         **kwargs: Any,
     ):
         # Bad arguments fail here, before any environment is built.
         check_diffusion_arguments(n_diffusion_steps, beta_schedule)
         check_positive_learning_rate(learning_rate)
+        if not (isinstance(exploration_noise_std, (int, float, np.floating, np.integer)) and exploration_noise_std >= 0):
+            raise ValueError(f"exploration_noise_std must be a number >= 0, got {exploration_noise_std!r}.")
         # SB3 asserts on some of these spaces before any algorithm code runs, with messages that do not say what to
         # do (an unbounded Box, or MultiInputPolicy, which we do not have): build the env here and check it first.
         if env is not None:
@@ -116,6 +126,8 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         )
         self.n_diffusion_steps = n_diffusion_steps
         self.beta_schedule = beta_schedule
+        self.exploration_noise_std = float(exploration_noise_std)
+        self._policy_spread = float("nan")
         # The actor owns its schedule: a policy saved alone must sample the same way. A copy, as SB3 keeps the
         # caller's dict: one dict given to several learners must not carry these keys to a SAC or TD3.
         self.policy_kwargs = dict(self.policy_kwargs)
@@ -159,6 +171,12 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             super()._setup_model()
         self._create_aliases()
         self._target_pairs = self._make_target_pairs()
+        if self.action_noise is None and self.exploration_noise_std > 0:
+            # Exploration: N(0, exploration_noise_std) on the chain's sample while collecting, in the policy's [-1, 1]
+            # scale (SB3 adds action noise there and clips). Without it the diffusion policy's spread collapses within
+            # a few thousand steps, as a noise-free TD3's would. predict() is left as the policy's own distribution.
+            action_dim = int(np.prod(self.action_space.shape))
+            self.action_noise = NormalActionNoise(np.zeros(action_dim), self.exploration_noise_std * np.ones(action_dim))
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
@@ -179,10 +197,25 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             self.actor.optimizer.step()
             logs["actor_loss"].append(actor_loss.item())
             self._update_targets()
-        self._n_updates += gradient_steps
+            if self._n_updates % SPREAD_EVERY == 0:
+                self._policy_spread = self.policy_spread(replay_data.observations[:SPREAD_STATES])
+            self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/policy_spread", self._policy_spread)
+        self.logger.record("train/exploration_noise_std", self.exploration_noise_std)
         for key, values in logs.items():
             self.logger.record(f"train/{key}", np.mean(values))
+
+    def policy_spread(self, observations: th.Tensor, n_samples: int = SPREAD_SAMPLES) -> float:
+        """
+        The policy's per-state spread: the standard deviation of ``n_samples`` chain samples at each observation, in
+        the [-1, 1] scale, averaged over the observations and the action dimensions (logged as ``train/policy_spread``;
+        the exploration noise is not part of it).
+        """
+        with th.inference_mode():
+            repeated = observations.repeat_interleave(n_samples, dim=0)
+            actions = self.actor.sample(repeated).reshape(len(observations), n_samples, -1)
+        return actions.std(dim=1).mean().item()
 
     def _target_actions(self, next_observations: th.Tensor) -> th.Tensor:
         """The actions ``a'`` of the critic target, sampled from the EMA target actor (called without grad)."""

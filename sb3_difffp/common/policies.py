@@ -16,22 +16,27 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_difffp.common.diffusion import SAMPLE_CLIPS, Denoiser, NoiseSchedule, SampleClip, ddpm_loss, ddpm_sample
-
-
-def _batch_size(obs: PyTorchObs) -> int:
-    return next(iter(obs.values())).shape[0] if isinstance(obs, dict) else obs.shape[0]
+from sb3_difffp.common.diffusion import (
+    SAMPLE_CLIPS,
+    Denoiser,
+    NoiseSchedule,
+    SampleClip,
+    ddpm_loss,
+    ddpm_sample,
+    observation_noise,
+)
 
 
 class DiffusionActor(BasePolicy):
     """
-    A diffusion policy: a DDPM over actions in [-1, 1] conditioned on the observation (DESIGN.md §2).
+    A diffusion policy: a DDPM over actions in [-1, 1] conditioned on the observation.
 
     Acting runs the reverse chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`). With
-    ``deterministic=True`` the chain draws its noise from a private generator re-seeded to
-    ``deterministic_seed`` at every call, the same noise for every row: the same observation gives
-    the same action every time, in any batch, and that action is still a sample of the policy. A
-    chain run without noise is not: on a reward with two peaks it lands in the valley between them.
+    ``deterministic=True`` the action is the deterministic DDIM chain (no noise added on the way) started
+    from noise that is a function of the observation (:func:`~sb3_difffp.common.diffusion.observation_noise`,
+    keyed by ``deterministic_seed``). The same observation gives the same action at every call and in any
+    batch, and the action is a sample of the policy: on a reward with two peaks it ends on one of them, where
+    a chain started from zero, or an ancestral chain run without its noise, ends in the valley between them.
 
     :param observation_space: observation space
     :param action_space: action space (a bounded Box)
@@ -43,7 +48,7 @@ class DiffusionActor(BasePolicy):
     :param sample_clip: ``"x0"``, ``"xt"`` or ``"none"`` (see :func:`~sb3_difffp.common.diffusion.ddpm_sample`)
     :param activation_fn: activation of the denoiser
     :param time_embedding_dim: size of the diffusion-step embedding
-    :param deterministic_seed: seed of the noise of deterministic predictions
+    :param deterministic_seed: key of the observation-seeded start of deterministic predictions
     :param normalize_images: whether to divide image observations by 255
     """
 
@@ -106,18 +111,23 @@ class DiffusionActor(BasePolicy):
         features = self.extract_features(obs, self.features_extractor)
         return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip)
 
+    def deterministic_noise(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        The chain's noise of a deterministic action, shape (T + 1, batch, action_dim): the start ``a_T`` is
+        :func:`~sb3_difffp.common.diffusion.observation_noise` of each row's observation, every later step's noise is 0.
+        """
+        rows = th.cat([obs[key].flatten(1) for key in sorted(obs)], dim=1) if isinstance(obs, dict) else obs
+        start = observation_noise(rows.detach().cpu().numpy(), self.deterministic_seed, self.denoiser.action_dim)
+        noise = th.zeros((self.n_diffusion_steps + 1, *start.shape), device=self.device)
+        noise[self.n_diffusion_steps] = th.as_tensor(start, device=self.device)
+        return noise
+
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        noise = None
-        if deterministic:
-            # One noise sequence from the re-seeded generator, shared by every row: a row's action depends on its
-            # observation only, not on the batch it came in or its place there.
-            generator = th.Generator(device=self.device)
-            generator.manual_seed(self.deterministic_seed)
-            action_dim = self.denoiser.action_dim
-            shape = (self.n_diffusion_steps + 1, 1, action_dim)
-            noise = th.randn(shape, generator=generator, device=self.device)
-            noise = noise.expand(-1, _batch_size(obs), -1)
-        return self.sample(obs, noise=noise)
+        if not deterministic:
+            return self.sample(obs)
+        features = self.extract_features(obs, self.features_extractor)
+        noise = self.deterministic_noise(obs)
+        return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=True)
 
     def loss(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """The DDPM loss of ``actions`` (in [-1, 1]) given the observations (Ho et al. Eq. 14)."""

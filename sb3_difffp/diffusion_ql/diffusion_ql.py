@@ -22,18 +22,27 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
 
     A DDPM actor over actions in [-1, 1], twin critics with Polyak targets whose target
     ``y = r + gamma (1 - done) min_j Q'_j(s', a')`` uses ``a'`` sampled from the EMA target actor,
-    and one of two policy improvements (DESIGN.md §2):
+    and one of two policy improvements:
 
     - ``"action_gradient"`` (DIPO, Yang et al. 2023, arXiv 2305.13122, the improvement DiffFP uses): the
       batch's refined actions take ``action_gradient_steps`` Adam steps up ``min_j Q_j(s, a)``, with the
-      gradient norm clipped and the actions clamped to [-1, 1]; the actor then fits them with the DDPM
-      loss. The critic always learns from the actions actually taken; refined actions live in a second
-      store of the replay buffer and are written back only with ``persist_refined_actions=True``.
+      gradient norm clipped and the actions clamped to [-1, 1] (and to ``refinement_radius`` of the action
+      taken, if given); the actor then fits them with the DDPM loss. The critic always learns from the
+      actions actually taken; refined actions live in a second store of the replay buffer and are written
+      back only with ``persist_refined_actions=True``. The first ``refinement_starts`` gradient steps fit
+      the actions taken instead: an untrained critic's maximum is arbitrary, and persisted refinement would
+      carry every stored action there (on a reward with two peaks the policy then keeps one).
     - ``"q_loss"`` (Diffusion-QL, Wang et al. 2022, arXiv 2208.06193): actor loss = DDPM loss on the replay
       actions + ``eta * (-Q_1(s, a_new) / mean|Q_2(s, a_new)|)``, ``a_new`` sampled through the reverse
       chain with gradients.
 
     Order of one gradient step: critic, then refinement and actor, then the targets.
+
+    Exploration: while collecting, N(0, ``exploration_noise_std``) is added to the chain's sample in the
+    [-1, 1] scale (as SB3's ``action_noise``; without it the policy's spread collapses within a few
+    thousand steps). ``predict`` is the policy itself: a chain sample, or with ``deterministic=True`` the
+    deterministic DDIM chain from a start that is a function of the observation. ``train/policy_spread``
+    logs the policy's per-state spread.
 
     :param policy: the policy model to use ("MlpPolicy" or a DiffusionQLPolicy subclass)
     :param env: the environment to learn from (if registered in Gymnasium, can be str)
@@ -47,14 +56,15 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param train_freq: update the model every ``train_freq`` steps, or a tuple such as ``(5, "step")``
         or ``(2, "episode")``
     :param gradient_steps: gradient steps after each rollout (-1: as many as environment steps)
-    :param action_noise: optional exploration noise added to the sampled action (the chain already samples)
+    :param action_noise: exploration noise added to the sampled action; default N(0, ``exploration_noise_std``)
     :param replay_buffer_class: a subclass of :class:`~sb3_difffp.common.buffers.RefinedActionsMixin`
         (default: DiffusionReplayBuffer, or DiffusionNStepReplayBuffer when ``n_steps > 1``)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient replay buffer (needs ``handle_timeout_termination=False``)
     :param n_steps: n-step returns for the critic target (1: one-step TD)
     :param policy_improvement: ``"action_gradient"`` (DIPO) or ``"q_loss"`` (Diffusion-QL)
-    :param n_diffusion_steps: number of diffusion steps T (Diffusion-QL uses 5, DIPO 100)
+    :param n_diffusion_steps: number of diffusion steps T (Diffusion-QL uses 5, DIPO 100; 5 is too coarse to
+        fit two sharp modes, see benchmarks/RESULTS.md)
     :param beta_schedule: noise schedule: ``"vp"`` (Diffusion-QL), ``"cosine"`` (DIPO) or ``"linear"``
     :param action_gradient_steps: Adam steps K on the refined actions per gradient step (DIPO: 20)
     :param action_lr: learning rate of those Adam steps (DIPO: 0.03)
@@ -63,7 +73,14 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param persist_refined_actions: write the refined actions back into the buffer's refined store, so
         refinement accumulates over updates (DIPO's paper; the default, see benchmarks/RESULTS.md); False
         refines the stored actions afresh each time (DIPO's released code, whose write-back has no effect)
+    :param refinement_radius: if given, a refined action stays within this distance (per dimension, in the
+        [-1, 1] scale) of the action taken; None (the default) leaves it free. A radius keeps the store near
+        the data but slows learning (measured on Pendulum: benchmarks/RESULTS.md)
+    :param refinement_starts: gradient steps during which the actor fits the actions taken, before refinement
+        begins
     :param eta: weight of the Q term of ``"q_loss"``
+    :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None
+        (0 disables it: DIPO's behaviour)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments of the policy (``net_arch``, ``activation_fn``, ``sample_clip``, ...)
@@ -94,13 +111,16 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         optimize_memory_usage: bool = False,
         n_steps: int = 1,
         policy_improvement: str = "action_gradient",
-        n_diffusion_steps: int = 5,
+        n_diffusion_steps: int = 10,
         beta_schedule: str = "vp",
         action_gradient_steps: int = 2,
         action_lr: float = 0.03,
         action_grad_norm: float | str = "auto",
         persist_refined_actions: bool = True,
+        refinement_radius: float | None = None,
+        refinement_starts: int = 100,
         eta: float = 1.0,
+        exploration_noise_std: float = 0.1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -119,6 +139,14 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             raise ValueError(f"action_lr must be > 0, got {action_lr!r}.")
         if action_grad_norm != "auto" and not (isinstance(action_grad_norm, (int, float)) and action_grad_norm > 0):
             raise ValueError(f"action_grad_norm must be 'auto' or a number > 0, got {action_grad_norm!r}.")
+        if refinement_radius is not None and not (isinstance(refinement_radius, (int, float)) and refinement_radius > 0):
+            raise ValueError(f"refinement_radius must be None (no limit) or a number > 0, got {refinement_radius!r}.")
+        if (
+            not isinstance(refinement_starts, (int, np.integer))
+            or isinstance(refinement_starts, bool)
+            or refinement_starts < 0
+        ):
+            raise ValueError(f"refinement_starts must be an integer >= 0 (gradient steps), got {refinement_starts!r}.")
         if not eta >= 0:
             raise ValueError(f"eta must be >= 0, got {eta!r}.")
 
@@ -146,12 +174,15 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             seed=seed,
             n_diffusion_steps=n_diffusion_steps,
             beta_schedule=beta_schedule,
+            exploration_noise_std=exploration_noise_std,
         )
         self.policy_improvement = policy_improvement
         self.action_gradient_steps = int(action_gradient_steps)
         self.action_lr = action_lr
         self.action_grad_norm = action_grad_norm
         self.persist_refined_actions = persist_refined_actions
+        self.refinement_radius = None if refinement_radius is None else float(refinement_radius)
+        self.refinement_starts = int(refinement_starts)
         self.eta = eta
 
         if _init_setup_model:
@@ -165,7 +196,12 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     def _actor_loss(self, replay_data: DiffusionReplayBufferSamples, logs: dict[str, list[float]]) -> th.Tensor:
         if self.policy_improvement == "q_loss":
             return self._q_loss(replay_data.observations, replay_data.actions)
-        refined = self._refine_actions(replay_data.observations, replay_data.refined_actions)
+        if self._n_updates < self.refinement_starts:
+            # A critic that has barely learned has an arbitrary maximum, and persisted refinement would move every
+            # stored action there within a few dozen updates (a two-peak reward then keeps one peak): until then the
+            # actor fits the actions taken, and the critic learns from a broad policy's data.
+            return self.actor.loss(replay_data.observations, replay_data.refined_actions)
+        refined = self._refine_actions(replay_data.observations, replay_data.refined_actions, replay_data.actions)
         logs["action_refinement"].append((refined - replay_data.refined_actions).abs().mean().item())
         if self.persist_refined_actions:
             self.replay_buffer.set_refined_actions(  # type: ignore[union-attr]
@@ -173,12 +209,18 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             )
         return self.actor.loss(replay_data.observations, refined)
 
-    def _refine_actions(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _refine_actions(self, observations: th.Tensor, actions: th.Tensor, taken_actions: th.Tensor) -> th.Tensor:
         """
         DIPO's action gradient: K Adam steps of the batch's actions up ``min_j Q_j(s, a)``, the batch's gradient
-        norm clipped to ``action_grad_norm``, the actions clamped to [-1, 1] after each step.
+        norm clipped to ``action_grad_norm``, the actions clamped after each step to [-1, 1] and to within
+        ``refinement_radius`` of the actions taken.
         """
-        refined = actions.clone().requires_grad_(True)
+        if self.refinement_radius is None:
+            low, high = -1.0, 1.0
+        else:
+            low = (taken_actions - self.refinement_radius).clamp(min=-1.0)
+            high = (taken_actions + self.refinement_radius).clamp(max=1.0)
+        refined = th.clamp(actions, low, high).requires_grad_(True)
         if self.action_gradient_steps == 0:
             return refined.detach()
         optimizer = th.optim.Adam([refined], lr=self.action_lr, eps=1e-5)
@@ -190,7 +232,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             refined.grad = grad * (max_norm / (grad.norm() + 1e-6)).clamp(max=1.0)
             optimizer.step()
             with th.no_grad():
-                refined.clamp_(-1.0, 1.0)
+                refined.copy_(th.clamp(refined, low, high))
         return refined.detach()
 
     def _q_loss(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:

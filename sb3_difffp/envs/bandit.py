@@ -10,35 +10,36 @@ from gymnasium import spaces
 class TwoPeakBandit(gym.Env):
     """
     One step per episode, a constant observation, and the reward
-    ``r(a) = max(exp(-(a - c)^2 / (2 w^2)), exp(-(a + c)^2 / (2 w^2)))`` for a scalar action ``a`` in [-1, 1].
+    ``r(a) = max_i exp(-(a - c_i)^2 / (2 w_i^2))`` for a scalar action ``a`` in [-1, 1], with two peaks
+    ``c_0 < c_1`` of widths ``w_0, w_1``.
 
-    Both peaks (at ``-c`` and ``+c``) are worth 1 and the valley between them is worth ``exp(-c^2 / (2 w^2))``,
-    so the optimal policies are every mixture of the two peaks. A Gaussian policy must pick one peak or
-    put its mean in the valley; a diffusion policy can keep both.
+    Both peaks are worth 1, so the optimal policies are every mixture of the two. A Gaussian policy must
+    pick one peak or put its mean between them; a diffusion policy can keep both. Peaks placed or shaped
+    unevenly (one near a bound, one narrow) test that a learner keeps a mode that is harder to find.
 
-    :param peak: the peaks' distance ``c`` from 0 (default 0.6)
-    :param width: the peaks' width ``w`` (default 0.25)
+    :param peaks: the two peaks' positions, in (-1, 1) (default: -0.6 and 0.6)
+    :param widths: the peaks' widths ``w_i``, one number for both or one per peak (default 0.25)
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
 
-    def __init__(self, peak: float = 0.6, width: float = 0.25):
-        if not 0 < peak < 1:
-            raise ValueError(f"peak must lie in (0, 1) so both peaks are reachable actions, got {peak!r}.")
-        if not width > 0:
-            raise ValueError(f"width must be > 0, got {width!r}.")
-        self.peak = float(peak)
-        self.width = float(width)
+    def __init__(self, peaks: tuple[float, float] = (-0.6, 0.6), widths: float | tuple[float, float] = 0.25):
+        peaks_array = np.asarray(peaks, dtype=np.float64)
+        widths_array = np.broadcast_to(np.asarray(widths, dtype=np.float64), (2,)).copy()
+        if peaks_array.shape != (2,) or not np.all(np.abs(peaks_array) < 1) or not peaks_array[0] < peaks_array[1]:
+            raise ValueError(f"peaks must be two increasing positions in (-1, 1) (reachable actions), got {peaks!r}.")
+        if not np.all(widths_array > 0):
+            raise ValueError(f"widths must be > 0 (one number, or one per peak), got {widths!r}.")
+        self.peaks = peaks_array
+        self.widths = widths_array
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._observation = np.zeros(1, dtype=np.float32)
 
     def reward(self, action: np.ndarray) -> np.ndarray:
         """The reward of each action (any shape), vectorised."""
-        a = np.asarray(action, dtype=np.float64)
-        return np.maximum(
-            np.exp(-((a - self.peak) ** 2) / (2 * self.width**2)), np.exp(-((a + self.peak) ** 2) / (2 * self.width**2))
-        )
+        a = np.asarray(action, dtype=np.float64)[..., None]
+        return np.exp(-((a - self.peaks) ** 2) / (2 * self.widths**2)).max(axis=-1)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)

@@ -1,9 +1,8 @@
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from torch.nn import functional as F
@@ -14,6 +13,8 @@ from sb3_difffp.qsm.policies import MlpPolicy, QSMPolicy
 
 SelfQSM = TypeVar("SelfQSM", bound="QSM")
 
+Q_SCORE_NORMALIZATIONS = ("batch", "none")
+
 
 class QSM(DiffusionOffPolicyAlgorithm):
     """
@@ -22,7 +23,13 @@ class QSM(DiffusionOffPolicyAlgorithm):
 
     The denoiser is trained to match the action-gradient field of the critics at noised replay actions:
     with ``a_t = sqrt(abar_t) a + sqrt(1 - abar_t) eps`` (t uniform) and ``J = mean_j grad_a Q_j(s, a_t)``
-    (no gradient through J), the actor loss is ``|| -M_q J - eps_theta(a_t, t, s) ||^2``. Since
+    (no gradient through J), the actor loss is ``|| -M_q J - eps_theta(a_t, t, s) ||^2`` in the official
+    code (``q_score_normalization="none"``, with ``q_score_scale=50`` and ``n_diffusion_steps=5``). That
+    target grows with the critic's scale, and the chain, a gradient ascent of gain ``c_t M_q |Q''|`` per
+    step, overshoots to the bounds: with M_q = 50 nearly every sample sits at +-1. The default
+    (``"batch"``) is scale-free: ``|| -M_q sigma_t J / mean_batch ||J|| - eps_theta ||^2`` with
+    ``sigma_t = sqrt(1 - abar_t)``, the DDPM relation ``eps = -sigma_t * score`` for a Boltzmann policy
+    over ``Q / mean ||J||``. Since
     ``eps_theta`` estimates ``-sqrt(1 - abar_t)`` times the score, the sampler then climbs ``Q``: this is the
     sign of the official code (its README writes it reversed). Twin critics learn from the actions taken,
     with a target ``y = r + gamma (1 - d) min_j Q'_j(s', a')`` where ``a'`` is the EMA target actor's sample
@@ -48,7 +55,9 @@ class QSM(DiffusionOffPolicyAlgorithm):
     :param n_steps: n-step returns for the critic target
     :param n_diffusion_steps: number of diffusion steps T (official: 5)
     :param beta_schedule: noise schedule: ``"vp"`` (official), ``"cosine"`` or ``"linear"``
-    :param q_score_scale: M_q, the scale of the critic's action gradient the denoiser matches (official: 50)
+    :param q_score_scale: M_q, the scale of the critic's action gradient the denoiser matches (official: 50, with
+        ``q_score_normalization="none"``)
+    :param q_score_normalization: ``"batch"`` (scale-free, the default) or ``"none"`` (the official target)
     :param target_policy_noise: standard deviation of the Gaussian noise on the critic target's actions
     :param target_noise_clip: the noise is clipped to [-target_noise_clip, target_noise_clip] before the
         actions are clamped to [-1, 1]
@@ -83,9 +92,10 @@ class QSM(DiffusionOffPolicyAlgorithm):
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
         n_steps: int = 1,
-        n_diffusion_steps: int = 5,
+        n_diffusion_steps: int = 10,
         beta_schedule: str = "vp",
-        q_score_scale: float = 50.0,
+        q_score_scale: float = 3.0,
+        q_score_normalization: str = "batch",
         target_policy_noise: float = 0.1,
         target_noise_clip: float = 0.5,
         exploration_noise_std: float = 0.1,
@@ -99,11 +109,10 @@ class QSM(DiffusionOffPolicyAlgorithm):
     ):
         if not q_score_scale > 0:
             raise ValueError(f"q_score_scale (M_q) must be > 0, got {q_score_scale!r}.")
-        for name, value in (
-            ("target_policy_noise", target_policy_noise),
-            ("target_noise_clip", target_noise_clip),
-            ("exploration_noise_std", exploration_noise_std),
-        ):
+        if q_score_normalization not in Q_SCORE_NORMALIZATIONS:
+            allowed = ", ".join(map(repr, Q_SCORE_NORMALIZATIONS))
+            raise ValueError(f"Unknown q_score_normalization {q_score_normalization!r}: choose one of {allowed}.")
+        for name, value in (("target_policy_noise", target_policy_noise), ("target_noise_clip", target_noise_clip)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}.")
 
@@ -131,21 +140,15 @@ class QSM(DiffusionOffPolicyAlgorithm):
             seed=seed,
             n_diffusion_steps=n_diffusion_steps,
             beta_schedule=beta_schedule,
+            exploration_noise_std=exploration_noise_std,
         )
         self.q_score_scale = q_score_scale
+        self.q_score_normalization = q_score_normalization
         self.target_policy_noise = target_policy_noise
         self.target_noise_clip = target_noise_clip
-        self.exploration_noise_std = exploration_noise_std
 
         if _init_setup_model:
             self._setup_model()
-
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        if self.action_noise is None and self.exploration_noise_std > 0:
-            # The official agent adds N(0, 0.1) to every sampled action when acting; SB3 adds it in [-1, 1] and clips.
-            action_dim = int(np.prod(self.action_space.shape))
-            self.action_noise = NormalActionNoise(np.zeros(action_dim), self.exploration_noise_std * np.ones(action_dim))
 
     def _target_actions(self, next_observations: th.Tensor) -> th.Tensor:
         actions = self.actor_target.sample(next_observations)
@@ -166,6 +169,13 @@ class QSM(DiffusionOffPolicyAlgorithm):
         q_values = th.cat(self.critic(observations, noisy_actions), dim=1)
         # Gradient with respect to the actions only, and none flows back through it: J is a fixed target.
         (q_grad,) = th.autograd.grad(q_values.mean(dim=1).sum(), noisy_actions)
+        if self.q_score_normalization == "batch":
+            # Scale-free: dividing by the batch's mean gradient norm makes the target the same for Q and c * Q, so the
+            # chain's gain no longer grows with the critic's scale (with M_q = 50 and a raw gradient it overshoots to
+            # the bounds). The factor sigma_t = sqrt(1 - abar_t) is the DDPM relation eps = -sigma_t * score for the
+            # Boltzmann policy pi ~ exp(M_q Q / scale): steps near the end of the chain are small, so it settles.
+            q_grad = q_grad / (q_grad.norm(dim=1).mean() + 1e-8)
+            q_grad = q_grad * schedule.sqrt_one_minus_alphas_cumprod[t].unsqueeze(-1)
         eps_pred = self.actor.noise_prediction(observations, noisy_actions.detach(), t)
         return F.mse_loss(eps_pred, -self.q_score_scale * q_grad)
 

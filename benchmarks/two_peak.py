@@ -1,0 +1,86 @@
+"""Does DiffusionQL keep both modes of a two-peak reward at its defaults? TwoPeakBandit, several layouts, 5 seeds.
+
+Each run sets only ``learning_starts`` (200) and ``net_arch``, trains 2,500 steps, and draws 2,000 stochastic
+actions; a mode is kept when at least 25% of them lie within 0.15 of its peak. Results go to ``--out`` as JSON,
+one line per (layout, network, seed), written as they come (a rerun skips what is there).
+
+    python benchmarks/two_peak.py --net 128 128 --layouts symmetric narrow uneven near_bound
+    python benchmarks/two_peak.py --summary
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from sb3_difffp import DiffusionQL
+from sb3_difffp.envs import TwoPeakBandit
+
+LAYOUTS = {
+    "symmetric": dict(peaks=(-0.6, 0.6), widths=0.25),
+    "narrow": dict(peaks=(-0.5, 0.5), widths=0.15),
+    "uneven": dict(peaks=(-0.7, 0.4), widths=(0.2, 0.3)),
+    "near_bound": dict(peaks=(-0.85, 0.3), widths=0.2),
+}
+DEFAULT_OUT = Path(__file__).parent / "logs" / "two_peak.jsonl"
+
+
+def run(layout: str, net: list[int], seed: int) -> dict:
+    env = TwoPeakBandit(**LAYOUTS[layout])
+    model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=net)).learn(2500)
+    actions, _ = model.predict(np.zeros((2000, 1), dtype=np.float32), deterministic=False)
+    deterministic, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+    near = [float(np.mean(np.abs(actions.ravel() - peak) < 0.15)) for peak in env.peaks]
+    return {"layout": layout, "net": net, "seed": seed, "near_peaks": near, "deterministic": float(deterministic.item())}
+
+
+def summary(out: Path) -> None:
+    rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["layout"], tuple(row["net"])), []).append(row)
+    print("| layout | peaks (widths) | net | share within 0.15 of each peak, per seed | modes kept | deterministic action |")
+    print("|---|---|---|---|---|---|")
+    for (layout, net), group in groups.items():
+        group.sort(key=lambda row: row["seed"])
+        shares = " · ".join(f"{row['near_peaks'][0]:.2f} / {row['near_peaks'][1]:.2f}" for row in group)
+        kept = sum(min(row["near_peaks"]) >= 0.25 for row in group)
+        spec = LAYOUTS[layout]
+        actions = ", ".join(f"{row['deterministic']:+.2f}" for row in group)
+        cells = [layout, f"{spec['peaks']} ({spec['widths']})", str(list(net)), shares, f"{kept} of {len(group)}", actions]
+        print("| " + " | ".join(cells) + " |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--layouts", nargs="*", default=list(LAYOUTS), choices=list(LAYOUTS))
+    parser.add_argument("--net", nargs="*", type=int, default=[128, 128])
+    parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--summary", action="store_true", help="print the markdown table of --out and stop")
+    args = parser.parse_args()
+    if args.summary:
+        summary(args.out)
+        return
+    th.set_num_threads(1)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    done = set()
+    if args.out.exists():
+        done = {(r["layout"], tuple(r["net"]), r["seed"]) for r in map(json.loads, args.out.read_text().splitlines()) if r}
+    for layout in args.layouts:
+        for seed in args.seeds:
+            if (layout, tuple(args.net), seed) in done:
+                continue
+            row = run(layout, args.net, seed)
+            print(json.dumps(row), flush=True)
+            with open(args.out, "a") as handle:  # one whole line per run: an interrupted study loses at most the run
+                handle.write(json.dumps(row) + "\n")
+                handle.flush()
+                os.fsync(handle.fileno())
+
+
+if __name__ == "__main__":
+    main()
