@@ -17,7 +17,13 @@ from torch import nn
 from sb3_difffp import QSM, DiffusionNStepReplayBuffer, DiffusionQL, DiffusionReplayBuffer
 
 # What each algorithm logs under train/ besides what every one of them logs.
-COMMON_TRAIN_KEYS = ("train/critic_loss", "train/actor_loss", "train/q_value")
+COMMON_TRAIN_KEYS = (
+    "train/critic_loss",
+    "train/actor_loss",
+    "train/q_value",
+    "train/policy_spread",
+    "train/exploration_noise_std",
+)
 OWN_TRAIN_KEYS = {DiffusionQL: {"train/action_refinement"}, QSM: set()}
 
 
@@ -72,6 +78,7 @@ def test_refinement_options(persist_refined_actions, action_gradient_steps):
         learning_starts=100,
         persist_refined_actions=persist_refined_actions,
         action_gradient_steps=action_gradient_steps,
+        refinement_starts=0,
         policy_kwargs=SMALL,
     )
     model.learn(150)
@@ -289,7 +296,11 @@ def test_callbacks(model_class, tmp_path):
 def test_tensorboard(model_class, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    model = model_class("MlpPolicy", short_pendulum(), learning_starts=100, tensorboard_log=str(tmp_path), policy_kwargs=SMALL)
+    # DiffusionQL logs train/action_refinement once refinement has started.
+    extra = {"refinement_starts": 0} if model_class is DiffusionQL else {}
+    model = model_class(
+        "MlpPolicy", short_pendulum(), learning_starts=100, tensorboard_log=str(tmp_path), policy_kwargs=SMALL, **extra
+    )
     model.learn(150, log_interval=1)
     log_dirs = list(tmp_path.glob(f"{model_class.__name__}_*"))
     assert len(log_dirs) == 1

@@ -298,7 +298,7 @@ def test_train_saves_a_loadable_model(trained_folder):
     run = trained_folder / "diffusion_ql" / "Pendulum-v1_1"
     model = DiffusionQL.load(run / "Pendulum-v1.zip")
     assert model.num_timesteps == 300
-    assert model.n_diffusion_steps == 5 and model.action_lr == 0.03  # from zoo_configs/diffusion_ql.yml
+    assert model.n_diffusion_steps == 10 and model.action_lr == 0.03  # from zoo_configs/diffusion_ql.yml
     assert model.policy_kwargs["net_arch"] == [16] and model.learning_starts == 100  # from -params
     # rl-zoo3 saves an OrderedDict, which only its own (unsafe) loader reads back.
     saved = yaml.load((run / "Pendulum-v1" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)

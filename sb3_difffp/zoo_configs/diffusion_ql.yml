@@ -10,8 +10,7 @@ default:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
 
-# The defaults of DiffusionQL, spelled out: about -220 mean return at 20k steps (benchmarks/RESULTS.md, 5 seeds;
-# SAC: about -140)
+# The defaults of DiffusionQL, spelled out (benchmarks/RESULTS.md section 1: 5 seeds against SAC, TD3 and QSM)
 Pendulum-v1:
   n_timesteps: 20000
   policy: 'MlpPolicy'
@@ -24,11 +23,13 @@ Pendulum-v1:
   train_freq: 1
   gradient_steps: 1
   policy_improvement: 'action_gradient'
-  n_diffusion_steps: 5
+  n_diffusion_steps: 10
   beta_schedule: 'vp'
   action_gradient_steps: 2
   action_lr: 0.03
   persist_refined_actions: True
+  refinement_starts: 100
+  exploration_noise_std: 0.1
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 # One-shot games: one step per episode, a constant observation; the best response to the uniform opponent is a

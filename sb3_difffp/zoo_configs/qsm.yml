@@ -10,8 +10,8 @@ default:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
 
-# The defaults of QSM (the official settings: M_q 50, T 5, vp), spelled out: about -650 mean return at 20k steps
-# (benchmarks/RESULTS.md, 3 seeds)
+# The defaults of QSM, spelled out: the scale-free target (benchmarks/RESULTS.md section 1). The official settings
+# are q_score_normalization: 'none', q_score_scale: 50.0, n_diffusion_steps: 5.
 Pendulum-v1:
   n_timesteps: 20000
   policy: 'MlpPolicy'
@@ -23,9 +23,10 @@ Pendulum-v1:
   gamma: 0.99
   train_freq: 1
   gradient_steps: 1
-  n_diffusion_steps: 5
+  n_diffusion_steps: 10
   beta_schedule: 'vp'
-  q_score_scale: 50.0
+  q_score_scale: 3.0
+  q_score_normalization: 'batch'
   target_policy_noise: 0.1
   target_noise_clip: 0.5
   exploration_noise_std: 0.1
@@ -41,6 +42,7 @@ sb3_difffp/HideAndSeek-v0: &one-shot
   batch_size: 256
   n_diffusion_steps: 5
   q_score_scale: 50.0
+  q_score_normalization: 'none'  # the official target, as these entries were measured (RESULTS sections 6-7)
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 sb3_difffp/Saddle-v0:
@@ -57,6 +59,7 @@ sb3_difffp/MPEAdversaryEgo-v0: &mpe
   gamma: 0.95
   n_diffusion_steps: 5
   q_score_scale: 50.0
+  q_score_normalization: 'none'  # the official target, as these entries were measured (RESULTS sections 6-7)
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 sb3_difffp/MPEAdversaryAdversary-v0:
@@ -73,6 +76,7 @@ sb3_difffp/RacingAttacker-v0: &racing
   gamma: 0.99
   n_diffusion_steps: 5
   q_score_scale: 50.0
+  q_score_normalization: 'none'  # the official target, as these entries were measured (RESULTS sections 6-7)
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 sb3_difffp/RacingDefender-v0:
