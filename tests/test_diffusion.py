@@ -115,6 +115,31 @@ def test_oracle_denoiser_samples_the_point_mass(clip, name, n_steps):
     np.testing.assert_allclose(samples.numpy(), np.broadcast_to(target, (64, 2)), atol=1e-4)
 
 
+@pytest.mark.parametrize("clip", SAMPLE_CLIPS)
+@pytest.mark.parametrize("name", BETA_SCHEDULES)
+@pytest.mark.parametrize("n_steps", [1, 5, 20])
+def test_ddim_chain_maps_any_start_to_the_point_mass(clip, name, n_steps):
+    schedule = NoiseSchedule(name, n_steps)
+    target = np.array([0.3, -0.7])
+    noise = th.zeros(n_steps + 1, 64, 2)
+    noise[n_steps] = 3 * th.randn(64, 2, generator=th.Generator().manual_seed(0))
+    samples = ddpm_sample(PointMassOracle(schedule, target), schedule, th.zeros(64, 1), noise=noise, clip=clip, ddim=True)
+    np.testing.assert_allclose(samples.numpy(), np.broadcast_to(target, (64, 2)), atol=1e-4)
+
+
+def test_ddim_chain_uses_only_the_start():
+    schedule = NoiseSchedule("vp", 5)
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[16])
+    features = th.randn(8, 3, generator=th.Generator().manual_seed(1))
+    noise = th.randn(6, 8, 2, generator=th.Generator().manual_seed(2))
+    other = noise.clone()
+    other[:5] = th.randn(5, 8, 2, generator=th.Generator().manual_seed(3))
+    with th.no_grad():
+        first = ddpm_sample(denoiser, schedule, features, noise=noise, ddim=True)
+        second = ddpm_sample(denoiser, schedule, features, noise=other, ddim=True)
+    th.testing.assert_close(first, second)
+
+
 @pytest.mark.parametrize("name", BETA_SCHEDULES)
 def test_oracle_denoiser_has_zero_loss(name):
     schedule = NoiseSchedule(name, 5)
