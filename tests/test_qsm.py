@@ -54,10 +54,8 @@ def test_loss_is_zero_when_eps_matches_the_q_score(monkeypatch, q_score_scale, c
     assert loss.item() < 1e-10
 
 
-@pytest.mark.parametrize("q_score_scale", [1.0, 50.0])
-def test_loss_with_zero_eps_is_the_squared_target(monkeypatch, q_score_scale):
-    model = make_qsm(q_score_scale=q_score_scale, q_score_normalization="none")
-    monkeypatch.setattr(model, "critic", QuadraticCritic([A_STAR, A_STAR]))
+def record_zero_prediction(monkeypatch, model):
+    """Make the actor predict zero noise, and record the noised actions and steps it is asked about."""
     seen = {}
 
     def zero_prediction(observations, noisy_actions, t):
@@ -65,6 +63,14 @@ def test_loss_with_zero_eps_is_the_squared_target(monkeypatch, q_score_scale):
         return th.zeros_like(noisy_actions)
 
     monkeypatch.setattr(model.actor, "noise_prediction", zero_prediction)
+    return seen
+
+
+@pytest.mark.parametrize("q_score_scale", [1.0, 50.0])
+def test_loss_with_zero_eps_is_the_squared_target(monkeypatch, q_score_scale):
+    model = make_qsm(q_score_scale=q_score_scale, q_score_normalization="none")
+    monkeypatch.setattr(model, "critic", QuadraticCritic([A_STAR, A_STAR]))
+    seen = record_zero_prediction(monkeypatch, model)
     observations, actions = batch()
     loss = model.q_score_matching_loss(observations, actions)
 
@@ -94,13 +100,7 @@ def test_normalized_target(monkeypatch):
     # The default target: -M_q sigma_t J / mean_batch ||J||, with J = mean_j grad_a Q_j(a_t) = -(a_t - c) here.
     model = make_qsm()
     monkeypatch.setattr(model, "critic", QuadraticCritic([A_STAR, A_STAR]))
-    seen = {}
-
-    def zero_prediction(observations, noisy_actions, t):
-        seen.update(noisy_actions=noisy_actions.detach().clone(), t=t.clone())
-        return th.zeros_like(noisy_actions)
-
-    monkeypatch.setattr(model.actor, "noise_prediction", zero_prediction)
+    seen = record_zero_prediction(monkeypatch, model)
     loss = model.q_score_matching_loss(*batch())
     q_grad = -(seen["noisy_actions"].double() - A_STAR.double())
     sigma = model.actor.schedule.sqrt_one_minus_alphas_cumprod[seen["t"]].double().unsqueeze(-1)

@@ -106,10 +106,10 @@ class DiffusionActor(BasePolicy):
         )
         return data
 
-    def sample(self, obs: PyTorchObs, noise: th.Tensor | None = None) -> th.Tensor:
-        """Actions in [-1, 1] from the reverse chain; differentiable when grad mode is on."""
+    def sample(self, obs: PyTorchObs, noise: th.Tensor | None = None, ddim: bool = False) -> th.Tensor:
+        """Actions in [-1, 1] from the reverse chain (the DDIM chain with ``ddim``); differentiable when grad mode is on."""
         features = self.extract_features(obs, self.features_extractor)
-        return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip)
+        return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=ddim)
 
     def deterministic_noise(self, obs: PyTorchObs) -> th.Tensor:
         """
@@ -125,9 +125,7 @@ class DiffusionActor(BasePolicy):
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         if not deterministic:
             return self.sample(obs)
-        features = self.extract_features(obs, self.features_extractor)
-        noise = self.deterministic_noise(obs)
-        return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=True)
+        return self.sample(obs, noise=self.deterministic_noise(obs), ddim=True)
 
     def loss(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """The DDPM loss of ``actions`` (in [-1, 1]) given the observations (Ho et al. Eq. 14)."""

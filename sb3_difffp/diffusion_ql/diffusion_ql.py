@@ -200,7 +200,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             # A critic that has barely learned has an arbitrary maximum, and persisted refinement would move every
             # stored action there within a few dozen updates (a two-peak reward then keeps one peak): until then the
             # actor fits the actions taken, and the critic learns from a broad policy's data.
-            return self.actor.loss(replay_data.observations, replay_data.refined_actions)
+            return self.actor.loss(replay_data.observations, replay_data.actions)
         refined = self._refine_actions(replay_data.observations, replay_data.refined_actions, replay_data.actions)
         logs["action_refinement"].append((refined - replay_data.refined_actions).abs().mean().item())
         if self.persist_refined_actions:
