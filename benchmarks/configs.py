@@ -9,13 +9,60 @@ from sb3_difffp import QSM, DiffusionQL
 
 NET_ARCH = [256, 256]
 
+
+class OnlineTargetDiffusionQL(DiffusionQL):
+    """Screening variant: the critic target's a' from the online actor (as SAC), not the EMA actor."""
+
+    def _target_actions(self, next_observations):
+        return self.actor.sample(next_observations)
+
+
+class AnnealedDiffusionQL(DiffusionQL):
+    """Screening variant: acting noise annealed linearly from 0.6 to 0.1 over the first 5000 gradient steps."""
+
+    def train(self, gradient_steps, batch_size=256):
+        std = 0.1 + 0.5 * max(0.0, 1.0 - self._n_updates / 5000)
+        self.action_noise._sigma[:] = std
+        super().train(gradient_steps, batch_size)
+
+
+class JitteredDiffusionQL(DiffusionQL):
+    """Screening variant: the actor fits the refined actions plus N(0, 0.2) (exploration inside the policy)."""
+
+    def _actor_loss(self, replay_data, logs):
+        if self._n_updates < self.refinement_starts:
+            return self.actor.loss(replay_data.observations, replay_data.actions)
+        refined = self._refine_actions(replay_data.observations, replay_data.refined_actions, replay_data.actions)
+        self.replay_buffer.set_refined_actions(replay_data.batch_indices, replay_data.env_indices, refined.cpu().numpy())
+        jittered = (refined + 0.2 * th.randn_like(refined)).clamp(-1, 1)
+        return self.actor.loss(replay_data.observations, jittered)
+
+
+# Per task, what every configuration gets: rl-zoo3's SAC hyperparameters of the task (its files name the -v4 ids),
+# applied to every learner where they apply. Pendulum-v1 takes each algorithm's defaults.
+ENV_KWARGS: dict[str, dict[str, Any]] = {
+    "HalfCheetah-v5": {"learning_starts": 10_000},
+    "Hopper-v5": {"learning_starts": 10_000},
+}
+
 # name -> (algorithm class, keyword arguments). Everything not named takes the algorithm's default.
 CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "SAC": (SAC, {}),
     "TD3": (TD3, {}),
     "DiffusionQL": (DiffusionQL, {}),
     "DiffusionQL noise=0": (DiffusionQL, {"exploration_noise_std": 0.0}),
+    # The default of the previous release: a constant noise of 0.1.
+    "DiffusionQL noise=0.1": (DiffusionQL, {"exploration_noise_std": 0.1}),
     "DiffusionQL noise=0.2": (DiffusionQL, {"exploration_noise_std": 0.2}),
+    "DiffusionQL clip=1": (DiffusionQL, {"max_grad_norm": 1.0}),
+    "DiffusionQL online target": (OnlineTargetDiffusionQL, {}),
+    "DiffusionQL jitter=0.2": (JitteredDiffusionQL, {}),
+    "DiffusionQL noise=0.5": (DiffusionQL, {"exploration_noise_std": 0.5}),
+    "DiffusionQL anneal 0.6-0.1 5k": (AnnealedDiffusionQL, {}),
+    "DiffusionQL noise=0.3": (DiffusionQL, {"exploration_noise_std": 0.3}),
+    "DiffusionQL clip=1 noise=0.3": (DiffusionQL, {"max_grad_norm": 1.0, "exploration_noise_std": 0.3}),
+    "DiffusionQL learning_starts=1000": (DiffusionQL, {"learning_starts": 1000}),
+    "DiffusionQL clip=1 noise=0.2": (DiffusionQL, {"max_grad_norm": 1.0, "exploration_noise_std": 0.2}),
     "DiffusionQL radius=None": (DiffusionQL, {"refinement_radius": None}),
     "DiffusionQL radius=0.5": (DiffusionQL, {"refinement_radius": 0.5}),
     "DiffusionQL T=5": (DiffusionQL, {"n_diffusion_steps": 5}),

@@ -1,5 +1,6 @@
 """Behaviour every diffusion actor-critic shares through DiffusionOffPolicyAlgorithm: input checks, seeding, targets."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -154,7 +155,8 @@ def test_policy_kwargs_of_the_caller_left_as_given(model_class):
     TD3("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs)
 
 
-DEFAULT_EXPLORATION = {DiffusionQL: 0.1, QSM: 0.1}
+# The acting noise of a fresh model: DiffusionQL anneals from 0.6, QSM keeps the official 0.1.
+DEFAULT_EXPLORATION = {DiffusionQL: 0.6, QSM: 0.1}
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
@@ -175,10 +177,64 @@ def test_exploration_noise_options(model_class):
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
-@pytest.mark.parametrize("value", [-0.1, "0.1", float("nan")])
+@pytest.mark.parametrize("value", [-0.1, "0.1", float("nan"), (0.5,), (0.5, -0.1), [0.5, "0.1"], (0.6, 0.3, 0.1)])
 def test_bad_exploration_noise(model_class, value):
-    with pytest.raises(ValueError, match="exploration_noise_std must be a number >= 0"):
+    with pytest.raises(ValueError, match=r"exploration_noise_std must be a number >= 0 \(a constant noise\) or a pair"):
         model_class("MlpPolicy", "Pendulum-v1", exploration_noise_std=value)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("value", [-1, 2.5, True])
+def test_bad_exploration_decay_steps(model_class, value):
+    with pytest.raises(ValueError, match=r"exploration_decay_steps must be an integer >= 0"):
+        model_class("MlpPolicy", "Pendulum-v1", exploration_decay_steps=value)
+
+
+def test_diffusion_ql_default_noise_anneals():
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
+    assert model.exploration_noise_std == (0.6, 0.1) and model.exploration_decay_steps == 5000
+    for n_updates, expected in ((0, 0.6), (2500, 0.35), (5000, 0.1), (20_000, 0.1)):
+        model._n_updates = n_updates
+        assert model.current_exploration_noise_std() == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_annealed_noise_is_applied_and_logged(model_class):
+    # A pair goes linearly from the first to the second value over exploration_decay_steps gradient steps; the noise
+    # object collects with the value of the last train() call, and that value is logged.
+    model = model_class(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=50,
+        policy_kwargs=SMALL,
+        seed=0,
+        exploration_noise_std=(0.5, 0.1),
+        exploration_decay_steps=40,
+    )
+    np.testing.assert_allclose(model.action_noise._sigma, [0.5])
+    model.learn(70)  # 20 train() calls of one gradient step: the last one starts at update 19
+    expected = 0.5 - 0.4 * 19 / 40
+    np.testing.assert_allclose(model.action_noise._sigma, [expected])
+    assert model.logger.name_to_value["train/exploration_noise_std"] == pytest.approx(expected)
+    model.learn(40, reset_num_timesteps=False)
+    np.testing.assert_allclose(model.action_noise._sigma, [0.1])
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_given_action_noise_is_not_annealed(model_class):
+    action_noise = NormalActionNoise(np.zeros(1), 0.3 * np.ones(1))
+    model = model_class(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=50,
+        policy_kwargs=SMALL,
+        seed=0,
+        action_noise=action_noise,
+        exploration_noise_std=(0.6, 0.1),
+        exploration_decay_steps=10,
+    )
+    model.learn(70)
+    np.testing.assert_allclose(model.action_noise._sigma, [0.3])
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
@@ -246,3 +302,50 @@ def test_two_peak_bandit_layouts():
 def test_two_peak_bandit_bad_layout(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TwoPeakBandit(**kwargs)
+
+
+def _parameter_change(model, max_grad_norm):
+    """Norms of one gradient step's change of the critics' and of the actor's parameters, under SGD with lr 1."""
+    model.max_grad_norm = max_grad_norm
+    critic_before = th.nn.utils.parameters_to_vector(model.critic.parameters()).clone()
+    actor_before = th.nn.utils.parameters_to_vector(model.actor.parameters()).clone()
+    model.train(gradient_steps=1, batch_size=32)
+    critic_change = (th.nn.utils.parameters_to_vector(model.critic.parameters()) - critic_before).norm().item()
+    actor_change = (th.nn.utils.parameters_to_vector(model.actor.parameters()) - actor_before).norm().item()
+    return critic_change, actor_change
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_max_grad_norm_bounds_each_update(model_class):
+    # Under SGD with lr 1 an update is the gradient itself, so a clipped update is at most max_grad_norm long.
+    kwargs = dict(policy_kwargs={**SMALL, "optimizer_class": th.optim.SGD}, learning_rate=1.0, learning_starts=64, seed=0)
+    if model_class is DiffusionQL:
+        kwargs["refinement_starts"] = 0
+    model = model_class("MlpPolicy", "Pendulum-v1", **kwargs)
+    model.learn(64)
+    critic_change, actor_change = _parameter_change(model, 1e-3)
+    assert critic_change == pytest.approx(1e-3, rel=1e-3)
+    assert actor_change == pytest.approx(1e-3, rel=1e-3)
+    values = model.logger.name_to_value
+    assert values["train/critic_grad_norm"] > 1e-3 and values["train/actor_grad_norm"] > 1e-3  # the norm before clipping
+    unclipped = _parameter_change(model, None)
+    assert min(unclipped) > 1e-2
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("value", [0, -1.0, "1", True])
+def test_bad_max_grad_norm(model_class, value):
+    with pytest.raises(ValueError, match=r"max_grad_norm must be None \(no clipping\) or a number > 0"):
+        model_class("MlpPolicy", "Pendulum-v1", max_grad_norm=value)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_annealing_resumes_after_load(model_class, tmp_path):
+    noise = dict(exploration_noise_std=(0.5, 0.1), exploration_decay_steps=40)
+    kwargs = dict(learning_starts=50, policy_kwargs=SMALL, seed=0, **noise)
+    model = model_class("MlpPolicy", "Pendulum-v1", **kwargs).learn(70)
+    model.save(tmp_path / "model")
+    loaded = model_class.load(tmp_path / "model", env=gym.make("Pendulum-v1"))
+    assert loaded.current_exploration_noise_std() == pytest.approx(model.current_exploration_noise_std())
+    loaded.learn(40, reset_num_timesteps=False)
+    np.testing.assert_allclose(loaded.action_noise._sigma, [0.1])

@@ -69,6 +69,31 @@ def check_spaces(name: str, observation_space: spaces.Space | None, action_space
         )
 
 
+def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tuple[float, float]:
+    """
+    The (initial, final) standard deviations of the acting noise: one number for a constant noise, or a pair annealed
+    linearly from the first to the second over ``decay_steps`` gradient steps. Refuses anything else.
+    """
+
+    def is_number(value: Any) -> bool:
+        return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+
+    if is_number(exploration_noise_std):
+        stds = (float(exploration_noise_std), float(exploration_noise_std))
+    elif isinstance(exploration_noise_std, (tuple, list)) and len(exploration_noise_std) == 2:
+        stds = tuple(float(std) if is_number(std) else float("nan") for std in exploration_noise_std)  # type: ignore[assignment]
+    else:
+        stds = (float("nan"), float("nan"))
+    if not all(std >= 0 for std in stds):
+        raise ValueError(
+            "exploration_noise_std must be a number >= 0 (a constant noise) or a pair (initial, final) of numbers >= 0 "
+            f"(annealed over exploration_decay_steps gradient steps), got {exploration_noise_std!r}."
+        )
+    if not isinstance(decay_steps, (int, np.integer)) or isinstance(decay_steps, bool) or decay_steps < 0:
+        raise ValueError(f"exploration_decay_steps must be an integer >= 0 (gradient steps), got {decay_steps!r}.")
+    return stds
+
+
 def check_diffusion_arguments(n_diffusion_steps: Any, beta_schedule: Any) -> None:
     """Refuse an unknown noise schedule or a number of diffusion steps below 1, before any environment is built."""
     if beta_schedule not in BETA_SCHEDULES:
@@ -101,14 +126,21 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         *args: Any,
         n_diffusion_steps: int,
         beta_schedule: str,
-        exploration_noise_std: float,
+        exploration_noise_std: float | tuple[float, float],
+        exploration_decay_steps: int = 0,
+        max_grad_norm: float | None = None,
         **kwargs: Any,
     ):
         # Bad arguments fail here, before any environment is built.
         check_diffusion_arguments(n_diffusion_steps, beta_schedule)
         check_positive_learning_rate(learning_rate)
-        if not (isinstance(exploration_noise_std, (int, float, np.floating, np.integer)) and exploration_noise_std >= 0):
-            raise ValueError(f"exploration_noise_std must be a number >= 0, got {exploration_noise_std!r}.")
+        exploration_noise_range(exploration_noise_std, exploration_decay_steps)
+        if max_grad_norm is not None and not (
+            isinstance(max_grad_norm, (int, float, np.floating, np.integer))
+            and not isinstance(max_grad_norm, bool)
+            and max_grad_norm > 0
+        ):
+            raise ValueError(f"max_grad_norm must be None (no clipping) or a number > 0, got {max_grad_norm!r}.")
         # SB3 asserts on some of these spaces before any algorithm code runs, with messages that do not say what to
         # do (an unbounded Box, or MultiInputPolicy, which we do not have): build the env here and check it first.
         if env is not None:
@@ -126,7 +158,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         )
         self.n_diffusion_steps = n_diffusion_steps
         self.beta_schedule = beta_schedule
-        self.exploration_noise_std = float(exploration_noise_std)
+        self.exploration_noise_std = exploration_noise_std
+        self.exploration_decay_steps = int(exploration_decay_steps)
+        self._owns_action_noise = False
+        self.max_grad_norm = None if max_grad_norm is None else float(max_grad_norm)
         self._policy_spread = float("nan")
         # The actor owns its schedule: a policy saved alone must sample the same way. A copy, as SB3 keeps the
         # caller's dict: one dict given to several learners must not carry these keys to a SAC or TD3.
@@ -171,12 +206,27 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             super()._setup_model()
         self._create_aliases()
         self._target_pairs = self._make_target_pairs()
-        if self.action_noise is None and self.exploration_noise_std > 0:
-            # Exploration: N(0, exploration_noise_std) on the chain's sample while collecting, in the policy's [-1, 1]
-            # scale (SB3 adds action noise there and clips). Without it the diffusion policy's spread collapses within
-            # a few thousand steps, as a noise-free TD3's would. predict() is left as the policy's own distribution.
+        noise_range = exploration_noise_range(self.exploration_noise_std, self.exploration_decay_steps)
+        if self.action_noise is None and max(noise_range) > 0:
+            # Exploration: Gaussian noise on the chain's sample while collecting, in the policy's [-1, 1] scale (SB3 adds
+            # action noise there and clips). Without it the diffusion policy's spread collapses within a few thousand
+            # steps, as a noise-free TD3's would. predict() is left as the policy's own distribution.
             action_dim = int(np.prod(self.action_space.shape))
-            self.action_noise = NormalActionNoise(np.zeros(action_dim), self.exploration_noise_std * np.ones(action_dim))
+            std = self.current_exploration_noise_std()
+            self.action_noise = NormalActionNoise(np.zeros(action_dim), std * np.ones(action_dim))
+            self._owns_action_noise = True
+
+    def current_exploration_noise_std(self) -> float:
+        """
+        The standard deviation of the acting noise at this point of training: ``exploration_noise_std`` if it is one
+        number, else linear from its first to its second value over the first ``exploration_decay_steps`` gradient
+        steps, then the second. (A given ``action_noise`` is used as it is instead.)
+        """
+        # From the attributes (not a cached pair): load() restores them, and a model saved before the pair existed too.
+        initial, final = exploration_noise_range(self.exploration_noise_std, self.exploration_decay_steps)
+        if self.exploration_decay_steps == 0:
+            return final
+        return initial + (final - initial) * min(1.0, self._n_updates / self.exploration_decay_steps)
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
@@ -185,6 +235,9 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        noise_std = self.current_exploration_noise_std()
+        if self._owns_action_noise:
+            self.action_noise._sigma[:] = noise_std  # type: ignore[union-attr]  # collected with until the next train()
         logs: dict[str, list[float]] = defaultdict(list)
         for _ in range(gradient_steps):
             replay_data: DiffusionReplayBufferSamples = self.replay_buffer.sample(  # type: ignore[union-attr,assignment]
@@ -194,6 +247,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             actor_loss = self._actor_loss(replay_data, logs)
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
+            self._clip_gradients(self.actor.optimizer, logs, "actor_grad_norm")
             self.actor.optimizer.step()
             logs["actor_loss"].append(actor_loss.item())
             self._update_targets()
@@ -202,9 +256,16 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/policy_spread", self._policy_spread)
-        self.logger.record("train/exploration_noise_std", self.exploration_noise_std)
+        self.logger.record("train/exploration_noise_std", noise_std)
         for key, values in logs.items():
             self.logger.record(f"train/{key}", np.mean(values))
+
+    def _clip_gradients(self, optimizer: th.optim.Optimizer, logs: dict[str, list[float]], key: str) -> None:
+        """Clip the gradient norm of the optimizer's parameters to ``max_grad_norm`` (if set) and log the norm before it."""
+        if self.max_grad_norm is None:
+            return
+        parameters = [param for group in optimizer.param_groups for param in group["params"]]
+        logs[key].append(th.nn.utils.clip_grad_norm_(parameters, self.max_grad_norm).item())
 
     def policy_spread(self, observations: th.Tensor, n_samples: int = SPREAD_SAMPLES) -> float:
         """
@@ -235,6 +296,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         assert isinstance(critic_loss, th.Tensor)
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
+        self._clip_gradients(self.critic.optimizer, logs, "critic_grad_norm")
         self.critic.optimizer.step()
         logs["critic_loss"].append(critic_loss.item())
         logs["q_value"].append(current_q[0].mean().item())

@@ -38,11 +38,14 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
 
     Order of one gradient step: critic, then refinement and actor, then the targets.
 
-    Exploration: while collecting, N(0, ``exploration_noise_std``) is added to the chain's sample in the
-    [-1, 1] scale (as SB3's ``action_noise``; without it the policy's spread collapses within a few
-    thousand steps). ``predict`` is the policy itself: a chain sample, or with ``deterministic=True`` the
-    deterministic DDIM chain from a start that is a function of the observation. ``train/policy_spread``
-    logs the policy's per-state spread.
+    Exploration: while collecting, Gaussian noise is added to the chain's sample in the [-1, 1] scale (as SB3's
+    ``action_noise``), with a standard deviation annealed from 0.6 to 0.1 over the first 5000 gradient steps
+    (``exploration_noise_std``, ``exploration_decay_steps``). Without noise the policy's spread collapses within a
+    few thousand steps and the critic never sees the states a broad policy would reach; a large noise early, as
+    SAC's entropy bonus gives, is what lets it learn Pendulum's swing-up as fast as SAC. ``predict`` is the policy
+    itself: a chain sample, or with ``deterministic=True`` the deterministic DDIM chain from a start that is a
+    function of the observation. ``train/policy_spread`` logs the policy's per-state spread,
+    ``train/exploration_noise_std`` the noise of the steps that follow.
 
     :param policy: the policy model to use ("MlpPolicy" or a DiffusionQLPolicy subclass)
     :param env: the environment to learn from (if registered in Gymnasium, can be str)
@@ -56,7 +59,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param train_freq: update the model every ``train_freq`` steps, or a tuple such as ``(5, "step")``
         or ``(2, "episode")``
     :param gradient_steps: gradient steps after each rollout (-1: as many as environment steps)
-    :param action_noise: exploration noise added to the sampled action; default N(0, ``exploration_noise_std``)
+    :param action_noise: exploration noise added to the sampled action; replaces the default Gaussian noise of
+        ``exploration_noise_std``
     :param replay_buffer_class: a subclass of :class:`~sb3_difffp.common.buffers.RefinedActionsMixin`
         (default: DiffusionReplayBuffer, or DiffusionNStepReplayBuffer when ``n_steps > 1``)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
@@ -79,8 +83,13 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param refinement_starts: gradient steps during which the actor fits the actions taken, before refinement
         begins
     :param eta: weight of the Q term of ``"q_loss"``
-    :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None
-        (0 disables it: DIPO's behaviour)
+    :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
+        a pair (initial, final) annealed linearly over ``exploration_decay_steps`` gradient steps, or one number for
+        a constant noise (0 disables it: DIPO's behaviour)
+    :param exploration_decay_steps: gradient steps over which a pair ``exploration_noise_std`` goes from its
+        initial to its final value
+    :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
+        each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments of the policy (``net_arch``, ``activation_fn``, ``sample_clip``, ...)
@@ -120,7 +129,9 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         refinement_radius: float | None = None,
         refinement_starts: int = 100,
         eta: float = 1.0,
-        exploration_noise_std: float = 0.1,
+        exploration_noise_std: float | tuple[float, float] = (0.6, 0.1),
+        exploration_decay_steps: int = 5000,
+        max_grad_norm: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -175,6 +186,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             n_diffusion_steps=n_diffusion_steps,
             beta_schedule=beta_schedule,
             exploration_noise_std=exploration_noise_std,
+            exploration_decay_steps=exploration_decay_steps,
+            max_grad_norm=max_grad_norm,
         )
         self.policy_improvement = policy_improvement
         self.action_gradient_steps = int(action_gradient_steps)

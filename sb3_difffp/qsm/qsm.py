@@ -62,7 +62,11 @@ class QSM(DiffusionOffPolicyAlgorithm):
     :param target_noise_clip: the noise is clipped to [-target_noise_clip, target_noise_clip] before the
         actions are clamped to [-1, 1]
     :param exploration_noise_std: standard deviation of the acting noise when ``action_noise`` is None
-        (official: 0.1; 0 disables it)
+        (official: 0.1; 0 disables it), or a pair (initial, final) annealed over ``exploration_decay_steps``
+    :param exploration_decay_steps: gradient steps over which a pair ``exploration_noise_std`` goes linearly from
+        its initial to its final value
+    :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
+        each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments of the policy (``net_arch``, ``activation_fn``, ``sample_clip``, ...)
@@ -98,7 +102,9 @@ class QSM(DiffusionOffPolicyAlgorithm):
         q_score_normalization: str = "batch",
         target_policy_noise: float = 0.1,
         target_noise_clip: float = 0.5,
-        exploration_noise_std: float = 0.1,
+        exploration_noise_std: float | tuple[float, float] = 0.1,
+        exploration_decay_steps: int = 0,
+        max_grad_norm: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -141,6 +147,8 @@ class QSM(DiffusionOffPolicyAlgorithm):
             n_diffusion_steps=n_diffusion_steps,
             beta_schedule=beta_schedule,
             exploration_noise_std=exploration_noise_std,
+            exploration_decay_steps=exploration_decay_steps,
+            max_grad_norm=max_grad_norm,
         )
         self.q_score_scale = q_score_scale
         self.q_score_normalization = q_score_normalization

@@ -29,7 +29,8 @@ Pendulum-v1:
   action_lr: 0.03
   persist_refined_actions: True
   refinement_starts: 100
-  exploration_noise_std: 0.1
+  exploration_noise_std: [0.6, 0.1]
+  exploration_decay_steps: 5000
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 # One-shot games: one step per episode, a constant observation; the best response to the uniform opponent is a

@@ -1,4 +1,4 @@
-"""Learning curves and wall time per environment step on Pendulum-v1: DiffusionQL against SB3's SAC and TD3.
+"""Learning curves and wall time per environment step: DiffusionQL against SB3's SAC and TD3 (Pendulum-v1, MuJoCo).
 
 Every (configuration, seed) is one job, run in a pool of worker processes with one torch thread each,
 seed-major so that the configurations of a seed run side by side, under the same load. A job trains to
@@ -22,7 +22,7 @@ import numpy as np
 
 # Two-sided 95% Student t quantiles by degrees of freedom (confidence intervals of a mean over a few seeds).
 T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
-DEFAULT_OUT = Path(__file__).parent / "logs" / "pendulum"
+LOGS = Path(__file__).parent / "logs"
 DEFAULT_CONFIGS = [
     "SAC",
     "TD3",
@@ -32,24 +32,46 @@ DEFAULT_CONFIGS = [
 ]
 
 
+def default_out(env_id: str) -> Path:
+    """``logs/pendulum`` for Pendulum-v1 (where its studies have always been), ``logs/<env id>`` for any other task."""
+    return LOGS / ("pendulum" if env_id == "Pendulum-v1" else env_id.lower())
+
+
 def job_path(out: Path, config: str, seed: int) -> Path:
-    return out / f"{config.replace(' ', '_').replace('=', '')}__seed{seed}.json"
+    return out / f"{config.replace(' ', '_').replace('=', '').replace('/', '-')}__seed{seed}.json"
+
+
+def is_finished(path: Path) -> bool:
+    return path.exists() and "finished" in json.loads(path.read_text())
+
+
+def write_record(path: Path, record: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=2))
+    os.replace(tmp, path)  # a killed job leaves no half-written result
 
 
 def run_job(
-    config: str, seed: int, timesteps: int, checkpoints: list[int], eval_episodes: int, out: str, save_models: bool
+    config: str,
+    seed: int,
+    timesteps: int,
+    checkpoints: list[int],
+    eval_episodes: int,
+    out: str,
+    save_models: bool,
+    env_id: str = "Pendulum-v1",
 ) -> str:
     import torch as th
-    from configs import make_model
+    from configs import ENV_KWARGS, make_model
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
     th.set_num_threads(1)
     path = job_path(Path(out), config, seed)
-    if path.exists():  # finished by another run meanwhile
+    if is_finished(path):  # finished by another run meanwhile
         return str(path)
-    model = make_model(config, "Pendulum-v1", seed)
-    record: dict = {"config": config, "seed": seed, "timesteps": timesteps, "evals": {}, "train_seconds": {}}
+    model = make_model(config, env_id, seed, **ENV_KWARGS.get(env_id, {}))
+    record: dict = {"config": config, "env": env_id, "seed": seed, "timesteps": timesteps, "evals": {}, "train_seconds": {}}
     train_seconds = 0.0
     for checkpoint in sorted(c for c in checkpoints if c <= timesteps):
         start = time.perf_counter()
@@ -57,7 +79,7 @@ def run_job(
         train_seconds += time.perf_counter() - start
         returns = {}
         for mode in ("deterministic", "stochastic"):
-            eval_env = Monitor(gym.make("Pendulum-v1"))
+            eval_env = Monitor(gym.make(env_id))
             eval_env.reset(seed=10_000 + seed)
             eval_env.action_space.seed(10_000 + seed)
             mean_return, _ = evaluate_policy(
@@ -74,25 +96,24 @@ def run_job(
             f"{returns['stochastic']:.1f} (stochastic), {train_seconds:.0f} s",
             flush=True,
         )
+        write_record(path, record)
     if save_models:
         (Path(out) / "models").mkdir(exist_ok=True)
         model.save(Path(out) / "models" / path.stem)
     record["seconds_per_step"] = train_seconds / model.num_timesteps
     record["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=2))
-    os.replace(tmp, path)  # a killed job leaves no half-written result
+    write_record(path, record)
     return str(path)
 
 
 def run(args: argparse.Namespace) -> None:
-    out = Path(args.out)
+    out = Path(args.out or default_out(args.env))
     out.mkdir(parents=True, exist_ok=True)
     jobs = [
-        (config, seed, args.timesteps, args.checkpoints, args.eval_episodes, str(out), args.save_models)
+        (config, seed, args.timesteps, args.checkpoints, args.eval_episodes, str(out), args.save_models, args.env)
         for seed in args.seeds
         for config in args.configs
-        if not job_path(out, config, seed).exists()
+        if not is_finished(job_path(out, config, seed))
     ]
     print(f"{len(jobs)} jobs to run", flush=True)
     with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
@@ -120,7 +141,10 @@ def iqm_interval(values: list[float], reps: int = 2000) -> str:
 
 
 def summary(args: argparse.Namespace) -> None:
-    records = [json.loads(p.read_text()) for p in sorted(Path(args.out).glob("*.json"))]
+    records = [json.loads(p.read_text()) for p in sorted(Path(args.out or default_out(args.env)).glob("*.json"))]
+    unfinished = [f"{r['config']} seed {r['seed']}" for r in records if "finished" not in r]
+    if unfinished:
+        print("still running (checkpoints so far included):", ", ".join(unfinished))
     by_config: dict[str, list[dict]] = {}
     for record in records:
         by_config.setdefault(record["config"], []).append(record)
@@ -160,11 +184,13 @@ def main() -> None:
     run_parser.add_argument("--checkpoints", nargs="*", type=int, default=[5_000, 10_000, 20_000])
     run_parser.add_argument("--eval-episodes", type=int, default=10)
     run_parser.add_argument("--workers", type=int, default=2)
-    run_parser.add_argument("--out", default=str(DEFAULT_OUT))
+    run_parser.add_argument("--env", default="Pendulum-v1")
+    run_parser.add_argument("--out", default=None, help="results folder (default: logs/pendulum or logs/<env id>)")
     run_parser.add_argument("--save-models", action="store_true", help="keep each final model in <out>/models")
     run_parser.set_defaults(handler=run)
     summary_parser = commands.add_parser("summary")
-    summary_parser.add_argument("--out", default=str(DEFAULT_OUT))
+    summary_parser.add_argument("--env", default="Pendulum-v1")
+    summary_parser.add_argument("--out", default=None)
     summary_parser.set_defaults(handler=summary)
     args = parser.parse_args()
     args.handler(args)
