@@ -28,6 +28,7 @@ from sb3_difffp.zoo.__main__ import main
 
 REPO = Path(__file__).resolve().parents[1]
 HAS_MPE = importlib.util.find_spec("mpe2") is not None
+HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
 HAS_RACING = bool(importlib.util.find_spec("highway_env") and importlib.util.find_spec("sb3_difffp.envs.racing_v0"))
 # An id in none of the files, so that ExperimentManager falls back to the file's default entry.
 DEFAULT_ENTRY_ENV = "MountainCarContinuous-v0"
@@ -36,6 +37,8 @@ DEFAULT_ENTRY_ENV = "MountainCarContinuous-v0"
 def _skip_missing_game(env_id: str) -> None:
     if "MPEAdversary" in env_id and not HAS_MPE:
         pytest.skip("mpe2 (the games extra) is not installed")
+    if env_id.startswith(("HalfCheetah", "Hopper")) and not HAS_MUJOCO:
+        pytest.skip("mujoco (the mujoco extra) is not installed")
     if "Racing" in env_id and not HAS_RACING:
         pytest.skip("sb3_difffp.envs.racing_v0 or highway-env is not available")
 

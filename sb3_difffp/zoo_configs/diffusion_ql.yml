@@ -33,6 +33,17 @@ Pendulum-v1:
   exploration_decay_steps: 5000
   policy_kwargs: "dict(net_arch=[256, 256])"
 
+
+# MuJoCo: rl-zoo3's SAC settings of these tasks (learning_starts 10000), the rest DiffusionQL's defaults; measured
+# against SAC at 50k steps, 3 seeds, in benchmarks/RESULTS.md.
+HalfCheetah-v5: &mujoco
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  learning_starts: 10000
+
+Hopper-v5:
+  <<: *mujoco
+
 # One-shot games: one step per episode, a constant observation; the best response to the uniform opponent is a
 # point (saddle) or the ends of the interval (hide and seek). Not tuned.
 sb3_difffp/HideAndSeek-v0: &one-shot

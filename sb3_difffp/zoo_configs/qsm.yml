@@ -32,6 +32,16 @@ Pendulum-v1:
   exploration_noise_std: 0.1
   policy_kwargs: "dict(net_arch=[256, 256])"
 
+
+# MuJoCo: rl-zoo3's SAC settings of these tasks (learning_starts 10000), the rest QSM's defaults. Not measured.
+HalfCheetah-v5: &mujoco
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  learning_starts: 10000
+
+Hopper-v5:
+  <<: *mujoco
+
 # One-shot games: one step per episode, a constant observation. Not tuned.
 sb3_difffp/HideAndSeek-v0: &one-shot
   n_timesteps: 2000

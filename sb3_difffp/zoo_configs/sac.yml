@@ -27,6 +27,16 @@ Pendulum-v1:
   ent_coef: 'auto'
   policy_kwargs: "dict(net_arch=[256, 256])"
 
+
+# MuJoCo: rl-zoo3's SAC settings of the -v4 ids (its files name no -v5), the baseline of benchmarks/RESULTS.md.
+HalfCheetah-v5: &mujoco
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  learning_starts: 10000
+
+Hopper-v5:
+  <<: *mujoco
+
 # One-shot games: one step per episode, a constant observation. Not tuned.
 sb3_difffp/HideAndSeek-v0: &one-shot
   n_timesteps: 2000
