@@ -41,8 +41,14 @@ def job_path(out: Path, config: str, seed: int) -> Path:
     return out / f"{config.replace(' ', '_').replace('=', '').replace('/', '-')}__seed{seed}.json"
 
 
-def is_finished(path: Path) -> bool:
-    return path.exists() and "finished" in json.loads(path.read_text())
+def is_finished(path: Path, checkpoints: list[int] | None = None) -> bool:
+    """Whether the job of ``path`` has finished, or (given ``checkpoints``) has been evaluated at every one of them."""
+    if not path.exists():
+        return False
+    record = json.loads(path.read_text())
+    if checkpoints is not None and all(str(c) in record["evals"] for c in checkpoints):
+        return True
+    return "finished" in record
 
 
 def write_record(path: Path, record: dict) -> None:
@@ -68,7 +74,7 @@ def run_job(
 
     th.set_num_threads(1)
     path = job_path(Path(out), config, seed)
-    if is_finished(path):  # finished by another run meanwhile
+    if is_finished(path, [c for c in checkpoints if c <= timesteps]):  # finished by another run meanwhile
         return str(path)
     model = make_model(config, env_id, seed, **ENV_KWARGS.get(env_id, {}))
     record: dict = {"config": config, "env": env_id, "seed": seed, "timesteps": timesteps, "evals": {}, "train_seconds": {}}
@@ -113,7 +119,7 @@ def run(args: argparse.Namespace) -> None:
         (config, seed, args.timesteps, args.checkpoints, args.eval_episodes, str(out), args.save_models, args.env)
         for seed in args.seeds
         for config in args.configs
-        if not is_finished(job_path(out, config, seed))
+        if not is_finished(job_path(out, config, seed), [c for c in args.checkpoints if c <= args.timesteps])
     ]
     print(f"{len(jobs)} jobs to run", flush=True)
     with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
