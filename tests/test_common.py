@@ -221,6 +221,20 @@ def test_annealed_noise_is_applied_and_logged(model_class):
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_annealed_noise_with_several_envs(model_class):
+    # SB3 wraps the noise in a VectorizedActionNoise (one copy per env): every copy follows the schedule.
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.noise import VectorizedActionNoise
+
+    noise = dict(exploration_noise_std=(0.5, 0.1), exploration_decay_steps=10)
+    model = model_class("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2), learning_starts=50, policy_kwargs=SMALL, **noise)
+    model.learn(100)
+    assert isinstance(model.action_noise, VectorizedActionNoise)
+    for copy in model.action_noise.noises:
+        np.testing.assert_allclose(copy._sigma, [0.1])
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
 def test_given_action_noise_is_not_annealed(model_class):
     action_noise = NormalActionNoise(np.zeros(1), 0.3 * np.ones(1))
     model = model_class(

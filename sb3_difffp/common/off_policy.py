@@ -9,7 +9,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import NStepReplayBuffer
-from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
 from stable_baselines3.common.type_aliases import GymEnv
@@ -237,7 +237,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         noise_std = self.current_exploration_noise_std()
         if self._owns_action_noise:
-            self.action_noise._sigma[:] = noise_std  # type: ignore[union-attr]  # collected with until the next train()
+            # Collected with until the next train(). With several envs SB3 has wrapped the noise, one copy per env.
+            noises = self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise) else [self.action_noise]
+            for noise in noises:
+                noise._sigma[:] = noise_std  # type: ignore[union-attr]
         logs: dict[str, list[float]] = defaultdict(list)
         for _ in range(gradient_steps):
             replay_data: DiffusionReplayBufferSamples = self.replay_buffer.sample(  # type: ignore[union-attr,assignment]
