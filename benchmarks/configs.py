@@ -2,6 +2,7 @@
 
 from typing import Any
 
+import numpy as np
 import torch as th
 from stable_baselines3 import SAC, TD3
 
@@ -24,6 +25,23 @@ class AnnealedDiffusionQL(DiffusionQL):
         std = 0.1 + 0.5 * max(0.0, 1.0 - self._n_updates / 5000)
         self.action_noise._sigma[:] = std
         super().train(gradient_steps, batch_size)
+
+
+class PolicyStoreDiffusionQL(DiffusionQL):
+    """Screening variant: the refined store starts at the policy's own action (before the noise), not the taken one."""
+
+    def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
+        action, buffer_action = super()._sample_action(learning_starts, None, n_envs)
+        self._policy_buffer_action = buffer_action.copy()
+        if action_noise is not None:
+            buffer_action = np.clip(buffer_action + action_noise(), -1, 1)
+            action = self.policy.unscale_action(buffer_action)
+        return action, buffer_action
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
+        pos = replay_buffer.pos
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        replay_buffer.refined_actions[pos] = self._policy_buffer_action.reshape(replay_buffer.refined_actions[pos].shape)
 
 
 class JitteredDiffusionQL(DiffusionQL):
@@ -55,6 +73,7 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL noise=0.1": (DiffusionQL, {"exploration_noise_std": 0.1}),
     "DiffusionQL noise=0.2": (DiffusionQL, {"exploration_noise_std": 0.2}),
     "DiffusionQL clip=1": (DiffusionQL, {"max_grad_norm": 1.0}),
+    "DiffusionQL policy store": (PolicyStoreDiffusionQL, {}),
     "DiffusionQL online target": (OnlineTargetDiffusionQL, {}),
     "DiffusionQL jitter=0.2": (JitteredDiffusionQL, {}),
     "DiffusionQL noise=0.5": (DiffusionQL, {"exploration_noise_std": 0.5}),

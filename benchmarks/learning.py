@@ -155,6 +155,8 @@ def summary(args: argparse.Namespace) -> None:
     for record in records:
         by_config.setdefault(record["config"], []).append(record)
     checkpoints = sorted({int(c) for r in records for c in r["evals"]})
+    if args.checkpoints:
+        checkpoints = [c for c in checkpoints if c in args.checkpoints]
     for title, key in (("deterministic", "evals"), ("stochastic", "evals_stochastic")):
         print(f"\n{title} evaluation: mean ± 95% t-interval over seeds; IQM [95% bootstrap interval]\n")
         header = "| configuration | seeds | " + " | ".join(f"{c // 1000}k mean | {c // 1000}k IQM" for c in checkpoints)
@@ -166,15 +168,16 @@ def summary(args: argparse.Namespace) -> None:
                 values = [r[key][str(c)] for r in rows if str(c) in r.get(key, {})]
                 cells += [mean_ci(values), iqm_interval(values)] if values else ["", ""]
             print(f"| {config} | {len(rows)} | " + " | ".join(cells) + " |")
-    print("\nper seed at the last checkpoint (deterministic / stochastic)\n")
-    last = str(checkpoints[-1])
+    print("\nper seed, deterministic evaluation at " + " / ".join(f"{c // 1000}k" for c in checkpoints) + "\n")
     seeds = sorted({r["seed"] for r in records})
     print("| configuration | " + " | ".join(f"seed {s}" for s in seeds) + " |")
     print("|---" * (len(seeds) + 1) + "|")
     for config, rows in by_config.items():
         by_seed = {r["seed"]: r for r in rows}
         cells = [
-            f"{by_seed[s]['evals'][last]:.0f} / {by_seed[s]['evals_stochastic'][last]:.0f}" if s in by_seed else ""
+            " / ".join(f"{by_seed[s]['evals'][str(c)]:.0f}" if str(c) in by_seed[s]["evals"] else "-" for c in checkpoints)
+            if s in by_seed
+            else ""
             for s in seeds
         ]
         print(f"| {config} | " + " | ".join(cells) + " |")
@@ -197,6 +200,7 @@ def main() -> None:
     summary_parser = commands.add_parser("summary")
     summary_parser.add_argument("--env", default="Pendulum-v1")
     summary_parser.add_argument("--out", default=None)
+    summary_parser.add_argument("--checkpoints", nargs="*", type=int, default=None, help="only these (default: all)")
     summary_parser.set_defaults(handler=summary)
     args = parser.parse_args()
     args.handler(args)
