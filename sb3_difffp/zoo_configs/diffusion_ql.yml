@@ -35,7 +35,7 @@ Pendulum-v1:
 
 
 # MuJoCo: rl-zoo3's SAC settings of these tasks (learning_starts 10000), the rest DiffusionQL's defaults; measured
-# against SAC at 50k steps, 3 seeds, in benchmarks/RESULTS.md.
+# against SAC at 30k steps, 3 seeds, in benchmarks/RESULTS.md (Hopper level with SAC; HalfCheetah behind).
 HalfCheetah-v5: &mujoco
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
