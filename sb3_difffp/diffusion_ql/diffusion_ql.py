@@ -41,8 +41,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     Exploration: while collecting, Gaussian noise is added to the chain's sample in the [-1, 1] scale (as SB3's
     ``action_noise``), with a standard deviation annealed from 0.6 to 0.1 over the first 5000 gradient steps
     (``exploration_noise_std``, ``exploration_decay_steps``). Without noise the policy's spread collapses within a
-    few thousand steps and the critic never sees the states a broad policy would reach; a large noise early, as
-    SAC's entropy bonus gives, is what lets it learn Pendulum's swing-up as fast as SAC. ``predict`` is the policy
+    few thousand steps and the critic never sees the states a broad policy would reach; a large noise early plays
+    the part of SAC's entropy bonus (on Pendulum it makes the swing-up start thousands of steps sooner). After a
+    long uniform-random warm-up (a large ``learning_starts``) the early noise is not needed: there a constant
+    ``exploration_noise_std=0.1`` learns faster (HalfCheetah, benchmarks/RESULTS.md). ``predict`` is the policy
     itself: a chain sample, or with ``deterministic=True`` the deterministic DDIM chain from a start that is a
     function of the observation. ``train/policy_spread`` logs the policy's per-state spread,
     ``train/exploration_noise_std`` the noise of the steps that follow.
