@@ -34,12 +34,15 @@ Pendulum-v1:
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 
-# MuJoCo: rl-zoo3's SAC settings of these tasks (learning_starts 10000), the rest DiffusionQL's defaults; measured
-# against SAC at 30k steps, 3 seeds, in benchmarks/RESULTS.md (Hopper level with SAC; HalfCheetah behind).
+# MuJoCo: rl-zoo3's SAC settings of these tasks (learning_starts 10000) and a constant exploration noise of 0.1: the
+# 10k uniform-random steps already explore broadly, and on HalfCheetah the default's annealed noise on top of them
+# cost most of the return (3 seeds at 30k steps: 1518 with 0.1, 258 with the default, SAC 425; Hopper: 295 with 0.1,
+# 303 with the default, SAC 269; benchmarks/RESULTS.md).
 HalfCheetah-v5: &mujoco
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   learning_starts: 10000
+  exploration_noise_std: 0.1
 
 Hopper-v5:
   <<: *mujoco
