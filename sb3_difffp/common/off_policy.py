@@ -33,14 +33,21 @@ SPREAD_STATES = 16
 SPREAD_SAMPLES = 8
 
 
+def is_number(value: Any) -> bool:
+    """A real number (Python or NumPy), not a bool: what the numeric arguments accept."""
+    return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+
+
+def is_count(value: Any) -> bool:
+    """An integer >= 0 (Python or NumPy), not a bool: what the step-count arguments accept."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0
+
+
 def check_positive_learning_rate(learning_rate: Any) -> None:
     """
     Refuse a learning rate that is not > 0. A schedule must start > 0 and never be negative: SB3's linear
     schedule (rl-zoo3's ``lin_3e-4``) reaches 0 at the end of training, which is allowed.
     """
-
-    def is_number(value: Any) -> bool:
-        return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
 
     start, end = (learning_rate(1.0), learning_rate(0.0)) if callable(learning_rate) else (learning_rate, learning_rate)
     if not (is_number(start) and start > 0 and is_number(end) and end >= 0):
@@ -75,9 +82,6 @@ def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tup
     linearly from the first to the second over ``decay_steps`` gradient steps. Refuses anything else.
     """
 
-    def is_number(value: Any) -> bool:
-        return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
-
     if is_number(exploration_noise_std):
         stds = (float(exploration_noise_std), float(exploration_noise_std))
     elif isinstance(exploration_noise_std, (tuple, list)) and len(exploration_noise_std) == 2:
@@ -89,7 +93,7 @@ def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tup
             "exploration_noise_std must be a number >= 0 (a constant noise) or a pair (initial, final) of numbers >= 0 "
             f"(annealed over exploration_decay_steps gradient steps), got {exploration_noise_std!r}."
         )
-    if not isinstance(decay_steps, (int, np.integer)) or isinstance(decay_steps, bool) or decay_steps < 0:
+    if not is_count(decay_steps):
         raise ValueError(f"exploration_decay_steps must be an integer >= 0 (gradient steps), got {decay_steps!r}.")
     return stds
 
@@ -135,11 +139,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         check_diffusion_arguments(n_diffusion_steps, beta_schedule)
         check_positive_learning_rate(learning_rate)
         exploration_noise_range(exploration_noise_std, exploration_decay_steps)
-        if max_grad_norm is not None and not (
-            isinstance(max_grad_norm, (int, float, np.floating, np.integer))
-            and not isinstance(max_grad_norm, bool)
-            and max_grad_norm > 0
-        ):
+        if max_grad_norm is not None and not (is_number(max_grad_norm) and max_grad_norm > 0):
             raise ValueError(f"max_grad_norm must be None (no clipping) or a number > 0, got {max_grad_norm!r}.")
         # SB3 asserts on some of these spaces before any algorithm code runs, with messages that do not say what to
         # do (an unbounded Box, or MultiInputPolicy, which we do not have): build the env here and check it first.

@@ -8,7 +8,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, is_count
 from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy, MlpPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
@@ -154,11 +154,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             raise ValueError(f"action_grad_norm must be 'auto' or a number > 0, got {action_grad_norm!r}.")
         if refinement_radius is not None and not (isinstance(refinement_radius, (int, float)) and refinement_radius > 0):
             raise ValueError(f"refinement_radius must be None (no limit) or a number > 0, got {refinement_radius!r}.")
-        if (
-            not isinstance(refinement_starts, (int, np.integer))
-            or isinstance(refinement_starts, bool)
-            or refinement_starts < 0
-        ):
+        if not is_count(refinement_starts):
             raise ValueError(f"refinement_starts must be an integer >= 0 (gradient steps), got {refinement_starts!r}.")
         if not eta >= 0:
             raise ValueError(f"eta must be >= 0, got {eta!r}.")
