@@ -19,7 +19,8 @@ class OnlineTargetDiffusionQL(DiffusionQL):
 
 
 class AnnealedDiffusionQL(DiffusionQL):
-    """Screening variant: acting noise annealed linearly from 0.6 to 0.1 over the first 5000 gradient steps."""
+    """Acting noise annealed linearly from 0.6 to 0.1 over the first 5000 gradient steps: the screening variant, and
+    the default of DiffusionQL before the anneal counted environment steps (a long warm-up did not spend it)."""
 
     def train(self, gradient_steps, batch_size=256):
         std = 0.1 + 0.5 * max(0.0, 1.0 - self._n_updates / 5000)

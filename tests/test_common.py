@@ -7,6 +7,7 @@ import torch as th
 from conftest import MODEL_LIST, SMALL, PointMassOracle, SpacesEnv
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
@@ -193,15 +194,27 @@ def test_bad_exploration_decay_steps(model_class, value):
 def test_diffusion_ql_default_noise_anneals():
     model = DiffusionQL("MlpPolicy", "Pendulum-v1", policy_kwargs=SMALL, seed=0)
     assert model.exploration_noise_std == (0.6, 0.1) and model.exploration_decay_steps == 5000
-    for n_updates, expected in ((0, 0.6), (2500, 0.35), (5000, 0.1), (20_000, 0.1)):
-        model._n_updates = n_updates
+    for num_timesteps, expected in ((0, 0.6), (2500, 0.35), (5000, 0.1), (20_000, 0.1)):
+        model.num_timesteps = num_timesteps
         assert model.current_exploration_noise_std() == pytest.approx(expected)
+
+
+class NoiseRecorder(BaseCallback):
+    """The acting noise's standard deviation in force at each environment step, from the step count before it."""
+
+    def __init__(self):
+        super().__init__()
+        self.sigmas: dict[int, float] = {}
+
+    def _on_step(self) -> bool:
+        self.sigmas[self.model.num_timesteps] = float(self.model.action_noise._sigma[0])
+        return True
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 def test_annealed_noise_is_applied_and_logged(model_class):
-    # A pair goes linearly from the first to the second value over exploration_decay_steps gradient steps; the noise
-    # object collects with the value of the last train() call, and that value is logged.
+    # A pair goes linearly from the first to the second value over the first exploration_decay_steps environment
+    # steps, warm-up included; the noise object acts with the value of the current step count, which is logged.
     model = model_class(
         "MlpPolicy",
         "Pendulum-v1",
@@ -209,15 +222,37 @@ def test_annealed_noise_is_applied_and_logged(model_class):
         policy_kwargs=SMALL,
         seed=0,
         exploration_noise_std=(0.5, 0.1),
-        exploration_decay_steps=40,
+        exploration_decay_steps=100,
     )
     np.testing.assert_allclose(model.action_noise._sigma, [0.5])
-    model.learn(70)  # 20 train() calls of one gradient step: the last one starts at update 19
-    expected = 0.5 - 0.4 * 19 / 40
-    np.testing.assert_allclose(model.action_noise._sigma, [expected])
-    assert model.logger.name_to_value["train/exploration_noise_std"] == pytest.approx(expected)
+    recorder = NoiseRecorder()
+    model.learn(70, callback=recorder)
+    # SB3 calls the callback's _on_step before the algorithm's, so the value recorded at step n acted at step n.
+    for step in (1, 25, 50, 70):
+        assert recorder.sigmas[step] == pytest.approx(0.5 - 0.4 * (step - 1) / 100), step
+    np.testing.assert_allclose(model.action_noise._sigma, [0.5 - 0.4 * 0.7])
+    assert model.logger.name_to_value["train/exploration_noise_std"] == pytest.approx(0.5 - 0.4 * 0.7)
     model.learn(40, reset_num_timesteps=False)
     np.testing.assert_allclose(model.action_noise._sigma, [0.1])
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_warm_up_spends_the_annealed_noise(model_class):
+    # With learning_starts >= exploration_decay_steps, the policy acts with the final noise from its first step.
+    model = model_class(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=40,
+        policy_kwargs=SMALL,
+        seed=0,
+        exploration_noise_std=(0.6, 0.1),
+        exploration_decay_steps=30,
+    )
+    recorder = NoiseRecorder()
+    model.learn(60, callback=recorder)
+    assert recorder.sigmas[1] == pytest.approx(0.6)
+    assert all(sigma == pytest.approx(0.1) for step, sigma in recorder.sigmas.items() if step > 30)
+    assert model.logger.name_to_value["train/exploration_noise_std"] == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)

@@ -79,7 +79,7 @@ def check_spaces(name: str, observation_space: spaces.Space | None, action_space
 def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tuple[float, float]:
     """
     The (initial, final) standard deviations of the acting noise: one number for a constant noise, or a pair annealed
-    linearly from the first to the second over ``decay_steps`` gradient steps. Refuses anything else.
+    linearly from the first to the second over the first ``decay_steps`` environment steps. Refuses anything else.
     """
 
     if is_number(exploration_noise_std):
@@ -91,10 +91,10 @@ def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tup
     if not all(std >= 0 for std in stds):
         raise ValueError(
             "exploration_noise_std must be a number >= 0 (a constant noise) or a pair (initial, final) of numbers >= 0 "
-            f"(annealed over exploration_decay_steps gradient steps), got {exploration_noise_std!r}."
+            f"(annealed over exploration_decay_steps environment steps), got {exploration_noise_std!r}."
         )
     if not is_count(decay_steps):
-        raise ValueError(f"exploration_decay_steps must be an integer >= 0 (gradient steps), got {decay_steps!r}.")
+        raise ValueError(f"exploration_decay_steps must be an integer >= 0 (environment steps), got {decay_steps!r}.")
     return stds
 
 
@@ -219,14 +219,37 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
     def current_exploration_noise_std(self) -> float:
         """
         The standard deviation of the acting noise at this point of training: ``exploration_noise_std`` if it is one
-        number, else linear from its first to its second value over the first ``exploration_decay_steps`` gradient
-        steps, then the second. (A given ``action_noise`` is used as it is instead.)
+        number, else linear from its first to its second value over the first ``exploration_decay_steps`` environment
+        steps (``num_timesteps``, counted from the start as SB3's DQN counts its exploration schedule), then the second.
+        (A given ``action_noise`` is used as it is instead.)
         """
         # From the attributes (not a cached pair): load() restores them, and a model saved before the pair existed too.
         initial, final = exploration_noise_range(self.exploration_noise_std, self.exploration_decay_steps)
         if self.exploration_decay_steps == 0:
             return final
-        return initial + (final - initial) * min(1.0, self._n_updates / self.exploration_decay_steps)
+        return initial + (final - initial) * min(1.0, self.num_timesteps / self.exploration_decay_steps)
+
+    def _update_exploration_noise(self) -> None:
+        """Set the owned acting noise to :meth:`current_exploration_noise_std` (a given ``action_noise`` is left alone)."""
+        if not self._owns_action_noise:
+            return
+        # With several envs SB3 has wrapped the noise, one copy per env.
+        noises = self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise) else [self.action_noise]
+        std = self.current_exploration_noise_std()
+        for noise in noises:
+            noise._sigma[:] = std  # type: ignore[union-attr]
+
+    def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
+        result = super()._setup_learn(*args, **kwargs)
+        # learn() may have reset num_timesteps, and a loaded model's noise must match its step count.
+        self._update_exploration_noise()
+        return result
+
+    def _on_step(self) -> None:
+        """After each environment step: the acting noise of the next one. Counted in environment steps, a long
+        uniform-random warm-up (a large ``learning_starts``) spends the early, large noise: the warm-up explores."""
+        super()._on_step()
+        self._update_exploration_noise()
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
@@ -236,11 +259,6 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         noise_std = self.current_exploration_noise_std()
-        if self._owns_action_noise:
-            # Collected with until the next train(). With several envs SB3 has wrapped the noise, one copy per env.
-            noises = self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise) else [self.action_noise]
-            for noise in noises:
-                noise._sigma[:] = noise_std  # type: ignore[union-attr]
         logs: dict[str, list[float]] = defaultdict(list)
         for _ in range(gradient_steps):
             replay_data: DiffusionReplayBufferSamples = self.replay_buffer.sample(  # type: ignore[union-attr,assignment]

@@ -39,15 +39,16 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     Order of one gradient step: critic, then refinement and actor, then the targets.
 
     Exploration: while collecting, Gaussian noise is added to the chain's sample in the [-1, 1] scale (as SB3's
-    ``action_noise``), with a standard deviation annealed from 0.6 to 0.1 over the first 5000 gradient steps
+    ``action_noise``), with a standard deviation annealed from 0.6 to 0.1 over the first 5000 environment steps
     (``exploration_noise_std``, ``exploration_decay_steps``). Without noise the policy's spread collapses within a
     few thousand steps and the critic never sees the states a broad policy would reach; a large noise early plays
-    the part of SAC's entropy bonus (on Pendulum it makes the swing-up start thousands of steps sooner). After a
-    long uniform-random warm-up (a large ``learning_starts``) the early noise is not needed: there a constant
-    ``exploration_noise_std=0.1`` learns faster (HalfCheetah, benchmarks/RESULTS.md). ``predict`` is the policy
+    the part of SAC's entropy bonus (on Pendulum it makes the swing-up start thousands of steps sooner). The steps
+    are counted from the start, as SB3's DQN counts its exploration schedule, so a uniform-random warm-up of at least
+    ``exploration_decay_steps`` (a large ``learning_starts``, as on MuJoCo) spends the large noise, and learning
+    starts at the final one: there the warm-up has already explored (benchmarks/RESULTS.md). ``predict`` is the policy
     itself: a chain sample, or with ``deterministic=True`` the deterministic DDIM chain from a start that is a
     function of the observation. ``train/policy_spread`` logs the policy's per-state spread,
-    ``train/exploration_noise_std`` the noise of the steps that follow.
+    ``train/exploration_noise_std`` the noise of the current step.
 
     :param policy: the policy model to use ("MlpPolicy" or a DiffusionQLPolicy subclass)
     :param env: the environment to learn from (if registered in Gymnasium, can be str)
@@ -86,10 +87,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         begins
     :param eta: weight of the Q term of ``"q_loss"``
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
-        a pair (initial, final) annealed linearly over ``exploration_decay_steps`` gradient steps, or one number for
-        a constant noise (0 disables it: DIPO's behaviour)
-    :param exploration_decay_steps: gradient steps over which a pair ``exploration_noise_std`` goes from its
-        initial to its final value
+        a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
+        number for a constant noise (0 disables it: DIPO's behaviour)
+    :param exploration_decay_steps: environment steps (from the start, warm-up included) over which a pair
+        ``exploration_noise_std`` goes from its initial to its final value
     :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
         each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
     :param stats_window_size: window of the rollout statistics

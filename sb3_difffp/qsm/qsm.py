@@ -63,8 +63,8 @@ class QSM(DiffusionOffPolicyAlgorithm):
         actions are clamped to [-1, 1]
     :param exploration_noise_std: standard deviation of the acting noise when ``action_noise`` is None
         (official: 0.1; 0 disables it), or a pair (initial, final) annealed over ``exploration_decay_steps``
-    :param exploration_decay_steps: gradient steps over which a pair ``exploration_noise_std`` goes linearly from
-        its initial to its final value
+    :param exploration_decay_steps: environment steps (from the start, warm-up included) over which a pair
+        ``exploration_noise_std`` goes linearly from its initial to its final value
     :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
         each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
     :param stats_window_size: window of the rollout statistics
