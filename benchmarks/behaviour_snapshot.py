@@ -1,0 +1,85 @@
+"""A digest of what small fictitious-play runs produce, to check that a refactoring changes no behaviour.
+
+Runs a tiny run of every game (the one-shot games, MPE-adversary, racing) with a diffusion and an SB3 learner,
+a tournament and a reference score, and writes their histories, pool manifests (member ids, weights, parameter
+hashes), tournament rows and scores to one JSON file. Two files from before and after a change must be equal::
+
+    OMP_NUM_THREADS=1 python benchmarks/behaviour_snapshot.py --out /tmp/before.json
+    OMP_NUM_THREADS=1 python benchmarks/behaviour_snapshot.py --out /tmp/after.json --compare /tmp/before.json
+"""
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch as th
+
+from sb3_difffp.experiments import load_run, run_experiment, score_runs, tournament
+
+SMALL = {"learning_starts": 20, "batch_size": 16, "policy_kwargs": "dict(net_arch=[16])"}
+RUNS = {
+    "hide_and_seek-diffusion_ql": dict(game="hide_and_seek", algo="diffusion_ql", br_timesteps=60),
+    "saddle-td3": dict(game="saddle", algo="td3", br_timesteps=60, weighting="linear"),
+    "sum_game_2d-qsm": dict(game="sum_game_2d", algo="qsm", br_timesteps=60),
+    "mpe-diffusion_ql": dict(game="mpe_adversary", algo="diffusion_ql", br_timesteps=50),
+    "mpe-sac": dict(game="mpe_adversary", algo="sac", br_timesteps=50, weighting="self_play"),
+    "racing-sac": dict(game="racing", algo="sac", br_timesteps=30, env_kwargs={"max_steps": 15}),
+}
+
+
+TIMINGS = ("seconds",)  # wall-clock figures: the only fields two identical runs may differ in
+
+
+def without_timings(data: Any) -> Any:
+    if isinstance(data, dict):
+        return {key: without_timings(value) for key, value in data.items() if key not in TIMINGS}
+    if isinstance(data, list):
+        return [without_timings(value) for value in data]
+    return data
+
+
+def folder_digest(folder: Path) -> dict[str, Any]:
+    """Every JSON file of a run folder (history, run, manifests) but its timings, by relative path."""
+    return {
+        str(path.relative_to(folder)): without_timings(json.loads(path.read_text()))
+        for path in sorted(folder.rglob("*.json"))
+        if not path.name.startswith(".")
+    }
+
+
+def snapshot(root: Path) -> dict[str, Any]:
+    result: dict[str, Any] = {}
+    for name, spec in RUNS.items():
+        config = {"hyperparams": SMALL, "n_iterations": 2, "eval_episodes": 3, "seeds": [0], **spec}
+        run_experiment(config, root / name)
+        result[name] = folder_digest(root / name)
+    mpe = [load_run(root / "mpe-diffusion_ql"), load_run(root / "mpe-sac")]
+    result["tournament"] = tournament(mpe, n_games=4, seed=1)
+    result["scores"] = score_runs(mpe, "td3", SMALL, timesteps=40, n_best_responses=[0, 2])
+    one_shot = [load_run(root / "hide_and_seek-diffusion_ql")]
+    result["one_shot_scores"] = score_runs(one_shot, "sac", SMALL, timesteps=40, n_best_responses=[1, 2])
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--compare", type=Path, default=None, help="a snapshot to compare with (exit 1 if different)")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        result = snapshot(Path(tmp))
+    text = json.dumps(result, indent=1, sort_keys=True, default=str)
+    args.out.write_text(text)
+    if args.compare is not None:
+        before = json.loads(args.compare.read_text())
+        after = json.loads(text)
+        different = [key for key in sorted(set(before) | set(after)) if before.get(key) != after.get(key)]
+        print("identical" if not different else f"different: {different}")
+        raise SystemExit(1 if different else 0)
+
+
+if __name__ == "__main__":
+    main()
