@@ -284,6 +284,7 @@ def test_given_action_noise_is_not_annealed(model_class):
     )
     model.learn(70)
     np.testing.assert_allclose(model.action_noise._sigma, [0.3])
+    assert "train/exploration_noise_std" not in model.logger.name_to_value  # the schedule's value would not be applied
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)

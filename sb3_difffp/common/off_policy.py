@@ -258,7 +258,6 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
-        noise_std = self.current_exploration_noise_std()
         logs: dict[str, list[float]] = defaultdict(list)
         for _ in range(gradient_steps):
             replay_data: DiffusionReplayBufferSamples = self.replay_buffer.sample(  # type: ignore[union-attr,assignment]
@@ -277,7 +276,9 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/policy_spread", self._policy_spread)
-        self.logger.record("train/exploration_noise_std", noise_std)
+        if self._owns_action_noise:
+            # A given action_noise is the user's: its size is theirs to log.
+            self.logger.record("train/exploration_noise_std", self.current_exploration_noise_std())
         for key, values in logs.items():
             self.logger.record(f"train/{key}", np.mean(values))
 
