@@ -20,13 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_difffp.diffusion_ql import DiffusionQL
-from sb3_difffp.qsm import QSM
-
-ALGORITHMS = {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3}
+from sb3_difffp.algorithms import ALGORITHMS
 
 
 def _train(args: argparse.Namespace) -> int:

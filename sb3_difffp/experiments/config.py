@@ -27,7 +27,6 @@ seed, ``seed<k>/``; started again, every seed resumes where it stopped.
 
 import copy
 import functools
-import importlib
 import math
 import os
 from collections.abc import Callable
@@ -37,17 +36,13 @@ from typing import Any
 
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_difffp.algorithms import ALGORITHMS, algorithm_class, hyperparams_path
 from sb3_difffp.envs.registration import GAMES
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
 
-ALGOS = {
-    "diffusion_ql": "sb3_difffp:DiffusionQL",
-    "qsm": "sb3_difffp:QSM",
-    "sac": "stable_baselines3:SAC",
-    "td3": "stable_baselines3:TD3",
-}
+ALGOS = tuple(ALGORITHMS)
+"""The learners' short names (:data:`sb3_difffp.algorithms.ALGORITHMS`)."""
 CONFIG_FILE = "config.yml"
 REQUIRED_KEYS = ("game", "algo", "n_iterations", "br_timesteps")
 OPTIONAL_KEYS = {
@@ -99,11 +94,6 @@ class ExperimentConfig:
         """The config as its YAML file holds it."""
         keys = (*REQUIRED_KEYS, *OPTIONAL_KEYS)
         return {key: copy.deepcopy(getattr(self, key)) for key in keys}
-
-
-def _import(path: str) -> Any:
-    module, _, name = path.partition(":")
-    return getattr(importlib.import_module(module), name)
 
 
 def _yaml() -> Any:
@@ -211,18 +201,10 @@ def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
 
 def resolve_algo(name: Any, where: str = "<config>") -> type[BaseAlgorithm]:
     """A learner class from its short name (diffusion_ql, qsm, sac, td3) or ``"module:Class"``."""
-    if not isinstance(name, str):
-        raise ConfigError(f"{where}: 'algo' must be a name ({', '.join(ALGOS)}) or 'module:Class', got {name!r}.")
-    path = ALGOS.get(name, name)
-    if ":" not in path:
-        raise ConfigError(f"{where}: unknown algo {name!r}: choose one of {', '.join(ALGOS)}, or give 'module:Class'.")
     try:
-        cls = _import(path)
-    except (ImportError, AttributeError) as error:
-        raise ConfigError(f"{where}: cannot import algo {name!r} ({error}).") from error
-    if not (isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)):
-        raise ConfigError(f"{where}: algo {name!r} is not an SB3 off-policy algorithm; best responses need one (e.g. SAC).")
-    return cls
+        return algorithm_class(name)
+    except ValueError as error:
+        raise ConfigError(f"{where}: {error}") from error
 
 
 def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -> dict[str, Any]:
@@ -292,9 +274,7 @@ class _ActionNoiseSpec:
 
 def zoo_hyperparams(algo: str, env_id: str, where: str = "<config>") -> dict[str, Any]:
     """The entry ``env_id`` (else ``default``) of ``zoo_configs/<algo>.yml``."""
-    from sb3_difffp.zoo import config_path
-
-    path = config_path(algo)
+    path = hyperparams_path(algo)
     entries = _yaml().safe_load(Path(path).read_text()) or {}
     entry = entries.get(env_id, entries.get("default"))
     if entry is None:

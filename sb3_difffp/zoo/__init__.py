@@ -20,40 +20,26 @@ imports it: :func:`config_path` and :func:`default_config` work without it, the 
 import functools
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from sb3_difffp.diffusion_ql import DiffusionQL
+from sb3_difffp.algorithms import ALGORITHMS, HYPERPARAMS_DIR, OUR_ALGORITHMS, hyperparams_path
 from sb3_difffp.envs.registration import register_envs
-from sb3_difffp.qsm import QSM
 
 if TYPE_CHECKING:
     import optuna
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
-"""The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
+CONFIG_DIR = HYPERPARAMS_DIR
+"""The hyperparameter files (:data:`sb3_difffp.algorithms.HYPERPARAMS_DIR`)."""
 
-ZOO_ALGOS = {"diffusion_ql": DiffusionQL, "qsm": QSM}
+ZOO_ALGOS = {name: ALGORITHMS[name] for name in OUR_ALGORITHMS}
 """The algorithms this package adds to rl-zoo3, by rl-zoo3 name."""
 
-CONFIG_ALGOS = ("diffusion_ql", "qsm", "sac", "td3")
+CONFIG_ALGOS = tuple(ALGORITHMS)
 """The algorithms with a hyperparameter file in :data:`CONFIG_DIR`."""
 
-
-def config_path(algo: str) -> Path:
-    """
-    The hyperparameter file of ``algo`` in this package's ``zoo_configs``.
-
-    :param algo: one of :data:`CONFIG_ALGOS`
-    :return: the path of ``zoo_configs/<algo>.yml``
-    :raises ValueError: for an algorithm without a file
-    """
-    path = CONFIG_DIR / f"{algo}.yml"
-    if algo not in CONFIG_ALGOS or not path.is_file():
-        raise ValueError(f"No sb3-difffp zoo config for algo {algo!r}: there are {', '.join(map(repr, CONFIG_ALGOS))}.")
-    return path
+config_path = hyperparams_path
 
 
 def default_config(algo: str, env_id: str) -> str | None:

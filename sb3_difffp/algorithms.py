@@ -1,0 +1,75 @@
+"""
+The learners by short name, one table for the CLI, the experiment configs and rl-zoo3, and their tuned
+hyperparameter files.
+
+- :data:`ALGORITHMS`: ``diffusion_ql``, ``qsm`` (this package) and SB3's ``sac``, ``td3``, the names a config's
+  ``algo``, ``sb3-difffp train --algo`` and rl-zoo3's ``--algo`` take;
+- :data:`OUR_ALGORITHMS`: the ones this package adds to rl-zoo3;
+- :func:`algorithm_class`: a short name or ``"module:Class"`` to an SB3 off-policy class (every best response of
+  fictitious play is off-policy: it learns from a replay buffer while the opponent pool changes);
+- :func:`hyperparams_path`: ``zoo_configs/<name>.yml``, the rl-zoo3-style file of each learner.
+"""
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3 import SAC, TD3
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_difffp.diffusion_ql import DiffusionQL
+from sb3_difffp.qsm import QSM
+
+ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3}
+"""Every learner by its short name (rl-zoo3's names for SAC and TD3)."""
+
+OUR_ALGORITHMS = ("diffusion_ql", "qsm")
+"""The learners of this package, which rl-zoo3 does not know until :func:`sb3_difffp.zoo.register`."""
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "zoo_configs"
+"""The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
+
+
+def import_object(path: str) -> Any:
+    """The object named by ``"module:name"`` (``"module:Outer.Inner"`` for a nested one)."""
+    module, _, qualname = path.partition(":")
+    obj: Any = importlib.import_module(module)
+    for attribute in qualname.split("."):
+        obj = getattr(obj, attribute)
+    return obj
+
+
+def algorithm_class(name: Any) -> type[OffPolicyAlgorithm]:
+    """
+    The learner class of a short name (a key of :data:`ALGORITHMS`) or of ``"module:Class"``.
+
+    :raises ValueError: for an unknown name, a path that does not import, or a class that is not an SB3 off-policy
+        algorithm; the message says what is allowed
+    """
+    choices = ", ".join(ALGORITHMS)
+    if not isinstance(name, str):
+        raise ValueError(f"an algorithm is a name ({choices}) or 'module:Class', got {name!r}.")
+    if name in ALGORITHMS:
+        return ALGORITHMS[name]
+    if ":" not in name:
+        raise ValueError(f"unknown algo {name!r}: choose one of {choices}, or give 'module:Class'.")
+    try:
+        cls = import_object(name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f"cannot import algo {name!r} ({error}).") from error
+    if not (isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)):
+        raise ValueError(f"algo {name!r} is not an SB3 off-policy algorithm; best responses need one (e.g. SAC).")
+    return cls
+
+
+def hyperparams_path(name: str) -> Path:
+    """
+    The rl-zoo3-style hyperparameter file of the learner ``name``: ``zoo_configs/<name>.yml``.
+
+    :param name: a key of :data:`ALGORITHMS`
+    :raises ValueError: for a learner without a file
+    """
+    path = HYPERPARAMS_DIR / f"{name}.yml"
+    if name not in ALGORITHMS or not path.is_file():
+        raise ValueError(f"No sb3-difffp zoo config for algo {name!r}: there are {', '.join(map(repr, ALGORITHMS))}.")
+    return path

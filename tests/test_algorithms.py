@@ -1,0 +1,49 @@
+"""The one table of learners behind the CLI, the experiment configs and rl-zoo3."""
+
+import pytest
+from stable_baselines3 import SAC, TD3
+
+from sb3_difffp import QSM, DiffusionQL
+from sb3_difffp.algorithms import ALGORITHMS, OUR_ALGORITHMS, algorithm_class, hyperparams_path
+from sb3_difffp.cli import build_parser
+from sb3_difffp.experiments.config import ALGOS
+
+
+def test_short_names_and_paths():
+    assert ALGORITHMS == {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3}
+    assert algorithm_class("diffusion_ql") is DiffusionQL
+    assert algorithm_class("stable_baselines3:TD3") is TD3
+    assert algorithm_class("sb3_difffp.qsm.qsm:QSM") is QSM
+    assert set(OUR_ALGORITHMS) <= set(ALGORITHMS)
+
+
+def test_every_layer_offers_the_same_learners():
+    from sb3_difffp import zoo
+
+    assert ALGOS == tuple(ALGORITHMS) == zoo.CONFIG_ALGOS
+    assert zoo.ZOO_ALGOS == {"diffusion_ql": DiffusionQL, "qsm": QSM}
+    train = build_parser().parse_args(["train", "--algo", "qsm"])
+    assert train.algo == "qsm"
+    for name in ALGORITHMS:
+        assert hyperparams_path(name).name == f"{name}.yml" and hyperparams_path(name).is_file()
+
+
+@pytest.mark.parametrize(
+    "name, match",
+    [
+        ("ppo", r"unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3, or give 'module:Class'"),
+        ("no_such_module:SAC", r"cannot import algo 'no_such_module:SAC'"),
+        ("stable_baselines3:NoSuchClass", r"cannot import algo 'stable_baselines3:NoSuchClass'"),
+        ("stable_baselines3:PPO", r"is not an SB3 off-policy algorithm"),
+        ("sb3_difffp.algorithms:algorithm_class", r"is not an SB3 off-policy algorithm"),
+        (3, r"an algorithm is a name \(diffusion_ql, qsm, sac, td3\) or 'module:Class', got 3"),
+    ],
+)
+def test_bad_names(name, match):
+    with pytest.raises(ValueError, match=match):
+        algorithm_class(name)
+
+
+def test_no_hyperparams_file():
+    with pytest.raises(ValueError, match=r"No sb3-difffp zoo config for algo 'ppo'"):
+        hyperparams_path("ppo")
