@@ -10,7 +10,7 @@ from sb3_difffp.experiments.config import ALGOS
 
 
 def test_short_names_and_paths():
-    assert ALGORITHMS == {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3}
+    assert {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3} == ALGORITHMS
     assert algorithm_class("diffusion_ql") is DiffusionQL
     assert algorithm_class("stable_baselines3:TD3") is TD3
     assert algorithm_class("sb3_difffp.qsm.qsm:QSM") is QSM
@@ -21,7 +21,7 @@ def test_every_layer_offers_the_same_learners():
     from sb3_difffp import zoo
 
     assert ALGOS == tuple(ALGORITHMS) == zoo.CONFIG_ALGOS
-    assert zoo.ZOO_ALGOS == {"diffusion_ql": DiffusionQL, "qsm": QSM}
+    assert {"diffusion_ql": DiffusionQL, "qsm": QSM} == zoo.ZOO_ALGOS
     train = build_parser().parse_args(["train", "--algo", "qsm"])
     assert train.algo == "qsm"
     for name in ALGORITHMS:
