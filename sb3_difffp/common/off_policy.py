@@ -25,22 +25,13 @@ from sb3_difffp.common.buffers import (
 )
 from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
 from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy
+from sb3_difffp.common.validation import is_count, is_number
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
 # chain samples each (one chain over 128 rows every 250 updates: under 1% of the training time).
 SPREAD_EVERY = 250
 SPREAD_STATES = 16
 SPREAD_SAMPLES = 8
-
-
-def is_number(value: Any) -> bool:
-    """A real number (Python or NumPy), not a bool: what the numeric arguments accept."""
-    return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
-
-
-def is_count(value: Any) -> bool:
-    """An integer >= 0 (Python or NumPy), not a bool: what the step-count arguments accept."""
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0
 
 
 def check_positive_learning_rate(learning_rate: Any) -> None:

@@ -8,7 +8,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, is_count
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.common.validation import is_count
 from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy, MlpPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")

@@ -38,6 +38,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import ALGORITHMS, algorithm_class, hyperparams_path
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.envs.registration import GAMES
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
 
@@ -153,7 +154,7 @@ def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
     if not isinstance(values["env_kwargs"], dict):
         raise fail("env_kwargs", f"must be a mapping of the game's keyword arguments, got {values['env_kwargs']!r}.")
     for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
-        if not _is_int(values[key]) or values[key] < 1:
+        if not is_int(values[key]) or values[key] < 1:
             raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
     for key in ("warm_start", "keep_replay_buffer"):
         if not isinstance(values[key], bool):
@@ -161,12 +162,12 @@ def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
     if values["weighting"] not in WEIGHTING_RULES:
         raise fail("weighting", f"is {values['weighting']!r}: choose one of {', '.join(WEIGHTING_RULES)}.")
     seeds = values["seeds"]
-    if _is_int(seeds):
+    if is_int(seeds):
         seeds = [seeds]
     if (
         not isinstance(seeds, list)
         or not seeds
-        or not all(_is_int(s) and s >= 0 for s in seeds)
+        or not all(is_int(s) and s >= 0 for s in seeds)
         or len(set(seeds)) != len(seeds)
     ):
         raise fail("seeds", f"must be a list of distinct integers >= 0, got {values['seeds']!r}.")
@@ -368,7 +369,3 @@ def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed:
         policy=config.policy,
         **kwargs,
     )
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
