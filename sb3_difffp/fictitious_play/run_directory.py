@@ -1,0 +1,157 @@
+"""
+The layout of the folders that fictitious play writes, in one place: the trainer, the experiments layer and the
+CLI ask these types for a path and never spell one themselves.
+
+A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fictitious_play.FictitiousPlay`)::
+
+    run.json              the settings the run was started with (a resume must match them)
+    history.json          one record per completed iteration (docs/metrics.md lists the keys)
+    progress.csv          the same records as a table
+    pools/<player>/       each player's pool: manifest.json and one checkpoint per member
+    staging/              best responses and evaluations of the iteration in progress (deleted once it completes)
+    buffers/<player>.pkl  with keep_replay_buffer: the replay buffer the next warm start loads
+    scores/<scoring>/     best responses and results of a reference scoring, one folder per learner and budget
+
+An experiment folder (:class:`ExperimentDirectory`, the ``--out`` of ``sb3-difffp fp``) holds ``config.yml`` and
+one run folder per seed, ``seed<k>/``.
+"""
+
+import json
+from pathlib import Path
+from typing import Any
+
+from sb3_difffp.common.io import write_atomically, write_json_atomically
+
+RUN_FILE = "run.json"
+HISTORY_FILE = "history.json"
+PROGRESS_FILE = "progress.csv"
+CONFIG_FILE = "config.yml"
+MANIFEST_FILE = "manifest.json"
+
+
+class RunDirectory:
+    """
+    One fictitious-play run's folder: where each of its files lives, and the reads and atomic writes of its records.
+
+    :param path: the folder (created by :meth:`create`, not by the constructor: a reader must not make folders)
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    def __repr__(self) -> str:
+        return f"RunDirectory({str(self.path)!r})"
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+    def create(self) -> "RunDirectory":
+        """Make the folder and its staging folder (for a run that writes)."""
+        self.staging.mkdir(parents=True, exist_ok=True)
+        return self
+
+    # -- paths ----------------------------------------------------------------------------------------------------
+
+    @property
+    def run_file(self) -> Path:
+        return self.path / RUN_FILE
+
+    @property
+    def history_file(self) -> Path:
+        return self.path / HISTORY_FILE
+
+    @property
+    def progress_file(self) -> Path:
+        return self.path / PROGRESS_FILE
+
+    @property
+    def staging(self) -> Path:
+        return self.path / "staging"
+
+    def pool(self, player: str) -> Path:
+        """The folder of ``player``'s pool."""
+        return self.path / "pools" / player
+
+    def has_pool(self, player: str) -> bool:
+        return (self.pool(player) / MANIFEST_FILE).exists()
+
+    def has_pools(self) -> bool:
+        """Whether a run has started here (the pools exist)."""
+        return (self.path / "pools").is_dir()
+
+    def staged(self, iteration: int, name: str, suffix: str) -> Path:
+        """A file of iteration ``iteration`` (0-based) in progress: ``staging/iteration_<k+1>_<name><suffix>``."""
+        return self.staging / f"iteration_{iteration + 1:04d}_{name}{suffix}"
+
+    def staged_files(self, iteration: int) -> list[Path]:
+        """Every staged file of iteration ``iteration`` (0-based)."""
+        return sorted(self.staging.glob(f"iteration_{iteration + 1:04d}_*"))
+
+    def buffer(self, player: str) -> Path:
+        """The replay buffer of ``player``'s latest best response (with keep_replay_buffer)."""
+        return self.path / "buffers" / f"{player}.pkl"
+
+    def scores(self, name: str) -> Path:
+        """The folder of one reference scoring."""
+        return self.path / "scores" / name
+
+    # -- records --------------------------------------------------------------------------------------------------
+
+    def read_run(self) -> dict[str, Any] | None:
+        """The settings in ``run.json``, or None before the run's first start."""
+        return json.loads(self.run_file.read_text()) if self.run_file.exists() else None
+
+    def write_run(self, settings: dict[str, Any]) -> None:
+        write_json_atomically(self.run_file, settings)
+
+    def read_history(self) -> list[dict[str, Any]]:
+        """The completed iterations' records (none before the first completes)."""
+        return json.loads(self.history_file.read_text()) if self.history_file.exists() else []
+
+    def write_history(self, history: list[dict[str, Any]]) -> None:
+        """``history.json`` and ``progress.csv`` (one column per key: iteration first, then the others by name)."""
+        write_json_atomically(self.history_file, history)
+        keys = sorted({key for record in history for key in record}, key=lambda key: (key != "iteration", key))
+        lines = [",".join(keys)]
+        lines += [",".join(str(record.get(key, "")) for key in keys) for record in history]
+        write_atomically(self.progress_file, ("\n".join(lines) + "\n").encode("utf-8"))
+
+
+class ExperimentDirectory:
+    """
+    An experiment's folder: ``config.yml`` and one :class:`RunDirectory` per seed, ``seed<k>/``.
+
+    :param path: the folder
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    def __repr__(self) -> str:
+        return f"ExperimentDirectory({str(self.path)!r})"
+
+    @property
+    def config_file(self) -> Path:
+        return self.path / CONFIG_FILE
+
+    def run(self, seed: int) -> RunDirectory:
+        """The run folder of ``seed``."""
+        return RunDirectory(self.path / f"seed{seed}")
+
+    def runs(self) -> list[RunDirectory]:
+        """The run folders in which a run has started (their pools exist), in the order of their names."""
+        return [RunDirectory(path) for path in sorted(self.path.glob("seed*")) if RunDirectory(path).has_pools()]
+
+    @classmethod
+    def of(cls, path: str | Path) -> tuple["ExperimentDirectory", list[RunDirectory]] | None:
+        """
+        The experiment folder ``path`` with its started runs, or the experiment above a run folder ``path`` with that
+        run alone; None if ``path`` is neither.
+        """
+        path = Path(path)
+        if (path / CONFIG_FILE).exists():
+            experiment = cls(path)
+            return experiment, experiment.runs()
+        if (path.parent / CONFIG_FILE).exists() and RunDirectory(path).has_pools():
+            return cls(path.parent), [RunDirectory(path)]
+        return None
