@@ -3,8 +3,8 @@ MPE-adversary as a two-player zero-sum game: the team of good agents ("ego") aga
 
 Built on ``mpe2.simple_adversary_v3`` with continuous actions (``pettingzoo.mpe`` moved to mpe2). N good agents
 and one adversary move on the plane among N landmarks, one of which is the true goal: the good agents know which,
-the adversary does not. Fictitious play and its wrapper need exactly two players (DESIGN.md §5), so the good
-agents form one player whose observation and action are the concatenation of theirs.
+the adversary does not. Fictitious play and its opponent wrapper need exactly two players, one learner and one
+opponent, so the good agents form one player whose observation and action are the concatenation of theirs.
 
 The outcome is the paper's (Section 5, Table 1): ego wins if a good agent reaches the true goal without being
 intercepted; the adversary wins only if it intercepts the goal-directed good agent; catching a decoy is the
@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
+from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int, is_real
 
 EGO, ADVERSARY = "ego", "adversary"
 ACTION_MODES = ("xy", "raw")
@@ -101,8 +101,8 @@ class MPEAdversaryEnv(ParallelEnv):
         outcome_bonus: float = 10.0,
         render_mode: str | None = None,
     ):
-        _check_positive_int("N", N)
-        _check_positive_int("max_cycles", max_cycles)
+        check_positive_int("N", N)
+        check_positive_int("max_cycles", max_cycles)
         for name, value, allowed in (
             ("action_mode", action_mode, ACTION_MODES),
             ("reward", reward, REWARD_MODES),
@@ -111,9 +111,9 @@ class MPEAdversaryEnv(ParallelEnv):
             if value not in allowed:
                 raise ValueError(f"Unknown {name} {value!r}: choose one of {', '.join(map(repr, allowed))}.")
         for name, value in (("goal_radius", goal_radius), ("capture_radius", capture_radius)):
-            if not _is_real(value) or not np.isfinite(value) or value <= 0:
+            if not is_real(value) or value <= 0:
                 raise ValueError(f"{name} must be a finite distance > 0, got {value!r}.")
-        if not _is_real(outcome_bonus) or not np.isfinite(outcome_bonus) or outcome_bonus < 0:
+        if not is_real(outcome_bonus) or outcome_bonus < 0:
             raise ValueError(f"outcome_bonus must be a finite number >= 0, got {outcome_bonus!r}.")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"Unknown render_mode {render_mode!r}: choose None or {', '.join(map(repr, RENDER_MODES))}.")
@@ -230,15 +230,9 @@ class MPEAdversaryEnv(ParallelEnv):
 
     def _check_action(self, action: Any, agent: str) -> np.ndarray:
         space = self.action_spaces[agent]
-        action = np.asarray(action, dtype=np.float32)
-        if action.size != space.shape[0]:
-            raise ValueError(
-                f"{agent}'s action must hold {space.shape[0]} values (action_mode={self.action_mode!r}, action space "
-                f"{space}), got shape {action.shape}."
-            )
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"{agent}'s action must be finite, got {action}.")
-        return np.clip(action.reshape(-1), space.low, space.high)
+        size = space.shape[0]
+        expected = f"{size} values (action_mode={self.action_mode!r}, action space {space})"
+        return as_env_action(action, agent, size, expected, space.low, space.high, dtype=np.float32)
 
     def _raw(self, action: np.ndarray) -> np.ndarray:
         """One agent's action in mpe2's 5-value layout."""
@@ -259,12 +253,3 @@ class MPEAdversaryEnv(ParallelEnv):
 def parallel_env(**kwargs: Any) -> MPEAdversaryEnv:
     """The environment, PettingZoo's way: ``mpe_adversary_v0.parallel_env(N=2, action_mode="xy", ...)``."""
     return MPEAdversaryEnv(**kwargs)
-
-
-def _is_real(value: Any) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
-
-
-def _check_positive_int(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")

@@ -17,10 +17,10 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from scipy.optimize import linprog
 
+from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
 from sb3_difffp.fictitious_play.weighting import mixing_rate
 
 Payoff = Callable[[np.ndarray, np.ndarray], np.ndarray]
-StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
 
 PLAYERS = ("player_0", "player_1")
 
@@ -57,8 +57,7 @@ class OneShotZeroSumGame(ParallelEnv):
     """
 
     def __init__(self, payoff: Payoff, action_dim: int = 1, name: str = "one_shot_zero_sum", grid_size: int | None = None):
-        if isinstance(action_dim, bool) or not isinstance(action_dim, int | np.integer) or action_dim < 1:
-            raise ValueError(f"action_dim must be an integer >= 1, got {action_dim!r}.")
+        check_positive_int("action_dim", action_dim)
         if grid_size is not None and (
             isinstance(grid_size, bool) or not isinstance(grid_size, int | np.integer) or grid_size < 2
         ):
@@ -128,7 +127,8 @@ class OneShotZeroSumGame(ParallelEnv):
             raise RuntimeError("The episode is over (a one-shot game lasts one step): call reset() before step().")
         if set(actions) != set(PLAYERS):
             raise ValueError(f"step() needs one action for each of {list(PLAYERS)}, got actions for {sorted(actions)}.")
-        a, b = (self._as_env_action(actions[agent], agent) for agent in PLAYERS)
+        expected = f"{self.action_dim} value(s) (action space shape ({self.action_dim},))"
+        a, b = (as_env_action(actions[agent], agent, self.action_dim, expected) for agent in PLAYERS)
         u = float(np.asarray(self.payoff(a[None], b[None]), dtype=np.float64).reshape(-1)[0])
         # Zero-sum: player_1's reward is the negated payoff to player_0.
         rewards = {"player_0": u, "player_1": -u}
@@ -140,17 +140,6 @@ class OneShotZeroSumGame(ParallelEnv):
             dict.fromkeys(PLAYERS, False),
             {agent: {} for agent in PLAYERS},
         )
-
-    def _as_env_action(self, action: Any, agent: str) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float64)
-        if action.size != self.action_dim:
-            raise ValueError(
-                f"{agent}'s action must hold {self.action_dim} value(s) (action space shape ({self.action_dim},)), "
-                f"got shape {action.shape}."
-            )
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"{agent}'s action must be finite, got {action}.")
-        return np.clip(action.reshape(self.action_dim), -1.0, 1.0)
 
     # ------------------------------------------------------------------------------------------------------------
     # Exact analysis on the grid

@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
+from sb3_difffp.envs.common import StepResult, as_env_action, is_positive_int, is_real
 
 AGENTS = ("attacker", "defender")
 
@@ -344,22 +344,22 @@ class RacingEnv(ParallelEnv):
             raise ValueError(f"Unknown track {track!r}: the tracks are {', '.join(repr(name) for name in TRACKS)}.")
         if not isinstance(zero_sum, bool | np.bool_):
             raise ValueError(f"zero_sum must be True or False, got {zero_sum!r}.")
-        if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
+        if not is_positive_int(max_steps):
             raise ValueError(f"max_steps must be an integer >= 1 (steps of {DT:g} s), got {max_steps!r}.")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}.")
-        if not _is_real(max_speed) or max_speed <= 0:
+        if not is_real(max_speed) or max_speed <= 0:
             raise ValueError(f"max_speed must be a number > 0 [m/s], got {max_speed!r}.")
-        if not _is_real(min_speed) or not 0 <= min_speed < max_speed:
+        if not is_real(min_speed) or not 0 <= min_speed < max_speed:
             raise ValueError(f"min_speed must be a number in [0, max_speed) = [0, {max_speed}) [m/s], got {min_speed!r}.")
-        if not _is_real(start_speed) or not 0 <= start_speed <= max_speed:
+        if not is_real(start_speed) or not 0 <= start_speed <= max_speed:
             raise ValueError(f"start_speed must be a number in [0, max_speed] = [0, {max_speed}] [m/s], got {start_speed!r}.")
         for name, value in (
             ("off_track_penalty", off_track_penalty),
             ("crash_penalty", crash_penalty),
             ("slow_penalty", slow_penalty),
         ):
-            if not _is_real(value) or value < 0:
+            if not is_real(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0 (it is subtracted from the reward), got {value!r}.")
         self.track_name = track
         self.zero_sum = bool(zero_sum)
@@ -429,7 +429,7 @@ class RacingEnv(ParallelEnv):
         if set(actions) != set(AGENTS):
             raise ValueError(f"step() needs one action for each of {list(AGENTS)}, got actions for {sorted(actions)}.")
         before = self._arclengths["attacker"] - self._arclengths["defender"]
-        self.sim.step(tuple(self._as_env_action(actions[agent], agent) for agent in AGENTS))
+        self.sim.step(tuple(as_env_action(actions[agent], agent, 2, "2 values, [throttle, steering]") for agent in AGENTS))
         self._steps += 1
         self._locate()
         for agent in AGENTS:
@@ -523,7 +523,7 @@ class RacingEnv(ParallelEnv):
         checked: dict[str, Any] = {}
         if "gap" in options:
             gap = options["gap"]
-            if not _is_real(gap) or not CAR_LENGTH + 1.0 <= gap <= self.max_gap:
+            if not is_real(gap) or not CAR_LENGTH + 1.0 <= gap <= self.max_gap:
                 raise ValueError(
                     f"options['gap'] must be a number in [{CAR_LENGTH + 1.0:g}, {self.max_gap:g}] m on the {self.track_name} "
                     f"track (at least a car length and a metre, and both cars on the start straight), got {gap!r}."
@@ -559,14 +559,6 @@ class RacingEnv(ParallelEnv):
         if len(losers) == 1:
             return {agent: "loss" if agent in losers else "win" for agent in AGENTS}
         return dict.fromkeys(AGENTS, "draw")
-
-    def _as_env_action(self, action: Any, agent: str) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float64)
-        if action.size != 2:
-            raise ValueError(f"{agent}'s action must hold 2 values, [throttle, steering], got shape {action.shape}.")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"{agent}'s action must be finite, got {action}.")
-        return np.clip(action.reshape(2), -1.0, 1.0)
 
     # ------------------------------------------------------------------------------------------------------------
     # What each car sees
@@ -646,17 +638,13 @@ def _behind(defender_ahead: float) -> set[str]:
     return set(AGENTS)
 
 
-def _is_real(value: Any) -> bool:
-    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating) and math.isfinite(value)
-
-
 def _check_gap_range(gap_range: Any, max_gap: float) -> tuple[float, float]:
     try:
         low, high = gap_range
     except (TypeError, ValueError):
         raise ValueError(f"gap_range must be a pair (low, high) [m], got {gap_range!r}.") from None
     min_gap = CAR_LENGTH + 1.0
-    if not (_is_real(low) and _is_real(high)) or not min_gap <= low <= high <= max_gap:
+    if not (is_real(low) and is_real(high)) or not min_gap <= low <= high <= max_gap:
         allowed = f"[{min_gap:g}, {max_gap:g}]" if math.isfinite(max_gap) else f">= {min_gap:g}"
         raise ValueError(
             f"gap_range must be a pair low <= high of numbers in {allowed} m (at least a car length and a metre, and both "

@@ -1,0 +1,58 @@
+"""
+What the two-player environments share: the type of a PettingZoo parallel step, the action check, and the
+argument checks of their constructors.
+"""
+
+import math
+from typing import Any
+
+import numpy as np
+
+StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
+"""What a PettingZoo ``ParallelEnv.step`` returns: observations, rewards, terminations, truncations and infos by agent."""
+
+
+def is_real(value: Any) -> bool:
+    """A finite real number (Python or NumPy), not a bool: what the numeric arguments of the games accept."""
+    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating) and math.isfinite(value)
+
+
+def is_positive_int(value: Any) -> bool:
+    """An integer >= 1 (Python or NumPy), not a bool: what the size and length arguments of the games accept."""
+    return not isinstance(value, bool) and isinstance(value, int | np.integer) and value >= 1
+
+
+def check_positive_int(name: str, value: Any) -> None:
+    """Refuse ``value`` unless :func:`is_positive_int`, naming the argument ``name``."""
+    if not is_positive_int(value):
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")
+
+
+def as_env_action(
+    action: Any,
+    agent: str,
+    size: int,
+    expected: str,
+    low: float | np.ndarray = -1.0,
+    high: float | np.ndarray = 1.0,
+    dtype: type = np.float64,
+) -> np.ndarray:
+    """
+    One agent's action as the environment applies it: a flat array of ``size`` finite values clipped to the action
+    box. Actions outside the box are clipped rather than refused, as SB3's learners clip their own; a wrong size or a
+    non-finite value is a bug in the caller, and is refused with the agent's name.
+
+    :param action: the action, any shape holding ``size`` values
+    :param agent: the agent's name, for the error messages
+    :param size: the number of values the action must hold
+    :param expected: what the action must hold, in words, for the error message: "must hold {expected}, got shape ..."
+    :param low: the action box's lower bound (a number, or one per value)
+    :param high: the action box's upper bound (a number, or one per value)
+    :param dtype: the dtype the action is converted to
+    """
+    action = np.asarray(action, dtype=dtype)
+    if action.size != size:
+        raise ValueError(f"{agent}'s action must hold {expected}, got shape {action.shape}.")
+    if not np.all(np.isfinite(action)):
+        raise ValueError(f"{agent}'s action must be finite, got {action}.")
+    return np.clip(action.reshape(size), low, high)
