@@ -23,7 +23,8 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import ALGOS
 
 from sb3_difffp import QSM, DiffusionQL, zoo
-from sb3_difffp.envs.registration import ENV_IDS, register_envs, single_agent_env
+from sb3_difffp.envs.registration import ENV_IDS, register_envs
+from sb3_difffp.registration import single_agent_env
 from sb3_difffp.zoo.__main__ import main
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,91 +1,28 @@
 """
-Single-agent views of the two-player games, registered as Gymnasium ids, for rl-zoo3 and ``gymnasium.make``.
+The Gymnasium ids of the games' single-agent views, registered on import: the module rl-zoo3 is given,
+``--gym-packages sb3_difffp.envs.registration``, and that ``import sb3_difffp.envs`` runs.
 
-Each id is one player of a game, the learner, against a uniform-random opponent inside
-:class:`~sb3_difffp.fictitious_play.FPOpponentWrapper`: the first iteration of fictitious play, whose opponent
-pool holds only its initial member ``pi_0``. Any single-agent tool then trains a best response to it::
-
-    import gymnasium as gym
-    import sb3_difffp.envs.registration  # registers the ids (register_envs() is idempotent)
-
-    env = gym.make("sb3_difffp/MPEAdversaryEgo-v0", N=2)
-
-or ``python -m rl_zoo3.train --gym-packages sb3_difffp.envs.registration --env sb3_difffp/Saddle-v0 ...``
-(``python -m sb3_difffp.zoo train`` registers them itself).
-
-- ``sb3_difffp/HideAndSeek-v0``: hide and seek, learner ``player_0`` (the hider), one step;
-- ``sb3_difffp/Saddle-v0``: the saddle game, learner ``player_0``, one step;
-- ``sb3_difffp/MPEAdversaryEgo-v0``, ``sb3_difffp/MPEAdversaryAdversary-v0``: MPE-adversary, learner ``ego``
-  (the ego team) or ``adversary``, 25 steps;
-- ``sb3_difffp/RacingAttacker-v0``, ``sb3_difffp/RacingDefender-v0``: racing, learner ``attacker`` or
-  ``defender``, 300 steps (``sb3_difffp.envs.racing_v0``, imported when the environment is built).
-
-Keyword arguments of ``gymnasium.make`` (rl-zoo3's ``--env-kwargs``) go to the game's constructor. The games end
-their episodes themselves; the registered ``max_episode_steps`` is their default horizon, so a longer game
-(``max_cycles=50`` for MPE, ``max_steps=600`` for racing) also needs ``max_episode_steps=50`` (600), which
-``gymnasium.make`` takes as its own argument (rl-zoo3: ``--env-kwargs max_cycles:50 max_episode_steps:50``).
-
-The entry points are strings, so the games' modules (and their optional dependencies, the ``games`` extra) are
-imported only when an environment is built, and subprocess vectorised environments rebuild them from the spec.
+An id is one player of a game against a uniform-random opponent, built by
+:func:`sb3_difffp.registration.single_agent_env` (which documents the ids). That builder wraps the game in
+fictitious play's opponent wrapper, which lives above the environments; this module names it by a string entry
+point (``"module:function"``, which Gymnasium imports when an environment is made) and imports nothing above
+``sb3_difffp.envs``, so that the environments stay free of the layers built on them while this long-standing
+module name keeps working.
 """
 
-from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import gymnasium as gym
-from pettingzoo import ParallelEnv
+from gymnasium.envs.registration import load_env_creator
 
-from sb3_difffp.fictitious_play.mixture import UniformRandomPolicy
-from sb3_difffp.fictitious_play.wrapper import FPOpponentWrapper
+from sb3_difffp.envs.games import GAMES, Game
+
+__all__ = ["ENTRY_POINT", "ENV_IDS", "GAMES", "NAMESPACE", "EnvEntry", "Game", "register_envs"]
 
 NAMESPACE = "sb3_difffp"
 
-
-def _hide_and_seek(**kwargs: Any) -> ParallelEnv:
-    from sb3_difffp.envs.one_shot import hide_and_seek
-
-    return hide_and_seek(**kwargs)
-
-
-def _saddle(**kwargs: Any) -> ParallelEnv:
-    from sb3_difffp.envs.one_shot import saddle_game
-
-    return saddle_game(**kwargs)
-
-
-def _sum_game_2d(**kwargs: Any) -> ParallelEnv:
-    from sb3_difffp.envs.one_shot import sum_game_2d
-
-    return sum_game_2d(**kwargs)
-
-
-def _mpe_adversary(**kwargs: Any) -> ParallelEnv:
-    from sb3_difffp.envs import mpe_adversary_v0
-
-    return mpe_adversary_v0.parallel_env(**kwargs)
-
-
-def _racing(**kwargs: Any) -> ParallelEnv:
-    from sb3_difffp.envs import racing_v0
-
-    return racing_v0.parallel_env(**kwargs)
-
-
-class Game(NamedTuple):
-    """A two-player game: how to build it, and whether it renders (the one-shot games do not)."""
-
-    make: Callable[..., ParallelEnv]
-    renders: bool
-
-
-GAMES: dict[str, Game] = {
-    "hide_and_seek": Game(_hide_and_seek, renders=False),
-    "saddle": Game(_saddle, renders=False),
-    "sum_game_2d": Game(_sum_game_2d, renders=False),
-    "mpe_adversary": Game(_mpe_adversary, renders=True),
-    "racing": Game(_racing, renders=True),
-}
-"""The games :func:`single_agent_env` builds, by name."""
+ENTRY_POINT = "sb3_difffp.registration:single_agent_env"
+"""What every id builds: one player of a game against an opponent (a uniform-random one by default)."""
 
 
 class EnvEntry(NamedTuple):
@@ -104,53 +41,7 @@ ENV_IDS: dict[str, EnvEntry] = {
     f"{NAMESPACE}/RacingAttacker-v0": EnvEntry("racing", "attacker", 300),
     f"{NAMESPACE}/RacingDefender-v0": EnvEntry("racing", "defender", 300),
 }
-"""The ids :func:`register_envs` registers."""
-
-
-def single_agent_env(
-    game: str, learner: str, opponent: Any = "random", render_mode: str | None = None, **env_kwargs: Any
-) -> FPOpponentWrapper:
-    """
-    The single-agent environment of ``learner`` in a two-player game, the other player played by ``opponent``.
-
-    :param game: a name in :data:`GAMES`: ``"hide_and_seek"``, ``"saddle"``, ``"sum_game_2d"``, ``"mpe_adversary"``
-        or ``"racing"``
-    :param learner: the learner's agent name in that game (e.g. ``"player_0"``, ``"ego"``, ``"attacker"``)
-    :param opponent: ``"random"`` (uniform over the opponent's action box) or anything
-        :class:`~sb3_difffp.fictitious_play.FPOpponentWrapper` takes: an SB3 model, a MixturePolicy, a
-        CheckpointPool, any object with SB3's ``predict``
-    :param render_mode: passed to the game (``gymnasium.make`` passes it); the one-shot games do not render
-    :param env_kwargs: keyword arguments of the game's constructor
-    :return: a Gymnasium environment with the learner's spaces, seeded through ``reset(seed=...)``
-    """
-    if game not in GAMES:
-        raise ValueError(f"Unknown game {game!r}: choose one of {', '.join(map(repr, GAMES))}.")
-    make, renders = GAMES[game]
-    if render_mode is not None:
-        if not renders:
-            raise ValueError(
-                f"The {game!r} game does not render (render_mode={render_mode!r}): build it without a render_mode "
-                "(with rl-zoo3's enjoy, pass --no-render)."
-            )
-        env_kwargs["render_mode"] = render_mode
-    env = make(**env_kwargs)
-    if isinstance(opponent, str):
-        if opponent != "random":
-            raise ValueError(f"Unknown opponent {opponent!r}: pass 'random' or an object with SB3's predict.")
-        agents = list(env.possible_agents)
-        opponent_agent = agents[1] if learner == agents[0] else agents[0]
-        # The seed is only the policy's identity: the wrapper reseeds it from its own np_random at every call,
-        # so the episodes depend only on reset(seed=...).
-        opponent = UniformRandomPolicy(env.action_space(opponent_agent), seed=0)
-    wrapper = FPOpponentWrapper(env, learner, opponent)
-    # The wrapper's class metadata lists no render modes; this game's own are the ones that work through it.
-    game_metadata = getattr(env, "metadata", {}) or {}
-    wrapper.metadata = {
-        **wrapper.metadata,
-        "render_modes": list(game_metadata.get("render_modes", [])) if renders else [],
-        **({"render_fps": game_metadata["render_fps"]} if "render_fps" in game_metadata else {}),
-    }
-    return wrapper
+"""The ids :func:`register_envs` registers; each ``game`` is a key of :data:`~sb3_difffp.envs.games.GAMES`."""
 
 
 def register_envs() -> list[str]:
@@ -164,11 +55,20 @@ def register_envs() -> list[str]:
             continue
         gym.register(
             id=env_id,
-            entry_point=f"{__name__}:single_agent_env",
+            entry_point=ENTRY_POINT,
             max_episode_steps=entry.max_episode_steps,
             kwargs={"game": entry.game, "learner": entry.learner},
         )
     return list(ENV_IDS)
+
+
+def __getattr__(name: str) -> Any:
+    # single_agent_env was defined here before it moved above the environments: an old
+    # ``from sb3_difffp.envs.registration import single_agent_env`` gets it the way Gymnasium gets the ids' builder,
+    # from the entry point string, when asked for (PEP 562), so that importing this module imports nothing above it.
+    if name == "single_agent_env":
+        return load_env_creator(ENTRY_POINT)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # Importing the module registers the ids, the way Gymnasium's environment packages do: this is what

@@ -39,7 +39,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.envs.registration import GAMES
+from sb3_difffp.envs.games import GAMES
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
 
 ALGOS = {

@@ -8,7 +8,7 @@ own train script, and ``python -m sb3_difffp.zoo enjoy ...`` its enjoy script, a
 - their optuna samplers (``-optimize``) to ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER``, and the conversion of
   a stored trial's parameters (``--storage ... --trial-id``) to ``HYPERPARAMS_CONVERTER``;
 - the single-agent views of the two-player games (``sb3_difffp/Saddle-v0``, ...) to Gymnasium's registry
-  (:mod:`sb3_difffp.envs.registration`).
+  (:mod:`sb3_difffp.registration`).
 
 Without ``--conf-file`` the hyperparameters come from this package's ``zoo_configs/<algo>.yml``
 (:func:`config_path`); for SAC and TD3 only on the ids listed there, other ids keep rl-zoo3's own tuned files.
@@ -26,8 +26,8 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from sb3_difffp.diffusion_ql import DiffusionQL
-from sb3_difffp.envs.registration import register_envs
 from sb3_difffp.qsm import QSM
+from sb3_difffp.registration import register_envs
 
 if TYPE_CHECKING:
     import optuna

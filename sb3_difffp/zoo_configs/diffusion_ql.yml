@@ -3,7 +3,7 @@
 #   python -m sb3_difffp.zoo train --algo diffusion_ql --env Pendulum-v1
 #
 # This file is the default of `python -m sb3_difffp.zoo train --algo diffusion_ql` (no --conf-file needed).
-# The game ids (sb3_difffp/...) are one player against a uniform-random opponent, see sb3_difffp.envs.registration.
+# The game ids (sb3_difffp/...) are one player against a uniform-random opponent, see sb3_difffp.registration.
 
 # Default hyperparameters for environments not listed: the algorithm's own defaults
 default:

@@ -4,7 +4,7 @@
 #
 # `python -m sb3_difffp.zoo train --algo sac` reads this file for the ids it lists; for any other id it reads
 # rl-zoo3's own hyperparams/sac.yml, as rl-zoo3 does. The game ids (sb3_difffp/...) are one player against a
-# uniform-random opponent, see sb3_difffp.envs.registration.
+# uniform-random opponent, see sb3_difffp.registration.
 
 # Default hyperparameters for environments not listed (with --conf-file): SAC's own defaults
 default:
