@@ -70,6 +70,8 @@ def run(args: argparse.Namespace) -> None:
 
 
 def summary(args: argparse.Namespace) -> None:
+    from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play
+
     out = Path(args.out)
     thresholds = dict(item.split("=") for item in args.game_threshold)
     thresholds = {game: float(value) for game, value in thresholds.items()}
@@ -93,7 +95,7 @@ def summary(args: argparse.Namespace) -> None:
         if not runs:
             continue
         n_iterations = max(curve.shape[1] for curve, _ in runs.values())
-        ideal = game.grid_fictitious_play(n_iterations)
+        ideal = matrix_fictitious_play(game.payoff_matrix(), n_iterations)
         print(f"\n### {game_dir.name}: exact NashConv per iteration (mean ± standard error over seeds)\n")
         print(
             "| learner | seeds | "

@@ -8,6 +8,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from sb3_difffp.envs import OneShotZeroSumGame, hide_and_seek, saddle_game, sum_game_2d
+from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play, solve_zero_sum
 
 FACTORIES = [saddle_game, hide_and_seek, sum_game_2d]
 IDS = ["saddle", "hide_and_seek", "sum_2d"]
@@ -27,6 +28,12 @@ EQUILIBRIA = {
 def games() -> dict[str, OneShotZeroSumGame]:
     # Shared across the analysis tests, so that each payoff matrix and linear program is computed once.
     return {name: factory() for name, factory in zip(IDS, FACTORIES)}
+
+
+@pytest.fixture(scope="module")
+def solutions(games) -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
+    # The grid games' values and equilibria, each linear program solved once.
+    return {name: solve_zero_sum(game.payoff_matrix()) for name, game in games.items()}
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -126,29 +133,29 @@ def test_grid_and_payoff_matrix(games):
 
 
 @pytest.mark.parametrize("name", IDS)
-def test_game_value(games, name):
+def test_game_value(solutions, name):
     value, tolerance = VALUES[name]
-    assert games[name].game_value() == pytest.approx(value, abs=tolerance)
+    assert solutions[name][0] == pytest.approx(value, abs=tolerance)
 
 
 @pytest.mark.parametrize("name", IDS)
-def test_grid_equilibrium_is_unexploitable(games, name):
+def test_grid_equilibrium_is_unexploitable(games, solutions, name):
     game = games[name]
-    x, y = game.grid_equilibrium()
+    value, x, y = solutions[name]
     grid = game.grid()
     assert x.shape == y.shape == (len(grid),)
     assert np.all(x >= 0) and np.all(y >= 0) and x.sum() == pytest.approx(1) and y.sum() == pytest.approx(1)
     assert abs(game.nash_conv(grid, grid, x, y)) < 1e-8
-    assert game.expected_payoff(grid, grid, x, y) == pytest.approx(game.game_value(), abs=1e-8)
+    assert game.expected_payoff(grid, grid, x, y) == pytest.approx(value, abs=1e-8)
 
 
-def test_grid_equilibria_match_the_documented_ones(games):
-    saddle, hider = games["saddle"], games["hide_and_seek"]
-    x, y = saddle.grid_equilibrium()
+def test_grid_equilibria_match_the_documented_ones(games, solutions):
+    saddle = games["saddle"]
+    _, x, y = solutions["saddle"]
     assert saddle.grid()[np.argmax(x), 0] == pytest.approx(0.16) and x.max() > 0.99
     assert saddle.grid()[np.argmax(y), 0] == pytest.approx(-0.28) and y.max() > 0.99
     # The hider's equilibrium strategy is unique: half its mass at each end.
-    x, _ = hider.grid_equilibrium()
+    _, x, _ = solutions["hide_and_seek"]
     assert x[0] == pytest.approx(0.5, abs=1e-6) and x[-1] == pytest.approx(0.5, abs=1e-6)
 
 
@@ -223,13 +230,13 @@ def test_nash_conv_is_the_sum_of_exploitabilities(games):
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Fictitious play with exact best responses
+# Fictitious play with exact best responses, on the grid game
 
 
 @pytest.mark.parametrize("name, threshold", [("saddle", 1e-3), ("hide_and_seek", 0.15), ("sum_2d", 0.15)])
 @pytest.mark.parametrize("weighting", ["fictitious", "linear"])
 def test_grid_fictitious_play_converges(games, name, threshold, weighting):
-    nash_convs = games[name].grid_fictitious_play(200, weighting)
+    nash_convs = matrix_fictitious_play(games[name].payoff_matrix(), 200, weighting)
     assert nash_convs.shape == (200,)
     assert nash_convs[-1] < nash_convs[0] / 5
     assert nash_convs[-1] < (2 if weighting == "linear" else 1) * threshold
@@ -237,7 +244,7 @@ def test_grid_fictitious_play_converges(games, name, threshold, weighting):
 
 def test_grid_fictitious_play_rate(games):
     # Fictitious play on a matrix game: NashConv falls at least as fast as 1 / sqrt(k) here.
-    nash_convs = games["hide_and_seek"].grid_fictitious_play(1000)
+    nash_convs = matrix_fictitious_play(games["hide_and_seek"].payoff_matrix(), 1000)
     assert nash_convs[0] == pytest.approx(1.0)
     k = np.arange(1, 1001)
     assert np.all(nash_convs[9:] * np.sqrt(k[9:]) < 2.0)
@@ -245,13 +252,15 @@ def test_grid_fictitious_play_rate(games):
 
 def test_self_play_cycles_on_hide_and_seek(games):
     # Self-play keeps only the latest (pure) best response: the hider is always found or the seeker always fooled.
-    nash_convs = games["hide_and_seek"].grid_fictitious_play(50, "self_play")
+    nash_convs = matrix_fictitious_play(games["hide_and_seek"].payoff_matrix(), 50, "self_play")
     assert np.all(nash_convs >= 1.0)
 
 
 def test_callable_weighting(games):
-    game = games["saddle"]
-    assert np.array_equal(game.grid_fictitious_play(30, lambda k: 1 / (k + 1)), game.grid_fictitious_play(30, "fictitious"))
+    matrix = games["saddle"].payoff_matrix()
+    assert np.array_equal(
+        matrix_fictitious_play(matrix, 30, lambda k: 1 / (k + 1)), matrix_fictitious_play(matrix, 30, "fictitious")
+    )
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -314,10 +323,10 @@ def test_bad_step_actions():
 
 
 def test_bad_fictitious_play_arguments(games):
-    game = games["saddle"]
+    matrix = games["saddle"].payoff_matrix()
     with pytest.raises(ValueError, match="Unknown weighting rule 'uniform'"):
-        game.grid_fictitious_play(5, "uniform")
+        matrix_fictitious_play(matrix, 5, "uniform")
     with pytest.raises(ValueError, match=r"alpha_0 = 2.0: a mixing rate must lie in \(0, 1\]"):
-        game.grid_fictitious_play(5, lambda k: 2.0)
+        matrix_fictitious_play(matrix, 5, lambda k: 2.0)
     with pytest.raises(ValueError, match="n_iterations must be an integer >= 1"):
-        game.grid_fictitious_play(0)
+        matrix_fictitious_play(matrix, 0)

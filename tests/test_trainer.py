@@ -24,6 +24,7 @@ from sb3_difffp.fictitious_play import (
     trainer,
 )
 from sb3_difffp.fictitious_play.executors import train_best_response
+from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play
 from sb3_difffp.fictitious_play.trainer import best_response_seed
 
 AGENTS = ["player_0", "player_1"]
@@ -436,7 +437,7 @@ def test_bad_br_timesteps_schedule(tmp_path):
 @pytest.mark.slow
 def test_fictitious_play_converges_on_hide_and_seek(tmp_path):
     # Exact best responses on the grid: NashConv 1.0 after the first iteration, 0.5 after the tenth.
-    grid = hide_and_seek().grid_fictitious_play(10)
+    grid = matrix_fictitious_play(hide_and_seek().payoff_matrix(), 10)
     assert grid[0] == pytest.approx(1.0) and grid[-1] == pytest.approx(0.5, abs=0.01)
     # TD3's deterministic best responses are nearly pure, like the grid's: the first profile is as exploitable as the
     # grid's and the average improves from there. (SAC's and DiffusionQL's stochastic best responses at this budget

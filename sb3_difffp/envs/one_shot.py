@@ -3,10 +3,11 @@ Continuous one-shot two-player zero-sum games, with exact best responses on a fi
 
 A one-shot game is the smallest setting in which fictitious play with learned best responses can be checked
 against the truth: one step per episode, a constant observation, and a payoff ``u(a, b)`` to player_0 (player_1
-gets ``-u(a, b)``). Because ``u`` is a known vectorised function, the best response to any sampled strategy, the
-NashConv of any profile (Eq. 3 of the paper, summed over both players), the game's value and an equilibrium
-all come from a grid over the action box, and fictitious play with exact best responses gives the ideal curve
-that learned best responses are measured against.
+gets ``-u(a, b)``). Because ``u`` is a known vectorised function, the best response to any sampled strategy and
+the NashConv of any profile (Eq. 3 of the paper, summed over both players) come from a grid over the action box.
+The grid game is a matrix game, :meth:`OneShotZeroSumGame.payoff_matrix`: its value and an equilibrium, and
+fictitious play with exact best responses (the ideal curve that learned best responses are measured against),
+come from :mod:`sb3_difffp.fictitious_play.matrix_games`.
 """
 
 from collections.abc import Callable
@@ -15,10 +16,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from scipy.optimize import linprog
 
 from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
-from sb3_difffp.fictitious_play.weighting import mixing_rate
 
 Payoff = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -41,9 +40,9 @@ class OneShotZeroSumGame(ParallelEnv):
     truncates, and ``agents`` empties), a constant observation of zeros, and actions clipped to ``[-1, 1]``.
     The game is deterministic: ``reset(seed=...)`` has nothing to seed.
 
-    The exact analysis (:meth:`best_response_value`, :meth:`nash_conv`, :meth:`game_value`,
-    :meth:`grid_fictitious_play`, ...) searches best responses over a grid of the action box: ``grid_size``
-    points in ``[-1, 1]`` per action dimension, for ``action_dim`` 1 or 2. A grid best response is a lower
+    The exact analysis (:meth:`best_response_value`, :meth:`nash_conv`, :meth:`payoff_matrix`, ...) searches
+    best responses over a grid of the action box: ``grid_size`` points in ``[-1, 1]`` per action dimension,
+    for ``action_dim`` 1 or 2. A grid best response is a lower
     bound on the continuous one, short of it by the grid's resolution (on a smooth payoff, about
     ``|u''| h^2 / 8`` for grid spacing ``h``), so the NashConv of a profile that is not on the grid can come
     out slightly below 0.
@@ -80,7 +79,6 @@ class OneShotZeroSumGame(ParallelEnv):
 
         self._grid: np.ndarray | None = None
         self._payoff_matrix: np.ndarray | None = None
-        self._equilibrium: tuple[float, np.ndarray, np.ndarray] | None = None
 
     def _check_payoff(self) -> None:
         # Three distinct rows, so that a payoff which reduces over the batch (returns a scalar) or over the action
@@ -257,79 +255,6 @@ class OneShotZeroSumGame(ParallelEnv):
         value_1 = self._best_response(1, actions_0, weights_0, "actions_0")[1]
         return value_0 + value_1
 
-    def game_value(self) -> float:
-        """The value of the grid game to player_0, ``max_x min_y x^T M y``, by linear programming. Cached."""
-        return self._solve_grid_game()[0]
-
-    def grid_equilibrium(self) -> tuple[np.ndarray, np.ndarray]:
-        """
-        An equilibrium of the grid game, ``(x, y)``: player_0's and player_1's mixed strategies, probability vectors
-        over :meth:`grid` (shape (G,) each), from the same linear program as :meth:`game_value`. Read-only, cached.
-        """
-        _, x, y = self._solve_grid_game()
-        return x, y
-
-    def _solve_grid_game(self) -> tuple[float, np.ndarray, np.ndarray]:
-        if self._equilibrium is None:
-            matrix = self.payoff_matrix()
-            n = len(matrix)
-            # player_0's LP over z = (x, v): maximise v subject to (x^T M)_j >= v for every column j, x a probability
-            # vector. Its inequality duals are player_1's equilibrium strategy (the minimax theorem).
-            result = linprog(
-                c=np.r_[np.zeros(n), -1.0],
-                A_ub=np.hstack([-matrix.T, np.ones((n, 1))]),
-                b_ub=np.zeros(n),
-                A_eq=np.r_[np.ones(n), 0.0][None],
-                b_eq=[1.0],
-                bounds=[(0.0, None)] * n + [(None, None)],
-                method="highs",
-            )
-            if not result.success:
-                raise RuntimeError(f"The linear program of the grid game failed: {result.message}")
-            x = _as_probabilities(result.x[:n])
-            y = _as_probabilities(-result.ineqlin.marginals)
-            self._equilibrium = (float(-result.fun), x, y)
-        return self._equilibrium
-
-    def grid_fictitious_play(self, n_iterations: int, weighting: str | Callable[[int], float] = "fictitious") -> np.ndarray:
-        """
-        Fictitious play with exact best responses on the grid (Algorithm 1), the ideal curve for learned best
-        responses: both average strategies start uniform over the grid (the uniform-random initial policy), then
-        at each iteration k = 0, 1, ... both players best-respond to the other's average ``pi_k`` (grid argmax,
-        ties to the first grid point) and update ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}``.
-
-        :param n_iterations: the number of iterations K (>= 1)
-        :param weighting: the step size rule: "fictitious" (alpha_k = 1 / (k + 1), Algorithm 1), "linear"
-            (alpha_k = 2 / (k + 2)), "self_play" (alpha_k = 1), or a callable ``alpha(k)`` with values in (0, 1]
-            (see :mod:`sb3_difffp.fictitious_play.weighting`)
-        :return: the NashConv of the average profile ``(pi_{k+1}^0, pi_{k+1}^1)`` after each iteration, shape (K,)
-        """
-        if isinstance(n_iterations, bool) or not isinstance(n_iterations, int | np.integer) or n_iterations < 1:
-            raise ValueError(f"n_iterations must be an integer >= 1, got {n_iterations!r}.")
-        matrix = self.payoff_matrix()
-        n = len(matrix)
-        average_0 = np.full(n, 1.0 / n)
-        average_1 = np.full(n, 1.0 / n)
-        # The payoff of every pure strategy against the opponent's average: kept up to date in O(G) per iteration,
-        # since the averages move linearly toward a pure best response.
-        payoffs_0 = matrix @ average_1  # player_0's a -> E_{b~pi^1} u(a, b)
-        payoffs_1 = average_0 @ matrix  # player_1's b -> E_{a~pi^0} u(a, b)
-        nash_convs = np.empty(int(n_iterations))
-        for k in range(int(n_iterations)):
-            # compute_best_responses: both against pi_k.
-            best_0 = int(np.argmax(payoffs_0))
-            best_1 = int(np.argmin(payoffs_1))
-            # update_average_policies
-            step = mixing_rate(weighting, k)
-            average_0 *= 1.0 - step
-            average_0[best_0] += step
-            average_1 *= 1.0 - step
-            average_1[best_1] += step
-            payoffs_0 = (1.0 - step) * payoffs_0 + step * matrix[:, best_1]
-            payoffs_1 = (1.0 - step) * payoffs_1 + step * matrix[best_0]
-            nash_convs[k] = payoffs_0.max() - payoffs_1.min()
-        return nash_convs
-
     # ------------------------------------------------------------------------------------------------------------
     # Helpers
 
@@ -396,14 +321,6 @@ class OneShotZeroSumGame(ParallelEnv):
         for rows, block in self._payoff_blocks(a, b):
             values += w_a[rows] @ block
         return values
-
-
-def _as_probabilities(vector: np.ndarray) -> np.ndarray:
-    # The LP solver's solutions are feasible to its tolerance only: remove its tiny negative entries and renormalise.
-    vector = np.clip(vector, 0.0, None)
-    vector = vector / vector.sum()
-    vector.setflags(write=False)
-    return vector
 
 
 # ----------------------------------------------------------------------------------------------------------------
