@@ -1,19 +1,10 @@
 """
-Racing: two cars on highway-env's race tracks, as a two-player game of relative progress.
-
-The attacker starts behind the defender; each is paid for the arclength it gains on the other, and loses the
-race by leaving the track or by running into the other car from behind. highway-env (an optional dependency,
-the ``games`` extra) simulates the cars and the road; this module places the cars, measures progress, scores
-both cars, ends the episode and builds each driver's observation from highway-env's state, since the stock
-environment scores and checks only its first car and its stock observations are not a driver's view.
-
-PettingZoo's way: ``from sb3_difffp.envs import racing_v0; racing_v0.parallel_env(track="oval")``.
+The race as a PettingZoo ``ParallelEnv``: :class:`RacingEnv` places the two cars, measures their progress, scores
+both, ends the episode and builds each driver's observation from highway-env's state.
 """
 
 import functools
 import math
-from bisect import bisect_right
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -22,227 +13,32 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sb3_difffp.envs.common import StepResult, as_env_action, is_positive_int, is_real
-
-AGENTS = ("attacker", "defender")
-
-TRACKS = ("racetrack", "oval", "large")
-"""
-The tracks, all highway-env's, with lanes 5 m wide:
-
-- ``"racetrack"``: ``racetrack-v0``, 2 lanes, a 345 m lap (along its lane 0) of nine segments, with a chicane
-  and turns of 15 to 25 m radius; the training track;
-- ``"oval"``: ``racetrack-oval-v0`` with its straight fixed at 100 m and 3 lanes, a 380 m lap of two long
-  straights and four 90-degree turns; unseen, for evaluation;
-- ``"large"``: ``racetrack-large-v0``, 3 lanes, a 549 m lap, the racetrack's layout with longer straights and
-  one more lane; unseen, for evaluation.
-"""
-
-# Both cars start on the first segment, "a" -> "b", the start-finish straight of every track, and arclength is
-# measured from its start.
-START_SEGMENT = ("a", "b")
-# The attacker's start along the start straight [m]: clear of the last turn, and leaving room for the gap.
-ATTACKER_START = (5.0, 15.0)
-
-SIMULATION_FREQUENCY = 15  # [Hz], highway-env's integration rate
-POLICY_FREQUENCY = 5  # [Hz], one env step = 3 integration steps = 0.2 s
-DT = 1.0 / POLICY_FREQUENCY
-
-CAR_LENGTH = 5.0  # [m], highway-env's Vehicle.LENGTH
-# The reward's unit of progress: gaining one car length on the other car is worth 1.
-PROGRESS_UNIT = CAR_LENGTH
-# A crash between cars level within this distance, or a race level within it at max_steps, is a draw [m].
-DRAW_TOLERANCE = 0.5
-
-# Observation scales: the distances and curvatures that map to about 1.
-LOOKAHEAD = (0.0, 10.0, 30.0)  # [m] ahead along the track, where the curvature is observed
-CURVATURE_SCALE = 15.0  # [m]: the tightest reference-lane turn (15 m radius) observes as +-1
-POSITION_SCALE = 25.0  # [m]: the other car's offset, through tanh
-ARCLENGTH_SCALE = 50.0  # [m]: the relative arclength, through tanh
-OBSERVATION_LAYOUT = (
-    "own speed / max_speed",
-    "sin(heading error)",
-    "cos(heading error)",
-    "lateral offset to the nearest lane centre / half a lane width",
-    "lateral position across the road / half the road width",
-    *(f"curvature {ahead:g} m ahead * {CURVATURE_SCALE:g} m" for ahead in LOOKAHEAD),
-    f"other car's forward offset, tanh(dx / {POSITION_SCALE:g} m)",
-    f"other car's lateral offset, tanh(dy / {POSITION_SCALE:g} m)",
-    "other car's forward relative velocity / max_speed",
-    "other car's lateral relative velocity / max_speed",
-    f"relative arclength (own - other's), tanh(ds / {ARCLENGTH_SCALE:g} m)",
+from sb3_difffp.envs.racing.config import (
+    AGENTS,
+    ARCLENGTH_SCALE,
+    ATTACKER_START,
+    CURVATURE_SCALE,
+    DRAW_TOLERANCE,
+    DT,
+    LOOKAHEAD,
+    OBSERVATION_SIZE,
+    POLICY_FREQUENCY,
+    POSITION_SCALE,
+    PROGRESS_UNIT,
+    TRACKS,
+    check_gap_range,
+    highway_config,
 )
-OBSERVATION_SIZE = len(OBSERVATION_LAYOUT)
-
-
-def unwrap_arclength(previous: float, track_position: float, lap_length: float) -> float:
-    """
-    The lap-aware arclength of a car now at ``track_position`` (in ``[0, lap_length)``) whose arclength was
-    ``previous``: the previous value plus the shortest signed move around the lap that reaches the new position,
-    so crossing the start line adds to the count instead of jumping back by a lap. Exact as long as a car moves
-    less than half a lap between two calls (at most a few metres per step here).
-
-    :param previous: the arclength at the last call [m], any real (``floor(previous / lap_length)`` laps done)
-    :param track_position: the position along the lap now [m]
-    :param lap_length: the length of one lap [m]
-    """
-    move = (track_position - previous) % lap_length
-    if move >= lap_length / 2:
-        move -= lap_length
-    return previous + move
-
-
-class _Track:
-    """
-    The reference line of a track, along which arclength is measured: lane 0 of each segment, in driving order
-    from the start of ``START_SEGMENT``. Measuring every car along this one line (not along its own lane) makes
-    progress comparable across lanes: on a turn the inside lane gains on the outside one, as on a real track.
-
-    :param network: the track's highway-env ``RoadNetwork``, a single loop of segments through ``START_SEGMENT``
-    """
-
-    def __init__(self, network: Any):
-        graph = network.graph
-        self.segments: list[tuple[str, str]] = []
-        node = START_SEGMENT[0]
-        while True:
-            successors = list(graph.get(node, {}))
-            if len(successors) != 1:
-                raise ValueError(f"The track must be a single loop of segments, but node {node!r} leads to {successors}.")
-            self.segments.append((node, successors[0]))
-            node = successors[0]
-            if node == START_SEGMENT[0]:
-                break
-        if self.segments[0] != START_SEGMENT:
-            raise ValueError(f"The track must start with segment {START_SEGMENT}, got {self.segments[0]}.")
-        self.index = {segment: k for k, segment in enumerate(self.segments)}
-        self.lanes = [graph[a][b] for a, b in self.segments]
-        self.reference = [lanes[0] for lanes in self.lanes]
-        # highway-env's segments overlap by up to 1.3 m (a lane ends past the start of the next one): each segment
-        # counts up to where the next one starts, so that the lap is as long as the line and progress does not jump
-        # forward at a junction.
-        following = self.reference[1:] + self.reference[:1]
-        self.lengths = np.array(
-            [float(lane.local_coordinates(after.position(0.0, 0.0))[0]) for lane, after in zip(self.reference, following)]
-        )
-        self.starts = np.concatenate([[0.0], np.cumsum(self.lengths)[:-1]])
-        self._starts = self.starts.tolist()  # for bisect, which is slow on an array
-        self.lap_length = float(self.lengths.sum())
-        self.lane_width = float(self.reference[0].width_at(0.0))
-        # Each lane's centre as a lateral offset from the reference lane (0, 5, 10, ... m on highway-env's tracks),
-        # taken halfway along the segment, where parallel lanes are at their nominal spacing.
-        self.centres = [
-            np.array([ref.local_coordinates(lane.position(lane.length / 2, 0.0))[1] for lane in lanes])
-            for ref, lanes in zip(self.reference, self.lanes)
-        ]
-        self.curvatures = np.array([_curvature(lane) for lane in self.reference])
-
-    def locate(self, car: Any) -> tuple[float, float, float, int]:
-        """``(track_position, lateral, heading_error, segment)`` of a car, on the reference line of its segment."""
-        segment = self.index.get(tuple(car.lane_index[:2]), 0)
-        ref = self.reference[segment]
-        longitudinal, lateral = ref.local_coordinates(car.position)
-        # Not clipped to the segment: a car in the overlap at a junction, still on the last segment for highway-env,
-        # counts on past the next one's start, as it will once on the next segment. Only a guard, at highway-env's
-        # own tolerance for being on a lane (a car length past either end).
-        longitudinal = min(max(float(longitudinal), -CAR_LENGTH), float(ref.length) + CAR_LENGTH)
-        heading_error = float(ref.local_angle(car.heading, longitudinal))
-        return (float(self.starts[segment]) + longitudinal) % self.lap_length, float(lateral), heading_error, segment
-
-    def curvature_at(self, track_position: float) -> float:
-        """The reference line's curvature at a position along the lap [1/m]."""
-        segment = bisect_right(self._starts, track_position % self.lap_length) - 1
-        return float(self.curvatures[segment])
-
-
-def _curvature(lane: Any) -> float:
-    """
-    The curvature ``d heading / d s`` of a lane [1/m], in highway-env's sign convention: positive where the
-    lane bends towards positive lateral offsets (the side positive steering turns to).
-    """
-    radius = getattr(lane, "radius", None)
-    if radius is not None:  # CircularLane: heading = phase + direction * pi / 2, phase = direction * s / radius
-        return float(lane.direction) / float(radius)
-    if lane.heading_at(0.0) == lane.heading_at(lane.length):  # StraightLane, or any lane of constant heading
-        return 0.0
-    # Any other lane: the mean curvature over the lane.
-    return float((lane.heading_at(lane.length) - lane.heading_at(0.0)) / lane.length)
+from sb3_difffp.envs.racing.track import CAR_LENGTH, START_SEGMENT, Track, unwrap_arclength
 
 
 @functools.cache
 def _simulators() -> dict[str, type]:
-    """highway-env's track environments, with the cars placed by :class:`RacingEnv`; imported on first use."""
-    try:
-        from highway_env.envs.racetrack_env import RacetrackEnv, RacetrackEnvLarge, RacetrackEnvOval
-        from highway_env.vehicle.kinematics import Vehicle
-    except ImportError as error:  # pragma: no cover - depends on the installation
-        raise ImportError(
-            "racing_v0 runs on highway-env, an optional dependency: pip install 'sb3-difffp[games]' (or highway-env>=1.10)."
-        ) from error
+    """highway-env's track environments, with the cars placed by :class:`RacingEnv`, by track; imported on first use."""
+    # highway-env is an optional dependency (the games extra): importing the racing package must not need it.
+    from sb3_difffp.envs.racing import simulator
 
-    class Car(Vehicle):
-        """highway-env's kinematic car, whose speed stays inside its speed range."""
-
-        def step(self, dt: float) -> None:
-            super().step(dt)
-            # highway-env holds the speed range by clipping the acceleration only once the speed is outside it, so a
-            # full brake near standstill overshoots below MIN_SPEED (to -0.3 m/s with MIN_SPEED 0) and the car rolls
-            # back about 0.3 m over a few seconds: clamp the speed after integrating instead.
-            self.speed = min(max(self.speed, self.MIN_SPEED), self.MAX_SPEED)
-
-    class TwoCars:
-        """
-        Puts the two cars on the road with ``place_cars(env, car_class)`` instead of highway-env's stock spawn,
-        which puts any car but the first 20 to 50 m along a random lane of the whole network, past the end of the
-        shorter lanes (off the road about a quarter of the time on the racetrack), and adds scripted traffic.
-        """
-
-        def __init__(self, place_cars: Callable[[Any, type], list[Any]], config: dict[str, Any], render_mode: str | None):
-            self._place_cars = place_cars
-            super().__init__(config=config, render_mode=render_mode)
-
-        def _make_vehicles(self) -> None:
-            self.controlled_vehicles = self._place_cars(self, Car)
-            self.road.vehicles.extend(self.controlled_vehicles)
-
-    return {
-        "racetrack": type("RacingRacetrack", (TwoCars, RacetrackEnv), {}),
-        "oval": type("RacingOval", (TwoCars, RacetrackEnvOval), {}),
-        "large": type("RacingLarge", (TwoCars, RacetrackEnvLarge), {}),
-    }
-
-
-def highway_config(track: str, max_steps: int, max_speed: float) -> dict[str, Any]:
-    """
-    The highway-env configuration of a race: every key given here is one that highway-env reads (it silently
-    ignores unknown ones; the tests check that each of these has its effect).
-
-    :param track: one of :data:`TRACKS`
-    :param max_steps: the race's length in env steps, so that highway-env's own time limit never comes first
-    :param max_speed: the cars' top speed [m/s]
-    """
-    config: dict[str, Any] = {
-        # The stock observation is computed at every step and thrown away: an empty one costs nothing.
-        "observation": {"type": "AttributesObservation", "attributes": []},
-        "action": {
-            "type": "MultiAgentAction",
-            "action_config": {
-                "type": "ContinuousAction",
-                # The stock racetrack action is steering only, at a fixed speed: give each car its throttle too.
-                "longitudinal": True,
-                "lateral": True,
-                # The stock speed range (-40, 40) m/s lets a braking car reverse.
-                "speed_range": [0.0, float(max_speed)],
-            },
-        },
-        "simulation_frequency": SIMULATION_FREQUENCY,
-        "policy_frequency": POLICY_FREQUENCY,
-        # highway-env truncates at time >= duration [s]: one step past the race, so that it never does.
-        "duration": (int(max_steps) + 1) / POLICY_FREQUENCY,
-    }
-    if track == "oval":
-        # length 0 would draw the straight's length from an unseeded RNG (no_lanes 0 likewise, and it crashes).
-        config.update({"length": 100, "no_lanes": 3})
-    return config
+    return simulator.SIMULATORS
 
 
 class RacingEnv(ParallelEnv):
@@ -372,7 +168,7 @@ class RacingEnv(ParallelEnv):
         self.crash_penalty = float(crash_penalty)
         self.slow_penalty = float(slow_penalty)
         # The start straight's length is known once the road is built: the gap range is checked against it below.
-        self.gap_range = _check_gap_range(gap_range, max_gap=math.inf)
+        self.gap_range = check_gap_range(gap_range, max_gap=math.inf)
         self._options: dict[str, Any] = {}
 
         self.possible_agents = list(AGENTS)
@@ -386,9 +182,9 @@ class RacingEnv(ParallelEnv):
 
         # highway-env resets once on construction, which places the cars: the start parameters above come first.
         self.sim = _simulators()[track](self._place_cars, highway_config(track, self.max_steps, self.max_speed), render_mode)
-        self.track = _Track(self.sim.road.network)
+        self.track = Track(self.sim.road.network)
         self.max_gap = self._start_straight_length() - CAR_LENGTH - ATTACKER_START[1]
-        self.gap_range = _check_gap_range(gap_range, max_gap=self.max_gap)
+        self.gap_range = check_gap_range(gap_range, max_gap=self.max_gap)
 
         self._cars: dict[str, Any] = {}
         self._arclengths = dict.fromkeys(AGENTS, 0.0)
@@ -415,7 +211,7 @@ class RacingEnv(ParallelEnv):
         self._options = self._check_options(options or {})
         self.sim.reset(seed=seed)
         # The road is rebuilt at every reset: measure on the new one (same geometry, new lane objects).
-        self.track = _Track(self.sim.road.network)
+        self.track = Track(self.sim.road.network)
         self._cars = dict(zip(AGENTS, self.sim.controlled_vehicles))
         self._locate()
         self._arclengths = {agent: self._poses[agent][0] for agent in AGENTS}
@@ -636,18 +432,3 @@ def _behind(defender_ahead: float) -> set[str]:
     if defender_ahead < -DRAW_TOLERANCE:
         return {"defender"}
     return set(AGENTS)
-
-
-def _check_gap_range(gap_range: Any, max_gap: float) -> tuple[float, float]:
-    try:
-        low, high = gap_range
-    except (TypeError, ValueError):
-        raise ValueError(f"gap_range must be a pair (low, high) [m], got {gap_range!r}.") from None
-    min_gap = CAR_LENGTH + 1.0
-    if not (is_real(low) and is_real(high)) or not min_gap <= low <= high <= max_gap:
-        allowed = f"[{min_gap:g}, {max_gap:g}]" if math.isfinite(max_gap) else f">= {min_gap:g}"
-        raise ValueError(
-            f"gap_range must be a pair low <= high of numbers in {allowed} m (at least a car length and a metre, and both "
-            f"cars on the start straight), got {gap_range!r}."
-        )
-    return float(low), float(high)
