@@ -88,3 +88,13 @@ def test_rl_zoo3_gym_package_registers_the_ids_in_a_fresh_interpreter():
         "assert env.unwrapped.learner == 'player_0'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
+
+
+def test_importing_the_environments_needs_none_of_their_optional_dependencies():
+    # highway-env and mpe2 (the games extra) are imported when a race or an MPE game is built, not before.
+    code = (
+        "import sys, sb3_difffp.envs, sb3_difffp.envs.racing, sb3_difffp.envs.games, sb3_difffp.registration\n"
+        "loaded = [name for name in ('highway_env', 'mpe2') if name in sys.modules]\n"
+        "assert not loaded, loaded\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
