@@ -39,7 +39,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import ALGORITHMS, algorithm_class, hyperparams_path
 from sb3_difffp.common.validation import is_int
-from sb3_difffp.envs.registration import GAMES
+from sb3_difffp.envs.games import GAMES
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
 
 ALGOS = tuple(ALGORITHMS)
