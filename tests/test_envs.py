@@ -39,9 +39,11 @@ def imported_modules(path: Path) -> set[str]:
 @pytest.mark.parametrize("path", sorted(ENVS.rglob("*.py")), ids=lambda path: str(path.relative_to(ENVS)))
 def test_envs_import_nothing_above_them(path):
     # The environments are the bottom layer: fictitious play, the experiments, the zoo and the CLI are built on them,
-    # never the other way round. Within the package, only sb3_difffp.envs itself may be imported.
+    # never the other way round. Within the package, only sb3_difffp.envs itself may be imported, and the argument
+    # checks that every layer shares (a leaf module that imports nothing of the package).
     own = {name for name in imported_modules(path) if name == "sb3_difffp" or name.startswith("sb3_difffp.")}
-    above = sorted(name for name in own if not name.startswith("sb3_difffp.envs"))
+    shared = ("sb3_difffp.common.validation",)
+    above = sorted(name for name in own if not name.startswith("sb3_difffp.envs") and not name.startswith(shared))
     assert not above, f"{path.relative_to(REPO)} imports {above}"
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sb3_difffp.common.validation import is_count, is_int, is_number
+from sb3_difffp.common.validation import is_count, is_finite_number, is_int, is_number
 
 
 @pytest.mark.parametrize("value", [0, 3, -2, np.int64(5), np.int32(-1)])
@@ -29,3 +29,8 @@ def test_numbers(value):
 @pytest.mark.parametrize("value", [True, "0.5", None, complex(1, 0), np.array([1.0])])
 def test_not_numbers(value):
     assert not is_number(value)
+
+
+@pytest.mark.parametrize("value, finite", [(1.5, True), (np.float32(-2), True), (float("inf"), False), (float("nan"), False)])
+def test_finite_numbers(value, finite):
+    assert is_finite_number(value) is finite

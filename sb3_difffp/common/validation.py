@@ -5,6 +5,7 @@ Python and NumPy scalars both count (a value read from an array is a NumPy scala
 Python's ``bool`` is an ``int``: ``n_iterations=True`` is a mistake, not 1.
 """
 
+import math
 from typing import Any
 
 import numpy as np
@@ -13,6 +14,11 @@ import numpy as np
 def is_number(value: Any) -> bool:
     """A real number (Python or NumPy), not a bool: what the numeric arguments accept."""
     return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+
+
+def is_finite_number(value: Any) -> bool:
+    """A finite real number (Python or NumPy), not a bool: what the games' numeric arguments accept."""
+    return is_number(value) and math.isfinite(value)
 
 
 def is_int(value: Any, minimum: int | None = None) -> bool:

@@ -3,28 +3,19 @@ What the two-player environments share: the type of a PettingZoo parallel step, 
 argument checks of their constructors.
 """
 
-import math
 from typing import Any
 
 import numpy as np
+
+from sb3_difffp.common.validation import is_int
 
 StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
 """What a PettingZoo ``ParallelEnv.step`` returns: observations, rewards, terminations, truncations and infos by agent."""
 
 
-def is_real(value: Any) -> bool:
-    """A finite real number (Python or NumPy), not a bool: what the numeric arguments of the games accept."""
-    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating) and math.isfinite(value)
-
-
-def is_positive_int(value: Any) -> bool:
-    """An integer >= 1 (Python or NumPy), not a bool: what the size and length arguments of the games accept."""
-    return not isinstance(value, bool) and isinstance(value, int | np.integer) and value >= 1
-
-
 def check_positive_int(name: str, value: Any) -> None:
-    """Refuse ``value`` unless :func:`is_positive_int`, naming the argument ``name``."""
-    if not is_positive_int(value):
+    """Refuse ``value`` unless it is an integer >= 1 (not a bool), naming the argument ``name``."""
+    if not is_int(value, 1):
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")
 
 

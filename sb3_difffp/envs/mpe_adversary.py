@@ -17,7 +17,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int, is_real
+from sb3_difffp.common.validation import is_finite_number
+from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
 
 EGO, ADVERSARY = "ego", "adversary"
 ACTION_MODES = ("xy", "raw")
@@ -111,9 +112,9 @@ class MPEAdversaryEnv(ParallelEnv):
             if value not in allowed:
                 raise ValueError(f"Unknown {name} {value!r}: choose one of {', '.join(map(repr, allowed))}.")
         for name, value in (("goal_radius", goal_radius), ("capture_radius", capture_radius)):
-            if not is_real(value) or value <= 0:
+            if not is_finite_number(value) or value <= 0:
                 raise ValueError(f"{name} must be a finite distance > 0, got {value!r}.")
-        if not is_real(outcome_bonus) or outcome_bonus < 0:
+        if not is_finite_number(outcome_bonus) or outcome_bonus < 0:
             raise ValueError(f"outcome_bonus must be a finite number >= 0, got {outcome_bonus!r}.")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"Unknown render_mode {render_mode!r}: choose None or {', '.join(map(repr, RENDER_MODES))}.")

@@ -6,7 +6,7 @@ the highway-env configuration they make.
 import math
 from typing import Any
 
-from sb3_difffp.envs.common import is_real
+from sb3_difffp.common.validation import is_finite_number
 from sb3_difffp.envs.racing.track import CAR_LENGTH
 
 AGENTS = ("attacker", "defender")
@@ -100,7 +100,7 @@ def check_gap_range(gap_range: Any, max_gap: float) -> tuple[float, float]:
     except (TypeError, ValueError):
         raise ValueError(f"gap_range must be a pair (low, high) [m], got {gap_range!r}.") from None
     min_gap = CAR_LENGTH + 1.0
-    if not (is_real(low) and is_real(high)) or not min_gap <= low <= high <= max_gap:
+    if not (is_finite_number(low) and is_finite_number(high)) or not min_gap <= low <= high <= max_gap:
         allowed = f"[{min_gap:g}, {max_gap:g}]" if math.isfinite(max_gap) else f">= {min_gap:g}"
         raise ValueError(
             f"gap_range must be a pair low <= high of numbers in {allowed} m (at least a car length and a metre, and both "

@@ -12,7 +12,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.envs.common import StepResult, as_env_action, is_positive_int, is_real
+from sb3_difffp.common.validation import is_finite_number, is_int
+from sb3_difffp.envs.common import StepResult, as_env_action
 from sb3_difffp.envs.racing.config import (
     AGENTS,
     ARCLENGTH_SCALE,
@@ -140,22 +141,22 @@ class RacingEnv(ParallelEnv):
             raise ValueError(f"Unknown track {track!r}: the tracks are {', '.join(repr(name) for name in TRACKS)}.")
         if not isinstance(zero_sum, bool | np.bool_):
             raise ValueError(f"zero_sum must be True or False, got {zero_sum!r}.")
-        if not is_positive_int(max_steps):
+        if not is_int(max_steps, 1):
             raise ValueError(f"max_steps must be an integer >= 1 (steps of {DT:g} s), got {max_steps!r}.")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}.")
-        if not is_real(max_speed) or max_speed <= 0:
+        if not is_finite_number(max_speed) or max_speed <= 0:
             raise ValueError(f"max_speed must be a number > 0 [m/s], got {max_speed!r}.")
-        if not is_real(min_speed) or not 0 <= min_speed < max_speed:
+        if not is_finite_number(min_speed) or not 0 <= min_speed < max_speed:
             raise ValueError(f"min_speed must be a number in [0, max_speed) = [0, {max_speed}) [m/s], got {min_speed!r}.")
-        if not is_real(start_speed) or not 0 <= start_speed <= max_speed:
+        if not is_finite_number(start_speed) or not 0 <= start_speed <= max_speed:
             raise ValueError(f"start_speed must be a number in [0, max_speed] = [0, {max_speed}] [m/s], got {start_speed!r}.")
         for name, value in (
             ("off_track_penalty", off_track_penalty),
             ("crash_penalty", crash_penalty),
             ("slow_penalty", slow_penalty),
         ):
-            if not is_real(value) or value < 0:
+            if not is_finite_number(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0 (it is subtracted from the reward), got {value!r}.")
         self.track_name = track
         self.zero_sum = bool(zero_sum)
@@ -319,7 +320,7 @@ class RacingEnv(ParallelEnv):
         checked: dict[str, Any] = {}
         if "gap" in options:
             gap = options["gap"]
-            if not is_real(gap) or not CAR_LENGTH + 1.0 <= gap <= self.max_gap:
+            if not is_finite_number(gap) or not CAR_LENGTH + 1.0 <= gap <= self.max_gap:
                 raise ValueError(
                     f"options['gap'] must be a number in [{CAR_LENGTH + 1.0:g}, {self.max_gap:g}] m on the {self.track_name} "
                     f"track (at least a car length and a metre, and both cars on the start straight), got {gap!r}."
