@@ -7,7 +7,7 @@ from stable_baselines3 import SAC
 
 from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
 from sb3_difffp.fictitious_play import MixturePolicy, UniformRandomPolicy, expected_return, play_episodes
-from sb3_difffp.fictitious_play.evaluation import expected_returns, mixture_members
+from sb3_difffp.fictitious_play.evaluation import expected_returns
 
 BOX = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
@@ -89,15 +89,18 @@ def test_mixture_draws_one_member_per_episode():
     np.testing.assert_array_equal(returns, again)
 
 
-def test_mixture_members():
+def test_average_strategy_of_a_mixture_and_of_a_policy():
     mixture = constants([-1.0, 1.0], [1.0, 3.0])
-    members, weights = mixture_members(mixture)
-    assert [member.action for member in members] == [-1.0, 1.0]
-    np.testing.assert_allclose(weights, [0.25, 0.75])
+    assert MixturePolicy.of(mixture) is mixture and not mixture.pure
+    assert [member.action for member in mixture.policies] == [-1.0, 1.0]
+    np.testing.assert_allclose(mixture.weights, [0.25, 0.75])
     single = ConstantPolicy(0.5)
-    members, weights = mixture_members(single)
-    assert members == [single]
-    np.testing.assert_array_equal(weights, [1.0])
+    pure = MixturePolicy.of(single)
+    assert pure.pure and pure.policies == [single]
+    np.testing.assert_array_equal(pure.weights, [1.0])
+    np.testing.assert_array_equal(pure.member_ids, [0])
+    with pytest.raises(TypeError, match="has none"):
+        MixturePolicy.of(object())
 
 
 def test_expected_return_of_the_equilibrium_hider():

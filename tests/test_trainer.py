@@ -19,6 +19,7 @@ from sb3_difffp.fictitious_play import (
     FictitiousPlay,
     MixturePolicy,
     executors,
+    exploitability,
     fp_weights,
     parameter_hash,
     trainer,
@@ -403,7 +404,7 @@ def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
     # A fake clock that only the best responses (10 s each) and the evaluations (1 s per pairing) move.
     clock = SimpleNamespace(now=0.0)
     monkeypatch.setattr(trainer, "time", SimpleNamespace(perf_counter=lambda: clock.now))
-    learn, evaluate, evaluate_profile = SAC.learn, trainer.expected_return, trainer.expected_returns
+    learn, evaluate, evaluate_profile = SAC.learn, exploitability.expected_return, exploitability.expected_returns
 
     def slow_learn(self, *args, **kwargs):
         clock.now += 10.0
@@ -417,8 +418,8 @@ def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
         return timed
 
     monkeypatch.setattr(SAC, "learn", slow_learn)
-    monkeypatch.setattr(trainer, "expected_return", slow(evaluate))
-    monkeypatch.setattr(trainer, "expected_returns", slow(evaluate_profile))
+    monkeypatch.setattr(exploitability, "expected_return", slow(evaluate))
+    monkeypatch.setattr(exploitability, "expected_returns", slow(evaluate_profile))
     fp = make_fp(tmp_path, n_iterations=1, eval_episodes=4).learn()
     # Two best responses, each player's best response against the other's average, and the average profile once.
     assert fp.history[0]["seconds"] == 2 * 10.0 + 3 * 1.0
@@ -534,8 +535,6 @@ def test_score_afterwards_equals_the_reference_learner(tmp_path):
 
 
 def test_a_killed_score_resumes(tmp_path, monkeypatch):
-    import sb3_difffp.fictitious_play.trainer as trainer_module
-
     fp = make_fp(tmp_path / "run", n_iterations=1).learn()
     expected = make_fp(tmp_path / "other", n_iterations=1).learn().score(TD3, tiny_kwargs(), timesteps=80)
     trained = []
@@ -546,11 +545,11 @@ def test_a_killed_score_resumes(tmp_path, monkeypatch):
         trained.append(job.agent)
         return train_best_response(job)
 
-    monkeypatch.setattr(trainer_module, "train_best_response", train_then_die)
+    monkeypatch.setattr(exploitability, "train_best_response", train_then_die)
     with pytest.raises(KeyboardInterrupt):
         fp.score(TD3, tiny_kwargs(), timesteps=80)
     monkeypatch.setattr(
-        trainer_module, "train_best_response", lambda job: trained.append(job.agent) or train_best_response(job)
+        exploitability, "train_best_response", lambda job: trained.append(job.agent) or train_best_response(job)
     )
     assert fp.score(TD3, tiny_kwargs(), timesteps=80) == expected
     assert trained == [AGENTS[0], AGENTS[1]]  # the first best response was read back, not trained again

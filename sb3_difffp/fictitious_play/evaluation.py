@@ -1,10 +1,9 @@
-"""Playing two policies against each other, and the exploitability of a profile (Eq. 3 of the paper).
+"""Playing two policies against each other, and the expected returns of a profile.
 
-``eps_i = f_i(BR_i, pi^-i) - f_i(pi^i, pi^-i)`` and the total ``eps = sum_i eps_i`` (OpenSpiel calls the
-total NashConv and divides it by the number of players for its "exploitability"). ``f_i`` is player i's
-undiscounted expected return. Against a mixture, ``f`` is computed exactly by its weights,
-``sum_j w_j f(., m_j)``, over the same evaluation seeds for every pairing, so both terms of ``eps_i`` see the
-same games (DESIGN.md §4).
+``f_i(pi^i, pi^-i)``, player i's undiscounted expected return, is the quantity both terms of the exploitability
+(Eq. 3, :mod:`sb3_difffp.fictitious_play.exploitability`) are made of. Against a mixture it is computed exactly by
+the weights, ``sum_j w_j f(., m_j)``, every pairing of members on the same evaluation seeds, so that two profiles
+scored with one seed see the same games.
 """
 
 from collections.abc import Callable
@@ -13,7 +12,8 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.fictitious_play.mixture import _SEED_BOUND, MixturePolicy, SupportsPredict, seeded_predict
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.seeding import SupportsPredict, episode_seed
 
 
 def play_episodes(
@@ -47,7 +47,8 @@ def play_games(
     leaves torch's global RNG alone, so the same call gives the same returns.
 
     :param env_fn: builds one two-player ParallelEnv
-    :param policies: agent name -> policy with SB3's ``predict`` (a MixturePolicy plays a fresh member draw per
+    :param policies: agent name -> policy with SB3's ``predict``, each taken as an average strategy by
+        :meth:`MixturePolicy.of <sb3_difffp.fictitious_play.mixture.MixturePolicy.of>` (a mixture draws a member per
         episode)
     :param n_episodes: number of episodes
     :param seed: evaluation seed
@@ -61,16 +62,11 @@ def play_games(
     if missing:
         raise ValueError(f"No policy for player(s) {sorted(missing)}: give one policy per player of {agents}.")
     rng = np.random.default_rng(seed)
-    observations = [env.reset(seed=seed + e)[0] for e, env in enumerate(envs)]
+    observations = [env.reset(seed=episode_seed(seed, e))[0] for e, env in enumerate(envs)]
     returns = {agent: np.zeros(n_episodes) for agent in agents}
     outcomes = {agent: np.full(n_episodes, "", dtype=object) for agent in agents}
-    states: dict[str, Any] = {}
-    for agent in agents:
-        policy = policies[agent]
-        if isinstance(policy, MixturePolicy):
-            # A mixture plays one member per episode, drawn from its generator, which the evaluation seed fixes.
-            policy.reseed(int(rng.integers(_SEED_BOUND)))
-            states[agent] = policy.draw(n_episodes)
+    strategies = {agent: MixturePolicy.of(policies[agent]) for agent in agents}
+    members = {agent: strategy.start_episodes(n_episodes, rng) for agent, strategy in strategies.items()}
     while True:
         live = [e for e, env in enumerate(envs) if env.agents]
         if not live:
@@ -81,14 +77,8 @@ def play_games(
             if not rows:
                 continue
             batch = np.stack([observations[e][agent] for e in rows])
-            policy = policies[agent]
-            if isinstance(policy, MixturePolicy):
-                keep = np.zeros(len(rows), dtype=bool)
-                state = states[agent][rows]
-                batch_actions, _ = policy.predict(batch, state=state, episode_start=keep, deterministic=deterministic)
-            else:
-                batch_actions, _ = seeded_predict(policy, batch, int(rng.integers(_SEED_BOUND)), deterministic=deterministic)
-            for e, action in zip(rows, np.asarray(batch_actions)):
+            batch_actions = strategies[agent].act_episodes(members[agent][rows], batch, rng, deterministic=deterministic)
+            for e, action in zip(rows, batch_actions):
                 actions[e][agent] = action
         for e in live:
             observations[e], rewards, _, _, infos = envs[e].step(actions[e])
@@ -100,13 +90,6 @@ def play_games(
     for env in envs:
         env.close()
     return returns, outcomes
-
-
-def mixture_members(policy: Any) -> tuple[list[SupportsPredict], np.ndarray]:
-    """The members and weights of an average strategy (one member of weight 1 for a plain policy)."""
-    if isinstance(policy, MixturePolicy):
-        return list(policy.policies), np.asarray(policy.weights, dtype=np.float64)
-    return [policy], np.ones(1)
 
 
 def expected_returns(
@@ -126,12 +109,12 @@ def expected_returns(
     agents = list(policies)
     if len(agents) != 2:
         raise ValueError(f"expected_returns needs one policy for each of two players, got {agents}.")
-    (first, second), members = agents, {agent: mixture_members(policies[agent]) for agent in agents}
+    (first, second), strategies = agents, {agent: MixturePolicy.of(policies[agent]) for agent in agents}
     means, variances = dict.fromkeys(agents, 0.0), dict.fromkeys(agents, 0.0)
-    for member, weight in zip(*members[first]):
+    for member, weight in zip(strategies[first].policies, strategies[first].weights):
         if weight == 0:
             continue
-        for other_member, other_weight in zip(*members[second]):
+        for other_member, other_weight in zip(strategies[second].policies, strategies[second].weights):
             if other_weight == 0:
                 continue
             returns = play_episodes(env_fn, {first: member, second: other_member}, n_episodes, seed)

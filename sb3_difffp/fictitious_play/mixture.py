@@ -13,30 +13,23 @@ the mistakes of the authors' released MPE code) plays a different, per-step mixt
 """
 
 from collections.abc import Sequence
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
-import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.utils import is_vectorized_observation
 
-Observation = np.ndarray | dict[str, np.ndarray]
+from sb3_difffp.fictitious_play.seeding import Observation, SupportsPredict, draw_seed, seeded_predict
 
-# th.manual_seed takes seeds below 2**64; numpy's integers() draws int64, so stay below 2**63.
-_SEED_BOUND = 2**63 - 1
-
-
-@runtime_checkable
-class SupportsPredict(Protocol):
-    """Anything with SB3's ``predict``: an algorithm, a policy, or a :class:`UniformRandomPolicy`."""
-
-    def predict(
-        self,
-        observation: Observation,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, Any]: ...
+__all__ = [
+    "MixturePolicy",
+    "Observation",
+    "SupportsPredict",
+    "UniformRandomPolicy",
+    "check_box",
+    "seeded_predict",
+    "validate_weights",
+]
 
 
 def validate_weights(weights: Any, name: str = "weights") -> np.ndarray:
@@ -193,49 +186,6 @@ class UniformRandomPolicy:
         return f"UniformRandomPolicy(low={self.action_space.low}, high={self.action_space.high}, seed={self.seed})"
 
 
-def _fork_devices() -> list[int]:
-    # Only CUDA devices that are already in use have a state worth restoring; forking the others would start CUDA.
-    return list(range(th.cuda.device_count())) if th.cuda.is_available() and th.cuda.is_initialized() else []
-
-
-def seeded_predict(
-    policy: SupportsPredict,
-    observation: Observation,
-    seed: int,
-    deterministic: bool = False,
-    state: Any = None,
-    episode_start: np.ndarray | None = None,
-) -> tuple[np.ndarray, Any]:
-    """
-    ``policy.predict`` with torch's RNG seeded to ``seed``, leaving torch's global RNG as it was.
-
-    SB3 models (SAC, TD3, DiffusionQL sampling) draw their noise from torch's global generator, so an opponent
-    that calls them plainly changes the learner's random stream and gives different actions on a replay:
-    gymnasium's step-determinism check (run by SB3's ``check_env``) fails. Here the call runs inside
-    ``torch.random.fork_rng`` after ``manual_seed(seed)``. A policy with its own generator (a ``reseed(seed)``
-    method, such as :class:`UniformRandomPolicy`) is re-seeded with ``seed`` instead, which changes only its own
-    generator.
-
-    :param policy: anything with SB3's ``predict``
-    :param observation: its input
-    :param seed: the seed of this call, in [0, 2**64)
-    :param deterministic: passed to ``predict``
-    :param state: passed to ``predict``
-    :param episode_start: passed to ``predict``
-    :return: what ``predict`` returns
-    """
-    reseed = getattr(policy, "reseed", None)
-    if callable(reseed):
-        reseed(seed)
-    devices = _fork_devices()
-    with th.random.fork_rng(devices=devices):
-        # th.manual_seed would also queue a seed for CUDA devices not yet started, which outlives the fork.
-        th.default_generator.manual_seed(seed)
-        for device in devices:
-            th.cuda.default_generators[device].manual_seed(seed)
-        return policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
-
-
 class MixturePolicy:
     """
     FP's average strategy: a mixture of policies, with one member drawn per episode (DESIGN.md §4).
@@ -296,6 +246,9 @@ class MixturePolicy:
             )
         self.observation_space = observation_space
         self.isolate_torch_rng = bool(isolate_torch_rng)
+        # A plain policy taken as an average strategy (see `of`): in an evaluation it plays from the evaluation's
+        # generator, as it did before mixtures existed, instead of from a generator of its own.
+        self.pure = False
         self.reseed(seed)
 
     def reseed(self, seed: int | None) -> None:
@@ -306,10 +259,64 @@ class MixturePolicy:
     def __len__(self) -> int:
         return len(self.policies)
 
-    def draw(self, n: int) -> np.ndarray:
-        """The member ids of ``n`` new episodes, each drawn independently with probability equal to its weight."""
-        positions = self._rng.choice(len(self.policies), size=n, p=self.weights)
+    @classmethod
+    def of(cls, policy: Any) -> "MixturePolicy":
+        """
+        ``policy`` as an average strategy: itself if it is a MixturePolicy, otherwise the pure strategy that plays
+        ``policy`` with weight 1 (member id 0, :attr:`pure` set).
+
+        :raises TypeError: if ``policy`` has no ``predict``
+        """
+        if isinstance(policy, MixturePolicy):
+            return policy
+        if not callable(getattr(policy, "predict", None)):
+            raise TypeError(
+                f"A policy needs SB3's predict(observation, state, episode_start, deterministic), {type(policy).__name__} "
+                "has none."
+            )
+        mixture = cls([policy], [1.0])
+        mixture.pure = True
+        return mixture
+
+    def draw(self, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
+        """
+        The member ids of ``n`` new episodes, each drawn independently with probability equal to its weight.
+
+        :param rng: where the draws come from (default: the mixture's own generator); an opponent inside an
+            environment draws from the environment's ``np_random``, so that the environment's seed fixes it
+        """
+        positions = (self._rng if rng is None else rng).choice(len(self.policies), size=n, p=self.weights)
         return self.member_ids[positions]
+
+    def predict_member(self, member_id: int, observations: Observation, seed: int, deterministic: bool = False) -> np.ndarray:
+        """One ``predict`` call of member ``member_id`` on a batch, under :func:`seeded_predict` with ``seed``."""
+        policy = self.policies[self._position[int(member_id)]]
+        actions, _ = seeded_predict(policy, observations, seed, deterministic=deterministic)
+        return np.asarray(actions)
+
+    def start_episodes(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """
+        The member ids of ``n`` episodes played side by side from the generator ``rng`` of an evaluation. A mixture
+        restarts its own generator from ``rng`` and draws each episode's member from it, so the evaluation seed fixes
+        the draws; a pure strategy has nothing to draw and leaves ``rng`` alone.
+        """
+        if self.pure:
+            return np.repeat(self.member_ids, n)
+        self.reseed(draw_seed(rng))
+        return self.draw(n)
+
+    def act_episodes(
+        self, member_ids: np.ndarray, observations: Observation, rng: np.random.Generator, deterministic: bool = False
+    ) -> np.ndarray:
+        """
+        The actions of a batch of rows of the episodes of :meth:`start_episodes`, row i playing ``member_ids[i]``: a
+        mixture calls its members from its own generator, a pure strategy calls its policy under a seed from ``rng``.
+        """
+        if self.pure:
+            return self.predict_member(self.member_ids[0], observations, draw_seed(rng), deterministic)
+        keep = np.zeros(len(member_ids), dtype=bool)
+        actions, _ = self.predict(observations, state=member_ids, episode_start=keep, deterministic=deterministic)
+        return np.asarray(actions)
 
     def _positions(self, state: Any, n: int, episode_start: Any) -> np.ndarray:
         """Each row's member position: kept from ``state``, drawn anew where the episode starts."""
@@ -366,8 +373,7 @@ class MixturePolicy:
             policy = self.policies[position]
             rows_obs = _take_rows(observation, rows)
             if self.isolate_torch_rng:
-                seed = int(self._rng.integers(_SEED_BOUND))
-                actions, _ = seeded_predict(policy, rows_obs, seed, deterministic=deterministic)
+                actions, _ = seeded_predict(policy, rows_obs, draw_seed(self._rng), deterministic=deterministic)
             else:
                 actions, _ = policy.predict(rows_obs, deterministic=deterministic)
             actions = np.asarray(actions)

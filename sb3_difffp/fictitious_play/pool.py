@@ -39,15 +39,16 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from torch import nn
 
-from sb3_difffp.fictitious_play.mixture import (
-    MixturePolicy,
-    SupportsPredict,
-    UniformRandomPolicy,
-    _fork_devices,
-    check_box,
-    validate_weights,
+from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, check_box, validate_weights
+from sb3_difffp.fictitious_play.seeding import SupportsPredict, fork_devices
+from sb3_difffp.fictitious_play.weighting import (
+    MixingRate,
+    fp_weights,
+    mix_weights,
+    mixing_rate,
+    resolve_weighting,
+    weighting_name,
 )
-from sb3_difffp.fictitious_play.weighting import MixingRate, _mix, _weighting_name, fp_weights, mixing_rate, resolve_weighting
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
@@ -163,7 +164,7 @@ def _global_rngs_preserved() -> Iterator[None]:
     python_state = random.getstate()
     numpy_state = np.random.get_state()
     try:
-        with th.random.fork_rng(devices=_fork_devices()):
+        with th.random.fork_rng(devices=fork_devices()):
             yield
     finally:
         random.setstate(python_state)
@@ -395,7 +396,7 @@ class CheckpointPool:
         return self._members[index]
 
     def __repr__(self) -> str:
-        rule = _weighting_name(self.weighting) if self.weighting is not None else "<custom, not loaded>"
+        rule = weighting_name(self.weighting) if self.weighting is not None else "<custom, not loaded>"
         return f"CheckpointPool({str(self.directory)!r}, agent={self.agent!r}, members={len(self)}, weighting={rule!r})"
 
     def policy(self, index: int) -> SupportsPredict:
@@ -528,7 +529,7 @@ class CheckpointPool:
         else:
             assert self.weighting is not None
             alpha = mixing_rate(self.weighting, self.n_best_responses)
-            weights = _mix(self.weights, alpha)
+            weights = mix_weights(self.weights, alpha)
             validate_weights(weights, f"weights of {self.agent!r} after adding iteration {iteration}")
             members = [dataclasses.replace(m, weight=float(w)) for m, w in zip(self._members, weights[:-1])]
             weight = float(weights[-1])

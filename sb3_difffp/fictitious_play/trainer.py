@@ -33,12 +33,23 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.fictitious_play.evaluation import expected_return, expected_returns, mixture_members
-from sb3_difffp.fictitious_play.executors import BestResponseJob, check_executor, run_jobs, train_best_response
-from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
+from sb3_difffp.fictitious_play.evaluation import expected_returns
+from sb3_difffp.fictitious_play.executors import BestResponseJob, check_executor, run_jobs
+from sb3_difffp.fictitious_play.exploitability import (
+    ExactGame,
+    Exploitability,
+    Returns,
+    exact_nash_conv,
+    learned_exploitability,
+    reference_exploitability,
+)
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool, write_atomically
+from sb3_difffp.fictitious_play.seeding import best_response_seed, evaluation_seed
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
+
+__all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
 
 RUN_FILE = "run.json"
 HISTORY_FILE = "history.json"
@@ -56,33 +67,6 @@ def _is_off_policy_class(value: Any) -> bool:
 
 def _is_int_at_least(value: Any, minimum: int) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= minimum
-
-
-def _eq3(best_response_returns: dict[str, tuple[float, float]], profile: dict[str, tuple[float, float]]) -> dict[str, float]:
-    """
-    Eq. 3 from both terms, each a (mean, standard error) per player: ``eps_i = f_i(BR_i, pi^-i) - f_i(pi^i, pi^-i)``
-    and the total, with standard errors that combine the terms' as if independent.
-    """
-    record: dict[str, float] = {}
-    total, variance = 0.0, 0.0
-    for agent, (value, se) in best_response_returns.items():
-        average, average_se = profile[agent]
-        record[f"{agent}/best_response_return"] = value
-        record[f"{agent}/best_response_return_se"] = se
-        record[f"{agent}/average_return"] = average
-        record[f"{agent}/average_return_se"] = average_se
-        record[f"{agent}/exploitability"] = value - average
-        record[f"{agent}/exploitability_se"] = float(np.hypot(se, average_se))
-        total += value - average
-        variance += se**2 + average_se**2
-    record["exploitability"] = total
-    record["exploitability_se"] = float(np.sqrt(variance))
-    return record
-
-
-def best_response_seed(seed: int, iteration: int, player: int) -> int:
-    """The seed of player ``player``'s best response at ``iteration``: independent streams from (seed, k, i)."""
-    return int(np.random.SeedSequence([seed, iteration, player]).generate_state(1)[0])
 
 
 class FictitiousPlay:
@@ -149,7 +133,7 @@ class FictitiousPlay:
         self.env_fn = env_fn
         self.observation_spaces = {agent: env.observation_space(agent) for agent in self.agents}
         self.action_spaces = {agent: env.action_space(agent) for agent in self.agents}
-        self._exact = env if callable(getattr(env, "nash_conv", None)) else None
+        self._exact = env if isinstance(env, ExactGame) else None
         if self._exact is None:
             env.close()
 
@@ -400,36 +384,24 @@ class FictitiousPlay:
         if path.exists():
             return json.loads(path.read_text())
         start = time.perf_counter()
-        eval_seed = best_response_seed(self.seed, k, len(self.agents))
+        eval_seed = evaluation_seed(self.seed, k, len(self.agents))
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
-        # f_i(pi^i_k, pi^-i_k) for both players from one set of games: the profile's k x k pairs of members are the
-        # larger part of the evaluation.
-        profile = expected_returns(
-            self.env_fn, {agent: self.average_policy(agent) for agent in self.agents}, self.eval_episodes, eval_seed
-        )
-        best_response_returns = {
-            agent: expected_return(
-                self.env_fn,
-                agent,
-                best_responses[agent],
-                self.average_policy(self._other(agent)),
-                self.eval_episodes,
-                eval_seed,
-            )
-            for agent in self.agents
-        }
-        record.update(_eq3(best_response_returns, profile))
+        # f_i(pi^i_k, pi^-i_k) for both players comes from one set of games: the profile's k x k pairs of members are
+        # the larger part of the evaluation.
+        averages = {agent: self.average_policy(agent) for agent in self.agents}
+        result = learned_exploitability(self.env_fn, best_responses, averages, self.eval_episodes, eval_seed)
+        record.update(result.record())
         if self.reference_learner is not None:
-            scores = self._scores(
+            reference = self._reference_exploitability(
                 k,
                 self.reference_learner,
                 self.reference_kwargs,
                 self._timesteps(k, reference=True),
                 self.eval_episodes,
-                profile,
+                result.average_returns,
                 self._staging,
             )
-            record.update({f"reference/{key}": value for key, value in scores.items()})
+            record.update({f"reference/{key}": value for key, value in reference.record().items()})
         record["seconds"] = time.perf_counter() - start
         _write_json(path, record)
         return record
@@ -455,7 +427,8 @@ class FictitiousPlay:
         Eq. 3 for the average profile ``pi_n`` after ``n = n_best_responses`` iterations (default: all of them, the
         final average, which the run's own history never scores), with a best response of ``learner`` trained afresh
         for each player against the other's ``pi_n``: one learner and budget scores every run on the same scale,
-        where each run's own best responses flatter a weak learner (DESIGN.md §4).
+        where each run's own best responses flatter a weak learner (the paper's "apparent" convergence of SAC and
+        TD3).
 
         It scores as ``reference_learner`` does, with the same seeds and games: a run made with
         ``reference_learner=learner`` records this ``exploitability`` as ``reference/exploitability`` of iteration
@@ -492,11 +465,11 @@ class FictitiousPlay:
         if self.torch_threads is not None:
             th.set_num_threads(self.torch_threads)
         try:
-            profile = self._profile(n, episodes)
-            scores = self._scores(n, learner, kwargs, steps, episodes, profile, directory)
+            average_returns = self._average_returns(n, episodes)
+            scores = self._reference_exploitability(n, learner, kwargs, steps, episodes, average_returns, directory)
         finally:
             th.set_num_threads(threads)
-        result = {"n_best_responses": n, **scores}
+        result = {"n_best_responses": n, **scores.record()}
         _write_json(result_path, result)
         return result
 
@@ -516,7 +489,7 @@ class FictitiousPlay:
             write_atomically(directory / "settings.txt", (settings + "\n").encode("utf-8"))
         return directory
 
-    def _profile(self, k: int, episodes: int) -> dict[str, tuple[float, float]]:
+    def _average_returns(self, k: int, episodes: int) -> Returns:
         """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
         if k < len(self.history) and episodes == self.eval_episodes:
             record = self.history[k]
@@ -525,67 +498,47 @@ class FictitiousPlay:
                     agent: (record[f"{agent}/average_return"], record[f"{agent}/average_return_se"]) for agent in self.agents
                 }
         policies = {agent: self.average_policy(agent, n_best_responses=k) for agent in self.agents}
-        return expected_returns(self.env_fn, policies, episodes, best_response_seed(self.seed, k, len(self.agents)))
+        return expected_returns(self.env_fn, policies, episodes, evaluation_seed(self.seed, k, len(self.agents)))
 
-    def _scores(
+    def _reference_exploitability(
         self,
         k: int,
         learner: type[BaseAlgorithm],
         learner_kwargs: dict[str, Any],
         timesteps: int,
         episodes: int,
-        profile: dict[str, tuple[float, float]],
+        average_returns: Returns,
         directory: Path,
-    ) -> dict[str, Any]:
-        """
-        Eq. 3 for ``pi_k`` with best responses of ``learner`` (checkpoints kept in ``directory``, so an interrupted
-        scoring reuses them), given the profile's returns.
-        """
-        eval_seed = best_response_seed(self.seed, k, len(self.agents))
-        best_response_returns = {}
-        for index, agent in enumerate(self.agents):
-            other = self._other(agent)
-            opponent = self.average_policy(other, n_best_responses=k)
-            job = BestResponseJob(
-                env_fn=self.env_fn,
-                agent=agent,
-                algo=learner,
-                policy=self.policy,
-                algo_kwargs=learner_kwargs,
-                # A seed stream of its own: scoring leaves the run's best responses as they were.
-                seed=best_response_seed(self.seed, k, index + len(self.agents) + 1),
-                timesteps=timesteps,
-                opponent_pool=self.pools[other].directory,
-                opponent_best_responses=k,
-                n_envs=self.n_envs,
-                path=directory / f"iteration_{k + 1:04d}_{agent}_reference.zip",
-                torch_threads=self.torch_threads,
-            )
-            model = job.load_trained() if job.path.exists() else train_best_response(job)
-            best_response_returns[agent] = expected_return(self.env_fn, agent, model, opponent, episodes, eval_seed)
-        return _eq3(best_response_returns, profile)
+    ) -> Exploitability:
+        """Eq. 3 for ``pi_k`` with best responses of ``learner``, kept in ``directory``, given the profile's returns."""
+        return reference_exploitability(
+            env_fn=self.env_fn,
+            pools=self.pools,
+            n_best_responses=k,
+            learner=learner,
+            learner_kwargs=learner_kwargs,
+            policy=self.policy,
+            timesteps=timesteps,
+            n_episodes=episodes,
+            average_returns=average_returns,
+            evaluation_seed=evaluation_seed(self.seed, k, len(self.agents)),
+            run_seed=self.seed,
+            directory=directory,
+            n_envs=self.n_envs,
+            torch_threads=self.torch_threads,
+        )
 
     def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
         """
-        The exact NashConv of the current average profile on a game with an exact analysis (the one-shot games):
-        each member's actions are sampled on the game's constant observation, weighted by the member's weight.
+        The exact NashConv of the current average profile on a game with an exact analysis (an
+        :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, such as the one-shot games): each member's
+        actions are sampled on the game's constant observation, weighted by the member's weight.
         """
         if self._exact is None:
             raise ValueError("This game has no exact analysis (no nash_conv method): use the learned exploitability.")
+        averages = {agent: self.average_policy(agent) for agent in self.agents}
         n = samples_per_member or self.eval_episodes
-        samples = {}
-        for index, agent in enumerate(self.agents):
-            members, weights = mixture_members(self.average_policy(agent))
-            observation = np.zeros((n, *self.observation_spaces[agent].shape), dtype=self.observation_spaces[agent].dtype)
-            actions, action_weights = [], []
-            for position, (member, weight) in enumerate(zip(members, weights)):
-                seed = best_response_seed(self.seed, 10_000 + index, position)
-                member_actions, _ = seeded_predict(member, observation, seed, deterministic=False)
-                actions.append(np.asarray(member_actions).reshape(n, -1))
-                action_weights.append(np.full(n, weight / n))
-            samples[agent] = (np.concatenate(actions), np.concatenate(action_weights))
-        (actions_0, weights_0), (actions_1, weights_1) = samples[self.agents[0]], samples[self.agents[1]]
-        return float(self._exact.nash_conv(actions_0, actions_1, weights_0, weights_1))
+        return exact_nash_conv(self._exact, averages, self.observation_spaces, n, self.seed)
 
     def _write_tensorboard(self, record: dict[str, Any]) -> None:
         if self.tensorboard_log is None:

@@ -61,7 +61,8 @@ def resolve_weighting(weighting: str | MixingRate) -> MixingRate:
     )
 
 
-def _weighting_name(weighting: str | MixingRate) -> str:
+def weighting_name(weighting: str | MixingRate) -> str:
+    """A rule's name for messages: the name given, or a callable's qualified name."""
     return weighting if isinstance(weighting, str) else getattr(weighting, "__qualname__", repr(weighting))
 
 
@@ -77,16 +78,16 @@ def mixing_rate(weighting: str | MixingRate, k: int) -> float:
     try:
         value = float(alpha)
     except (TypeError, ValueError) as error:
-        name = _weighting_name(weighting)
+        name = weighting_name(weighting)
         raise ValueError(f"Weighting rule {name} returned alpha_{k} = {alpha!r}, not a number.") from error
     if not 0.0 < value <= 1.0:  # also False for NaN
         raise ValueError(
-            f"Weighting rule {_weighting_name(weighting)} returned alpha_{k} = {alpha!r}: a mixing rate must lie in (0, 1]."
+            f"Weighting rule {weighting_name(weighting)} returned alpha_{k} = {alpha!r}: a mixing rate must lie in (0, 1]."
         )
     return value
 
 
-def _mix(weights: np.ndarray, alpha: float) -> np.ndarray:
+def mix_weights(weights: np.ndarray, alpha: float) -> np.ndarray:
     """The FP update on weights: the old members scaled by ``1 - alpha``, the new one appended with ``alpha``."""
     return np.append((1.0 - alpha) * weights, alpha)
 
@@ -106,5 +107,5 @@ def fp_weights(weighting: str | MixingRate, n_best_responses: int) -> np.ndarray
         raise ValueError(f"n_best_responses must be an integer >= 0, got {n_best_responses!r}.")
     weights = np.ones(1)
     for k in range(int(n_best_responses)):
-        weights = _mix(weights, mixing_rate(weighting, k))
+        weights = mix_weights(weights, mixing_rate(weighting, k))
     return weights

@@ -29,46 +29,24 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_difffp.fictitious_play.mixture import _SEED_BOUND, MixturePolicy, seeded_predict
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.seeding import draw_seed, game_seed
 
 
-class Opponent:
+def as_opponent(opponent: Any) -> MixturePolicy:
     """
-    The opponent's members, weights and ids, taken once from whatever was given as the opponent.
-
-    :param opponent: a CheckpointPool (its current mixture), a MixturePolicy, or one policy with ``predict``
+    The average strategy an opponent plays: a CheckpointPool's current mixture, a MixturePolicy as it is, or one
+    policy with ``predict`` as the pure strategy of weight 1.
     """
-
-    def __init__(self, opponent: Any):
-        if isinstance(opponent, Opponent):
-            self.policies, self.weights, self.member_ids = opponent.policies, opponent.weights, opponent.member_ids
-            return
-        if isinstance(opponent, CheckpointPool):
-            opponent = opponent.mixture()
-        if isinstance(opponent, MixturePolicy):
-            self.policies = list(opponent.policies)
-            self.weights = np.asarray(opponent.weights, dtype=np.float64)
-            self.member_ids = np.asarray(opponent.member_ids, dtype=np.int64)
-        elif callable(getattr(opponent, "predict", None)):
-            self.policies = [opponent]
-            self.weights = np.ones(1)
-            self.member_ids = np.zeros(1, dtype=np.int64)
-        else:
-            raise TypeError(
-                f"The opponent must be a CheckpointPool, a MixturePolicy, an SB3 model or any object with SB3's "
-                f"predict(observation, state, episode_start, deterministic), got {type(opponent).__name__}."
-            )
-
-    def draw(self, rng: np.random.Generator) -> int:
-        """The position of the member of a new episode, drawn with probability equal to its weight."""
-        return int(rng.choice(len(self.policies), p=self.weights))
-
-    def act(self, position: int, observations: np.ndarray, rng: np.random.Generator, deterministic: bool) -> np.ndarray:
-        """One forward pass of member ``position`` on a batch, its sampling seeded from ``rng``."""
-        seed = int(rng.integers(_SEED_BOUND))
-        actions, _ = seeded_predict(self.policies[position], observations, seed, deterministic=deterministic)
-        return np.asarray(actions)
+    if isinstance(opponent, CheckpointPool):
+        opponent = opponent.mixture()
+    if not callable(getattr(opponent, "predict", None)):
+        raise TypeError(
+            f"The opponent must be a CheckpointPool, a MixturePolicy, an SB3 model or any object with SB3's "
+            f"predict(observation, state, episode_start, deterministic), got {type(opponent).__name__}."
+        )
+    return MixturePolicy.of(opponent)
 
 
 def check_two_player_env(env: ParallelEnv, learner: str) -> str:
@@ -112,19 +90,19 @@ class FPOpponentWrapper(gym.Env):
         self.env = env
         self.learner = learner
         self.opponent_agent = check_two_player_env(env, learner)
-        self.opponent = Opponent(opponent)
+        self.opponent = as_opponent(opponent)
         self.deterministic_opponent = deterministic_opponent
         self.observation_space = env.observation_space(learner)
         self.action_space = env.action_space(learner)
         self.render_mode = getattr(env, "render_mode", None)
-        self._member = 0
+        self._member_id = int(self.opponent.member_ids[0])
         self._observations: dict[str, np.ndarray] = {}
         self._pending_opponent_action: np.ndarray | None = None
 
     @property
     def opponent_id(self) -> int:
         """The id of the member the opponent plays in the current episode."""
-        return int(self.opponent.member_ids[self._member])
+        return self._member_id
 
     def opponent_observation(self) -> np.ndarray:
         """What the opponent sees now."""
@@ -133,8 +111,8 @@ class FPOpponentWrapper(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         # The game and the opponent's draw both come from np_random: one seed fixes the whole sequence of episodes.
-        self._observations, infos = self.env.reset(seed=int(self.np_random.integers(2**31 - 1)), options=options)
-        self._member = self.opponent.draw(self.np_random)
+        self._observations, infos = self.env.reset(seed=game_seed(self.np_random), options=options)
+        self._member_id = int(self.opponent.draw(1, self.np_random)[0])
         info = dict(infos.get(self.learner, {}))
         info["opponent_id"] = self.opponent_id
         return self._observation(self.learner), info
@@ -148,7 +126,9 @@ class FPOpponentWrapper(gym.Env):
         if self.opponent_agent in self.env.agents:
             if self._pending_opponent_action is None:
                 observation = self.opponent_observation()[None]
-                opponent_action = self.opponent.act(self._member, observation, self.np_random, self.deterministic_opponent)[0]
+                seed = draw_seed(self.np_random)
+                action = self.opponent.predict_member(self._member_id, observation, seed, self.deterministic_opponent)
+                opponent_action = action[0]
             else:
                 opponent_action = self._pending_opponent_action
             actions[self.opponent_agent] = opponent_action
@@ -200,7 +180,7 @@ class FPOpponentVecEnv(DummyVecEnv):
         deterministic_opponent: bool = False,
         monitor: bool = True,
     ):
-        self.opponent = Opponent(opponent)
+        self.opponent = as_opponent(opponent)
         self.fp_envs = [FPOpponentWrapper(make(), learner, self.opponent, deterministic_opponent) for make in env_fns]
         # DummyVecEnv refuses a repeated env instance, but each copy here is a new wrapper: check the games themselves.
         if len({id(env.env) for env in self.fp_envs}) != len(self.fp_envs):
@@ -217,11 +197,11 @@ class FPOpponentVecEnv(DummyVecEnv):
         live = [i for i, env in enumerate(self.fp_envs) if env.opponent_agent in env.env.agents]
         if live:
             observations = np.stack([self.fp_envs[i].opponent_observation() for i in live])
-            members = np.array([self.fp_envs[i]._member for i in live])
+            members = np.array([self.fp_envs[i].opponent_id for i in live])
             for member in np.unique(members):
                 rows = np.flatnonzero(members == member)
-                first = self.fp_envs[live[rows[0]]]
-                actions = self.opponent.act(int(member), observations[rows], first.np_random, self.deterministic_opponent)
+                seed = draw_seed(self.fp_envs[live[rows[0]]].np_random)
+                actions = self.opponent.predict_member(int(member), observations[rows], seed, self.deterministic_opponent)
                 for row, action in zip(rows, actions):
                     self.fp_envs[live[row]].set_opponent_action(action)
         return super().step_wait()

@@ -1,0 +1,130 @@
+"""The random streams of fictitious play, one function per stream, and seeded calls of a policy.
+
+A run is fixed by one integer, its ``seed``. Every random quantity of Algorithm 1 comes from a stream of its own,
+so that adding a step (an evaluation, a reference scoring, an exact NashConv) leaves the others as they were:
+
+- :func:`best_response_seed`: the learner of player i's best response at iteration k (line 4 of Algorithm 1);
+- :func:`evaluation_seed`: the games on which Eq. 3 scores the profile of iteration k;
+- :func:`reference_best_response_seed`: a scoring learner's best response (``reference_learner``,
+  :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score`), apart from the run's own;
+- :func:`exact_sample_seed`: the action samples of one mixture member for the exact NashConv of a one-shot game;
+- :func:`episode_seed`: the game of one evaluation episode;
+- :func:`draw_seed` and :func:`game_seed`: a seed drawn from a ``numpy.random.Generator``, for one policy call and
+  for one game reset.
+
+The first four are SeedSequence streams of ``(seed, a, b)``; their second and third entries keep the values they
+have always had (the evaluation after the players' best responses, the reference learners after it, the exact
+samples at ``10_000 + player``), so runs made before stay reproducible.
+"""
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch as th
+
+Observation = np.ndarray | dict[str, np.ndarray]
+
+# th.manual_seed takes seeds below 2**64; numpy's integers() draws int64, so stay below 2**63.
+SEED_BOUND = 2**63 - 1
+# PettingZoo games (and gymnasium's seeding) take 32-bit signed seeds.
+GAME_SEED_BOUND = 2**31 - 1
+# The number of players of the protocol: the evaluation and reference streams come after the players' own.
+N_PLAYERS = 2
+# The exact NashConv's sample streams start at this "iteration", far beyond any run's.
+_EXACT_SAMPLE_OFFSET = 10_000
+
+
+def _stream(seed: int, first: int, second: int) -> int:
+    return int(np.random.SeedSequence([seed, first, second]).generate_state(1)[0])
+
+
+def best_response_seed(seed: int, iteration: int, player: int) -> int:
+    """The seed of player ``player``'s best response at ``iteration``: independent streams from (seed, k, i)."""
+    return _stream(seed, iteration, player)
+
+
+def evaluation_seed(seed: int, iteration: int, n_players: int = N_PLAYERS) -> int:
+    """The evaluation seed of iteration ``iteration``'s profile: the stream after the players' best responses."""
+    return _stream(seed, iteration, n_players)
+
+
+def reference_best_response_seed(seed: int, iteration: int, player: int, n_players: int = N_PLAYERS) -> int:
+    """The seed of a scoring learner's best response for ``player`` against ``pi^-i_k``: after the evaluation's stream."""
+    return _stream(seed, iteration, player + n_players + 1)
+
+
+def exact_sample_seed(seed: int, player: int, member: int) -> int:
+    """The seed of the action samples of mixture member ``member`` (its position) of ``player``, for the exact NashConv."""
+    return _stream(seed, _EXACT_SAMPLE_OFFSET + player, member)
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The seed of evaluation episode ``episode`` of an evaluation seeded with ``seed``."""
+    return seed + episode
+
+
+def draw_seed(rng: np.random.Generator) -> int:
+    """A seed for one policy call (:func:`seeded_predict`) or one mixture's generator, drawn from ``rng``."""
+    return int(rng.integers(SEED_BOUND))
+
+
+def game_seed(rng: np.random.Generator) -> int:
+    """A seed for one reset of a game, drawn from ``rng``."""
+    return int(rng.integers(GAME_SEED_BOUND))
+
+
+@runtime_checkable
+class SupportsPredict(Protocol):
+    """Anything with SB3's ``predict``: an algorithm, a policy, or a :class:`UniformRandomPolicy`."""
+
+    def predict(
+        self,
+        observation: Observation,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+def fork_devices() -> list[int]:
+    """The CUDA devices whose RNG state ``torch.random.fork_rng`` must save and restore."""
+    # Only CUDA devices that are already in use have a state worth restoring; forking the others would start CUDA.
+    return list(range(th.cuda.device_count())) if th.cuda.is_available() and th.cuda.is_initialized() else []
+
+
+def seeded_predict(
+    policy: SupportsPredict,
+    observation: Observation,
+    seed: int,
+    deterministic: bool = False,
+    state: Any = None,
+    episode_start: np.ndarray | None = None,
+) -> tuple[np.ndarray, Any]:
+    """
+    ``policy.predict`` with torch's RNG seeded to ``seed``, leaving torch's global RNG as it was.
+
+    SB3 models (SAC, TD3, DiffusionQL sampling) draw their noise from torch's global generator, so an opponent
+    that calls them plainly changes the learner's random stream and gives different actions on a replay:
+    gymnasium's step-determinism check (run by SB3's ``check_env``) fails. Here the call runs inside
+    ``torch.random.fork_rng`` after ``manual_seed(seed)``. A policy with its own generator (a ``reseed(seed)``
+    method, such as :class:`UniformRandomPolicy`) is re-seeded with ``seed`` instead, which changes only its own
+    generator.
+
+    :param policy: anything with SB3's ``predict``
+    :param observation: its input
+    :param seed: the seed of this call, in [0, 2**64)
+    :param deterministic: passed to ``predict``
+    :param state: passed to ``predict``
+    :param episode_start: passed to ``predict``
+    :return: what ``predict`` returns
+    """
+    reseed = getattr(policy, "reseed", None)
+    if callable(reseed):
+        reseed(seed)
+    devices = fork_devices()
+    with th.random.fork_rng(devices=devices):
+        # th.manual_seed would also queue a seed for CUDA devices not yet started, which outlives the fork.
+        th.default_generator.manual_seed(seed)
+        for device in devices:
+            th.cuda.default_generators[device].manual_seed(seed)
+        return policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
