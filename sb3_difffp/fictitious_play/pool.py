@@ -1,33 +1,21 @@
-"""One player's average strategy on disk: the FP weighting rules and the checkpoint pool.
+"""One player's average strategy on disk: the checkpoint pool.
 
-Fictitious play (DESIGN.md §4, Algorithm 1 of the paper) keeps, per player, every best response computed so far
-and mixes them with the update
-
-    pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1},
-
-where ``k`` counts the best responses already in the pool and ``alpha_0 = 1``, so the initial member ``pi_0``
-(a uniform-random policy) has weight 0 once the first best response joins.
-
-- :data:`WEIGHTING_RULES`: the named rules for ``alpha_k`` (a registry, like OpenSpiel's meta-strategies);
-  :func:`mixing_rate` and :func:`fp_weights` apply a rule or any callable ``alpha(k)``.
-- :class:`CheckpointPool`: the members of one player's average strategy in a directory, with a JSON manifest
-  (``manifest.json``) that lists each member's checkpoint, algorithm class, FP iteration, weight and parameter
-  hash. Files are written under temporary names and renamed into place, so a run killed at any point leaves
-  either the old or the new manifest, never half of one.
-- :func:`parameter_hash`: the identity of a checkpoint. SB3's zip files embed timestamps, so two saves of the
-  same model differ as files; the hash covers the policy's tensors only.
+Fictitious play (Algorithm 1 of the paper) keeps, per player, every best response computed so far; its average
+strategy ``pi_k`` mixes them with the weights of the FP update (the rules are in
+:mod:`~sb3_difffp.fictitious_play.weighting`). :class:`CheckpointPool` is that set of members in a directory:
+a uniform-random initial member, which needs no file, and one saved SB3 model per best response, listed with
+its weight in a JSON manifest (its format and checks are in :mod:`~sb3_difffp.fictitious_play.manifest`). It
+gives the average strategy as a :class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy`, now or as it was
+after any earlier iteration, and loads each checkpoint only after checking that its parameters are the ones
+recorded.
 """
 
 import contextlib
 import dataclasses
-import hashlib
-import importlib
-import io
 import json
 import math
 import os
 import random
-import tempfile
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -37,8 +25,23 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from torch import nn
 
+from sb3_difffp.fictitious_play.manifest import (
+    MANIFEST_FORMAT,
+    MANIFEST_NAME,
+    MANIFEST_VERSION,
+    CheckpointIntegrityError,
+    Manifest,
+    ManifestError,
+    PoolMember,
+    class_path,
+    decode_manifest,
+    encode_manifest,
+    import_class,
+    parameter_hash,
+    save_atomically,
+    write_atomically,
+)
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, check_box, validate_weights
 from sb3_difffp.fictitious_play.seeding import SupportsPredict, fork_devices
 from sb3_difffp.fictitious_play.weighting import (
@@ -50,106 +53,19 @@ from sb3_difffp.fictitious_play.weighting import (
     weighting_name,
 )
 
-MANIFEST_NAME = "manifest.json"
-MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
-MANIFEST_VERSION = 1
-
-
-def parameter_hash(model_or_policy: BaseAlgorithm | nn.Module) -> str:
-    """
-    The sha256 of a model's policy parameters, as 64 hex digits.
-
-    Keys are taken in sorted order; each contributes its name, its tensor's dtype, shape and raw bytes (on CPU).
-    An SB3 algorithm is hashed through its ``policy``, so the hash does not depend on the optimizers, the replay
-    buffer or the zip file's timestamps: a model and its saved-then-loaded copy have the same hash.
-
-    :param model_or_policy: an SB3 algorithm or any ``torch.nn.Module`` (such as its policy)
-    """
-    module = model_or_policy.policy if isinstance(model_or_policy, BaseAlgorithm) else model_or_policy
-    if not isinstance(module, nn.Module):
-        raise TypeError(f"parameter_hash needs an SB3 algorithm or a torch.nn.Module, got {type(model_or_policy).__name__}.")
-    digest = hashlib.sha256()
-    state = module.state_dict()
-    for key in sorted(state):
-        value = state[key]
-        # Length-prefixed fields: no two different (key, dtype, shape, data) sequences give the same byte stream.
-        if isinstance(value, th.Tensor):
-            tensor = value.detach().to("cpu").contiguous()
-            data = tensor.reshape(-1).view(th.uint8).numpy().tobytes()
-            digest.update(f"{len(key)}:{key}|{tensor.dtype}|{tuple(tensor.shape)}|{len(data)}\n".encode())
-            digest.update(data)
-        else:
-            text = repr(value)
-            digest.update(f"{len(key)}:{key}|{type(value).__name__}|{len(text)}\n{text}".encode())
-    return digest.hexdigest()
-
-
-class ManifestError(ValueError):
-    """A pool manifest that cannot be read or does not describe a valid pool."""
-
-
-class CheckpointIntegrityError(ValueError):
-    """A checkpoint that cannot be loaded, or whose parameters are not the ones the manifest recorded."""
-
-
-@dataclasses.dataclass(frozen=True)
-class PoolMember:
-    """
-    One member of a pool, as its manifest records it.
-
-    :param kind: ``"uniform"`` (the initial member, no file) or ``"checkpoint"`` (a saved SB3 model)
-    :param iteration: the FP iteration that produced it (0 for the initial member)
-    :param weight: its weight in the average strategy
-    :param path: the checkpoint file, relative to the pool directory (checkpoints only)
-    :param algorithm: the class that loads it, as ``"module:QualName"`` (checkpoints only)
-    :param param_hash: :func:`parameter_hash` of the saved model (checkpoints only)
-    :param seed: the seed of the uniform policy (initial member only)
-    """
-
-    kind: str
-    iteration: int
-    weight: float
-    path: str | None = None
-    algorithm: str | None = None
-    param_hash: str | None = None
-    seed: int | None = None
-
-
-def _class_path(cls: type) -> str:
-    return f"{cls.__module__}:{cls.__qualname__}"
-
-
-def _import_name(name: str) -> Any:
-    """The object named by ``"module:QualName"``."""
-    module_name, sep, qualname = name.partition(":")
-    if not sep or not module_name or not qualname:
-        raise ValueError(f"{name!r} is not of the form 'module:QualName'.")
-    obj: Any = importlib.import_module(module_name)
-    for part in qualname.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
-def _import_class(class_path: str) -> type:
-    """The SB3 algorithm class named by ``"module:QualName"``."""
-    obj = _import_name(class_path)
-    if not (isinstance(obj, type) and issubclass(obj, BaseAlgorithm)):
-        raise ValueError(f"{class_path!r} is not a Stable-Baselines3 algorithm class.")
-    return obj
-
-
-def _box_to_json(space: spaces.Box) -> dict[str, Any]:
-    return {"low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape), "dtype": space.dtype.name}
-
-
-def _box_from_json(data: dict[str, Any]) -> spaces.Box:
-    dtype = np.dtype(data["dtype"])
-    low = np.asarray(data["low"], dtype=dtype)
-    high = np.asarray(data["high"], dtype=dtype)
-    shape = tuple(data["shape"])
-    if low.shape != shape or high.shape != shape:
-        raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
-    return spaces.Box(low=low, high=high, dtype=dtype)
+# The pool's public names, the manifest's among them: callers import them from here.
+__all__ = [
+    "MANIFEST_FORMAT",
+    "MANIFEST_NAME",
+    "MANIFEST_VERSION",
+    "CheckpointIntegrityError",
+    "CheckpointPool",
+    "ManifestError",
+    "PoolMember",
+    "parameter_hash",
+    "save_atomically",
+    "write_atomically",
+]
 
 
 @contextlib.contextmanager
@@ -171,31 +87,9 @@ def _global_rngs_preserved() -> Iterator[None]:
         np.random.set_state(numpy_state)
 
 
-def write_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, flush it to disk, then rename it onto ``path``."""
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as file:
-            file.write(data)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
-
-
-def save_atomically(model: BaseAlgorithm, path: Path) -> None:
-    """``model.save(path)`` through memory and :func:`write_atomically`: a killed save leaves no half-written zip."""
-    buffer = io.BytesIO()
-    model.save(buffer)
-    write_atomically(path, buffer.getvalue())
-
-
 class CheckpointPool:
     """
-    The members of ONE player's average strategy, stored in a directory (DESIGN.md §4).
+    The members of ONE player's average strategy (Algorithm 1 of the paper), stored in a directory.
 
     A new pool holds only the initial member: a seeded :class:`~sb3_difffp.fictitious_play.mixture.UniformRandomPolicy`
     of weight 1, which needs no file. Every :meth:`add` saves a best response and applies the FP update
@@ -305,68 +199,13 @@ class CheckpointPool:
         return pool
 
     def _restore(self, data: Any) -> None:
-        if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
-            raise ValueError(f"it is not a {MANIFEST_FORMAT} manifest (no 'format': {MANIFEST_FORMAT!r} entry)")
-        if data["version"] != MANIFEST_VERSION:
-            raise ValueError(f"version {data['version']!r} is not supported (this code reads version {MANIFEST_VERSION})")
-        self.agent = str(data["agent"])
-
-        stored = data["weighting"]
-        self._weighting_callable = None
-        if isinstance(stored, str):
-            self.weighting = stored
-            resolve_weighting(stored)
-        elif isinstance(stored, dict) and isinstance(stored.get("callable"), str):
-            # A module-level function can be imported again; a lambda or closure cannot, and add() will say so.
-            self.weighting = None
-            self._weighting_callable = stored["callable"]
-            with contextlib.suppress(Exception):
-                obj = _import_name(stored["callable"])
-                if callable(obj):
-                    self.weighting = obj
-        else:
-            raise ValueError(f"'weighting' must be a rule name or {{'callable': 'module:QualName'}}, got {stored!r}")
-
-        observation_space = data.get("observation_space")
-        self.observation_space = None if observation_space is None else _box_from_json(observation_space)
-
-        records = data["members"]
-        if not isinstance(records, list) or not records:
-            raise ValueError("'members' must be a non-empty list")
-        members = []
-        for position, record in enumerate(records):
-            kind = record["kind"]
-            iteration = record["iteration"]
-            if not isinstance(iteration, int) or isinstance(iteration, bool):
-                raise ValueError(f"member {position} has iteration {iteration!r}, not an integer")
-            weight = float(record["weight"])
-            if position == 0:
-                if kind != "uniform":
-                    raise ValueError(f"member 0 must be the uniform initial member, got kind {kind!r}")
-                seed = record["seed"]
-                if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-                    raise ValueError(f"the uniform member's seed must be a non-negative integer, got {seed!r}")
-                self.action_space = check_box(_box_from_json(record["action_space"]), "the uniform member")
-                members.append(PoolMember(kind="uniform", iteration=iteration, weight=weight, seed=seed))
-                continue
-            if kind != "checkpoint":
-                raise ValueError(f"member {position} has kind {kind!r}: members after the first are 'checkpoint'")
-            if iteration <= members[-1].iteration:
-                previous = members[-1].iteration
-                raise ValueError(f"member iterations must increase, but member {position} has {iteration} after {previous}")
-            path = record["path"]
-            if not isinstance(path, str) or Path(path).is_absolute() or ".." in Path(path).parts:
-                raise ValueError(f"member {position} has path {path!r}: checkpoint paths are relative to the pool directory")
-            algorithm = record["algorithm"]
-            if not isinstance(algorithm, str) or ":" not in algorithm:
-                raise ValueError(f"member {position} has algorithm {algorithm!r}, not a 'module:QualName' string")
-            digest = record["param_hash"]
-            if not (isinstance(digest, str) and len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)):
-                raise ValueError(f"member {position} has param_hash {digest!r}, not a sha256 hex digest")
-            member = PoolMember("checkpoint", iteration, weight, path=path, algorithm=algorithm, param_hash=digest)
-            members.append(member)
-        validate_weights([member.weight for member in members], f"member weights in {self.manifest_path}")
-        self._members = members
+        manifest = decode_manifest(data, self.manifest_path)
+        self.agent = manifest.agent
+        self.weighting = manifest.weighting
+        self._weighting_callable = manifest.weighting_callable
+        self.observation_space = manifest.observation_space
+        self.action_space = manifest.action_space
+        self._members = manifest.members
         self._policies = {}
 
     @property
@@ -429,7 +268,7 @@ class CheckpointPool:
         if not zipfile.is_zipfile(path):
             raise CheckpointIntegrityError(f"The {what}, {path}, is not a zip archive: the file is corrupt.")
         try:
-            algorithm_class = _import_class(member.algorithm)
+            algorithm_class = import_class(member.algorithm)
         except (ImportError, AttributeError, ValueError) as error:
             raise CheckpointIntegrityError(
                 f"The {what}, {path}, names the algorithm class {member.algorithm!r}, which cannot be imported ({error})."
@@ -511,9 +350,9 @@ class CheckpointPool:
                 f"The pool at {self.directory} was built with the weighting callable {self._weighting_callable!r}, which "
                 f"cannot be imported by name: reopen it with CheckpointPool.load({str(self.directory)!r}, weighting=...)."
             )
-        algorithm = _class_path(type(model))
+        algorithm = class_path(type(model))
         try:
-            importable = _import_class(algorithm) is type(model)
+            importable = import_class(algorithm) is type(model)
         except (ImportError, AttributeError, ValueError):
             importable = False
         if not importable:
@@ -547,41 +386,10 @@ class CheckpointPool:
         return new
 
     def _manifest(self, members: list[PoolMember]) -> dict[str, Any]:
-        if isinstance(self.weighting, str):
-            weighting: Any = self.weighting
-        elif self.weighting is None:
-            weighting = {"callable": self._weighting_callable}
-        else:
-            rule = self.weighting
-            weighting = {"callable": _class_path(rule) if hasattr(rule, "__qualname__") else repr(rule)}
-        records = []
-        for member in members:
-            if member.kind == "uniform":
-                record = {
-                    "kind": "uniform",
-                    "iteration": member.iteration,
-                    "weight": member.weight,
-                    "seed": member.seed,
-                    "action_space": _box_to_json(self.action_space),
-                }
-            else:
-                record = {
-                    "kind": "checkpoint",
-                    "iteration": member.iteration,
-                    "weight": member.weight,
-                    "path": member.path,
-                    "algorithm": member.algorithm,
-                    "param_hash": member.param_hash,
-                }
-            records.append(record)
-        return {
-            "format": MANIFEST_FORMAT,
-            "version": MANIFEST_VERSION,
-            "agent": self.agent,
-            "weighting": weighting,
-            "observation_space": None if self.observation_space is None else _box_to_json(self.observation_space),
-            "members": records,
-        }
+        manifest = Manifest(
+            self.agent, self.weighting, self._weighting_callable, self.observation_space, self.action_space, members
+        )
+        return encode_manifest(manifest)
 
     def _write_manifest(self, members: list[PoolMember]) -> None:
         assert all(math.isfinite(member.weight) for member in members)

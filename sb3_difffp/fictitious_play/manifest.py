@@ -1,0 +1,286 @@
+"""A pool's manifest and checkpoints on disk: the records, their JSON form, and a checkpoint's identity.
+
+- :class:`PoolMember`: one member as the manifest records it; :func:`encode_manifest` and :func:`decode_manifest`
+  turn a :class:`Manifest` into the JSON document ``manifest.json`` and back, checking every entry.
+- :func:`parameter_hash`: the identity of a checkpoint. SB3's zip files embed timestamps, so two saves of the
+  same model differ as files; the hash covers the policy's tensors only.
+- :func:`class_path` and :func:`import_class`: the ``"module:QualName"`` names under which a manifest stores
+  algorithm classes and weighting callables. Manifests written before keep loading as long as those names import.
+- :func:`write_atomically` and :func:`save_atomically`: files are written under temporary names and renamed into
+  place, so a run killed at any point leaves either the old or the new file, never half of one.
+"""
+
+import contextlib
+import dataclasses
+import hashlib
+import importlib
+import io
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from torch import nn
+
+from sb3_difffp.fictitious_play.mixture import check_box, validate_weights
+from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
+MANIFEST_VERSION = 1
+
+
+def parameter_hash(model_or_policy: BaseAlgorithm | nn.Module) -> str:
+    """
+    The sha256 of a model's policy parameters, as 64 hex digits.
+
+    Keys are taken in sorted order; each contributes its name, its tensor's dtype, shape and raw bytes (on CPU).
+    An SB3 algorithm is hashed through its ``policy``, so the hash does not depend on the optimizers, the replay
+    buffer or the zip file's timestamps: a model and its saved-then-loaded copy have the same hash.
+
+    :param model_or_policy: an SB3 algorithm or any ``torch.nn.Module`` (such as its policy)
+    """
+    module = model_or_policy.policy if isinstance(model_or_policy, BaseAlgorithm) else model_or_policy
+    if not isinstance(module, nn.Module):
+        raise TypeError(f"parameter_hash needs an SB3 algorithm or a torch.nn.Module, got {type(model_or_policy).__name__}.")
+    digest = hashlib.sha256()
+    state = module.state_dict()
+    for key in sorted(state):
+        value = state[key]
+        # Length-prefixed fields: no two different (key, dtype, shape, data) sequences give the same byte stream.
+        if isinstance(value, th.Tensor):
+            tensor = value.detach().to("cpu").contiguous()
+            data = tensor.reshape(-1).view(th.uint8).numpy().tobytes()
+            digest.update(f"{len(key)}:{key}|{tensor.dtype}|{tuple(tensor.shape)}|{len(data)}\n".encode())
+            digest.update(data)
+        else:
+            text = repr(value)
+            digest.update(f"{len(key)}:{key}|{type(value).__name__}|{len(text)}\n{text}".encode())
+    return digest.hexdigest()
+
+
+class ManifestError(ValueError):
+    """A pool manifest that cannot be read or does not describe a valid pool."""
+
+
+class CheckpointIntegrityError(ValueError):
+    """A checkpoint that cannot be loaded, or whose parameters are not the ones the manifest recorded."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PoolMember:
+    """
+    One member of a pool, as its manifest records it.
+
+    :param kind: ``"uniform"`` (the initial member, no file) or ``"checkpoint"`` (a saved SB3 model)
+    :param iteration: the FP iteration that produced it (0 for the initial member)
+    :param weight: its weight in the average strategy
+    :param path: the checkpoint file, relative to the pool directory (checkpoints only)
+    :param algorithm: the class that loads it, as ``"module:QualName"`` (checkpoints only)
+    :param param_hash: :func:`parameter_hash` of the saved model (checkpoints only)
+    :param seed: the seed of the uniform policy (initial member only)
+    """
+
+    kind: str
+    iteration: int
+    weight: float
+    path: str | None = None
+    algorithm: str | None = None
+    param_hash: str | None = None
+    seed: int | None = None
+
+
+def class_path(cls: type) -> str:
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def import_name(name: str) -> Any:
+    """The object named by ``"module:QualName"``."""
+    module_name, sep, qualname = name.partition(":")
+    if not sep or not module_name or not qualname:
+        raise ValueError(f"{name!r} is not of the form 'module:QualName'.")
+    obj: Any = importlib.import_module(module_name)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def import_class(name: str) -> type:
+    """The SB3 algorithm class named by ``"module:QualName"``."""
+    obj = import_name(name)
+    if not (isinstance(obj, type) and issubclass(obj, BaseAlgorithm)):
+        raise ValueError(f"{name!r} is not a Stable-Baselines3 algorithm class.")
+    return obj
+
+
+def box_to_json(space: spaces.Box) -> dict[str, Any]:
+    return {"low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape), "dtype": space.dtype.name}
+
+
+def box_from_json(data: dict[str, Any]) -> spaces.Box:
+    dtype = np.dtype(data["dtype"])
+    low = np.asarray(data["low"], dtype=dtype)
+    high = np.asarray(data["high"], dtype=dtype)
+    shape = tuple(data["shape"])
+    if low.shape != shape or high.shape != shape:
+        raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
+    return spaces.Box(low=low, high=high, dtype=dtype)
+
+
+def write_atomically(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, flush it to disk, then rename it onto ``path``."""
+    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as file:
+            file.write(data)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+
+
+def save_atomically(model: BaseAlgorithm, path: Path) -> None:
+    """``model.save(path)`` through memory and :func:`write_atomically`: a killed save leaves no half-written zip."""
+    buffer = io.BytesIO()
+    model.save(buffer)
+    write_atomically(path, buffer.getvalue())
+
+
+@dataclasses.dataclass
+class Manifest:
+    """
+    What a pool's manifest says.
+
+    :param agent: the player whose strategy the pool is
+    :param weighting: the weighting rule, or None for a callable that cannot be imported by name
+    :param weighting_callable: the ``"module:QualName"`` of a weighting callable that could not be imported
+    :param observation_space: the player's observation space, if a Box
+    :param action_space: the Box the uniform initial member samples
+    :param members: the members, the uniform initial member first
+    """
+
+    agent: str
+    weighting: str | MixingRate | None
+    weighting_callable: str | None
+    observation_space: spaces.Box | None
+    action_space: spaces.Box
+    members: list[PoolMember]
+
+
+def encode_manifest(manifest: Manifest) -> dict[str, Any]:
+    """The JSON document of a manifest (see :class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`)."""
+    if isinstance(manifest.weighting, str):
+        weighting: Any = manifest.weighting
+    elif manifest.weighting is None:
+        weighting = {"callable": manifest.weighting_callable}
+    else:
+        rule = manifest.weighting
+        weighting = {"callable": class_path(rule) if hasattr(rule, "__qualname__") else repr(rule)}
+    records = []
+    for member in manifest.members:
+        if member.kind == "uniform":
+            record = {
+                "kind": "uniform",
+                "iteration": member.iteration,
+                "weight": member.weight,
+                "seed": member.seed,
+                "action_space": box_to_json(manifest.action_space),
+            }
+        else:
+            record = {
+                "kind": "checkpoint",
+                "iteration": member.iteration,
+                "weight": member.weight,
+                "path": member.path,
+                "algorithm": member.algorithm,
+                "param_hash": member.param_hash,
+            }
+        records.append(record)
+    observation_space = manifest.observation_space
+    return {
+        "format": MANIFEST_FORMAT,
+        "version": MANIFEST_VERSION,
+        "agent": manifest.agent,
+        "weighting": weighting,
+        "observation_space": None if observation_space is None else box_to_json(observation_space),
+        "members": records,
+    }
+
+
+def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
+    """
+    The manifest a JSON document describes, every entry checked.
+
+    :param manifest_path: where the document was read, for messages
+    :raises KeyError, TypeError, ValueError, AttributeError: for a missing or invalid entry
+    """
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+        raise ValueError(f"it is not a {MANIFEST_FORMAT} manifest (no 'format': {MANIFEST_FORMAT!r} entry)")
+    if data["version"] != MANIFEST_VERSION:
+        raise ValueError(f"version {data['version']!r} is not supported (this code reads version {MANIFEST_VERSION})")
+    agent = str(data["agent"])
+
+    stored = data["weighting"]
+    weighting: str | MixingRate | None = None
+    weighting_callable = None
+    if isinstance(stored, str):
+        weighting = stored
+        resolve_weighting(stored)
+    elif isinstance(stored, dict) and isinstance(stored.get("callable"), str):
+        # A module-level function can be imported again; a lambda or closure cannot, and add() will say so.
+        weighting_callable = stored["callable"]
+        with contextlib.suppress(Exception):
+            obj = import_name(stored["callable"])
+            if callable(obj):
+                weighting = obj
+    else:
+        raise ValueError(f"'weighting' must be a rule name or {{'callable': 'module:QualName'}}, got {stored!r}")
+
+    observation_space = data.get("observation_space")
+    observation_box = None if observation_space is None else box_from_json(observation_space)
+
+    records = data["members"]
+    if not isinstance(records, list) or not records:
+        raise ValueError("'members' must be a non-empty list")
+    members: list[PoolMember] = []
+    action_space = None
+    for position, record in enumerate(records):
+        kind = record["kind"]
+        iteration = record["iteration"]
+        if not isinstance(iteration, int) or isinstance(iteration, bool):
+            raise ValueError(f"member {position} has iteration {iteration!r}, not an integer")
+        weight = float(record["weight"])
+        if position == 0:
+            if kind != "uniform":
+                raise ValueError(f"member 0 must be the uniform initial member, got kind {kind!r}")
+            seed = record["seed"]
+            if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+                raise ValueError(f"the uniform member's seed must be a non-negative integer, got {seed!r}")
+            action_space = check_box(box_from_json(record["action_space"]), "the uniform member")
+            members.append(PoolMember(kind="uniform", iteration=iteration, weight=weight, seed=seed))
+            continue
+        if kind != "checkpoint":
+            raise ValueError(f"member {position} has kind {kind!r}: members after the first are 'checkpoint'")
+        if iteration <= members[-1].iteration:
+            previous = members[-1].iteration
+            raise ValueError(f"member iterations must increase, but member {position} has {iteration} after {previous}")
+        path = record["path"]
+        if not isinstance(path, str) or Path(path).is_absolute() or ".." in Path(path).parts:
+            raise ValueError(f"member {position} has path {path!r}: checkpoint paths are relative to the pool directory")
+        algorithm = record["algorithm"]
+        if not isinstance(algorithm, str) or ":" not in algorithm:
+            raise ValueError(f"member {position} has algorithm {algorithm!r}, not a 'module:QualName' string")
+        digest = record["param_hash"]
+        if not (isinstance(digest, str) and len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)):
+            raise ValueError(f"member {position} has param_hash {digest!r}, not a sha256 hex digest")
+        members.append(PoolMember("checkpoint", iteration, weight, path=path, algorithm=algorithm, param_hash=digest))
+    validate_weights([member.weight for member in members], f"member weights in {manifest_path}")
+    assert action_space is not None
+    return Manifest(agent, weighting, weighting_callable, observation_box, action_space, members)
