@@ -19,7 +19,6 @@ it is trained, the evaluation likewise, the pools' manifests and the history are
 :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk.
 """
 
-import hashlib
 import json
 import os
 import time
@@ -33,31 +32,25 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.fictitious_play.evaluation import expected_returns
 from sb3_difffp.fictitious_play.executors import BestResponseJob, check_executor, run_jobs
-from sb3_difffp.fictitious_play.exploitability import (
-    ExactGame,
-    Exploitability,
-    Returns,
-    exact_nash_conv,
-    learned_exploitability,
-    reference_exploitability,
+from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
+from sb3_difffp.fictitious_play.history import (
+    HISTORY_FILE,
+    PROGRESS_FILE,
+    TensorboardHistory,
+    read_history,
+    write_history,
+    write_json,
 )
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.pool import CheckpointPool, write_atomically
-from sb3_difffp.fictitious_play.seeding import best_response_seed, evaluation_seed
+from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 
 __all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
 
 RUN_FILE = "run.json"
-HISTORY_FILE = "history.json"
-PROGRESS_FILE = "progress.csv"
-
-
-def _write_json(path: Path, data: Any) -> None:
-    write_atomically(path, json.dumps(data, indent=2).encode("utf-8"))
 
 
 def _is_off_policy_class(value: Any) -> bool:
@@ -188,7 +181,7 @@ class FictitiousPlay:
         self.reference_kwargs = dict(reference_kwargs or {})
         self.reference_timesteps = reference_timesteps
         self.tensorboard_log = tensorboard_log
-        self._tensorboard: Any = None
+        self._tensorboard = TensorboardHistory(tensorboard_log)
         check_executor(executor)
         self.executor = executor
         self.ray_address = ray_address
@@ -198,8 +191,7 @@ class FictitiousPlay:
         self._staging.mkdir(exist_ok=True)
         self._check_run_file()
         self.pools = {agent: self._open_pool(agent) for agent in self.agents}
-        history_path = self.save_dir / HISTORY_FILE
-        self.history: list[dict[str, Any]] = json.loads(history_path.read_text()) if history_path.exists() else []
+        self.history: list[dict[str, Any]] = read_history(self.save_dir)
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
@@ -231,7 +223,7 @@ class FictitiousPlay:
                         "resume with the same settings or choose another save_dir."
                     )
         else:
-            _write_json(path, config)
+            write_json(path, config)
 
     def _open_pool(self, agent: str) -> CheckpointPool:
         directory = self.save_dir / "pools" / agent
@@ -246,6 +238,11 @@ class FictitiousPlay:
             seed=self.seed,
             observation_space=self.observation_spaces[agent],
         )
+
+    @property
+    def _scorer(self) -> ProfileScorer:
+        """Eq. 3 for this run's profiles, with the run's settings as they are now."""
+        return ProfileScorer(self.env_fn, self.pools, self.seed, self.policy, self.n_envs, self.torch_threads)
 
     def _other(self, agent: str) -> str:
         return self.agents[1] if agent == self.agents[0] else self.agents[0]
@@ -306,9 +303,8 @@ class FictitiousPlay:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
         self.history.append(record)
-        _write_json(self.save_dir / HISTORY_FILE, self.history)
-        self._write_progress()
-        self._write_tensorboard(record)
+        write_history(self.save_dir, self.history)
+        self._tensorboard.write(record)
         for path in self._staging.glob(f"iteration_{k + 1:04d}_*"):
             path.unlink()
         return record
@@ -384,26 +380,23 @@ class FictitiousPlay:
         if path.exists():
             return json.loads(path.read_text())
         start = time.perf_counter()
-        eval_seed = evaluation_seed(self.seed, k, len(self.agents))
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
-        # f_i(pi^i_k, pi^-i_k) for both players comes from one set of games: the profile's k x k pairs of members are
-        # the larger part of the evaluation.
-        averages = {agent: self.average_policy(agent) for agent in self.agents}
-        result = learned_exploitability(self.env_fn, best_responses, averages, self.eval_episodes, eval_seed)
+        result = self._scorer.learned(k, best_responses, self.eval_episodes)
         record.update(result.record())
         if self.reference_learner is not None:
-            reference = self._reference_exploitability(
+            steps = self._timesteps(k, reference=True)
+            reference = self._scorer.reference(
                 k,
                 self.reference_learner,
                 self.reference_kwargs,
-                self._timesteps(k, reference=True),
+                steps,
                 self.eval_episodes,
                 result.average_returns,
                 self._staging,
             )
             record.update({f"reference/{key}": value for key, value in reference.record().items()})
         record["seconds"] = time.perf_counter() - start
-        _write_json(path, record)
+        write_json(path, record)
         return record
 
     def average_policy(self, agent: str, seed: int | None = None, n_best_responses: int | None = None) -> MixturePolicy:
@@ -457,7 +450,7 @@ class FictitiousPlay:
             raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
         steps = self._timesteps(n) if timesteps is None else int(timesteps)
         kwargs = dict(learner_kwargs or {})
-        directory = self._score_directory(learner, kwargs, steps, episodes)
+        directory = self._scorer.score_directory(self.save_dir / "scores", learner, kwargs, steps, episodes)
         result_path = directory / f"after_{n:04d}.json"
         if result_path.exists():
             return json.loads(result_path.read_text())
@@ -466,28 +459,12 @@ class FictitiousPlay:
             th.set_num_threads(self.torch_threads)
         try:
             average_returns = self._average_returns(n, episodes)
-            scores = self._reference_exploitability(n, learner, kwargs, steps, episodes, average_returns, directory)
+            scores = self._scorer.reference(n, learner, kwargs, steps, episodes, average_returns, directory)
         finally:
             th.set_num_threads(threads)
         result = {"n_best_responses": n, **scores.record()}
-        _write_json(result_path, result)
+        write_json(result_path, result)
         return result
-
-    def _score_directory(self, learner: type[BaseAlgorithm], kwargs: dict[str, Any], timesteps: int, episodes: int) -> Path:
-        """
-        Where a scoring keeps its best responses and results, one folder per learner, settings and budget: a scoring
-        killed part way goes on from its last saved best response, and one asked again is read back. (Settings whose
-        repr changes from process to process, such as a lambda, get a new folder each time.)
-        """
-        settings = (
-            f"{learner.__module__}:{learner.__qualname__}|{sorted(kwargs.items())!r}|{self.policy!r}|{timesteps}|{episodes}"
-        )
-        digest = hashlib.sha256(settings.encode("utf-8")).hexdigest()[:12]
-        directory = self.save_dir / "scores" / f"{learner.__name__.lower()}_{timesteps}steps_{episodes}episodes_{digest}"
-        directory.mkdir(parents=True, exist_ok=True)
-        if not (directory / "settings.txt").exists():
-            write_atomically(directory / "settings.txt", (settings + "\n").encode("utf-8"))
-        return directory
 
     def _average_returns(self, k: int, episodes: int) -> Returns:
         """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
@@ -497,36 +474,7 @@ class FictitiousPlay:
                 return {
                     agent: (record[f"{agent}/average_return"], record[f"{agent}/average_return_se"]) for agent in self.agents
                 }
-        policies = {agent: self.average_policy(agent, n_best_responses=k) for agent in self.agents}
-        return expected_returns(self.env_fn, policies, episodes, evaluation_seed(self.seed, k, len(self.agents)))
-
-    def _reference_exploitability(
-        self,
-        k: int,
-        learner: type[BaseAlgorithm],
-        learner_kwargs: dict[str, Any],
-        timesteps: int,
-        episodes: int,
-        average_returns: Returns,
-        directory: Path,
-    ) -> Exploitability:
-        """Eq. 3 for ``pi_k`` with best responses of ``learner``, kept in ``directory``, given the profile's returns."""
-        return reference_exploitability(
-            env_fn=self.env_fn,
-            pools=self.pools,
-            n_best_responses=k,
-            learner=learner,
-            learner_kwargs=learner_kwargs,
-            policy=self.policy,
-            timesteps=timesteps,
-            n_episodes=episodes,
-            average_returns=average_returns,
-            evaluation_seed=evaluation_seed(self.seed, k, len(self.agents)),
-            run_seed=self.seed,
-            directory=directory,
-            n_envs=self.n_envs,
-            torch_threads=self.torch_threads,
-        )
+        return self._scorer.average_returns(k, episodes)
 
     def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
         """
@@ -536,24 +484,5 @@ class FictitiousPlay:
         """
         if self._exact is None:
             raise ValueError("This game has no exact analysis (no nash_conv method): use the learned exploitability.")
-        averages = {agent: self.average_policy(agent) for agent in self.agents}
         n = samples_per_member or self.eval_episodes
-        return exact_nash_conv(self._exact, averages, self.observation_spaces, n, self.seed)
-
-    def _write_tensorboard(self, record: dict[str, Any]) -> None:
-        if self.tensorboard_log is None:
-            return
-        if self._tensorboard is None:
-            from stable_baselines3.common.logger import configure
-
-            self._tensorboard = configure(str(self.tensorboard_log), ["tensorboard"])
-        for key, value in record.items():
-            if key != "iteration" and isinstance(value, (int, float)):
-                self._tensorboard.record(f"fp/{key}", value)
-        self._tensorboard.dump(step=record["iteration"])
-
-    def _write_progress(self) -> None:
-        keys = sorted({key for record in self.history for key in record}, key=lambda key: (key != "iteration", key))
-        lines = [",".join(keys)]
-        lines += [",".join(str(record.get(key, "")) for key in keys) for record in self.history]
-        write_atomically(self.save_dir / PROGRESS_FILE, ("\n".join(lines) + "\n").encode("utf-8"))
+        return self._scorer.exact_nash_conv(self._exact, self.observation_spaces, n)
