@@ -21,6 +21,7 @@ from typing import Any
 import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.fictitious_play.pool import CheckpointPool, save_atomically
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
@@ -109,6 +110,38 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         return model
     finally:
         th.set_num_threads(threads)
+
+
+def is_off_policy_class(value: Any) -> bool:
+    """An SB3 off-policy algorithm class: the learners a best response accepts (DiffusionQL, QSM, SAC, TD3, ...)."""
+    return isinstance(value, type) and issubclass(value, OffPolicyAlgorithm)
+
+
+def learners_per_agent(
+    algos: dict[str, Any], algo_kwargs: dict[str, Any] | None, agents: list[str]
+) -> dict[str, dict[str, Any]]:
+    """
+    Check each player's learner class and split the learners' keyword arguments by player.
+
+    :param algos: agent -> learner class
+    :param algo_kwargs: one set of keyword arguments for every player, or a dict agent -> kwargs
+    :return: agent -> a copy of its learner's keyword arguments
+    :raises ValueError: for a learner that is not an SB3 off-policy class, or kwargs that set what a job sets itself
+    """
+    for agent, algo_class in algos.items():
+        if not is_off_policy_class(algo_class):
+            raise ValueError(
+                f"The best-response learner of {agent!r} must be an SB3 off-policy algorithm class (DiffusionQL, QSM, "
+                f"SAC, TD3, ...), got {algo_class!r}."
+            )
+    kwargs = algo_kwargs or {}
+    per_agent = bool(kwargs) and set(kwargs) <= set(agents) and all(isinstance(v, dict) for v in kwargs.values())
+    by_agent = {agent: dict(kwargs.get(agent, {})) if per_agent else dict(kwargs) for agent in agents}
+    for agent, agent_kwargs in by_agent.items():
+        for reserved in ("policy", "env", "seed"):
+            if reserved in agent_kwargs:
+                raise ValueError(f"algo_kwargs of {agent!r} sets {reserved!r}, which FictitiousPlay sets itself.")
+    return by_agent
 
 
 def _train_on_a_worker(job: BestResponseJob) -> None:

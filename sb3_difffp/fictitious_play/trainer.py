@@ -30,9 +30,14 @@ import numpy as np
 import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.fictitious_play.executors import BestResponseJob, check_executor, run_jobs
+from sb3_difffp.fictitious_play.executors import (
+    BestResponseJob,
+    check_executor,
+    is_off_policy_class,
+    learners_per_agent,
+    run_jobs,
+)
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
 from sb3_difffp.fictitious_play.history import (
     HISTORY_FILE,
@@ -51,11 +56,6 @@ from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 __all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
 
 RUN_FILE = "run.json"
-
-
-def _is_off_policy_class(value: Any) -> bool:
-    """An SB3 off-policy algorithm class: the learners FictitiousPlay accepts (DiffusionQL, QSM, SAC, TD3, ...)."""
-    return isinstance(value, type) and issubclass(value, OffPolicyAlgorithm)
 
 
 def _is_int_at_least(value: Any, minimum: int) -> bool:
@@ -131,19 +131,7 @@ class FictitiousPlay:
             env.close()
 
         self.algos = self._per_agent(algo, "algo")
-        for agent, algo_class in self.algos.items():
-            if not _is_off_policy_class(algo_class):
-                raise ValueError(
-                    f"The best-response learner of {agent!r} must be an SB3 off-policy algorithm class (DiffusionQL, QSM, "
-                    f"SAC, TD3, ...), got {algo_class!r}."
-                )
-        kwargs = algo_kwargs or {}
-        per_agent = bool(kwargs) and set(kwargs) <= set(self.agents) and all(isinstance(v, dict) for v in kwargs.values())
-        self.algo_kwargs = {agent: dict(kwargs.get(agent, {})) if per_agent else dict(kwargs) for agent in self.agents}
-        for agent, agent_kwargs in self.algo_kwargs.items():
-            for reserved in ("policy", "env", "seed"):
-                if reserved in agent_kwargs:
-                    raise ValueError(f"algo_kwargs of {agent!r} sets {reserved!r}, which FictitiousPlay sets itself.")
+        self.algo_kwargs = learners_per_agent(self.algos, algo_kwargs, self.agents)
 
         for name, value, minimum in (
             ("n_iterations", n_iterations, 0),
@@ -173,7 +161,7 @@ class FictitiousPlay:
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
         self.verbose = verbose
-        if reference_learner is not None and not _is_off_policy_class(reference_learner):
+        if reference_learner is not None and not is_off_policy_class(reference_learner):
             raise ValueError(f"reference_learner must be an SB3 off-policy algorithm class, got {reference_learner!r}.")
         if reference_timesteps is not None and not (callable(reference_timesteps) or _is_int_at_least(reference_timesteps, 1)):
             raise ValueError(f"reference_timesteps must be an integer >= 1 or a function, got {reference_timesteps!r}.")
@@ -441,7 +429,7 @@ class FictitiousPlay:
         if not _is_int_at_least(n, 0) or n > done:
             raise ValueError(f"n_best_responses must be an integer from 0 to {done} (the iterations done), got {n!r}.")
         n = int(n)
-        if not _is_off_policy_class(learner):
+        if not is_off_policy_class(learner):
             raise ValueError(f"The scoring learner must be an SB3 off-policy algorithm class, got {learner!r}.")
         episodes = self.eval_episodes if eval_episodes is None else eval_episodes
         if not _is_int_at_least(episodes, 1):
@@ -450,21 +438,15 @@ class FictitiousPlay:
             raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
         steps = self._timesteps(n) if timesteps is None else int(timesteps)
         kwargs = dict(learner_kwargs or {})
-        directory = self._scorer.score_directory(self.save_dir / "scores", learner, kwargs, steps, episodes)
-        result_path = directory / f"after_{n:04d}.json"
-        if result_path.exists():
-            return json.loads(result_path.read_text())
         threads = th.get_num_threads()
         if self.torch_threads is not None:
             th.set_num_threads(self.torch_threads)
         try:
-            average_returns = self._average_returns(n, episodes)
-            scores = self._scorer.reference(n, learner, kwargs, steps, episodes, average_returns, directory)
+            return self._scorer.score(
+                self.save_dir / "scores", n, learner, kwargs, steps, episodes, lambda: self._average_returns(n, episodes)
+            )
         finally:
             th.set_num_threads(threads)
-        result = {"n_best_responses": n, **scores.record()}
-        write_json(result_path, result)
-        return result
 
     def _average_returns(self, k: int, episodes: int) -> Returns:
         """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
