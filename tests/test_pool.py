@@ -40,7 +40,7 @@ def half_rate(k: int) -> float:
 
 
 def expected_weights(rule: str, k: int) -> list[Fraction]:
-    """The weights of [pi_0, BR_1, ..., BR_k] in closed form (DESIGN.md §4)."""
+    """The weights of [pi_0, BR_1, ..., BR_k] in closed form (Algorithm 1, line 5)."""
     if rule == "fictitious":
         return [Fraction(0)] + [Fraction(1, k)] * k
     if rule == "linear":

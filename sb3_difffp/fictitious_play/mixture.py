@@ -1,14 +1,15 @@
 """The average strategy of fictitious play as one policy with SB3's ``predict``.
 
 FP's average strategy ``pi_k`` is not distilled into a network: it is the mixture of the past best responses
-with the weights of the FP update (DESIGN.md §4). An opponent plays it by drawing ONE member per episode with
+with the weights of the FP update (Algorithm 1, line 5). An opponent plays it by drawing ONE member per episode with
 probability equal to its weight and keeping that member until the episode ends; redrawing every step (one of
 the mistakes of the authors' released MPE code) plays a different, per-step mixture.
 
 - :class:`MixturePolicy`: the mixture, with SB3's ``predict(observation, state, episode_start, deterministic)``.
   The member drawn for each row is the recurrent ``state`` that SB3's API already passes back and forth.
 - :class:`UniformRandomPolicy`: the initial member ``pi_0`` of both players' pools, uniform over a Box.
-- :func:`seeded_predict`: one member's ``predict`` under a given seed, without touching torch's global RNG.
+- :func:`~sb3_difffp.fictitious_play.seeding.seeded_predict` (re-exported): one member's ``predict`` under a given
+  seed, without touching torch's global RNG.
 - :func:`validate_weights`: the one check of a weight vector, shared with the checkpoint pool.
 """
 
@@ -36,9 +37,9 @@ def validate_weights(weights: Any, name: str = "weights") -> np.ndarray:
     """
     Check a vector of mixture weights and return it as a float64 array (not normalised).
 
-    A weight vector is invalid only if an entry is negative, NaN or infinite, or if all entries are zero
-    (DESIGN.md §4): a member of weight 0 is allowed, it is never drawn. This is what the FP update produces for
-    the initial member once the first best response joins (``alpha_0 = 1``).
+    A weight vector is invalid only if an entry is negative, NaN or infinite, or if all entries are zero: a
+    member of weight 0 is allowed, it is never drawn. This is what the FP update produces for the initial member
+    once the first best response joins (``alpha_0 = 1``).
 
     :param weights: a one-dimensional sequence of numbers
     :param name: what the weights are, for the error message
@@ -130,7 +131,7 @@ def check_box(action_space: Any, what: str) -> spaces.Box:
 class UniformRandomPolicy:
     """
     The uniform distribution over a Box action space, with SB3's ``predict``: the initial member ``pi_0`` of both
-    players' pools (DESIGN.md §4). An untrained network would be a different ``pi_0`` for every algorithm; this is
+    players' pools. An untrained network would be a different ``pi_0`` for every algorithm; this is
     the same for all of them, and it needs no file: a pool's manifest stores its seed and bounds.
 
     Actions come from the policy's own ``numpy.random.Generator``, started from ``seed``; :meth:`reseed` restarts
@@ -188,7 +189,7 @@ class UniformRandomPolicy:
 
 class MixturePolicy:
     """
-    FP's average strategy: a mixture of policies, with one member drawn per episode (DESIGN.md §4).
+    FP's average strategy (Algorithm 1): a mixture of policies, with one member drawn per episode.
 
     ``predict`` follows SB3's recurrent-policy convention. The ``state`` it returns holds, per row, the id of
     the member that row plays; pass it back with ``episode_start`` (one bool per row, as SB3's ``evaluate_policy``
@@ -246,8 +247,8 @@ class MixturePolicy:
             )
         self.observation_space = observation_space
         self.isolate_torch_rng = bool(isolate_torch_rng)
-        # A plain policy taken as an average strategy (see `of`): in an evaluation it plays from the evaluation's
-        # generator, as it did before mixtures existed, instead of from a generator of its own.
+        # A plain policy taken as an average strategy (see `of`): in an evaluation it is called under seeds from the
+        # evaluation's generator, one per call, since it has no generator of its own to restart.
         self.pure = False
         self.reseed(seed)
 

@@ -1,7 +1,7 @@
 """The fictitious-play weighting rules: ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` (Algorithm 1, line 5).
 
 ``k`` counts the best responses already in the average and ``alpha_0 = 1``, so the initial member ``pi_0``
-(a uniform-random policy) has weight 0 once the first best response joins (DESIGN.md §4). Used by
+(a uniform-random policy) has weight 0 once the first best response joins. Used by
 :class:`~sb3_difffp.fictitious_play.pool.CheckpointPool` and by the exact grid fictitious play of the one-shot games.
 """
 

@@ -2,14 +2,15 @@
 
 Fictitious play trains each best response against the other player's average strategy (Algorithm 1, line 4).
 :class:`FPOpponentWrapper` puts that opponent inside the environment, so any SB3 off-policy algorithm (SAC, TD3,
-DiffusionQL, QSM) learns a best response without knowing that it plays a game (DESIGN.md §1, §4):
+DiffusionQL, QSM) learns a best response without knowing that it plays a game: the game and the opponent's
+average strategy are its environment, the learner is SB3's own:
 
 - the opponent (a :class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`, a
   :class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy`, an SB3 model, or any object with SB3's
-  ``predict``) is drawn ONCE PER EPISODE, with probability equal to its mixture weight, from the wrapper's
-  ``np_random``; its own sampling is seeded from ``np_random`` too, with torch's global RNG left untouched, so
-  the environment is deterministic given its seed (gymnasium's step-determinism check, run by SB3's
-  ``check_env``, fails otherwise);
+  ``predict``, all taken as a MixturePolicy by :func:`as_opponent`) plays ONE member PER EPISODE, drawn with
+  probability equal to its mixture weight from the wrapper's ``np_random``; its own sampling is seeded from
+  ``np_random`` too, with torch's global RNG left untouched, so the environment is deterministic given its seed
+  (gymnasium's step-determinism check, run by SB3's ``check_env``, fails otherwise);
 - terminal transitions are reported as terminal (``terminated``), truncations as truncations, so the learner's
   critic stops bootstrapping where the game ends;
 - ``info["opponent_id"]`` names the member played this episode.
@@ -51,7 +52,7 @@ def as_opponent(opponent: Any) -> MixturePolicy:
 
 def check_two_player_env(env: ParallelEnv, learner: str) -> str:
     """
-    Refuse what the two-player protocol (DESIGN.md §5) does not cover; return the opponent's agent name.
+    Refuse what the two-player protocol does not cover (exactly two players, Box spaces); return the opponent's agent name.
 
     :param env: a PettingZoo ParallelEnv
     :param learner: the agent the wrapped environment is for
