@@ -1,6 +1,6 @@
 """Replay buffers whose samples carry their indices and a second, rewritable store of actions.
 
-DIPO's action-gradient improvement (arXiv 2305.13122, its action-gradient step) keeps two action stores: the
+DIPO's action-gradient improvement (Yang et al., arXiv 2305.13122) keeps two action stores: the
 actions actually taken, from which the critic learns, and refined actions, initialised with the
 taken ones, from which the diffusion actor learns. Writing refined actions back needs the rows a
 batch came from, which SB3's ``sample()`` does not return. :class:`RefinedActionsMixin` adds both

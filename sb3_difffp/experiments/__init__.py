@@ -14,12 +14,11 @@ from sb3_difffp.experiments.results import (
     load_run,
     plot_exploitability,
     plot_normalised_returns,
-    score_runs,
-    scores_markdown,
     tournament,
     tournament_csv,
     tournament_markdown,
 )
+from sb3_difffp.experiments.scoring import score_runs, scores_markdown
 
 # `sb3-difffp fp` with no config: DiffusionQL best responses on hide-and-seek, a few minutes on 2 CPU cores.
 DEFAULT_EXPERIMENT = {

@@ -266,12 +266,12 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
     noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
     if noise_type is not None:
-        kwargs["action_noise"] = _ActionNoiseSpec(noise_type, float(noise_std or 0.1), where)
+        kwargs["action_noise"] = ActionNoiseSpec(noise_type, float(noise_std or 0.1), where)
     return kwargs
 
 
 @dataclass(frozen=True)
-class _ActionNoiseSpec:
+class ActionNoiseSpec:
     """rl-zoo3's ``noise_type``/``noise_std``, turned into an SB3 action noise once the action size is known."""
 
     kind: str
@@ -311,7 +311,7 @@ def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorit
         algo_name = config.algo[player] if isinstance(config.algo, dict) else config.algo
         raw = config.hyperparams.get(player, {}) if set(config.hyperparams) == set(players) else config.hyperparams
         kwargs = preprocess_hyperparams(raw, algo_name, config.source)
-        if isinstance(kwargs.get("action_noise"), _ActionNoiseSpec):
+        if isinstance(kwargs.get("action_noise"), ActionNoiseSpec):
             kwargs["action_noise"] = kwargs["action_noise"].build(int(math.prod(env.action_space(player).shape)))
         return kwargs
 

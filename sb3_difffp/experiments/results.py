@@ -1,5 +1,7 @@
 """
 Reading results folders, head-to-head tournaments of their average policies (the paper's Table 1), and plots.
+Their exploitability on one scale (Eq. 3 with one scoring learner) is computed in
+:mod:`~sb3_difffp.experiments.scoring`.
 
 A *run* is a results folder written by :func:`~sb3_difffp.experiments.config.run_experiment` (``config.yml`` and
 ``seed<k>/``), or one of its seed folders.
@@ -17,21 +19,34 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.experiments.config import (
-    CONFIG_FILE,
-    ConfigError,
-    ExperimentConfig,
-    _ActionNoiseSpec,
-    fictitious_play,
-    load_config,
-    preprocess_hyperparams,
-    resolve_algo,
-)
+from sb3_difffp.experiments.config import CONFIG_FILE, ExperimentConfig, load_config
+from sb3_difffp.experiments.scoring import mean_and_standard_error, score_runs, scores_markdown
 from sb3_difffp.fictitious_play.evaluation import play_games
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 
 HISTORY_FILE = "history.json"
+
+# Scoring saved runs by Eq. 3 lives in scoring.py; its functions are part of this module's interface too.
+__all__ = [
+    "HISTORY_FILE",
+    "Run",
+    "curves",
+    "episode_infos",
+    "game_variant",
+    "load_run",
+    "mean_and_standard_error",
+    "plot_exploitability",
+    "plot_normalised_returns",
+    "plot_trajectories",
+    "rows_csv",
+    "score_runs",
+    "scores_markdown",
+    "tournament",
+    "tournament_csv",
+    "tournament_markdown",
+    "trajectory",
+]
 
 
 @dataclass
@@ -184,69 +199,6 @@ def tournament_csv(rows: list[dict[str, Any]]) -> str:
     return rows_csv(rows)
 
 
-# ------------------------------------------------------------------------------------------------------------------
-# Exploitability on one scale
-
-
-def score_runs(
-    runs: list[Run],
-    learner: str,
-    hyperparams: dict[str, Any] | None = None,
-    timesteps: int | None = None,
-    n_best_responses: list[int] | None = None,
-    eval_episodes: int | None = None,
-) -> list[dict[str, Any]]:
-    """
-    Eq. 3 for the runs' average profiles, every one scored by best responses of the same learner with the same
-    budget (:meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score`): runs of different learners compared on one
-    scale, where each run's own exploitability flatters a weak learner.
-
-    :param learner: the scoring learner: diffusion_ql, qsm, sac, td3 or ``"module:Class"``
-    :param hyperparams: its keyword arguments, written as a config's ``hyperparams``
-    :param timesteps: its training steps (default: each run's ``br_timesteps``)
-    :param n_best_responses: the profiles to score, by iterations done (default: each seed's final average)
-    :param eval_episodes: evaluation episodes per pair of members (default: each run's)
-    :return: one row per run, seed and profile: run, seed and the keys of ``FictitiousPlay.score``
-    """
-    where = "the scoring learner"
-    learner_class = resolve_algo(learner, where)
-    kwargs = preprocess_hyperparams(hyperparams or {}, learner, f"{where}'s hyperparams")
-    if isinstance(kwargs.get("action_noise"), _ActionNoiseSpec):
-        raise ConfigError(f"{where}'s hyperparams: noise_type is not supported here (the players' action sizes differ).")
-    rows = []
-    for run in runs:
-        for seed_dir in run.seed_dirs:
-            seed = int(json.loads((seed_dir / "run.json").read_text())["seed"])
-            fp = fictitious_play(run.config, seed_dir, seed)
-            for n in n_best_responses or [None]:
-                score = fp.score(learner_class, kwargs, timesteps, n_best_responses=n, eval_episodes=eval_episodes)
-                rows.append({"run": run.name, "seed": seed, **score})
-    return rows
-
-
-def scores_markdown(rows: list[dict[str, Any]]) -> str:
-    """
-    One line per run and profile: the total and each player's exploitability, mean ± standard error over seeds (with
-    one seed, ± the standard error of its evaluation).
-    """
-    agents = [key.split("/")[0] for key in rows[0] if key.endswith("/exploitability")]
-    lines = [
-        "| run | after iteration | seeds | exploitability | " + " | ".join(agents) + " |",
-        "|---|---|---|---|" + "---|" * len(agents),
-    ]
-    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
-    for row in rows:
-        groups.setdefault((row["run"], row["n_best_responses"]), []).append(row)
-    for (name, n), group in groups.items():
-        cells = []
-        for key in ("exploitability", *(f"{agent}/exploitability" for agent in agents)):
-            mean, se = mean_and_standard_error(np.array([[row[key]] for row in group]))
-            spread = se[0] if len(group) > 1 else group[0][f"{key}_se"]
-            cells.append(f"{mean[0]:.3g} ± {spread:.2g}")
-        lines.append(f"| {name} | {n} | {len(group)} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
 def rows_csv(rows: list[dict[str, Any]]) -> str:
     """Rows of dicts with the same keys, as CSV."""
     buffer = io.StringIO()
@@ -288,13 +240,6 @@ def curves(run: Run, key: str) -> np.ndarray:
         return np.zeros((0, 0))
     n = min(len(h) for h in histories)
     return np.array([[record[key] for record in h[:n]] for h in histories], dtype=np.float64)
-
-
-def mean_and_standard_error(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Across seeds (axis 0); the standard error is 0 with one seed."""
-    mean = values.mean(axis=0)
-    se = values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else np.zeros_like(mean)
-    return mean, se
 
 
 def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
