@@ -210,3 +210,40 @@ def test_uniform_random_policy():
         UniformRandomPolicy(spaces.Discrete(3))
     with pytest.raises(ValueError, match="seed"):
         UniformRandomPolicy(ACTION_SPACE, seed=-1)
+
+
+def test_draw_from_a_given_generator():
+    mixture = MixturePolicy([ConstantPolicy(0), ConstantPolicy(1)], [0.3, 0.7], seed=0, member_ids=[4, 9])
+    own = np.random.default_rng(0)
+    expected = np.array([4, 9])[np.random.default_rng(5).choice(2, size=20, p=mixture.weights)]
+    np.testing.assert_array_equal(mixture.draw(20, np.random.default_rng(5)), expected)
+    # The mixture's own generator was left alone.
+    np.testing.assert_array_equal(mixture.draw(20), np.array([4, 9])[own.choice(2, size=20, p=mixture.weights)])
+
+
+def test_predict_member_calls_that_member_once():
+    members = [ConstantPolicy(0.2), ConstantPolicy(0.9)]
+    mixture = MixturePolicy(members, [0.5, 0.5], member_ids=[3, 7])
+    np.testing.assert_array_equal(mixture.predict_member(7, observations(4), seed=1), np.full((4, 1), 0.9, np.float32))
+    assert members[0].calls == [] and members[1].calls == [4]
+
+
+def test_a_pure_strategy_plays_from_the_evaluation_generator():
+    policy = ConstantPolicy(0.5)
+    pure = MixturePolicy.of(policy)
+    rng, untouched = np.random.default_rng(2), np.random.default_rng(2)
+    np.testing.assert_array_equal(pure.start_episodes(5, rng), np.zeros(5))
+    assert rng.random() == untouched.random()  # nothing to draw
+    pure.act_episodes(np.zeros(3, dtype=np.int64), observations(3), rng)
+    untouched.integers(2**63 - 1)  # one seed per call
+    assert rng.random() == untouched.random()
+    assert policy.calls == [3]
+
+
+def test_a_mixture_restarts_its_generator_from_the_evaluation_generator():
+    mixture = MixturePolicy([ConstantPolicy(0), ConstantPolicy(1)], [0.5, 0.5])
+    first = mixture.start_episodes(50, np.random.default_rng(4))
+    again = mixture.start_episodes(50, np.random.default_rng(4))
+    np.testing.assert_array_equal(first, again)
+    actions = mixture.act_episodes(first[:10], observations(10), np.random.default_rng(0))
+    np.testing.assert_array_equal(actions[:, 0], first[:10].astype(np.float32))
