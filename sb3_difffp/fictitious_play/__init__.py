@@ -1,6 +1,7 @@
-"""Fictitious play: one player's average strategy as a pool of checkpoints, and as a mixture policy."""
+"""Fictitious play: one player's average strategy as a pool of checkpoints, and as a mixture policy; Eq. 3."""
 
 from sb3_difffp.fictitious_play.evaluation import expected_return, play_episodes
+from sb3_difffp.fictitious_play.exploitability import ExactGame, Exploitability, PlayerImprovement
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, seeded_predict, validate_weights
 from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, ManifestError, PoolMember, parameter_hash
 from sb3_difffp.fictitious_play.trainer import FictitiousPlay
@@ -11,11 +12,14 @@ __all__ = [
     "WEIGHTING_RULES",
     "CheckpointIntegrityError",
     "CheckpointPool",
+    "ExactGame",
+    "Exploitability",
     "FPOpponentVecEnv",
     "FPOpponentWrapper",
     "FictitiousPlay",
     "ManifestError",
     "MixturePolicy",
+    "PlayerImprovement",
     "PoolMember",
     "UniformRandomPolicy",
     "expected_return",

@@ -6,7 +6,8 @@ probability equal to its weight and keeping that member until the episode ends; 
 the mistakes of the authors' released MPE code) plays a different, per-step mixture.
 
 - :class:`MixturePolicy`: the mixture, with SB3's ``predict(observation, state, episode_start, deterministic)``.
-  The member drawn for each row is the recurrent ``state`` that SB3's API already passes back and forth.
+  The member drawn for each row is the recurrent ``state`` that SB3's API already passes back and forth. The
+  opponent inside an environment and the evaluation play it too; a single policy is its pure case.
 - :class:`UniformRandomPolicy`: the initial member ``pi_0`` of both players' pools, uniform over a Box.
 - :func:`~sb3_difffp.fictitious_play.seeding.seeded_predict` (re-exported): one member's ``predict`` under a given
   seed, without touching torch's global RNG.
@@ -202,6 +203,10 @@ class MixturePolicy:
     gives the same actions for the same calls and leaves torch's global RNG untouched.
 
     ``deterministic`` is passed to the members; the member draw stays random, since it is the average strategy.
+
+    It is the one type of an average strategy: an opponent inside an environment draws its members with
+    :meth:`draw` from the environment's generator and calls them with :meth:`predict_member`; an evaluation plays
+    episodes with :meth:`start_episodes` and :meth:`act_episodes`; :meth:`of` takes any policy as one.
 
     :param policies: the members, each with SB3's ``predict``
     :param weights: one weight per member, >= 0 with a positive sum (normalised here); a zero-weight member is

@@ -75,7 +75,7 @@ def game_seed(rng: np.random.Generator) -> int:
 
 @runtime_checkable
 class SupportsPredict(Protocol):
-    """Anything with SB3's ``predict``: an algorithm, a policy, or a :class:`UniformRandomPolicy`."""
+    """Anything with SB3's ``predict``: an algorithm, a policy, or a uniform-random policy."""
 
     def predict(
         self,
@@ -107,8 +107,8 @@ def seeded_predict(
     that calls them plainly changes the learner's random stream and gives different actions on a replay:
     gymnasium's step-determinism check (run by SB3's ``check_env``) fails. Here the call runs inside
     ``torch.random.fork_rng`` after ``manual_seed(seed)``. A policy with its own generator (a ``reseed(seed)``
-    method, such as :class:`UniformRandomPolicy`) is re-seeded with ``seed`` instead, which changes only its own
-    generator.
+    method, such as :class:`~sb3_difffp.fictitious_play.mixture.UniformRandomPolicy`) is re-seeded with ``seed``
+    instead, which changes only its own generator.
 
     :param policy: anything with SB3's ``predict``
     :param observation: its input
