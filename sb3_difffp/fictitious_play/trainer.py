@@ -11,8 +11,9 @@ One iteration k, in OpenSpiel's two named steps:
 
 Between the two, the profile ``pi_k`` the best responses were trained against is scored (Eq. 3):
 ``eps_i = f_i(BR^i_{k+1}, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, undiscounted, every mixture evaluated exactly by its
-weights over the same evaluation seeds. On games with an exact analysis (``nash_conv``, the one-shot games) the
-exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
+weights over the same evaluation seeds (the scorings are in :mod:`~sb3_difffp.fictitious_play.exploitability`). On
+games with an exact analysis (an :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, the one-shot games)
+the exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
 
 Nothing is lost when a run is killed: each best response is saved (to a temporary name, then renamed) as soon as
 it is trained, the evaluation likewise, the pools' manifests and the history are written atomically, and
