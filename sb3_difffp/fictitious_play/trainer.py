@@ -11,15 +11,15 @@ One iteration k, in OpenSpiel's two named steps:
 
 Between the two, the profile ``pi_k`` the best responses were trained against is scored (Eq. 3):
 ``eps_i = f_i(BR^i_{k+1}, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, undiscounted, every mixture evaluated exactly by its
-weights over the same evaluation seeds. On games with an exact analysis (``nash_conv``, the one-shot games) the
-exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
+weights over the same evaluation seeds (the scorings are in :mod:`~sb3_difffp.fictitious_play.exploitability`). On
+games with an exact analysis (an :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, the one-shot games)
+the exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
 
 Nothing is lost when a run is killed: each best response is saved (to a temporary name, then renamed) as soon as
 it is trained, the evaluation likewise, the pools' manifests and the history are written atomically, and
 :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk.
 """
 
-import hashlib
 import json
 import os
 import time
@@ -31,58 +31,36 @@ import numpy as np
 import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.fictitious_play.evaluation import expected_return, expected_returns, mixture_members
-from sb3_difffp.fictitious_play.executors import BestResponseJob, check_executor, run_jobs, train_best_response
-from sb3_difffp.fictitious_play.mixture import MixturePolicy, seeded_predict
-from sb3_difffp.fictitious_play.pool import CheckpointPool, write_atomically
+from sb3_difffp.fictitious_play.executors import (
+    BestResponseJob,
+    check_executor,
+    is_off_policy_class,
+    learners_per_agent,
+    run_jobs,
+)
+from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
+from sb3_difffp.fictitious_play.history import (
+    HISTORY_FILE,
+    PROGRESS_FILE,
+    TensorboardHistory,
+    read_history,
+    write_history,
+    write_json,
+)
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 
+__all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
+
 RUN_FILE = "run.json"
-HISTORY_FILE = "history.json"
-PROGRESS_FILE = "progress.csv"
-
-
-def _write_json(path: Path, data: Any) -> None:
-    write_atomically(path, json.dumps(data, indent=2).encode("utf-8"))
-
-
-def _is_off_policy_class(value: Any) -> bool:
-    """An SB3 off-policy algorithm class: the learners FictitiousPlay accepts (DiffusionQL, QSM, SAC, TD3, ...)."""
-    return isinstance(value, type) and issubclass(value, OffPolicyAlgorithm)
 
 
 def _is_int_at_least(value: Any, minimum: int) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= minimum
-
-
-def _eq3(best_response_returns: dict[str, tuple[float, float]], profile: dict[str, tuple[float, float]]) -> dict[str, float]:
-    """
-    Eq. 3 from both terms, each a (mean, standard error) per player: ``eps_i = f_i(BR_i, pi^-i) - f_i(pi^i, pi^-i)``
-    and the total, with standard errors that combine the terms' as if independent.
-    """
-    record: dict[str, float] = {}
-    total, variance = 0.0, 0.0
-    for agent, (value, se) in best_response_returns.items():
-        average, average_se = profile[agent]
-        record[f"{agent}/best_response_return"] = value
-        record[f"{agent}/best_response_return_se"] = se
-        record[f"{agent}/average_return"] = average
-        record[f"{agent}/average_return_se"] = average_se
-        record[f"{agent}/exploitability"] = value - average
-        record[f"{agent}/exploitability_se"] = float(np.hypot(se, average_se))
-        total += value - average
-        variance += se**2 + average_se**2
-    record["exploitability"] = total
-    record["exploitability_se"] = float(np.sqrt(variance))
-    return record
-
-
-def best_response_seed(seed: int, iteration: int, player: int) -> int:
-    """The seed of player ``player``'s best response at ``iteration``: independent streams from (seed, k, i)."""
-    return int(np.random.SeedSequence([seed, iteration, player]).generate_state(1)[0])
 
 
 class FictitiousPlay:
@@ -149,24 +127,12 @@ class FictitiousPlay:
         self.env_fn = env_fn
         self.observation_spaces = {agent: env.observation_space(agent) for agent in self.agents}
         self.action_spaces = {agent: env.action_space(agent) for agent in self.agents}
-        self._exact = env if callable(getattr(env, "nash_conv", None)) else None
+        self._exact = env if isinstance(env, ExactGame) else None
         if self._exact is None:
             env.close()
 
         self.algos = self._per_agent(algo, "algo")
-        for agent, algo_class in self.algos.items():
-            if not _is_off_policy_class(algo_class):
-                raise ValueError(
-                    f"The best-response learner of {agent!r} must be an SB3 off-policy algorithm class (DiffusionQL, QSM, "
-                    f"SAC, TD3, ...), got {algo_class!r}."
-                )
-        kwargs = algo_kwargs or {}
-        per_agent = bool(kwargs) and set(kwargs) <= set(self.agents) and all(isinstance(v, dict) for v in kwargs.values())
-        self.algo_kwargs = {agent: dict(kwargs.get(agent, {})) if per_agent else dict(kwargs) for agent in self.agents}
-        for agent, agent_kwargs in self.algo_kwargs.items():
-            for reserved in ("policy", "env", "seed"):
-                if reserved in agent_kwargs:
-                    raise ValueError(f"algo_kwargs of {agent!r} sets {reserved!r}, which FictitiousPlay sets itself.")
+        self.algo_kwargs = learners_per_agent(self.algos, algo_kwargs, self.agents)
 
         for name, value, minimum in (
             ("n_iterations", n_iterations, 0),
@@ -196,7 +162,7 @@ class FictitiousPlay:
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
         self.verbose = verbose
-        if reference_learner is not None and not _is_off_policy_class(reference_learner):
+        if reference_learner is not None and not is_off_policy_class(reference_learner):
             raise ValueError(f"reference_learner must be an SB3 off-policy algorithm class, got {reference_learner!r}.")
         if reference_timesteps is not None and not (callable(reference_timesteps) or _is_int_at_least(reference_timesteps, 1)):
             raise ValueError(f"reference_timesteps must be an integer >= 1 or a function, got {reference_timesteps!r}.")
@@ -204,7 +170,7 @@ class FictitiousPlay:
         self.reference_kwargs = dict(reference_kwargs or {})
         self.reference_timesteps = reference_timesteps
         self.tensorboard_log = tensorboard_log
-        self._tensorboard: Any = None
+        self._tensorboard = TensorboardHistory(tensorboard_log)
         check_executor(executor)
         self.executor = executor
         self.ray_address = ray_address
@@ -214,8 +180,7 @@ class FictitiousPlay:
         self._staging.mkdir(exist_ok=True)
         self._check_run_file()
         self.pools = {agent: self._open_pool(agent) for agent in self.agents}
-        history_path = self.save_dir / HISTORY_FILE
-        self.history: list[dict[str, Any]] = json.loads(history_path.read_text()) if history_path.exists() else []
+        self.history: list[dict[str, Any]] = read_history(self.save_dir)
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
@@ -247,7 +212,7 @@ class FictitiousPlay:
                         "resume with the same settings or choose another save_dir."
                     )
         else:
-            _write_json(path, config)
+            write_json(path, config)
 
     def _open_pool(self, agent: str) -> CheckpointPool:
         directory = self.save_dir / "pools" / agent
@@ -262,6 +227,11 @@ class FictitiousPlay:
             seed=self.seed,
             observation_space=self.observation_spaces[agent],
         )
+
+    @property
+    def _scorer(self) -> ProfileScorer:
+        """Eq. 3 for this run's profiles, with the run's settings as they are now."""
+        return ProfileScorer(self.env_fn, self.pools, self.seed, self.policy, self.n_envs, self.torch_threads)
 
     def _other(self, agent: str) -> str:
         return self.agents[1] if agent == self.agents[0] else self.agents[0]
@@ -322,9 +292,8 @@ class FictitiousPlay:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
         self.history.append(record)
-        _write_json(self.save_dir / HISTORY_FILE, self.history)
-        self._write_progress()
-        self._write_tensorboard(record)
+        write_history(self.save_dir, self.history)
+        self._tensorboard.write(record)
         for path in self._staging.glob(f"iteration_{k + 1:04d}_*"):
             path.unlink()
         return record
@@ -400,38 +369,23 @@ class FictitiousPlay:
         if path.exists():
             return json.loads(path.read_text())
         start = time.perf_counter()
-        eval_seed = best_response_seed(self.seed, k, len(self.agents))
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
-        # f_i(pi^i_k, pi^-i_k) for both players from one set of games: the profile's k x k pairs of members are the
-        # larger part of the evaluation.
-        profile = expected_returns(
-            self.env_fn, {agent: self.average_policy(agent) for agent in self.agents}, self.eval_episodes, eval_seed
-        )
-        best_response_returns = {
-            agent: expected_return(
-                self.env_fn,
-                agent,
-                best_responses[agent],
-                self.average_policy(self._other(agent)),
-                self.eval_episodes,
-                eval_seed,
-            )
-            for agent in self.agents
-        }
-        record.update(_eq3(best_response_returns, profile))
+        result = self._scorer.learned(k, best_responses, self.eval_episodes)
+        record.update(result.record())
         if self.reference_learner is not None:
-            scores = self._scores(
+            steps = self._timesteps(k, reference=True)
+            reference = self._scorer.reference(
                 k,
                 self.reference_learner,
                 self.reference_kwargs,
-                self._timesteps(k, reference=True),
+                steps,
                 self.eval_episodes,
-                profile,
+                result.average_returns,
                 self._staging,
             )
-            record.update({f"reference/{key}": value for key, value in scores.items()})
+            record.update({f"reference/{key}": value for key, value in reference.record().items()})
         record["seconds"] = time.perf_counter() - start
-        _write_json(path, record)
+        write_json(path, record)
         return record
 
     def average_policy(self, agent: str, seed: int | None = None, n_best_responses: int | None = None) -> MixturePolicy:
@@ -455,7 +409,8 @@ class FictitiousPlay:
         Eq. 3 for the average profile ``pi_n`` after ``n = n_best_responses`` iterations (default: all of them, the
         final average, which the run's own history never scores), with a best response of ``learner`` trained afresh
         for each player against the other's ``pi_n``: one learner and budget scores every run on the same scale,
-        where each run's own best responses flatter a weak learner (DESIGN.md §4).
+        where each run's own best responses flatter a weak learner (the paper's "apparent" convergence of SAC and
+        TD3).
 
         It scores as ``reference_learner`` does, with the same seeds and games: a run made with
         ``reference_learner=learner`` records this ``exploitability`` as ``reference/exploitability`` of iteration
@@ -475,7 +430,7 @@ class FictitiousPlay:
         if not _is_int_at_least(n, 0) or n > done:
             raise ValueError(f"n_best_responses must be an integer from 0 to {done} (the iterations done), got {n!r}.")
         n = int(n)
-        if not _is_off_policy_class(learner):
+        if not is_off_policy_class(learner):
             raise ValueError(f"The scoring learner must be an SB3 off-policy algorithm class, got {learner!r}.")
         episodes = self.eval_episodes if eval_episodes is None else eval_episodes
         if not _is_int_at_least(episodes, 1):
@@ -484,39 +439,17 @@ class FictitiousPlay:
             raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
         steps = self._timesteps(n) if timesteps is None else int(timesteps)
         kwargs = dict(learner_kwargs or {})
-        directory = self._score_directory(learner, kwargs, steps, episodes)
-        result_path = directory / f"after_{n:04d}.json"
-        if result_path.exists():
-            return json.loads(result_path.read_text())
         threads = th.get_num_threads()
         if self.torch_threads is not None:
             th.set_num_threads(self.torch_threads)
         try:
-            profile = self._profile(n, episodes)
-            scores = self._scores(n, learner, kwargs, steps, episodes, profile, directory)
+            return self._scorer.score(
+                self.save_dir / "scores", n, learner, kwargs, steps, episodes, lambda: self._average_returns(n, episodes)
+            )
         finally:
             th.set_num_threads(threads)
-        result = {"n_best_responses": n, **scores}
-        _write_json(result_path, result)
-        return result
 
-    def _score_directory(self, learner: type[BaseAlgorithm], kwargs: dict[str, Any], timesteps: int, episodes: int) -> Path:
-        """
-        Where a scoring keeps its best responses and results, one folder per learner, settings and budget: a scoring
-        killed part way goes on from its last saved best response, and one asked again is read back. (Settings whose
-        repr changes from process to process, such as a lambda, get a new folder each time.)
-        """
-        settings = (
-            f"{learner.__module__}:{learner.__qualname__}|{sorted(kwargs.items())!r}|{self.policy!r}|{timesteps}|{episodes}"
-        )
-        digest = hashlib.sha256(settings.encode("utf-8")).hexdigest()[:12]
-        directory = self.save_dir / "scores" / f"{learner.__name__.lower()}_{timesteps}steps_{episodes}episodes_{digest}"
-        directory.mkdir(parents=True, exist_ok=True)
-        if not (directory / "settings.txt").exists():
-            write_atomically(directory / "settings.txt", (settings + "\n").encode("utf-8"))
-        return directory
-
-    def _profile(self, k: int, episodes: int) -> dict[str, tuple[float, float]]:
+    def _average_returns(self, k: int, episodes: int) -> Returns:
         """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
         if k < len(self.history) and episodes == self.eval_episodes:
             record = self.history[k]
@@ -524,83 +457,15 @@ class FictitiousPlay:
                 return {
                     agent: (record[f"{agent}/average_return"], record[f"{agent}/average_return_se"]) for agent in self.agents
                 }
-        policies = {agent: self.average_policy(agent, n_best_responses=k) for agent in self.agents}
-        return expected_returns(self.env_fn, policies, episodes, best_response_seed(self.seed, k, len(self.agents)))
-
-    def _scores(
-        self,
-        k: int,
-        learner: type[BaseAlgorithm],
-        learner_kwargs: dict[str, Any],
-        timesteps: int,
-        episodes: int,
-        profile: dict[str, tuple[float, float]],
-        directory: Path,
-    ) -> dict[str, Any]:
-        """
-        Eq. 3 for ``pi_k`` with best responses of ``learner`` (checkpoints kept in ``directory``, so an interrupted
-        scoring reuses them), given the profile's returns.
-        """
-        eval_seed = best_response_seed(self.seed, k, len(self.agents))
-        best_response_returns = {}
-        for index, agent in enumerate(self.agents):
-            other = self._other(agent)
-            opponent = self.average_policy(other, n_best_responses=k)
-            job = BestResponseJob(
-                env_fn=self.env_fn,
-                agent=agent,
-                algo=learner,
-                policy=self.policy,
-                algo_kwargs=learner_kwargs,
-                # A seed stream of its own: scoring leaves the run's best responses as they were.
-                seed=best_response_seed(self.seed, k, index + len(self.agents) + 1),
-                timesteps=timesteps,
-                opponent_pool=self.pools[other].directory,
-                opponent_best_responses=k,
-                n_envs=self.n_envs,
-                path=directory / f"iteration_{k + 1:04d}_{agent}_reference.zip",
-                torch_threads=self.torch_threads,
-            )
-            model = job.load_trained() if job.path.exists() else train_best_response(job)
-            best_response_returns[agent] = expected_return(self.env_fn, agent, model, opponent, episodes, eval_seed)
-        return _eq3(best_response_returns, profile)
+        return self._scorer.average_returns(k, episodes)
 
     def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
         """
-        The exact NashConv of the current average profile on a game with an exact analysis (the one-shot games):
-        each member's actions are sampled on the game's constant observation, weighted by the member's weight.
+        The exact NashConv of the current average profile on a game with an exact analysis (an
+        :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, such as the one-shot games): each member's
+        actions are sampled on the game's constant observation, weighted by the member's weight.
         """
         if self._exact is None:
             raise ValueError("This game has no exact analysis (no nash_conv method): use the learned exploitability.")
         n = samples_per_member or self.eval_episodes
-        samples = {}
-        for index, agent in enumerate(self.agents):
-            members, weights = mixture_members(self.average_policy(agent))
-            observation = np.zeros((n, *self.observation_spaces[agent].shape), dtype=self.observation_spaces[agent].dtype)
-            actions, action_weights = [], []
-            for position, (member, weight) in enumerate(zip(members, weights)):
-                seed = best_response_seed(self.seed, 10_000 + index, position)
-                member_actions, _ = seeded_predict(member, observation, seed, deterministic=False)
-                actions.append(np.asarray(member_actions).reshape(n, -1))
-                action_weights.append(np.full(n, weight / n))
-            samples[agent] = (np.concatenate(actions), np.concatenate(action_weights))
-        (actions_0, weights_0), (actions_1, weights_1) = samples[self.agents[0]], samples[self.agents[1]]
-        return float(self._exact.nash_conv(actions_0, actions_1, weights_0, weights_1))
-
-    def _write_tensorboard(self, record: dict[str, Any]) -> None:
-        if self.tensorboard_log is None:
-            return
-        if self._tensorboard is None:
-            from stable_baselines3.common.logger import configure
-
-            self._tensorboard = configure(str(self.tensorboard_log), ["tensorboard"])
-        for key, value in record.items():
-            if key != "iteration" and isinstance(value, (int, float)):
-                self._tensorboard.record(f"fp/{key}", value)
-        self._tensorboard.dump(step=record["iteration"])
-
-    def _write_progress(self) -> None:
-        keys = sorted({key for record in self.history for key in record}, key=lambda key: (key != "iteration", key))
-        lines = [",".join(keys)]
-        lines += [",".join(str(record.get(key, "")) for key in keys) for record in self.history]
-        write_atomically(self.save_dir / PROGRESS_FILE, ("\n".join(lines) + "\n").encode("utf-8"))
+        return self._scorer.exact_nash_conv(self._exact, self.observation_spaces, n)
