@@ -10,13 +10,13 @@ hyperparameter files.
 - :func:`hyperparams_path`: ``zoo_configs/<name>.yml``, the rl-zoo3-style file of each learner.
 """
 
-import importlib
 from pathlib import Path
 from typing import Any
 
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_difffp.common.imports import import_object
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.qsm import QSM
 
@@ -28,15 +28,6 @@ OUR_ALGORITHMS = ("diffusion_ql", "qsm")
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "zoo_configs"
 """The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
-
-
-def import_object(path: str) -> Any:
-    """The object named by ``"module:name"`` (``"module:Outer.Inner"`` for a nested one)."""
-    module, _, qualname = path.partition(":")
-    obj: Any = importlib.import_module(module)
-    for attribute in qualname.split("."):
-        obj = getattr(obj, attribute)
-    return obj
 
 
 def algorithm_class(name: Any) -> type[OffPolicyAlgorithm]:

@@ -38,13 +38,14 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import ALGORITHMS, algorithm_class, hyperparams_path
+from sb3_difffp.common.io import write_atomically
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.envs.games import GAMES
+from sb3_difffp.fictitious_play.run_directory import ExperimentDirectory
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
 
 ALGOS = tuple(ALGORITHMS)
 """The learners' short names (:data:`sb3_difffp.algorithms.ALGORITHMS`)."""
-CONFIG_FILE = "config.yml"
 REQUIRED_KEYS = ("game", "algo", "n_iterations", "br_timesteps")
 OPTIONAL_KEYS = {
     "env_kwargs": {},
@@ -320,9 +321,9 @@ def run_experiment(
         config = load_config(config)
     if seeds is not None and not set(seeds) <= set(config.seeds):
         raise ConfigError(f"seeds {sorted(set(seeds) - set(config.seeds))} are not among the config's seeds {config.seeds}.")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    stored_path = out / CONFIG_FILE
+    experiment = ExperimentDirectory(out)
+    experiment.path.mkdir(parents=True, exist_ok=True)
+    stored_path = experiment.config_file
     current = config.as_dict()
     if stored_path.exists():
         stored = load_config(stored_path).as_dict()
@@ -332,12 +333,10 @@ def run_experiment(
                 f"{stored_path} was written by a config with other {changed}: resume with the same config (n_iterations "
                 "and seeds may grow), or choose another results folder."
             )
-    from sb3_difffp.fictitious_play.pool import write_atomically
-
     write_atomically(stored_path, _yaml().safe_dump(current, sort_keys=False).encode())
     folders = []
     for seed in config.seeds if seeds is None else seeds:
-        save_dir = out / f"seed{seed}"
+        save_dir = experiment.run(seed).path
         fictitious_play(config, save_dir, seed, progress_bar=progress_bar, verbose=verbose).learn()
         folders.append(save_dir)
     return folders

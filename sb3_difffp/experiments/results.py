@@ -19,13 +19,12 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.experiments.config import CONFIG_FILE, ExperimentConfig, load_config
+from sb3_difffp.experiments.config import ExperimentConfig, load_config
 from sb3_difffp.experiments.scoring import mean_and_standard_error, score_runs, scores_markdown
 from sb3_difffp.fictitious_play.evaluation import play_games
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-
-HISTORY_FILE = "history.json"
+from sb3_difffp.fictitious_play.run_directory import CONFIG_FILE, HISTORY_FILE, ExperimentDirectory, RunDirectory
 
 # Scoring saved runs by Eq. 3 lives in scoring.py; its functions are part of this module's interface too.
 __all__ = [
@@ -59,12 +58,13 @@ class Run:
 
     def histories(self) -> list[list[dict[str, Any]]]:
         """The history of every seed that has completed at least one iteration."""
-        found = [json.loads((d / HISTORY_FILE).read_text()) for d in self.seed_dirs if (d / HISTORY_FILE).exists()]
+        found = [RunDirectory(seed_dir).read_history() for seed_dir in self.seed_dirs]
         return [history for history in found if history]
 
     def average_policy(self, seed_dir: Path, agent: str, seed: int, n_best_responses: int | None = None) -> MixturePolicy:
         """The average strategy of ``agent`` in one seed folder, now or after ``n_best_responses`` iterations."""
-        return CheckpointPool.load(seed_dir / "pools" / agent).mixture(seed=seed, n_best_responses=n_best_responses)
+        pool = CheckpointPool.load(RunDirectory(seed_dir).pool(agent))
+        return pool.mixture(seed=seed, n_best_responses=n_best_responses)
 
 
 def load_run(path: str | os.PathLike, name: str | None = None) -> Run:
@@ -74,12 +74,11 @@ def load_run(path: str | os.PathLike, name: str | None = None) -> Run:
     :raises FileNotFoundError: if neither the folder nor its parent holds a ``config.yml``, or no seed has a pool
     """
     path = Path(path)
-    if (path / CONFIG_FILE).exists():
-        root, seed_dirs = path, sorted(p for p in path.glob("seed*") if (p / "pools").is_dir())
-    elif (path.parent / CONFIG_FILE).exists() and (path / "pools").is_dir():
-        root, seed_dirs = path.parent, [path]
-    else:
+    found = ExperimentDirectory.of(path)
+    if found is None:
         raise FileNotFoundError(f"{path} is not a results folder: no {CONFIG_FILE} in it or above it (see `sb3-difffp fp`).")
+    experiment, runs = found
+    root, seed_dirs = experiment.path, [run.path for run in runs]
     if not seed_dirs:
         raise FileNotFoundError(f"{path} has no seed folder with pools yet: has `sb3-difffp fp` run on it?")
     label = name or (root.name if root == path else f"{root.name}/{path.name}")

@@ -4,12 +4,12 @@ of the same learner with the same budget (:meth:`~sb3_difffp.fictitious_play.Fic
 run's own exploitability flatters a weak learner.
 """
 
-import json
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sb3_difffp.experiments.config import ActionNoiseSpec, ConfigError, fictitious_play, preprocess_hyperparams, resolve_algo
+from sb3_difffp.fictitious_play.run_directory import RunDirectory
 
 if TYPE_CHECKING:  # a Run is read by results.py, which re-exports this module's functions
     from sb3_difffp.experiments.results import Run
@@ -43,7 +43,7 @@ def score_runs(
     rows = []
     for run in runs:
         for seed_dir in run.seed_dirs:
-            seed = int(json.loads((seed_dir / "run.json").read_text())["seed"])
+            seed = int(RunDirectory(seed_dir).read_run()["seed"])  # type: ignore[index]
             fp = fictitious_play(run.config, seed_dir, seed)
             for n in n_best_responses or [None]:
                 score = fp.score(learner_class, kwargs, timesteps, n_best_responses=n, eval_episodes=eval_episodes)

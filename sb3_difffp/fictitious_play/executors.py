@@ -23,7 +23,8 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.fictitious_play.pool import CheckpointPool, save_atomically
+from sb3_difffp.common.io import save_model_atomically
+from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
 
 EXECUTORS = ("local", "ray")
@@ -106,7 +107,7 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
             tmp_buffer = job.stage_buffer.with_suffix(".tmp.pkl")
             model.save_replay_buffer(tmp_buffer)
             os.replace(tmp_buffer, job.stage_buffer)
-        save_atomically(model, job.path)
+        save_model_atomically(model, job.path)
         return model
     finally:
         th.set_num_threads(threads)

@@ -6,17 +6,11 @@
   same model differ as files; the hash covers the policy's tensors only.
 - :func:`class_path` and :func:`import_class`: the ``"module:QualName"`` names under which a manifest stores
   algorithm classes and weighting callables. Manifests written before keep loading as long as those names import.
-- :func:`write_atomically` and :func:`save_atomically`: files are written under temporary names and renamed into
-  place, so a run killed at any point leaves either the old or the new file, never half of one.
 """
 
 import contextlib
 import dataclasses
 import hashlib
-import importlib
-import io
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from torch import nn
 
+from sb3_difffp.common.imports import class_path, import_object
 from sb3_difffp.fictitious_play.mixture import check_box, validate_weights
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 
@@ -94,24 +89,9 @@ class PoolMember:
     seed: int | None = None
 
 
-def class_path(cls: type) -> str:
-    return f"{cls.__module__}:{cls.__qualname__}"
-
-
-def import_name(name: str) -> Any:
-    """The object named by ``"module:QualName"``."""
-    module_name, sep, qualname = name.partition(":")
-    if not sep or not module_name or not qualname:
-        raise ValueError(f"{name!r} is not of the form 'module:QualName'.")
-    obj: Any = importlib.import_module(module_name)
-    for part in qualname.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
 def import_class(name: str) -> type:
     """The SB3 algorithm class named by ``"module:QualName"``."""
-    obj = import_name(name)
+    obj = import_object(name)
     if not (isinstance(obj, type) and issubclass(obj, BaseAlgorithm)):
         raise ValueError(f"{name!r} is not a Stable-Baselines3 algorithm class.")
     return obj
@@ -129,28 +109,6 @@ def box_from_json(data: dict[str, Any]) -> spaces.Box:
     if low.shape != shape or high.shape != shape:
         raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
     return spaces.Box(low=low, high=high, dtype=dtype)
-
-
-def write_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, flush it to disk, then rename it onto ``path``."""
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as file:
-            file.write(data)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
-
-
-def save_atomically(model: BaseAlgorithm, path: Path) -> None:
-    """``model.save(path)`` through memory and :func:`write_atomically`: a killed save leaves no half-written zip."""
-    buffer = io.BytesIO()
-    model.save(buffer)
-    write_atomically(path, buffer.getvalue())
 
 
 @dataclasses.dataclass
@@ -237,7 +195,7 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
         # A module-level function can be imported again; a lambda or closure cannot, and add() will say so.
         weighting_callable = stored["callable"]
         with contextlib.suppress(Exception):
-            obj = import_name(stored["callable"])
+            obj = import_object(stored["callable"])
             if callable(obj):
                 weighting = obj
     else:

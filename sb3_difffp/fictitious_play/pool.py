@@ -26,6 +26,8 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_difffp.common.io import save_model_atomically as save_atomically
+from sb3_difffp.common.io import write_atomically
 from sb3_difffp.fictitious_play.manifest import (
     MANIFEST_FORMAT,
     MANIFEST_NAME,
@@ -39,8 +41,6 @@ from sb3_difffp.fictitious_play.manifest import (
     encode_manifest,
     import_class,
     parameter_hash,
-    save_atomically,
-    write_atomically,
 )
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, check_box, validate_weights
 from sb3_difffp.fictitious_play.seeding import SupportsPredict, fork_devices

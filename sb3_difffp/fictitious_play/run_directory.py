@@ -91,9 +91,14 @@ class RunDirectory:
         """The replay buffer of ``player``'s latest best response (with keep_replay_buffer)."""
         return self.path / "buffers" / f"{player}.pkl"
 
+    @property
+    def scores_root(self) -> Path:
+        """The folder of the reference scorings, one subfolder each."""
+        return self.path / "scores"
+
     def scores(self, name: str) -> Path:
         """The folder of one reference scoring."""
-        return self.path / "scores" / name
+        return self.scores_root / name
 
     # -- records --------------------------------------------------------------------------------------------------
 

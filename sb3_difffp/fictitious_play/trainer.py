@@ -32,6 +32,8 @@ import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.executors import (
     BestResponseJob,
     check_executor,
@@ -40,27 +42,15 @@ from sb3_difffp.fictitious_play.executors import (
     run_jobs,
 )
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
-from sb3_difffp.fictitious_play.history import (
-    HISTORY_FILE,
-    PROGRESS_FILE,
-    TensorboardHistory,
-    read_history,
-    write_history,
-    write_json,
-)
+from sb3_difffp.fictitious_play.history import TensorboardHistory
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 
 __all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
-
-RUN_FILE = "run.json"
-
-
-def _is_int_at_least(value: Any, minimum: int) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= minimum
 
 
 class FictitiousPlay:
@@ -164,7 +154,7 @@ class FictitiousPlay:
         self.verbose = verbose
         if reference_learner is not None and not is_off_policy_class(reference_learner):
             raise ValueError(f"reference_learner must be an SB3 off-policy algorithm class, got {reference_learner!r}.")
-        if reference_timesteps is not None and not (callable(reference_timesteps) or _is_int_at_least(reference_timesteps, 1)):
+        if reference_timesteps is not None and not (callable(reference_timesteps) or is_int(reference_timesteps, 1)):
             raise ValueError(f"reference_timesteps must be an integer >= 1 or a function, got {reference_timesteps!r}.")
         self.reference_learner = reference_learner
         self.reference_kwargs = dict(reference_kwargs or {})
@@ -175,12 +165,10 @@ class FictitiousPlay:
         self.executor = executor
         self.ray_address = ray_address
 
-        self.save_dir.mkdir(parents=True, exist_ok=True)
-        self._staging = self.save_dir / "staging"
-        self._staging.mkdir(exist_ok=True)
+        self.run_dir = RunDirectory(self.save_dir).create()
         self._check_run_file()
         self.pools = {agent: self._open_pool(agent) for agent in self.agents}
-        self.history: list[dict[str, Any]] = read_history(self.save_dir)
+        self.history: list[dict[str, Any]] = self.run_dir.read_history()
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
@@ -202,21 +190,20 @@ class FictitiousPlay:
             else getattr(self.weighting, "__qualname__", "callable"),
             "algos": {agent: f"{cls.__module__}:{cls.__qualname__}" for agent, cls in self.algos.items()},
         }
-        path = self.save_dir / RUN_FILE
-        if path.exists():
-            stored = json.loads(path.read_text())
-            for key, value in config.items():
-                if stored.get(key) != value:
-                    raise ValueError(
-                        f"{path} was written by a run with {key}={stored.get(key)!r}, this one has {key}={value!r}: "
-                        "resume with the same settings or choose another save_dir."
-                    )
-        else:
-            write_json(path, config)
+        stored = self.run_dir.read_run()
+        if stored is None:
+            self.run_dir.write_run(config)
+            return
+        for key, value in config.items():
+            if stored.get(key) != value:
+                raise ValueError(
+                    f"{self.run_dir.run_file} was written by a run with {key}={stored.get(key)!r}, this one has "
+                    f"{key}={value!r}: resume with the same settings or choose another save_dir."
+                )
 
     def _open_pool(self, agent: str) -> CheckpointPool:
-        directory = self.save_dir / "pools" / agent
-        if (directory / "manifest.json").exists():
+        directory = self.run_dir.pool(agent)
+        if self.run_dir.has_pool(agent):
             return CheckpointPool.load(directory, weighting=None if isinstance(self.weighting, str) else self.weighting)
         # Both pools start from the same kind of member: a uniform-random policy seeded with the run's seed.
         return CheckpointPool(
@@ -239,7 +226,7 @@ class FictitiousPlay:
     def _timesteps(self, iteration: int, reference: bool = False) -> int:
         budget = self.reference_timesteps if reference and self.reference_timesteps is not None else self.br_timesteps
         steps = budget(iteration) if callable(budget) else budget
-        if not _is_int_at_least(steps, 1):
+        if not is_int(steps, 1):
             name = "reference_timesteps" if budget is self.reference_timesteps else "br_timesteps"
             raise ValueError(f"{name}({iteration}) must be an integer >= 1, got {steps!r}.")
         return int(steps)
@@ -292,9 +279,9 @@ class FictitiousPlay:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
         self.history.append(record)
-        write_history(self.save_dir, self.history)
+        self.run_dir.write_history(self.history)
         self._tensorboard.write(record)
-        for path in self._staging.glob(f"iteration_{k + 1:04d}_*"):
+        for path in self.run_dir.staged_files(k):
             path.unlink()
         return record
 
@@ -316,7 +303,7 @@ class FictitiousPlay:
         return {agent: models[agent] for agent in self.agents}
 
     def _staged(self, k: int, agent: str, suffix: str) -> Path:
-        return self._staging / f"iteration_{k + 1:04d}_{agent}{suffix}"
+        return self.run_dir.staged(k, agent, suffix)
 
     def _best_response_job(self, agent: str, k: int) -> BestResponseJob:
         """The job of ``agent``'s best response to ``pi^-agent_k``, with the player's own learner."""
@@ -337,7 +324,7 @@ class FictitiousPlay:
         if self.warm_start and previous.kind == "checkpoint":
             job.warm_start_from = self.pools[agent].directory / previous.path
             if self.keep_replay_buffer:
-                job.load_buffer = self._buffer_path(agent)
+                job.load_buffer = self.run_dir.buffer(agent)
         if self.keep_replay_buffer:
             job.stage_buffer = self._staged(k, agent, "_buffer.pkl")
         return job
@@ -347,11 +334,8 @@ class FictitiousPlay:
         for agent in self.agents:
             staged_buffer = self._staged(k, agent, "_buffer.pkl")
             if staged_buffer.exists():  # absent when a resumed run had committed it already
-                self._buffer_path(agent).parent.mkdir(exist_ok=True)
-                os.replace(staged_buffer, self._buffer_path(agent))
-
-    def _buffer_path(self, agent: str) -> Path:
-        return self.save_dir / "buffers" / f"{agent}.pkl"
+                self.run_dir.buffer(agent).parent.mkdir(exist_ok=True)
+                os.replace(staged_buffer, self.run_dir.buffer(agent))
 
     def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm]) -> None:
         """Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k``."""
@@ -381,11 +365,11 @@ class FictitiousPlay:
                 steps,
                 self.eval_episodes,
                 result.average_returns,
-                self._staging,
+                self.run_dir.staging,
             )
             record.update({f"reference/{key}": value for key, value in reference.record().items()})
         record["seconds"] = time.perf_counter() - start
-        write_json(path, record)
+        write_json_atomically(path, record)
         return record
 
     def average_policy(self, agent: str, seed: int | None = None, n_best_responses: int | None = None) -> MixturePolicy:
@@ -427,15 +411,15 @@ class FictitiousPlay:
         """
         done = min(pool.n_best_responses for pool in self.pools.values())
         n = done if n_best_responses is None else n_best_responses
-        if not _is_int_at_least(n, 0) or n > done:
+        if not is_int(n, 0) or n > done:
             raise ValueError(f"n_best_responses must be an integer from 0 to {done} (the iterations done), got {n!r}.")
         n = int(n)
         if not is_off_policy_class(learner):
             raise ValueError(f"The scoring learner must be an SB3 off-policy algorithm class, got {learner!r}.")
         episodes = self.eval_episodes if eval_episodes is None else eval_episodes
-        if not _is_int_at_least(episodes, 1):
+        if not is_int(episodes, 1):
             raise ValueError(f"eval_episodes must be an integer >= 1, got {episodes!r}.")
-        if timesteps is not None and not _is_int_at_least(timesteps, 1):
+        if timesteps is not None and not is_int(timesteps, 1):
             raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
         steps = self._timesteps(n) if timesteps is None else int(timesteps)
         kwargs = dict(learner_kwargs or {})
@@ -444,7 +428,7 @@ class FictitiousPlay:
             th.set_num_threads(self.torch_threads)
         try:
             return self._scorer.score(
-                self.save_dir / "scores", n, learner, kwargs, steps, episodes, lambda: self._average_returns(n, episodes)
+                self.run_dir.scores_root, n, learner, kwargs, steps, episodes, lambda: self._average_returns(n, episodes)
             )
         finally:
             th.set_num_threads(threads)
