@@ -27,6 +27,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_difffp.common.validation import is_int
+
 BETA_SCHEDULES = ("vp", "cosine", "linear")
 SAMPLE_CLIPS = ("x0", "xt", "none")
 SampleClip = Literal["x0", "xt", "none"]
@@ -52,7 +54,7 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
     :param n_steps: the number of diffusion steps T (at least 1)
     :return: array of shape (T,)
     """
-    if not isinstance(n_steps, (int, np.integer)) or isinstance(n_steps, bool) or n_steps < 1:
+    if not is_int(n_steps, 1):
         raise ValueError(f"n_diffusion_steps must be an integer >= 1, got {n_steps!r}.")
     t_count = int(n_steps)
     if name == "vp":

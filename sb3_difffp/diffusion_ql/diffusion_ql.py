@@ -9,7 +9,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
-from sb3_difffp.common.validation import is_count
+from sb3_difffp.common.validation import is_count, is_number
 from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy, MlpPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
@@ -148,13 +148,13 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         if policy_improvement not in POLICY_IMPROVEMENTS:
             allowed = ", ".join(map(repr, POLICY_IMPROVEMENTS))
             raise ValueError(f"Unknown policy_improvement {policy_improvement!r}: choose one of {allowed}.")
-        if not isinstance(action_gradient_steps, (int, np.integer)) or action_gradient_steps < 0:
+        if not is_count(action_gradient_steps):
             raise ValueError(f"action_gradient_steps must be an integer >= 0, got {action_gradient_steps!r}.")
         if not action_lr > 0:
             raise ValueError(f"action_lr must be > 0, got {action_lr!r}.")
-        if action_grad_norm != "auto" and not (isinstance(action_grad_norm, (int, float)) and action_grad_norm > 0):
+        if action_grad_norm != "auto" and not (is_number(action_grad_norm) and action_grad_norm > 0):
             raise ValueError(f"action_grad_norm must be 'auto' or a number > 0, got {action_grad_norm!r}.")
-        if refinement_radius is not None and not (isinstance(refinement_radius, (int, float)) and refinement_radius > 0):
+        if refinement_radius is not None and not (is_number(refinement_radius) and refinement_radius > 0):
             raise ValueError(f"refinement_radius must be None (no limit) or a number > 0, got {refinement_radius!r}.")
         if not is_count(refinement_starts):
             raise ValueError(f"refinement_starts must be an integer >= 0 (gradient steps), got {refinement_starts!r}.")

@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
 
 Payoff = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -57,9 +58,7 @@ class OneShotZeroSumGame(ParallelEnv):
 
     def __init__(self, payoff: Payoff, action_dim: int = 1, name: str = "one_shot_zero_sum", grid_size: int | None = None):
         check_positive_int("action_dim", action_dim)
-        if grid_size is not None and (
-            isinstance(grid_size, bool) or not isinstance(grid_size, int | np.integer) or grid_size < 2
-        ):
+        if grid_size is not None and not is_int(grid_size, 2):
             raise ValueError(f"grid_size must be an integer >= 2 (points per action dimension) or None, got {grid_size!r}.")
         if not callable(payoff):
             raise TypeError(f"payoff must be a callable payoff(a, b) -> reward of player_0, got {type(payoff).__name__}.")
@@ -261,7 +260,7 @@ class OneShotZeroSumGame(ParallelEnv):
     def _player_index(self, player: str | int) -> int:
         if isinstance(player, str) and player in PLAYERS:
             return PLAYERS.index(player)
-        if not isinstance(player, bool) and isinstance(player, int | np.integer) and player in (0, 1):
+        if is_int(player) and player in (0, 1):
             return int(player)
         raise ValueError(f"player must be 'player_0' or 'player_1' (or 0 or 1), got {player!r}.")
 

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.experiments.config import ExperimentConfig, load_config
 from sb3_difffp.experiments.scoring import mean_and_standard_error, score_runs, scores_markdown
 from sb3_difffp.fictitious_play.evaluation import play_games
@@ -138,7 +139,7 @@ def tournament(
     games = {(run.config.game, json.dumps(run.config.env_kwargs, sort_keys=True)) for run in runs}
     if len(games) != 1:
         raise ValueError(f"All runs of a tournament must play the same game with the same env_kwargs, got {sorted(games)}.")
-    if not isinstance(n_games, int) or n_games < 1:
+    if not is_int(n_games, 1):
         raise ValueError(f"n_games must be an integer >= 1, got {n_games!r}.")
     env_fn = game_variant(runs[0].config, env_kwargs) if env_kwargs else runs[0].config.env_fn()
     first_agent, second_agent = env_fn().possible_agents

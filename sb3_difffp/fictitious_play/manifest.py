@@ -21,6 +21,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from torch import nn
 
 from sb3_difffp.common.imports import class_path, import_object
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.mixture import check_box, validate_weights
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 
@@ -212,14 +213,14 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
     for position, record in enumerate(records):
         kind = record["kind"]
         iteration = record["iteration"]
-        if not isinstance(iteration, int) or isinstance(iteration, bool):
+        if not is_int(iteration):
             raise ValueError(f"member {position} has iteration {iteration!r}, not an integer")
         weight = float(record["weight"])
         if position == 0:
             if kind != "uniform":
                 raise ValueError(f"member 0 must be the uniform initial member, got kind {kind!r}")
             seed = record["seed"]
-            if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            if not is_int(seed, 0):
                 raise ValueError(f"the uniform member's seed must be a non-negative integer, got {seed!r}")
             action_space = check_box(box_from_json(record["action_space"]), "the uniform member")
             members.append(PoolMember(kind="uniform", iteration=iteration, weight=weight, seed=seed))

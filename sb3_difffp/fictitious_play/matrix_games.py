@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linprog
 
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.weighting import MixingRate, mixing_rate
 
 
@@ -66,7 +67,7 @@ def matrix_fictitious_play(matrix: Any, n_iterations: int, weighting: str | Mixi
     :return: the NashConv of the average profile ``(pi_{k+1}^0, pi_{k+1}^1)`` after each iteration,
         ``max_i (M y)_i - min_j (x^T M)_j``, shape (K,)
     """
-    if isinstance(n_iterations, bool) or not isinstance(n_iterations, int | np.integer) or n_iterations < 1:
+    if not is_int(n_iterations, 1):
         raise ValueError(f"n_iterations must be an integer >= 1, got {n_iterations!r}.")
     matrix = _as_matrix(matrix)
     m, n = matrix.shape

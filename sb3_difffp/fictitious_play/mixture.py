@@ -21,6 +21,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.utils import is_vectorized_observation
 
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.seeding import Observation, SupportsPredict, draw_seed, seeded_predict
 
 __all__ = [
@@ -111,7 +112,7 @@ def _as_observation(observation: Any) -> Observation:
 
 
 def _check_seed(seed: Any) -> int | None:
-    if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
+    if seed is not None and not is_int(seed, 0):
         raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}.")
     return None if seed is None else int(seed)
 

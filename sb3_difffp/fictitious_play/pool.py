@@ -28,6 +28,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.io import save_model_atomically as save_atomically
 from sb3_difffp.common.io import write_atomically
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.manifest import (
     MANIFEST_FORMAT,
     MANIFEST_NAME,
@@ -136,7 +137,7 @@ class CheckpointPool:
             )
         if not isinstance(agent, str) or not agent:
             raise ValueError(f"agent must be a non-empty string (the player's name), got {agent!r}.")
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        if not is_int(seed, 0):
             raise ValueError(f"seed must be a non-negative integer (the uniform member's seed), got {seed!r}.")
         if observation_space is not None and not isinstance(observation_space, spaces.Box):
             raise ValueError(
@@ -335,7 +336,7 @@ class CheckpointPool:
         """
         if not isinstance(model, BaseAlgorithm):
             raise TypeError(f"CheckpointPool.add needs an SB3 algorithm (a BaseAlgorithm), got {type(model).__name__}.")
-        if not isinstance(iteration, (int, np.integer)) or isinstance(iteration, bool):
+        if not is_int(iteration):
             raise ValueError(f"iteration must be an integer, got {iteration!r}.")
         iteration = int(iteration)
         latest = self.latest

@@ -27,7 +27,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -129,11 +128,9 @@ class FictitiousPlay:
             ("eval_episodes", eval_episodes, 1),
             ("n_envs", n_envs, 1),
         ):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+            if not is_int(value, minimum):
                 raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-        if not callable(br_timesteps) and (
-            isinstance(br_timesteps, bool) or not isinstance(br_timesteps, (int, np.integer)) or br_timesteps < 1
-        ):
+        if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
             raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
         resolve_weighting(weighting)  # refuses an unknown rule now
         if keep_replay_buffer and not warm_start:

@@ -9,6 +9,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sb3_difffp.common.validation import is_int
+
 MixingRate = Callable[[int], float]
 
 
@@ -103,7 +105,7 @@ def fp_weights(weighting: str | MixingRate, n_best_responses: int) -> np.ndarray
     :param n_best_responses: k >= 0
     :return: array of shape (k + 1,), the initial member first
     """
-    if not isinstance(n_best_responses, (int, np.integer)) or isinstance(n_best_responses, bool) or n_best_responses < 0:
+    if not is_int(n_best_responses, 0):
         raise ValueError(f"n_best_responses must be an integer >= 0, got {n_best_responses!r}.")
     weights = np.ones(1)
     for k in range(int(n_best_responses)):

@@ -331,7 +331,7 @@ class RacingEnv(ParallelEnv):
             key = f"{agent}_lane"
             if key in options:
                 lane = options[key]
-                if isinstance(lane, bool) or not isinstance(lane, int | np.integer) or not 0 <= lane < n_lanes:
+                if not is_int(lane, 0) or lane >= n_lanes:
                     raise ValueError(
                         f"options[{key!r}] must be a lane of the {self.track_name} track, an integer in 0..{n_lanes - 1}, "
                         f"got {lane!r}."
