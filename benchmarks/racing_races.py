@@ -18,7 +18,7 @@ import numpy as np
 
 def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -> dict:
     """``n_races`` races of the two average strategies after ``n_best_responses`` iterations, summarised."""
-    from sb3_difffp.experiments.results import episode_infos
+    from sb3_difffp.experiments.plots import episode_infos
 
     env = run.config.env_fn()()
     agents = list(env.possible_agents)

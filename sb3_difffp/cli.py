@@ -93,7 +93,7 @@ def _tournament(args: argparse.Namespace) -> int:
 
 def _exploitability(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import load_run, score_runs, scores_markdown
-    from sb3_difffp.experiments.results import rows_csv
+    from sb3_difffp.experiments.runs import rows_csv
 
     th.set_num_threads(args.threads)
     runs = [load_run(run) for run in args.runs]
@@ -126,7 +126,7 @@ def _plot(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out is not None else Path(args.runs[0])
     paths = [plot_exploitability(runs, out / "exploitability.png"), plot_normalised_returns(runs, out / "returns.png")]
     if args.trajectories:
-        from sb3_difffp.experiments.results import plot_trajectories
+        from sb3_difffp.experiments.plots import plot_trajectories
 
         for run in runs:
             name = run.name.replace("/", "_")

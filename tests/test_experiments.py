@@ -239,7 +239,7 @@ def test_racing_trajectories(tmp_path):
     config = dict(TINY, game="racing", env_kwargs={"max_steps": 15}, n_iterations=2, br_timesteps=30, eval_episodes=2)
     run_experiment(config, tmp_path / "race")
     run = load_run(tmp_path / "race")
-    from sb3_difffp.experiments.results import trajectory
+    from sb3_difffp.experiments.plots import trajectory
 
     first, again = trajectory(run, 1, seed=3), trajectory(run, 1, seed=3)
     for agent in ("attacker", "defender"):

@@ -9,16 +9,10 @@ from sb3_difffp.experiments.config import (
     load_config,
     run_experiment,
 )
-from sb3_difffp.experiments.results import (
-    Run,
-    load_run,
-    plot_exploitability,
-    plot_normalised_returns,
-    tournament,
-    tournament_csv,
-    tournament_markdown,
-)
+from sb3_difffp.experiments.plots import plot_exploitability, plot_normalised_returns
+from sb3_difffp.experiments.runs import Run, load_run
 from sb3_difffp.experiments.scoring import score_runs, scores_markdown
+from sb3_difffp.experiments.tournament import tournament, tournament_csv, tournament_markdown
 
 # `sb3-difffp fp` with no config: DiffusionQL best responses on hide-and-seek, a few minutes on 2 CPU cores.
 DEFAULT_EXPERIMENT = {

@@ -4,19 +4,17 @@ of the same learner with the same budget (:meth:`~sb3_difffp.fictitious_play.Fic
 run's own exploitability flatters a weak learner.
 """
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from sb3_difffp.experiments.config import ActionNoiseSpec, ConfigError, fictitious_play, preprocess_hyperparams, resolve_algo
+from sb3_difffp.experiments.runs import Run
 from sb3_difffp.fictitious_play.run_directory import RunDirectory
-
-if TYPE_CHECKING:  # a Run is read by results.py, which re-exports this module's functions
-    from sb3_difffp.experiments.results import Run
 
 
 def score_runs(
-    runs: "list[Run]",
+    runs: list[Run],
     learner: str,
     hyperparams: dict[str, Any] | None = None,
     timesteps: int | None = None,

@@ -1,0 +1,188 @@
+"""
+Plots of runs: exploitability and normalised returns per iteration, and races of the average policies (Fig. 1).
+Figures are made without pyplot, so that no backend is switched and nothing needs a display.
+"""
+
+import io
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from sb3_difffp.common.io import write_atomically
+from sb3_difffp.experiments.runs import Run
+from sb3_difffp.experiments.scoring import mean_and_standard_error
+
+
+def _figure(n_panels: int, panel_size: tuple[float, float]) -> tuple[Any, Any]:
+    """
+    A matplotlib Figure with ``n_panels`` axes side by side, made without pyplot, so that no backend is switched
+    (a notebook keeps its inline plots) and nothing needs a display.
+    """
+    try:
+        from matplotlib.figure import Figure
+    except ImportError as error:
+        raise ImportError("Plots need matplotlib: pip install matplotlib (it comes with 'sb3-difffp[games]').") from error
+    figure = Figure(figsize=(panel_size[0] * n_panels, panel_size[1]))
+    return figure, figure.subplots(1, n_panels, squeeze=False)
+
+
+def _iteration_axis(axis: Any) -> None:
+    """Iterations are whole numbers: no ticks at 1.5."""
+    from matplotlib.ticker import MaxNLocator
+
+    axis.set_xlabel("fictitious-play iteration")
+    axis.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
+def curves(run: Run, key: str) -> np.ndarray:
+    """``key`` per iteration for every seed, shape (seeds, iterations), cut to the shortest history."""
+    histories = [h for h in run.histories() if key in h[0]]
+    if not histories:
+        return np.zeros((0, 0))
+    n = min(len(h) for h in histories)
+    return np.array([[record[key] for record in h[:n]] for h in histories], dtype=np.float64)
+
+
+def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
+    """Exploitability (Eq. 3) per iteration, mean and standard error across seeds; exact NashConv beside it if known."""
+    keys = [("exploitability", "exploitability (Eq. 3, own best responses)")]
+    if any(curves(run, "nash_conv").size for run in runs):
+        keys.append(("nash_conv", "exact NashConv (grid)"))
+    figure, axes = _figure(len(keys), (6, 4))
+    for axis, (key, title) in zip(axes[0], keys):
+        for run in runs:
+            values = curves(run, key)
+            if not values.size:
+                continue
+            mean, se = mean_and_standard_error(values)
+            iterations = np.arange(1, len(mean) + 1)
+            axis.plot(iterations, mean, marker="o", label=f"{run.name} ({len(values)} seeds)")
+            axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
+        _iteration_axis(axis)
+        axis.set_title(title + ", mean ± s.e.")
+        axis.legend()
+    return _save(figure, path)
+
+
+def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
+    """
+    Each player's return of its average policy against the other's, per iteration, normalised per game to [0, 1]
+    by the lowest and highest episodic return seen across all methods and iterations (average policies and best
+    responses alike).
+    """
+    agents = list(runs[0].config.env_fn()().possible_agents)
+    figure, axes = _figure(len(agents), (6, 4))
+    for axis, agent in zip(axes[0], agents):
+        seen = [curves(run, f"{agent}/{kind}") for run in runs for kind in ("average_return", "best_response_return")]
+        seen = [values for values in seen if values.size]
+        low, high = min(v.min() for v in seen), max(v.max() for v in seen)
+        scale = high - low if high > low else 1.0
+        for run in runs:
+            values = curves(run, f"{agent}/average_return")
+            if not values.size:
+                continue
+            mean, se = mean_and_standard_error((values - low) / scale)
+            iterations = np.arange(1, len(mean) + 1)
+            axis.plot(iterations, mean, marker="o", label=run.name)
+            axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
+        axis.set_title(f"{agent}: normalised return of the average policy")
+        _iteration_axis(axis)
+        axis.set_ylabel(f"(return - {low:.3g}) / {scale:.3g}")
+        axis.legend()
+    figure.suptitle("Normalised by the lowest and highest episodic return seen across all methods and iterations", fontsize=9)
+    return _save(figure, path)
+
+
+def episode_infos(env: ParallelEnv, policies: dict[str, Any], seed: int) -> list[dict[str, dict[str, Any]]]:
+    """
+    One episode of ``policies`` (SB3's ``predict``; a MixturePolicy draws its member as the episode starts), one
+    observation at a time.
+
+    :return: the infos of the reset and of every step
+    """
+    observations, infos = env.reset(seed=seed)
+    steps = [infos]
+    states = dict.fromkeys(env.possible_agents)
+    start = True
+    while env.agents:
+        actions = {}
+        for agent in env.agents:
+            action, states[agent] = policies[agent].predict(
+                observations[agent][None], state=states[agent], episode_start=np.array([start])
+            )
+            actions[agent] = action[0]
+        start = False
+        observations, _, _, _, infos = env.step(actions)
+        steps.append(infos)
+    return steps
+
+
+def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | None = None) -> dict[str, np.ndarray]:
+    """
+    One episode of both players' average policies as they were after ``n_best_responses`` iterations, with the
+    positions the game reports in ``info[agent]["position"]`` (the racing cars' x, y).
+
+    :return: agent name -> positions, shape (steps + 1, 2)
+    """
+    env = run.config.env_fn()()
+    agents = list(env.possible_agents)
+    _, infos = env.reset(seed=seed)
+    if not all("position" in infos.get(agent, {}) for agent in agents):
+        raise ValueError(f"Game {run.config.game!r} reports no positions in its infos: trajectories are for racing.")
+    seed_dir = run.seed_dirs[0] if seed_dir is None else seed_dir
+    policies = {agent: run.average_policy(seed_dir, agent, seed + i, n_best_responses) for i, agent in enumerate(agents)}
+    steps = episode_infos(env, policies, seed)
+    env.close()
+    return {agent: np.array([infos[agent]["position"] for infos in steps], dtype=np.float64) for agent in agents}
+
+
+def plot_trajectories(run: Run, iterations: list[int], path: str | os.PathLike, seed: int = 0) -> Path:
+    """
+    Fig. 1's view: one race of the average policies of each chosen iteration, drawn over the track's reference lane,
+    with each car's start (dot) and end (cross).
+    """
+    env = run.config.env_fn()()
+    track = getattr(env, "track", None)
+    # The reference lane, sampled every metre; the panels take the track's proportions.
+    centres = (
+        [
+            np.array([lane.position(s, 0.0) for s in np.linspace(0.0, length, max(2, int(length)))])
+            for lane, length in zip(track.reference, track.lengths)
+        ]
+        if track is not None
+        else []
+    )
+    aspect = 1.0
+    if centres:
+        extent = np.ptp(np.concatenate(centres), axis=0)
+        aspect = float(np.clip(extent[1] / max(extent[0], 1e-6), 0.3, 2.0))
+    figure, axes = _figure(len(iterations), (6, 6 * aspect + 1))
+    for axis, k in zip(axes[0], iterations):
+        for centre in centres:
+            axis.plot(centre[:, 0], centre[:, 1], color="0.8", linewidth=6, zorder=0)
+        paths = trajectory(run, k, seed)
+        for agent, points in paths.items():
+            axis.plot(points[:, 0], points[:, 1], label=agent)
+            colour = axis.lines[-1].get_color()
+            axis.plot(points[0, 0], points[0, 1], "o", color=colour)  # start
+            axis.plot(points[-1, 0], points[-1, 1], "x", color=colour, markersize=9)  # where the race ended
+        steps = max(len(points) for points in paths.values()) - 1
+        axis.set_title(f"{run.name}: iteration {k}, {steps} steps")
+        axis.set_aspect("equal")
+        axis.legend()
+    env.close()
+    return _save(figure, path)
+
+
+def _save(figure: Any, path: str | os.PathLike) -> Path:
+    """The figure as a PNG at ``path``, written atomically (the format comes from the name, so it is given here)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, dpi=100, format="png")
+    write_atomically(path, buffer.getvalue())
+    return path

@@ -1,0 +1,96 @@
+"""
+Reading results folders: a *run* is a folder written by :func:`~sb3_difffp.experiments.config.run_experiment`
+(``config.yml`` and ``seed<k>/``), or one of its seed folders; and tables of rows as CSV.
+"""
+
+import csv
+import io
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pettingzoo import ParallelEnv
+
+from sb3_difffp.experiments.config import ExperimentConfig, load_config
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.run_directory import CONFIG_FILE, ExperimentDirectory, RunDirectory
+
+
+@dataclass
+class Run:
+    """One results folder: its name, config, and seed folders (each a FictitiousPlay save_dir)."""
+
+    name: str
+    config: ExperimentConfig
+    seed_dirs: list[Path]
+
+    def histories(self) -> list[list[dict[str, Any]]]:
+        """The history of every seed that has completed at least one iteration."""
+        found = [RunDirectory(seed_dir).read_history() for seed_dir in self.seed_dirs]
+        return [history for history in found if history]
+
+    def average_policy(self, seed_dir: Path, agent: str, seed: int, n_best_responses: int | None = None) -> MixturePolicy:
+        """The average strategy of ``agent`` in one seed folder, now or after ``n_best_responses`` iterations."""
+        pool = CheckpointPool.load(RunDirectory(seed_dir).pool(agent))
+        return pool.mixture(seed=seed, n_best_responses=n_best_responses)
+
+
+def load_run(path: str | os.PathLike, name: str | None = None) -> Run:
+    """
+    A run from its results folder or one seed folder of it.
+
+    :raises FileNotFoundError: if neither the folder nor its parent holds a ``config.yml``, or no seed has a pool
+    """
+    path = Path(path)
+    found = ExperimentDirectory.of(path)
+    if found is None:
+        raise FileNotFoundError(f"{path} is not a results folder: no {CONFIG_FILE} in it or above it (see `sb3-difffp fp`).")
+    experiment, runs = found
+    root, seed_dirs = experiment.path, [run.path for run in runs]
+    if not seed_dirs:
+        raise FileNotFoundError(f"{path} has no seed folder with pools yet: has `sb3-difffp fp` run on it?")
+    label = name or (root.name if root == path else f"{root.name}/{path.name}")
+    return Run(label, load_config(root / CONFIG_FILE), seed_dirs)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Tournaments
+
+
+def game_variant(config: ExperimentConfig, env_kwargs: dict[str, Any]) -> Callable[[], ParallelEnv]:
+    """
+    A factory of the config's game with some of its env_kwargs replaced (another racing track, say), checked to
+    give every player the observation and action shapes its saved policies were trained on.
+
+    :raises ValueError: if the game refuses the kwargs, or they change a player's spaces
+    """
+    make = config.env_fn(**env_kwargs)
+    try:
+        variant = make()
+    except TypeError as error:  # an unknown keyword
+        raise ValueError(f"env_kwargs {env_kwargs} do not fit the {config.game!r} game: {error}") from error
+    trained = config.env_fn()()
+    for agent in trained.possible_agents:
+        for kind in ("observation", "action"):
+            before = getattr(trained, f"{kind}_space")(agent).shape
+            after = getattr(variant, f"{kind}_space")(agent).shape
+            if before != after:
+                raise ValueError(
+                    f"env_kwargs {env_kwargs} change {agent}'s {kind} shape from {before} to {after}: the saved "
+                    f"policies cannot play that game. Change only what keeps the spaces (a racing track, a radius)."
+                )
+    trained.close()
+    variant.close()
+    return make
+
+
+def rows_csv(rows: list[dict[str, Any]]) -> str:
+    """Rows of dicts with the same keys, as CSV."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
