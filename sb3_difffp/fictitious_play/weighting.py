@@ -2,7 +2,8 @@
 
 ``k`` counts the best responses already in the average and ``alpha_0 = 1``, so the initial member ``pi_0``
 (a uniform-random policy) has weight 0 once the first best response joins. Used by
-:class:`~sb3_difffp.fictitious_play.pool.CheckpointPool` and by the exact grid fictitious play of the one-shot games.
+:class:`~sb3_difffp.fictitious_play.pool.CheckpointPool` and by
+:func:`~sb3_difffp.fictitious_play.matrix_games.matrix_fictitious_play` (fictitious play with exact best responses).
 """
 
 from collections.abc import Callable
