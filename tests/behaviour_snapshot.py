@@ -1,11 +1,13 @@
 """A digest of what small fictitious-play runs produce, to check that a refactoring changes no behaviour.
 
-Runs a tiny run of every game (the one-shot games, MPE-adversary, racing) with a diffusion and an SB3 learner,
-a tournament and a reference score, and writes their histories, pool manifests (member ids, weights, parameter
-hashes), tournament rows and scores to one JSON file. Two files from before and after a change must be equal::
+Runs a tiny run of every game (the one-shot games, MPE-adversary, racing) with diffusion and SB3 learners, a
+tournament and reference scorings, and writes their histories, pool manifests (member ids, weights, parameter
+hashes), tournament rows and scores to one JSON file. ``tests/test_behaviour.py`` compares a fresh digest with
+``tests/data/behaviour_snapshot.json``. A change that is meant to change results (a learner's default, an
+evaluation seed) writes the file anew, and says so in its commit::
 
-    OMP_NUM_THREADS=1 python benchmarks/behaviour_snapshot.py --out /tmp/before.json
-    OMP_NUM_THREADS=1 python benchmarks/behaviour_snapshot.py --out /tmp/after.json --compare /tmp/before.json
+    OMP_NUM_THREADS=1 python tests/behaviour_snapshot.py --out tests/data/behaviour_snapshot.json
+    OMP_NUM_THREADS=1 python tests/behaviour_snapshot.py --out /tmp/after.json --compare tests/data/behaviour_snapshot.json
 """
 
 import argparse
