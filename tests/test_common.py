@@ -60,6 +60,23 @@ def test_dict_observations_refused(model_class, by_class):
         (dict(learning_rate=-1), "learning_rate must be a positive number"),
         (dict(learning_rate=lambda _: 0.0), "learning_rate must be a positive number"),
         (dict(policy_kwargs=dict(sample_clip="x_0")), r"sample_clip.*'x0', 'xt', 'none'"),
+        (dict(batch_size=0), "batch_size must be an integer >= 1, got 0"),
+        (dict(batch_size="32"), "batch_size must be an integer >= 1, got '32'"),
+        (dict(batch_size=32.0), "batch_size must be an integer >= 1, got 32.0"),
+        (dict(gamma=2), r"gamma must be a number in \[0, 1\], got 2"),
+        (dict(gamma=-0.5), r"gamma must be a number in \[0, 1\], got -0.5"),
+        (dict(gamma="0.99"), r"gamma must be a number in \[0, 1\], got '0.99'"),
+        (dict(tau=-0.1), r"tau must be a number in \[0, 1\], got -0.1"),
+        (dict(tau=1.5), r"tau must be a number in \[0, 1\], got 1.5"),
+        (dict(buffer_size=0), "buffer_size must be an integer >= 1"),
+        (dict(learning_starts=-1), "learning_starts must be an integer >= 0"),
+        (dict(learning_starts=True), "learning_starts must be an integer >= 0"),
+        (dict(gradient_steps=0), "gradient_steps must be an integer >= 1, or -1"),
+        (dict(gradient_steps=-2), "gradient_steps must be an integer >= 1, or -1"),
+        (dict(train_freq=0), "train_freq must be an integer >= 1 .* or a tuple"),
+        (dict(train_freq=(1, "stp")), r"train_freq must be .*, got \(1, 'stp'\)"),
+        (dict(train_freq=(0, "step")), r"train_freq must be .*, got \(0, 'step'\)"),
+        (dict(train_freq=[1, "step"]), r"train_freq must be .*, got \[1, 'step'\]"),
     ],
 )
 def test_bad_arguments(model_class, kwargs, match):
@@ -80,6 +97,16 @@ def test_bad_arguments(model_class, kwargs, match):
 def test_bad_replay_buffer(model_class, kwargs, match):
     with pytest.raises(ValueError, match=match):
         model_class("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_bounds_of_the_off_policy_arguments_accepted(model_class):
+    model = model_class(
+        "MlpPolicy", "Pendulum-v1", batch_size=1, gamma=1, tau=0.0, buffer_size=1, learning_starts=0, gradient_steps=-1
+    )
+    assert (model.batch_size, model.gamma, model.tau, model.gradient_steps) == (1, 1, 0.0, -1)
+    model = model_class("MlpPolicy", "Pendulum-v1", train_freq=(2, "episode"), batch_size=np.int64(8), gamma=np.float32(0.9))
+    assert (model.train_freq.frequency, model.train_freq.unit.value) == (2, "episode")
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)

@@ -12,7 +12,7 @@ from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
-from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.type_aliases import GymEnv, TrainFrequencyUnit
 from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from torch.nn import functional as F
@@ -25,7 +25,7 @@ from sb3_difffp.common.buffers import (
 )
 from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
 from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy
-from sb3_difffp.common.validation import is_count, is_number
+from sb3_difffp.common.validation import is_count, is_int, is_number
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
 # chain samples each (one chain over 128 rows every 250 updates: under 1% of the training time).
@@ -44,6 +44,41 @@ def check_positive_learning_rate(learning_rate: Any) -> None:
     if not (is_number(start) and start > 0 and is_number(end) and end >= 0):
         shown = start if not (is_number(start) and start > 0) else end
         raise ValueError(f"learning_rate must be a positive number or a schedule of positive numbers, got {shown!r}.")
+
+
+TRAIN_FREQ_UNITS = ("step", "episode")
+
+
+def check_off_policy_arguments(**arguments: Any) -> None:
+    """
+    Refuse the SB3 off-policy arguments among ``arguments`` (buffer_size, learning_starts, batch_size, tau, gamma,
+    train_freq, gradient_steps) that no learner can train with; the others are left to the learner. DiffusionQL and
+    QSM check theirs on creation; the experiments check every learner's with this before a run starts.
+    """
+    checks = {
+        "buffer_size": (lambda v: is_int(v, 1), "an integer >= 1 (transitions)"),
+        "learning_starts": (is_count, "an integer >= 0 (environment steps)"),
+        "batch_size": (lambda v: is_int(v, 1), "an integer >= 1"),
+        "tau": (lambda v: is_number(v) and 0 <= v <= 1, "a number in [0, 1]"),
+        "gamma": (lambda v: is_number(v) and 0 <= v <= 1, "a number in [0, 1]"),
+        "train_freq": (
+            _is_train_freq,
+            "an integer >= 1 (environment steps) or a tuple (integer >= 1, 'step' or 'episode'), e.g. (2, 'episode')",
+        ),
+        "gradient_steps": (lambda v: is_int(v, 1) or (is_int(v) and v == -1), "an integer >= 1, or -1 (as many as steps)"),
+    }
+    for name, value in arguments.items():
+        if name in checks and not checks[name][0](value):
+            raise ValueError(f"{name} must be {checks[name][1]}, got {value!r}.")
+
+
+def _is_train_freq(value: Any) -> bool:
+    if isinstance(value, tuple):  # SB3 reads a list as a frequency
+        if len(value) != 2:
+            return False
+        frequency, unit = value
+        return is_int(frequency, 1) and (isinstance(unit, TrainFrequencyUnit) or unit in TRAIN_FREQ_UNITS)
+    return is_int(value, 1)
 
 
 def check_spaces(name: str, observation_space: spaces.Space | None, action_space: spaces.Space | None) -> None:
@@ -118,6 +153,13 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         policy: Any,
         env: GymEnv | str | None,
         learning_rate: Any,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
         *args: Any,
         n_diffusion_steps: int,
         beta_schedule: str,
@@ -129,6 +171,15 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         # Bad arguments fail here, before any environment is built.
         check_diffusion_arguments(n_diffusion_steps, beta_schedule)
         check_positive_learning_rate(learning_rate)
+        check_off_policy_arguments(
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+        )
         exploration_noise_range(exploration_noise_std, exploration_decay_steps)
         if max_grad_norm is not None and not (is_number(max_grad_norm) and max_grad_norm > 0):
             raise ValueError(f"max_grad_norm must be None (no clipping) or a number > 0, got {max_grad_norm!r}.")
@@ -141,6 +192,13 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             policy,
             env,
             learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
             *args,
             sde_support=False,
             supported_action_spaces=None,  # checked by check_spaces, with a message that says what to do instead

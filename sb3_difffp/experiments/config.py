@@ -25,6 +25,7 @@ The results folder holds ``config.yml`` (the config it was started with) and one
 seed, ``seed<k>/``; started again, every seed resumes where it stopped.
 """
 
+import ast
 import copy
 import functools
 import math
@@ -62,7 +63,8 @@ OPTIONAL_KEYS = {
 RESERVED_HYPERPARAMS = ("env", "seed", "policy", "n_timesteps", "n_envs")
 UNSUPPORTED_HYPERPARAMS = ("normalize", "frame_stack", "env_wrapper", "callback", "vec_env_wrapper", "n_envs_eval")
 # What a policy_kwargs string may name, as in rl-zoo3's files: dict(net_arch=[256, 256], activation_fn=nn.ReLU).
-_POLICY_KWARGS_NAMES: dict[str, Any] = {"dict": dict, "list": list, "tuple": tuple}
+POLICY_KWARGS_ACTIVATIONS = ("ReLU", "Tanh", "Mish", "ELU", "LeakyReLU", "SiLU", "GELU", "SELU", "Sigmoid", "Softplus")
+POLICY_KWARGS_OPTIMIZERS = ("Adam", "AdamW", "SGD", "RMSprop")
 
 
 class ConfigError(ValueError):
@@ -212,7 +214,7 @@ def resolve_algo(name: Any, where: str = "<config>") -> type[BaseAlgorithm]:
 def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -> dict[str, Any]:
     """
     The learner's keyword arguments from rl-zoo3-style hyperparameters: ``{zoo: ENV_ID}`` is replaced by that entry
-    of the learner's zoo file; a ``policy_kwargs`` string is evaluated (``dict``, ``nn.*``, ``th.*`` allowed);
+    of the learner's zoo file; a ``policy_kwargs`` string is read by :func:`parse_policy_kwargs` (never evaluated);
     ``"lin_X"`` learning rates become linear schedules; rl-zoo3's ``noise_type``/``noise_std`` become an action noise.
     Keys fictitious play sets itself (env, seed, policy, n_timesteps, n_envs) are dropped.
     """
@@ -229,15 +231,7 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -
     for key in RESERVED_HYPERPARAMS:
         kwargs.pop(key, None)
     if isinstance(kwargs.get("policy_kwargs"), str):
-        import torch as th
-        from torch import nn
-
-        try:
-            kwargs["policy_kwargs"] = eval(
-                kwargs["policy_kwargs"], {"__builtins__": {}, "nn": nn, "th": th, **_POLICY_KWARGS_NAMES}
-            )
-        except Exception as error:
-            raise ConfigError(f"{where}: policy_kwargs {kwargs['policy_kwargs']!r} cannot be read ({error}).") from error
+        kwargs["policy_kwargs"] = parse_policy_kwargs(kwargs["policy_kwargs"], where)
     for key in ("learning_rate", "action_lr"):
         value = kwargs.get(key)
         if isinstance(value, str):
@@ -252,6 +246,97 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -
     if noise_type is not None:
         kwargs["action_noise"] = ActionNoiseSpec(noise_type, float(noise_std or 0.1), where)
     return kwargs
+
+
+def policy_kwargs_names() -> dict[str, Any]:
+    """
+    The names a ``policy_kwargs`` string may use: the activation functions and optimizers of
+    :data:`POLICY_KWARGS_ACTIVATIONS` and :data:`POLICY_KWARGS_OPTIMIZERS`, as ``nn.X``, ``th.nn.X``, ``torch.nn.X``
+    and ``th.optim.X``, ``torch.optim.X``.
+    """
+    from torch import nn, optim
+
+    names: dict[str, Any] = {}
+    for name in POLICY_KWARGS_ACTIVATIONS:
+        for prefix in ("nn", "th.nn", "torch.nn"):
+            names[f"{prefix}.{name}"] = getattr(nn, name)
+    for name in POLICY_KWARGS_OPTIMIZERS:
+        for prefix in ("th.optim", "torch.optim"):
+            names[f"{prefix}.{name}"] = getattr(optim, name)
+    return names
+
+
+POLICY_KWARGS_ALLOWED = (
+    "numbers, strings, True/False/None, lists, tuples, {...} dicts, dict(key=value, ...), the activation functions "
+    f"nn.{', nn.'.join(POLICY_KWARGS_ACTIVATIONS)} (also as th.nn.X) and the optimizers "
+    f"th.optim.{', th.optim.'.join(POLICY_KWARGS_OPTIMIZERS)}"
+)
+
+
+def _dotted_name(node: ast.expr) -> str | None:
+    """``a.b.c`` for a chain of plain names, else None."""
+    parts = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return ".".join([node.id, *reversed(parts)])
+
+
+def parse_policy_kwargs(text: str, where: str) -> Any:
+    """
+    An rl-zoo3 ``policy_kwargs`` string, such as ``"dict(net_arch=[256, 256], activation_fn=nn.ReLU)"``, read as data:
+    it is parsed with :mod:`ast`, never evaluated, and may hold only what :data:`POLICY_KWARGS_ALLOWED` lists.
+
+    :param where: the file and key, for the error message
+    :raises ConfigError: on a string that does not parse, or any other expression (a call, an attribute, a name,
+        an operator), naming it and what is allowed
+    """
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except (SyntaxError, ValueError, RecursionError, MemoryError) as error:
+        raise ConfigError(f"{where}: policy_kwargs {text!r} cannot be read ({error}); it may hold {POLICY_KWARGS_ALLOWED}.") from error
+    names = policy_kwargs_names()
+
+    def refuse(node: ast.AST, why: str = "is not allowed") -> ConfigError:
+        expression = f"{text!r}" if node is tree.body else f"{text!r}: {ast.unparse(node)!r}"
+        return ConfigError(f"{where}: policy_kwargs {expression} {why}; it may hold {POLICY_KWARGS_ALLOWED}.")
+
+    def value(node: ast.expr) -> Any:
+        if isinstance(node, ast.Constant) and (node.value is None or isinstance(node.value, (bool, int, float, str))):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            operand = node.operand
+            if isinstance(operand, ast.Constant) and type(operand.value) in (int, float):
+                return -operand.value if isinstance(node.op, ast.USub) else operand.value
+            raise refuse(node, "is not allowed (a sign goes before a number only)")
+        if isinstance(node, ast.List):
+            return [value(item) for item in node.elts]
+        if isinstance(node, ast.Tuple):
+            return tuple(value(item) for item in node.elts)
+        if isinstance(node, ast.Dict):
+            if any(key is None for key in node.keys):
+                raise refuse(node, "is not allowed (no ** unpacking)")
+            result = {}
+            for key_node, item in zip(node.keys, node.values, strict=True):
+                key = value(key_node)  # type: ignore[arg-type]
+                if not isinstance(key, (str, int, float, bool, type(None), tuple)):
+                    raise refuse(key_node, "is not allowed as a dict key")  # type: ignore[arg-type]
+                result[key] = value(item)
+            return result
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict":
+            if node.args or any(keyword.arg is None for keyword in node.keywords):
+                raise refuse(node, "is not allowed (dict(...) takes key=value arguments only)")
+            return {keyword.arg: value(keyword.value) for keyword in node.keywords}
+        if isinstance(node, (ast.Name, ast.Attribute)):
+            name = _dotted_name(node)
+            if name in names:
+                return names[name]
+            raise refuse(node, "is not allowed (not one of the names listed)")
+        raise refuse(node)
+
+    return value(tree.body)
 
 
 @dataclass(frozen=True)
