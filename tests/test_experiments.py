@@ -282,3 +282,182 @@ def test_seeds_outside_the_config_are_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"seeds \[7\] are not among the config's seeds \[0\]"):
         run_experiment(TINY, tmp_path / "out", seeds=[0, 7])
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# policy_kwargs strings are read as data, never evaluated
+
+
+def _zoo_policy_kwargs_strings() -> list[str]:
+    """Every policy_kwargs string of the shipped zoo files and fp configs, and of rl-zoo3's own files if installed."""
+    root = Path(__file__).resolve().parents[1] / "zoo_configs"
+    files = sorted(root.glob("*.yml")) + sorted(root.glob("fp/*.yml"))
+    try:
+        import rl_zoo3
+
+        files += sorted((Path(rl_zoo3.__file__).parent / "hyperparams").glob("*.yml"))
+    except ImportError:  # pragma: no cover - rl-zoo3 is a test dependency
+        pass
+    found = set()
+    for path in files:
+        data = yaml.safe_load(path.read_text()) or {}
+        entries = [data.get("hyperparams", {})] if "game" in data else list(data.values())
+        for entry in entries:
+            if isinstance(entry, dict) and isinstance(entry.get("policy_kwargs"), str):
+                found.add(entry["policy_kwargs"])
+    return sorted(found)
+
+
+POLICY_KWARGS_IN_USE = [
+    *_zoo_policy_kwargs_strings(),
+    "dict(net_arch=[16])",  # the tests and notebooks
+    "dict(net_arch=[64, 64], activation_fn=nn.ReLU)",
+    "dict(net_arch=[32, 32], activation_fn=th.nn.Mish, optimizer_class=th.optim.AdamW, optimizer_kwargs=dict(eps=1e-5))",
+    "{'net_arch': (64, 64), 'activation_fn': nn.Tanh, 'log_std_init': -2.5, 'ortho_init': False, 'x': None}",
+]
+
+
+@pytest.mark.parametrize("text", [t for t in POLICY_KWARGS_IN_USE if "RMSpropTFLike" not in t])
+def test_policy_kwargs_in_use_read_as_before(text):
+    """Each string reads to what Python's evaluation of it gives (as rl-zoo3 reads them), with no evaluation."""
+    import torch as th
+    from torch import nn
+
+    from sb3_difffp.experiments.config import parse_policy_kwargs
+
+    expected = eval(text, {"__builtins__": {}, "dict": dict, "nn": nn, "th": th})  # trusted strings of this test
+    assert parse_policy_kwargs(text, "test") == expected
+    assert preprocess_hyperparams({"policy_kwargs": text}, "sac", "test")["policy_kwargs"] == expected
+
+
+MALICIOUS = [
+    "().__class__.__base__.__subclasses__()",
+    "__import__('os').system('touch {marker}')",
+    "dict(net_arch=__import__('os').system('touch {marker}'))",
+    "[c for c in ().__class__.__base__.__subclasses__() if c.__name__ == 'Popen'][0](['touch', '{marker}'])",
+    "(lambda: __import__('os').system('touch {marker}'))()",
+    "lambda: 0",
+    "nn.ReLU.__init__.__globals__",
+    "th.optim.Adam.__init__.__globals__['__builtins__']",
+    "th.load('{marker}')",
+    "nn.Module",
+    "open('{marker}', 'w')",
+    "eval('1')",
+    "dict(**{{'a': 1}})",
+    "dict([('a', 1)])",
+    "{{**dict(a=1)}}",
+    "dict(net_arch=[64] * 2)",
+    "-nn.ReLU",
+    "{{1, 2}}",
+    "x",
+]
+
+
+@pytest.mark.parametrize("template", MALICIOUS)
+def test_policy_kwargs_other_than_data_refused(tmp_path, template, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    marker = tmp_path / "marker"
+    text = template.format(marker=marker)
+    path = write(tmp_path / "evil.yml", dict(TINY, hyperparams={"policy_kwargs": text}))
+    with pytest.raises(ConfigError) as error:
+        load_config(path)
+    message = str(error.value)
+    assert message.startswith(f"{path}: hyperparams: policy_kwargs {text!r}")
+    assert "is not allowed" in message and "it may hold numbers, strings" in message and "nn.ReLU" in message
+    assert not marker.exists()
+
+
+def test_results_folder_with_a_malicious_config_is_refused_by_every_reader(mpe_runs, tmp_path, capsys, monkeypatch):
+    import shutil
+
+    monkeypatch.chdir(tmp_path)
+    shared = tmp_path / "shared"
+    shutil.copytree(mpe_runs[0], shared)
+    config = yaml.safe_load((shared / "config.yml").read_text())
+    config["hyperparams"]["policy_kwargs"] = "__import__('os').system('touch marker')"
+    (shared / "config.yml").write_text(yaml.safe_dump(config))
+    for argv in (["plot", str(shared)], ["tournament", str(shared), str(mpe_runs[1])], ["exploitability", str(shared)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"sb3-difffp {argv[0]}: {shared / 'config.yml'}: hyperparams: policy_kwargs")
+        assert len(err.splitlines()) == 1
+    assert not (tmp_path / "marker").exists()
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# hyperparameters are checked before anything is written
+
+
+@pytest.mark.parametrize(
+    ("algo", "hyperparams", "match"),
+    [
+        ("td3", {"learnin_starts": 20}, "'learnin_starts' is not a hyperparameter of TD3: did you mean 'learning_starts'?"),
+        ("diffusion_ql", {"n_diffusion_step": 3}, "'n_diffusion_step' is not a hyperparameter of DiffusionQL: did you mean"),
+        ("qsm", {"zzz": 1}, "'zzz' is not a hyperparameter of QSM: it takes action_noise, batch_size"),
+        ("sac", {"batch_size": "32"}, "hyperparams: batch_size must be an integer >= 1, got '32'"),
+        ("td3", {"learning_rate": -0.001}, "hyperparams: learning_rate must be a number > 0 or a schedule, got -0.001"),
+        ("diffusion_ql", {"gamma": 2}, r"gamma must be a number in \[0, 1\], got 2"),
+        ("diffusion_ql", {"tau": -0.1}, r"tau must be a number in \[0, 1\], got -0.1"),
+        ("qsm", {"train_freq": [1, "stp"]}, r"train_freq must be .*, got \(1, 'stp'\)"),
+        ("sac", {"learning_rate": "lin_x"}, "learning_rate 'lin_x': give a number or 'lin_<initial value>'"),
+        ("sac", {"noise_type": "normal", "noise_std": "big"}, "noise_std must be a number >= 0, got 'big'"),
+    ],
+)
+def test_hyperparams_checked_against_the_learner(tmp_path, algo, hyperparams, match):
+    config = dict(TINY, algo=algo, hyperparams=hyperparams)
+    with pytest.raises(ConfigError, match=match):
+        load_config(config)
+    with pytest.raises(ConfigError, match=match):
+        run_experiment(config, tmp_path / "never")
+    assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize(
+    ("algo", "hyperparams", "match"),
+    [
+        ("qsm", {"q_score_scale": "3"}, r"hyperparams of 'player_0' are refused by QSM: q_score_scale \(M_q\) must be > 0"),
+        ("diffusion_ql", {"n_diffusion_steps": 0}, "refused by DiffusionQL: n_diffusion_steps must be an integer >= 1"),
+        ("sac", {"policy_kwargs": "dict(net_arch=[16], foo=1)"}, "refused by SAC: .*unexpected keyword argument 'foo'"),
+        ("diffusion_ql", {"policy_kwargs": {"sample_clip": "x_0"}}, "refused by DiffusionQL: .*sample_clip"),
+    ],
+)
+def test_learners_built_before_anything_is_written(tmp_path, capsys, algo, hyperparams, match):
+    """Values of a right name but a wrong type or range: the learner built on the game's spaces refuses them."""
+    config = write(tmp_path / "bad.yml", dict(TINY, algo=algo, hyperparams=hyperparams))
+    load_config(config)  # the names are right
+    with pytest.raises(ConfigError, match=match):
+        run_experiment(config, tmp_path / "never")
+    assert not (tmp_path / "never").exists()
+    assert main(["fp", str(config), "--out", str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"sb3-difffp fp: {config}: hyperparams of 'player_0' are refused by") and len(err.splitlines()) == 1
+    assert not (tmp_path / "never").exists()
+
+
+def test_check_of_the_learners_leaves_the_random_streams_alone():
+    import random
+
+    import torch as th
+
+    from sb3_difffp.experiments.config import check_learners
+
+    config = load_config(dict(TINY, algo="diffusion_ql"))
+    random.seed(1), np.random.seed(1), th.manual_seed(1)
+    expected = random.random(), np.random.rand(), th.rand(1).item()
+    random.seed(1), np.random.seed(1), th.manual_seed(1)
+    check_learners(config)
+    assert (random.random(), np.random.rand(), th.rand(1).item()) == expected
+
+
+def test_fixed_config_runs_where_the_typo_was_refused(tmp_path, capsys):
+    path = write(tmp_path / "typo.yml", dict(TINY, n_iterations=1, hyperparams={"learnin_starts": 20}))
+    out = tmp_path / "results"
+    assert main(["fp", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert (
+        err
+        == f"sb3-difffp fp: {path}: hyperparams: 'learnin_starts' is not a hyperparameter of TD3: did you mean 'learning_starts'?\n"
+    )
+    assert not (out / "config.yml").exists()
+    write(path, dict(TINY, n_iterations=1))
+    assert main(["fp", str(path), "--out", str(out), "--no-progress-bar", "--verbose", "0"]) == 0

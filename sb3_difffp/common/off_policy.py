@@ -51,11 +51,12 @@ TRAIN_FREQ_UNITS = ("step", "episode")
 
 def check_off_policy_arguments(**arguments: Any) -> None:
     """
-    Refuse the SB3 off-policy arguments among ``arguments`` (buffer_size, learning_starts, batch_size, tau, gamma,
-    train_freq, gradient_steps) that no learner can train with; the others are left to the learner. DiffusionQL and
+    Refuse the SB3 off-policy arguments among ``arguments`` (learning_rate, buffer_size, learning_starts, batch_size,
+    tau, gamma, train_freq, gradient_steps) that no learner can train with; the others are left to the learner. DiffusionQL and
     QSM check theirs on creation; the experiments check every learner's with this before a run starts.
     """
     checks = {
+        "learning_rate": (lambda v: callable(v) or (is_number(v) and v > 0), "a number > 0 or a schedule"),
         "buffer_size": (lambda v: is_int(v, 1), "an integer >= 1 (transitions)"),
         "learning_starts": (is_count, "an integer >= 0 (environment steps)"),
         "batch_size": (lambda v: is_int(v, 1), "an integer >= 1"),

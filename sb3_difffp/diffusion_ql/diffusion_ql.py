@@ -150,7 +150,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             raise ValueError(f"Unknown policy_improvement {policy_improvement!r}: choose one of {allowed}.")
         if not is_count(action_gradient_steps):
             raise ValueError(f"action_gradient_steps must be an integer >= 0, got {action_gradient_steps!r}.")
-        if not action_lr > 0:
+        if not (is_number(action_lr) and action_lr > 0):
             raise ValueError(f"action_lr must be > 0, got {action_lr!r}.")
         if action_grad_norm != "auto" and not (is_number(action_grad_norm) and action_grad_norm > 0):
             raise ValueError(f"action_grad_norm must be 'auto' or a number > 0, got {action_grad_norm!r}.")
@@ -158,7 +158,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             raise ValueError(f"refinement_radius must be None (no limit) or a number > 0, got {refinement_radius!r}.")
         if not is_count(refinement_starts):
             raise ValueError(f"refinement_starts must be an integer >= 0 (gradient steps), got {refinement_starts!r}.")
-        if not eta >= 0:
+        if not (is_number(eta) and eta >= 0):
             raise ValueError(f"eta must be >= 0, got {eta!r}.")
 
         super().__init__(

@@ -27,20 +27,27 @@ seed, ``seed<k>/``; started again, every seed resumes where it stopped.
 
 import ast
 import copy
+import difflib
 import functools
+import inspect
 import math
 import os
+import random
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+import numpy as np
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import ALGORITHMS, algorithm_class, hyperparams_path
 from sb3_difffp.common.io import write_atomically
-from sb3_difffp.common.validation import is_int
+from sb3_difffp.common.off_policy import check_off_policy_arguments
+from sb3_difffp.common.validation import is_int, is_number
 from sb3_difffp.envs.games import GAMES
 from sb3_difffp.fictitious_play.run_directory import ExperimentDirectory
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
@@ -239,13 +246,60 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -
                 raise ConfigError(f"{where}: {key} {value!r}: give a number or 'lin_<initial value>'.")
             from stable_baselines3.common.utils import LinearSchedule
 
-            kwargs[key] = LinearSchedule(float(value[4:]), 0.0, 1.0)
+            try:
+                initial = float(value[4:])
+            except ValueError as error:
+                raise ConfigError(f"{where}: {key} {value!r}: give a number or 'lin_<initial value>'.") from error
+            kwargs[key] = LinearSchedule(initial, 0.0, 1.0)
     if "train_freq" in kwargs and isinstance(kwargs["train_freq"], list):
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
     noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
     if noise_type is not None:
+        if noise_std is not None and not (is_number(noise_std) and noise_std >= 0):
+            raise ConfigError(f"{where}: noise_std must be a number >= 0, got {noise_std!r}.")
         kwargs["action_noise"] = ActionNoiseSpec(noise_type, float(noise_std or 0.1), where)
+    check_hyperparams(kwargs, algo, where)
     return kwargs
+
+
+def learner_parameters(algo_class: type) -> set[str] | None:
+    """
+    The keyword arguments a learner class takes, from the signatures of its constructors (following ``**kwargs`` up
+    to the class that spells them out); None if every constructor takes ``**kwargs``.
+    """
+    names: set[str] = set()
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    for cls in algo_class.__mro__:
+        if "__init__" not in vars(cls):
+            continue
+        parameters = list(inspect.signature(cls.__init__).parameters.values())[1:]  # without self
+        names |= {parameter.name for parameter in parameters if parameter.kind in named}
+        if not any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in parameters):
+            return names
+    return None
+
+
+def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str) -> None:
+    """
+    Refuse a learner's keyword arguments that its constructor does not take (naming the closest one it does), and the
+    SB3 off-policy arguments no learner can train with (``batch_size``, ``gamma``, ``tau``, ... of
+    :func:`~sb3_difffp.common.off_policy.check_off_policy_arguments`), before anything is built.
+
+    :raises ConfigError: naming ``where``, the key and what is allowed
+    """
+    algo_class = resolve_algo(algo, where)
+    allowed = learner_parameters(algo_class)
+    if allowed is not None:
+        allowed -= {"policy", "env", "seed", "_init_setup_model"}
+        for key in kwargs:
+            if key not in allowed:
+                close = difflib.get_close_matches(key, sorted(allowed), n=1)
+                hint = f"did you mean {close[0]!r}?" if close else f"it takes {', '.join(sorted(allowed))}."
+                raise ConfigError(f"{where}: {key!r} is not a hyperparameter of {algo_class.__name__}: {hint}")
+    try:
+        check_off_policy_arguments(**kwargs)
+    except ValueError as error:
+        raise ConfigError(f"{where}: {error}") from error
 
 
 def policy_kwargs_names() -> dict[str, Any]:
@@ -296,7 +350,9 @@ def parse_policy_kwargs(text: str, where: str) -> Any:
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except (SyntaxError, ValueError, RecursionError, MemoryError) as error:
-        raise ConfigError(f"{where}: policy_kwargs {text!r} cannot be read ({error}); it may hold {POLICY_KWARGS_ALLOWED}.") from error
+        raise ConfigError(
+            f"{where}: policy_kwargs {text!r} cannot be read ({error}); it may hold {POLICY_KWARGS_ALLOWED}."
+        ) from error
     names = policy_kwargs_names()
 
     def refuse(node: ast.AST, why: str = "is not allowed") -> ConfigError:
@@ -387,6 +443,56 @@ def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorit
     return algos, {player: kwargs_for(player) for player in players}
 
 
+class _SpacesEnv(gym.Env):
+    """An environment with a player's spaces that is never stepped: what :func:`check_learners` builds learners on."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space):
+        self.observation_space = observation_space
+        self.action_space = action_space
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:  # pragma: no cover - never stepped
+        return self.observation_space.sample(), 0.0, True, False, {}
+
+
+def check_learners(config: ExperimentConfig) -> None:
+    """
+    Build each player's learner once, with its hyperparameters, on that player's spaces: a value of the right name but
+    of a wrong type or range fails here, before anything is written, not at the first best response. The global
+    random states are put back as they were, and the learners are thrown away.
+
+    :raises ConfigError: naming the config, the player, the learner and the learner's message
+    """
+    import torch as th
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    algos, algo_kwargs = learner_kwargs(config)
+    game = config.env_fn()()
+    states = random.getstate(), np.random.get_state(), th.get_rng_state()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for player, algo_class in algos.items():
+                spaces = game.observation_space(player), game.action_space(player)
+                env = DummyVecEnv([functools.partial(_SpacesEnv, *spaces)] * config.n_envs)
+                try:
+                    algo_class(config.policy, env, **{**copy.deepcopy(algo_kwargs[player]), "verbose": 0})
+                except (TypeError, ValueError, AssertionError, KeyError) as error:
+                    raise ConfigError(
+                        f"{config.source}: hyperparams of {player!r} are refused by {algo_class.__name__}: {error}"
+                    ) from error
+                finally:
+                    env.close()
+    finally:
+        random.setstate(states[0])
+        np.random.set_state(states[1])
+        th.set_rng_state(states[2])
+        game.close()
+
+
 def run_experiment(
     config: ExperimentConfig | str | os.PathLike | dict[str, Any],
     out: str | os.PathLike,
@@ -406,6 +512,7 @@ def run_experiment(
         config = load_config(config)
     if seeds is not None and not set(seeds) <= set(config.seeds):
         raise ConfigError(f"seeds {sorted(set(seeds) - set(config.seeds))} are not among the config's seeds {config.seeds}.")
+    check_learners(config)
     experiment = ExperimentDirectory(out)
     experiment.path.mkdir(parents=True, exist_ok=True)
     stored_path = experiment.config_file

@@ -9,6 +9,7 @@ from torch.nn import functional as F
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.common.validation import is_number
 from sb3_difffp.qsm.policies import MlpPolicy, QSMPolicy
 
 SelfQSM = TypeVar("SelfQSM", bound="QSM")
@@ -113,13 +114,13 @@ class QSM(DiffusionOffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        if not q_score_scale > 0:
+        if not (is_number(q_score_scale) and q_score_scale > 0):
             raise ValueError(f"q_score_scale (M_q) must be > 0, got {q_score_scale!r}.")
         if q_score_normalization not in Q_SCORE_NORMALIZATIONS:
             allowed = ", ".join(map(repr, Q_SCORE_NORMALIZATIONS))
             raise ValueError(f"Unknown q_score_normalization {q_score_normalization!r}: choose one of {allowed}.")
         for name, value in (("target_policy_noise", target_policy_noise), ("target_noise_clip", target_noise_clip)):
-            if not value >= 0:
+            if not (is_number(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}.")
 
         super().__init__(
