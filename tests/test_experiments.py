@@ -454,10 +454,8 @@ def test_fixed_config_runs_where_the_typo_was_refused(tmp_path, capsys):
     out = tmp_path / "results"
     assert main(["fp", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert (
-        err
-        == f"sb3-difffp fp: {path}: hyperparams: 'learnin_starts' is not a hyperparameter of TD3: did you mean 'learning_starts'?\n"
-    )
+    expected = f"{path}: hyperparams: 'learnin_starts' is not a hyperparameter of TD3: did you mean 'learning_starts'?"
+    assert err == f"sb3-difffp fp: {expected}\n"
     assert not (out / "config.yml").exists()
     write(path, dict(TINY, n_iterations=1))
     assert main(["fp", str(path), "--out", str(out), "--no-progress-bar", "--verbose", "0"]) == 0
