@@ -244,8 +244,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def error_line(error: BaseException) -> str:
+    """
+    An error a user can fix, in one line: the message of our checks (ConfigError, ManifestError, ... all name the file
+    and the key), an OSError with the file it concerns, invalid JSON with where it is invalid.
+    """
+    if isinstance(error, OSError) and error.filename is not None:
+        files = f"{error.filename}" + (f" -> {error.filename2}" if error.filename2 is not None else "")
+        return f"{error.strerror or error}: {files}"
+    if isinstance(error, json.JSONDecodeError):
+        return f"a file is not valid JSON ({error}); run with --debug to see which"
+    return " ".join(str(error).split()) or type(error).__name__
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="on an error, its full traceback, not one line (give it first: sb3-difffp --debug fp ...)",
+    )
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
@@ -254,12 +272,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         value = getattr(args, name, None)
         if value is not None and value < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-    from sb3_difffp.experiments.config import ConfigError
-
     try:
         return args.handler(args)
-    except (ConfigError, FileNotFoundError, ImportError) as error:
-        print(f"sb3-difffp {args.command}: {error}", file=sys.stderr)
+    # Bad input (ValueError: ConfigError, ManifestError, CheckpointIntegrityError, invalid JSON ...), files that
+    # cannot be read or written, an optional dependency missing: one line, exit status 2; --debug re-raises.
+    except (ValueError, OSError, ImportError) as error:
+        if args.debug:
+            raise
+        print(f"sb3-difffp {args.command}: {error_line(error)}", file=sys.stderr)
         return 2
 
 

@@ -1,4 +1,11 @@
+import errno
+import json
+import os
+import shutil
+from pathlib import Path
+
 import pytest
+import yaml
 
 from sb3_difffp import QSM, DiffusionQL
 from sb3_difffp.cli import main
@@ -32,3 +39,156 @@ def test_bad_arguments(argv, message, capsys):
     with pytest.raises(SystemExit):
         main(argv)
     assert message in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# every verb fails in one line on a broken or unreadable folder
+
+TINY = {
+    "game": "hide_and_seek",
+    "algo": "td3",
+    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
+    "n_iterations": 1,
+    "br_timesteps": 50,
+    "eval_episodes": 5,
+    "seeds": [0],
+}
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A results folder of one finished iteration, copied by each test that breaks it."""
+    from sb3_difffp.experiments import run_experiment
+
+    out = tmp_path_factory.mktemp("finished") / "run"
+    run_experiment(TINY, out)
+    return out
+
+
+@pytest.fixture
+def run_copy(finished_run, tmp_path):
+    shutil.copytree(finished_run, tmp_path / "run")
+    return tmp_path / "run"
+
+
+def one_line(capsys, verb: str) -> str:
+    err = capsys.readouterr().err
+    assert err.startswith(f"sb3-difffp {verb}: ") and err.endswith("\n") and len(err.splitlines()) == 1, err
+    return err.removeprefix(f"sb3-difffp {verb}: ").rstrip("\n")
+
+
+def write_config(path: Path, config: dict) -> Path:
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def test_truncated_history(run_copy, capsys):
+    history = run_copy / "seed0" / "history.json"
+    history.write_text(history.read_text()[:25])
+    assert main(["plot", str(run_copy)]) == 2
+    assert one_line(capsys, "plot").startswith(f"{history} is not valid JSON (")
+    config = write_config(run_copy.parent / "tiny.yml", dict(TINY, n_iterations=2))
+    assert main(["fp", str(config), "--out", str(run_copy)]) == 2
+    assert one_line(capsys, "fp").startswith(f"{history} is not valid JSON (")
+    with pytest.raises(ValueError, match="is not valid JSON"):
+        main(["--debug", "plot", str(run_copy)])  # the whole traceback
+
+
+def test_broken_run_file(run_copy, capsys):
+    run_file = run_copy / "seed0" / "run.json"
+    run_file.write_text('{"agents": ')
+    config = write_config(run_copy.parent / "tiny.yml", dict(TINY, n_iterations=2))
+    assert main(["fp", str(config), "--out", str(run_copy)]) == 2
+    assert one_line(capsys, "fp").startswith(f"{run_file} is not valid JSON (")
+    assert main(["exploitability", str(run_copy)]) == 2
+    assert one_line(capsys, "exploitability").startswith(f"{run_file} is not valid JSON (")
+
+
+def test_broken_manifest(run_copy, finished_run, capsys):
+    manifest = run_copy / "seed0" / "pools" / "player_0" / "manifest.json"
+    manifest.write_text(manifest.read_text()[:40])
+    assert main(["tournament", str(run_copy), str(finished_run)]) == 2
+    assert str(manifest) in one_line(capsys, "tournament")
+    config = write_config(run_copy.parent / "tiny.yml", dict(TINY, n_iterations=2))
+    assert main(["fp", str(config), "--out", str(run_copy)]) == 2
+    assert str(manifest) in one_line(capsys, "fp")
+
+
+def test_missing_and_unknown_folders(tmp_path, capsys):
+    assert main(["fp", str(tmp_path / "missing.yml")]) == 2
+    assert one_line(capsys, "fp") == f"No config file at {tmp_path / 'missing.yml'}."
+    for verb in ("plot", "exploitability"):
+        assert main([verb, str(tmp_path)]) == 2
+        assert one_line(capsys, verb).startswith(f"{tmp_path} is not a results folder")
+    (tmp_path / "config.yml").unlink(missing_ok=True)
+
+
+def test_missing_config_of_a_results_folder(run_copy, capsys):
+    (run_copy / "config.yml").unlink()
+    assert main(["plot", str(run_copy)]) == 2
+    assert one_line(capsys, "plot").startswith(f"{run_copy} is not a results folder: no config.yml")
+
+
+def test_plot_of_a_run_with_no_finished_iteration(run_copy, capsys):
+    (run_copy / "seed0" / "history.json").unlink()
+    assert main(["plot", str(run_copy)]) == 2
+    assert one_line(capsys, "plot").startswith("run: no finished iteration yet, nothing to plot")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_folder(tmp_path, capsys):
+    config = write_config(tmp_path / "tiny.yml", TINY)
+    folder = tmp_path / "read_only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        assert main(["fp", str(config), "--out", str(folder)]) == 2
+        assert one_line(capsys, "fp") == f"Permission denied: {folder / 'config.yml'}"
+    finally:
+        folder.chmod(0o755)
+
+
+def test_unwritable_folder_names_the_file(tmp_path, capsys, monkeypatch):
+    """What a read-only folder does, for a test run as root: the write is refused."""
+    import tempfile
+
+    def refused(*args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied", "the temporary's own name")
+
+    monkeypatch.setattr(tempfile, "mkstemp", refused)
+    config = write_config(tmp_path / "tiny.yml", TINY)
+    assert main(["fp", str(config), "--out", str(tmp_path / "out")]) == 2
+    assert one_line(capsys, "fp") == f"Permission denied: {tmp_path / 'out' / 'config.yml'}"
+
+
+def test_errors_in_one_line():
+    from sb3_difffp.cli import error_line
+
+    assert (
+        error_line(FileNotFoundError(errno.ENOENT, "No such file or directory", "/x/y")) == "No such file or directory: /x/y"
+    )
+    assert (
+        error_line(OSError(errno.EXDEV, "Invalid cross-device link", "/a", None, "/b"))
+        == "Invalid cross-device link: /a -> /b"
+    )
+    assert error_line(ValueError("two\nlines")) == "two lines"
+    assert error_line(json.JSONDecodeError("Expecting value", "", 0)).startswith("a file is not valid JSON (Expecting value")
+
+
+def test_leftover_temporaries_removed_on_resume(run_copy, capsys):
+    seed = run_copy / "seed0"
+    leftovers = [
+        seed / "pools" / "player_0" / ".manifest.json.abcd1234.tmp",
+        seed / "pools" / "player_1" / ".iteration_0002.zip.x_9kq0zz.tmp",
+        seed / "staging" / ".iteration_0002_player_0.zip.qqqqqqqq.tmp",
+        seed / ".history.json.0123abcd.tmp",
+    ]
+    for path in leftovers:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"half a file")
+    others = {path: path.read_bytes() for path in (seed / "pools").rglob("*") if path.is_file() and path not in leftovers}
+    config = write_config(run_copy.parent / "tiny.yml", dict(TINY, n_iterations=2))
+    assert main(["fp", str(config), "--out", str(run_copy), "--no-progress-bar", "--verbose", "0"]) == 0
+    assert not any(path.exists() for path in leftovers)
+    assert all(path.read_bytes() == data for path, data in others.items() if path.name != "manifest.json")
+    assert [record["iteration"] for record in json.loads((seed / "history.json").read_text())] == [1, 2]

@@ -1,11 +1,20 @@
 """The run folder's layout, its records, and the atomic writes behind them."""
 
+import errno
 import json
 import os
+import tempfile
 
 import pytest
 
-from sb3_difffp.common.io import save_model_atomically, write_atomically, write_json_atomically
+from sb3_difffp.common.io import (
+    DamagedFileError,
+    is_temporary,
+    remove_temporaries,
+    save_model_atomically,
+    write_atomically,
+    write_json_atomically,
+)
 from sb3_difffp.fictitious_play.run_directory import ExperimentDirectory, RunDirectory
 
 
@@ -78,3 +87,103 @@ def test_failed_write_keeps_the_old_file(tmp_path):
         write_atomically(path, "not bytes")  # type: ignore[arg-type]
     assert path.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["file.bin"]
+
+
+def test_a_full_disk_names_the_file(tmp_path, monkeypatch):
+    path = tmp_path / "history.json"
+
+    def full(fd):  # a full disk shows when the data reach it
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError) as error:
+        write_atomically(path, b"data")
+    assert (error.value.errno, error.value.filename) == (errno.ENOSPC, str(path))
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "match"),
+    [
+        ("history.json", '[{"iteration": 1, "exploi', r"history\.json is not valid JSON \(.*\): the file is damaged"),
+        ("history.json", "", r"history\.json is not valid JSON"),
+        ("history.json", '{"iteration": 1}', r"history\.json must hold a JSON list of records, one per iteration, got dict"),
+        ("history.json", "[1, 2]", r"history\.json must hold a JSON list of records \(objects\)"),
+        ("run.json", '{"seed": ', r"run\.json is not valid JSON"),
+        ("run.json", "[]", r"run\.json must hold a JSON object \(the run's settings\), got list"),
+    ],
+)
+def test_damaged_records_name_their_file(tmp_path, name, text, match):
+    run = RunDirectory(tmp_path).create()
+    (tmp_path / name).write_text(text)
+    read = run.read_history if name == "history.json" else run.read_run
+    with pytest.raises(DamagedFileError, match=match) as error:
+        read()
+    assert str(tmp_path / name) in str(error.value) and isinstance(error.value, ValueError)
+    (tmp_path / name).write_bytes(b"\xff\xfe")
+    with pytest.raises(DamagedFileError, match="is not valid JSON"):
+        read()
+
+
+def test_temporaries_are_the_names_of_atomic_writes(tmp_path):
+    fd, name = tempfile.mkstemp(dir=tmp_path, prefix=".manifest.json.", suffix=".tmp")
+    os.close(fd)
+    assert is_temporary(tmp_path / os.path.basename(name))
+    assert is_temporary(tmp_path / ".iteration_0002.zip.k2_9ab0x.tmp")
+    for other in (
+        "manifest.json",
+        "notes.tmp",
+        ".notes.tmp",
+        ".manifest.json.tmp",
+        "a.manifest.json.abcdefgh.tmp",
+        ".x.ABCDEFGH.tmp",
+    ):
+        assert not is_temporary(tmp_path / other), other
+
+
+def test_leftover_temporaries_removed_when_a_run_starts(tmp_path):
+    """Writes killed between write and rename leave temporaries: the next start removes those, and nothing else."""
+    run = RunDirectory(tmp_path / "seed0").create()
+    pool = run.pool("ego")
+    pool.mkdir(parents=True)
+    (run.path / "scores" / "sac_40steps").mkdir(parents=True)
+    leftovers = [
+        pool / ".manifest.json.a1b2c3d4.tmp",
+        pool / ".iteration_0002.zip.x_9kq0zz.tmp",
+        run.staging / ".iteration_0003_ego.zip.qqqqqqqq.tmp",
+        run.path / ".history.json.0123abcd.tmp",
+        run.path / "scores" / "sac_40steps" / ".after_0001.json.abcdefgh.tmp",
+    ]
+    kept = [
+        pool / "manifest.json",
+        pool / "iteration_0002.zip",
+        run.staging / "iteration_0003_ego.zip",
+        run.path / "history.json",
+        run.path / "notes.tmp",
+        run.path / ".notes.tmp",
+        run.staging / "iteration_0003_ego.tmp.pkl",
+    ]
+    for path in leftovers + kept:
+        path.write_bytes(b"x")
+    outside = tmp_path / ".config.yml.abcdefgh.tmp"  # the experiment folder's: another run's business
+    outside.write_bytes(b"x")
+    (run.path / "link").symlink_to(tmp_path)
+    folder = tmp_path / "elsewhere"
+    folder.mkdir()
+    (folder / ".manifest.json.a1b2c3d4.tmp").write_bytes(b"x")
+    (run.path / "linked").symlink_to(folder)
+
+    RunDirectory(run.path).create()
+    assert not any(path.exists() for path in leftovers)
+    assert all(path.read_bytes() == b"x" for path in kept)
+    assert outside.exists() and (folder / ".manifest.json.a1b2c3d4.tmp").exists()  # links are not followed
+    assert remove_temporaries(run.path) == []
+
+
+def test_reading_a_run_removes_nothing(tmp_path):
+    run = RunDirectory(tmp_path).create()
+    leftover = tmp_path / ".history.json.abcdefgh.tmp"
+    leftover.write_bytes(b"x")
+    run.read_history(), run.read_run(), run.has_pools()
+    assert leftover.exists()

@@ -46,8 +46,23 @@ def curves(run: Run, key: str) -> np.ndarray:
     return np.array([[record[key] for record in h[:n]] for h in histories], dtype=np.float64)
 
 
+def check_finished(runs: list[Run]) -> None:
+    """
+    Refuse runs of which none has finished an iteration: there is nothing to plot.
+
+    :raises ValueError: naming the runs
+    """
+    if not any(run.histories() for run in runs):
+        names = ", ".join(run.name for run in runs)
+        raise ValueError(
+            f"{names}: no finished iteration yet, nothing to plot (an iteration is recorded in history.json once it "
+            "completes: run `sb3-difffp fp` on it, or wait for its first iteration)."
+        )
+
+
 def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
     """Exploitability (Eq. 3) per iteration, mean and standard error across seeds; exact NashConv beside it if known."""
+    check_finished(runs)
     keys = [("exploitability", "exploitability (Eq. 3, own best responses)")]
     if any(curves(run, "nash_conv").size for run in runs):
         keys.append(("nash_conv", "exact NashConv (grid)"))
@@ -73,6 +88,7 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
     by the lowest and highest episodic return seen across all methods and iterations (average policies and best
     responses alike).
     """
+    check_finished(runs)
     agents = list(runs[0].config.env_fn()().possible_agents)
     figure, axes = _figure(len(agents), (6, 4))
     for axis, agent in zip(axes[0], agents):

@@ -16,11 +16,10 @@ An experiment folder (:class:`ExperimentDirectory`, the ``--out`` of ``sb3-difff
 one run folder per seed, ``seed<k>/``.
 """
 
-import json
 from pathlib import Path
 from typing import Any
 
-from sb3_difffp.common.io import write_atomically, write_json_atomically
+from sb3_difffp.common.io import DamagedFileError, read_json, remove_temporaries, write_atomically, write_json_atomically
 
 RUN_FILE = "run.json"
 HISTORY_FILE = "history.json"
@@ -46,8 +45,12 @@ class RunDirectory:
         return str(self.path)
 
     def create(self) -> "RunDirectory":
-        """Make the folder and its staging folder (for a run that writes)."""
+        """
+        Make the folder and its staging folder (for a run that writes), and remove the temporary files that writes
+        interrupted by a crash left anywhere under the folder (:func:`~sb3_difffp.common.io.remove_temporaries`).
+        """
         self.staging.mkdir(parents=True, exist_ok=True)
+        remove_temporaries(self.path)
         return self
 
     # -- paths ----------------------------------------------------------------------------------------------------
@@ -103,15 +106,28 @@ class RunDirectory:
     # -- records --------------------------------------------------------------------------------------------------
 
     def read_run(self) -> dict[str, Any] | None:
-        """The settings in ``run.json``, or None before the run's first start."""
-        return json.loads(self.run_file.read_text()) if self.run_file.exists() else None
+        """
+        The settings in ``run.json``, or None before the run's first start.
+
+        :raises DamagedFileError: naming the file if it is not a JSON object
+        """
+        return read_json(self.run_file, dict, "a JSON object (the run's settings)") if self.run_file.exists() else None
 
     def write_run(self, settings: dict[str, Any]) -> None:
         write_json_atomically(self.run_file, settings)
 
     def read_history(self) -> list[dict[str, Any]]:
-        """The completed iterations' records (none before the first completes)."""
-        return json.loads(self.history_file.read_text()) if self.history_file.exists() else []
+        """
+        The completed iterations' records (none before the first completes).
+
+        :raises DamagedFileError: naming the file if it is not a JSON list of records
+        """
+        if not self.history_file.exists():
+            return []
+        history = read_json(self.history_file, list, "a JSON list of records, one per iteration")
+        if not all(isinstance(record, dict) for record in history):
+            raise DamagedFileError(f"{self.history_file} must hold a JSON list of records (objects), one per iteration.")
+        return history
 
     def write_history(self, history: list[dict[str, Any]]) -> None:
         """``history.json`` and ``progress.csv`` (one column per key: iteration first, then the others by name)."""
