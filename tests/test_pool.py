@@ -14,6 +14,7 @@ from sb3_difffp import DiffusionQL
 from sb3_difffp.fictitious_play import (
     WEIGHTING_RULES,
     CheckpointIntegrityError,
+    StoredPolicy,
     CheckpointPool,
     ManifestError,
     MixturePolicy,
@@ -142,7 +143,8 @@ def test_round_trip(tmp_path):
     assert loaded.action_space == ACTION_SPACE
     for index, model in enumerate(models, start=1):
         policy = loaded.policy(index)
-        assert type(policy) is type(model) and policy is loaded.policy(index), "loaded once, then cached"
+        assert isinstance(policy, StoredPolicy) and policy is loaded.policy(index), "loaded once, then cached"
+        assert type(policy.policy) is type(model.policy) and policy.algorithm == manifest["members"][index]["algorithm"]
         assert parameter_hash(policy) == parameter_hash(model) == loaded[index].param_hash
         np.testing.assert_array_equal(policy.predict(OBS, deterministic=True)[0], model.predict(OBS, deterministic=True)[0])
     uniform = loaded.policy(0)
@@ -201,7 +203,7 @@ def test_same_iteration_replaces_latest(tmp_path, sac):
             pool.add(sac, iteration)
 
     # A run killed after writing a checkpoint but before the manifest: the stray file is overwritten.
-    (tmp_path / "iteration_0003.zip").write_bytes(b"half-written")
+    (tmp_path / "iteration_0003.safetensors").write_bytes(b"half-written")
     pool.add(sac, 3)
     assert parameter_hash(CheckpointPool.load(tmp_path).policy(3)) == parameter_hash(sac)
 
@@ -219,7 +221,7 @@ def test_refusals(tmp_path, sac):
     class LocalSAC(SAC):
         pass
 
-    with pytest.raises(ValueError, match="cannot be imported"):
+    with pytest.raises(ValueError, match="could not load this best response back.*LocalSAC"):
         pool.add(LocalSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), buffer_size=100), 1)
     with pytest.raises(IndexError):
         pool.policy(1)
@@ -233,25 +235,29 @@ def saved_pool(tmp_path, sac):
 
 
 def test_missing_checkpoint(saved_pool):
-    (saved_pool / "iteration_0001.zip").unlink()
-    with pytest.raises(FileNotFoundError, match=r"iteration_0001\.zip"):
+    (saved_pool / "iteration_0001.safetensors").unlink()
+    with pytest.raises(FileNotFoundError, match=r"iteration_0001\.safetensors"):
         CheckpointPool.load(saved_pool).policy(1)
 
 
 def test_corrupt_checkpoint(saved_pool):
-    path = saved_pool / "iteration_0001.zip"
-    path.write_bytes(b"\x00garbage" * 100)
-    with pytest.raises(CheckpointIntegrityError, match=r"iteration_0001\.zip.*not a zip"):
-        CheckpointPool.load(saved_pool).policy(1)
-    with zipfile.ZipFile(path, "w") as archive:
-        archive.writestr("data", "not an SB3 model")
-    with pytest.raises(CheckpointIntegrityError, match=r"SAC\.load failed .*iteration_0001\.zip"):
+    path = saved_pool / "iteration_0001.safetensors"
+    path.write_bytes(path.read_bytes()[:-8] + b"\x00" * 8)
+    with pytest.raises(CheckpointIntegrityError, match=r"iteration_0001\.safetensors is not the file recorded"):
         CheckpointPool.load(saved_pool).policy(1)
 
 
 def test_tampered_checkpoint(saved_pool):
-    tiny_sac(seed=5).save(saved_pool / "iteration_0001.zip")
-    with pytest.raises(CheckpointIntegrityError, match=r"iteration_0001\.zip.*parameter hash"):
+    # Another model's files, with the manifest's digests rewritten to match: the parameter hash still refuses them.
+    other = CheckpointPool(saved_pool / "other", "p0", ACTION_SPACE)
+    other.add(tiny_sac(seed=5), 1)
+    manifest = json.loads((saved_pool / "manifest.json").read_text())
+    for name in ("iteration_0001.safetensors", "iteration_0001.json"):
+        (saved_pool / name).write_bytes((saved_pool / "other" / name).read_bytes())
+    for key in ("weights_sha256", "arguments_sha256"):
+        manifest["members"][1][key] = other[1].files[key]
+    (saved_pool / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(CheckpointIntegrityError, match=r"iteration_0001\.safetensors.*parameter hash"):
         CheckpointPool.load(saved_pool).policy(1)
 
 

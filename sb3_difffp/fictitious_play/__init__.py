@@ -3,7 +3,16 @@
 from sb3_difffp.fictitious_play.evaluation import expected_return, play_episodes
 from sb3_difffp.fictitious_play.exploitability import ExactGame, Exploitability, PlayerImprovement
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, seeded_predict, validate_weights
-from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, ManifestError, PoolMember, parameter_hash
+from sb3_difffp.fictitious_play.pool import (
+    CheckpointIntegrityError,
+    CheckpointPool,
+    ManifestError,
+    OldManifestError,
+    PoolMember,
+    StoredPolicy,
+    UntrustedClassError,
+    parameter_hash,
+)
 from sb3_difffp.fictitious_play.trainer import FictitiousPlay
 from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES, fp_weights, mixing_rate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, FPOpponentWrapper
@@ -19,9 +28,12 @@ __all__ = [
     "FictitiousPlay",
     "ManifestError",
     "MixturePolicy",
+    "OldManifestError",
     "PlayerImprovement",
     "PoolMember",
+    "StoredPolicy",
     "UniformRandomPolicy",
+    "UntrustedClassError",
     "expected_return",
     "fp_weights",
     "mixing_rate",

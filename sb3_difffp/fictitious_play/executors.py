@@ -2,9 +2,13 @@
 Where best responses are trained: in this process (``"local"``) or as Ray tasks (``"ray"``).
 
 A best response is a self-contained job, :class:`BestResponseJob`: it reads the opponent's pool from disk, trains,
-and writes its checkpoint (and replay buffer) to the run's staging folder. The two best responses of an iteration
-see the same ``pi_k`` and are independent (Algorithm 1, line 4), so they can run at the same time, on any machine
-that reads and writes the run's ``save_dir`` (a shared file system on a cluster).
+and writes its policy to the run's staging folder as inert files (:mod:`~sb3_difffp.fictitious_play.policy_files`),
+then a record of them (their digests, and what the job was) written last. A staged best response is read back only
+through its record, only if the record is the job's, and only after each file's digest matched: a file in
+``staging/`` that no record of this job lists is never read (the job trains again and overwrites it).
+
+The two best responses of an iteration see the same ``pi_k`` and are independent (Algorithm 1, line 4), so they can
+run at the same time, on any machine that reads and writes the run's ``save_dir`` (a shared file system on a cluster).
 
 The same seed gives the same best responses with either executor: each job seeds its learner with its own seed and
 pins torch's CPU threads (Ray sets ``OMP_NUM_THREADS=1`` in its workers, which changes nothing here, since the
@@ -12,6 +16,7 @@ thread count is set inside the job).
 """
 
 import copy
+import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,11 +28,16 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.common.io import save_model_atomically
-from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.common.imports import class_path
+from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.fictitious_play.policy_files import is_digest
+from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, StoredPolicy, parameter_hash
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
 
 EXECUTORS = ("local", "ray")
+STAGED_FORMAT = "sb3_difffp.StagedBestResponse"
+STAGED_VERSION = 1
+RECORD_SUFFIX = ".record.json"
 
 
 @dataclass
@@ -46,11 +56,11 @@ class BestResponseJob:
     :param opponent_best_responses: play the opponent's average strategy as it was after this many iterations
         (default: its pool as it is)
     :param n_envs: copies of the game, opponent inference batched across them
-    :param path: where the trained learner is saved
-    :param warm_start_from: a checkpoint to continue from instead of a fresh learner
-    :param load_buffer: a replay buffer to load into the warm-started learner
-    :param stage_buffer: where to save the trained learner's replay buffer (before its checkpoint)
+    :param path: where the trained learner's policy is saved: ``<path>.safetensors``, ``<path>.json``, and the record
+        ``<path>.record.json`` written after them (no suffix of its own)
     :param torch_threads: torch's CPU threads while training (None: leave as is)
+    :param iteration: the FP iteration k (0-based) of a run's own best response: its opponent's pool then held k best
+        responses, the ones the record binds it to (default: ``opponent_best_responses``, else the pool as it is)
     """
 
     env_fn: Callable[[], ParallelEnv]
@@ -63,11 +73,9 @@ class BestResponseJob:
     opponent_pool: Path
     n_envs: int
     path: Path
-    warm_start_from: Path | None = None
-    load_buffer: Path | None = None
-    stage_buffer: Path | None = None
     torch_threads: int | None = 1
     opponent_best_responses: int | None = None
+    iteration: int | None = None
 
     def environment(self) -> FPOpponentVecEnv:
         """The learner's vectorised environment against the opponent pool as it is on disk."""
@@ -77,37 +85,96 @@ class BestResponseJob:
         )
         return FPOpponentVecEnv([self.env_fn] * self.n_envs, self.agent, opponent)
 
-    def load_trained(self) -> BaseAlgorithm:
+    @property
+    def record_path(self) -> Path:
+        """The record of the saved best response, written after its files."""
+        return self.path.with_name(self.path.name + RECORD_SUFFIX)
+
+    def is_saved(self) -> bool:
+        """Whether this job's best response was saved (its record exists; a file without a record is not read)."""
+        return self.record_path.is_file()
+
+    def _identity(self, opponent_hashes: list[str]) -> dict[str, Any]:
+        """What a record must say for the saved best response to be this job's."""
+        return {
+            "agent": self.agent,
+            "algorithm": class_path(self.algo),
+            "seed": int(self.seed),
+            "timesteps": int(self.timesteps),
+            "opponent_param_hashes": opponent_hashes,
+        }
+
+    def _opponent_hashes(self) -> list[str]:
+        """The parameter hashes of the opponent's members this job trains against (the uniform member as "uniform")."""
+        pool = CheckpointPool.load(self.opponent_pool)
+        n = self.opponent_best_responses
+        if n is None:
+            n = pool.n_best_responses if self.iteration is None else self.iteration
+        return [member.param_hash or "uniform" for member in pool.members[: n + 1]]
+
+    def save_trained(self, model: BaseAlgorithm, opponent_hashes: list[str]) -> None:
+        """Save the learner's policy under :attr:`path`, then the record that lists its files and digests."""
+        policy = StoredPolicy.of(model)
+        files = policy.save(self.path.parent, self.path.name)
+        record = {
+            "format": STAGED_FORMAT,
+            "version": STAGED_VERSION,
+            **self._identity(opponent_hashes),
+            "param_hash": parameter_hash(policy),
+            **files,
+        }
+        write_json_atomically(self.record_path, record)
+
+    def load_trained(self) -> StoredPolicy:
         """
-        The learner this job saved. Without an environment: it is only evaluated and added to its pool, and building
-        one would load every checkpoint of the opponent's pool.
+        The best response this job saved, as a policy: it is only evaluated and added to its pool (without an
+        environment, which would load every member of the opponent's pool).
+
+        :raises CheckpointIntegrityError: if the record is not this job's (another run's, another opponent's, other
+            settings), a file's digest does not match it, or the policy's parameters are not the recorded ones
         """
-        return self.algo.load(self.path, device="cpu")
+        where = str(self.record_path)
+        try:
+            record = json.loads(self.record_path.read_text(encoding="utf-8"))
+            valid = isinstance(record, dict) and record.get("format") == STAGED_FORMAT
+            valid = valid and record.get("version") == STAGED_VERSION and is_digest(record.get("param_hash"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise CheckpointIntegrityError(f"The staged record {where} is not valid JSON ({error}).") from error
+        if not valid:
+            raise CheckpointIntegrityError(f"{where} is not a {STAGED_FORMAT} record of version {STAGED_VERSION}.")
+        expected = self._identity(self._opponent_hashes())
+        found = {key: record.get(key) for key in expected}
+        if found != expected:
+            differs = ", ".join(
+                f"{key}={found[key]!r} (this job: {expected[key]!r})" for key in expected if found[key] != expected[key]
+            )
+            raise CheckpointIntegrityError(
+                f"The staged best response {where} is not this run's best response of {self.agent!r}: {differs}. "
+                "Remove it (and the files it lists) to train this best response again."
+            )
+        files = {key: record.get(key) for key in ("weights", "weights_sha256", "arguments", "arguments_sha256")}
+        if files["weights"] != self.path.name + ".safetensors" or files["arguments"] != self.path.name + ".json":
+            listed = f"{files['weights']!r} and {files['arguments']!r}"
+            raise CheckpointIntegrityError(f"{where} lists the files {listed}, not this job's.")
+        policy = StoredPolicy.load(self.path.parent, files, where)  # type: ignore[arg-type]
+        if parameter_hash(policy) != record["param_hash"]:
+            raise CheckpointIntegrityError(f"The staged best response of {where} does not hold the recorded parameters.")
+        return policy
 
 
 def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
-    """Train one best response and save it (and its replay buffer) under the job's paths; return the learner."""
+    """Train one best response and save its policy under the job's path; return the learner."""
     threads = th.get_num_threads()
     if job.torch_threads is not None:
         th.set_num_threads(job.torch_threads)
     try:
+        opponent_hashes = job._opponent_hashes()
         env = job.environment()
         env.seed(job.seed)
-        if job.warm_start_from is not None:
-            model = job.algo.load(job.warm_start_from, env=env, device="cpu")
-            model.set_random_seed(job.seed)
-            if job.load_buffer is not None and job.load_buffer.exists():
-                model.load_replay_buffer(job.load_buffer)
-        else:
-            # A deep copy: SB3 keeps (and SAC writes into) the policy_kwargs dict it is given, shared by both players.
-            model = job.algo(job.policy, env, seed=job.seed, **copy.deepcopy(job.algo_kwargs))
-        model.learn(job.timesteps, reset_num_timesteps=job.warm_start_from is None)
-        if job.stage_buffer is not None:
-            # Staged before the model: a run killed at any point resumes with the buffer an uninterrupted run had.
-            tmp_buffer = job.stage_buffer.with_suffix(".tmp.pkl")
-            model.save_replay_buffer(tmp_buffer)
-            os.replace(tmp_buffer, job.stage_buffer)
-        save_model_atomically(model, job.path)
+        # A deep copy: SB3 keeps (and SAC writes into) the policy_kwargs dict it is given, shared by both players.
+        model = job.algo(job.policy, env, seed=job.seed, **copy.deepcopy(job.algo_kwargs))
+        model.learn(job.timesteps)
+        job.save_trained(model, opponent_hashes)
         return model
     finally:
         th.set_num_threads(threads)
@@ -178,11 +245,11 @@ def connect_ray(ray_address: str | None = None) -> Any:
     return ray
 
 
-def run_jobs(jobs: list[BestResponseJob], executor: str, ray_address: str | None = None) -> list[BaseAlgorithm]:
+def run_jobs(jobs: list[BestResponseJob], executor: str, ray_address: str | None = None) -> list[BaseAlgorithm | StoredPolicy]:
     """
     Train the jobs; return the learners in the jobs' order. ``"ray"`` runs them as parallel tasks (one CPU each) on
     the Ray cluster at ``ray_address`` (default: ``RAY_ADDRESS``, else a local Ray started here, unless one runs
-    already), then loads each learner from its checkpoint.
+    already), then loads each learner's policy from its staged files.
     """
     if executor == "local" or len(jobs) == 0:
         return [train_best_response(job) for job in jobs]

@@ -5,7 +5,11 @@
 - :func:`parameter_hash`: the identity of a checkpoint. SB3's zip files embed timestamps, so two saves of the
   same model differ as files; the hash covers the policy's tensors only.
 - :func:`class_path` and :func:`import_class`: the ``"module:QualName"`` names under which a manifest stores
-  algorithm classes and weighting callables. Manifests written before keep loading as long as those names import.
+  algorithm classes and weighting callables.
+
+Version 2 lists each checkpoint as two inert files (:mod:`~sb3_difffp.fictitious_play.policy_files`) with the sha256
+of their bytes. Version 1 listed SB3 zip files, which loading unpickles: it is refused with the command that converts
+a trusted run (:class:`OldManifestError`).
 """
 
 import contextlib
@@ -23,14 +27,17 @@ from torch import nn
 from sb3_difffp.common.imports import class_path, import_object
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.mixture import check_box, validate_weights
+from sb3_difffp.fictitious_play.policy_files import CheckpointIntegrityError as CheckpointIntegrityError
+from sb3_difffp.fictitious_play.policy_files import StoredPolicy, is_digest
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2
+CONVERT_COMMAND = "sb3-difffp convert"
 
 
-def parameter_hash(model_or_policy: BaseAlgorithm | nn.Module) -> str:
+def parameter_hash(model_or_policy: BaseAlgorithm | StoredPolicy | nn.Module) -> str:
     """
     The sha256 of a model's policy parameters, as 64 hex digits.
 
@@ -38,9 +45,11 @@ def parameter_hash(model_or_policy: BaseAlgorithm | nn.Module) -> str:
     An SB3 algorithm is hashed through its ``policy``, so the hash does not depend on the optimizers, the replay
     buffer or the zip file's timestamps: a model and its saved-then-loaded copy have the same hash.
 
-    :param model_or_policy: an SB3 algorithm or any ``torch.nn.Module`` (such as its policy)
+    :param model_or_policy: an SB3 algorithm, a :class:`~sb3_difffp.fictitious_play.policy_files.StoredPolicy` or any
+        ``torch.nn.Module`` (such as a policy)
     """
-    module = model_or_policy.policy if isinstance(model_or_policy, BaseAlgorithm) else model_or_policy
+    stored = isinstance(model_or_policy, (BaseAlgorithm, StoredPolicy))
+    module = model_or_policy.policy if stored else model_or_policy
     if not isinstance(module, nn.Module):
         raise TypeError(f"parameter_hash needs an SB3 algorithm or a torch.nn.Module, got {type(model_or_policy).__name__}.")
     digest = hashlib.sha256()
@@ -63,8 +72,23 @@ class ManifestError(ValueError):
     """A pool manifest that cannot be read or does not describe a valid pool."""
 
 
-class CheckpointIntegrityError(ValueError):
-    """A checkpoint that cannot be loaded, or whose parameters are not the ones the manifest recorded."""
+class OldManifestError(ManifestError):
+    """A pool manifest of version 1 (SB3 zip checkpoints, which only unpickling reads): convert the run if you trust it."""
+
+
+def run_folder_of(pool_directory: Path) -> Path:
+    """The run folder a pool directory belongs to (``<run>/pools/<player>``), or the directory itself."""
+    pool_directory = Path(pool_directory)
+    return pool_directory.parent.parent if pool_directory.parent.name == "pools" else pool_directory
+
+
+def old_manifest_message(manifest_path: Path) -> str:
+    folder = run_folder_of(Path(manifest_path).parent)
+    return (
+        f"{manifest_path} is a version-1 pool manifest: its checkpoints are SB3 zip files, which only unpickling reads, "
+        f"so they are not loaded. If you trust the run folder {folder} (you made it, or it comes from someone you trust), "
+        f"convert it once with `{CONVERT_COMMAND} {folder}`, which rewrites its checkpoints as inert files."
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,10 +99,13 @@ class PoolMember:
     :param kind: ``"uniform"`` (the initial member, no file) or ``"checkpoint"`` (a saved SB3 model)
     :param iteration: the FP iteration that produced it (0 for the initial member)
     :param weight: its weight in the average strategy
-    :param path: the checkpoint file, relative to the pool directory (checkpoints only)
-    :param algorithm: the class that loads it, as ``"module:QualName"`` (checkpoints only)
-    :param param_hash: :func:`parameter_hash` of the saved model (checkpoints only)
+    :param path: the weights file (safetensors), relative to the pool directory (checkpoints only)
+    :param algorithm: the class that trained it, as ``"module:QualName"`` (checkpoints only; information)
+    :param param_hash: :func:`parameter_hash` of the saved policy (checkpoints only)
     :param seed: the seed of the uniform policy (initial member only)
+    :param arguments: the JSON file of the policy's arguments, relative to the pool directory (checkpoints only)
+    :param weights_sha256: the sha256 of the weights file's bytes (checkpoints only)
+    :param arguments_sha256: the sha256 of the arguments file's bytes (checkpoints only)
     """
 
     kind: str
@@ -88,6 +115,20 @@ class PoolMember:
     algorithm: str | None = None
     param_hash: str | None = None
     seed: int | None = None
+    arguments: str | None = None
+    weights_sha256: str | None = None
+    arguments_sha256: str | None = None
+
+    @property
+    def files(self) -> dict[str, str]:
+        """The member's files and digests, as :meth:`StoredPolicy.save` returns and :meth:`StoredPolicy.load` takes."""
+        assert self.kind == "checkpoint"
+        return {
+            "weights": str(self.path),
+            "weights_sha256": str(self.weights_sha256),
+            "arguments": str(self.arguments),
+            "arguments_sha256": str(self.arguments_sha256),
+        }
 
 
 def import_class(name: str) -> type:
@@ -157,9 +198,12 @@ def encode_manifest(manifest: Manifest) -> dict[str, Any]:
                 "kind": "checkpoint",
                 "iteration": member.iteration,
                 "weight": member.weight,
-                "path": member.path,
                 "algorithm": member.algorithm,
                 "param_hash": member.param_hash,
+                "weights": member.path,
+                "weights_sha256": member.weights_sha256,
+                "arguments": member.arguments,
+                "arguments_sha256": member.arguments_sha256,
             }
         records.append(record)
     observation_space = manifest.observation_space
@@ -182,6 +226,8 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
     """
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         raise ValueError(f"it is not a {MANIFEST_FORMAT} manifest (no 'format': {MANIFEST_FORMAT!r} entry)")
+    if data["version"] == 1:
+        raise OldManifestError(old_manifest_message(manifest_path))
     if data["version"] != MANIFEST_VERSION:
         raise ValueError(f"version {data['version']!r} is not supported (this code reads version {MANIFEST_VERSION})")
     agent = str(data["agent"])
@@ -230,16 +276,31 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
         if iteration <= members[-1].iteration:
             previous = members[-1].iteration
             raise ValueError(f"member iterations must increase, but member {position} has {iteration} after {previous}")
-        path = record["path"]
-        if not isinstance(path, str) or Path(path).is_absolute() or ".." in Path(path).parts:
-            raise ValueError(f"member {position} has path {path!r}: checkpoint paths are relative to the pool directory")
+        files = {}
+        for key in ("weights", "arguments"):
+            path = record[key]
+            if not isinstance(path, str) or "/" in path or "\\" in path or path in ("", ".", ".."):
+                raise ValueError(f"member {position} has {key} {path!r}: checkpoint files are names in the pool directory")
+            files[key] = path
         algorithm = record["algorithm"]
         if not isinstance(algorithm, str) or ":" not in algorithm:
             raise ValueError(f"member {position} has algorithm {algorithm!r}, not a 'module:QualName' string")
-        digest = record["param_hash"]
-        if not (isinstance(digest, str) and len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)):
-            raise ValueError(f"member {position} has param_hash {digest!r}, not a sha256 hex digest")
-        members.append(PoolMember("checkpoint", iteration, weight, path=path, algorithm=algorithm, param_hash=digest))
+        for key in ("param_hash", "weights_sha256", "arguments_sha256"):
+            if not is_digest(record[key]):
+                raise ValueError(f"member {position} has {key} {record[key]!r}, not a sha256 hex digest")
+        members.append(
+            PoolMember(
+                "checkpoint",
+                iteration,
+                weight,
+                path=files["weights"],
+                algorithm=algorithm,
+                param_hash=record["param_hash"],
+                arguments=files["arguments"],
+                weights_sha256=record["weights_sha256"],
+                arguments_sha256=record["arguments_sha256"],
+            )
+        )
     validate_weights([member.weight for member in members], f"member weights in {manifest_path}")
     assert action_space is not None
     return Manifest(agent, weighting, weighting_callable, observation_box, action_space, members)

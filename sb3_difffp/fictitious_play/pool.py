@@ -3,30 +3,27 @@
 Fictitious play (Algorithm 1 of the paper) keeps, per player, every best response computed so far; its average
 strategy ``pi_k`` mixes them with the weights of the FP update (the rules are in
 :mod:`~sb3_difffp.fictitious_play.weighting`). :class:`CheckpointPool` is that set of members in a directory:
-a uniform-random initial member, which needs no file, and one saved SB3 model per best response, listed with
-its weight in a JSON manifest (its format and checks are in :mod:`~sb3_difffp.fictitious_play.manifest`). It
-gives the average strategy as a :class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy`, now or as it was
-after any earlier iteration, and loads each checkpoint only after checking that its parameters are the ones
-recorded.
+a uniform-random initial member, which needs no file, and one saved policy per best response (its tensors in
+safetensors and the arguments that rebuild it in JSON, :mod:`~sb3_difffp.fictitious_play.policy_files`), listed with
+its weight and the sha256 of each file in a JSON manifest (its format and checks are in
+:mod:`~sb3_difffp.fictitious_play.manifest`). It gives the average strategy as a
+:class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy`, now or as it was after any earlier iteration. Nothing is
+unpickled: each file is read only after its digest matched the manifest's, the policy is built from allowlisted
+classes, and its parameter hash is checked once it is loaded.
 """
 
-import contextlib
 import dataclasses
 import json
 import math
 import os
-import random
-import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.io import save_model_atomically as save_atomically
 from sb3_difffp.common.io import write_atomically
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.manifest import (
@@ -36,15 +33,15 @@ from sb3_difffp.fictitious_play.manifest import (
     CheckpointIntegrityError,
     Manifest,
     ManifestError,
+    OldManifestError,
     PoolMember,
-    class_path,
     decode_manifest,
     encode_manifest,
-    import_class,
     parameter_hash,
 )
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, check_box, validate_weights
-from sb3_difffp.fictitious_play.seeding import SupportsPredict, fork_devices
+from sb3_difffp.fictitious_play.policy_files import StoredPolicy, UntrustedClassError, trusted_names
+from sb3_difffp.fictitious_play.seeding import SupportsPredict
 from sb3_difffp.fictitious_play.weighting import (
     MixingRate,
     fp_weights,
@@ -62,30 +59,13 @@ __all__ = [
     "CheckpointIntegrityError",
     "CheckpointPool",
     "ManifestError",
+    "OldManifestError",
     "PoolMember",
+    "StoredPolicy",
+    "UntrustedClassError",
     "parameter_hash",
-    "save_atomically",
     "write_atomically",
 ]
-
-
-@contextlib.contextmanager
-def _global_rngs_preserved() -> Iterator[None]:
-    """
-    Restore Python's, numpy's and torch's global RNG states on exit.
-
-    ``Algorithm.load`` builds the networks (drawing initial weights from torch's RNG) and, for a model saved
-    with a seed, calls ``set_random_seed``, which re-seeds all three global generators. Loading an opponent in
-    the middle of an episode must not change the learner's random streams.
-    """
-    python_state = random.getstate()
-    numpy_state = np.random.get_state()
-    try:
-        with th.random.fork_rng(devices=fork_devices()):
-            yield
-    finally:
-        random.setstate(python_state)
-        np.random.set_state(numpy_state)
 
 
 class CheckpointPool:
@@ -93,19 +73,22 @@ class CheckpointPool:
     The members of ONE player's average strategy (Algorithm 1 of the paper), stored in a directory.
 
     A new pool holds only the initial member: a seeded :class:`~sb3_difffp.fictitious_play.mixture.UniformRandomPolicy`
-    of weight 1, which needs no file. Every :meth:`add` saves a best response and applies the FP update
-    ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` with ``alpha_k`` from the weighting rule. Models are loaded
-    lazily (on CPU) by :meth:`policy`, after checking their parameter hash, and cached.
+    of weight 1, which needs no file. Every :meth:`add` saves a best response's policy and applies the FP update
+    ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` with ``alpha_k`` from the weighting rule. Policies are rebuilt
+    lazily (on CPU) by :meth:`policy`, each file checked against its digest before it is read and the parameters
+    against their hash after, and cached.
 
     The manifest, ``directory/manifest.json``::
 
-        {"format": "sb3_difffp.CheckpointPool", "version": 1, "agent": "player_0",
+        {"format": "sb3_difffp.CheckpointPool", "version": 2, "agent": "player_0",
          "weighting": "linear",                       # or {"callable": "module:QualName"}
          "observation_space": null,                   # or a Box: {"low", "high", "shape", "dtype"}
          "members": [
            {"kind": "uniform", "iteration": 0, "weight": 0.0, "seed": 0, "action_space": {Box}},
-           {"kind": "checkpoint", "iteration": 1, "weight": 1.0, "path": "iteration_0001.zip",
-            "algorithm": "stable_baselines3.sac.sac:SAC", "param_hash": "<sha256 hex>"}]}
+           {"kind": "checkpoint", "iteration": 1, "weight": 1.0, "algorithm": "stable_baselines3.sac.sac:SAC",
+            "param_hash": "<sha256 hex>",              # of the policy's tensors, checked after loading
+            "weights": "iteration_0001.safetensors", "weights_sha256": "<sha256 hex of the file>",
+            "arguments": "iteration_0001.json", "arguments_sha256": "<sha256 hex of the file>"}]}
 
     One process writes a pool; any number may read it (the manifest is replaced atomically).
 
@@ -152,20 +135,31 @@ class CheckpointPool:
         self._weighting_callable: str | None = None
         self._members = [PoolMember(kind="uniform", iteration=0, weight=1.0, seed=int(seed))]
         self._policies: dict[int, SupportsPredict] = {}
+        self._trusted: frozenset[str] | bool = frozenset()
         self.directory.mkdir(parents=True, exist_ok=True)
         self._write_manifest(self._members)
 
     # ----------------------------------------------------------------------------------------------- reading
 
     @classmethod
-    def load(cls, directory: str | os.PathLike, weighting: str | MixingRate | None = None) -> "CheckpointPool":
+    def load(
+        cls,
+        directory: str | os.PathLike,
+        weighting: str | MixingRate | None = None,
+        trust_classes: Iterable[str] | None = None,
+        trusted: bool = False,
+    ) -> "CheckpointPool":
         """
         Reopen a pool from ``directory/manifest.json``. Checkpoints are not read until :meth:`policy` needs them.
 
         :param directory: the pool's directory
         :param weighting: needed only to :meth:`add` to a pool whose rule was a callable that cannot be imported
             by name (a lambda, a closure); a named rule must match the manifest's
+        :param trust_classes: ``"module:QualName"`` names of policy, algorithm or argument classes to accept besides
+            the allowlists of :mod:`~sb3_difffp.fictitious_play.policy_files` (importing a class runs its module)
+        :param trusted: accept any class the files name: only for a pool you trust
         :raises FileNotFoundError: if there is no manifest
+        :raises OldManifestError: for a version-1 pool (SB3 zips): convert it with ``sb3-difffp convert`` if you trust it
         :raises ManifestError: if the manifest is not valid JSON or not a valid pool
         """
         if weighting is not None:
@@ -182,6 +176,7 @@ class CheckpointPool:
         pool = cls.__new__(cls)
         pool.directory = directory
         pool.manifest_path = manifest_path
+        pool._trusted = trusted_names(trust_classes, trusted)
         try:
             pool._restore(data)
         except ManifestError:
@@ -242,12 +237,15 @@ class CheckpointPool:
     def policy(self, index: int) -> SupportsPredict:
         """
         The ``index``-th member as a policy (negative indices count from the end): the uniform policy for the
-        initial member, otherwise the SB3 model, loaded with its class's ``load(path, device="cpu")`` on first use,
-        after checking that its parameter hash is the manifest's, and cached. Loading leaves Python's, numpy's and
-        torch's global RNG states as they were.
+        initial member, otherwise a :class:`~sb3_difffp.fictitious_play.policy_files.StoredPolicy` rebuilt on first
+        use (on CPU) from its files, each checked against the manifest's digest before it is read, then its parameter
+        hash against the manifest's, and cached. It acts as the algorithm that trained it did. Loading leaves
+        Python's, numpy's and torch's global RNG states as they were.
 
-        :raises FileNotFoundError: if the checkpoint file is missing
-        :raises CheckpointIntegrityError: if the file is not an SB3 zip, fails to load, or has other parameters
+        :raises FileNotFoundError: if a checkpoint file is missing
+        :raises CheckpointIntegrityError: naming the file, if its bytes are not the recorded ones, it names a class
+            outside the allowlist (:class:`UntrustedClassError`), it does not rebuild a policy, or the policy has other
+            parameters
         """
         if not -len(self._members) <= index < len(self._members):
             raise IndexError(f"Pool of {self.agent!r} has {len(self._members)} members, no member {index}.")
@@ -260,34 +258,22 @@ class CheckpointPool:
                 self._policies[index] = self._load_checkpoint(member)
         return self._policies[index]
 
-    def _load_checkpoint(self, member: PoolMember) -> BaseAlgorithm:
+    def _load_checkpoint(self, member: PoolMember) -> StoredPolicy:
         assert member.path is not None and member.algorithm is not None
-        path = self.directory / member.path
         what = f"checkpoint of {self.agent!r} at iteration {member.iteration}"
-        if not path.is_file():
-            raise FileNotFoundError(f"The {what} is missing: {path} (listed in {self.manifest_path}).")
-        if not zipfile.is_zipfile(path):
-            raise CheckpointIntegrityError(f"The {what}, {path}, is not a zip archive: the file is corrupt.")
         try:
-            algorithm_class = import_class(member.algorithm)
-        except (ImportError, AttributeError, ValueError) as error:
-            raise CheckpointIntegrityError(
-                f"The {what}, {path}, names the algorithm class {member.algorithm!r}, which cannot be imported ({error})."
-            ) from error
-        try:
-            with _global_rngs_preserved():
-                model = algorithm_class.load(path, device="cpu")
-        except Exception as error:
-            raise CheckpointIntegrityError(
-                f"{algorithm_class.__name__}.load failed on the {what}, {path}: {type(error).__name__}: {error}"
-            ) from error
-        digest = parameter_hash(model)
+            policy = StoredPolicy.load(self.directory, member.files, str(self.manifest_path), self._trusted)
+        except FileNotFoundError as error:
+            raise FileNotFoundError(f"The {what} is missing: {error}") from error
+        except CheckpointIntegrityError as error:
+            raise type(error)(f"The {what} is refused: {error}") from error
+        digest = parameter_hash(policy)
         if digest != member.param_hash:
             raise CheckpointIntegrityError(
-                f"The {what}, {path}, does not hold the parameters recorded in {self.manifest_path}: "
-                f"parameter hash {digest} != {member.param_hash}. The file was replaced or modified after it was added."
+                f"The {what}, {self.directory / member.path}, does not hold the parameters recorded in {self.manifest_path}: "
+                f"parameter hash {digest} != {member.param_hash}."
             )
-        return model
+        return policy
 
     def mixture(self, seed: int | None = None, n_best_responses: int | None = None, **kwargs: Any) -> MixturePolicy:
         """
@@ -319,23 +305,27 @@ class CheckpointPool:
 
     # ----------------------------------------------------------------------------------------------- writing
 
-    def add(self, model: BaseAlgorithm, iteration: int) -> PoolMember:
+    def add(self, model: BaseAlgorithm | StoredPolicy, iteration: int) -> PoolMember:
         """
         Save a best response into the pool and apply the FP update: the new member gets ``alpha_k`` (k best
         responses were in the pool before it) and every other weight is scaled by ``1 - alpha_k``.
 
-        The checkpoint goes to ``iteration_{iteration:04d}.zip``, written under a temporary name and renamed into
-        place; the manifest follows the same way. ``iteration`` must be larger than the latest member's. Adding the
-        latest member's iteration again replaces that member (same weight, new file and hash): a resumed run may
-        retrain and re-add the iteration it was killed in. A run killed between the checkpoint and the manifest
-        left a file that the manifest does not list; adding that iteration again overwrites it.
+        The policy goes to ``iteration_{iteration:04d}.safetensors`` and ``iteration_{iteration:04d}.json``, each
+        written under a temporary name and renamed into place; the manifest, with their digests, follows the same way.
+        ``iteration`` must be larger than the latest member's. Adding the latest member's iteration again replaces that
+        member (same weight, new files and hash): a resumed run may retrain and re-add the iteration it was killed in. A
+        run killed between the files and the manifest left files that the manifest does not list (never read); adding
+        that iteration again overwrites them.
 
-        :param model: the trained SB3 algorithm (any ``BaseAlgorithm`` whose class can be imported by name)
+        :param model: the trained SB3 algorithm, or a policy rebuilt from a best response's files (its policy class must
+            be one the pool rebuilds: see :mod:`~sb3_difffp.fictitious_play.policy_files`)
         :param iteration: the FP iteration that computed it (>= 1; the uniform member is iteration 0)
         :return: the new member's record
         """
-        if not isinstance(model, BaseAlgorithm):
-            raise TypeError(f"CheckpointPool.add needs an SB3 algorithm (a BaseAlgorithm), got {type(model).__name__}.")
+        if not isinstance(model, (BaseAlgorithm, StoredPolicy)):
+            raise TypeError(
+                f"CheckpointPool.add needs an SB3 algorithm (a BaseAlgorithm) or a StoredPolicy, got {type(model).__name__}."
+            )
         if not is_int(iteration):
             raise ValueError(f"iteration must be an integer, got {iteration!r}.")
         iteration = int(iteration)
@@ -351,16 +341,15 @@ class CheckpointPool:
                 f"The pool at {self.directory} was built with the weighting callable {self._weighting_callable!r}, which "
                 f"cannot be imported by name: reopen it with CheckpointPool.load({str(self.directory)!r}, weighting=...)."
             )
-        algorithm = class_path(type(model))
+        policy = StoredPolicy.of(model)
+        encoded = policy.encode()  # refuses what could not be stored as JSON
         try:
-            importable = import_class(algorithm) is type(model)
-        except (ImportError, AttributeError, ValueError):
-            importable = False
-        if not importable:
-            raise ValueError(
-                f"The algorithm class {algorithm!r} cannot be imported by that name, so the pool could not load it back: "
-                "define the class at the top level of an importable module."
-            )
+            rebuilt = StoredPolicy.from_bytes(*encoded, "the new member's weights", "its arguments", self._trusted)
+        except UntrustedClassError as error:
+            raise ValueError(f"The pool of {self.agent!r} could not load this best response back: {error}") from error
+        digest = parameter_hash(policy)
+        if parameter_hash(rebuilt) != digest:
+            raise ValueError(f"The policy of {policy.arguments.policy_class} does not rebuild with the same parameters.")
 
         # Everything that can refuse the model runs before anything is written.
         if replace:
@@ -373,12 +362,17 @@ class CheckpointPool:
             validate_weights(weights, f"weights of {self.agent!r} after adding iteration {iteration}")
             members = [dataclasses.replace(m, weight=float(w)) for m, w in zip(self._members, weights[:-1])]
             weight = float(weights[-1])
-        digest = parameter_hash(model)
-        filename = f"iteration_{iteration:04d}.zip"
-        save_atomically(model, self.directory / filename)
-
+        files = policy.save(self.directory, f"iteration_{iteration:04d}", encoded)
         new = PoolMember(
-            kind="checkpoint", iteration=iteration, weight=weight, path=filename, algorithm=algorithm, param_hash=digest
+            kind="checkpoint",
+            iteration=iteration,
+            weight=weight,
+            path=files["weights"],
+            algorithm=policy.algorithm,
+            param_hash=digest,
+            arguments=files["arguments"],
+            weights_sha256=files["weights_sha256"],
+            arguments_sha256=files["arguments_sha256"],
         )
         members = [*members, new]
         self._write_manifest(members)

@@ -15,9 +15,10 @@ weights over the same evaluation seeds (the scorings are in :mod:`~sb3_difffp.fi
 games with an exact analysis (an :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, the one-shot games)
 the exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
 
-Nothing is lost when a run is killed: each best response is saved (to a temporary name, then renamed) as soon as
-it is trained, the evaluation likewise, the pools' manifests and the history are written atomically, and
-:meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk.
+Nothing is lost when a run is killed: each best response's policy is saved as inert files (to a temporary name, then
+renamed) as soon as it is trained, with a record of their digests written after them, the evaluation likewise, the
+pools' manifests and the history are written atomically, and :meth:`FictitiousPlay.learn` on the same
+``save_dir`` picks up at the first step not on disk.
 """
 
 import json
@@ -43,7 +44,7 @@ from sb3_difffp.fictitious_play.executors import (
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
 from sb3_difffp.fictitious_play.history import TensorboardHistory
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy
 from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
@@ -67,8 +68,9 @@ class FictitiousPlay:
     :param seed: seed of the run; best response i of iteration k is seeded with ``best_response_seed(seed, k, i)``
     :param eval_episodes: evaluation episodes per pair of mixture members
     :param n_envs: parallel copies of the game per best response (opponent inference batched across them)
-    :param warm_start: start each best response from that player's previous one instead of a fresh learner
-    :param keep_replay_buffer: with ``warm_start``, also keep the previous best response's replay buffer
+    :param warm_start: refused for now: a warm start would rebuild the learner from its previous best response's
+        SB3 zip, which only unpickling reads, and a run folder holds no pickles (see docs/design.md)
+    :param keep_replay_buffer: refused with ``warm_start`` (a replay buffer is saved as a pickle)
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
@@ -135,6 +137,12 @@ class FictitiousPlay:
         resolve_weighting(weighting)  # refuses an unknown rule now
         if keep_replay_buffer and not warm_start:
             raise ValueError("keep_replay_buffer=True needs warm_start=True: a fresh learner starts with an empty buffer.")
+        if warm_start:
+            raise ValueError(
+                "warm_start=True is not available: it would rebuild each learner from its previous best response's SB3 "
+                "zip and replay-buffer pickle, and a run folder holds no pickles (nothing in it is unpickled). Each best "
+                "response is trained from scratch (warm_start=False)."
+            )
 
         self.n_iterations = int(n_iterations)
         self.br_timesteps = br_timesteps
@@ -271,7 +279,6 @@ class FictitiousPlay:
         evaluated_before = self._staged(k, "profile", ".json").exists()
         record = self.evaluate(k, best_responses)
         self.update_average_policies(k, best_responses)
-        self._commit_buffers(k)
         if self._exact is not None:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
@@ -282,16 +289,16 @@ class FictitiousPlay:
             path.unlink()
         return record
 
-    def compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm]:
+    def compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm | StoredPolicy]:
         """
         Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now).
         Both train at once with ``executor="ray"``; one after the other with ``"local"``.
         """
-        models: dict[str, BaseAlgorithm] = {}
+        models: dict[str, BaseAlgorithm | StoredPolicy] = {}
         jobs = []
         for agent in self.agents:
             job = self._best_response_job(agent, k)
-            if job.path.exists():  # trained before the run was interrupted
+            if job.is_saved():  # trained before the run was interrupted (its record lists its files)
                 models[agent] = job.load_trained()
             else:
                 jobs.append(job)
@@ -314,34 +321,20 @@ class FictitiousPlay:
             timesteps=self._timesteps(k),
             opponent_pool=self.pools[self._other(agent)].directory,
             n_envs=self.n_envs,
-            path=self._staged(k, agent, ".zip"),
+            path=self._staged(k, agent, ""),
             torch_threads=self.torch_threads,
+            iteration=k,
         )
-        previous = self.pools[agent].latest
-        if self.warm_start and previous.kind == "checkpoint":
-            job.warm_start_from = self.pools[agent].directory / previous.path
-            if self.keep_replay_buffer:
-                job.load_buffer = self.run_dir.buffer(agent)
-        if self.keep_replay_buffer:
-            job.stage_buffer = self._staged(k, agent, "_buffer.pkl")
         return job
 
-    def _commit_buffers(self, k: int) -> None:
-        """Make the replay buffers of iteration ``k``'s best responses the ones the next warm starts load."""
-        for agent in self.agents:
-            staged_buffer = self._staged(k, agent, "_buffer.pkl")
-            if staged_buffer.exists():  # absent when a resumed run had committed it already
-                self.run_dir.buffer(agent).parent.mkdir(exist_ok=True)
-                os.replace(staged_buffer, self.run_dir.buffer(agent))
-
-    def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm]) -> None:
+    def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
         """Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k``."""
         for agent, model in best_responses.items():
             # Iteration numbers start at 1: the uniform initial member is iteration 0. Re-adding the latest iteration
             # (a run killed between the two players' adds) replaces it idempotently.
             self.pools[agent].add(model, iteration=k + 1)
 
-    def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm]) -> dict[str, Any]:
+    def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
         """
         Eq. 3 for the profile ``pi_k`` the best responses were trained against:
         ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors.

@@ -1,0 +1,444 @@
+"""A policy on disk as inert files: its tensors in safetensors, the arguments that rebuild it in JSON.
+
+Nothing here unpickles. A saved policy is two files:
+
+- ``<stem>.safetensors``: the policy's ``state_dict`` (tensors only);
+- ``<stem>.json``: the policy class as ``"module:QualName"``, its observation and action spaces, its
+  ``policy_kwargs`` (classes such as activation functions by name, tuples tagged) and, for information, the
+  algorithm class that trained it.
+
+Rebuilding a policy imports only classes of an allowlist (:data:`POLICY_CLASSES`, :data:`ARGUMENT_CLASSES`), builds
+``policy_class(observation_space, action_space, lr_schedule, **policy_kwargs)`` as the algorithm built it, then loads
+the tensors. It acts through the policy's own ``predict``, which is all an SB3 algorithm's ``predict`` calls: a
+rebuilt policy gives the loaded algorithm's actions for the same observations and torch seed.
+
+Every read is checked against the sha256 of the file's bytes that the caller recorded (a pool's manifest, a staged
+best response's record) before anything is decoded; the bytes that were hashed are the bytes decoded.
+"""
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import random
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_difffp.common.imports import class_path, import_object
+from sb3_difffp.common.io import write_atomically
+from sb3_difffp.fictitious_play.seeding import Observation, fork_devices
+
+WEIGHTS_SUFFIX = ".safetensors"
+ARGUMENTS_SUFFIX = ".json"
+POLICY_FORMAT = "sb3_difffp.Policy"
+POLICY_FORMAT_VERSION = 1
+
+POLICY_CLASSES = frozenset(
+    {
+        "sb3_difffp.common.policies:DiffusionPolicy",
+        "sb3_difffp.diffusion_ql.policies:DiffusionQLPolicy",
+        "sb3_difffp.qsm.policies:QSMPolicy",
+        "stable_baselines3.sac.policies:SACPolicy",
+        "stable_baselines3.sac.policies:CnnPolicy",
+        "stable_baselines3.sac.policies:MultiInputPolicy",
+        "stable_baselines3.td3.policies:TD3Policy",
+        "stable_baselines3.td3.policies:CnnPolicy",
+        "stable_baselines3.td3.policies:MultiInputPolicy",
+    }
+)
+"""The policy classes a policy file may name without ``trust_classes``."""
+
+ALGORITHM_CLASSES = frozenset(
+    {
+        "sb3_difffp.diffusion_ql.diffusion_ql:DiffusionQL",
+        "sb3_difffp.qsm.qsm:QSM",
+        "stable_baselines3.sac.sac:SAC",
+        "stable_baselines3.td3.td3:TD3",
+    }
+)
+"""The algorithm classes a record may name without ``trust_classes`` (the name is information: it is never imported
+to rebuild a policy)."""
+
+_ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Mish", "Sigmoid", "Softplus", "SELU", "CELU", "Identity")
+_OPTIMIZERS = ("Adam", "AdamW", "SGD", "RMSprop", "Adagrad", "Adamax", "NAdam", "RAdam")
+_EXTRACTORS = ("FlattenExtractor", "NatureCNN", "CombinedExtractor")
+ARGUMENT_CLASSES = frozenset(
+    [f"torch.nn.modules.activation:{name}" for name in _ACTIVATIONS if name != "Identity"]
+    + ["torch.nn.modules.linear:Identity"]
+    + [f"torch.optim.{name.lower()}:{name}" for name in _OPTIMIZERS]
+    + [f"stable_baselines3.common.torch_layers:{name}" for name in _EXTRACTORS]
+)
+"""The classes that ``policy_kwargs`` may name (activation functions, optimizers, features extractors)."""
+
+
+class CheckpointIntegrityError(ValueError):
+    """A checkpoint that cannot be loaded, or whose bytes or parameters are not the ones its record holds."""
+
+
+class UntrustedClassError(CheckpointIntegrityError):
+    """A file names a class outside the allowlist (and outside ``trust_classes``)."""
+
+
+def file_digest(data: bytes) -> str:
+    """The sha256 of a file's bytes, as 64 hex digits."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def is_digest(value: Any) -> bool:
+    return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value)
+
+
+def read_verified(path: Path, digest: str, record: str) -> bytes:
+    """
+    The bytes of ``path``, after checking that their sha256 is ``digest``.
+
+    :param record: the file that recorded the digest, for messages
+    :raises FileNotFoundError: if the file is missing
+    :raises CheckpointIntegrityError: naming the file, if its bytes are not the recorded ones
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is missing (listed in {record}).")
+    data = path.read_bytes()
+    actual = file_digest(data)
+    if actual != digest:
+        raise CheckpointIntegrityError(
+            f"{path} is not the file recorded in {record}: sha256 {actual} != {digest}. The file was replaced or "
+            "modified after it was written; it was not read."
+        )
+    return data
+
+
+# -------------------------------------------------------------------------------------------- the JSON codec
+
+
+def space_to_json(space: spaces.Space) -> dict[str, Any]:
+    """A Box, Discrete, MultiDiscrete or MultiBinary space as JSON."""
+    if isinstance(space, spaces.Box):
+        return {
+            "type": "Box",
+            "low": space.low.tolist(),
+            "high": space.high.tolist(),
+            "shape": list(space.shape),
+            "dtype": space.dtype.name,
+        }
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, spaces.MultiDiscrete):
+        return {"type": "MultiDiscrete", "nvec": space.nvec.tolist()}
+    if isinstance(space, spaces.MultiBinary):
+        return {"type": "MultiBinary", "n": np.asarray(space.n).tolist()}
+    raise ValueError(f"The space {space} cannot be stored (Box, Discrete, MultiDiscrete and MultiBinary can).")
+
+
+def space_from_json(data: Any) -> spaces.Space:
+    kind = data["type"]
+    if kind == "Box":
+        dtype = np.dtype(data["dtype"])
+        low = np.asarray(data["low"], dtype=dtype)
+        high = np.asarray(data["high"], dtype=dtype)
+        shape = tuple(data["shape"])
+        if low.shape != shape or high.shape != shape:
+            raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
+        return spaces.Box(low=low, high=high, dtype=dtype)
+    if kind == "Discrete":
+        return spaces.Discrete(int(data["n"]), start=int(data["start"]))
+    if kind == "MultiDiscrete":
+        return spaces.MultiDiscrete(np.asarray(data["nvec"], dtype=np.int64))
+    if kind == "MultiBinary":
+        return spaces.MultiBinary(data["n"])
+    raise ValueError(f"unknown space type {kind!r}")
+
+
+def _check_class(name: str, allowed: frozenset[str], trusted: frozenset[str] | bool, what: str) -> None:
+    if name in allowed or trusted is True or (trusted is not False and name in trusted):
+        return
+    raise UntrustedClassError(
+        f"{what} {name!r} is not one this package rebuilds ({', '.join(sorted(allowed))}); it was not imported. If the "
+        "file is yours and you trust it, pass trust_classes=[...] with that name (or trusted=True)."
+    )
+
+
+def encode_value(value: Any, where: str) -> Any:
+    """A ``policy_kwargs`` value as JSON: classes by name from the allowlist, tuples tagged; anything else refused."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, list):
+        return [encode_value(item, f"{where}[{i}]") for i, item in enumerate(value)]
+    if isinstance(value, tuple):
+        return {"__tuple__": [encode_value(item, f"{where}[{i}]") for i, item in enumerate(value)]}
+    if isinstance(value, dict):
+        if not all(isinstance(key, str) and not key.startswith("__") for key in value):
+            raise ValueError(f"{where} has keys {list(value)}: stored dicts need string keys not starting with '__'.")
+        return {key: encode_value(item, f"{where}[{key!r}]") for key, item in value.items()}
+    if isinstance(value, type):
+        return {"__class__": class_path(value)}
+    raise ValueError(
+        f"{where} = {value!r} cannot be stored as JSON (numbers, strings, lists, tuples, dicts and classes can): "
+        "the pool could not rebuild the policy."
+    )
+
+
+def decode_value(data: Any, trusted: frozenset[str] | bool) -> Any:
+    if isinstance(data, list):
+        return [decode_value(item, trusted) for item in data]
+    if isinstance(data, dict):
+        if set(data) == {"__tuple__"}:
+            return tuple(decode_value(item, trusted) for item in data["__tuple__"])
+        if set(data) == {"__class__"}:
+            name = data["__class__"]
+            _check_class(name, ARGUMENT_CLASSES, trusted, "A policy argument names the class")
+            obj = import_object(name)
+            if not isinstance(obj, type):
+                raise ValueError(f"{name!r} is not a class")
+            return obj
+        if any(key.startswith("__") for key in data):
+            raise ValueError(f"unknown tagged value {data!r}")
+        return {key: decode_value(item, trusted) for key, item in data.items()}
+    return data
+
+
+# -------------------------------------------------------------------------------------------- the policy
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyArguments:
+    """
+    What rebuilds a policy: ``policy_class(observation_space, action_space, lr_schedule, **policy_kwargs)``.
+
+    :param policy_class: ``"module:QualName"`` of the policy class
+    :param observation_space: its observation space
+    :param action_space: its action space
+    :param policy_kwargs: its keyword arguments, as the algorithm gave them
+    :param algorithm: ``"module:QualName"`` of the algorithm that trained it (information only)
+    """
+
+    policy_class: str
+    observation_space: spaces.Space
+    action_space: spaces.Space
+    policy_kwargs: dict[str, Any]
+    algorithm: str
+
+    @classmethod
+    def of(cls, model: BaseAlgorithm) -> "PolicyArguments":
+        return cls(
+            class_path(type(model.policy)),
+            model.policy.observation_space,
+            model.policy.action_space,
+            dict(model.policy_kwargs),
+            class_path(type(model)),
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON document; refuses what JSON cannot hold (before anything is written)."""
+        return {
+            "format": POLICY_FORMAT,
+            "version": POLICY_FORMAT_VERSION,
+            "policy_class": self.policy_class,
+            "algorithm": self.algorithm,
+            "observation_space": space_to_json(self.observation_space),
+            "action_space": space_to_json(self.action_space),
+            "policy_kwargs": encode_value(self.policy_kwargs, "policy_kwargs"),
+        }
+
+    @classmethod
+    def from_json(cls, data: Any, trusted: frozenset[str] | bool = frozenset()) -> "PolicyArguments":
+        """The arguments a document holds, every class checked against the allowlists before it is imported."""
+        if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT:
+            raise ValueError(f"it is not a {POLICY_FORMAT} document")
+        if data.get("version") != POLICY_FORMAT_VERSION:
+            raise ValueError(f"version {data.get('version')!r} is not supported (this code reads {POLICY_FORMAT_VERSION})")
+        policy_class = data["policy_class"]
+        algorithm = data["algorithm"]
+        if not isinstance(policy_class, str) or not isinstance(algorithm, str):
+            raise ValueError("'policy_class' and 'algorithm' must be 'module:QualName' strings")
+        _check_class(policy_class, POLICY_CLASSES, trusted, "The policy class")
+        _check_class(algorithm, ALGORITHM_CLASSES, trusted, "The algorithm class")
+        kwargs = data["policy_kwargs"]
+        if not isinstance(kwargs, dict):
+            raise ValueError("'policy_kwargs' must be an object")
+        return cls(
+            policy_class,
+            space_from_json(data["observation_space"]),
+            space_from_json(data["action_space"]),
+            decode_value(kwargs, trusted),
+            algorithm,
+        )
+
+
+@contextlib.contextmanager
+def global_rngs_preserved() -> Iterator[None]:
+    """
+    Restore Python's, numpy's and torch's global RNG states on exit: building a policy draws its initial weights
+    from torch's RNG, and loading an opponent in the middle of an episode must not change the learner's streams.
+    """
+    python_state = random.getstate()
+    numpy_state = np.random.get_state()
+    try:
+        with th.random.fork_rng(devices=fork_devices()):
+            yield
+    finally:
+        random.setstate(python_state)
+        np.random.set_state(numpy_state)
+
+
+class StoredPolicy:
+    """
+    A policy rebuilt from its files (or about to be saved), with the arguments that rebuild it. It acts through the
+    policy's ``predict``, as the algorithm that trained it did.
+
+    :param policy: the SB3 policy, on CPU
+    :param arguments: what rebuilds it
+    """
+
+    def __init__(self, policy: BasePolicy, arguments: PolicyArguments):
+        self.policy = policy
+        self.arguments = arguments
+
+    @classmethod
+    def of(cls, model: "BaseAlgorithm | StoredPolicy") -> "StoredPolicy":
+        """The policy of a trained algorithm (shared, not copied), or ``model`` itself."""
+        if isinstance(model, StoredPolicy):
+            return model
+        if not isinstance(model, BaseAlgorithm):
+            raise TypeError(f"Needs an SB3 algorithm (a BaseAlgorithm) or a StoredPolicy, got {type(model).__name__}.")
+        return cls(model.policy, PolicyArguments.of(model))
+
+    @property
+    def algorithm(self) -> str:
+        return self.arguments.algorithm
+
+    @property
+    def observation_space(self) -> spaces.Space:
+        return self.policy.observation_space
+
+    @property
+    def action_space(self) -> spaces.Space:
+        return self.policy.action_space
+
+    def predict(
+        self,
+        observation: Observation,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+    def __repr__(self) -> str:
+        return f"StoredPolicy({self.arguments.policy_class}, trained by {self.arguments.algorithm})"
+
+    # -- files ----------------------------------------------------------------------------------------------------
+
+    def encode(self) -> tuple[bytes, bytes]:
+        """The bytes of the two files: (weights, arguments). Refuses a policy that could not be rebuilt."""
+        arguments = (json.dumps(self.arguments.to_json(), indent=2) + "\n").encode("utf-8")
+        state = self.policy.state_dict()
+        tensors = {}
+        for key, value in state.items():
+            if not isinstance(value, th.Tensor):
+                raise ValueError(f"The policy's state entry {key!r} is a {type(value).__name__}, not a tensor.")
+            # A copy per key: tensors shared between modules (a shared features extractor) are stored once per name.
+            tensors[key] = value.detach().to("cpu").contiguous().clone()
+        from safetensors.torch import save
+
+        return save(tensors), arguments
+
+    def save(self, directory: Path, stem: str, encoded: tuple[bytes, bytes] | None = None) -> dict[str, str]:
+        """
+        Write ``directory/<stem>.safetensors`` and ``directory/<stem>.json`` (each atomically).
+
+        :param encoded: what :meth:`encode` returned, if it was called already
+        :return: ``{"weights", "weights_sha256", "arguments", "arguments_sha256"}``: the file names and their digests
+        """
+        weights, arguments = self.encode() if encoded is None else encoded
+        names = {"weights": stem + WEIGHTS_SUFFIX, "arguments": stem + ARGUMENTS_SUFFIX}
+        write_atomically(Path(directory) / names["weights"], weights)
+        write_atomically(Path(directory) / names["arguments"], arguments)
+        return {
+            "weights": names["weights"],
+            "weights_sha256": file_digest(weights),
+            "arguments": names["arguments"],
+            "arguments_sha256": file_digest(arguments),
+        }
+
+    @classmethod
+    def load(
+        cls, directory: Path, files: dict[str, str], record: str, trusted: frozenset[str] | bool = frozenset()
+    ) -> "StoredPolicy":
+        """
+        Rebuild a policy from the files of :meth:`save`: each file's digest checked first, the arguments' classes
+        checked against the allowlists, then the policy built and its tensors loaded. Python's, numpy's and torch's
+        global RNG states are left as they were.
+
+        :param files: what :meth:`save` returned
+        :param record: the file that recorded ``files``, for messages
+        :param trusted: further class names to accept, or True to accept any (only for files you trust)
+        :raises FileNotFoundError: if a file is missing
+        :raises CheckpointIntegrityError: naming the file, if a digest does not match, a class is not allowed, or
+            the files do not rebuild a policy
+        """
+        directory = Path(directory)
+        arguments_path = directory / files["arguments"]
+        weights_path = directory / files["weights"]
+        arguments_bytes = read_verified(arguments_path, files["arguments_sha256"], record)
+        weights_bytes = read_verified(weights_path, files["weights_sha256"], record)
+        return cls.from_bytes(weights_bytes, arguments_bytes, weights_path, arguments_path, trusted)
+
+    @classmethod
+    def from_bytes(
+        cls,
+        weights_bytes: bytes,
+        arguments_bytes: bytes,
+        weights_path: Path | str,
+        arguments_path: Path | str,
+        trusted: frozenset[str] | bool = frozenset(),
+    ) -> "StoredPolicy":
+        """:meth:`load` of bytes already verified (the paths name them in messages)."""
+        try:
+            arguments = PolicyArguments.from_json(json.loads(arguments_bytes.decode("utf-8")), trusted)
+        except UntrustedClassError as error:
+            raise UntrustedClassError(f"{arguments_path}: {error}") from error
+        except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, ImportError) as error:
+            what = f"missing entry {error}" if isinstance(error, KeyError) else str(error)
+            raise CheckpointIntegrityError(f"{arguments_path} does not describe a policy: {what}.") from error
+        from safetensors import SafetensorError
+        from safetensors.torch import load
+
+        try:
+            state = load(weights_bytes)
+        except (SafetensorError, ValueError) as error:
+            raise CheckpointIntegrityError(f"{weights_path} is not a safetensors file: {error}") from error
+        policy_class = import_object(arguments.policy_class)
+        if not (isinstance(policy_class, type) and issubclass(policy_class, BasePolicy)):
+            raise CheckpointIntegrityError(f"{arguments_path} names {arguments.policy_class!r}, not an SB3 policy class.")
+        try:
+            with global_rngs_preserved():
+                policy = policy_class(
+                    arguments.observation_space, arguments.action_space, BasePolicy._dummy_schedule, **arguments.policy_kwargs
+                )
+            policy.load_state_dict(state, strict=True)
+        except Exception as error:
+            raise CheckpointIntegrityError(
+                f"{weights_path} and {arguments_path} do not rebuild a policy: {type(error).__name__}: {error}"
+            ) from error
+        policy.set_training_mode(False)
+        return cls(policy.to("cpu"), arguments)
+
+
+def trusted_names(trust_classes: Iterable[str] | None, trusted: bool) -> frozenset[str] | bool:
+    """The ``trusted`` argument of :meth:`StoredPolicy.load` from a reader's ``trust_classes`` and ``trusted``."""
+    if trusted:
+        return True
+    return frozenset(trust_classes or ())
