@@ -1,7 +1,6 @@
 import json
 import random
 import re
-import zipfile
 from fractions import Fraction
 
 import numpy as np
@@ -14,10 +13,10 @@ from sb3_difffp import DiffusionQL
 from sb3_difffp.fictitious_play import (
     WEIGHTING_RULES,
     CheckpointIntegrityError,
-    StoredPolicy,
     CheckpointPool,
     ManifestError,
     MixturePolicy,
+    StoredPolicy,
     UniformRandomPolicy,
     fp_weights,
     mixing_rate,
@@ -221,7 +220,7 @@ def test_refusals(tmp_path, sac):
     class LocalSAC(SAC):
         pass
 
-    with pytest.raises(ValueError, match="could not load this best response back.*LocalSAC"):
+    with pytest.raises(ValueError, match=r"could not load this best response back.*LocalSAC"):
         pool.add(LocalSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), buffer_size=100), 1)
     with pytest.raises(IndexError):
         pool.policy(1)

@@ -10,11 +10,11 @@ import torch as th
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from stable_baselines3 import PPO, SAC, TD3
-from stable_baselines3.common.save_util import load_from_pkl
 
 from sb3_difffp import DiffusionQL
 from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
 from sb3_difffp.fictitious_play import (
+    CheckpointIntegrityError,
     CheckpointPool,
     FictitiousPlay,
     MixturePolicy,
@@ -163,7 +163,7 @@ def test_files(reference):
     for agent in AGENTS:
         manifest = json.loads((save_dir / "pools" / agent / "manifest.json").read_text())
         assert manifest["agent"] == agent and manifest["weighting"] == "fictitious"
-        assert [(save_dir / "pools" / agent / m["path"]).is_file() for m in manifest["members"][1:]] == [True, True]
+        assert [(save_dir / "pools" / agent / m["weights"]).is_file() for m in manifest["members"][1:]] == [True, True]
     run = json.loads((save_dir / "run.json").read_text())
     assert run["seed"] == 0 and run["agents"] == AGENTS
     assert run["algos"] == dict.fromkeys(AGENTS, "stable_baselines3.sac.sac:SAC")
@@ -253,8 +253,8 @@ def test_resume_after_a_crash_between_best_responses(tmp_path, reference, monkey
     train = executors.train_best_response
 
     def crash(job):
-        if (job.agent, job.path.name) == ("player_1", "iteration_0002_player_1.zip"):
-            assert (tmp_path / "staging" / "iteration_0002_player_0.zip").is_file()
+        if (job.agent, job.path.name) == ("player_1", "iteration_0002_player_1"):
+            assert (tmp_path / "staging" / "iteration_0002_player_0.record.json").is_file()
             raise KeyboardInterrupt
         return train(job)
 
@@ -331,41 +331,49 @@ def test_a_different_run_is_refused(tmp_path, change, match):
 # -- options ---------------------------------------------------------------------------------------------------------
 
 
-def test_warm_start_keeps_timesteps_and_replay_buffer(tmp_path):
-    fp = make_fp(tmp_path, warm_start=True, keep_replay_buffer=True).learn()
-    for agent in AGENTS:
-        pool = fp.pools[agent]
-        first = SAC.load(tmp_path / "pools" / agent / pool[1].path, device="cpu")
-        second = SAC.load(tmp_path / "pools" / agent / pool[2].path, device="cpu")
-        assert first.num_timesteps == BR_TIMESTEPS
-        assert second.num_timesteps == 2 * BR_TIMESTEPS
-        buffer = load_from_pkl(tmp_path / "buffers" / f"{agent}.pkl")
-        assert buffer.size() == 2 * BR_TIMESTEPS > BR_TIMESTEPS
+@pytest.mark.parametrize("options", [dict(warm_start=True), dict(warm_start=True, keep_replay_buffer=True)])
+def test_warm_start_is_refused(tmp_path, options):
+    # It would rebuild learners from SB3 zips and replay-buffer pickles: a run folder holds no pickles.
+    with pytest.raises(ValueError, match=r"warm_start=True is not available.*no pickles"):
+        make_fp(tmp_path, **options)
 
 
-def test_resume_with_kept_replay_buffers_matches_an_uninterrupted_run(tmp_path, monkeypatch):
-    options = dict(warm_start=True, keep_replay_buffer=True, n_iterations=3)
-    reference = make_fp(tmp_path / "reference", **options).learn()
-    save = SAC.save_replay_buffer
-    calls = []
+def test_a_stray_staged_file_is_not_read_and_a_foreign_record_is_refused(tmp_path, reference, monkeypatch):
+    # Another run's best response of the same player and iteration, dropped into staging/: its files alone are
+    # ignored (the job trains again and overwrites them); with its record, the run refuses it.
+    other = make_fp(tmp_path / "other", seed=1, n_iterations=1)
+    train = executors.train_best_response
 
-    def crash(self, path):
-        calls.append(path)
-        if len(calls) == 3:  # player_0's buffer of the second iteration: trained, not yet stored
+    def stop_after_player_0(job):
+        model = train(job)
+        if job.agent == "player_0":
             raise KeyboardInterrupt
-        return save(self, path)
+        return model
 
-    monkeypatch.setattr(SAC, "save_replay_buffer", crash)
+    monkeypatch.setattr(executors, "train_best_response", stop_after_player_0)
     with pytest.raises(KeyboardInterrupt):
-        make_fp(tmp_path / "run", **options).learn()
-    monkeypatch.setattr(SAC, "save_replay_buffer", save)
-    resumed = make_fp(tmp_path / "run", **options).learn()
-    assert on_disk(resumed.save_dir) == on_disk(reference.save_dir)
-    for agent in AGENTS:
-        kept, expected = (load_from_pkl(run / "buffers" / f"{agent}.pkl") for run in (resumed.save_dir, reference.save_dir))
-        assert kept.size() == expected.size() == 3 * BR_TIMESTEPS
-        np.testing.assert_array_equal(kept.observations, expected.observations)
-        np.testing.assert_array_equal(kept.actions, expected.actions)
+        other.learn()
+    monkeypatch.setattr(executors, "train_best_response", train)
+    staged = sorted((tmp_path / "other" / "staging").glob("iteration_0001_player_0*"))
+    assert [path.name for path in staged] == [
+        "iteration_0001_player_0.json",
+        "iteration_0001_player_0.record.json",
+        "iteration_0001_player_0.safetensors",
+    ]
+
+    run = tmp_path / "run"
+    fp = make_fp(run)
+    for path in staged:
+        if not path.name.endswith(".record.json"):
+            (run / "staging" / path.name).write_bytes(path.read_bytes())
+    fp.learn()
+    assert on_disk(run) == on_disk(reference.save_dir), "the stray files were not used"
+
+    fp = make_fp(tmp_path / "run2")
+    for path in staged:
+        (tmp_path / "run2" / "staging" / path.name).write_bytes(path.read_bytes())
+    with pytest.raises(CheckpointIntegrityError, match=r"not this run's best response of 'player_0'.*seed="):
+        fp.learn()
 
 
 def test_keep_replay_buffer_needs_warm_start(tmp_path):
@@ -380,25 +388,27 @@ def test_per_player_algorithms(tmp_path):
     assert fp.pools["player_0"][1].algorithm == "stable_baselines3.sac.sac:SAC"
     assert fp.pools["player_1"][1].algorithm == "sb3_difffp.diffusion_ql.diffusion_ql:DiffusionQL"
     sac, diffusion_ql = (fp.pools[agent].policy(1) for agent in AGENTS)
-    assert type(sac) is SAC and sac.gamma == 0.5
-    assert type(diffusion_ql) is DiffusionQL and diffusion_ql.n_diffusion_steps == 3
+    assert sac.algorithm == "stable_baselines3.sac.sac:SAC" and type(sac.policy).__name__ == "SACPolicy"
+    assert diffusion_ql.algorithm.endswith(":DiffusionQL") and diffusion_ql.policy.actor.n_diffusion_steps == 3
     assert json.loads((tmp_path / "run.json").read_text())["algos"] == {
         "player_0": "stable_baselines3.sac.sac:SAC",
         "player_1": "sb3_difffp.diffusion_ql.diffusion_ql:DiffusionQL",
     }
 
 
-def test_br_timesteps_schedule(tmp_path):
+def test_br_timesteps_schedule(tmp_path, monkeypatch):
+    calls = count_learn_calls(monkeypatch)
     fp = make_fp(tmp_path, env_fn=saddle_game, br_timesteps=lambda k: 60 + 20 * k, eval_episodes=4).learn()
     assert [record["br_timesteps"] for record in fp.history] == [60, 80]
-    for agent in AGENTS:
-        assert [fp.pools[agent].policy(i).num_timesteps for i in (1, 2)] == [60, 80]
+    assert calls == [60, 60, 80, 80]
 
 
-def test_parallel_envs_and_progress_bar(tmp_path):
-    fp = make_fp(tmp_path, env_fn=saddle_game, n_envs=2, n_iterations=1, eval_episodes=4, progress_bar=True).learn()
-    assert fp.pools["player_0"].policy(1).num_timesteps == BR_TIMESTEPS
-    assert fp.pools["player_0"].policy(1).n_envs == 2
+def test_parallel_envs_and_progress_bar(tmp_path, monkeypatch):
+    trained = []
+    train = executors.train_best_response
+    monkeypatch.setattr(executors, "train_best_response", lambda job: trained.append(train(job)) or trained[-1])
+    make_fp(tmp_path, env_fn=saddle_game, n_envs=2, n_iterations=1, eval_episodes=4, progress_bar=True).learn()
+    assert [(model.num_timesteps, model.n_envs) for model in trained] == [(BR_TIMESTEPS, 2)] * 2
 
 
 def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
