@@ -7,9 +7,9 @@ A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fic
     run.json              the settings the run was started with (a resume must match them)
     history.json          one record per completed iteration (docs/metrics.md lists the keys)
     progress.csv          the same records as a table
-    pools/<player>/       each player's pool: manifest.json and one checkpoint per member
-    staging/              best responses and evaluations of the iteration in progress (deleted once it completes)
-    buffers/<player>.pkl  with keep_replay_buffer: the replay buffer the next warm start loads
+    pools/<player>/       each player's pool: manifest.json and two inert files per best response (docs/design.md)
+    staging/              best responses (inert files and a record) and evaluations of the iteration in progress
+                          (deleted once it completes)
     scores/<scoring>/     best responses and results of a reference scoring, one folder per learner and budget
 
 An experiment folder (:class:`ExperimentDirectory`, the ``--out`` of ``sb3-difffp fp``) holds ``config.yml`` and
