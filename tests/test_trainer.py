@@ -35,7 +35,7 @@ BR_TIMESTEPS = 100
 
 def tiny_kwargs(**overrides: Any) -> dict[str, Any]:
     # A fresh dict per run: SB3 writes into policy_kwargs.
-    return dict(policy_kwargs=dict(net_arch=[16]), learning_starts=50, buffer_size=1000, **overrides)
+    return {**dict(policy_kwargs=dict(net_arch=[16]), learning_starts=50, buffer_size=1000), **overrides}
 
 
 def make_fp(save_dir: Path, **overrides: Any) -> FictitiousPlay:
@@ -331,11 +331,26 @@ def test_a_different_run_is_refused(tmp_path, change, match):
 # -- options ---------------------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("options", [dict(warm_start=True), dict(warm_start=True, keep_replay_buffer=True)])
-def test_warm_start_is_refused(tmp_path, options):
-    # It would rebuild learners from SB3 zips and replay-buffer pickles: a run folder holds no pickles.
-    with pytest.raises(ValueError, match=r"warm_start=True is not available.*no pickles"):
-        make_fp(tmp_path, **options)
+@pytest.mark.parametrize("algo", [SAC, DiffusionQL])
+def test_warm_start_starts_from_the_previous_weights(tmp_path, algo):
+    # No update happens (learning_starts beyond the budget): a warm-started best response ends where it started, on
+    # the previous one's weights, critics and targets included; a fresh one starts from another initialisation.
+    for warm_start in (True, False):
+        kwargs = dict(algo=algo, algo_kwargs=tiny_kwargs(learning_starts=10 * BR_TIMESTEPS))
+        make_fp(tmp_path / str(warm_start), warm_start=warm_start, **kwargs).learn()
+        for agent in ("player_0", "player_1"):
+            members = CheckpointPool.load(tmp_path / str(warm_start) / "pools" / agent).members
+            assert (members[1].param_hash == members[2].param_hash) is warm_start
+
+
+def test_warm_start_verifies_the_member_it_starts_from(tmp_path):
+    fp = make_fp(tmp_path, warm_start=True, n_iterations=1)
+    fp.learn()
+    member = fp.pools["player_0"].members[1]
+    weights = tmp_path / "pools" / "player_0" / member.files["weights"]
+    weights.write_bytes(weights.read_bytes()[:-1] + b"\x00")
+    with pytest.raises(CheckpointIntegrityError, match=r"iteration_0001\.safetensors"):
+        make_fp(tmp_path, warm_start=True).learn()
 
 
 def test_a_stray_staged_file_is_not_read_and_a_foreign_record_is_refused(tmp_path, reference, monkeypatch):
@@ -376,9 +391,11 @@ def test_a_stray_staged_file_is_not_read_and_a_foreign_record_is_refused(tmp_pat
         fp.learn()
 
 
-def test_keep_replay_buffer_needs_warm_start(tmp_path):
-    with pytest.raises(ValueError, match="keep_replay_buffer=True needs warm_start=True"):
-        make_fp(tmp_path, keep_replay_buffer=True)
+@pytest.mark.parametrize("warm_start", [True, False])
+def test_keep_replay_buffer_is_refused(tmp_path, warm_start):
+    # A replay buffer would be stored as a pickle, and nothing in a run folder is unpickled.
+    with pytest.raises(ValueError, match=r"keep_replay_buffer=True is not available.*pickle"):
+        make_fp(tmp_path, warm_start=warm_start, keep_replay_buffer=True)
 
 
 def test_per_player_algorithms(tmp_path):

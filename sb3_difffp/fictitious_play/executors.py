@@ -30,6 +30,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.fictitious_play.manifest import MANIFEST_NAME
 from sb3_difffp.fictitious_play.policy_files import is_digest
 from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, StoredPolicy, parameter_hash
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
@@ -61,6 +62,8 @@ class BestResponseJob:
     :param torch_threads: torch's CPU threads while training (None: leave as is)
     :param iteration: the FP iteration k (0-based) of a run's own best response: its opponent's pool then held k best
         responses, the ones the record binds it to (default: ``opponent_best_responses``, else the pool as it is)
+    :param warm_start_from: start from the weights of a pool member: (its pool directory, its files and digests as the
+        manifest records them, its parameter hash); None: a fresh learner
     """
 
     env_fn: Callable[[], ParallelEnv]
@@ -76,6 +79,7 @@ class BestResponseJob:
     torch_threads: int | None = 1
     opponent_best_responses: int | None = None
     iteration: int | None = None
+    warm_start_from: tuple[Path, dict[str, str], str] | None = None
 
     def environment(self) -> FPOpponentVecEnv:
         """The learner's vectorised environment against the opponent pool as it is on disk."""
@@ -96,13 +100,16 @@ class BestResponseJob:
 
     def _identity(self, opponent_hashes: list[str]) -> dict[str, Any]:
         """What a record must say for the saved best response to be this job's."""
-        return {
+        identity = {
             "agent": self.agent,
             "algorithm": class_path(self.algo),
             "seed": int(self.seed),
             "timesteps": int(self.timesteps),
             "opponent_param_hashes": opponent_hashes,
         }
+        if self.warm_start_from is not None:  # a warm start is bound to the member it started from
+            identity["warm_start_param_hash"] = self.warm_start_from[2]
+        return identity
 
     def _opponent_hashes(self) -> list[str]:
         """The parameter hashes of the opponent's members this job trains against (the uniform member as "uniform")."""
@@ -173,11 +180,34 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         env.seed(job.seed)
         # A deep copy: SB3 keeps (and SAC writes into) the policy_kwargs dict it is given, shared by both players.
         model = job.algo(job.policy, env, seed=job.seed, **copy.deepcopy(job.algo_kwargs))
+        if job.warm_start_from is not None:
+            load_warm_start(model, *job.warm_start_from)
         model.learn(job.timesteps)
         job.save_trained(model, opponent_hashes)
         return model
     finally:
         th.set_num_threads(threads)
+
+
+def load_warm_start(model: BaseAlgorithm, directory: Path, files: dict[str, str], param_hash: str) -> None:
+    """
+    Give ``model`` the weights of a pool member: the member's files are verified against their digests and its
+    classes against the allowlist before anything is read (no pickle), then its parameters against ``param_hash``.
+    The learner keeps its own optimizers and replay buffer (fresh): only the networks start where the member ended.
+
+    :raises CheckpointIntegrityError: if a file or the parameters are not the recorded ones, or the member's policy
+        does not fit the learner's (another architecture)
+    """
+    record = str(Path(directory) / MANIFEST_NAME)
+    member = StoredPolicy.load(Path(directory), files, record)
+    if parameter_hash(member) != param_hash:
+        raise CheckpointIntegrityError(f"The warm-start member of {record} does not hold the recorded parameters.")
+    try:
+        model.policy.load_state_dict(member.policy.state_dict())
+    except RuntimeError as error:  # other layer names or shapes
+        raise CheckpointIntegrityError(
+            f"The warm-start member of {record} does not fit the learner {type(model).__name__}: {error}"
+        ) from error
 
 
 def is_off_policy_class(value: Any) -> bool:

@@ -68,9 +68,11 @@ class FictitiousPlay:
     :param seed: seed of the run; best response i of iteration k is seeded with ``best_response_seed(seed, k, i)``
     :param eval_episodes: evaluation episodes per pair of mixture members
     :param n_envs: parallel copies of the game per best response (opponent inference batched across them)
-    :param warm_start: refused for now: a warm start would rebuild the learner from its previous best response's
-        SB3 zip, which only unpickling reads, and a run folder holds no pickles (see docs/design.md)
-    :param keep_replay_buffer: refused with ``warm_start`` (a replay buffer is saved as a pickle)
+    :param warm_start: start each best response from the weights of that player's previous best response (the whole
+        policy, critics and targets included, read from the pool's verified safetensors file); its optimizers and
+        replay buffer start afresh
+    :param keep_replay_buffer: not available (refused): a replay buffer would be stored as a pickle, and nothing in a
+        run folder is unpickled
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
@@ -135,13 +137,11 @@ class FictitiousPlay:
         if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
             raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
         resolve_weighting(weighting)  # refuses an unknown rule now
-        if keep_replay_buffer and not warm_start:
-            raise ValueError("keep_replay_buffer=True needs warm_start=True: a fresh learner starts with an empty buffer.")
-        if warm_start:
+        if keep_replay_buffer:
             raise ValueError(
-                "warm_start=True is not available: it would rebuild each learner from its previous best response's SB3 "
-                "zip and replay-buffer pickle, and a run folder holds no pickles (nothing in it is unpickled). Each best "
-                "response is trained from scratch (warm_start=False)."
+                "keep_replay_buffer=True is not available: the replay buffer would be stored as a pickle, and nothing in a "
+                "run folder is unpickled. warm_start=True starts each best response from the previous one's weights, "
+                "with an empty buffer."
             )
 
         self.n_iterations = int(n_iterations)
@@ -325,6 +325,9 @@ class FictitiousPlay:
             torch_threads=self.torch_threads,
             iteration=k,
         )
+        previous = self.pools[agent].latest
+        if self.warm_start and previous.kind == "checkpoint":
+            job.warm_start_from = (self.pools[agent].directory, previous.files, previous.param_hash)
         return job
 
     def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:

@@ -35,9 +35,10 @@ Pendulum-v1:
 
 
 # MuJoCo: rl-zoo3's SAC settings of these tasks (learning_starts 10000) and a constant exploration noise of 0.1: the
-# 10k uniform-random steps already explore broadly, and on HalfCheetah the default's annealed noise on top of them
-# cost most of the return (3 seeds at 30k steps: 1518 with 0.1, 258 with the default, SAC 425; Hopper: 295 with 0.1,
-# 303 with the default, SAC 269; benchmarks/RESULTS.md).
+# 10k uniform-random steps already explore broadly. The default anneal (0.6 to 0.1 over the first 5k environment
+# steps) is spent inside that warm-up, but its noise on the random actions still cost return (3 seeds at 30k steps,
+# HalfCheetah: 1518 with 0.1, 711 with the default, SAC 425; Hopper: 295 with 0.1, 236 with the default, SAC 269;
+# benchmarks/RESULTS.md).
 HalfCheetah-v5: &mujoco
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
