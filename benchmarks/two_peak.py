@@ -6,6 +6,11 @@ one line per (layout, network, seed), written as they come (a rerun skips what i
 
     python benchmarks/two_peak.py --net 128 128 --layouts symmetric narrow uneven near_bound
     python benchmarks/two_peak.py --summary
+
+A variant of the defaults, and a trace of where the refined store and the policy put their mass every 250 steps::
+
+    python benchmarks/two_peak.py --layouts uneven --kwargs '{"persist_refined_actions": false}' --out /tmp/no_persist.jsonl
+    python benchmarks/two_peak.py --layouts uneven --seeds 2 --trace --out /tmp/trace.jsonl
 """
 
 import argparse
@@ -15,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_difffp import DiffusionQL
 from sb3_difffp.envs import TwoPeakBandit
@@ -28,9 +34,34 @@ LAYOUTS = {
 DEFAULT_OUT = Path(__file__).parent / "logs" / "two_peak.jsonl"
 
 
-def run(layout: str, net: list[int], seed: int) -> dict:
+class Trace(BaseCallback):
+    """Every 250 steps: the shares near each peak of the buffer's refined store and of the policy, and Q at the peaks."""
+
+    def __init__(self, peaks: np.ndarray):
+        super().__init__()
+        self.peaks = peaks
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % 250 == 0:
+            buffer = self.model.replay_buffer
+            store = buffer.refined_actions[: buffer.size()].ravel()
+            actions, _ = self.model.predict(np.zeros((1000, 1), dtype=np.float32))
+            with th.no_grad():
+                q = th.min(*self.model.critic(th.zeros(2, 1), th.as_tensor(self.peaks, dtype=th.float32)[:, None]))
+            row = {
+                "step": self.num_timesteps,
+                "store_near_peaks": [float(np.mean(np.abs(store - peak) < 0.15)) for peak in self.peaks],
+                "policy_near_peaks": [float(np.mean(np.abs(actions.ravel() - peak) < 0.15)) for peak in self.peaks],
+                "q_at_peaks": q.ravel().tolist(),
+            }
+            print(json.dumps(row), flush=True)
+        return True
+
+
+def run(layout: str, net: list[int], seed: int, kwargs: dict | None = None, trace: bool = False) -> dict:
     env = TwoPeakBandit(**LAYOUTS[layout])
-    model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=net)).learn(2500)
+    model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=net), **(kwargs or {}))
+    model.learn(2500, callback=Trace(env.peaks) if trace else None)
     actions, _ = model.predict(np.zeros((2000, 1), dtype=np.float32), deterministic=False)
     deterministic, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
     near = [float(np.mean(np.abs(actions.ravel() - peak) < 0.15)) for peak in env.peaks]
@@ -61,6 +92,8 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--summary", action="store_true", help="print the markdown table of --out and stop")
+    parser.add_argument("--kwargs", type=json.loads, default={}, help="DiffusionQL arguments beside the defaults, as JSON")
+    parser.add_argument("--trace", action="store_true", help="print the store's and the policy's shares every 250 steps")
     args = parser.parse_args()
     if args.summary:
         summary(args.out)
@@ -74,7 +107,7 @@ def main() -> None:
         for seed in args.seeds:
             if (layout, tuple(args.net), seed) in done:
                 continue
-            row = run(layout, args.net, seed)
+            row = run(layout, args.net, seed, args.kwargs, args.trace)
             print(json.dumps(row), flush=True)
             with open(args.out, "a") as handle:  # one whole line per run: an interrupted study loses at most the run
                 handle.write(json.dumps(row) + "\n")
