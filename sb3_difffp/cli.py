@@ -25,6 +25,7 @@ import torch as th
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_difffp.algorithms import ALGORITHMS
+from sb3_difffp.fictitious_play.run_directory import RunFolderInUseError
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -303,8 +304,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.handler(args)
     # Bad input (ValueError: ConfigError, ManifestError, CheckpointIntegrityError, invalid JSON ...), files that
-    # cannot be read or written, an optional dependency missing: one line, exit status 2; --debug re-raises.
-    except (ValueError, OSError, ImportError) as error:
+    # cannot be read or written, an optional dependency missing, a run folder another process writes: one line, exit
+    # status 2; --debug re-raises.
+    except (ValueError, OSError, ImportError, RunFolderInUseError) as error:
         if args.debug:
             raise
         print(f"sb3-difffp {args.command}: {error_line(error)}", file=sys.stderr)

@@ -33,8 +33,16 @@ class Run:
         return [history for history in found if history]
 
     def average_policy(self, seed_dir: Path, agent: str, seed: int, n_best_responses: int | None = None) -> MixturePolicy:
-        """The average strategy of ``agent`` in one seed folder, now or after ``n_best_responses`` iterations."""
-        pool = CheckpointPool.load(RunDirectory(seed_dir).pool(agent))
+        """
+        The average strategy of ``agent`` in one seed folder, after its last completed iteration (the history's: a
+        run in progress may have updated a pool already) or after ``n_best_responses`` iterations. Reads the history,
+        then the pool's manifest (both replaced atomically, so a run that goes on meanwhile changes neither), never
+        ``staging/``, and takes no lock.
+        """
+        run = RunDirectory(seed_dir)
+        if n_best_responses is None:
+            n_best_responses = len(run.read_history())  # before the pool: the pool is never behind the history
+        pool = CheckpointPool.load(run.pool(agent))
         return pool.mixture(seed=seed, n_best_responses=n_best_responses)
 
 

@@ -8,6 +8,7 @@ and removes the zips. Files of ``staging/`` without a record, and replay-buffer 
 version: they are left alone (a resumed run trains the staged best responses again).
 """
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -22,6 +23,7 @@ from sb3_difffp.fictitious_play.manifest import (
     parameter_hash,
 )
 from sb3_difffp.fictitious_play.policy_files import CheckpointIntegrityError, StoredPolicy, global_rngs_preserved
+from sb3_difffp.fictitious_play.run_directory import RunDirectory
 
 
 def pool_directories(folder: str | os.PathLike) -> list[Path]:
@@ -77,8 +79,12 @@ def convert(folder: str | os.PathLike) -> list[Path]:
 
     :return: the pool directories converted
     :raises FileNotFoundError: if ``folder`` holds no pool
+    :raises RunFolderInUseError: if a run writes one of the run folders
     """
     directories = pool_directories(folder)
     if not directories:
         raise FileNotFoundError(f"No pool under {folder} (looked for {MANIFEST_NAME} and pools/*/{MANIFEST_NAME}).")
-    return [directory for directory in directories if convert_pool(directory)]
+    with contextlib.ExitStack() as locks:  # a run folder's pools are written under its lock (refused while it runs)
+        for run in sorted({directory.parent.parent for directory in directories if directory.parent.name == "pools"}):
+            locks.enter_context(RunDirectory(run).lock())
+        return [directory for directory in directories if convert_pool(directory)]

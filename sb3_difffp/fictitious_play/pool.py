@@ -192,7 +192,28 @@ class CheckpointPool:
                     f"or {pool.weighting!r}, not {weighting!r}."
                 )
             pool.weighting = weighting
+        pool.check_weights()
         return pool
+
+    def check_weights(self) -> None:
+        """
+        Refuse weights that are not the weighting rule's for this many best responses: the weights are recomputed
+        from the rule (``fp_weights``), not trusted from the manifest. A pool whose rule is a callable that cannot be
+        imported by name, reopened without ``weighting=``, is not checked (its rule is unknown).
+
+        :raises ManifestError: naming the manifest, with the weights it holds and the rule's
+        """
+        if self.weighting is None:
+            return
+        expected = fp_weights(self.weighting, self.n_best_responses)
+        if not np.allclose(self.weights, expected, rtol=1e-9, atol=1e-12):
+            found = np.array2string(self.weights, separator=", ", precision=6)
+            rule = np.array2string(expected, separator=", ", precision=6)
+            raise ManifestError(
+                f"Pool manifest {self.manifest_path} has the member weights {found}, not those of the weighting rule "
+                f"{weighting_name(self.weighting)} after {self.n_best_responses} best responses, {rule}: the manifest "
+                "was changed after the run wrote it."
+            )
 
     def _restore(self, data: Any) -> None:
         manifest = decode_manifest(data, self.manifest_path)

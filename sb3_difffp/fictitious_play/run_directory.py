@@ -4,7 +4,8 @@ CLI ask these types for a path and never spell one themselves.
 
 A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fictitious_play.FictitiousPlay`)::
 
-    run.json              the settings the run was started with (a resume must match them)
+    run.json              the settings the run was started with, and their fingerprint (a resume must match them)
+    run.lock              held by the one process that writes the folder (run.lock.owner: its pid and host)
     history.json          one record per completed iteration (docs/metrics.md lists the keys)
     progress.csv          the same records as a table
     pools/<player>/       each player's pool: manifest.json and two inert files per best response (docs/design.md)
@@ -16,27 +17,45 @@ An experiment folder (:class:`ExperimentDirectory`, the ``--out`` of ``sb3-difff
 one run folder per seed, ``seed<k>/``.
 """
 
+import contextlib
+import datetime
+import json
+import os
+import socket
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+import filelock
 
 from sb3_difffp.common.io import DamagedFileError, read_json, remove_temporaries, write_atomically, write_json_atomically
 
 RUN_FILE = "run.json"
+LOCK_FILE = "run.lock"
+OWNER_FILE = "run.lock.owner"
 HISTORY_FILE = "history.json"
 PROGRESS_FILE = "progress.csv"
 CONFIG_FILE = "config.yml"
 MANIFEST_FILE = "manifest.json"
 
 
+class RunFolderInUseError(RuntimeError):
+    """Another process holds the lock of a run folder (it writes there): the message names the folder and the holder."""
+
+
 class RunDirectory:
     """
     One fictitious-play run's folder: where each of its files lives, and the reads and atomic writes of its records.
+
+    One process at a time writes a run folder: it holds :meth:`lock` while it writes. Readers take no lock: they read
+    the history and the pools' manifests, which are replaced atomically, and never ``staging/``.
 
     :param path: the folder (created by :meth:`create`, not by the constructor: a reader must not make folders)
     """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
+        self._lock: filelock.BaseFileLock | None = None
 
     def __repr__(self) -> str:
         return f"RunDirectory({str(self.path)!r})"
@@ -53,7 +72,60 @@ class RunDirectory:
         remove_temporaries(self.path)
         return self
 
+    @contextlib.contextmanager
+    def lock(self) -> Iterator["RunDirectory"]:
+        """
+        Hold the folder's lock (``run.lock``, an OS-level lock that the system releases when its process ends, killed
+        or not) for a write: a second writer is refused at once, with :class:`RunFolderInUseError`. The holder's pid,
+        host and start time are written to ``run.lock.owner`` for that message, and removed on release. The lock is
+        reentrant: a writer that holds it may take it again (the same :class:`RunDirectory` object).
+
+        Makes the folder if needed.
+
+        :raises RunFolderInUseError: naming the folder and, where ``run.lock.owner`` says, the holder
+        """
+        if self._lock is None:
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._lock = filelock.FileLock(self.lock_file, timeout=0)
+        outer = not self._lock.is_locked
+        try:
+            self._lock.acquire(timeout=0)
+        except filelock.Timeout:
+            raise RunFolderInUseError(self._in_use_message()) from None
+        try:
+            if outer:
+                owner = {
+                    "pid": os.getpid(),
+                    "host": socket.gethostname(),
+                    "since": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+                }
+                write_json_atomically(self.owner_file, owner)
+            yield self
+        finally:
+            if outer:
+                with contextlib.suppress(OSError):
+                    self.owner_file.unlink()
+            self._lock.release()
+
+    def _in_use_message(self) -> str:
+        holder = "another process"
+        with contextlib.suppress(OSError, ValueError):
+            owner = json.loads(self.owner_file.read_text(encoding="utf-8"))
+            holder = f"process {int(owner['pid'])} on {owner['host']} (since {owner['since']})"
+        return (
+            f"{self.path} is in use: {holder} holds {self.lock_file} and writes the run there. Wait for it to end, "
+            "or choose another folder (reading the run, as tournament and plot do, needs no lock)."
+        )
+
     # -- paths ----------------------------------------------------------------------------------------------------
+
+    @property
+    def lock_file(self) -> Path:
+        return self.path / LOCK_FILE
+
+    @property
+    def owner_file(self) -> Path:
+        return self.path / OWNER_FILE
 
     @property
     def run_file(self) -> Path:
@@ -132,10 +204,25 @@ class RunDirectory:
     def write_history(self, history: list[dict[str, Any]]) -> None:
         """``history.json`` and ``progress.csv`` (one column per key: iteration first, then the others by name)."""
         write_json_atomically(self.history_file, history)
-        keys = sorted({key for record in history for key in record}, key=lambda key: (key != "iteration", key))
-        lines = [",".join(keys)]
-        lines += [",".join(str(record.get(key, "")) for key in keys) for record in history]
-        write_atomically(self.progress_file, ("\n".join(lines) + "\n").encode("utf-8"))
+        self.write_progress(history)
+
+    def write_progress(self, history: list[dict[str, Any]], only_if_stale: bool = False) -> None:
+        """
+        ``progress.csv``, the history as a table; ``only_if_stale``: only if it does not hold it (a run killed between
+        the two files of :meth:`write_history` left the table one record behind).
+        """
+        data = progress_table(history)
+        if only_if_stale and self.progress_file.is_file() and self.progress_file.read_bytes() == data:
+            return
+        write_atomically(self.progress_file, data)
+
+
+def progress_table(history: list[dict[str, Any]]) -> bytes:
+    """The bytes of ``progress.csv``: one column per key, iteration first, then the others by name."""
+    keys = sorted({key for record in history for key in record}, key=lambda key: (key != "iteration", key))
+    lines = [",".join(keys)]
+    lines += [",".join(str(record.get(key, "")) for key in keys) for record in history]
+    return ("\n".join(lines) + "\n").encode("utf-8")
 
 
 class ExperimentDirectory:

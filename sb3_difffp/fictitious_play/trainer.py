@@ -19,6 +19,12 @@ Nothing is lost when a run is killed: each best response's policy is saved as in
 renamed) as soon as it is trained, with a record of their digests written after them, the evaluation likewise, the
 pools' manifests and the history are written atomically, and :meth:`FictitiousPlay.learn` on the same
 ``save_dir`` picks up at the first step not on disk.
+
+One process writes a run folder at a time: opening it, :meth:`FictitiousPlay.learn` and :meth:`FictitiousPlay.score`
+hold its lock (:meth:`~sb3_difffp.fictitious_play.run_directory.RunDirectory.lock`), and a second writer is refused at
+once. Opening an existing folder checks that its files agree with each other and with this run's settings (their
+fingerprint in ``run.json``): the pools hold the best responses of the iterations of the history, in order, with the
+weighting rule's weights, and a file that is missing or was changed is refused, named.
 """
 
 import json
@@ -32,9 +38,10 @@ import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.common.io import read_json, write_json_atomically
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.executors import (
+    RECORD_SUFFIX,
     BestResponseJob,
     check_executor,
     is_off_policy_class,
@@ -42,9 +49,10 @@ from sb3_difffp.fictitious_play.executors import (
     run_jobs,
 )
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
+from sb3_difffp.fictitious_play.fingerprint import as_stored, differences, stable
 from sb3_difffp.fictitious_play.history import TensorboardHistory
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy
+from sb3_difffp.fictitious_play.pool import MANIFEST_NAME, CheckpointPool, StoredPolicy
 from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
@@ -170,10 +178,11 @@ class FictitiousPlay:
         self.executor = executor
         self.ray_address = ray_address
 
-        self.run_dir = RunDirectory(self.save_dir).create()
-        self._check_run_file()
-        self.pools = {agent: self._open_pool(agent) for agent in self.agents}
-        self.history: list[dict[str, Any]] = self.run_dir.read_history()
+        self.run_dir = RunDirectory(self.save_dir)
+        self.pools: dict[str, CheckpointPool] = {}
+        self.history: list[dict[str, Any]] = []
+        with self.run_dir.lock():
+            self.pools, self.history = self._open_run()
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
@@ -186,39 +195,177 @@ class FictitiousPlay:
             return dict(value)
         return dict.fromkeys(self.agents, value)
 
-    def _check_run_file(self) -> None:
-        config = {
+    def _settings(self) -> dict[str, Any]:
+        """What ``run.json`` holds: the run's identity (compared one by one, as before fingerprints) and the fingerprint."""
+        return {
             "agents": self.agents,
             "seed": self.seed,
             "weighting": self.weighting
             if isinstance(self.weighting, str)
             else getattr(self.weighting, "__qualname__", "callable"),
             "algos": {agent: f"{cls.__module__}:{cls.__qualname__}" for agent, cls in self.algos.items()},
+            "fingerprint": self.fingerprint(),
         }
+
+    def fingerprint(self) -> dict[str, Any]:
+        """
+        The settings that decide the run's results, as stable JSON data (:mod:`~sb3_difffp.fictitious_play.fingerprint`):
+        a resume with other ones is refused. Not in it: ``n_iterations`` (a run may go on), the executor, torch's
+        threads, the progress bar, ``verbose`` and ``tensorboard_log`` (also as learner arguments).
+        """
+        fingerprint = {
+            "weighting": stable(self.weighting),
+            "br_timesteps": stable(self.br_timesteps),
+            "algo_kwargs": {
+                agent: stable({key: value for key, value in kwargs.items() if key not in ("verbose", "tensorboard_log")})
+                for agent, kwargs in self.algo_kwargs.items()
+            },
+            "eval_episodes": self.eval_episodes,
+            "n_envs": self.n_envs,
+            "policy": stable(self.policy),
+            "warm_start": bool(self.warm_start),
+            "reference_learner": stable(self.reference_learner),
+            "reference_kwargs": stable(self.reference_kwargs),
+            "reference_timesteps": stable(self.reference_timesteps),
+        }
+        return as_stored(fingerprint)
+
+    def _open_run(self) -> tuple[dict[str, CheckpointPool], list[dict[str, Any]]]:
+        """
+        Open the run folder (the lock held): check ``run.json``, the pools and the history against each other and
+        against this run's settings, create what a new run lacks, and tidy what a killed run left (temporary files,
+        the staged files of completed iterations, a stale ``progress.csv``).
+
+        :raises ValueError: for other settings, naming each one, or files that disagree, naming the file
+        """
+        self.run_dir.create()
+        settings = self._settings()
         stored = self.run_dir.read_run()
+        history = self.run_dir.read_history()
+        existing = {agent: self._load_pool(agent) for agent in self.agents if self.run_dir.has_pool(agent)}
         if stored is None:
-            self.run_dir.write_run(config)
-            return
-        for key, value in config.items():
-            if stored.get(key) != value:
+            done = [f"{len(history)} iterations in {self.run_dir.history_file}"] if history else []
+            done += [f"{pool.n_best_responses} best responses in {pool.manifest_path}" for pool in existing.values()]
+            if any(pool.n_best_responses for pool in existing.values()) or history:
+                raise ValueError(
+                    f"{self.run_dir.run_file} is missing, but the run folder holds {', '.join(done)}: restore the file, "
+                    "or start the run in another save_dir."
+                )
+            self.run_dir.write_run(settings)
+        else:
+            self._check_settings(stored, settings)
+        for agent in self.agents:
+            if agent not in existing:
+                self._check_missing_pool(agent, history, existing)
+        pools = {agent: existing[agent] if agent in existing else self._new_pool(agent) for agent in self.agents}
+        self._check_progress(pools, history)
+        if stored is not None and "fingerprint" not in stored:  # a run made before fingerprints: the checks passed
+            self.run_dir.write_run({**stored, "fingerprint": settings["fingerprint"]})
+        for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
+            for path in self.run_dir.staged_files(k):
+                path.unlink()
+        self.run_dir.write_progress(history, only_if_stale=True)
+        return pools, history
+
+    def _check_settings(self, stored: dict[str, Any], settings: dict[str, Any]) -> None:
+        for key, value in settings.items():
+            if key != "fingerprint" and stored.get(key) != value:
                 raise ValueError(
                     f"{self.run_dir.run_file} was written by a run with {key}={stored.get(key)!r}, this one has "
                     f"{key}={value!r}: resume with the same settings or choose another save_dir."
                 )
+        fingerprint = stored.get("fingerprint")
+        if fingerprint is None:
+            return
+        changed = differences(fingerprint, settings["fingerprint"]) if isinstance(fingerprint, dict) else ["fingerprint"]
+        if changed:
+            raise ValueError(
+                f"{self.run_dir.run_file} was written by a run with other settings: {'; '.join(changed)}. Resume with "
+                "the same settings (n_iterations may grow), or choose another save_dir."
+            )
 
-    def _open_pool(self, agent: str) -> CheckpointPool:
-        directory = self.run_dir.pool(agent)
-        if self.run_dir.has_pool(agent):
-            return CheckpointPool.load(directory, weighting=None if isinstance(self.weighting, str) else self.weighting)
+    def _load_pool(self, agent: str) -> CheckpointPool:
+        # The run's rule, for a callable the manifest cannot name: the weights are checked against it.
+        weighting = None if isinstance(self.weighting, str) else self.weighting
+        return CheckpointPool.load(self.run_dir.pool(agent), weighting=weighting)
+
+    def _new_pool(self, agent: str) -> CheckpointPool:
         # Both pools start from the same kind of member: a uniform-random policy seeded with the run's seed.
         return CheckpointPool(
-            directory,
+            self.run_dir.pool(agent),
             agent,
             self.action_spaces[agent],
             weighting=self.weighting,
             seed=self.seed,
             observation_space=self.observation_spaces[agent],
         )
+
+    def _check_missing_pool(self, agent: str, history: list[dict[str, Any]], existing: dict[str, CheckpointPool]) -> None:
+        """A missing manifest is a new run's (killed before it wrote it) only if no iteration was done."""
+        done = [f"{self.run_dir.history_file} records {len(history)} iterations"] if history else []
+        done += [
+            f"the pool of {other!r} holds {pool.n_best_responses} best responses"
+            for other, pool in existing.items()
+            if pool.n_best_responses
+        ]
+        if done:
+            raise ValueError(
+                f"The pool manifest {self.run_dir.pool(agent) / MANIFEST_NAME} is missing, but {' and '.join(done)}: the "
+                "run folder was changed after the run wrote it. Restore the file, or start the run in another save_dir."
+            )
+
+    def _check_progress(self, pools: dict[str, CheckpointPool], history: list[dict[str, Any]]) -> None:
+        """
+        The history's records are iterations 1, 2, ...; every pool holds one best response per iteration of the
+        history, in order, with the rule's weights (checked as it was loaded), or one more if the run was killed
+        between the pools' update and the history's write: then the iteration's best responses and evaluation are
+        staged, and the resume adds them again.
+        """
+        h = len(history)
+        for position, record in enumerate(history):
+            if record.get("iteration") != position + 1:
+                raise ValueError(
+                    f"{self.run_dir.history_file} holds iteration {record.get('iteration')!r} as record {position + 1}: "
+                    "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
+                )
+        # As the manifest names the rule; a callable object without a name is named by its repr there (not compared).
+        named = isinstance(self.weighting, str) or hasattr(self.weighting, "__qualname__")
+        rule = self.weighting if isinstance(self.weighting, str) else {"callable": stable(self.weighting)}
+        for pool in pools.values():
+            stored_rule = read_json(pool.manifest_path, dict).get("weighting")
+            if named and stored_rule != rule:
+                raise ValueError(
+                    f"The pool manifest {pool.manifest_path} has the weighting {stored_rule!r}, this run {rule!r}: resume "
+                    "with the same settings or choose another save_dir."
+                )
+            iterations = [member.iteration for member in pool.members]
+            if iterations != list(range(len(iterations))):
+                raise ValueError(
+                    f"The pool manifest {pool.manifest_path} lists the iterations {iterations}, not 0, 1, 2, ...: a member "
+                    "was removed or renumbered after the run wrote it."
+                )
+            if pool.n_best_responses not in (h, h + 1):
+                raise ValueError(
+                    f"The pool manifest {pool.manifest_path} holds {pool.n_best_responses} best responses, but "
+                    f"{self.run_dir.history_file} records {h} completed iterations (a pool holds as many, or one more "
+                    "for a run killed before it recorded the iteration): one of the files was changed or replaced."
+                )
+            if pool.n_best_responses == h + 1:
+                staged = [self.run_dir.staged(h, name, RECORD_SUFFIX) for name in self.agents]
+                staged.append(self.run_dir.staged(h, "profile", ".json"))
+                missing = [str(path) for path in staged if not path.is_file()]
+                if missing:
+                    raise ValueError(
+                        f"The pool manifest {pool.manifest_path} holds iteration {h + 1}, which {self.run_dir.history_file} "
+                        f"does not record, and its staged files are missing ({', '.join(missing)}): the iteration cannot "
+                        "be completed as the run did it. The run folder was changed after the run wrote it."
+                    )
+
+    def _reopen(self) -> None:
+        """Under the lock: read the folder again (another process may have written it since), with its checks."""
+        pools, history = self._open_run()
+        if history != self.history or any(pools[agent].members != self.pools[agent].members for agent in self.agents):
+            self.pools, self.history = pools, history
 
     @property
     def _scorer(self) -> ProfileScorer:
@@ -248,6 +395,11 @@ class FictitiousPlay:
         Run iterations until ``n_iterations`` (default: the constructor's) are complete, resuming from ``save_dir``.
         """
         target = self.n_iterations if n_iterations is None else int(n_iterations)
+        with self.run_dir.lock():
+            self._reopen()
+            return self._learn(target)
+
+    def _learn(self, target: int) -> "FictitiousPlay":
         threads = th.get_num_threads()
         if self.torch_threads is not None:
             th.set_num_threads(self.torch_threads)
@@ -294,6 +446,10 @@ class FictitiousPlay:
         Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now).
         Both train at once with ``executor="ray"``; one after the other with ``"local"``.
         """
+        with self.run_dir.lock():
+            return self._compute_best_responses(k)
+
+    def _compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm | StoredPolicy]:
         models: dict[str, BaseAlgorithm | StoredPolicy] = {}
         jobs = []
         for agent in self.agents:
@@ -332,16 +488,21 @@ class FictitiousPlay:
 
     def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
         """Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k``."""
-        for agent, model in best_responses.items():
-            # Iteration numbers start at 1: the uniform initial member is iteration 0. Re-adding the latest iteration
-            # (a run killed between the two players' adds) replaces it idempotently.
-            self.pools[agent].add(model, iteration=k + 1)
+        with self.run_dir.lock():
+            for agent, model in best_responses.items():
+                # Iteration numbers start at 1: the uniform initial member is iteration 0. Re-adding the latest
+                # iteration (a run killed between the two players' adds) replaces it idempotently.
+                self.pools[agent].add(model, iteration=k + 1)
 
     def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
         """
         Eq. 3 for the profile ``pi_k`` the best responses were trained against:
         ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors.
         """
+        with self.run_dir.lock():
+            return self._evaluate(k, best_responses)
+
+    def _evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
         path = self._staged(k, "profile", ".json")
         if path.exists():
             return json.loads(path.read_text())
@@ -402,6 +563,18 @@ class FictitiousPlay:
         :return: ``n_best_responses``, per player ``{agent}/best_response_return``, ``{agent}/average_return``,
             ``{agent}/exploitability`` (each with ``_se``), and the total ``exploitability`` with ``exploitability_se``
         """
+        with self.run_dir.lock():
+            self._reopen()
+            return self._score(learner, learner_kwargs, timesteps, n_best_responses, eval_episodes)
+
+    def _score(
+        self,
+        learner: type[BaseAlgorithm],
+        learner_kwargs: dict[str, Any] | None,
+        timesteps: int | None,
+        n_best_responses: int | None,
+        eval_episodes: int | None,
+    ) -> dict[str, Any]:
         done = min(pool.n_best_responses for pool in self.pools.values())
         n = done if n_best_responses is None else n_best_responses
         if not is_int(n, 0) or n > done:
