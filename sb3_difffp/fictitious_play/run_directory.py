@@ -212,7 +212,7 @@ class RunDirectory:
         the two files of :meth:`write_history` left the table one record behind).
         """
         data = progress_table(history)
-        if only_if_stale and self.progress_file.is_file() and self.progress_file.read_bytes() == data:
+        if only_if_stale and (self.progress_file.read_bytes() == data if self.progress_file.is_file() else not history):
             return
         write_atomically(self.progress_file, data)
 

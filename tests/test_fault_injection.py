@@ -1,0 +1,348 @@
+"""
+Runs killed at chosen stages resume as an uninterrupted run ends; two writers on one folder; a changed folder refused.
+
+A run is started in a child process (this file run as a script) that SIGKILLs itself at a chosen call of a function of
+the package: after a best response is staged, between the two players' pool additions, after the pools' update and
+before the history's write, inside an atomic rename (the temporary file written, not renamed), while the staged
+files are removed. A fresh process (this one: a new FictitiousPlay, nothing kept from the killed run) resumes it, and
+the folder must hold what an uninterrupted run's does: the histories without their seconds, the pools' manifests
+(weights, parameter hashes, file digests), progress.csv, run.json, an empty staging folder, no temporary file.
+"""
+
+import csv
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+HERE = Path(__file__).resolve()
+AGENTS = ["player_0", "player_1"]
+
+
+def make_run(save_dir: Path, **overrides: Any) -> Any:
+    """Two iterations of tiny SAC best responses on hide and seek."""
+    from stable_baselines3 import SAC
+
+    from sb3_difffp.envs.one_shot import hide_and_seek
+    from sb3_difffp.fictitious_play import FictitiousPlay
+
+    kwargs: dict[str, Any] = dict(
+        env_fn=hide_and_seek,
+        algo=SAC,
+        algo_kwargs=dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200),
+        n_iterations=2,
+        br_timesteps=40,
+        eval_episodes=4,
+        save_dir=save_dir,
+        seed=0,
+    )
+    kwargs.update(overrides)
+    return FictitiousPlay(**kwargs)
+
+
+# -- the child process ----------------------------------------------------------------------------------------------
+
+
+def kill_self() -> None:
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def install_kill(stage: str, n: int, name: str = "") -> None:
+    """Make this process SIGKILL itself at the ``n``-th call of the stage's function (before or after it)."""
+    from sb3_difffp.fictitious_play import executors, pool, run_directory
+
+    calls = [0]
+
+    def wrap(owner: Any, attribute: str, after: bool, counts: Any = lambda *args, **kwargs: True) -> None:
+        original = getattr(owner, attribute)
+
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            hit = False
+            if counts(*args, **kwargs):
+                calls[0] += 1
+                hit = calls[0] == n
+            if hit and not after:
+                kill_self()
+            result = original(*args, **kwargs)
+            if hit and after:
+                kill_self()
+            return result
+
+        setattr(owner, attribute, wrapper)
+
+    if stage == "staged":  # after the n-th best response's files and record are staged
+        wrap(executors.BestResponseJob, "save_trained", after=True)
+    elif stage == "add":  # before the n-th pool addition (n even: between the two players' additions)
+        wrap(pool.CheckpointPool, "add", after=False)
+    elif stage == "history":  # after the pools' update, before the history's write
+        wrap(run_directory.RunDirectory, "write_history", after=False)
+    elif stage == "rename":  # inside the n-th atomic rename onto a file called `name`: written, not renamed
+        wrap(os, "replace", after=False, counts=lambda source, destination: Path(destination).name == name)
+    elif stage == "unlink":  # before the n-th removal of a staged file
+        wrap(Path, "unlink", after=False, counts=lambda path, *args, **kwargs: path.parent.name == "staging")
+    else:
+        raise ValueError(stage)
+
+
+def child(argv: list[str]) -> None:
+    import torch as th
+
+    th.set_num_threads(1)
+    save_dir, stage, n, name = Path(argv[0]), argv[1], int(argv[2]), argv[3] if len(argv) > 3 else ""
+    install_kill(stage, n, name)
+    make_run(save_dir).learn()
+
+
+def run_child(*args: Any, timeout: float = 120) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, str(HERE), *map(str, args)], env=env, capture_output=True, text=True, timeout=timeout
+    )
+
+
+# -- what a run folder holds ------------------------------------------------------------------------------------------
+
+
+def folder_state(save_dir: Path) -> dict[str, Any]:
+    """What must not depend on where a run was killed (wall-clock seconds left out)."""
+    history = json.loads((save_dir / "history.json").read_text())
+    progress = list(csv.DictReader(io.StringIO((save_dir / "progress.csv").read_text())))
+    return {
+        "history": [{key: value for key, value in record.items() if key != "seconds"} for record in history],
+        "progress": [{key: value for key, value in row.items() if key != "seconds"} for row in progress],
+        "manifests": {agent: json.loads((save_dir / "pools" / agent / "manifest.json").read_text()) for agent in AGENTS},
+        "run": json.loads((save_dir / "run.json").read_text()),
+        "files": sorted(
+            str(path.relative_to(save_dir)) for path in save_dir.rglob("*") if path.is_file() and path.name != "run.lock"
+        ),
+    }
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> dict[str, Any]:
+    save_dir = tmp_path_factory.mktemp("uninterrupted")
+    make_run(save_dir).learn()
+    state = folder_state(save_dir)
+    assert state["files"] == sorted(
+        ["history.json", "progress.csv", "run.json"]
+        + [f"pools/{agent}/{name}" for agent in AGENTS for name in ("manifest.json",)]
+        + [f"pools/{agent}/iteration_000{k}.{suffix}" for agent in AGENTS for k in (1, 2) for suffix in ("json", "safetensors")]
+    )
+    return state
+
+
+def kill_and_resume(save_dir: Path, uninterrupted: dict[str, Any], stage: str, n: int, name: str = "") -> None:
+    killed = run_child(save_dir, stage, n, name)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    owner = json.loads((save_dir / "run.lock.owner").read_text())  # the dead holder's sidecar is left behind
+    assert owner["pid"] != os.getpid()
+    resumed = make_run(save_dir).learn()  # the lock of the killed process was released by its death
+    assert resumed.iteration == 2
+    assert not (save_dir / "run.lock.owner").exists()
+    assert folder_state(save_dir) == uninterrupted
+
+
+FAST_STAGES = [
+    ("add", 4, ""),  # between the two players' pool additions of iteration 2
+    ("history", 2, ""),  # after iteration 2's pools' update, before its history write
+    ("rename", 5, "manifest.json"),  # inside the rename of player_0's manifest of iteration 2: files written, not listed
+]
+SLOW_STAGES = [
+    ("staged", 1, ""),  # after player_0's first best response is staged
+    ("staged", 4, ""),  # after both best responses of iteration 2 are staged, before the evaluation
+    ("rename", 1, "iteration_0001_profile.json"),  # inside the evaluation's rename
+    ("add", 1, ""),  # after iteration 1's evaluation, before the first pool addition
+    ("add", 2, ""),  # between the two players' pool additions of iteration 1
+    ("rename", 1, "history.json"),  # inside the history's rename of iteration 1
+    ("rename", 2, "progress.csv"),  # between history.json and progress.csv of the last iteration
+    ("unlink", 2, ""),  # while iteration 1's staged files are removed
+]
+
+
+@pytest.mark.parametrize("stage, n, name", FAST_STAGES)
+def test_a_run_killed_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted, stage, n, name):
+    kill_and_resume(tmp_path, uninterrupted, stage, n, name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stage, n, name", SLOW_STAGES)
+def test_a_run_killed_at_any_stage_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted, stage, n, name):
+    kill_and_resume(tmp_path, uninterrupted, stage, n, name)
+
+
+# -- two writers ----------------------------------------------------------------------------------------------------
+
+CONFIG = {
+    "game": "hide_and_seek",
+    "algo": "sac",
+    "hyperparams": {"learning_starts": 20, "batch_size": 16, "buffer_size": 200, "policy_kwargs": "dict(net_arch=[8])"},
+    "n_iterations": 2,
+    "br_timesteps": 40,
+    "eval_episodes": 4,
+    "seeds": [0],
+}
+
+WAITING_CHILD = """
+import sys, time
+from pathlib import Path
+from sb3_difffp import cli
+from sb3_difffp.fictitious_play import pool
+
+ready, go = Path(sys.argv[3]), Path(sys.argv[4])
+add = pool.CheckpointPool.add
+
+def waiting_add(self, *args, **kwargs):  # the first pool addition waits for the test's signal, the lock held
+    if not ready.exists():
+        ready.write_text("")
+        while not go.exists():
+            time.sleep(0.05)
+    return add(self, *args, **kwargs)
+
+pool.CheckpointPool.add = waiting_add
+sys.exit(cli.main(["fp", sys.argv[1], "--out", sys.argv[2]]))
+"""
+
+
+def test_a_second_writer_is_refused_at_once_and_the_first_ends_as_alone(tmp_path, capsys):
+    from sb3_difffp import cli
+    from sb3_difffp.experiments import run_experiment
+
+    config = tmp_path / "config.yml"
+    config.write_text(yaml.safe_dump(CONFIG))
+    out, ready, go = tmp_path / "out", tmp_path / "ready", tmp_path / "go"
+    first = subprocess.Popen(
+        [sys.executable, "-c", WAITING_CHILD, str(config), str(out), str(ready), str(go)],
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not ready.exists():
+            assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+            time.sleep(0.05)
+        capsys.readouterr()
+        start = time.monotonic()
+        assert cli.main(["fp", str(config), "--out", str(out)]) == 2
+        assert time.monotonic() - start < 30  # at once: it does not wait for the first writer
+        err = capsys.readouterr().err
+        assert len(err.splitlines()) == 1, err
+        assert err.startswith(f"sb3-difffp fp: {out / 'seed0'} is in use: process {first.pid} on ")
+        assert "run.lock" in err
+    finally:
+        go.write_text("")
+        stdout, stderr = first.communicate(timeout=120)
+    assert first.returncode == 0, stderr
+    alone = tmp_path / "alone"
+    run_experiment(CONFIG, alone)
+    assert folder_state(out / "seed0") == folder_state(alone / "seed0")
+
+
+def test_a_killed_holder_leaves_the_folder_usable(tmp_path):
+    from sb3_difffp.fictitious_play.run_directory import RunDirectory
+
+    script = "import os, signal, sys\nfrom sb3_difffp.fictitious_play.run_directory import RunDirectory\n"
+    script += "with RunDirectory(sys.argv[1]).lock():\n    os.kill(os.getpid(), signal.SIGKILL)\n"
+    killed = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True, timeout=60)
+    assert killed.returncode == -signal.SIGKILL
+    assert (tmp_path / "run.lock.owner").exists()
+    with RunDirectory(tmp_path).lock():
+        assert json.loads((tmp_path / "run.lock.owner").read_text())["pid"] == os.getpid()
+    assert not (tmp_path / "run.lock.owner").exists()
+
+
+# -- a changed folder is refused --------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def finished(tmp_path) -> Path:
+    """A finished run of one iteration of the uninterrupted run's settings."""
+    save_dir = tmp_path / "run"
+    make_run(save_dir, n_iterations=1).learn()
+    return save_dir
+
+
+def test_a_deleted_manifest_is_refused(finished):
+    (finished / "pools" / "player_1" / "manifest.json").unlink()
+    with pytest.raises(ValueError, match=r"manifest .*player_1.manifest\.json is missing, but .*history\.json records 1"):
+        make_run(finished)
+    assert not (finished / "pools" / "player_1" / "manifest.json").exists()  # no new pool written in its place
+
+
+def test_an_edited_weight_is_refused(finished):
+    from sb3_difffp.fictitious_play import ManifestError
+
+    path = finished / "pools" / "player_0" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["members"][1]["weight"] = 50.0
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(ManifestError, match=rf"{path}.* not those of the weighting rule fictitious"):
+        make_run(finished)
+
+
+def test_a_dropped_member_is_refused(finished):
+    make_run(finished).learn()  # two iterations
+    path = finished / "pools" / "player_0" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    del manifest["members"][1]
+    manifest["members"][1]["weight"] = 1.0  # the weights of one best response, so that the count is what is refused
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match=rf"{path} lists the iterations \[0, 2\]"):
+        make_run(finished)
+
+
+def test_other_settings_are_refused_by_name(finished):
+    with pytest.raises(ValueError, match=r"other settings: eval_episodes 4 \(this run: 5\)\. Resume"):
+        make_run(finished, eval_episodes=5)
+    kwargs = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=10, batch_size=16, buffer_size=200)
+    with pytest.raises(ValueError, match=r"algo_kwargs of 'player_0': learning_starts 20 \(this run: 10\); .*player_1"):
+        make_run(finished, algo_kwargs=kwargs)
+    with pytest.raises(ValueError, match=r"br_timesteps 40 \(this run: 'test_fault_injection:budget'\)"):
+        make_run(finished, br_timesteps=budget)
+    # What does not decide the results may change, and n_iterations may grow.
+    make_run(finished, n_iterations=2, verbose=0, torch_threads=None, progress_bar=False).learn()
+
+
+def budget(k: int) -> int:
+    return 40
+
+
+def test_a_run_made_before_fingerprints_resumes_and_gets_one(finished):
+    run_file = finished / "run.json"
+    settings = json.loads(run_file.read_text())
+    fingerprint = settings.pop("fingerprint")
+    run_file.write_text(json.dumps(settings))
+    make_run(finished, eval_episodes=5)  # the old checks only
+    assert json.loads(run_file.read_text())["fingerprint"]["eval_episodes"] == 5
+    run_file.write_text(json.dumps(settings))
+    make_run(finished)
+    assert json.loads(run_file.read_text())["fingerprint"] == fingerprint
+
+
+def test_readers_take_the_last_completed_iteration_and_never_staging(tmp_path, uninterrupted):
+    from sb3_difffp.experiments.runs import Run
+
+    killed = run_child(tmp_path, "add", 4)  # player_0's pool holds iteration 2, the history does not
+    assert killed.returncode == -signal.SIGKILL
+    copy = tmp_path.parent / (tmp_path.name + "_copy")
+    shutil.copytree(tmp_path, copy)
+    for path in (copy / "staging").iterdir():
+        path.write_bytes(b"not what a reader may read")
+    run = Run("killed", None, [copy])  # type: ignore[arg-type]
+    for agent in AGENTS:
+        assert run.average_policy(copy, agent, seed=0).member_ids.tolist() == [1]  # iteration 1's best response alone
+    assert len(run.histories()[0]) == 1
+
+
+if __name__ == "__main__":
+    child(sys.argv[1:])
