@@ -43,12 +43,19 @@ def without_timings(data: Any) -> Any:
 
 
 def folder_digest(folder: Path) -> dict[str, Any]:
-    """Every JSON file of a run folder (history, run, manifests) but its timings, by relative path."""
-    return {
+    """
+    Every JSON file of a run folder (history, run, manifests) but its timings, by relative path; run.json without the
+    fingerprint of the settings (a record of what the run was given, not of what it produced).
+    """
+    digest = {
         str(path.relative_to(folder)): without_timings(json.loads(path.read_text()))
         for path in sorted(folder.rglob("*.json"))
         if not path.name.startswith(".")
     }
+    for name, data in digest.items():
+        if Path(name).name == "run.json":
+            data.pop("fingerprint", None)
+    return digest
 
 
 def snapshot(root: Path) -> dict[str, Any]:

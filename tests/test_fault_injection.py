@@ -134,8 +134,8 @@ def uninterrupted(tmp_path_factory) -> dict[str, Any]:
     state = folder_state(save_dir)
     assert state["files"] == sorted(
         ["history.json", "progress.csv", "run.json"]
-        + [f"pools/{agent}/{name}" for agent in AGENTS for name in ("manifest.json",)]
-        + [f"pools/{agent}/iteration_000{k}.{suffix}" for agent in AGENTS for k in (1, 2) for suffix in ("json", "safetensors")]
+        + [f"pools/{agent}/manifest.json" for agent in AGENTS]
+        + [f"pools/{agent}/iteration_000{k}.{ext}" for agent in AGENTS for k in (1, 2) for ext in ("json", "safetensors")]
     )
     return state
 
@@ -241,7 +241,7 @@ def test_a_second_writer_is_refused_at_once_and_the_first_ends_as_alone(tmp_path
         assert "run.lock" in err
     finally:
         go.write_text("")
-        stdout, stderr = first.communicate(timeout=120)
+        _, stderr = first.communicate(timeout=120)
     assert first.returncode == 0, stderr
     alone = tmp_path / "alone"
     run_experiment(CONFIG, alone)
