@@ -317,6 +317,40 @@ def budget(k: int) -> int:
     return 40
 
 
+class Opaque:
+    def __init__(self, rate: float):
+        self.rate = rate
+
+
+def test_the_fingerprint_renders_settings_stably():
+    import numpy as np
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.utils import LinearSchedule
+    from torch import nn
+
+    from sb3_difffp.fictitious_play.fingerprint import stable
+
+    kwargs = {
+        "policy_kwargs": {"net_arch": (8, 8), "activation_fn": nn.ReLU},
+        "learning_rate": LinearSchedule(3e-4, 0.0, 1.0),
+        "action_noise": NormalActionNoise(np.zeros(2), 0.1 * np.ones(2)),
+        "gamma": np.float32(0.5),
+        "schedule": budget,
+        "opaque": Opaque(0.25),
+        "train_freq": (1, "step"),
+    }
+    assert stable(kwargs) == {
+        "action_noise": "NormalActionNoise(mu=[0. 0.], sigma=[0.1 0.1])",
+        "gamma": 0.5,
+        "learning_rate": "LinearSchedule(start=0.0003, end=0.0, end_fraction=1.0)",
+        "opaque": {"class": "test_fault_injection:Opaque", "attributes": {"rate": 0.25}},
+        "policy_kwargs": {"activation_fn": "torch.nn.modules.activation:ReLU", "net_arch": [8, 8]},
+        "schedule": "test_fault_injection:budget",
+        "train_freq": [1, "step"],
+    }
+    assert stable(object()) == "<object object>"  # no memory address: the same in every process
+
+
 def test_a_run_made_before_fingerprints_resumes_and_gets_one(finished):
     run_file = finished / "run.json"
     settings = json.loads(run_file.read_text())
