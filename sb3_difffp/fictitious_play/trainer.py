@@ -38,10 +38,9 @@ import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.io import read_json, write_json_atomically
+from sb3_difffp.common.io import write_json_atomically
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.executors import (
-    RECORD_SUFFIX,
     BestResponseJob,
     check_executor,
     is_off_policy_class,
@@ -49,10 +48,11 @@ from sb3_difffp.fictitious_play.executors import (
     run_jobs,
 )
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
-from sb3_difffp.fictitious_play.fingerprint import as_stored, differences, stable
+from sb3_difffp.fictitious_play.fingerprint import as_stored, stable
 from sb3_difffp.fictitious_play.history import TensorboardHistory
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.pool import MANIFEST_NAME, CheckpointPool, StoredPolicy
+from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy
+from sb3_difffp.fictitious_play.resume import check_missing_pool, check_progress, check_settings
 from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
@@ -253,12 +253,12 @@ class FictitiousPlay:
                 )
             self.run_dir.write_run(settings)
         else:
-            self._check_settings(stored, settings)
+            check_settings(self.run_dir, stored, settings)
         for agent in self.agents:
             if agent not in existing:
-                self._check_missing_pool(agent, history, existing)
+                check_missing_pool(self.run_dir, agent, history, existing)
         pools = {agent: existing[agent] if agent in existing else self._new_pool(agent) for agent in self.agents}
-        self._check_progress(pools, history)
+        check_progress(self.run_dir, self.agents, self.weighting, pools, history)
         if stored is not None and "fingerprint" not in stored:  # a run made before fingerprints: the checks passed
             self.run_dir.write_run({**stored, "fingerprint": settings["fingerprint"]})
         for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
@@ -266,23 +266,6 @@ class FictitiousPlay:
                 path.unlink()
         self.run_dir.write_progress(history, only_if_stale=True)
         return pools, history
-
-    def _check_settings(self, stored: dict[str, Any], settings: dict[str, Any]) -> None:
-        for key, value in settings.items():
-            if key != "fingerprint" and stored.get(key) != value:
-                raise ValueError(
-                    f"{self.run_dir.run_file} was written by a run with {key}={stored.get(key)!r}, this one has "
-                    f"{key}={value!r}: resume with the same settings or choose another save_dir."
-                )
-        fingerprint = stored.get("fingerprint")
-        if fingerprint is None:
-            return
-        changed = differences(fingerprint, settings["fingerprint"]) if isinstance(fingerprint, dict) else ["fingerprint"]
-        if changed:
-            raise ValueError(
-                f"{self.run_dir.run_file} was written by a run with other settings: {'; '.join(changed)}. Resume with "
-                "the same settings (n_iterations may grow), or choose another save_dir."
-            )
 
     def _load_pool(self, agent: str) -> CheckpointPool:
         # The run's rule, for a callable the manifest cannot name: the weights are checked against it.
@@ -299,67 +282,6 @@ class FictitiousPlay:
             seed=self.seed,
             observation_space=self.observation_spaces[agent],
         )
-
-    def _check_missing_pool(self, agent: str, history: list[dict[str, Any]], existing: dict[str, CheckpointPool]) -> None:
-        """A missing manifest is a new run's (killed before it wrote it) only if no iteration was done."""
-        done = [f"{self.run_dir.history_file} records {len(history)} iterations"] if history else []
-        done += [
-            f"the pool of {other!r} holds {pool.n_best_responses} best responses"
-            for other, pool in existing.items()
-            if pool.n_best_responses
-        ]
-        if done:
-            raise ValueError(
-                f"The pool manifest {self.run_dir.pool(agent) / MANIFEST_NAME} is missing, but {' and '.join(done)}: the "
-                "run folder was changed after the run wrote it. Restore the file, or start the run in another save_dir."
-            )
-
-    def _check_progress(self, pools: dict[str, CheckpointPool], history: list[dict[str, Any]]) -> None:
-        """
-        The history's records are iterations 1, 2, ...; every pool holds one best response per iteration of the
-        history, in order, with the rule's weights (checked as it was loaded), or one more if the run was killed
-        between the pools' update and the history's write: then the iteration's best responses and evaluation are
-        staged, and the resume adds them again.
-        """
-        h = len(history)
-        for position, record in enumerate(history):
-            if record.get("iteration") != position + 1:
-                raise ValueError(
-                    f"{self.run_dir.history_file} holds iteration {record.get('iteration')!r} as record {position + 1}: "
-                    "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
-                )
-        # As the manifest names the rule; a callable object without a name is named by its repr there (not compared).
-        named = isinstance(self.weighting, str) or hasattr(self.weighting, "__qualname__")
-        rule = self.weighting if isinstance(self.weighting, str) else {"callable": stable(self.weighting)}
-        for pool in pools.values():
-            stored_rule = read_json(pool.manifest_path, dict).get("weighting")
-            if named and stored_rule != rule:
-                raise ValueError(
-                    f"The pool manifest {pool.manifest_path} has the weighting {stored_rule!r}, this run {rule!r}: resume "
-                    "with the same settings or choose another save_dir."
-                )
-            iterations = [member.iteration for member in pool.members]
-            if iterations != list(range(len(iterations))):
-                raise ValueError(
-                    f"The pool manifest {pool.manifest_path} lists the iterations {iterations}, not 0, 1, 2, ...: a member "
-                    "was removed or renumbered after the run wrote it."
-                )
-            if pool.n_best_responses not in (h, h + 1):
-                raise ValueError(
-                    f"The pool manifest {pool.manifest_path} holds {pool.n_best_responses} best responses, but "
-                    f"{self.run_dir.history_file} records {h} completed iterations (a pool holds as many, or one more "
-                    "for a run killed before it recorded the iteration): one of the files was changed or replaced."
-                )
-            if pool.n_best_responses == h + 1:
-                staged = [self.run_dir.staged(h, name, RECORD_SUFFIX) for name in self.agents]
-                staged.append(self.run_dir.staged(h, "profile", ".json"))
-                missing = [str(path) for path in staged if not path.is_file()]
-                if missing:
-                    raise ValueError(
-                        f"The pool manifest {pool.manifest_path} holds iteration {h + 1}, which {self.run_dir.history_file} "
-                        f"does not record, and its staged files are missing ({', '.join(missing)}): the iteration cannot "
-                        "be completed as the run did it. The run folder was changed after the run wrote it."
-                    )
 
     def _reopen(self) -> None:
         """Under the lock: read the folder again (another process may have written it since), with its checks."""

@@ -1,0 +1,105 @@
+"""
+What a resume checks before it trusts a run folder: ``run.json``, the history and the pools agree with each other
+and with the run's settings (docs/design.md, "What a resume checks"). Each check raises a ValueError that names the
+file and says what to do; :class:`~sb3_difffp.fictitious_play.trainer.FictitiousPlay` runs them when it opens a
+folder.
+"""
+
+from typing import Any
+
+from sb3_difffp.common.io import read_json
+from sb3_difffp.fictitious_play.executors import RECORD_SUFFIX
+from sb3_difffp.fictitious_play.fingerprint import differences, stable
+from sb3_difffp.fictitious_play.manifest import MANIFEST_NAME
+from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.run_directory import RunDirectory
+
+
+def check_settings(run_dir: RunDirectory, stored: dict[str, Any], settings: dict[str, Any]) -> None:
+    """Refuse a resume whose identity or fingerprint differs from ``run.json``'s, naming each setting."""
+    for key, value in settings.items():
+        if key != "fingerprint" and stored.get(key) != value:
+            raise ValueError(
+                f"{run_dir.run_file} was written by a run with {key}={stored.get(key)!r}, this one has "
+                f"{key}={value!r}: resume with the same settings or choose another save_dir."
+            )
+    fingerprint = stored.get("fingerprint")
+    if fingerprint is None:
+        return
+    changed = differences(fingerprint, settings["fingerprint"]) if isinstance(fingerprint, dict) else ["fingerprint"]
+    if changed:
+        raise ValueError(
+            f"{run_dir.run_file} was written by a run with other settings: {'; '.join(changed)}. Resume with "
+            "the same settings (n_iterations may grow), or choose another save_dir."
+        )
+
+
+def check_missing_pool(
+    run_dir: RunDirectory, agent: str, history: list[dict[str, Any]], existing: dict[str, CheckpointPool]
+) -> None:
+    """A missing manifest is a new run's (killed before it wrote it) only if no iteration was done."""
+    done = [f"{run_dir.history_file} records {len(history)} iterations"] if history else []
+    done += [
+        f"the pool of {other!r} holds {pool.n_best_responses} best responses"
+        for other, pool in existing.items()
+        if pool.n_best_responses
+    ]
+    if done:
+        raise ValueError(
+            f"The pool manifest {run_dir.pool(agent) / MANIFEST_NAME} is missing, but {' and '.join(done)}: the "
+            "run folder was changed after the run wrote it. Restore the file, or start the run in another save_dir."
+        )
+
+
+def check_progress(
+    run_dir: RunDirectory,
+    agents: list[str],
+    weighting: Any,
+    pools: dict[str, CheckpointPool],
+    history: list[dict[str, Any]],
+) -> None:
+    """
+    The history's records are iterations 1, 2, ...; every pool holds one best response per iteration of the
+    history, in order, with the rule's weights (checked as it was loaded), or one more if the run was killed
+    between the pools' update and the history's write: then the iteration's best responses and evaluation are
+    staged, and the resume adds them again.
+    """
+    h = len(history)
+    for position, record in enumerate(history):
+        if record.get("iteration") != position + 1:
+            raise ValueError(
+                f"{run_dir.history_file} holds iteration {record.get('iteration')!r} as record {position + 1}: "
+                "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
+            )
+    # As the manifest names the rule; a callable object without a name is named by its repr there (not compared).
+    named = isinstance(weighting, str) or hasattr(weighting, "__qualname__")
+    rule = weighting if isinstance(weighting, str) else {"callable": stable(weighting)}
+    for pool in pools.values():
+        stored_rule = read_json(pool.manifest_path, dict).get("weighting")
+        if named and stored_rule != rule:
+            raise ValueError(
+                f"The pool manifest {pool.manifest_path} has the weighting {stored_rule!r}, this run {rule!r}: resume "
+                "with the same settings or choose another save_dir."
+            )
+        iterations = [member.iteration for member in pool.members]
+        if iterations != list(range(len(iterations))):
+            raise ValueError(
+                f"The pool manifest {pool.manifest_path} lists the iterations {iterations}, not 0, 1, 2, ...: a member "
+                "was removed or renumbered after the run wrote it."
+            )
+        if pool.n_best_responses not in (h, h + 1):
+            raise ValueError(
+                f"The pool manifest {pool.manifest_path} holds {pool.n_best_responses} best responses, but "
+                f"{run_dir.history_file} records {h} completed iterations (a pool holds as many, or one more "
+                "for a run killed before it recorded the iteration): one of the files was changed or replaced."
+            )
+        if pool.n_best_responses == h + 1:
+            staged = [run_dir.staged(h, name, RECORD_SUFFIX) for name in agents]
+            staged.append(run_dir.staged(h, "profile", ".json"))
+            missing = [str(path) for path in staged if not path.is_file()]
+            if missing:
+                raise ValueError(
+                    f"The pool manifest {pool.manifest_path} holds iteration {h + 1}, which {run_dir.history_file} "
+                    f"does not record, and its staged files are missing ({', '.join(missing)}): the iteration cannot "
+                    "be completed as the run did it. The run folder was changed after the run wrote it."
+                )
