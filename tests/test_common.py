@@ -42,10 +42,10 @@ def test_unbounded_actions_refused(model_class):
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 @pytest.mark.parametrize("by_class", [False, True], ids=["alias", "class"])
-def test_dict_observations_refused(model_class, by_class):
+def test_dict_observations_need_multi_input_policy(model_class, by_class):
     env = SpacesEnv(spaces.Dict(position=BOX), BOX)
     policy = model_class.policy_aliases["MlpPolicy"] if by_class else "MlpPolicy"
-    with pytest.raises(ValueError, match="FlattenObservation"):
+    with pytest.raises(ValueError, match="You must use `MultiInputPolicy` when working with dict observation space"):
         model_class(policy, env)
 
 
@@ -88,7 +88,8 @@ def test_bad_arguments(model_class, kwargs, match):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(replay_buffer_class=HerReplayBuffer), "does not support HerReplayBuffer"),
+        (dict(replay_buffer_class=HerReplayBuffer), "stores Dict observations only.*HerReplayBuffer needs"),
+        (dict(replay_buffer_class=type("MyHer", (HerReplayBuffer,), {})), "must derive from DiffusionHerReplayBuffer"),
         (dict(replay_buffer_class=ReplayBuffer), "RefinedActionsMixin"),
         (dict(n_steps=3, replay_buffer_class=DiffusionReplayBuffer), "DiffusionNStepReplayBuffer"),
         (dict(n_steps=3, optimize_memory_usage=True), "optimize_memory_usage=True cannot be combined with n_steps > 1"),

@@ -75,9 +75,15 @@ def test_time_embedding_dim():
             SinusoidalTimeEmbedding(dim)
 
 
-def test_denoiser_needs_a_hidden_layer():
-    with pytest.raises(ValueError, match="at least one hidden layer"):
-        Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[])
+def test_denoiser_without_hidden_layer_is_linear():
+    # net_arch=[] as SB3's TD3 takes it (a linear actor): one linear layer of [a_t, emb(t), features]
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[])
+    assert [type(m) for m in denoiser.body] == []
+    x, t, features = th.randn(4, 2), th.tensor([0, 1, 2, 4]), th.randn(4, 3)
+    emb = denoiser.time_mlp(t)
+    assert th.allclose(denoiser(x, t, features), denoiser.input_layer(th.cat([x, emb, features], dim=1)), atol=1e-6)
+    schedule = NoiseSchedule("vp", 5)
+    assert ddpm_sample(denoiser, schedule, features).shape == (4, 2)
 
 
 @pytest.mark.parametrize("net_arch", [[16], [16, 8]])

@@ -5,29 +5,39 @@ actions actually taken, from which the critic learns, and refined actions, initi
 taken ones, from which the diffusion actor learns. Writing refined actions back needs the rows a
 batch came from, which SB3's ``sample()`` does not return. :class:`RefinedActionsMixin` adds both
 to any SB3 replay buffer that samples through ``_get_samples``: :class:`DiffusionReplayBuffer`
-(over ``ReplayBuffer``) and :class:`DiffusionNStepReplayBuffer` (over ``NStepReplayBuffer``).
+(over ``ReplayBuffer``), :class:`DiffusionNStepReplayBuffer` (over ``NStepReplayBuffer``) and
+:class:`DiffusionDictReplayBuffer` (over ``DictReplayBuffer``, for Dict observations).
+:class:`DiffusionHerReplayBuffer` (over ``HerReplayBuffer``) samples its own way: its virtual transitions
+are real rows with another goal, refined from that goal but never written back (see its docstring).
 """
 
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 
 class DiffusionReplayBufferSamples(NamedTuple):
-    """SB3's ``ReplayBufferSamples`` fields, plus the refined actions of the same rows and where the rows are."""
+    """
+    SB3's ``ReplayBufferSamples`` fields (observations are a dict of tensors for Dict observations), plus the refined
+    actions of the same rows and where the rows are. ``writable`` marks the rows whose refined action may be written
+    back (None: all of them); a HER buffer's virtual rows are not.
+    """
 
-    observations: th.Tensor
+    observations: th.Tensor | dict[str, th.Tensor]
     actions: th.Tensor
-    next_observations: th.Tensor
+    next_observations: th.Tensor | dict[str, th.Tensor]
     dones: th.Tensor
     rewards: th.Tensor
     discounts: th.Tensor | None
     refined_actions: th.Tensor
     batch_indices: np.ndarray
     env_indices: np.ndarray
+    writable: np.ndarray | None = None
 
 
 class RefinedActionsMixin:
@@ -85,6 +95,14 @@ class RefinedActionsMixin:
         """
         self.refined_actions[batch_indices, env_indices] = actions
 
+    def write_back(self, samples: DiffusionReplayBufferSamples, actions: np.ndarray) -> None:
+        """Write the refined ``actions`` of a batch back into the store, for the rows ``samples.writable`` allows."""
+        if samples.writable is None:
+            self.set_refined_actions(samples.batch_indices, samples.env_indices, actions)
+        else:
+            rows = samples.writable
+            self.set_refined_actions(samples.batch_indices[rows], samples.env_indices[rows], actions[rows])
+
 
 class DiffusionReplayBuffer(RefinedActionsMixin, ReplayBuffer):
     """SB3's ``ReplayBuffer`` with refined actions and sample indices (see :class:`RefinedActionsMixin`)."""
@@ -92,3 +110,55 @@ class DiffusionReplayBuffer(RefinedActionsMixin, ReplayBuffer):
 
 class DiffusionNStepReplayBuffer(RefinedActionsMixin, NStepReplayBuffer):
     """SB3's ``NStepReplayBuffer`` (n-step returns) with refined actions and sample indices."""
+
+
+class DiffusionDictReplayBuffer(RefinedActionsMixin, DictReplayBuffer):
+    """SB3's ``DictReplayBuffer`` (Dict observations) with refined actions and sample indices."""
+
+
+class DiffusionHerReplayBuffer(RefinedActionsMixin, HerReplayBuffer):
+    """
+    SB3's ``HerReplayBuffer`` with refined actions and sample indices.
+
+    SB3 samples HER batches in its own ``sample()``: real rows first, then virtual ones, a virtual row being a real
+    row's transition with a relabelled goal. The rows of each part are recorded as SB3 draws them, so a batch is SB3's
+    batch for the same random state. Every row carries the refined action of the real row it came from, and the
+    refinement of a virtual row uses its relabelled goal (it is refined from the observations of the batch), but
+    only real rows are ``writable``: a virtual row's refinement is for another goal and must not replace the action
+    refined for the goal the row was collected with.
+    """
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DiffusionReplayBufferSamples:  # type: ignore[override]
+        self._sampled_rows: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        samples = super().sample(batch_size, env)
+        # SB3 concatenates the real rows, then the virtual ones.
+        real_batch, real_env = self._sampled_rows.pop("real")
+        virtual_batch, virtual_env = self._sampled_rows.pop("virtual")
+        batch_indices = np.concatenate((real_batch, virtual_batch))
+        env_indices = np.concatenate((real_env, virtual_env))
+        writable = np.zeros(len(batch_indices), dtype=bool)
+        writable[: len(real_batch)] = True
+        return DiffusionReplayBufferSamples(
+            observations=samples.observations,
+            actions=samples.actions,
+            next_observations=samples.next_observations,
+            dones=samples.dones,
+            rewards=samples.rewards,
+            discounts=samples.discounts,
+            refined_actions=self.to_torch(self.refined_actions[batch_indices, env_indices]),
+            batch_indices=batch_indices,
+            env_indices=env_indices,
+            writable=writable,
+        )
+
+    def _get_real_samples(
+        self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> DictReplayBufferSamples:
+        self._sampled_rows["real"] = (batch_indices, env_indices)
+        return super()._get_real_samples(batch_indices, env_indices, env)
+
+    def _get_virtual_samples(
+        self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> DictReplayBufferSamples:
+        self._sampled_rows["virtual"] = (batch_indices, env_indices)
+        return super()._get_virtual_samples(batch_indices, env_indices, env)

@@ -161,7 +161,7 @@ class Denoiser(nn.Module):
     :param action_dim: dimension of the action
     :param features_dim: dimension of the observation features
     :param n_steps: number of diffusion steps T
-    :param net_arch: hidden layer sizes (at least one layer)
+    :param net_arch: hidden layer sizes; ``[]``: no hidden layer, a linear noise estimate
     :param activation_fn: activation of the hidden layers and of the time MLP
     :param time_embedding_dim: size of the sinusoidal embedding and of the time MLP's output
     """
@@ -176,8 +176,6 @@ class Denoiser(nn.Module):
         time_embedding_dim: int = 16,
     ):
         super().__init__()
-        if len(net_arch) == 0:
-            raise ValueError("The denoiser needs at least one hidden layer: net_arch=[] is not allowed, try [256, 256].")
         self.action_dim = action_dim
         self.features_dim = features_dim
         self.n_steps = n_steps
@@ -187,12 +185,18 @@ class Denoiser(nn.Module):
             activation_fn(),
             nn.Linear(2 * time_embedding_dim, time_embedding_dim),
         )
-        self.input_layer = nn.Linear(action_dim + time_embedding_dim + features_dim, net_arch[0])
-        layers: list[nn.Module] = [activation_fn()]
-        for in_size, out_size in itertools.pairwise(net_arch):
-            layers += [nn.Linear(in_size, out_size), activation_fn()]
-        layers.append(nn.Linear(net_arch[-1], action_dim))
-        self.body = nn.Sequential(*layers)
+        if len(net_arch) == 0:
+            # No hidden layer (SB3's TD3 with net_arch=[] has a linear actor): the first layer is the output layer,
+            # and the noise estimate is linear in [a_t, emb(t), features].
+            self.input_layer = nn.Linear(action_dim + time_embedding_dim + features_dim, action_dim)
+            self.body = nn.Sequential()
+        else:
+            self.input_layer = nn.Linear(action_dim + time_embedding_dim + features_dim, net_arch[0])
+            layers: list[nn.Module] = [activation_fn()]
+            for in_size, out_size in itertools.pairwise(net_arch):
+                layers += [nn.Linear(in_size, out_size), activation_fn()]
+            layers.append(nn.Linear(net_arch[-1], action_dim))
+            self.body = nn.Sequential(*layers)
         self.register_buffer("steps", th.arange(n_steps), persistent=False)
         self._time_slice = slice(action_dim, action_dim + time_embedding_dim)
         self._features_slice = slice(action_dim + time_embedding_dim, None)

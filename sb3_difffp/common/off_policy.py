@@ -8,7 +8,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
-from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
@@ -18,6 +18,8 @@ from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from torch.nn import functional as F
 
 from sb3_difffp.common.buffers import (
+    DiffusionDictReplayBuffer,
+    DiffusionHerReplayBuffer,
     DiffusionNStepReplayBuffer,
     DiffusionReplayBuffer,
     DiffusionReplayBufferSamples,
@@ -82,25 +84,46 @@ def _is_train_freq(value: Any) -> bool:
     return is_int(value, 1)
 
 
+class UnsupportedSpaceError(ValueError, AssertionError):
+    """
+    A space the algorithm cannot handle. A ``ValueError`` with a message that says what to do instead, and an
+    ``AssertionError`` too: SB3's algorithms refuse an unsupported action space with an ``AssertionError``
+    (``supported_action_spaces``), and code written against SB3 expects that.
+    """
+
+
 def check_spaces(name: str, observation_space: spaces.Space | None, action_space: spaces.Space | None) -> None:
-    """Refuse the spaces a diffusion actor-critic cannot handle, with what to do instead."""
+    """
+    Refuse the action spaces a diffusion actor-critic cannot handle, with what to do instead
+    (:class:`UnsupportedSpaceError`). Observations are SB3's business: Box, Discrete, MultiBinary and images with
+    ``MlpPolicy`` or ``CnnPolicy``, Dict observations with ``MultiInputPolicy`` (SB3 refuses the others).
+    """
     if action_space is not None:
         if not isinstance(action_space, spaces.Box):
-            raise ValueError(
+            raise UnsupportedSpaceError(
                 f"{name} supports only continuous Box action spaces (its DDPM denoises real-valued actions), "
                 f"but the environment has {action_space}. For discrete actions use an algorithm such as DQN or PPO."
             )
         if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-            raise ValueError(
+            raise UnsupportedSpaceError(
                 f"{name} needs a Box action space with finite bounds (actions are sampled in [-1, 1] and rescaled), "
                 f"got low={action_space.low}, high={action_space.high}. "
                 "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
             )
-    if observation_space is not None and isinstance(observation_space, spaces.Dict):
-        raise ValueError(
-            f"{name} supports Box, Discrete and MultiBinary observations with 'MlpPolicy', not Dict observations. "
-            "Wrap the environment with gymnasium.wrappers.FlattenObservation."
-        )
+
+
+def _batch_rows(observations: th.Tensor | dict[str, th.Tensor], count: int) -> th.Tensor | dict[str, th.Tensor]:
+    """The first ``count`` rows of a batch of observations (a tensor, or a dict of tensors)."""
+    if isinstance(observations, dict):
+        return {key: value[:count] for key, value in observations.items()}
+    return observations[:count]
+
+
+def _repeat_rows(observations: th.Tensor | dict[str, th.Tensor], repeats: int) -> th.Tensor | dict[str, th.Tensor]:
+    """Each row of a batch of observations ``repeats`` times in a row (``repeat_interleave``, key by key for a dict)."""
+    if isinstance(observations, dict):
+        return {key: value.repeat_interleave(repeats, dim=0) for key, value in observations.items()}
+    return observations.repeat_interleave(repeats, dim=0)
 
 
 def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tuple[float, float]:
@@ -138,8 +161,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     Subclasses implement ``train()``. This class checks the action space (a bounded Box: the DDPM
     works in SB3's [-1, 1] scale), picks the replay buffer (:class:`~sb3_difffp.common.buffers.DiffusionReplayBuffer`,
-    or its n-step variant when ``n_steps > 1``, which SB3 would not do for a custom buffer class),
-    refuses ``HerReplayBuffer``, and saves every network and optimizer.
+    its n-step variant when ``n_steps > 1``, which SB3 would not do for a custom buffer class, or
+    :class:`~sb3_difffp.common.buffers.DiffusionDictReplayBuffer` for Dict observations), replaces SB3's
+    ``HerReplayBuffer`` by :class:`~sb3_difffp.common.buffers.DiffusionHerReplayBuffer`, and saves every network and
+    optimizer.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {}
@@ -184,8 +209,8 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         exploration_noise_range(exploration_noise_std, exploration_decay_steps)
         if max_grad_norm is not None and not (is_number(max_grad_norm) and max_grad_norm > 0):
             raise ValueError(f"max_grad_norm must be None (no clipping) or a number > 0, got {max_grad_norm!r}.")
-        # SB3 asserts on some of these spaces before any algorithm code runs, with messages that do not say what to
-        # do (an unbounded Box, or MultiInputPolicy, which we do not have): build the env here and check it first.
+        # SB3 asserts on an unbounded Box only later, with a message that does not say what to do: build the env here
+        # and check it first (UnsupportedSpaceError is an AssertionError too, as SB3's supported_action_spaces raises).
         if env is not None:
             env = maybe_make_env(env, kwargs.get("verbose", 0))
             check_spaces(type(self).__name__, env.observation_space, env.action_space)
@@ -221,18 +246,40 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _setup_replay_buffer_class(self) -> None:
         """Choose the buffer class and its arguments before SB3 builds it."""
+        dict_observations = isinstance(self.observation_space, spaces.Dict)
         if self.replay_buffer_class is None:
-            self.replay_buffer_class = DiffusionNStepReplayBuffer if self.n_steps > 1 else DiffusionReplayBuffer
-        if issubclass(self.replay_buffer_class, HerReplayBuffer):
+            if dict_observations:
+                self.replay_buffer_class = DiffusionDictReplayBuffer
+            else:
+                self.replay_buffer_class = DiffusionNStepReplayBuffer if self.n_steps > 1 else DiffusionReplayBuffer
+        if self.replay_buffer_class is HerReplayBuffer:
+            # SB3's HER buffer samples in its own sample(), without the rows' indices: the subclass records them and
+            # keeps its virtual (relabelled) rows from writing refined actions back.
+            self.replay_buffer_class = DiffusionHerReplayBuffer
+        if issubclass(self.replay_buffer_class, HerReplayBuffer) and not issubclass(
+            self.replay_buffer_class, DiffusionHerReplayBuffer
+        ):
             raise ValueError(
-                f"{type(self).__name__} does not support HerReplayBuffer: its goal relabelling rewrites transitions that the "
-                "refined-action store indexes. Use replay_buffer_class=None (DiffusionReplayBuffer) or a subclass of "
-                "RefinedActionsMixin."
+                f"{type(self).__name__} cannot use {self.replay_buffer_class.__name__}: a subclass of HerReplayBuffer must "
+                "derive from DiffusionHerReplayBuffer, whose samples carry their indices and keep virtual rows from "
+                "writing refined actions back. Use replay_buffer_class=HerReplayBuffer (replaced by DiffusionHerReplayBuffer)."
             )
         if not issubclass(self.replay_buffer_class, RefinedActionsMixin):
             raise ValueError(
-                f"replay_buffer_class must be DiffusionReplayBuffer, DiffusionNStepReplayBuffer or another subclass of "
-                f"RefinedActionsMixin (samples must carry their indices), got {self.replay_buffer_class.__name__}."
+                f"replay_buffer_class must be DiffusionReplayBuffer, DiffusionNStepReplayBuffer, DiffusionDictReplayBuffer, "
+                f"HerReplayBuffer or another subclass of RefinedActionsMixin (samples must carry their indices), "
+                f"got {self.replay_buffer_class.__name__}."
+            )
+        if issubclass(self.replay_buffer_class, DictReplayBuffer) != dict_observations:
+            raise ValueError(
+                f"replay_buffer_class {self.replay_buffer_class.__name__} "
+                + ("stores Dict observations only" if not dict_observations else "does not store Dict observations")
+                + f", but the observation space is {self.observation_space}"
+                + (" (HerReplayBuffer needs a goal-conditioned env with Dict observations)." if not dict_observations else ".")
+            )
+        if dict_observations and self.n_steps > 1:
+            raise ValueError(
+                f"n_steps={self.n_steps} is not supported with Dict observations (SB3 has no n-step Dict buffer)."
             )
         if self.n_steps > 1:
             if not issubclass(self.replay_buffer_class, NStepReplayBuffer):
@@ -322,7 +369,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             logs["actor_loss"].append(actor_loss.item())
             self._update_targets()
             if self._n_updates % SPREAD_EVERY == 0:
-                self._policy_spread = self.policy_spread(replay_data.observations[:SPREAD_STATES])
+                self._policy_spread = self.policy_spread(_batch_rows(replay_data.observations, SPREAD_STATES))
             self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/policy_spread", self._policy_spread)
@@ -346,8 +393,8 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         the exploration noise is not part of it).
         """
         with th.inference_mode():
-            repeated = observations.repeat_interleave(n_samples, dim=0)
-            actions = self.actor.sample(repeated).reshape(len(observations), n_samples, -1)
+            actions = self.actor.sample(_repeat_rows(observations, n_samples))
+            actions = actions.reshape(-1, n_samples, actions.shape[-1])
         return actions.std(dim=1).mean().item()
 
     def _target_actions(self, next_observations: th.Tensor) -> th.Tensor:

@@ -116,7 +116,11 @@ class DiffusionActor(BasePolicy):
         The chain's noise of a deterministic action, shape (T + 1, batch, action_dim): the start ``a_T`` is
         :func:`~sb3_difffp.common.diffusion.observation_noise` of each row's observation, every later step's noise is 0.
         """
-        rows = th.cat([obs[key].flatten(1) for key in sorted(obs)], dim=1) if isinstance(obs, dict) else obs
+        if isinstance(obs, dict):
+            # Every key's array, in sorted key order (fixed whatever order the dict was built in), as one row.
+            rows = th.cat([obs[key].reshape(len(obs[key]), -1).to(th.float32) for key in sorted(obs)], dim=1)
+        else:
+            rows = obs
         start = observation_noise(rows.detach().cpu().numpy(), self.deterministic_seed, self.denoiser.action_dim)
         noise = th.zeros((self.n_diffusion_steps + 1, *start.shape), device=self.device)
         noise[self.n_diffusion_steps] = th.as_tensor(start, device=self.device)
@@ -191,6 +195,11 @@ class DiffusionPolicy(BasePolicy):
         n_critics: int = 2,
         share_features_extractor: bool = False,
     ):
+        if isinstance(observation_space, spaces.Dict) and issubclass(features_extractor_class, FlattenExtractor):
+            # SB3's message for the alias "MlpPolicy" (checked by the algorithm), here for a class or a rebuilt policy too.
+            raise ValueError(
+                f"You must use `MultiInputPolicy` when working with dict observation space, not {type(self).__name__}"
+            )
         super().__init__(
             observation_space,
             action_space,

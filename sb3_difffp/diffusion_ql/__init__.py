@@ -1,4 +1,4 @@
 from sb3_difffp.diffusion_ql.diffusion_ql import DiffusionQL
-from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy, MlpPolicy
+from sb3_difffp.diffusion_ql.policies import CnnPolicy, DiffusionQLPolicy, MlpPolicy, MultiInputPolicy
 
-__all__ = ["DiffusionQL", "DiffusionQLPolicy", "MlpPolicy"]
+__all__ = ["CnnPolicy", "DiffusionQL", "DiffusionQLPolicy", "MlpPolicy", "MultiInputPolicy"]

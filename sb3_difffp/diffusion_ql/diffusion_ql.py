@@ -10,7 +10,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.validation import is_count, is_number
-from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy, MlpPolicy
+from sb3_difffp.diffusion_ql.policies import CnnPolicy, DiffusionQLPolicy, MlpPolicy, MultiInputPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
 
@@ -51,7 +51,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     function of the observation. ``train/policy_spread`` logs the policy's per-state spread,
     ``train/exploration_noise_std`` the noise of the current step.
 
-    :param policy: the policy model to use ("MlpPolicy" or a DiffusionQLPolicy subclass)
+    :param policy: the policy model to use ("MlpPolicy", "CnnPolicy" for images, "MultiInputPolicy" for Dict
+        observations, or a DiffusionQLPolicy subclass)
     :param env: the environment to learn from (if registered in Gymnasium, can be str)
     :param learning_rate: learning rate of the actor and critic Adam optimizers, or a schedule of the
         remaining progress (1 to 0)
@@ -103,7 +104,11 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param _init_setup_model: whether to build the networks on creation
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
     policy: DiffusionQLPolicy
 
     def __init__(
@@ -217,9 +222,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         refined = self._refine_actions(replay_data.observations, replay_data.refined_actions, replay_data.actions)
         logs["action_refinement"].append((refined - replay_data.refined_actions).abs().mean().item())
         if self.persist_refined_actions:
-            self.replay_buffer.set_refined_actions(  # type: ignore[union-attr]
-                replay_data.batch_indices, replay_data.env_indices, refined.cpu().numpy()
-            )
+            # Only the rows the buffer marks writable: a HER buffer's virtual rows were refined for a relabelled goal.
+            self.replay_buffer.write_back(replay_data, refined.cpu().numpy())  # type: ignore[union-attr]
         return self.actor.loss(replay_data.observations, refined)
 
     def _refine_actions(self, observations: th.Tensor, actions: th.Tensor, taken_actions: th.Tensor) -> th.Tensor:

@@ -1,3 +1,7 @@
+from typing import Any
+
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
+
 from sb3_difffp.common.policies import DiffusionPolicy
 
 
@@ -11,3 +15,17 @@ class DiffusionQLPolicy(DiffusionPolicy):
 
 
 MlpPolicy = DiffusionQLPolicy
+
+
+class CnnPolicy(DiffusionQLPolicy):
+    """:class:`DiffusionQLPolicy` for image observations: SB3's ``NatureCNN`` features, one extractor per network."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+
+
+class MultiInputPolicy(DiffusionQLPolicy):
+    """:class:`DiffusionQLPolicy` for Dict observations: SB3's ``CombinedExtractor`` features, one extractor per network."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)

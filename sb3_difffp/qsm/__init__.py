@@ -1,4 +1,4 @@
-from sb3_difffp.qsm.policies import MlpPolicy, QSMPolicy
+from sb3_difffp.qsm.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, QSMPolicy
 from sb3_difffp.qsm.qsm import QSM
 
-__all__ = ["QSM", "MlpPolicy", "QSMPolicy"]
+__all__ = ["QSM", "CnnPolicy", "MlpPolicy", "MultiInputPolicy", "QSMPolicy"]

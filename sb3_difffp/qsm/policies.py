@@ -1,5 +1,7 @@
 from typing import Any
 
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
+
 from sb3_difffp.common.policies import DiffusionPolicy
 
 
@@ -15,3 +17,17 @@ class QSMPolicy(DiffusionPolicy):
 
 
 MlpPolicy = QSMPolicy
+
+
+class CnnPolicy(QSMPolicy):
+    """:class:`QSMPolicy` for image observations: SB3's ``NatureCNN`` features, one extractor per network."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+
+
+class MultiInputPolicy(QSMPolicy):
+    """:class:`QSMPolicy` for Dict observations: SB3's ``CombinedExtractor`` features, one extractor per network."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)

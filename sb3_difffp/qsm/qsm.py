@@ -10,7 +10,7 @@ from torch.nn import functional as F
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.validation import is_number
-from sb3_difffp.qsm.policies import MlpPolicy, QSMPolicy
+from sb3_difffp.qsm.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, QSMPolicy
 
 SelfQSM = TypeVar("SelfQSM", bound="QSM")
 
@@ -37,7 +37,8 @@ class QSM(DiffusionOffPolicyAlgorithm):
     plus clipped Gaussian noise. Acting adds N(0, ``exploration_noise_std``) to the sampled action, as the
     official agent does (unless an ``action_noise`` is given).
 
-    :param policy: the policy model to use ("MlpPolicy" or a QSMPolicy subclass)
+    :param policy: the policy model to use ("MlpPolicy", "CnnPolicy" for images, "MultiInputPolicy" for Dict
+        observations, or a QSMPolicy subclass)
     :param env: the environment to learn from (if registered in Gymnasium, can be str)
     :param learning_rate: learning rate of the actor and critic Adam optimizers, or a schedule of the
         remaining progress (1 to 0)
@@ -77,7 +78,11 @@ class QSM(DiffusionOffPolicyAlgorithm):
     :param _init_setup_model: whether to build the networks on creation
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
     policy: QSMPolicy
 
     def __init__(
