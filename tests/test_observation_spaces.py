@@ -231,3 +231,13 @@ def test_net_arch_as_sb3_takes_it(model_class, net_arch):
     model.learn(80)
     if net_arch == []:
         assert len(model.actor.denoiser.body) == 0
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_action_box_of_several_axes(model_class):
+    # SB3's test_spaces.py::test_action_spaces: the default acting noise has the action's shape, not its flat size
+    env = SpacesEnv(BOX, spaces.Box(-1, 1, (2, 2), np.float32))
+    model = model_class("MlpPolicy", env, policy_kwargs=dict(net_arch=[8]), **{**TINY, "learning_starts": 2})
+    model.learn(64)
+    action, _ = model.predict(BOX.sample(), deterministic=True)
+    assert action.shape == (2, 2)

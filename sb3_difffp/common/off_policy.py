@@ -308,9 +308,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             # Exploration: Gaussian noise on the chain's sample while collecting, in the policy's [-1, 1] scale (SB3 adds
             # action noise there and clips). Without it the diffusion policy's spread collapses within a few thousand
             # steps, as a noise-free TD3's would. predict() is left as the policy's own distribution.
-            action_dim = int(np.prod(self.action_space.shape))
+            # The action's shape: SB3 adds the noise to the scaled action, of the space's shape (a Box may have several axes).
+            shape = self.action_space.shape
             std = self.current_exploration_noise_std()
-            self.action_noise = NormalActionNoise(np.zeros(action_dim), std * np.ones(action_dim))
+            self.action_noise = NormalActionNoise(np.zeros(shape), std * np.ones(shape))
             self._owns_action_noise = True
 
     def current_exploration_noise_std(self) -> float:
