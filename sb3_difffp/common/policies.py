@@ -115,6 +115,8 @@ class DiffusionActor(BasePolicy):
         """
         The chain's noise of a deterministic action, shape (T + 1, batch, action_dim): the start ``a_T`` is
         :func:`~sb3_difffp.common.diffusion.observation_noise` of each row's observation, every later step's noise is 0.
+        A Dict observation is hashed as the row of all its keys' arrays in sorted key order, an image as its pixels
+        (before ``normalize_images``): both as float32 values, as a Box observation is.
         """
         if isinstance(obs, dict):
             # Every key's array, in sorted key order (fixed whatever order the dict was built in), as one row.
