@@ -219,3 +219,22 @@ def test_staged_best_response_needs_its_record(tmp_path, pool_dir):
     with pytest.raises(CheckpointIntegrityError, match=r"iteration_0001_p1\.safetensors is not the file recorded"):
         mine.load_trained()
     assert not (tmp_path / "marker").exists()
+
+
+@pytest.mark.parametrize("algo", ["DiffusionQL", "QSM"])
+def test_image_policy_members_round_trip(tmp_path, algo):
+    # CnnPolicy (NatureCNN features) is on the allowlist: a pool member of it is rebuilt and acts as the model did.
+    from stable_baselines3.common.envs import FakeImageEnv
+
+    env = FakeImageEnv(screen_height=36, screen_width=36, n_channels=1, discrete=False)
+    kwargs = dict(net_arch=[8], features_extractor_kwargs=dict(features_dim=8))
+    model = {"DiffusionQL": DiffusionQL, "QSM": QSM}[algo](
+        "CnnPolicy", env, learning_starts=10, buffer_size=100, batch_size=4, policy_kwargs=kwargs, seed=0
+    ).learn(20)
+    pool = CheckpointPool(tmp_path / "pool", "a", env.action_space)
+    pool.add(model, iteration=1)
+    member = CheckpointPool.load(tmp_path / "pool").mixture().policies[-1]
+    observation = env.observation_space.sample()[None]
+    np.testing.assert_allclose(
+        member.predict(observation, deterministic=True)[0], model.predict(observation, deterministic=True)[0]
+    )

@@ -44,7 +44,11 @@ POLICY_CLASSES = frozenset(
     {
         "sb3_difffp.common.policies:DiffusionPolicy",
         "sb3_difffp.diffusion_ql.policies:DiffusionQLPolicy",
+        "sb3_difffp.diffusion_ql.policies:CnnPolicy",
+        "sb3_difffp.diffusion_ql.policies:MultiInputPolicy",
         "sb3_difffp.qsm.policies:QSMPolicy",
+        "sb3_difffp.qsm.policies:CnnPolicy",
+        "sb3_difffp.qsm.policies:MultiInputPolicy",
         "stable_baselines3.sac.policies:SACPolicy",
         "stable_baselines3.sac.policies:CnnPolicy",
         "stable_baselines3.sac.policies:MultiInputPolicy",
