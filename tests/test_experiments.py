@@ -459,3 +459,57 @@ def test_fixed_config_runs_where_the_typo_was_refused(tmp_path, capsys):
     assert not (out / "config.yml").exists()
     write(path, dict(TINY, n_iterations=1))
     assert main(["fp", str(path), "--out", str(out), "--no-progress-bar", "--verbose", "0"]) == 0
+
+
+class FakeRun:
+    """What the plots read of a run: its name, its game, and the histories of its seeds."""
+
+    def __init__(self, name: str, seeds: list[list[dict]]):
+        from sb3_difffp.envs import hide_and_seek
+
+        self.name = name
+        self.config = type("Config", (), {"env_fn": staticmethod(lambda: hide_and_seek)})()
+        self._histories = seeds
+
+    def histories(self) -> list[list[dict]]:
+        return self._histories
+
+
+def history(offset: float) -> list[dict]:
+    records = []
+    for k in range(3):
+        record = {"iteration": k + 1, "exploitability": 0.5 / (k + 1) + offset}
+        for agent in ("player_0", "player_1"):
+            record[f"{agent}/average_return"] = -0.969 + 0.1 * k + offset
+            record[f"{agent}/best_response_return"] = 0.5 + offset
+        records.append(record)
+    return records
+
+
+def figure_texts(figure) -> list[str]:
+    return [text.get_text() for text in figure.findobj(lambda artist: hasattr(artist, "get_text")) if text.get_text()]
+
+
+def test_plots_say_what_they_show():
+    pytest.importorskip("matplotlib")
+    from matplotlib.collections import PolyCollection
+
+    from sb3_difffp.experiments.plots import exploitability_figure, normalised_returns_figure, seeds_label
+
+    assert seeds_label(1) == "1 seed" and seeds_label(3) == "3 seeds, mean ± s.e."
+    runs = [FakeRun("one", [history(0.0)]), FakeRun("three", [history(0.0), history(0.01), history(0.02)])]
+    for make in (exploitability_figure, normalised_returns_figure):
+        figure = make(runs)
+        texts = figure_texts(figure)
+        for axis in figure.axes:
+            legend = [text.get_text() for text in axis.get_legend().get_texts()]
+            assert legend == ["one (1 seed)", "three (3 seeds, mean ± s.e.)"], legend
+            # A band for the run of three seeds only.
+            assert len([c for c in axis.collections if isinstance(c, PolyCollection)]) == 1
+            assert "mean ± s.e." not in axis.get_title()
+        assert not any("1 seeds" in text or "- -" in text for text in texts), texts
+    labels = [axis.get_ylabel() for axis in normalised_returns_figure(runs).axes]
+    # The lowest return seen is -0.969 (both runs' first average return); the highest 0.52 (a best response).
+    assert labels == ["normalised return\n(0 = lowest seen, -0.969; 1 = highest, 0.52)"] * 2, labels
+    single = exploitability_figure([runs[0]])
+    assert not [c for c in single.axes[0].collections if isinstance(c, PolyCollection)]

@@ -24,7 +24,7 @@ def _figure(n_panels: int, panel_size: tuple[float, float]) -> tuple[Any, Any]:
     try:
         from matplotlib.figure import Figure
     except ImportError as error:
-        raise ImportError("Plots need matplotlib: pip install matplotlib (it comes with 'sb3-difffp[games]').") from error
+        raise ImportError("Plots need matplotlib (a dependency of sb3-difffp): pip install matplotlib") from error
     figure = Figure(figsize=(panel_size[0] * n_panels, panel_size[1]))
     return figure, figure.subplots(1, n_panels, squeeze=False)
 
@@ -60,8 +60,25 @@ def check_finished(runs: list[Run]) -> None:
         )
 
 
-def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
-    """Exploitability (Eq. 3) per iteration, mean and standard error across seeds; exact NashConv beside it if known."""
+def seeds_label(n_seeds: int) -> str:
+    """``"1 seed"``, ``"3 seeds, mean ± s.e."``: what a run's curve is, in its legend entry."""
+    return "1 seed" if n_seeds == 1 else f"{n_seeds} seeds, mean ± s.e."
+
+
+def _curve(axis: Any, run: Run, values: np.ndarray) -> None:
+    """A run's curve across seeds: the mean, and a band of one standard error where there are several seeds."""
+    mean, se = mean_and_standard_error(values)
+    iterations = np.arange(1, len(mean) + 1)
+    axis.plot(iterations, mean, marker="o", label=f"{run.name} ({seeds_label(len(values))})")
+    if len(values) > 1:
+        axis.fill_between(iterations, mean - se, mean + se, alpha=0.25, color=axis.lines[-1].get_color())
+
+
+def exploitability_figure(runs: list[Run]) -> Any:
+    """
+    Exploitability (Eq. 3) per iteration, the mean across seeds with one standard error (no band for one seed);
+    exact NashConv beside it where the game has one.
+    """
     check_finished(runs)
     keys = [("exploitability", "exploitability (Eq. 3, own best responses)")]
     if any(curves(run, "nash_conv").size for run in runs):
@@ -70,23 +87,25 @@ def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
     for axis, (key, title) in zip(axes[0], keys):
         for run in runs:
             values = curves(run, key)
-            if not values.size:
-                continue
-            mean, se = mean_and_standard_error(values)
-            iterations = np.arange(1, len(mean) + 1)
-            axis.plot(iterations, mean, marker="o", label=f"{run.name} ({len(values)} seeds)")
-            axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
+            if values.size:
+                _curve(axis, run, values)
         _iteration_axis(axis)
-        axis.set_title(title + ", mean ± s.e.")
+        axis.set_title(title)
+        axis.set_ylabel(key.replace("_", " ") if key == "exploitability" else "NashConv")
         axis.legend()
-    return _save(figure, path)
+    return figure
 
 
-def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
+def plot_exploitability(runs: list[Run], path: str | os.PathLike) -> Path:
+    """:func:`exploitability_figure` as a PNG at ``path``."""
+    return _save(exploitability_figure(runs), path)
+
+
+def normalised_returns_figure(runs: list[Run]) -> Any:
     """
     Each player's return of its average policy against the other's, per iteration, normalised per game to [0, 1]
     by the lowest and highest episodic return seen across all methods and iterations (average policies and best
-    responses alike).
+    responses alike); the mean across seeds with one standard error (no band for one seed).
     """
     check_finished(runs)
     agents = list(runs[0].config.env_fn()().possible_agents)
@@ -98,18 +117,21 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
         scale = high - low if high > low else 1.0
         for run in runs:
             values = curves(run, f"{agent}/average_return")
-            if not values.size:
-                continue
-            mean, se = mean_and_standard_error((values - low) / scale)
-            iterations = np.arange(1, len(mean) + 1)
-            axis.plot(iterations, mean, marker="o", label=run.name)
-            axis.fill_between(iterations, mean - se, mean + se, alpha=0.25)
-        axis.set_title(f"{agent}: normalised return of the average policy")
+            if values.size:
+                _curve(axis, run, (values - low) / scale)
+        axis.set_title(f"{agent}: return of the average policy")
         _iteration_axis(axis)
-        axis.set_ylabel(f"(return - {low:.3g}) / {scale:.3g}")
+        axis.set_ylabel(f"normalised return\n(0 = lowest seen, {low:.3g}; 1 = highest, {high:.3g})")
         axis.legend()
-    figure.suptitle("Normalised by the lowest and highest episodic return seen across all methods and iterations", fontsize=9)
-    return _save(figure, path)
+    figure.suptitle(
+        "Normalised per player by the lowest and highest episodic return seen across all methods and iterations", fontsize=9
+    )
+    return figure
+
+
+def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
+    """:func:`normalised_returns_figure` as a PNG at ``path``."""
+    return _save(normalised_returns_figure(runs), path)
 
 
 def episode_infos(env: ParallelEnv, policies: dict[str, Any], seed: int) -> list[dict[str, dict[str, Any]]]:
