@@ -10,30 +10,118 @@
 - ``sb3-difffp plot RUN...`` draws exploitability and normalised returns per iteration.
 - ``sb3-difffp convert RUN`` rewrites the pools of a run folder made before version 2 (SB3 zips) as inert files:
   only for runs you trust, as it unpickles their checkpoints.
-- ``sb3-difffp train`` trains one algorithm on one Gymnasium environment and prints its evaluation return.
+- ``sb3-difffp train`` trains one algorithm on one Gymnasium environment, with its progress, and prints its evaluation
+  return.
 """
 
 import argparse
 import json
 import sys
+import threading
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_difffp.algorithms import ALGORITHMS
+
+# `sb3-difffp train` without rich: a line this often.
+PROGRESS_SECONDS = 5.0
+
+
+class ProgressLines(BaseCallback):
+    """
+    A line on stdout every ``interval`` seconds of training (steps done, steps per second), the progress of
+    ``sb3-difffp train`` where SB3's progress bar is not available (it needs tqdm and rich).
+    """
+
+    def __init__(self, total_timesteps: int, interval: float | None = None, file: Any = None):
+        super().__init__()
+        self.total_timesteps = total_timesteps
+        self.interval = PROGRESS_SECONDS if interval is None else interval
+        self.file = file
+        self._start = self._last = 0.0
+
+    def _on_training_start(self) -> None:
+        self._start = self._last = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        now = time.perf_counter()
+        if now - self._last >= self.interval:
+            self._last = now
+            steps = self.model.num_timesteps
+            print(
+                f"{steps}/{self.total_timesteps} steps, {steps / (now - self._start):.0f} steps/s",
+                file=self.file or sys.stdout,
+                flush=True,
+            )
+        return True
+
+
+# The long commands (fp, sweep, tournament, exploitability) say they are still running at least this often.
+HEARTBEAT_SECONDS = 10.0
+
+
+class Heartbeat:
+    """
+    While the block runs, a line on stderr every ``HEARTBEAT_SECONDS`` (``sb3-difffp fp: running for 1 min 20 s``):
+    a command whose own lines come once per iteration or per finished run says meanwhile that it is alive. The line is
+    written with tqdm's ``write``, which keeps a progress bar of this process intact.
+    """
+
+    def __init__(self, label: str, interval: float | None = None):
+        self.label = label
+        self.interval = HEARTBEAT_SECONDS if interval is None else interval
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+
+    def _beat(self) -> None:
+        from tqdm import tqdm
+
+        start = time.perf_counter()
+        while not self._stop.wait(self.interval):
+            minutes, seconds = divmod(int(time.perf_counter() - start), 60)
+            elapsed = f"{minutes} min {seconds} s" if minutes else f"{seconds} s"
+            tqdm.write(f"{self.label}: running for {elapsed}", file=sys.stderr)
+
+    def __enter__(self) -> "Heartbeat":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc_info: Any) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def progress_bar_available() -> bool:
+    """Whether SB3's ``progress_bar=True`` works here: it needs tqdm and rich."""
+    try:
+        import rich  # noqa: F401
+        import tqdm  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _train(args: argparse.Namespace) -> int:
     th.set_num_threads(args.threads)
     model_class = ALGORITHMS[args.algo]
+    print(f"training {args.algo} on {args.env} for {args.timesteps} steps ({args.threads} torch thread(s))", flush=True)
     model = model_class("MlpPolicy", args.env, seed=args.seed, verbose=args.verbose, device=args.device)
+    bar = args.progress_bar and progress_bar_available()
+    callback = ProgressLines(args.timesteps) if args.progress_bar and not bar else None
     start = time.perf_counter()
-    model.learn(args.timesteps, progress_bar=args.progress_bar)
+    with warnings.catch_warnings():
+        # tqdm's rich bar, which SB3's progress_bar uses, warns at every start that it is experimental.
+        warnings.filterwarnings("ignore", message="rich is experimental")
+        model.learn(args.timesteps, progress_bar=bar, callback=callback)
     elapsed = time.perf_counter() - start
+    print(f"evaluating over {args.eval_episodes} episodes", flush=True)
     mean_return, std_return = evaluate_policy(model, model.get_env(), n_eval_episodes=args.eval_episodes)
     print(
         f"{args.algo} on {args.env}: {args.timesteps} steps in {elapsed:.1f} s ({args.timesteps / elapsed:.0f} steps/s); "
@@ -56,11 +144,12 @@ def _fp(args: argparse.Namespace) -> int:
         f"{config.br_timesteps} steps, seeds {config.seeds} -> {out}"
     )
     th.set_num_threads(args.threads)
-    for seed_dir in run_experiment(config, out, seeds=args.seeds, progress_bar=args.progress_bar, verbose=args.verbose):
-        history = json.loads((seed_dir / "history.json").read_text())
-        last = history[-1]
-        exact = f", exact NashConv {last['nash_conv']:.4f}" if "nash_conv" in last else ""
-        print(f"{seed_dir}: iteration {last['iteration']}, exploitability {last['exploitability']:.4f}{exact}")
+    with Heartbeat("sb3-difffp fp"):
+        for seed_dir in run_experiment(config, out, seeds=args.seeds, progress_bar=args.progress_bar, verbose=args.verbose):
+            history = json.loads((seed_dir / "history.json").read_text())
+            last = history[-1]
+            exact = f", exact NashConv {last['nash_conv']:.4f}" if "nash_conv" in last else ""
+            print(f"{seed_dir}: iteration {last['iteration']}, exploitability {last['exploitability']:.4f}{exact}")
     print(f"results in {out}; plot them with: sb3-difffp plot {out}")
     return 0
 
@@ -71,7 +160,9 @@ def _sweep(args: argparse.Namespace) -> int:
     configs = expand_sweep(args.config)
     out = Path(args.out) if args.out is not None else Path("runs") / Path(args.config).stem
     print(f"sweep: {len(configs)} configs ({', '.join(configs)}) -> {out}, executor {args.executor}")
-    for line in run_sweep(args.config, out, executor=args.executor, ray_address=args.ray_address, torch_threads=args.threads):
+    with Heartbeat("sb3-difffp sweep"):  # run_sweep returns once every task has finished
+        lines = run_sweep(args.config, out, executor=args.executor, ray_address=args.ray_address, torch_threads=args.threads)
+    for line in lines:
         print("finished", line)
     print(f"results in {out}; compare them with: sb3-difffp plot {out}/*")
     return 0
@@ -85,7 +176,8 @@ def _tournament(args: argparse.Namespace) -> int:
     if args.env_kwargs:
         print(f"games on {runs[0].config.game} with env_kwargs {args.env_kwargs} in place of the runs' own")
     try:
-        rows = tournament(runs, n_games=args.games, seed=args.seed, env_kwargs=args.env_kwargs)
+        with Heartbeat("sb3-difffp tournament"):
+            rows = tournament(runs, n_games=args.games, seed=args.seed, env_kwargs=args.env_kwargs)
     except ValueError as error:  # runs of different games, or env_kwargs the policies cannot play
         print(f"sb3-difffp tournament: {error}", file=sys.stderr)
         return 2
@@ -102,7 +194,8 @@ def _exploitability(args: argparse.Namespace) -> int:
     budget = f"{args.timesteps} steps" if args.timesteps else "each run's br_timesteps"
     print(f"scoring {len(runs)} run(s) with {args.learner} best responses of {budget}")
     try:
-        rows = score_runs(runs, args.learner, args.hyperparams, args.timesteps, args.iterations, args.eval_episodes)
+        with Heartbeat("sb3-difffp exploitability"):
+            rows = score_runs(runs, args.learner, args.hyperparams, args.timesteps, args.iterations, args.eval_episodes)
     except ValueError as error:  # a profile the runs do not have; ConfigError is one too
         print(f"sb3-difffp exploitability: {error}", file=sys.stderr)
         return 2
@@ -201,7 +294,13 @@ def build_parser() -> argparse.ArgumentParser:
     # One thread: these networks are small, and torch's threads spin against any other load on the cores.
     train.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     train.add_argument("--save", default=None, help="save the trained model to this path")
-    train.add_argument("--progress-bar", action="store_true", help="show a progress bar")
+    train.add_argument(
+        "--no-progress-bar",
+        dest="progress_bar",
+        action="store_false",
+        help="hide the progress (a progress bar, or a line every 5 s where rich is not installed)",
+    )
+    train.add_argument("--progress-bar", dest="progress_bar", action="store_true", help=argparse.SUPPRESS)  # the default
     train.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
     train.set_defaults(handler=_train)
 

@@ -22,6 +22,47 @@ def test_train_prints_return_and_saves(algo, model_class, tmp_path, capsys):
     assert model_class.load(path).num_timesteps == 150
 
 
+def test_train_shows_progress(monkeypatch, capsys):
+    """SB3's progress bar where rich is installed, else a line every few seconds; nothing with --no-progress-bar."""
+    from sb3_difffp import cli
+
+    seen = []
+    learn = DiffusionQL.learn
+
+    def spy(self, total_timesteps, callback=None, progress_bar=False, **kwargs):
+        seen.append((progress_bar, callback))
+        return learn(self, total_timesteps, callback=callback, progress_bar=progress_bar, **kwargs)
+
+    monkeypatch.setattr(DiffusionQL, "learn", spy)
+    argv = ["train", "--timesteps", "20", "--eval-episodes", "1"]
+    assert main(argv) == 0
+    assert seen[-1] == (True, None)
+    assert capsys.readouterr().out.startswith("training diffusion_ql on Pendulum-v1 for 20 steps")
+
+    monkeypatch.setattr(cli, "progress_bar_available", lambda: False)
+    monkeypatch.setattr(cli, "PROGRESS_SECONDS", 0.0)  # a line every step
+    assert main(argv) == 0
+    assert seen[-1][0] is False and isinstance(seen[-1][1], cli.ProgressLines)
+    lines = capsys.readouterr().out.splitlines()
+    assert "20/20 steps, " in "\n".join(lines) and "steps/s" in lines[2]
+
+    assert main([*argv, "--no-progress-bar"]) == 0
+    assert seen[-1] == (False, None)
+
+
+def test_heartbeat_says_a_long_command_is_running(capsys):
+    import time
+
+    from sb3_difffp.cli import Heartbeat
+
+    with Heartbeat("sb3-difffp fp", interval=0.05):
+        time.sleep(0.3)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) >= 2 and all(line.startswith("sb3-difffp fp: running for ") for line in lines), lines
+    time.sleep(0.1)
+    assert not capsys.readouterr().err  # stopped with the block
+
+
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "train" in capsys.readouterr().out
