@@ -74,8 +74,9 @@ class Heartbeat:
     written with tqdm's ``write``, which keeps a progress bar of this process intact.
     """
 
-    def __init__(self, label: str, interval: float | None = None):
+    def __init__(self, label: str, interval: float | None = None, enabled: bool = True):
         self.label = label
+        self.enabled = enabled
         self.interval = HEARTBEAT_SECONDS if interval is None else interval
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._beat, daemon=True)
@@ -90,12 +91,14 @@ class Heartbeat:
             tqdm.write(f"{self.label}: running for {elapsed}", file=sys.stderr)
 
     def __enter__(self) -> "Heartbeat":
-        self._thread.start()
+        if self.enabled:
+            self._thread.start()
         return self
 
     def __exit__(self, *exc_info: Any) -> None:
         self._stop.set()
-        self._thread.join()
+        if self._thread.is_alive():
+            self._thread.join()
 
 
 def progress_bar_available() -> bool:
@@ -144,7 +147,7 @@ def _fp(args: argparse.Namespace) -> int:
         f"{config.br_timesteps} steps, seeds {config.seeds} -> {out}"
     )
     th.set_num_threads(args.threads)
-    with Heartbeat("sb3-difffp fp"):
+    with Heartbeat("sb3-difffp fp", enabled=args.verbose > 0):
         for seed_dir in run_experiment(config, out, seeds=args.seeds, progress_bar=args.progress_bar, verbose=args.verbose):
             history = json.loads((seed_dir / "history.json").read_text())
             last = history[-1]
@@ -310,7 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--seeds", type=int, nargs="+", default=None, help="run only these of the config's seeds")
     fp.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")
-    fp.add_argument("--verbose", type=int, default=1, help="0 silent, 1 one line per iteration (default: 1)")
+    fp.add_argument(
+        "--verbose", type=int, default=1, help="0 silent, 1 one line per iteration and one every 10 s meanwhile (default: 1)"
+    )
     fp.set_defaults(handler=_fp)
 
     sweep = commands.add_parser("sweep", help="seeds x algorithms x games of a config, as Ray tasks (resumable)")

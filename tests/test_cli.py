@@ -61,6 +61,9 @@ def test_heartbeat_says_a_long_command_is_running(capsys):
     assert len(lines) >= 2 and all(line.startswith("sb3-difffp fp: running for ") for line in lines), lines
     time.sleep(0.1)
     assert not capsys.readouterr().err  # stopped with the block
+    with Heartbeat("sb3-difffp fp", interval=0.05, enabled=False):  # fp --verbose 0
+        time.sleep(0.2)
+    assert not capsys.readouterr().err
 
 
 def test_no_command_prints_help(capsys):
