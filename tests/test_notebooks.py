@@ -46,9 +46,10 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))  # the notebooks' fast-mode run folders come from tempfile
     monkeypatch.delenv("MPLBACKEND", raising=False)  # plots are drawn inline
     notebook = nbformat.read(path, as_version=4)
+    # The notebooks are committed with the outputs of a run for a reader; the test runs them afresh.
     for cell in notebook.cells:
         if cell.cell_type == "code":
-            assert not cell.outputs and cell.execution_count is None, f"{path.name} is committed with outputs: clear them"
+            cell.outputs, cell.execution_count = [], None
     client = nbclient.NotebookClient(
         notebook, timeout=CELL_TIMEOUT, kernel_name=KERNEL, resources={"metadata": {"path": str(path.parent)}}
     )
