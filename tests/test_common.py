@@ -289,8 +289,9 @@ def test_annealed_noise_with_several_envs(model_class):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.noise import VectorizedActionNoise
 
+    # 3 envs step 3 at a time: the count goes from 9 to 12, past the anneal's end at 10, which still reaches 0.1.
     noise = dict(exploration_noise_std=(0.5, 0.1), exploration_decay_steps=10)
-    model = model_class("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2), learning_starts=50, policy_kwargs=SMALL, **noise)
+    model = model_class("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=3), learning_starts=50, policy_kwargs=SMALL, **noise)
     model.learn(100)
     assert isinstance(model.action_noise, VectorizedActionNoise)
     for copy in model.action_noise.noises:

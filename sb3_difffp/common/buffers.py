@@ -73,7 +73,12 @@ class RefinedActionsMixin:
         np.random.set_state(rng_state)
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         np.random.set_state(rng_after)
-        refined = self.to_torch(self.refined_actions[batch_inds, env_indices])  # type: ignore[attr-defined]
+        return self._with_refined(samples, batch_inds, env_indices)
+
+    def _with_refined(
+        self, samples: Any, batch_indices: np.ndarray, env_indices: np.ndarray, writable: np.ndarray | None = None
+    ) -> DiffusionReplayBufferSamples:
+        """SB3's samples of the rows ``(batch_indices, env_indices)``, with their refined actions and indices."""
         return DiffusionReplayBufferSamples(
             observations=samples.observations,
             actions=samples.actions,
@@ -81,9 +86,10 @@ class RefinedActionsMixin:
             dones=samples.dones,
             rewards=samples.rewards,
             discounts=samples.discounts,
-            refined_actions=refined,
-            batch_indices=batch_inds,
+            refined_actions=self.to_torch(self.refined_actions[batch_indices, env_indices]),  # type: ignore[attr-defined]
+            batch_indices=batch_indices,
             env_indices=env_indices,
+            writable=writable,
         )
 
     def set_refined_actions(self, batch_indices: np.ndarray, env_indices: np.ndarray, actions: np.ndarray) -> None:
@@ -138,18 +144,7 @@ class DiffusionHerReplayBuffer(RefinedActionsMixin, HerReplayBuffer):
         env_indices = np.concatenate((real_env, virtual_env))
         writable = np.zeros(len(batch_indices), dtype=bool)
         writable[: len(real_batch)] = True
-        return DiffusionReplayBufferSamples(
-            observations=samples.observations,
-            actions=samples.actions,
-            next_observations=samples.next_observations,
-            dones=samples.dones,
-            rewards=samples.rewards,
-            discounts=samples.discounts,
-            refined_actions=self.to_torch(self.refined_actions[batch_indices, env_indices]),
-            batch_indices=batch_indices,
-            env_indices=env_indices,
-            writable=writable,
-        )
+        return self._with_refined(samples, batch_indices, env_indices, writable)
 
     def _get_real_samples(
         self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None

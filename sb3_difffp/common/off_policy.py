@@ -347,7 +347,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         """After each environment step: the acting noise of the next one. Counted in environment steps, a long
         uniform-random warm-up (a large ``learning_starts``) spends the early, large noise: the warm-up explores."""
         super()._on_step()
-        self._update_exploration_noise()
+        # Past the anneal (or with a constant noise) the std no longer changes: the step that crossed its end (several
+        # envs step n_envs at a time) or _setup_learn set its final value.
+        if self.num_timesteps - self.n_envs < self.exploration_decay_steps:
+            self._update_exploration_noise()
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """

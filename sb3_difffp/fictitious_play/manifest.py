@@ -18,7 +18,6 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -28,7 +27,7 @@ from sb3_difffp.common.imports import class_path, import_object
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.mixture import check_box, validate_weights
 from sb3_difffp.fictitious_play.policy_files import CheckpointIntegrityError as CheckpointIntegrityError
-from sb3_difffp.fictitious_play.policy_files import StoredPolicy, is_digest
+from sb3_difffp.fictitious_play.policy_files import StoredPolicy, box_from_json, box_to_json, is_digest
 from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
 
 MANIFEST_NAME = "manifest.json"
@@ -137,20 +136,6 @@ def import_class(name: str) -> type:
     if not (isinstance(obj, type) and issubclass(obj, BaseAlgorithm)):
         raise ValueError(f"{name!r} is not a Stable-Baselines3 algorithm class.")
     return obj
-
-
-def box_to_json(space: spaces.Box) -> dict[str, Any]:
-    return {"low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape), "dtype": space.dtype.name}
-
-
-def box_from_json(data: dict[str, Any]) -> spaces.Box:
-    dtype = np.dtype(data["dtype"])
-    low = np.asarray(data["low"], dtype=dtype)
-    high = np.asarray(data["high"], dtype=dtype)
-    shape = tuple(data["shape"])
-    if low.shape != shape or high.shape != shape:
-        raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
-    return spaces.Box(low=low, high=high, dtype=dtype)
 
 
 @dataclasses.dataclass

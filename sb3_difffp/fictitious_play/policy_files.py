@@ -123,16 +123,26 @@ def read_verified(path: Path, digest: str, record: str) -> bytes:
 # -------------------------------------------------------------------------------------------- the JSON codec
 
 
+def box_to_json(space: spaces.Box) -> dict[str, Any]:
+    """A Box as JSON: its bounds, shape and dtype (a pool manifest's form; :func:`space_to_json` adds its type)."""
+    return {"low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape), "dtype": space.dtype.name}
+
+
+def box_from_json(data: dict[str, Any]) -> spaces.Box:
+    """The Box of :func:`box_to_json`, its bounds checked against its shape."""
+    dtype = np.dtype(data["dtype"])
+    low = np.asarray(data["low"], dtype=dtype)
+    high = np.asarray(data["high"], dtype=dtype)
+    shape = tuple(data["shape"])
+    if low.shape != shape or high.shape != shape:
+        raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
+    return spaces.Box(low=low, high=high, dtype=dtype)
+
+
 def space_to_json(space: spaces.Space) -> dict[str, Any]:
     """A Box, Discrete, MultiDiscrete or MultiBinary space as JSON."""
     if isinstance(space, spaces.Box):
-        return {
-            "type": "Box",
-            "low": space.low.tolist(),
-            "high": space.high.tolist(),
-            "shape": list(space.shape),
-            "dtype": space.dtype.name,
-        }
+        return {"type": "Box", **box_to_json(space)}
     if isinstance(space, spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
     if isinstance(space, spaces.MultiDiscrete):
@@ -145,13 +155,7 @@ def space_to_json(space: spaces.Space) -> dict[str, Any]:
 def space_from_json(data: Any) -> spaces.Space:
     kind = data["type"]
     if kind == "Box":
-        dtype = np.dtype(data["dtype"])
-        low = np.asarray(data["low"], dtype=dtype)
-        high = np.asarray(data["high"], dtype=dtype)
-        shape = tuple(data["shape"])
-        if low.shape != shape or high.shape != shape:
-            raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
-        return spaces.Box(low=low, high=high, dtype=dtype)
+        return box_from_json(data)
     if kind == "Discrete":
         return spaces.Discrete(int(data["n"]), start=int(data["start"]))
     if kind == "MultiDiscrete":
