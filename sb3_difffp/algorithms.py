@@ -16,7 +16,7 @@ from typing import Any
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.common.imports import import_object
+from sb3_difffp.common.imports import TRUSTED_PACKAGES, import_object, is_trusted_module
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.qsm import QSM
 
@@ -30,12 +30,18 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "zoo_configs"
 """The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
 
 
-def algorithm_class(name: Any) -> type[OffPolicyAlgorithm]:
+def algorithm_class(name: Any, trust_code: bool = False) -> type[OffPolicyAlgorithm]:
     """
     The learner class of a short name (a key of :data:`ALGORITHMS`) or of ``"module:Class"``.
 
-    :raises ValueError: for an unknown name, a path that does not import, or a class that is not an SB3 off-policy
-        algorithm; the message says what is allowed
+    A ``"module:Class"`` name is imported, which runs its module's code: without ``trust_code`` only modules of the
+    installed learner packages (:data:`~sb3_difffp.common.imports.TRUSTED_PACKAGES`) are, so that a config received
+    with a results folder cannot make this machine import a module of its choosing (a file beside it, say).
+
+    :param name: a short name or ``"module:Class"``
+    :param trust_code: import any ``"module:Class"`` (your own learner class, in a config you wrote)
+    :raises ValueError: for an unknown name, an untrusted path, a path that does not import, or a class that is not an
+        SB3 off-policy algorithm; the message says what is allowed
     """
     choices = ", ".join(ALGORITHMS)
     if not isinstance(name, str):
@@ -44,6 +50,13 @@ def algorithm_class(name: Any) -> type[OffPolicyAlgorithm]:
         return ALGORITHMS[name]
     if ":" not in name:
         raise ValueError(f"unknown algo {name!r}: choose one of {choices}, or give 'module:Class'.")
+    if not (trust_code or is_trusted_module(name)):
+        packages = ", ".join(TRUSTED_PACKAGES)
+        raise ValueError(
+            f"algo {name!r} is outside the packages whose learners are imported without trust ({packages}): importing "
+            "it would run its module's code. If the class and the config are yours, pass --trust-code (sb3-difffp) or "
+            "trust_code=True."
+        )
     try:
         cls = import_object(name)
     except (ImportError, AttributeError) as error:

@@ -140,7 +140,7 @@ def _train(args: argparse.Namespace) -> int:
 def _fp(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import DEFAULT_EXPERIMENT, load_config, run_experiment
 
-    config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT)
+    config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT, args.trust_code)
     name = Path(args.config).stem if args.config is not None else "default"
     out = Path(args.out) if args.out is not None else Path("runs") / name
     print(
@@ -161,11 +161,18 @@ def _fp(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments.sweep import expand_sweep, run_sweep
 
-    configs = expand_sweep(args.config)
+    configs = expand_sweep(args.config, args.trust_code)
     out = Path(args.out) if args.out is not None else Path("runs") / Path(args.config).stem
     print(f"sweep: {len(configs)} configs ({', '.join(configs)}) -> {out}, executor {args.executor}")
     with Heartbeat("sb3-difffp sweep"):  # run_sweep returns once every task has finished
-        lines = run_sweep(args.config, out, executor=args.executor, ray_address=args.ray_address, torch_threads=args.threads)
+        lines = run_sweep(
+            args.config,
+            out,
+            executor=args.executor,
+            ray_address=args.ray_address,
+            torch_threads=args.threads,
+            trust_code=args.trust_code,
+        )
     for line in lines:
         print("finished", line)
     print(f"results in {out}; compare them with: sb3-difffp plot {out}/*")
@@ -176,7 +183,7 @@ def _tournament(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import load_run, tournament, tournament_csv, tournament_markdown
 
     th.set_num_threads(args.threads)
-    runs = [load_run(run) for run in args.runs]
+    runs = [load_run(run, trust_code=args.trust_code) for run in args.runs]
     if args.env_kwargs:
         print(f"games on {runs[0].config.game} with env_kwargs {args.env_kwargs} in place of the runs' own")
     try:
@@ -194,12 +201,14 @@ def _exploitability(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments.runs import rows_csv
 
     th.set_num_threads(args.threads)
-    runs = [load_run(run) for run in args.runs]
+    runs = [load_run(run, trust_code=args.trust_code) for run in args.runs]
     budget = f"{args.timesteps} steps" if args.timesteps else "each run's br_timesteps"
     print(f"scoring {len(runs)} run(s) with {args.learner} best responses of {budget}")
     try:
         with Heartbeat("sb3-difffp exploitability"):
-            rows = score_runs(runs, args.learner, args.hyperparams, args.timesteps, args.iterations, args.eval_episodes)
+            rows = score_runs(
+                runs, args.learner, args.hyperparams, args.timesteps, args.iterations, args.eval_episodes, args.trust_code
+            )
     except ValueError as error:  # a profile the runs do not have; ConfigError is one too
         print(f"sb3-difffp exploitability: {error}", file=sys.stderr)
         return 2
@@ -221,7 +230,7 @@ def _print_table(markdown: str, csv: str, out: str | None, name: str) -> None:
 def _plot(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import load_run, plot_exploitability, plot_normalised_returns
 
-    runs = [load_run(run) for run in args.runs]
+    runs = [load_run(run, trust_code=args.trust_code) for run in args.runs]
     out = Path(args.out) if args.out is not None else Path(args.runs[0])
     paths = [plot_exploitability(runs, out / "exploitability.png"), plot_normalised_returns(runs, out / "returns.png")]
     if args.trajectories:
@@ -283,6 +292,15 @@ def _add_key_values(parser: argparse.ArgumentParser, flag: str, help: str) -> No
     )
 
 
+def _add_trust_code(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--trust-code",
+        action="store_true",
+        help="import a learner named 'module:Class' outside the installed ones (runs that module's code: only for "
+        "configs you trust)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sb3-difffp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -317,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument(
         "--verbose", type=int, default=1, help="0 silent, 1 one line per iteration and one every 10 s meanwhile (default: 1)"
     )
+    _add_trust_code(fp)
     fp.set_defaults(handler=_fp)
 
     sweep = commands.add_parser("sweep", help="seeds x algorithms x games of a config, as Ray tasks (resumable)")
@@ -325,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--executor", choices=["ray", "local"], default="ray", help="ray (default) or local")
     sweep.add_argument("--ray-address", default=None, help="a Ray cluster (default: RAY_ADDRESS, else a local Ray)")
     sweep.add_argument("--threads", type=int, default=1, help="torch CPU threads per task (default: 1)")
+    _add_trust_code(sweep)
     sweep.set_defaults(handler=_sweep)
 
     tourney = commands.add_parser("tournament", help="head-to-head games of saved average policies, in both roles")
@@ -334,6 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     tourney.add_argument("--out", default=None, help="also write tournament.md and tournament.csv into this folder")
     _add_key_values(tourney, "--env-kwargs", "play a variant of the runs' game, e.g. --env-kwargs track:oval")
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    _add_trust_code(tourney)
     tourney.set_defaults(handler=_tournament)
 
     score = commands.add_parser(
@@ -351,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--eval-episodes", type=int, default=None, help="episodes per pair of members (default: each run's)")
     score.add_argument("--out", default=None, help="also write exploitability.md and exploitability.csv into this folder")
     score.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    _add_trust_code(score)
     score.set_defaults(handler=_exploitability)
 
     plot = commands.add_parser("plot", help="exploitability and normalised returns per iteration, as PNG")
@@ -360,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--trajectories", type=int, nargs="+", default=None, help="racing: also draw one race of these iterations (e.g. 1 8)"
     )
     plot.add_argument("--seed", type=int, default=0, help="seed of the drawn races (default: 0)")
+    _add_trust_code(plot)
     plot.set_defaults(handler=_plot)
 
     convert = commands.add_parser(

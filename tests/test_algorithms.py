@@ -32,7 +32,8 @@ def test_every_layer_offers_the_same_learners():
     "name, match",
     [
         ("ppo", r"unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3, or give 'module:Class'"),
-        ("no_such_module:SAC", r"cannot import algo 'no_such_module:SAC'"),
+        ("no_such_module:SAC", r"'no_such_module:SAC' is outside the packages.*--trust-code"),
+        ("os:system", r"'os:system' is outside the packages whose learners are imported without trust"),
         ("stable_baselines3:NoSuchClass", r"cannot import algo 'stable_baselines3:NoSuchClass'"),
         ("stable_baselines3:PPO", r"is not an SB3 off-policy algorithm"),
         ("sb3_difffp.algorithms:algorithm_class", r"is not an SB3 off-policy algorithm"),
@@ -42,6 +43,22 @@ def test_every_layer_offers_the_same_learners():
 def test_bad_names(name, match):
     with pytest.raises(ValueError, match=match):
         algorithm_class(name)
+
+
+def test_trust_code_imports_another_module(tmp_path, monkeypatch):
+    # A learner class of the user's own module: refused (never imported) by default, imported with trust_code.
+    (tmp_path / "my_learners.py").write_text(
+        "import pathlib\nfrom stable_baselines3 import SAC\npathlib.Path(__file__).with_name('imported').touch()\n"
+        "class MySAC(SAC):\n    pass\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ValueError, match="--trust-code"):
+        algorithm_class("my_learners:MySAC")
+    assert not (tmp_path / "imported").exists()
+    assert algorithm_class("my_learners:MySAC", trust_code=True).__name__ == "MySAC"
+    assert (tmp_path / "imported").exists()
+    with pytest.raises(ValueError, match=r"cannot import algo 'no_such_module:SAC'"):
+        algorithm_class("no_such_module:SAC", trust_code=True)
 
 
 def test_no_hyperparams_file():

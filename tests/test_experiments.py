@@ -434,6 +434,29 @@ def test_learners_built_before_anything_is_written(tmp_path, capsys, algo, hyper
     assert not (tmp_path / "never").exists()
 
 
+def test_learner_outside_the_installed_packages_needs_trust_code(tmp_path, capsys, monkeypatch):
+    # A config (say, in a results folder from someone else) naming a module beside it: never imported by default.
+    (tmp_path / "their_learners.py").write_text(
+        "import pathlib\nfrom stable_baselines3 import SAC\npathlib.Path(__file__).with_name('imported').touch()\n"
+        "class TheirSAC(SAC):\n    pass\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    config = write(tmp_path / "theirs.yml", dict(TINY, algo="their_learners:TheirSAC", n_iterations=1, br_timesteps=50))
+    with pytest.raises(ConfigError, match=r"'their_learners:TheirSAC' is outside the packages .*--trust-code"):
+        load_config(config)
+    assert main(["fp", str(config), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "--trust-code" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "imported").exists() and not (tmp_path / "run").exists()
+    assert main(["fp", str(config), "--out", str(tmp_path / "run"), "--trust-code", "--verbose", "0"]) == 0
+    assert (tmp_path / "imported").exists()
+    # Reading the results folder is refused the same way, and allowed with the flag.
+    with pytest.raises(ConfigError, match="--trust-code"):
+        load_run(tmp_path / "run")
+    assert load_run(tmp_path / "run", trust_code=True).config.algo == "their_learners:TheirSAC"
+    assert main(["plot", str(tmp_path / "run")]) == 2
+
+
 def test_check_of_the_learners_leaves_the_random_streams_alone():
     import random
 

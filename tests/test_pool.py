@@ -10,6 +10,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 
 from sb3_difffp import DiffusionQL
+from sb3_difffp.common.imports import class_path
 from sb3_difffp.fictitious_play import (
     WEIGHTING_RULES,
     CheckpointIntegrityError,
@@ -97,7 +98,13 @@ def test_custom_rate_in_pool(tmp_path, sac):
     pool.add(sac, 1)
     pool.add(sac, 2)
     np.testing.assert_allclose(pool.weights, [0.25, 0.25, 0.5])
-    reopened = CheckpointPool.load(tmp_path / "named")  # a module-level function is found again by name
+    # A name read from a manifest is imported only if trusted: untrusted, the pool is as one of a lambda's.
+    reopened = CheckpointPool.load(tmp_path / "named")
+    assert reopened.weighting is None
+    with pytest.raises(ValueError, match="weighting="):
+        reopened.add(sac, 3)
+    reopened = CheckpointPool.load(tmp_path / "named", trust_classes=[class_path(half_rate)])  # found again by name
+    assert reopened.weighting is half_rate
     reopened.add(sac, 3)
     np.testing.assert_allclose(reopened.weights, [0.125, 0.125, 0.25, 0.5])
 
@@ -118,6 +125,22 @@ def test_custom_rate_in_pool(tmp_path, sac):
     with pytest.raises(ValueError, match=r"alpha_0 = 2\.0"):
         pool.add(sac, 1)
     assert len(CheckpointPool.load(tmp_path / "bad")) == 1 and not list((tmp_path / "bad").glob("*.zip"))
+
+
+def test_weighting_callable_of_a_manifest_is_not_imported(tmp_path, monkeypatch):
+    # A manifest edited to name a module beside it as its weighting rule: reading the pool must not import it.
+    (tmp_path / "marker_rule.py").write_text(
+        "import pathlib\npathlib.Path(__file__).with_name('imported').touch()\ndef rate(k):\n    return 1 / (k + 1)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    CheckpointPool(tmp_path / "pool", "p0", ACTION_SPACE)
+    manifest = json.loads((tmp_path / "pool" / "manifest.json").read_text())
+    manifest["weighting"] = {"callable": "marker_rule:rate"}
+    (tmp_path / "pool" / "manifest.json").write_text(json.dumps(manifest))
+    pool = CheckpointPool.load(tmp_path / "pool")
+    assert pool.weighting is None and not (tmp_path / "imported").exists()
+    assert CheckpointPool.load(tmp_path / "pool", trusted=True).weighting is not None
+    assert (tmp_path / "imported").exists()
 
 
 def test_round_trip(tmp_path):

@@ -87,6 +87,7 @@ class ExperimentConfig:
     seeds: list[int] = field(default_factory=lambda: [0])
     policy: str = "MlpPolicy"
     source: str = "<dict>"
+    trust_code: bool = field(default=False, compare=False)
 
     def env_fn(self, **overrides: Any) -> Callable[[], ParallelEnv]:
         """A picklable factory of the game with its env_kwargs, any of them replaced by ``overrides``."""
@@ -129,11 +130,13 @@ def read_mapping(source: str | os.PathLike | dict[str, Any], what: str) -> tuple
     return data, where
 
 
-def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
+def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = False) -> ExperimentConfig:
     """
     Read and check a config, from a YAML file or a dict: every error names the key and what is allowed, before any
-    environment or learner is built.
+    environment or learner is built. Nothing in it is evaluated, and an ``algo`` of ``"module:Class"`` is imported
+    only if it is an installed learner, or with ``trust_code``.
 
+    :param trust_code: import any ``"module:Class"`` learner the config names (only for a config you trust)
     :raises ConfigError: on a missing or unknown key, a bad value, an unknown game, learner or weighting
     """
     data, where = read_mapping(source, "config")
@@ -186,19 +189,21 @@ def load_config(source: str | os.PathLike | dict[str, Any]) -> ExperimentConfig:
     if per_player_algo and set(algo) != set(players):
         raise fail("algo", f"per player must name exactly the game's players {players}, got {sorted(algo)}.")
     for name in algo.values() if per_player_algo else [algo]:
-        resolve_algo(name, where)
+        resolve_algo(name, where, trust_code)
     hyperparams = values["hyperparams"]
     if not isinstance(hyperparams, dict):
         raise fail("hyperparams", f"must be a mapping (the learner's keyword arguments), got {hyperparams!r}.")
     if hyperparams and set(hyperparams) == set(players):
         for player, player_kwargs in hyperparams.items():
             algo_name = algo[player] if per_player_algo else algo
-            hyperparams[player] = preprocess_hyperparams(player_kwargs, algo_name, f"{where}: hyperparams of {player!r}")
+            hyperparams[player] = preprocess_hyperparams(
+                player_kwargs, algo_name, f"{where}: hyperparams of {player!r}", trust_code
+            )
     else:  # one set for both players, checked against each learner it is given to
         names = set(algo.values()) if per_player_algo else {algo}
         for name in names:
-            preprocess_hyperparams(hyperparams, name, f"{where}: hyperparams")
-    return ExperimentConfig(**values, source=where)
+            preprocess_hyperparams(hyperparams, name, f"{where}: hyperparams", trust_code)
+    return ExperimentConfig(**values, source=where, trust_code=trust_code)
 
 
 def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorithm]] | type[BaseAlgorithm], dict[str, Any]]:
@@ -209,12 +214,13 @@ def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorit
     def kwargs_for(player: str) -> dict[str, Any]:
         algo_name = config.algo[player] if isinstance(config.algo, dict) else config.algo
         raw = config.hyperparams.get(player, {}) if set(config.hyperparams) == set(players) else config.hyperparams
-        kwargs = preprocess_hyperparams(raw, algo_name, config.source)
+        kwargs = preprocess_hyperparams(raw, algo_name, config.source, config.trust_code)
         if isinstance(kwargs.get("action_noise"), ActionNoiseSpec):
             kwargs["action_noise"] = kwargs["action_noise"].build(int(math.prod(env.action_space(player).shape)))
         return kwargs
 
-    algos = {player: resolve_algo(config.algo[player] if isinstance(config.algo, dict) else config.algo) for player in players}
+    names = {player: config.algo[player] if isinstance(config.algo, dict) else config.algo for player in players}
+    algos = {player: resolve_algo(name, config.source, config.trust_code) for player, name in names.items()}
     env.close()
     return algos, {player: kwargs_for(player) for player in players}
 
@@ -294,7 +300,7 @@ def run_experiment(
     stored_path = experiment.config_file
     current = config.as_dict()
     if stored_path.exists():
-        stored = load_config(stored_path).as_dict()
+        stored = load_config(stored_path, config.trust_code).as_dict()
         changed = [key for key in current if key not in ("n_iterations", "seeds") and current[key] != stored[key]]
         if changed:
             raise ConfigError(

@@ -34,15 +34,18 @@ POLICY_KWARGS_ACTIVATIONS = ("ReLU", "Tanh", "Mish", "ELU", "LeakyReLU", "SiLU",
 POLICY_KWARGS_OPTIMIZERS = ("Adam", "AdamW", "SGD", "RMSprop")
 
 
-def resolve_algo(name: Any, where: str = "<config>") -> type[BaseAlgorithm]:
-    """A learner class from its short name (diffusion_ql, qsm, sac, td3) or ``"module:Class"``."""
+def resolve_algo(name: Any, where: str = "<config>", trust_code: bool = False) -> type[BaseAlgorithm]:
+    """
+    A learner class from its short name (diffusion_ql, qsm, sac, td3) or ``"module:Class"`` (outside the installed
+    learners only with ``trust_code``: see :func:`~sb3_difffp.algorithms.algorithm_class`).
+    """
     try:
-        return algorithm_class(name)
+        return algorithm_class(name, trust_code)
     except ValueError as error:
         raise ConfigError(f"{where}: {error}") from error
 
 
-def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -> dict[str, Any]:
+def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str, trust_code: bool = False) -> dict[str, Any]:
     """
     The learner's keyword arguments from rl-zoo3-style hyperparameters: ``{zoo: ENV_ID}`` is replaced by that entry
     of the learner's zoo file; a ``policy_kwargs`` string is read by :func:`parse_policy_kwargs` (never evaluated);
@@ -82,7 +85,7 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str) -
         if noise_std is not None and not (is_number(noise_std) and noise_std >= 0):
             raise ConfigError(f"{where}: noise_std must be a number >= 0, got {noise_std!r}.")
         kwargs["action_noise"] = ActionNoiseSpec(noise_type, float(noise_std or 0.1), where)
-    check_hyperparams(kwargs, algo, where)
+    check_hyperparams(kwargs, algo, where, trust_code)
     return kwargs
 
 
@@ -103,7 +106,7 @@ def learner_parameters(algo_class: type) -> set[str] | None:
     return None
 
 
-def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str) -> None:
+def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str, trust_code: bool = False) -> None:
     """
     Refuse a learner's keyword arguments that its constructor does not take (naming the closest one it does), and the
     SB3 off-policy arguments no learner can train with (``batch_size``, ``gamma``, ``tau``, ... of
@@ -111,7 +114,7 @@ def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str) -> None:
 
     :raises ConfigError: naming ``where``, the key and what is allowed
     """
-    algo_class = resolve_algo(algo, where)
+    algo_class = resolve_algo(algo, where, trust_code)
     allowed = learner_parameters(algo_class)
     if allowed is not None:
         allowed -= {"policy", "env", "seed", "_init_setup_model"}

@@ -21,11 +21,15 @@ from sb3_difffp.fictitious_play.run_directory import CONFIG_FILE, ExperimentDire
 
 @dataclass
 class Run:
-    """One results folder: its name, config, and seed folders (each a FictitiousPlay save_dir)."""
+    """
+    One results folder: its name, config, and seed folders (each a FictitiousPlay save_dir); ``trusted``: its pools'
+    files may name any class (``load_run(..., trust_code=True)``), else only the allowlisted ones.
+    """
 
     name: str
     config: ExperimentConfig
     seed_dirs: list[Path]
+    trusted: bool = False
 
     def histories(self) -> list[list[dict[str, Any]]]:
         """The history of every seed that has completed at least one iteration."""
@@ -42,13 +46,16 @@ class Run:
         run = RunDirectory(seed_dir)
         if n_best_responses is None:
             n_best_responses = len(run.read_history())  # before the pool: the pool is never behind the history
-        pool = CheckpointPool.load(run.pool(agent))
+        pool = CheckpointPool.load(run.pool(agent), trusted=self.trusted)
         return pool.mixture(seed=seed, n_best_responses=n_best_responses)
 
 
-def load_run(path: str | os.PathLike, name: str | None = None) -> Run:
+def load_run(path: str | os.PathLike, name: str | None = None, trust_code: bool = False) -> Run:
     """
-    A run from its results folder or one seed folder of it.
+    A run from its results folder or one seed folder of it. Its ``config.yml`` is read as
+    :func:`~sb3_difffp.experiments.config.load_config` reads a config: a learner named ``"module:Class"`` outside the
+    installed ones is refused unless ``trust_code`` (a results folder from someone else must not choose what to import),
+    and with ``trust_code`` its pools may name any class (:attr:`Run.trusted`).
 
     :raises FileNotFoundError: if neither the folder nor its parent holds a ``config.yml``, or no seed has a pool
     """
@@ -61,7 +68,7 @@ def load_run(path: str | os.PathLike, name: str | None = None) -> Run:
     if not seed_dirs:
         raise FileNotFoundError(f"{path} has no seed folder with pools yet: has `sb3-difffp fp` run on it?")
     label = name or (root.name if root == path else f"{root.name}/{path.name}")
-    return Run(label, load_config(root / CONFIG_FILE), seed_dirs)
+    return Run(label, load_config(root / CONFIG_FILE, trust_code), seed_dirs, trusted=trust_code)
 
 
 # ------------------------------------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ def score_runs(
     timesteps: int | None = None,
     n_best_responses: list[int] | None = None,
     eval_episodes: int | None = None,
+    trust_code: bool = False,
 ) -> list[dict[str, Any]]:
     """
     Eq. 3 for the runs' average profiles, every one scored by best responses of the same learner with the same
@@ -31,11 +32,12 @@ def score_runs(
     :param timesteps: its training steps (default: each run's ``br_timesteps``)
     :param n_best_responses: the profiles to score, by iterations done (default: each seed's final average)
     :param eval_episodes: evaluation episodes per pair of members (default: each run's)
+    :param trust_code: import a ``"module:Class"`` scoring learner outside the installed ones
     :return: one row per run, seed and profile: run, seed and the keys of ``FictitiousPlay.score``
     """
     where = "the scoring learner"
-    learner_class = resolve_algo(learner, where)
-    kwargs = preprocess_hyperparams(hyperparams or {}, learner, f"{where}'s hyperparams")
+    learner_class = resolve_algo(learner, where, trust_code)
+    kwargs = preprocess_hyperparams(hyperparams or {}, learner, f"{where}'s hyperparams", trust_code)
     if isinstance(kwargs.get("action_noise"), ActionNoiseSpec):
         raise ConfigError(f"{where}'s hyperparams: noise_type is not supported here (the players' action sizes differ).")
     rows = []

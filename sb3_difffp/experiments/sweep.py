@@ -22,9 +22,10 @@ from sb3_difffp.experiments.config import ConfigError, ExperimentConfig, load_co
 from sb3_difffp.fictitious_play.executors import check_executor, connect_ray
 
 
-def expand_sweep(source: str | os.PathLike | dict[str, Any]) -> dict[str, ExperimentConfig]:
+def expand_sweep(source: str | os.PathLike | dict[str, Any], trust_code: bool = False) -> dict[str, ExperimentConfig]:
     """
-    The configs of a sweep, by results-folder name, each checked as a fictitious-play config.
+    The configs of a sweep, by results-folder name, each checked as a fictitious-play config (``trust_code`` as
+    :func:`~sb3_difffp.experiments.config.load_config` takes it).
 
     :raises ConfigError: on a bad entry (named with the expanded game and algo) or an empty list
     """
@@ -42,18 +43,18 @@ def expand_sweep(source: str | os.PathLike | dict[str, Any]) -> dict[str, Experi
             name = "_".join(parts) or str(game)
             entry = dict(data, game=game, algo=algo)
             try:
-                configs[name] = load_config(entry)
+                configs[name] = load_config(entry, trust_code)
             except ConfigError as error:
                 raise ConfigError(f"{where} ({name}): {str(error).removeprefix('<dict>: ')}") from error
             configs[name].source = f"{where} ({name})"
     return configs
 
 
-def _run_one(config: dict[str, Any], folder: str, seed: int, torch_threads: int) -> str:
+def _run_one(config: dict[str, Any], folder: str, seed: int, torch_threads: int, trust_code: bool = False) -> str:
     import torch as th
 
     th.set_num_threads(torch_threads)
-    run_experiment(config, folder, seeds=[seed])
+    run_experiment(load_config(config, trust_code), folder, seeds=[seed])
     return f"{folder} seed {seed}"
 
 
@@ -63,19 +64,21 @@ def run_sweep(
     executor: str = "ray",
     ray_address: str | None = None,
     torch_threads: int = 1,
+    trust_code: bool = False,
 ) -> list[str]:
     """
     Run every (config, seed) of a sweep: as Ray tasks of one CPU each (``executor="ray"``) on the cluster at
     ``ray_address`` (default ``RAY_ADDRESS``, else a local Ray), or one after the other here (``"local"``).
     ``out`` must be a path every Ray worker reads and writes.
 
+    :param trust_code: import ``"module:Class"`` learners outside the installed ones (a sweep config you trust)
     :return: one line per finished task
     """
     check_executor(executor)
-    configs = expand_sweep(source)
+    configs = expand_sweep(source, trust_code)
     out = Path(out).resolve()
     tasks = [
-        (config.as_dict(), str(out / name), seed, torch_threads)
+        (config.as_dict(), str(out / name), seed, torch_threads, trust_code)
         for seed in max((c.seeds for c in configs.values()), key=len)
         for name, config in configs.items()
         if seed in config.seeds

@@ -18,7 +18,7 @@ thread count is set inside the job).
 import copy
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,6 +64,8 @@ class BestResponseJob:
         responses, the ones the record binds it to (default: ``opponent_best_responses``, else the pool as it is)
     :param warm_start_from: start from the weights of a pool member: (its pool directory, its files and digests as the
         manifest records them, its parameter hash); None: a fresh learner
+    :param trust_classes: class names the pools' files may name besides the allowlists: the run's own learner and
+        policy classes (given as classes, by the run's owner)
     """
 
     env_fn: Callable[[], ParallelEnv]
@@ -80,10 +82,11 @@ class BestResponseJob:
     opponent_best_responses: int | None = None
     iteration: int | None = None
     warm_start_from: tuple[Path, dict[str, str], str] | None = None
+    trust_classes: tuple[str, ...] = ()
 
     def environment(self) -> FPOpponentVecEnv:
         """The learner's vectorised environment against the opponent pool as it is on disk."""
-        pool = CheckpointPool.load(self.opponent_pool)
+        pool = CheckpointPool.load(self.opponent_pool, trust_classes=self.trust_classes)
         opponent = (
             pool if self.opponent_best_responses is None else pool.mixture(n_best_responses=self.opponent_best_responses)
         )
@@ -113,7 +116,7 @@ class BestResponseJob:
 
     def _opponent_hashes(self) -> list[str]:
         """The parameter hashes of the opponent's members this job trains against (the uniform member as "uniform")."""
-        pool = CheckpointPool.load(self.opponent_pool)
+        pool = CheckpointPool.load(self.opponent_pool, trust_classes=self.trust_classes)
         n = self.opponent_best_responses
         if n is None:
             n = pool.n_best_responses if self.iteration is None else self.iteration
@@ -163,7 +166,7 @@ class BestResponseJob:
         if files["weights"] != self.path.name + ".safetensors" or files["arguments"] != self.path.name + ".json":
             listed = f"{files['weights']!r} and {files['arguments']!r}"
             raise CheckpointIntegrityError(f"{where} lists the files {listed}, not this job's.")
-        policy = StoredPolicy.load(self.path.parent, files, where)  # type: ignore[arg-type]
+        policy = StoredPolicy.load(self.path.parent, files, where, frozenset(self.trust_classes))  # type: ignore[arg-type]
         if parameter_hash(policy) != record["param_hash"]:
             raise CheckpointIntegrityError(f"The staged best response of {where} does not hold the recorded parameters.")
         return policy
@@ -181,7 +184,7 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         # A deep copy: SB3 keeps (and SAC writes into) the policy_kwargs dict it is given, shared by both players.
         model = job.algo(job.policy, env, seed=job.seed, **copy.deepcopy(job.algo_kwargs))
         if job.warm_start_from is not None:
-            load_warm_start(model, *job.warm_start_from)
+            load_warm_start(model, *job.warm_start_from, trusted=frozenset(job.trust_classes))
         model.learn(job.timesteps)
         job.save_trained(model, opponent_hashes)
         return model
@@ -189,7 +192,9 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         th.set_num_threads(threads)
 
 
-def load_warm_start(model: BaseAlgorithm, directory: Path, files: dict[str, str], param_hash: str) -> None:
+def load_warm_start(
+    model: BaseAlgorithm, directory: Path, files: dict[str, str], param_hash: str, trusted: frozenset[str] = frozenset()
+) -> None:
     """
     Give ``model`` the weights of a pool member: the member's files are verified against their digests and its
     classes against the allowlist before anything is read (no pickle), then its parameters against ``param_hash``.
@@ -199,7 +204,7 @@ def load_warm_start(model: BaseAlgorithm, directory: Path, files: dict[str, str]
         does not fit the learner's (another architecture)
     """
     record = str(Path(directory) / MANIFEST_NAME)
-    member = StoredPolicy.load(Path(directory), files, record)
+    member = StoredPolicy.load(Path(directory), files, record, trusted)
     if parameter_hash(member) != param_hash:
         raise CheckpointIntegrityError(f"The warm-start member of {record} does not hold the recorded parameters.")
     try:
@@ -213,6 +218,21 @@ def load_warm_start(model: BaseAlgorithm, directory: Path, files: dict[str, str]
 def is_off_policy_class(value: Any) -> bool:
     """An SB3 off-policy algorithm class: the learners a best response accepts (DiffusionQL, QSM, SAC, TD3, ...)."""
     return isinstance(value, type) and issubclass(value, OffPolicyAlgorithm)
+
+
+def own_classes(algos: Iterable[type], policy: str | type) -> tuple[str, ...]:
+    """
+    The ``"module:QualName"`` names of a run's learner classes, of their policy classes (their aliases) and of a policy
+    class given itself: the classes that the run's own files may name besides the allowlists. They were given as
+    classes, imported by the run's owner, so importing them by name again runs nothing new.
+    """
+    names = set()
+    for algo in algos:
+        names.add(class_path(algo))
+        names.update(class_path(cls) for cls in getattr(algo, "policy_aliases", {}).values())
+    if isinstance(policy, type):
+        names.add(class_path(policy))
+    return tuple(sorted(names))
 
 
 def learners_per_agent(

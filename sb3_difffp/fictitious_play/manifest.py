@@ -202,11 +202,16 @@ def encode_manifest(manifest: Manifest) -> dict[str, Any]:
     }
 
 
-def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
+def decode_manifest(data: Any, manifest_path: Path, trusted: frozenset[str] | bool = frozenset()) -> Manifest:
     """
     The manifest a JSON document describes, every entry checked.
 
+    A weighting rule stored as ``{"callable": "module:QualName"}`` is imported (which runs its module) only if that
+    name is in ``trusted`` (or ``trusted`` is True); otherwise the manifest keeps the name and no rule, as for a
+    lambda, and the pool's owner passes the callable itself (``CheckpointPool.load(..., weighting=...)``).
+
     :param manifest_path: where the document was read, for messages
+    :param trusted: the ``"module:QualName"`` names that may be imported, or True for any
     :raises KeyError, TypeError, ValueError, AttributeError: for a missing or invalid entry
     """
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
@@ -224,12 +229,14 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
         weighting = stored
         resolve_weighting(stored)
     elif isinstance(stored, dict) and isinstance(stored.get("callable"), str):
-        # A module-level function can be imported again; a lambda or closure cannot, and add() will say so.
+        # Importing the name runs its module, so a name read from a file is imported only if trusted. Otherwise, as
+        # for a lambda or a closure (which cannot be imported at all), the pool keeps the name and no rule, and add()
+        # asks for the callable itself.
         weighting_callable = stored["callable"]
-        with contextlib.suppress(Exception):
-            obj = import_object(stored["callable"])
-            if callable(obj):
-                weighting = obj
+        if trusted is True or (trusted is not False and weighting_callable in trusted):
+            with contextlib.suppress(Exception):
+                obj = import_object(weighting_callable)
+                weighting = obj if callable(obj) else None
     else:
         raise ValueError(f"'weighting' must be a rule name or {{'callable': 'module:QualName'}}, got {stored!r}")
 

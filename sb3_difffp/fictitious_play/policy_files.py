@@ -31,7 +31,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_difffp.common.imports import class_path, import_object
+from sb3_difffp.common.imports import ALGORITHM_CLASSES, class_path, import_object
 from sb3_difffp.common.io import write_atomically
 from sb3_difffp.fictitious_play.seeding import Observation, fork_devices
 
@@ -58,17 +58,6 @@ POLICY_CLASSES = frozenset(
     }
 )
 """The policy classes a policy file may name without ``trust_classes``."""
-
-ALGORITHM_CLASSES = frozenset(
-    {
-        "sb3_difffp.diffusion_ql.diffusion_ql:DiffusionQL",
-        "sb3_difffp.qsm.qsm:QSM",
-        "stable_baselines3.sac.sac:SAC",
-        "stable_baselines3.td3.td3:TD3",
-    }
-)
-"""The algorithm classes a record may name without ``trust_classes`` (the name is information: it is never imported
-to rebuild a policy)."""
 
 _ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Mish", "Sigmoid", "Softplus", "SELU", "CELU", "Identity")
 _OPTIMIZERS = ("Adam", "AdamW", "SGD", "RMSprop", "Adagrad", "Adamax", "NAdam", "RAdam")

@@ -100,6 +100,8 @@ class CheckpointPool:
     :param seed: seed of the uniform member
     :param observation_space: the player's observation space, if a Box: lets the uniform member tell a single
         observation from a batch by SB3's rule (without it, arrays of two or more dimensions are batches)
+    :param trust_classes: ``"module:QualName"`` names of classes its members may name besides the allowlists (the
+        learner classes of the caller's own, as :meth:`load` takes them)
     """
 
     def __init__(
@@ -110,6 +112,7 @@ class CheckpointPool:
         weighting: str | MixingRate = "fictitious",
         seed: int = 0,
         observation_space: spaces.Box | None = None,
+        trust_classes: Iterable[str] | None = None,
     ):
         self.directory = Path(directory)
         self.manifest_path = self.directory / MANIFEST_NAME
@@ -135,7 +138,7 @@ class CheckpointPool:
         self._weighting_callable: str | None = None
         self._members = [PoolMember(kind="uniform", iteration=0, weight=1.0, seed=int(seed))]
         self._policies: dict[int, SupportsPredict] = {}
-        self._trusted: frozenset[str] | bool = frozenset()
+        self._trusted: frozenset[str] | bool = trusted_names(trust_classes, False)
         self.directory.mkdir(parents=True, exist_ok=True)
         self._write_manifest(self._members)
 
@@ -216,7 +219,7 @@ class CheckpointPool:
             )
 
     def _restore(self, data: Any) -> None:
-        manifest = decode_manifest(data, self.manifest_path)
+        manifest = decode_manifest(data, self.manifest_path, self._trusted)
         self.agent = manifest.agent
         self.weighting = manifest.weighting
         self._weighting_callable = manifest.weighting_callable

@@ -45,6 +45,7 @@ from sb3_difffp.fictitious_play.executors import (
     check_executor,
     is_off_policy_class,
     learners_per_agent,
+    own_classes,
     run_jobs,
 )
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
@@ -134,6 +135,8 @@ class FictitiousPlay:
 
         self.algos = self._per_agent(algo, "algo")
         self.algo_kwargs = learners_per_agent(self.algos, algo_kwargs, self.agents)
+        # The classes this run was given (as classes, by its owner) may be named by its own files.
+        self._trust_classes = own_classes(self.algos.values(), policy)
 
         for name, value, minimum in (
             ("n_iterations", n_iterations, 0),
@@ -270,7 +273,7 @@ class FictitiousPlay:
     def _load_pool(self, agent: str) -> CheckpointPool:
         # The run's rule, for a callable the manifest cannot name: the weights are checked against it.
         weighting = None if isinstance(self.weighting, str) else self.weighting
-        return CheckpointPool.load(self.run_dir.pool(agent), weighting=weighting)
+        return CheckpointPool.load(self.run_dir.pool(agent), weighting=weighting, trust_classes=self._trust_classes)
 
     def _new_pool(self, agent: str) -> CheckpointPool:
         # Both pools start from the same kind of member: a uniform-random policy seeded with the run's seed.
@@ -281,6 +284,7 @@ class FictitiousPlay:
             weighting=self.weighting,
             seed=self.seed,
             observation_space=self.observation_spaces[agent],
+            trust_classes=self._trust_classes,
         )
 
     def _reopen(self) -> None:
@@ -402,6 +406,7 @@ class FictitiousPlay:
             path=self._staged(k, agent, ""),
             torch_threads=self.torch_threads,
             iteration=k,
+            trust_classes=self._trust_classes,
         )
         previous = self.pools[agent].latest
         if self.warm_start and previous.kind == "checkpoint":
