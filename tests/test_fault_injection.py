@@ -380,3 +380,23 @@ def test_readers_take_the_last_completed_iteration_and_never_staging(tmp_path, u
 
 if __name__ == "__main__":
     child(sys.argv[1:])
+
+
+def test_config_yml_is_compared_and_written_under_a_lock(tmp_path, monkeypatch, capsys):
+    # Another start holds config.lock (writing config.yml): this one waits, then refuses in one line, writing nothing.
+    import filelock
+
+    from sb3_difffp import cli
+    from sb3_difffp.fictitious_play import run_directory
+
+    monkeypatch.setattr(run_directory, "CONFIG_LOCK_TIMEOUT", 0.2)
+    config = tmp_path / "config.yml"
+    config.write_text(yaml.safe_dump(CONFIG))
+    out = tmp_path / "out"
+    out.mkdir()
+    holder = filelock.FileLock(out / "config.lock")
+    with holder:
+        assert cli.main(["fp", str(config), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "config.lock" in err and "another start is writing" in err, err
+    assert not (out / "config.yml").exists() and not (out / "seed0").exists()

@@ -296,18 +296,18 @@ def run_experiment(
         raise ConfigError(f"seeds {sorted(set(seeds) - set(config.seeds))} are not among the config's seeds {config.seeds}.")
     check_learners(config)
     experiment = ExperimentDirectory(out)
-    experiment.path.mkdir(parents=True, exist_ok=True)
     stored_path = experiment.config_file
     current = config.as_dict()
-    if stored_path.exists():
-        stored = load_config(stored_path, config.trust_code).as_dict()
-        changed = [key for key in current if key not in ("n_iterations", "seeds") and current[key] != stored[key]]
-        if changed:
-            raise ConfigError(
-                f"{stored_path} was written by a config with other {changed}: resume with the same config (n_iterations "
-                "and seeds may grow), or choose another results folder."
-            )
-    write_atomically(stored_path, _yaml().safe_dump(current, sort_keys=False).encode())
+    with experiment.config_lock():  # compared and written by one start at a time
+        if stored_path.exists():
+            stored = load_config(stored_path, config.trust_code).as_dict()
+            changed = [key for key in current if key not in ("n_iterations", "seeds") and current[key] != stored[key]]
+            if changed:
+                raise ConfigError(
+                    f"{stored_path} was written by a config with other {changed}: resume with the same config "
+                    "(n_iterations and seeds may grow), or choose another results folder."
+                )
+        write_atomically(stored_path, _yaml().safe_dump(current, sort_keys=False).encode())
     folders = []
     for seed in config.seeds if seeds is None else seeds:
         save_dir = experiment.run(seed).path

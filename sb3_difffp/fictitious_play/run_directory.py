@@ -14,7 +14,7 @@ A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fic
     scores/<scoring>/     best responses and results of a reference scoring, one folder per learner and budget
 
 An experiment folder (:class:`ExperimentDirectory`, the ``--out`` of ``sb3-difffp fp``) holds ``config.yml`` and
-one run folder per seed, ``seed<k>/``.
+one run folder per seed, ``seed<k>/``; ``config.lock`` is held while ``config.yml`` is compared and written.
 """
 
 import contextlib
@@ -36,6 +36,9 @@ OWNER_FILE = "run.lock.owner"
 HISTORY_FILE = "history.json"
 PROGRESS_FILE = "progress.csv"
 CONFIG_FILE = "config.yml"
+CONFIG_LOCK_FILE = "config.lock"
+CONFIG_LOCK_TIMEOUT = 30.0
+"""Seconds a start waits for another start's comparison and write of ``config.yml`` (which take milliseconds)."""
 MANIFEST_FILE = "manifest.json"
 
 
@@ -241,6 +244,29 @@ class ExperimentDirectory:
     @property
     def config_file(self) -> Path:
         return self.path / CONFIG_FILE
+
+    @contextlib.contextmanager
+    def config_lock(self) -> Iterator["ExperimentDirectory"]:
+        """
+        Hold ``config.lock`` while ``config.yml`` is compared with a config and written: starts on one folder at the
+        same time (the seeds split between processes, each of which then locks its own run folder) all see one config,
+        and a start with another config is refused rather than racing the first one's write. Makes the folder.
+
+        :raises RunFolderInUseError: if another process has held it for :data:`CONFIG_LOCK_TIMEOUT` seconds
+        """
+        self.path.mkdir(parents=True, exist_ok=True)
+        lock = filelock.FileLock(self.path / CONFIG_LOCK_FILE, timeout=CONFIG_LOCK_TIMEOUT)
+        try:
+            lock.acquire()
+        except filelock.Timeout:
+            raise RunFolderInUseError(
+                f"{self.path / CONFIG_LOCK_FILE} has been held by another process for {CONFIG_LOCK_TIMEOUT:g} s: "
+                f"another start is writing {self.config_file}. Try again once it has started."
+            ) from None
+        try:
+            yield self
+        finally:
+            lock.release()
 
     def run(self, seed: int) -> RunDirectory:
         """The run folder of ``seed``."""
