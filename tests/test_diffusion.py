@@ -232,6 +232,20 @@ def test_observation_noise_is_a_function_of_the_observation():
     np.testing.assert_array_equal(observation_noise(np.array([[-0.0]]), 0, 1), observation_noise(np.array([[0.0]]), 0, 1))
 
 
+def test_observation_noise_of_images_and_reordered_rows():
+    # A row of 84x84x3 words (an image) hashes in a few vectorised passes; every pixel and the order of values count.
+    images = np.random.default_rng(1).integers(0, 256, size=(4, 84, 84, 3)).astype(np.uint8)
+    noise = observation_noise(images, seed=0, dim=2)
+    np.testing.assert_array_equal(observation_noise(images[1:2], seed=0, dim=2), noise[1:2])
+    changed = images.copy()
+    changed[:, 83, 83, 2] ^= 1  # the last pixel of each image
+    assert not np.any(observation_noise(changed, seed=0, dim=2) == noise)
+    rows = np.array([[1.0, 2.0, 3.0], [3.0, 2.0, 1.0], [2.0, 1.0, 3.0], [1.0, 3.0, 2.0]], dtype=np.float32)
+    assert len(np.unique(observation_noise(rows, seed=0, dim=1))) == 4
+    # Rows of odd and of one word, and no word at all, are rows too.
+    assert observation_noise(np.zeros((3, 5)), 0, 1).shape == observation_noise(np.zeros((3, 0)), 0, 1).shape == (3, 1)
+
+
 def test_observation_noise_is_standard_normal():
     observations = np.random.default_rng(0).normal(size=(20_000, 4))
     noise = observation_noise(observations, seed=0, dim=3).astype(np.float64)

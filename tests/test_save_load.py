@@ -114,3 +114,20 @@ def test_load_incompatible_env(trained_model, tmp_path):
     trained_model.save(tmp_path / "model.zip")
     with pytest.raises(ValueError, match="Observation spaces do not match"):
         type(trained_model).load(tmp_path / "model.zip", env=gym.make("MountainCarContinuous-v0"))
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_load_with_the_policy_kwargs_it_was_made_with(model_class, tmp_path):
+    # SB3's load compares the policy_kwargs a caller passes with the saved ones: the noise schedule, an argument of the
+    # algorithm, is not among them, so the caller's own policy_kwargs match.
+    model = make_model(model_class, n_diffusion_steps=4, beta_schedule="cosine")
+    assert model.policy_kwargs == {"net_arch": [32, 32]}
+    assert (model.actor.n_diffusion_steps, model.actor.beta_schedule) == (4, "cosine")
+    model.save(tmp_path / "model.zip")
+    loaded = model_class.load(tmp_path / "model.zip", env=gym.make("Pendulum-v1"), policy_kwargs=dict(net_arch=[32, 32]))
+    assert (loaded.actor.n_diffusion_steps, loaded.actor.beta_schedule) == (4, "cosine")
+    obs = observations(model)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    with pytest.raises(ValueError, match=r"n_diffusion_steps is an argument of .* not of its policy"):
+        make_model(model_class, policy_kwargs=dict(net_arch=[32], n_diffusion_steps=3))
+    make_model(model_class, policy_kwargs=dict(net_arch=[32], n_diffusion_steps=10))  # the same value: no conflict

@@ -36,6 +36,10 @@ SPREAD_STATES = 16
 SPREAD_SAMPLES = 8
 
 
+SCHEDULE_KEYS = ("n_diffusion_steps", "beta_schedule")
+"""The algorithm's arguments that its policy is built with (the actor's noise schedule)."""
+
+
 def check_positive_learning_rate(learning_rate: Any) -> None:
     """
     Refuse a learning rate that is not > 0. A schedule must start > 0 and never be negative: SB3's linear
@@ -68,7 +72,8 @@ def check_off_policy_arguments(**arguments: Any) -> None:
             _is_train_freq,
             "an integer >= 1 (environment steps) or a tuple (integer >= 1, 'step' or 'episode'), e.g. (2, 'episode')",
         ),
-        "gradient_steps": (lambda v: is_int(v, 1) or (is_int(v) and v == -1), "an integer >= 1, or -1 (as many as steps)"),
+        # 0 collects without training, as in SB3.
+        "gradient_steps": (lambda v: is_int(v, 0) or (is_int(v) and v == -1), "an integer >= 0, or -1 (as many as steps)"),
     }
     for name, value in arguments.items():
         if name in checks and not checks[name][0](value):
@@ -238,11 +243,12 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         self._owns_action_noise = False
         self.max_grad_norm = None if max_grad_norm is None else float(max_grad_norm)
         self._policy_spread = float("nan")
-        # The actor owns its schedule: a policy saved alone must sample the same way. A copy, as SB3 keeps the
-        # caller's dict: one dict given to several learners must not carry these keys to a SAC or TD3.
-        self.policy_kwargs = dict(self.policy_kwargs)
-        self.policy_kwargs["n_diffusion_steps"] = n_diffusion_steps
-        self.policy_kwargs["beta_schedule"] = beta_schedule
+        for key in SCHEDULE_KEYS:
+            if key in self.policy_kwargs and self.policy_kwargs[key] != getattr(self, key):
+                raise ValueError(
+                    f"{key} is an argument of {type(self).__name__} itself ({key}={getattr(self, key)!r}), not of its "
+                    f"policy: give it as {type(self).__name__}(..., {key}={self.policy_kwargs[key]!r})."
+                )
 
     def _setup_replay_buffer_class(self) -> None:
         """Choose the buffer class and its arguments before SB3 builds it."""
@@ -297,10 +303,17 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
     def _setup_model(self) -> None:
         check_spaces(type(self).__name__, self.observation_space, self.action_space)
         self._setup_replay_buffer_class()
-        with warnings.catch_warnings():
-            # SB3 warns that n_steps is ignored with a custom buffer class; _setup_replay_buffer_class passed it on.
-            warnings.filterwarnings("ignore", message=r"`n_steps=.*` is ignored")
-            super()._setup_model()
+        # The actor owns its schedule (a policy saved alone must sample the same way), so the policy is built with it;
+        # policy_kwargs itself stays the user's, as SB3's load compares it with the policy_kwargs a caller passes.
+        user_policy_kwargs = self.policy_kwargs
+        self.policy_kwargs = {**user_policy_kwargs, **{key: getattr(self, key) for key in SCHEDULE_KEYS}}
+        try:
+            with warnings.catch_warnings():
+                # SB3 warns that n_steps is ignored with a custom buffer class; _setup_replay_buffer_class passed it on.
+                warnings.filterwarnings("ignore", message=r"`n_steps=.*` is ignored")
+                super()._setup_model()
+        finally:
+            self.policy_kwargs = user_policy_kwargs
         self._create_aliases()
         self._target_pairs = self._make_target_pairs()
         noise_range = exploration_noise_range(self.exploration_noise_std, self.exploration_decay_steps)
