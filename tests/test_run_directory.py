@@ -25,7 +25,7 @@ def test_paths(tmp_path):
     assert run.staging.is_dir()
     assert run.pool("ego") == tmp_path / "seed0" / "pools" / "ego"
     assert run.staged(0, "ego", ".zip") == tmp_path / "seed0" / "staging" / "iteration_0001_ego.zip"
-    assert run.buffer("ego") == tmp_path / "seed0" / "buffers" / "ego.pkl"
+    assert run.learner_state("ego") == tmp_path / "seed0" / "learners" / "ego"
     assert run.scores("sac_40steps") == tmp_path / "seed0" / "scores" / "sac_40steps"
     assert os.fspath(run) == str(tmp_path / "seed0")
 

@@ -391,11 +391,56 @@ def test_a_stray_staged_file_is_not_read_and_a_foreign_record_is_refused(tmp_pat
         fp.learn()
 
 
-@pytest.mark.parametrize("warm_start", [True, False])
-def test_keep_replay_buffer_is_refused(tmp_path, warm_start):
-    # A replay buffer would be stored as a pickle, and nothing in a run folder is unpickled.
-    with pytest.raises(ValueError, match=r"keep_replay_buffer=True is not available.*pickle"):
-        make_fp(tmp_path, warm_start=warm_start, keep_replay_buffer=True)
+def test_keep_replay_buffer_needs_warm_start(tmp_path):
+    with pytest.raises(ValueError, match=r"keep_replay_buffer=True needs warm_start=True"):
+        make_fp(tmp_path, keep_replay_buffer=True)
+
+
+class RecordingSAC(SAC):
+    """SAC that notes, when learn() starts, its buffer's position, its actor optimizer's step and its entropy coefficient."""
+
+    starts: list = []
+
+    def learn(self, *args, **kwargs):
+        state = self.actor.optimizer.state_dict()["state"]
+        step = float(state[0]["step"]) if state else 0.0
+        RecordingSAC.starts.append((self.replay_buffer.pos, step, float(self.log_ent_coef.detach())))
+        return super().learn(*args, **kwargs)
+
+
+@pytest.mark.parametrize("keep_replay_buffer", [True, False])
+def test_warm_start_continues_the_optimizers_and_the_buffer(tmp_path, keep_replay_buffer, monkeypatch):
+    monkeypatch.setattr(RecordingSAC, "starts", [])
+    fp = make_fp(tmp_path, algo=RecordingSAC, warm_start=True, keep_replay_buffer=keep_replay_buffer)
+    fp.learn()
+    first, second = RecordingSAC.starts[:2], RecordingSAC.starts[2:]
+    assert all(start == (0, 0.0, 0.0) for start in first)  # fresh learners
+    updates = BR_TIMESTEPS - 50  # SAC trains after each step from learning_starts on: 50 gradient steps
+    for pos, step, log_ent_coef in second:
+        assert pos == (BR_TIMESTEPS if keep_replay_buffer else 0)
+        assert step == updates and log_ent_coef != 0.0  # Adam and the entropy coefficient went on
+    for agent in AGENTS:
+        record = json.loads((tmp_path / "learners" / agent / "state.record.json").read_text())
+        member = fp.pools[agent].latest
+        assert (record["iteration"], record["param_hash"]) == (2, member.param_hash)
+    assert not list((tmp_path / "staging").iterdir())
+
+
+def test_warm_start_state_is_verified_and_survives_a_restart(tmp_path, monkeypatch):
+    # Resumed after one iteration, a warm-started run ends as an uninterrupted one; a changed state file is refused.
+    monkeypatch.setattr(RecordingSAC, "starts", [])
+    options = dict(algo=RecordingSAC, warm_start=True, keep_replay_buffer=True)
+    make_fp(tmp_path / "whole", **options).learn()
+    make_fp(tmp_path / "resumed", **options).learn(1)
+    make_fp(tmp_path / "resumed", **options).learn()
+    assert on_disk(tmp_path / "resumed") == on_disk(tmp_path / "whole")
+    state = tmp_path / "resumed" / "learners" / "player_0" / "state.safetensors"
+    state.write_bytes(state.read_bytes()[:-1] + b"\x01")
+    with pytest.raises(CheckpointIntegrityError, match=r"state\.safetensors does not hold the bytes"):
+        make_fp(tmp_path / "resumed", **options).learn(3)
+    (tmp_path / "resumed" / "learners" / "player_0" / "state.record.json").unlink()
+    with pytest.raises(CheckpointIntegrityError, match=r"state\.record\.json is missing"):
+        make_fp(tmp_path / "resumed", **options).learn(3)
 
 
 def test_per_player_algorithms(tmp_path):

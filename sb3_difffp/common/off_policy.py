@@ -303,10 +303,9 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
     def _setup_model(self) -> None:
         check_spaces(type(self).__name__, self.observation_space, self.action_space)
         self._setup_replay_buffer_class()
-        # The actor owns its schedule (a policy saved alone must sample the same way), so the policy is built with it;
         # policy_kwargs itself stays the user's, as SB3's load compares it with the policy_kwargs a caller passes.
         user_policy_kwargs = self.policy_kwargs
-        self.policy_kwargs = {**user_policy_kwargs, **{key: getattr(self, key) for key in SCHEDULE_KEYS}}
+        self.policy_kwargs = self.policy_constructor_kwargs
         try:
             with warnings.catch_warnings():
                 # SB3 warns that n_steps is ignored with a custom buffer class; _setup_replay_buffer_class passed it on.
@@ -326,6 +325,14 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             std = self.current_exploration_noise_std()
             self.action_noise = NormalActionNoise(np.zeros(shape), std * np.ones(shape))
             self._owns_action_noise = True
+
+    @property
+    def policy_constructor_kwargs(self) -> dict[str, Any]:
+        """
+        The keyword arguments the policy is built with: ``policy_kwargs`` and the noise schedule, an argument of the
+        algorithm that the actor owns (a policy saved or rebuilt alone must sample the same way).
+        """
+        return {**self.policy_kwargs, **{key: getattr(self, key) for key in SCHEDULE_KEYS}}
 
     def current_exploration_noise_std(self) -> float:
         """

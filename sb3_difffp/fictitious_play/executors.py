@@ -30,6 +30,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.fictitious_play.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
 from sb3_difffp.fictitious_play.manifest import MANIFEST_NAME
 from sb3_difffp.fictitious_play.policy_files import is_digest
 from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, StoredPolicy, parameter_hash
@@ -66,6 +67,12 @@ class BestResponseJob:
         manifest records them, its parameter hash); None: a fresh learner
     :param trust_classes: class names the pools' files may name besides the allowlists: the run's own learner and
         policy classes (given as classes, by the run's owner)
+    :param save_state: also save the learner's optimizers and torch variables (and with ``keep_replay_buffer`` its
+        replay buffer) as inert files beside its policy (:mod:`~sb3_difffp.fictitious_play.learner_state`), listed in
+        the record: what the next warm start continues from
+    :param keep_replay_buffer: with ``save_state``, the replay buffer too
+    :param warm_start_state: with ``warm_start_from``, the learner state to continue from: (its folder, its files and
+        digests); None: fresh optimizers and an empty buffer
     """
 
     env_fn: Callable[[], ParallelEnv]
@@ -83,6 +90,9 @@ class BestResponseJob:
     iteration: int | None = None
     warm_start_from: tuple[Path, dict[str, str], str] | None = None
     trust_classes: tuple[str, ...] = ()
+    save_state: bool = False
+    keep_replay_buffer: bool = False
+    warm_start_state: tuple[Path, dict[str, str]] | None = None
 
     def environment(self) -> FPOpponentVecEnv:
         """The learner's vectorised environment against the opponent pool as it is on disk."""
@@ -112,6 +122,8 @@ class BestResponseJob:
         }
         if self.warm_start_from is not None:  # a warm start is bound to the member it started from
             identity["warm_start_param_hash"] = self.warm_start_from[2]
+        if self.warm_start_state is not None:  # and to the learner state it continued
+            identity["warm_start_state_sha256"] = self.warm_start_state[1]["state_sha256"]
         return identity
 
     def _opponent_hashes(self) -> list[str]:
@@ -126,6 +138,8 @@ class BestResponseJob:
         """Save the learner's policy under :attr:`path`, then the record that lists its files and digests."""
         policy = StoredPolicy.of(model)
         files = policy.save(self.path.parent, self.path.name)
+        if self.save_state:
+            files |= save_learner_state(model, self.path.parent, self.path.name, self.keep_replay_buffer)
         record = {
             "format": STAGED_FORMAT,
             "version": STAGED_VERSION,
@@ -172,6 +186,24 @@ class BestResponseJob:
         return policy
 
 
+def staged_learner_state(path: Path) -> tuple[dict[str, str], str]:
+    """
+    The learner-state files (names and digests) and the parameter hash that the record of the staged best response at
+    ``path`` lists (a record that the iteration has read back through :meth:`BestResponseJob.load_trained`).
+
+    :raises CheckpointIntegrityError: if the record lists no learner state (its job saved none)
+    """
+    record_path = path.with_name(path.name + RECORD_SUFFIX)
+    try:
+        record = json.loads(record_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CheckpointIntegrityError(f"The staged record {record_path} cannot be read ({error}).") from error
+    files = {key: record.get(key) for key in STATE_KEYS}
+    if not (all(isinstance(value, str) for value in files.values()) and is_digest(record.get("param_hash"))):
+        raise CheckpointIntegrityError(f"{record_path} lists no learner state (a warm start needs one).")
+    return files, record["param_hash"]  # type: ignore[return-value]
+
+
 def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
     """Train one best response and save its policy under the job's path; return the learner."""
     threads = th.get_num_threads()
@@ -185,6 +217,9 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         model = job.algo(job.policy, env, seed=job.seed, **copy.deepcopy(job.algo_kwargs))
         if job.warm_start_from is not None:
             load_warm_start(model, *job.warm_start_from, trusted=frozenset(job.trust_classes))
+        if job.warm_start_state is not None:
+            directory, files = job.warm_start_state
+            load_learner_state(model, directory, files, str(directory / KEPT_STATE_RECORD))
         model.learn(job.timesteps)
         job.save_trained(model, opponent_hashes)
         return model
@@ -198,7 +233,8 @@ def load_warm_start(
     """
     Give ``model`` the weights of a pool member: the member's files are verified against their digests and its
     classes against the allowlist before anything is read (no pickle), then its parameters against ``param_hash``.
-    The learner keeps its own optimizers and replay buffer (fresh): only the networks start where the member ended.
+    Only the networks start where the member ended; the optimizers and the replay buffer are the learner state's
+    (:func:`~sb3_difffp.fictitious_play.learner_state.load_learner_state`), or fresh without one.
 
     :raises CheckpointIntegrityError: if a file or the parameters are not the recorded ones, or the member's policy
         does not fit the learner's (another architecture)

@@ -233,7 +233,8 @@ class PolicyArguments:
             class_path(type(model.policy)),
             model.policy.observation_space,
             model.policy.action_space,
-            dict(model.policy_kwargs),
+            # The diffusion learners build their policy with more than policy_kwargs (the actor's noise schedule).
+            dict(getattr(model, "policy_constructor_kwargs", model.policy_kwargs)),
             class_path(type(model)),
         )
 

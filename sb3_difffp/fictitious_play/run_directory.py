@@ -9,6 +9,7 @@ A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fic
     history.json          one record per completed iteration (docs/metrics.md lists the keys)
     progress.csv          the same records as a table
     pools/<player>/       each player's pool: manifest.json and two inert files per best response (docs/design.md)
+    learners/<player>/    with warm starts: the latest best response's optimizers (and replay buffer), inert files
     staging/              best responses (inert files and a record) and evaluations of the iteration in progress
                           (deleted once it completes)
     scores/<scoring>/     best responses and results of a reference scoring, one folder per learner and budget
@@ -165,9 +166,12 @@ class RunDirectory:
         """Every staged file of iteration ``iteration`` (0-based)."""
         return sorted(self.staging.glob(f"iteration_{iteration + 1:04d}_*"))
 
-    def buffer(self, player: str) -> Path:
-        """The replay buffer of ``player``'s latest best response (with keep_replay_buffer)."""
-        return self.path / "buffers" / f"{player}.pkl"
+    def learner_state(self, player: str) -> Path:
+        """
+        The folder of the learner state of ``player``'s latest best response, with warm starts: ``state.safetensors``,
+        ``state.json`` and ``state.record.json`` (:mod:`~sb3_difffp.fictitious_play.learner_state`).
+        """
+        return self.path / "learners" / player
 
     @property
     def scores_root(self) -> Path:

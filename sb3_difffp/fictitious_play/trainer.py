@@ -47,10 +47,12 @@ from sb3_difffp.fictitious_play.executors import (
     learners_per_agent,
     own_classes,
     run_jobs,
+    staged_learner_state,
 )
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
 from sb3_difffp.fictitious_play.fingerprint import as_stored, stable
 from sb3_difffp.fictitious_play.history import TensorboardHistory
+from sb3_difffp.fictitious_play.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy
 from sb3_difffp.fictitious_play.resume import check_missing_pool, check_progress, check_settings
@@ -77,11 +79,11 @@ class FictitiousPlay:
     :param seed: seed of the run; best response i of iteration k is seeded with ``best_response_seed(seed, k, i)``
     :param eval_episodes: evaluation episodes per pair of mixture members
     :param n_envs: parallel copies of the game per best response (opponent inference batched across them)
-    :param warm_start: start each best response from the weights of that player's previous best response (the whole
-        policy, critics and targets included, read from the pool's verified safetensors file); its optimizers and
-        replay buffer start afresh
-    :param keep_replay_buffer: not available (refused): a replay buffer would be stored as a pickle, and nothing in a
-        run folder is unpickled
+    :param warm_start: start each best response where that player's previous best response ended: its weights (the
+        whole policy, critics and targets included, from the pool's verified safetensors file), its optimizers and
+        torch variables (SAC's entropy coefficient), kept as inert files in ``learners/<player>/``; the step counters
+        start at 0 (the warm-up and the exploration schedule run again)
+    :param keep_replay_buffer: with ``warm_start``, the replay buffer too (its filled rows, as arrays; not for HER)
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
@@ -148,11 +150,10 @@ class FictitiousPlay:
         if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
             raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
         resolve_weighting(weighting)  # refuses an unknown rule now
-        if keep_replay_buffer:
+        if keep_replay_buffer and not warm_start:
             raise ValueError(
-                "keep_replay_buffer=True is not available: the replay buffer would be stored as a pickle, and nothing in a "
-                "run folder is unpickled. warm_start=True starts each best response from the previous one's weights, "
-                "with an empty buffer."
+                "keep_replay_buffer=True needs warm_start=True: the buffer is kept for the next best response of the same "
+                "player, which starts from the previous one's weights and optimizers."
             )
 
         self.n_iterations = int(n_iterations)
@@ -357,6 +358,8 @@ class FictitiousPlay:
         evaluated_before = self._staged(k, "profile", ".json").exists()
         record = self.evaluate(k, best_responses)
         self.update_average_policies(k, best_responses)
+        if self.warm_start:  # before the history: a run killed in between redoes it from the staged files
+            self._keep_learner_states(k)
         if self._exact is not None:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
@@ -407,11 +410,22 @@ class FictitiousPlay:
             torch_threads=self.torch_threads,
             iteration=k,
             trust_classes=self._trust_classes,
+            save_state=bool(self.warm_start),
+            keep_replay_buffer=bool(self.keep_replay_buffer),
         )
         previous = self.pools[agent].latest
         if self.warm_start and previous.kind == "checkpoint":
             job.warm_start_from = (self.pools[agent].directory, previous.files, previous.param_hash)
+            directory = self.run_dir.learner_state(agent)
+            job.warm_start_state = (directory, kept_learner_state(directory, previous.iteration, str(previous.param_hash)))
         return job
+
+    def _keep_learner_states(self, k: int) -> None:
+        """With warm starts: each player's learner state of iteration ``k``, from staging to ``learners/<player>/``."""
+        for agent in self.agents:
+            path = self._staged(k, agent, "")
+            files, param_hash = staged_learner_state(path)
+            keep_learner_state(path.parent, files, self.run_dir.learner_state(agent), k + 1, param_hash)
 
     def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
         """Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k``."""
