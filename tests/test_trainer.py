@@ -2,7 +2,7 @@ import json
 import shutil
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -399,7 +399,7 @@ def test_keep_replay_buffer_needs_warm_start(tmp_path):
 class RecordingSAC(SAC):
     """SAC that notes, when learn() starts, its buffer's position, its actor optimizer's step and its entropy coefficient."""
 
-    starts: list = []
+    starts: ClassVar[list] = []
 
     def learn(self, *args, **kwargs):
         state = self.actor.optimizer.state_dict()["state"]
