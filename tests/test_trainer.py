@@ -443,6 +443,30 @@ def test_warm_start_state_is_verified_and_survives_a_restart(tmp_path, monkeypat
         make_fp(tmp_path / "resumed", **options).learn(3)
 
 
+def test_a_run_stopped_while_it_keeps_the_learner_states_resumes_as_uninterrupted(tmp_path, monkeypatch):
+    # Stopped after player_0's state of iteration 1 was kept and before player_1's: the staged files are still there,
+    # and the resumed run keeps both again, then ends as a run never stopped.
+    options = dict(algo=RecordingSAC, warm_start=True, keep_replay_buffer=True)
+    make_fp(tmp_path / "whole", **options).learn()
+    keep = trainer.keep_learner_state
+
+    def stop_at_player_1(source, files, target, iteration, param_hash):
+        if target.name == "player_1" and iteration == 1:
+            raise KeyboardInterrupt
+        keep(source, files, target, iteration, param_hash)
+
+    monkeypatch.setattr(trainer, "keep_learner_state", stop_at_player_1)
+    with pytest.raises(KeyboardInterrupt):
+        make_fp(tmp_path / "stopped", **options).learn()
+    assert not (tmp_path / "stopped" / "history.json").exists()
+    monkeypatch.setattr(trainer, "keep_learner_state", keep)
+    make_fp(tmp_path / "stopped", **options).learn()
+    assert on_disk(tmp_path / "stopped") == on_disk(tmp_path / "whole")
+    for agent in AGENTS:
+        kept, whole = (tmp_path / run / "learners" / agent for run in ("stopped", "whole"))
+        assert (kept / "state.record.json").read_bytes() == (whole / "state.record.json").read_bytes()
+
+
 def test_per_player_algorithms(tmp_path):
     algo_kwargs = dict(player_0=tiny_kwargs(gamma=0.5), player_1=tiny_kwargs(n_diffusion_steps=3))
     fp = make_fp(tmp_path, algo=dict(player_0=SAC, player_1=DiffusionQL), algo_kwargs=algo_kwargs, n_iterations=1)

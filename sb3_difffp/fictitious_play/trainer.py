@@ -413,7 +413,9 @@ class FictitiousPlay:
             save_state=bool(self.warm_start),
             keep_replay_buffer=bool(self.keep_replay_buffer),
         )
-        previous = self.pools[agent].latest
+        # The player's best response of the iteration before, whatever the pool holds now: a run stopped after its pools
+        # took iteration k's members resumes iteration k, and must start from the same member as the first time.
+        previous = self.pools[agent].members[k]
         if self.warm_start and previous.kind == "checkpoint":
             job.warm_start_from = (self.pools[agent].directory, previous.files, previous.param_hash)
             directory = self.run_dir.learner_state(agent)
