@@ -141,6 +141,8 @@ def _fp(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import DEFAULT_EXPERIMENT, load_config, run_experiment
 
     config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT, args.trust_code)
+    if args.update is not None:
+        config.update = args.update
     name = Path(args.config).stem if args.config is not None else "default"
     out = Path(args.out) if args.out is not None else Path("runs") / name
     print(
@@ -330,6 +332,12 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("config", nargs="?", default=None, help="the config (zoo_configs/fp/*.yml); none: a small default")
     fp.add_argument("--out", default=None, help="results folder (default: runs/<config name>)")
     fp.add_argument("--seeds", type=int, nargs="+", default=None, help="run only these of the config's seeds")
+    fp.add_argument(
+        "--update",
+        choices=["simultaneous", "alternating"],
+        default=None,
+        help="the best responses' order, in place of the config's update (default: the config's)",
+    )
     fp.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")
     fp.add_argument(

@@ -119,6 +119,7 @@ def test_rl_zoo_style_hyperparams():
         ({"algo": "stable_baselines3:PPO"}, "not an SB3 off-policy algorithm"),
         ({"algo": {"player_0": "sac"}}, r"per player must name exactly the game's players \['player_0', 'player_1'\]"),
         ({"weighting": "uniform"}, "'weighting' is 'uniform': choose one of fictitious, linear, self_play"),
+        ({"update": "both"}, "'update' is 'both': choose one of simultaneous, alternating"),
         ({"n_iterations": 0}, "'n_iterations' must be an integer >= 1"),
         ({"br_timesteps": 1.5}, "'br_timesteps' must be an integer >= 1"),
         ({"seeds": [0, 0]}, "'seeds' must be a list of distinct integers >= 0"),

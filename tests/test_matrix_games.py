@@ -80,6 +80,17 @@ def test_fictitious_play_by_hand_on_matching_pennies():
     assert nash_convs[1] == pytest.approx(nash_conv(MATCHING_PENNIES, np.array([1.0, 0.0]), np.array([0.5, 0.5])))
 
 
+def test_alternating_fictitious_play_by_hand_on_matching_pennies():
+    # k = 0: the row player takes row 0 against the uniform start; the column player, against the updated x = (1, 0),
+    # takes column 1: NashConv 2 (each gains 2 by deviating). k = 1: against column 1 the row player takes row 1, so
+    # x = (1/2, 1/2); against it every column ties and column 0 joins: y = (1/2, 1/2), the equilibrium, NashConv 0
+    # (the simultaneous order is still at 1).
+    assert matrix_fictitious_play(MATCHING_PENNIES, 2, update="alternating") == pytest.approx([2.0, 0.0])
+    assert matrix_fictitious_play(MATCHING_PENNIES, 2, update="simultaneous") == pytest.approx([2.0, 1.0])
+    with pytest.raises(ValueError, match="Unknown update 'gauss_seidel': choose one of 'simultaneous', 'alternating'"):
+        matrix_fictitious_play(MATCHING_PENNIES, 2, update="gauss_seidel")
+
+
 @pytest.mark.parametrize(
     "matrix, match",
     [

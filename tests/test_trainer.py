@@ -319,6 +319,7 @@ def test_more_iterations_continue_the_run(tmp_path, reference, capsys, monkeypat
         (dict(seed=1), "seed=0, this one has seed=1"),
         (dict(weighting="linear"), "weighting='fictitious', this one has weighting='linear'"),
         (dict(algo=DiffusionQL), "algos="),
+        (dict(update="alternating"), "update"),
     ],
 )
 def test_a_different_run_is_refused(tmp_path, change, match):
@@ -465,6 +466,49 @@ def test_a_run_stopped_while_it_keeps_the_learner_states_resumes_as_uninterrupte
     for agent in AGENTS:
         kept, whole = (tmp_path / run / "learners" / agent for run in ("stopped", "whole"))
         assert (kept / "state.record.json").read_bytes() == (whole / "state.record.json").read_bytes()
+
+
+def test_alternating_updates_train_the_second_player_against_the_updated_average(tmp_path, monkeypatch):
+    # Gauss-Seidel: player_1's best response of each iteration trains against player_0's pool with that iteration's
+    # best response in it; player_0's against player_1's pool as the iteration found it.
+    opponents = []
+    train = executors.train_best_response
+
+    def recording(job):
+        opponents.append((job.agent, job.iteration, job._opponent_hashes()))
+        return train(job)
+
+    monkeypatch.setattr(executors, "train_best_response", recording)
+    fp = make_fp(tmp_path / "alternating", update="alternating")
+    fp.learn()
+    hashes = {agent: [member.param_hash or "uniform" for member in fp.pools[agent].members] for agent in AGENTS}
+    assert opponents == [
+        ("player_0", 0, hashes["player_1"][:1]),
+        ("player_1", 0, hashes["player_0"][:2]),
+        ("player_0", 1, hashes["player_1"][:2]),
+        ("player_1", 1, hashes["player_0"][:3]),
+    ]
+    assert len(fp.history) == 2 and "nash_conv" in fp.history[-1]
+    with pytest.raises(ValueError, match="Unknown update 'both'"):
+        make_fp(tmp_path / "bad", update="both")
+
+
+def test_an_alternating_run_stopped_between_its_players_resumes_as_uninterrupted(tmp_path, monkeypatch):
+    make_fp(tmp_path / "whole", update="alternating").learn()
+    train = executors.train_best_response
+
+    def stop_at_player_1(job):
+        if job.agent == "player_1" and job.iteration == 1:
+            raise KeyboardInterrupt  # player_0's best response of iteration 2 has joined its pool already
+        return train(job)
+
+    monkeypatch.setattr(executors, "train_best_response", stop_at_player_1)
+    with pytest.raises(KeyboardInterrupt):
+        make_fp(tmp_path / "stopped", update="alternating").learn()
+    assert len(CheckpointPool.load(tmp_path / "stopped" / "pools" / "player_0")) == 3
+    monkeypatch.setattr(executors, "train_best_response", train)
+    make_fp(tmp_path / "stopped", update="alternating").learn()
+    assert on_disk(tmp_path / "stopped") == on_disk(tmp_path / "whole")
 
 
 def test_per_player_algorithms(tmp_path):

@@ -13,6 +13,7 @@ A config (``zoo_configs/fp/*.yml``)::
     n_iterations: 10
     br_timesteps: 800
     weighting: fictitious          # fictitious, linear, self_play
+    update: simultaneous           # simultaneous (both against pi_k) or alternating (player 1 against pi^0_{k+1})
     eval_episodes: 50
     n_envs: 1
     warm_start: false
@@ -51,7 +52,7 @@ from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, pre
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
 from sb3_difffp.fictitious_play.run_directory import ExperimentDirectory
-from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES
+from sb3_difffp.fictitious_play.weighting import UPDATES, WEIGHTING_RULES
 
 ALGOS = tuple(ALGORITHMS)
 """The learners' short names (:data:`sb3_difffp.algorithms.ALGORITHMS`)."""
@@ -60,6 +61,7 @@ OPTIONAL_KEYS = {
     "env_kwargs": {},
     "hyperparams": {},
     "weighting": "fictitious",
+    "update": "simultaneous",
     "eval_episodes": 50,
     "n_envs": 1,
     "warm_start": False,
@@ -80,6 +82,7 @@ class ExperimentConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     hyperparams: dict[str, Any] = field(default_factory=dict)
     weighting: str = "fictitious"
+    update: str = "simultaneous"
     eval_episodes: int = 50
     n_envs: int = 1
     warm_start: bool = False
@@ -165,6 +168,8 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
             raise fail(key, f"must be true or false, got {values[key]!r}.")
     if values["weighting"] not in WEIGHTING_RULES:
         raise fail("weighting", f"is {values['weighting']!r}: choose one of {', '.join(WEIGHTING_RULES)}.")
+    if values["update"] not in UPDATES:
+        raise fail("update", f"is {values['update']!r}: choose one of {', '.join(UPDATES)}.")
     seeds = values["seeds"]
     if is_int(seeds):
         seeds = [seeds]
@@ -333,6 +338,7 @@ def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed:
         n_iterations=config.n_iterations,
         br_timesteps=config.br_timesteps,
         weighting=config.weighting,
+        update=config.update,
         save_dir=save_dir,
         seed=seed,
         eval_episodes=config.eval_episodes,

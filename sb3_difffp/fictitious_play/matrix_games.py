@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from sb3_difffp.common.validation import is_int
-from sb3_difffp.fictitious_play.weighting import MixingRate, mixing_rate
+from sb3_difffp.fictitious_play.weighting import MixingRate, check_update, mixing_rate
 
 
 def solve_zero_sum(matrix: Any) -> tuple[float, np.ndarray, np.ndarray]:
@@ -51,24 +51,29 @@ def solve_zero_sum(matrix: Any) -> tuple[float, np.ndarray, np.ndarray]:
     return float(-result.fun), row_strategy, column_strategy
 
 
-def matrix_fictitious_play(matrix: Any, n_iterations: int, weighting: str | MixingRate = "fictitious") -> np.ndarray:
+def matrix_fictitious_play(
+    matrix: Any, n_iterations: int, weighting: str | MixingRate = "fictitious", update: str = "simultaneous"
+) -> np.ndarray:
     """
     Fictitious play with exact best responses on a zero-sum matrix game (Algorithm 1): both average strategies start
     uniform (over the grid, for a one-shot game: the uniform-random initial policy), then at each iteration
     k = 0, 1, ... both players best-respond to the other's average ``pi_k`` (ties to the first row or column) and
-    update ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}``. On a one-shot game's grid this is the ideal curve
-    that learned best responses are measured against.
+    update ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}``; with ``update="alternating"`` (Gauss-Seidel) the
+    column player best-responds to the row player's updated ``pi^0_{k+1}`` instead. On a one-shot game's grid this
+    is the ideal curve that learned best responses are measured against.
 
     :param matrix: the payoff to the row player, shape (m, n), finite
     :param n_iterations: the number of iterations K (>= 1)
     :param weighting: the step size rule: "fictitious" (alpha_k = 1 / (k + 1), Algorithm 1), "linear"
         (alpha_k = 2 / (k + 2)), "self_play" (alpha_k = 1), or a callable ``alpha(k)`` with values in (0, 1]
         (see :mod:`sb3_difffp.fictitious_play.weighting`)
+    :param update: ``"simultaneous"`` or ``"alternating"`` (see :data:`~sb3_difffp.fictitious_play.weighting.UPDATES`)
     :return: the NashConv of the average profile ``(pi_{k+1}^0, pi_{k+1}^1)`` after each iteration,
         ``max_i (M y)_i - min_j (x^T M)_j``, shape (K,)
     """
     if not is_int(n_iterations, 1):
         raise ValueError(f"n_iterations must be an integer >= 1, got {n_iterations!r}.")
+    check_update(update)
     matrix = _as_matrix(matrix)
     m, n = matrix.shape
     average_0 = np.full(m, 1.0 / m)
@@ -79,17 +84,18 @@ def matrix_fictitious_play(matrix: Any, n_iterations: int, weighting: str | Mixi
     payoffs_1 = average_0 @ matrix  # the column player's j -> E_{i~pi^0} M[i, j]
     nash_convs = np.empty(int(n_iterations))
     for k in range(int(n_iterations)):
-        # compute_best_responses: both against pi_k.
-        best_0 = int(np.argmax(payoffs_0))
-        best_1 = int(np.argmin(payoffs_1))
-        # update_average_policies
         step = mixing_rate(weighting, k)
+        best_0 = int(np.argmax(payoffs_0))  # against pi^1_k
         average_0 *= 1.0 - step
         average_0[best_0] += step
+        if update == "alternating":  # the column player sees pi^0_{k+1}
+            payoffs_1 = (1.0 - step) * payoffs_1 + step * matrix[best_0]
+        best_1 = int(np.argmin(payoffs_1))
         average_1 *= 1.0 - step
         average_1[best_1] += step
         payoffs_0 = (1.0 - step) * payoffs_0 + step * matrix[:, best_1]
-        payoffs_1 = (1.0 - step) * payoffs_1 + step * matrix[best_0]
+        if update == "simultaneous":
+            payoffs_1 = (1.0 - step) * payoffs_1 + step * matrix[best_0]
         nash_convs[k] = payoffs_0.max() - payoffs_1.min()
     return nash_convs
 

@@ -57,12 +57,14 @@ def check_progress(
     weighting: Any,
     pools: dict[str, CheckpointPool],
     history: list[dict[str, Any]],
+    update: str = "simultaneous",
 ) -> None:
     """
     The history's records are iterations 1, 2, ...; every pool holds one best response per iteration of the
     history, in order, with the rule's weights (checked as it was loaded), or one more if the run was killed
     between the pools' update and the history's write: then the iteration's best responses and evaluation are
-    staged, and the resume adds them again.
+    staged, and the resume adds them again. With alternating updates the first player's pool takes its member before
+    the second player trains: that pool alone may be ahead, with its own best response staged.
     """
     h = len(history)
     for position, record in enumerate(history):
@@ -94,8 +96,12 @@ def check_progress(
                 "for a run killed before it recorded the iteration): one of the files was changed or replaced."
             )
         if pool.n_best_responses == h + 1:
-            staged = [run_dir.staged(h, name, RECORD_SUFFIX) for name in agents]
-            staged.append(run_dir.staged(h, "profile", ".json"))
+            second_ahead = pools[agents[1]].n_best_responses == h + 1
+            if update == "alternating" and not second_ahead:
+                staged = [run_dir.staged(h, agents[0], RECORD_SUFFIX)]
+            else:
+                staged = [run_dir.staged(h, name, RECORD_SUFFIX) for name in agents]
+                staged.append(run_dir.staged(h, "profile", ".json"))
             missing = [str(path) for path in staged if not path.is_file()]
             if missing:
                 raise ValueError(

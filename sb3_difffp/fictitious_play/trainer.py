@@ -58,7 +58,7 @@ from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy
 from sb3_difffp.fictitious_play.resume import check_missing_pool, check_progress, check_settings
 from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 from sb3_difffp.fictitious_play.seeding import best_response_seed
-from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
+from sb3_difffp.fictitious_play.weighting import MixingRate, check_update, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 
 __all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
@@ -75,6 +75,11 @@ class FictitiousPlay:
     :param n_iterations: number of FP iterations K
     :param br_timesteps: environment steps of each best response, or a function of the iteration k (0-based)
     :param weighting: the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k)
+    :param update: the order of an iteration's best responses: ``"simultaneous"`` (Algorithm 1, both against
+        ``pi_k``) or ``"alternating"`` (Gauss-Seidel: the first player's best response against ``pi^1_k`` joins its
+        pool, then the second player's is trained against the updated ``pi^0_{k+1}``). With alternating updates the
+        second player's term of Eq. 3 in the history plays a best response trained against ``pi^0_{k+1}`` against
+        ``pi^0_k``: a lower bound of that term (the exact NashConv of an exact game is unaffected)
     :param save_dir: where pools, best responses, history and logs live; a run started again on it resumes
     :param seed: seed of the run; best response i of iteration k is seeded with ``best_response_seed(seed, k, i)``
     :param eval_episodes: evaluation episodes per pair of mixture members
@@ -108,6 +113,7 @@ class FictitiousPlay:
         n_iterations: int = 10,
         br_timesteps: int | Callable[[int], int] = 10_000,
         weighting: str | MixingRate = "fictitious",
+        update: str = "simultaneous",
         save_dir: str | os.PathLike = "fp_run",
         seed: int = 0,
         eval_episodes: int = 100,
@@ -150,6 +156,7 @@ class FictitiousPlay:
         if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
             raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
         resolve_weighting(weighting)  # refuses an unknown rule now
+        check_update(update)
         if keep_replay_buffer and not warm_start:
             raise ValueError(
                 "keep_replay_buffer=True needs warm_start=True: the buffer is kept for the next best response of the same "
@@ -159,6 +166,7 @@ class FictitiousPlay:
         self.n_iterations = int(n_iterations)
         self.br_timesteps = br_timesteps
         self.weighting = weighting
+        self.update = update
         self.save_dir = Path(save_dir)
         self.seed = int(seed)
         self.eval_episodes = int(eval_episodes)
@@ -232,6 +240,8 @@ class FictitiousPlay:
             "reference_kwargs": stable(self.reference_kwargs),
             "reference_timesteps": stable(self.reference_timesteps),
         }
+        if self.update != "simultaneous":  # only where it differs: the runs made before the option keep their fingerprint
+            fingerprint["update"] = self.update
         return as_stored(fingerprint)
 
     def _open_run(self) -> tuple[dict[str, CheckpointPool], list[dict[str, Any]]]:
@@ -262,7 +272,7 @@ class FictitiousPlay:
             if agent not in existing:
                 check_missing_pool(self.run_dir, agent, history, existing)
         pools = {agent: existing[agent] if agent in existing else self._new_pool(agent) for agent in self.agents}
-        check_progress(self.run_dir, self.agents, self.weighting, pools, history)
+        check_progress(self.run_dir, self.agents, self.weighting, pools, history, self.update)
         if stored is not None and "fingerprint" not in stored:  # a run made before fingerprints: the checks passed
             self.run_dir.write_run({**stored, "fingerprint": settings["fingerprint"]})
         for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
@@ -379,23 +389,36 @@ class FictitiousPlay:
             return self._compute_best_responses(k)
 
     def _compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm | StoredPolicy]:
+        if self.update == "alternating":
+            first, second = self.agents
+            models = self._train_or_load([self._best_response_job(first, k)])
+            # Line 5 for the first player now: the second best-responds to pi^0_{k+1} (Gauss-Seidel).
+            self.pools[first].add(models[first], iteration=k + 1)
+            models |= self._train_or_load([self._best_response_job(second, k, opponent_best_responses=k + 1)])
+            return {agent: models[agent] for agent in self.agents}
+        return self._train_or_load([self._best_response_job(agent, k) for agent in self.agents])
+
+    def _train_or_load(self, jobs: list[BestResponseJob]) -> dict[str, BaseAlgorithm | StoredPolicy]:
+        """Each job's best response: read back if it was trained before the run was interrupted, else trained now."""
         models: dict[str, BaseAlgorithm | StoredPolicy] = {}
-        jobs = []
-        for agent in self.agents:
-            job = self._best_response_job(agent, k)
-            if job.is_saved():  # trained before the run was interrupted (its record lists its files)
-                models[agent] = job.load_trained()
+        to_train = []
+        for job in jobs:
+            if job.is_saved():  # its record lists its files
+                models[job.agent] = job.load_trained()
             else:
-                jobs.append(job)
-        for job, model in zip(jobs, run_jobs(jobs, self.executor, self.ray_address)):
+                to_train.append(job)
+        for job, model in zip(to_train, run_jobs(to_train, self.executor, self.ray_address)):
             models[job.agent] = model
-        return {agent: models[agent] for agent in self.agents}
+        return {job.agent: models[job.agent] for job in jobs}
 
     def _staged(self, k: int, agent: str, suffix: str) -> Path:
         return self.run_dir.staged(k, agent, suffix)
 
-    def _best_response_job(self, agent: str, k: int) -> BestResponseJob:
-        """The job of ``agent``'s best response to ``pi^-agent_k``, with the player's own learner."""
+    def _best_response_job(self, agent: str, k: int, opponent_best_responses: int | None = None) -> BestResponseJob:
+        """
+        The job of ``agent``'s best response of iteration ``k``, with the player's own learner: against ``pi^-agent_k``,
+        or the opponent's average after ``opponent_best_responses`` iterations (alternating updates).
+        """
         job = BestResponseJob(
             env_fn=self.env_fn,
             agent=agent,
@@ -409,6 +432,7 @@ class FictitiousPlay:
             path=self._staged(k, agent, ""),
             torch_threads=self.torch_threads,
             iteration=k,
+            opponent_best_responses=opponent_best_responses,
             trust_classes=self._trust_classes,
             save_state=bool(self.warm_start),
             keep_replay_buffer=bool(self.keep_replay_buffer),

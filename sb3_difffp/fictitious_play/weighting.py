@@ -43,6 +43,17 @@ WEIGHTING_RULES: dict[str, MixingRate] = {
 }
 
 
+UPDATES = ("simultaneous", "alternating")
+"""The orders of an iteration's two best responses: ``"simultaneous"`` (Algorithm 1: both against ``pi_k``) or
+``"alternating"`` (Gauss-Seidel: player 0 against ``pi^1_k``, its pool updated, then player 1 against ``pi^0_{k+1}``)."""
+
+
+def check_update(update: object) -> None:
+    """Refuse an update order other than those of :data:`UPDATES`, naming them."""
+    if update not in UPDATES:
+        raise ValueError(f"Unknown update {update!r}: choose one of {', '.join(map(repr, UPDATES))}.")
+
+
 def resolve_weighting(weighting: str | MixingRate) -> MixingRate:
     """
     The mixing-rate function of a weighting rule.
