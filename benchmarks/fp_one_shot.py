@@ -1,7 +1,7 @@
 """Fictitious play on the one-shot games with known answers: exact NashConv per iteration for each best-response learner.
 
-For every (game, learner, weighting, seed) one ``FictitiousPlay`` run writes its history under
-``<out>/<game>/<learner>_<weighting>/seed<k>/`` (resumable: a run started again continues where it stopped);
+For every (game, learner, weighting, update order, seed) one ``FictitiousPlay`` run writes its history under
+``<out>/<game>/<learner>_<weighting>[_alternating]/seed<k>/`` (resumable: a run started again continues where it stopped);
 ``summary`` prints, per game, the mean exact NashConv per iteration across seeds beside FP with exact best
 responses on the grid (the ideal curve), and the environment steps until the NashConv first falls under a
 threshold.
@@ -9,6 +9,7 @@ threshold.
     python benchmarks/fp_one_shot.py run --games hide_and_seek saddle sum_game_2d --algos DiffusionQL QSM SAC TD3 \
         --seeds 0 1 2 --iterations 10 --br-timesteps 800 --workers 2
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --weightings self_play --seeds 0 1 2
+    python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --updates simultaneous alternating
     python benchmarks/fp_one_shot.py summary --game-threshold hide_and_seek=0.5 saddle=0.05 sum_game_2d=0.6
 """
 
@@ -30,7 +31,7 @@ def game_fn(name: str):
     return {"hide_and_seek": envs.hide_and_seek, "saddle": envs.saddle_game, "sum_game_2d": envs.sum_game_2d}[name]
 
 
-def run_job(game: str, algo: str, weighting: str, seed: int, iterations: int, br_timesteps: int, out: str) -> str:
+def run_job(game: str, algo: str, weighting: str, update: str, seed: int, iterations: int, br_timesteps: int, out: str) -> str:
     import torch as th
     from stable_baselines3 import SAC, TD3
 
@@ -38,7 +39,8 @@ def run_job(game: str, algo: str, weighting: str, seed: int, iterations: int, br
 
     th.set_num_threads(1)
     classes = {"DiffusionQL": DiffusionQL, "QSM": QSM, "SAC": SAC, "TD3": TD3}
-    save_dir = Path(out) / game / f"{algo}_{weighting}" / f"seed{seed}"
+    suffix = "" if update == "simultaneous" else f"_{update}"
+    save_dir = Path(out) / game / f"{algo}_{weighting}{suffix}" / f"seed{seed}"
     # One-shot games: every step is an episode, gamma is irrelevant; the same small networks for every learner.
     kwargs = {"learning_starts": 100, "policy_kwargs": {"net_arch": [64, 64]}}
     fp = FictitiousPlay(
@@ -48,6 +50,7 @@ def run_job(game: str, algo: str, weighting: str, seed: int, iterations: int, br
         n_iterations=iterations,
         br_timesteps=br_timesteps,
         weighting=weighting,
+        update=update,
         save_dir=save_dir,
         seed=seed,
         eval_episodes=100,
@@ -58,10 +61,11 @@ def run_job(game: str, algo: str, weighting: str, seed: int, iterations: int, br
 
 def run(args: argparse.Namespace) -> None:
     jobs = [
-        (game, algo, weighting, seed, args.iterations, args.br_timesteps, args.out)
+        (game, algo, weighting, update, seed, args.iterations, args.br_timesteps, args.out)
         for seed in args.seeds
         for game in args.games
         for weighting in args.weightings
+        for update in args.updates
         for algo in args.algos
     ]
     with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
@@ -96,6 +100,7 @@ def summary(args: argparse.Namespace) -> None:
             continue
         n_iterations = max(curve.shape[1] for curve, _ in runs.values())
         ideal = matrix_fictitious_play(game.payoff_matrix(), n_iterations)
+        ideal_alternating = matrix_fictitious_play(game.payoff_matrix(), n_iterations, update="alternating")
         print(f"\n### {game_dir.name}: exact NashConv per iteration (mean ± standard error over seeds)\n")
         print(
             "| learner | seeds | "
@@ -108,6 +113,9 @@ def summary(args: argparse.Namespace) -> None:
         # Exact best responses take no environment steps: their cell gives the iteration instead.
         ideal_cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
         print("| exact best responses (grid) | - | " + " | ".join(f"{v:.3f}" for v in ideal) + f" | {ideal_cell} |")
+        below = np.flatnonzero(ideal_alternating < threshold)
+        cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
+        print("| exact, alternating | - | " + " | ".join(f"{v:.3f}" for v in ideal_alternating) + f" | {cell} |")
         for name, (curves, steps) in runs.items():
             mean = curves.mean(axis=0)
             se = curves.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros_like(mean)
@@ -134,6 +142,7 @@ def main() -> None:
     run_parser.add_argument("--games", nargs="*", default=list(GAMES), choices=GAMES)
     run_parser.add_argument("--algos", nargs="*", default=list(ALGOS), choices=ALGOS)
     run_parser.add_argument("--weightings", nargs="*", default=["fictitious"])
+    run_parser.add_argument("--updates", nargs="*", default=["simultaneous"], choices=["simultaneous", "alternating"])
     run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
     run_parser.add_argument("--iterations", type=int, default=10)
     run_parser.add_argument("--br-timesteps", type=int, default=800)
