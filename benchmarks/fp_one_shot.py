@@ -1,8 +1,8 @@
 """Fictitious play on the one-shot games with known answers: exact NashConv per iteration for each best-response learner.
 
 For every (game, learner, weighting, update order, seed) one ``FictitiousPlay`` run writes its history under
-``<out>/<game>/<learner>_<weighting>[_alternating]/seed<k>/`` (resumable: a run started again continues where it stopped);
-``summary`` prints, per game, the mean exact NashConv per iteration across seeds beside FP with exact best
+``<out>/<game>/<learner>_<weighting>[_alternating][_warm]/seed<k>/`` (resumable: a run started again continues where
+it stopped); ``summary`` prints, per game, the mean exact NashConv per iteration across seeds beside FP with exact best
 responses on the grid (the ideal curve), and the environment steps until the NashConv first falls under a
 threshold.
 
@@ -10,6 +10,7 @@ threshold.
         --seeds 0 1 2 --iterations 10 --br-timesteps 800 --workers 2
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --weightings self_play --seeds 0 1 2
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --updates simultaneous alternating
+    python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --warm-start   # buffer kept too
     python benchmarks/fp_one_shot.py summary --game-threshold hide_and_seek=0.5 saddle=0.05 sum_game_2d=0.6
 """
 
@@ -31,7 +32,17 @@ def game_fn(name: str):
     return {"hide_and_seek": envs.hide_and_seek, "saddle": envs.saddle_game, "sum_game_2d": envs.sum_game_2d}[name]
 
 
-def run_job(game: str, algo: str, weighting: str, update: str, seed: int, iterations: int, br_timesteps: int, out: str) -> str:
+def run_job(
+    game: str,
+    algo: str,
+    weighting: str,
+    update: str,
+    seed: int,
+    iterations: int,
+    br_timesteps: int,
+    out: str,
+    warm_start: bool = False,
+) -> str:
     import torch as th
     from stable_baselines3 import SAC, TD3
 
@@ -39,7 +50,7 @@ def run_job(game: str, algo: str, weighting: str, update: str, seed: int, iterat
 
     th.set_num_threads(1)
     classes = {"DiffusionQL": DiffusionQL, "QSM": QSM, "SAC": SAC, "TD3": TD3}
-    suffix = "" if update == "simultaneous" else f"_{update}"
+    suffix = ("" if update == "simultaneous" else f"_{update}") + ("_warm" if warm_start else "")
     save_dir = Path(out) / game / f"{algo}_{weighting}{suffix}" / f"seed{seed}"
     # One-shot games: every step is an episode, gamma is irrelevant; the same small networks for every learner.
     kwargs = {"learning_starts": 100, "policy_kwargs": {"net_arch": [64, 64]}}
@@ -51,6 +62,8 @@ def run_job(game: str, algo: str, weighting: str, update: str, seed: int, iterat
         br_timesteps=br_timesteps,
         weighting=weighting,
         update=update,
+        warm_start=warm_start,
+        keep_replay_buffer=warm_start,
         save_dir=save_dir,
         seed=seed,
         eval_episodes=100,
@@ -61,7 +74,7 @@ def run_job(game: str, algo: str, weighting: str, update: str, seed: int, iterat
 
 def run(args: argparse.Namespace) -> None:
     jobs = [
-        (game, algo, weighting, update, seed, args.iterations, args.br_timesteps, args.out)
+        (game, algo, weighting, update, seed, args.iterations, args.br_timesteps, args.out, args.warm_start)
         for seed in args.seeds
         for game in args.games
         for weighting in args.weightings
@@ -143,6 +156,9 @@ def main() -> None:
     run_parser.add_argument("--algos", nargs="*", default=list(ALGOS), choices=ALGOS)
     run_parser.add_argument("--weightings", nargs="*", default=["fictitious"])
     run_parser.add_argument("--updates", nargs="*", default=["simultaneous"], choices=["simultaneous", "alternating"])
+    run_parser.add_argument(
+        "--warm-start", action="store_true", help="warm starts that keep the optimizers and the replay buffer"
+    )
     run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
     run_parser.add_argument("--iterations", type=int, default=10)
     run_parser.add_argument("--br-timesteps", type=int, default=800)
