@@ -31,7 +31,9 @@ HYPERPARAMS = {
     "learning_starts": 1000,
     "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"},
 }
-LEARNERS = ("DiffusionQL", "SAC")
+LEARNERS = ("DiffusionQL", "SAC", "DiffusionQL noise=0.1")
+# Arguments of a learner beside the shared ones: the constant acting noise of the zoo's MuJoCo entries.
+VARIANTS = {"DiffusionQL noise=0.1": ("DiffusionQL", {"exploration_noise_std": 0.1})}
 
 
 def make_env(seed: int | None = None) -> gym.Env:
@@ -48,8 +50,9 @@ def make_model(learner: str, seed: int):
 
     from sb3_difffp import DiffusionQL
 
-    cls = {"DiffusionQL": DiffusionQL, "SAC": SAC}[learner]
-    kwargs = {**HYPERPARAMS, "replay_buffer_kwargs": dict(HYPERPARAMS["replay_buffer_kwargs"])}
+    name, extra = VARIANTS.get(learner, (learner, {}))
+    cls = {"DiffusionQL": DiffusionQL, "SAC": SAC}[name]
+    kwargs = {**HYPERPARAMS, "replay_buffer_kwargs": dict(HYPERPARAMS["replay_buffer_kwargs"]), **extra}
     return cls("MultiInputPolicy", make_env(seed), replay_buffer_class=HerReplayBuffer, seed=seed, **kwargs)
 
 
@@ -73,7 +76,7 @@ def run_job(learner: str, seed: int, checkpoints: list[int], episodes: int, out:
     import torch as th
 
     th.set_num_threads(1)
-    path = out / f"{learner}__seed{seed}.json"
+    path = out / f"{learner.replace(' ', '_').replace('=', '')}__seed{seed}.json"
     if path.exists() and "finished" in json.loads(path.read_text()):
         return f"{learner} seed {seed}: done already"
     model = make_model(learner, seed)
@@ -118,7 +121,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run")
-    run.add_argument("--learners", nargs="*", default=list(LEARNERS), choices=list(LEARNERS))
+    run.add_argument("--learners", nargs="*", default=list(LEARNERS[:2]), choices=list(LEARNERS))
     run.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
     run.add_argument("--timesteps", type=int, default=20_000)
     run.add_argument("--checkpoints", nargs="*", type=int, default=[5_000, 10_000, 20_000])

@@ -146,8 +146,8 @@ def _fp(args: argparse.Namespace) -> int:
     name = Path(args.config).stem if args.config is not None else "default"
     out = Path(args.out) if args.out is not None else Path("runs") / name
     print(
-        f"fictitious play: {config.game}, {config.algo} best responses, {config.n_iterations} iterations of "
-        f"{config.br_timesteps} steps, seeds {config.seeds} -> {out}"
+        f"fictitious play: {config.game}, {config.algo} best responses ({config.update}), {config.n_iterations} "
+        f"iterations of {config.br_timesteps} steps, seeds {config.seeds} -> {out}"
     )
     th.set_num_threads(args.threads)
     with Heartbeat("sb3-difffp fp", enabled=args.verbose > 0):

@@ -458,6 +458,15 @@ def test_learner_outside_the_installed_packages_needs_trust_code(tmp_path, capsy
     assert main(["plot", str(tmp_path / "run")]) == 2
 
 
+def test_fp_update_option_overrides_the_config(tmp_path):
+    config = write(tmp_path / "tiny.yml", dict(TINY, n_iterations=1))
+    assert main(["fp", str(config), "--out", str(tmp_path / "run"), "--update", "alternating", "--verbose", "0"]) == 0
+    assert yaml.safe_load((tmp_path / "run" / "config.yml").read_text())["update"] == "alternating"
+    assert json.loads((tmp_path / "run" / "seed0" / "run.json").read_text())["fingerprint"]["update"] == "alternating"
+    # The same folder with the config's own order is another run.
+    assert main(["fp", str(config), "--out", str(tmp_path / "run"), "--verbose", "0"]) == 2
+
+
 def test_check_of_the_learners_leaves_the_random_streams_alone():
     import random
 
