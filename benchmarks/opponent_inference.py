@@ -9,7 +9,8 @@ layers, 5 diffusion steps):
 - ``bare env``: the PettingZoo ParallelEnv stepped with fixed actions, no opponent inference (the floor);
 - ``wrapper``: one ``FPOpponentWrapper`` (1 env);
 - ``per-env``: SB3's ``DummyVecEnv`` of n ``FPOpponentWrapper`` (one opponent forward pass per env per step);
-- ``batched``: ``FPOpponentVecEnv`` with n envs (one forward pass per member drawn, per step);
+- ``batched``: ``FPOpponentVecEnv`` with n envs (one forward pass per member drawn, per step; the members of a
+  mixture of DiffusionQL models in one stacked chain);
 
 against a one-member opponent and against a mixture of n distinct DiffusionQL models of equal weights. Games:
 hide-and-seek (one step per episode, so every step includes a reset) and a 25-step pursuit game, a cheap
@@ -167,9 +168,19 @@ class Runner:
 
 
 def forwards_per_step(make_game: Callable[[], ParallelEnv], opponent: Any, n_envs: int, n_steps: int = 200) -> float:
-    """Mean number of opponent ``predict`` calls per step of ``FPOpponentVecEnv`` (untimed)."""
+    """Mean number of opponent forward passes per step of ``FPOpponentVecEnv`` (untimed): ``predict`` calls, and
+    stacked chains of several members (one each)."""
+    from sb3_difffp.fictitious_play import mixture
+
     env = FPOpponentVecEnv([make_game] * n_envs, LEARNER, opponent)
     calls = [0]
+    stacked = mixture.predict_stacked
+
+    def count_stacked(*args, **kwargs):
+        calls[0] += 1
+        return stacked(*args, **kwargs)
+
+    mixture.predict_stacked = count_stacked
     for policy in env.opponent.policies:
         predict = policy.predict
 
@@ -185,6 +196,7 @@ def forwards_per_step(make_game: Callable[[], ParallelEnv], opponent: Any, n_env
         env.step(action)
     for policy in env.opponent.policies:
         del policy.predict  # back to the class's method
+    mixture.predict_stacked = stacked
     return calls[0] / n_steps
 
 

@@ -247,3 +247,40 @@ def test_a_mixture_restarts_its_generator_from_the_evaluation_generator():
     np.testing.assert_array_equal(first, again)
     actions = mixture.act_episodes(first[:10], observations(10), np.random.default_rng(0))
     np.testing.assert_array_equal(actions[:, 0], first[:10].astype(np.float32))
+
+
+def diffusion_members(n: int, net_arch=(32, 32), algo=None):
+    from sb3_difffp import DiffusionQL
+
+    algo = algo or DiffusionQL
+    return [algo("MlpPolicy", "Pendulum-v1", seed=seed, policy_kwargs=dict(net_arch=list(net_arch))) for seed in range(n)]
+
+
+@pytest.mark.parametrize("deterministic", [False, True])
+def test_stacked_members_act_as_the_members_themselves(deterministic):
+    # Diffusion members of one architecture go through one stacked chain; each call's actions are the member's own
+    # under the same seed, for any number of rows per member.
+    from sb3_difffp import QSM
+
+    for algo in (None, QSM):
+        mixture = MixturePolicy(diffusion_members(4, algo=algo), [1, 1, 1, 1], seed=0)
+        assert mixture._stack() is not None
+        batches = [np.random.default_rng(n).normal(size=(n, 3)).astype(np.float32) for n in (1, 5, 3)]
+        ids, seeds = [2, 0, 3], [11, 12, 13]
+        torch_state = th.get_rng_state()
+        stacked = mixture.predict_members(ids, batches, seeds, deterministic)
+        assert th.equal(th.get_rng_state(), torch_state)
+        for member, obs, seed, actions in zip(ids, batches, seeds, stacked):
+            own = mixture.predict_member(member, obs, seed, deterministic)
+            assert actions.shape == own.shape
+            np.testing.assert_allclose(actions, own, rtol=0, atol=1e-5)
+
+
+def test_members_that_cannot_share_a_chain_are_called_one_by_one():
+    sac = SAC("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs=dict(net_arch=[8]))
+    assert MixturePolicy([sac, *diffusion_members(1)], [1, 1])._stack() is None
+    assert MixturePolicy(diffusion_members(1) + diffusion_members(1, net_arch=(16,)), [1, 1])._stack() is None
+    mixture = MixturePolicy([sac, sac], [1, 1], seed=0)
+    obs = np.random.default_rng(0).normal(size=(4, 3)).astype(np.float32)
+    for actions, member in zip(mixture.predict_members([0, 1], [obs, obs], [5, 6]), (0, 1)):
+        np.testing.assert_array_equal(actions, mixture.predict_member(member, obs, 5 + member))

@@ -21,6 +21,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.utils import is_vectorized_observation
 
+from sb3_difffp.common.diffusion import StackedDenoiser
+from sb3_difffp.common.policies import DiffusionPolicy, predict_stacked, stack_denoisers
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.seeding import Observation, SupportsPredict, draw_seed, seeded_predict
 
@@ -253,6 +255,8 @@ class MixturePolicy:
             )
         self.observation_space = observation_space
         self.isolate_torch_rng = bool(isolate_torch_rng)
+        self._stacked: StackedDenoiser | bool | None = False  # False: not built yet (see _stack)
+        self._diffusion_policies: list[DiffusionPolicy] = []
         # A plain policy taken as an average strategy (see `of`): in an evaluation it is called under seeds from the
         # evaluation's generator, one per call, since it has no generator of its own to restart.
         self.pure = False
@@ -300,6 +304,35 @@ class MixturePolicy:
         policy = self.policies[self._position[int(member_id)]]
         actions, _ = seeded_predict(policy, observations, seed, deterministic=deterministic)
         return np.asarray(actions)
+
+    def predict_members(
+        self, member_ids: Sequence[int], observations: Sequence[Observation], seeds: Sequence[int], deterministic: bool = False
+    ) -> list[np.ndarray]:
+        """
+        :meth:`predict_member` of ``member_ids[i]`` on ``observations[i]`` under ``seeds[i]``, for every i. Where the
+        members are diffusion policies of one architecture, all the calls run as one chain of stacked denoisers
+        (:func:`~sb3_difffp.common.policies.predict_stacked`): the same actions, to float precision, for about the
+        cost of one call, where k calls of these small networks cost k times their overhead.
+        """
+        positions = [self._position[int(member_id)] for member_id in member_ids]
+        stack = self._stack() if 1 < len(positions) == len(set(positions)) else None
+        if stack is None or any(isinstance(obs, dict) for obs in observations):
+            return [self.predict_member(m, obs, seed, deterministic) for m, obs, seed in zip(member_ids, observations, seeds)]
+        arrays = [np.asarray(obs) for obs in observations]
+        return predict_stacked(self._diffusion_policies, stack, positions, arrays, list(seeds), deterministic)
+
+    def _stack(self) -> StackedDenoiser | None:
+        """The members' stacked denoisers, built on first use; None if they are not all diffusion policies of one kind."""
+        if self._stacked is False:
+            # A pool member (StoredPolicy) or an SB3 algorithm holds its policy as .policy.
+            found = [getattr(policy, "policy", policy) for policy in self.policies]
+            same_class = all(type(policy) is type(found[0]) for policy in found)
+            if same_class and all(isinstance(policy, DiffusionPolicy) for policy in found):
+                self._diffusion_policies = found
+                self._stacked = stack_denoisers(found)
+            else:
+                self._stacked = None
+        return self._stacked  # type: ignore[return-value]
 
     def start_episodes(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """
@@ -375,14 +408,17 @@ class MixturePolicy:
         positions = self._positions(state, n, episode_start)
 
         groups = [(position, np.flatnonzero(positions == position)) for position in np.unique(positions)]
+        rows_obs = [_take_rows(observation, rows) for _, rows in groups]
+        if self.isolate_torch_rng:
+            seeds = [draw_seed(self._rng) for _ in groups]  # in group order, as the calls one by one would draw them
+            member_ids = [self.member_ids[position] for position, _ in groups]
+            outputs = self.predict_members(member_ids, rows_obs, seeds, deterministic)
+        else:
+            outputs = [self.policies[position].predict(obs, deterministic=deterministic)[0] for (position, _), obs in
+                       zip(groups, rows_obs)]  # fmt: skip
         results = []
-        for position, rows in groups:
+        for (position, rows), actions in zip(groups, outputs):
             policy = self.policies[position]
-            rows_obs = _take_rows(observation, rows)
-            if self.isolate_torch_rng:
-                actions, _ = seeded_predict(policy, rows_obs, draw_seed(self._rng), deterministic=deterministic)
-            else:
-                actions, _ = policy.predict(rows_obs, deterministic=deterministic)
             actions = np.asarray(actions)
             if actions.ndim == 0 or len(actions) != len(rows):
                 raise ValueError(

@@ -199,10 +199,14 @@ class FPOpponentVecEnv(DummyVecEnv):
         if live:
             observations = np.stack([self.fp_envs[i].opponent_observation() for i in live])
             members = np.array([self.fp_envs[i].opponent_id for i in live])
-            for member in np.unique(members):
-                rows = np.flatnonzero(members == member)
-                seed = draw_seed(self.fp_envs[live[rows[0]]].np_random)
-                actions = self.opponent.predict_member(int(member), observations[rows], seed, self.deterministic_opponent)
+            groups = [np.flatnonzero(members == member) for member in np.unique(members)]
+            seeds = [draw_seed(self.fp_envs[live[rows[0]]].np_random) for rows in groups]
+            batches = [observations[rows] for rows in groups]
+            # One call for all the members (stacked where they are diffusion policies of one kind).
+            outputs = self.opponent.predict_members(
+                [members[rows[0]] for rows in groups], batches, seeds, self.deterministic_opponent
+            )
+            for rows, actions in zip(groups, outputs):
                 for row, action in zip(rows, actions):
                     self.fp_envs[live[row]].set_opponent_action(action)
         return super().step_wait()
