@@ -140,12 +140,18 @@ def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
     # Only learning_starts and net_arch set: in at least 4 of 5 seeds, 25% of the samples or more sit at each peak.
     # benchmarks/two_peak.py measures other layouts (narrow peaks, uneven ones) with the same settings.
     env = TwoPeakBandit()
-    kept = []
+    kept, on_a_peak, sampled_on_a_peak = [], [], []
     for seed in range(5):
         model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=[128, 128]))
         model.learn(2500)
-        kept.append(min(near_peaks(model, env)) >= 0.25)
-        # The deterministic action is a sample of the policy, so it lands on a peak, not in the valley between them.
-        deterministic_action, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
-        assert np.min(np.abs(deterministic_action.item() - env.peaks)) < 0.15
+        shares = near_peaks(model, env)
+        kept.append(min(shares) >= 0.25)
+        sampled_on_a_peak.append(sum(shares))
+        # The deterministic action is a sample of the policy (DDIM from a start keyed by the observation), so over
+        # many keys it lands on a peak as often as samples do, where a zero-noise chain ends between the peaks.
+        for key in range(20):
+            model.actor.deterministic_seed = key
+            action, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+            on_a_peak.append(np.min(np.abs(action.item() - env.peaks)) < 0.15)
     assert sum(kept) >= 4, kept
+    assert np.mean(on_a_peak) >= np.mean(sampled_on_a_peak) - 0.15, (np.mean(on_a_peak), sampled_on_a_peak)

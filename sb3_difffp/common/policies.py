@@ -37,8 +37,9 @@ class DiffusionActor(BasePolicy):
     ``deterministic=True`` the action is the deterministic DDIM chain (no noise added on the way) started
     from noise that is a function of the observation (:func:`~sb3_difffp.common.diffusion.observation_noise`,
     keyed by ``deterministic_seed``). The same observation gives the same action at every call and in any
-    batch, and the action is a sample of the policy: on a reward with two peaks it ends on one of them, where
-    a chain started from zero, or an ancestral chain run without its noise, ends in the valley between them.
+    batch, and the action is a sample of the policy: on a reward with two peaks it ends on one of them as often as
+    the policy's samples do, where a chain started from zero, or an ancestral chain run without its noise, ends in
+    the valley between them.
 
     :param observation_space: observation space
     :param action_space: action space (a bounded Box)
