@@ -344,6 +344,16 @@ def test_warm_start_starts_from_the_previous_weights(tmp_path, algo):
             assert (members[1].param_hash == members[2].param_hash) is warm_start
 
 
+def test_warm_start_with_a_diffusion_learner_warns(tmp_path):
+    import warnings
+
+    with pytest.warns(UserWarning, match=r"warm_start=True with DiffusionQL best responses: .*collapsed in the third"):
+        make_fp(tmp_path / "dql", algo=DiffusionQL, algo_kwargs=tiny_kwargs(), warm_start=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make_fp(tmp_path / "sac", warm_start=True)
+
+
 def test_warm_start_verifies_the_member_it_starts_from(tmp_path):
     fp = make_fp(tmp_path, warm_start=True, n_iterations=1)
     fp.learn()

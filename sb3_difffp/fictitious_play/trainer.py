@@ -30,6 +30,7 @@ weighting rule's weights, and a file that is missing or was changed is refused, 
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.executors import (
     BestResponseJob,
@@ -161,6 +163,16 @@ class FictitiousPlay:
             raise ValueError(
                 "keep_replay_buffer=True needs warm_start=True: the buffer is kept for the next best response of the same "
                 "player, which starts from the previous one's weights and optimizers."
+            )
+        diffusion = sorted({cls.__name__ for cls in self.algos.values() if issubclass(cls, DiffusionOffPolicyAlgorithm)})
+        if warm_start and diffusion:
+            warnings.warn(
+                f"warm_start=True with {', '.join(diffusion)} best responses: measured with DiffusionQL on hide-and-seek "
+                "(benchmarks/RESULTS.md §3), warm-started best responses were no better than fresh ones in 2 seeds of 3 "
+                "and collapsed in the third (its NashConv rose from 0.59 to 1.03 in 10 iterations), with or without the "
+                "kept optimizers and replay buffer: mean 0.64 after 10 iterations, fresh best responses 0.43.",
+                UserWarning,
+                stacklevel=2,
             )
 
         self.n_iterations = int(n_iterations)
