@@ -332,6 +332,7 @@ def test_a_different_run_is_refused(tmp_path, change, match):
 # -- options ---------------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.filterwarnings("ignore:warm_start=True with DiffusionQL")  # the warning has a test of its own
 @pytest.mark.parametrize("algo", [SAC, DiffusionQL])
 def test_warm_start_starts_from_the_previous_weights(tmp_path, algo):
     # No update happens (learning_starts beyond the budget): a warm-started best response ends where it started, on
