@@ -140,7 +140,7 @@ def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
     # Only learning_starts and net_arch set: in at least 4 of 5 seeds, 25% of the samples or more sit at each peak.
     # benchmarks/two_peak.py measures other layouts (narrow peaks, uneven ones) with the same settings.
     env = TwoPeakBandit()
-    kept, on_a_peak, sampled_on_a_peak = [], [], []
+    kept, on_a_peak, sampled_on_a_peak, best_on_a_peak = [], [], [], []
     for seed in range(5):
         model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=[128, 128]))
         model.learn(2500)
@@ -153,5 +153,11 @@ def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
             model.actor.deterministic_seed = key
             action, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
             on_a_peak.append(np.min(np.abs(action.item() - env.peaks)) < 0.15)
+        # The best of 8 such samples by the critics lands on a peak for the one key too.
+        model.actor.deterministic_seed = 0
+        model.policy.deterministic_candidates = 8
+        best, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+        best_on_a_peak.append(np.min(np.abs(best.item() - env.peaks)) < 0.15)
     assert sum(kept) >= 4, kept
     assert np.mean(on_a_peak) >= np.mean(sampled_on_a_peak) - 0.15, (np.mean(on_a_peak), sampled_on_a_peak)
+    assert all(best_on_a_peak), best_on_a_peak

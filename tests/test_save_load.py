@@ -131,3 +131,31 @@ def test_load_with_the_policy_kwargs_it_was_made_with(model_class, tmp_path):
     with pytest.raises(ValueError, match=r"n_diffusion_steps is an argument of .* not of its policy"):
         make_model(model_class, policy_kwargs=dict(net_arch=[32], n_diffusion_steps=3))
     make_model(model_class, policy_kwargs=dict(net_arch=[32], n_diffusion_steps=10))  # the same value: no conflict
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_best_of_candidates_deterministic_action(model_class, tmp_path):
+    # deterministic_candidates=N: of N observation-keyed DDIM samples, the one the critics rate highest; the first
+    # candidate is the default deterministic action, the choice does not depend on the batch, and it survives save/load.
+    model = make_model(model_class, policy_kwargs=dict(net_arch=[32, 32], deterministic_candidates=6))
+    model.learn(150)
+    obs = observations(model, 8)
+    actions, _ = model.predict(obs, deterministic=True)
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    with th.no_grad():
+        repeated = th.repeat_interleave(obs_tensor, 6, dim=0)
+        candidates = model.actor.sample(repeated, noise=model.actor.deterministic_noise(obs_tensor, 6), ddim=True)
+        q = th.min(th.cat(model.critic(repeated, candidates), dim=1), dim=1).values.view(8, 6)
+        chosen = th.as_tensor(model.policy.scale_action(actions), dtype=th.float32)
+        q_chosen = th.min(th.cat(model.critic(obs_tensor, chosen), dim=1), dim=1).values
+    np.testing.assert_allclose(q_chosen.numpy(), q.max(dim=1).values.numpy(), rtol=1e-5, atol=1e-5)
+    with th.no_grad():
+        first = model.actor(obs_tensor, deterministic=True)
+    np.testing.assert_allclose(candidates.view(8, 6, -1)[:, 0].numpy(), first.numpy())
+    np.testing.assert_array_equal(model.predict(obs[3:4], deterministic=True)[0], actions[3:4])
+    model.save(tmp_path / "model.zip")
+    loaded = model_class.load(tmp_path / "model.zip")
+    assert loaded.policy.deterministic_candidates == 6
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], actions)
+    with pytest.raises(ValueError, match="deterministic_candidates must be an integer >= 1"):
+        make_model(model_class, policy_kwargs=dict(net_arch=[32], deterministic_candidates=0))

@@ -26,7 +26,7 @@ from sb3_difffp.common.buffers import (
     RefinedActionsMixin,
 )
 from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
-from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy
+from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy, repeat_rows
 from sb3_difffp.common.validation import is_count, is_int, is_number
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
@@ -122,13 +122,6 @@ def _batch_rows(observations: th.Tensor | dict[str, th.Tensor], count: int) -> t
     if isinstance(observations, dict):
         return {key: value[:count] for key, value in observations.items()}
     return observations[:count]
-
-
-def _repeat_rows(observations: th.Tensor | dict[str, th.Tensor], repeats: int) -> th.Tensor | dict[str, th.Tensor]:
-    """Each row of a batch of observations ``repeats`` times in a row (``repeat_interleave``, key by key for a dict)."""
-    if isinstance(observations, dict):
-        return {key: value.repeat_interleave(repeats, dim=0) for key, value in observations.items()}
-    return observations.repeat_interleave(repeats, dim=0)
 
 
 def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tuple[float, float]:
@@ -417,7 +410,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         the exploration noise is not part of it).
         """
         with th.inference_mode():
-            actions = self.actor.sample(_repeat_rows(observations, n_samples))
+            actions = self.actor.sample(repeat_rows(observations, n_samples))
             actions = actions.reshape(-1, n_samples, actions.shape[-1])
         return actions.std(dim=1).mean().item()
 

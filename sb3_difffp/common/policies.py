@@ -27,6 +27,14 @@ from sb3_difffp.common.diffusion import (
     ddpm_sample,
     observation_noise,
 )
+from sb3_difffp.common.validation import is_int
+
+
+def repeat_rows(observations: PyTorchObs, repeats: int) -> PyTorchObs:
+    """Each row of a batch of observations ``repeats`` times in a row (``repeat_interleave``, key by key for a dict)."""
+    if isinstance(observations, dict):
+        return {key: value.repeat_interleave(repeats, dim=0) for key, value in observations.items()}
+    return observations.repeat_interleave(repeats, dim=0)
 
 
 class DiffusionActor(BasePolicy):
@@ -114,10 +122,11 @@ class DiffusionActor(BasePolicy):
         features = self.extract_features(obs, self.features_extractor)
         return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=ddim)
 
-    def deterministic_noise(self, obs: PyTorchObs) -> th.Tensor:
+    def deterministic_noise(self, obs: PyTorchObs, candidates: int = 1) -> th.Tensor:
         """
-        The chain's noise of a deterministic action, shape (T + 1, batch, action_dim): the start ``a_T`` is
+        The chain's noise of a deterministic action, shape (T + 1, batch * candidates, action_dim): the start ``a_T`` is
         :func:`~sb3_difffp.common.diffusion.observation_noise` of each row's observation, every later step's noise is 0.
+        With several ``candidates`` each row gets that many starts in a row (the first the one of ``candidates=1``).
         A Dict observation is hashed as the row of all its keys' arrays in sorted key order, an image as its pixels
         (before ``normalize_images``): both as float32 values, as a Box observation is.
         """
@@ -126,7 +135,9 @@ class DiffusionActor(BasePolicy):
             rows = th.cat([obs[key].reshape(len(obs[key]), -1).to(th.float32) for key in sorted(obs)], dim=1)
         else:
             rows = obs
-        start = observation_noise(rows.detach().cpu().numpy(), self.deterministic_seed, self.denoiser.action_dim)
+        action_dim = self.denoiser.action_dim
+        start = observation_noise(rows.detach().cpu().numpy(), self.deterministic_seed, candidates * action_dim)
+        start = start.reshape(len(start) * candidates, action_dim)
         noise = th.zeros((self.n_diffusion_steps + 1, *start.shape), device=self.device)
         noise[self.n_diffusion_steps] = th.as_tensor(start, device=self.device)
         return noise
@@ -166,6 +177,10 @@ class DiffusionPolicy(BasePolicy):
     :param sample_clip: clipping of the reverse chain: ``"x0"``, ``"xt"`` or ``"none"``
     :param time_embedding_dim: size of the diffusion-step embedding
     :param deterministic_seed: seed of the noise of deterministic predictions
+    :param deterministic_candidates: the deterministic action: 1 (default) for the DDIM chain from the observation's
+        start, a sample of the policy; N > 1 for the best of N such samples by the critics' ``min_j Q_j(s, a)``, the
+        policy's best guess (a sample lands between two modes as often as the policy has mass there; the best of N
+        lands on the better mode), at N chains and one critic pass per action
     :param features_extractor_class: features extractor to use
     :param features_extractor_kwargs: keyword arguments of the features extractor
     :param normalize_images: whether to divide image observations by 255
@@ -192,6 +207,7 @@ class DiffusionPolicy(BasePolicy):
         sample_clip: SampleClip = "x0",
         time_embedding_dim: int = 16,
         deterministic_seed: int = 0,
+        deterministic_candidates: int = 1,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -215,6 +231,9 @@ class DiffusionPolicy(BasePolicy):
             squash_output=True,
             normalize_images=normalize_images,
         )
+        if not is_int(deterministic_candidates, 1):
+            raise ValueError(f"deterministic_candidates must be an integer >= 1, got {deterministic_candidates!r}.")
+        self.deterministic_candidates = int(deterministic_candidates)
         if net_arch is None:
             net_arch = [256, 256]
         actor_arch, critic_arch = get_actor_critic_arch(net_arch)
@@ -281,6 +300,7 @@ class DiffusionPolicy(BasePolicy):
                 sample_clip=self.actor_kwargs["sample_clip"],
                 time_embedding_dim=self.actor_kwargs["time_embedding_dim"],
                 deterministic_seed=self.actor_kwargs["deterministic_seed"],
+                deterministic_candidates=self.deterministic_candidates,
                 n_critics=self.n_critics,
                 lr_schedule=self._dummy_schedule,  # not needed to load the policy alone
                 optimizer_class=self.optimizer_class,
@@ -304,7 +324,22 @@ class DiffusionPolicy(BasePolicy):
         return self._predict(observation, deterministic=deterministic)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        return self.actor._predict(observation, deterministic=deterministic)
+        if not deterministic or self.deterministic_candidates == 1:
+            return self.actor._predict(observation, deterministic=deterministic)
+        with th.inference_mode():
+            return self.best_of_candidates(observation, self.deterministic_candidates)
+
+    def best_of_candidates(self, observation: PyTorchObs, candidates: int) -> th.Tensor:
+        """
+        For each row, of ``candidates`` deterministic DDIM samples (observation-keyed starts) the one with the highest
+        ``min_j Q_j(s, a)`` (the first on a tie): the same observation gives the same action in any batch.
+        """
+        repeated = repeat_rows(observation, candidates)
+        noise = self.actor.deterministic_noise(observation, candidates)
+        actions = self.actor.sample(repeated, noise=noise, ddim=True)
+        q_values = th.min(th.cat(self.critic(repeated, actions), dim=1), dim=1).values.view(-1, candidates)
+        best = q_values.argmax(dim=1)
+        return actions.view(-1, candidates, actions.shape[-1])[th.arange(len(best), device=best.device), best]
 
     def set_training_mode(self, mode: bool) -> None:
         self.actor.set_training_mode(mode)
@@ -319,6 +354,8 @@ def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:
     """
     actors = [policy.actor for policy in policies]
     first = actors[0]
+    if any(policy.deterministic_candidates > 1 for policy in policies):  # their deterministic action needs the critics
+        return None
     same = all(
         (actor.n_diffusion_steps, actor.beta_schedule, actor.sample_clip) == (first.n_diffusion_steps, first.beta_schedule,
                                                                               first.sample_clip)
