@@ -86,6 +86,7 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL radius=None": (DiffusionQL, {"refinement_radius": None}),
     "DiffusionQL radius=0.5": (DiffusionQL, {"refinement_radius": 0.5}),
     "DiffusionQL T=5": (DiffusionQL, {"n_diffusion_steps": 5}),
+    "DiffusionQL lr=1e-3": (DiffusionQL, {"learning_rate": 1e-3}),
     # The defaults before exploration noise, the DDIM deterministic action and the refinement warm-up.
     "DiffusionQL previous defaults": (
         DiffusionQL,

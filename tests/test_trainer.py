@@ -448,7 +448,7 @@ def test_warm_start_state_is_verified_and_survives_a_restart(tmp_path, monkeypat
     assert on_disk(tmp_path / "resumed") == on_disk(tmp_path / "whole")
     state = tmp_path / "resumed" / "learners" / "player_0" / "state.safetensors"
     state.write_bytes(state.read_bytes()[:-1] + b"\x01")
-    with pytest.raises(CheckpointIntegrityError, match=r"state\.safetensors does not hold the bytes"):
+    with pytest.raises(CheckpointIntegrityError, match=r"state\.safetensors is not the file recorded"):
         make_fp(tmp_path / "resumed", **options).learn(3)
     (tmp_path / "resumed" / "learners" / "player_0" / "state.record.json").unlink()
     with pytest.raises(CheckpointIntegrityError, match=r"state\.record\.json is missing"):
