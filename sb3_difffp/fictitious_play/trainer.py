@@ -56,7 +56,7 @@ from sb3_difffp.fictitious_play.fingerprint import as_stored, stable
 from sb3_difffp.fictitious_play.history import TensorboardHistory
 from sb3_difffp.fictitious_play.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy
+from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy, parameter_hash
 from sb3_difffp.fictitious_play.resume import check_missing_pool, check_progress, check_settings
 from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 from sb3_difffp.fictitious_play.seeding import best_response_seed
@@ -469,8 +469,10 @@ class FictitiousPlay:
         """Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k``."""
         with self.run_dir.lock():
             for agent, model in best_responses.items():
-                # Iteration numbers start at 1: the uniform initial member is iteration 0. Re-adding the latest
-                # iteration (a run killed between the two players' adds) replaces it idempotently.
+                latest = self.pools[agent].latest
+                if latest.iteration == k + 1 and latest.param_hash == parameter_hash(StoredPolicy.of(model)):
+                    continue  # added already: the first player's with alternating updates, or before a run was killed
+                # Iteration numbers start at 1: the uniform initial member is iteration 0.
                 self.pools[agent].add(model, iteration=k + 1)
 
     def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
