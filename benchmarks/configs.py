@@ -87,6 +87,8 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL radius=0.5": (DiffusionQL, {"refinement_radius": 0.5}),
     "DiffusionQL T=5": (DiffusionQL, {"n_diffusion_steps": 5}),
     "DiffusionQL lr=1e-3": (DiffusionQL, {"learning_rate": 1e-3}),
+    # Same training as "DiffusionQL"; the deterministic action is the best of 8 observation-keyed samples by the critics.
+    "DiffusionQL best-of-8": (DiffusionQL, {"policy_kwargs": {"deterministic_candidates": 8}}),
     # The defaults before exploration noise, the DDIM deterministic action and the refinement warm-up.
     "DiffusionQL previous defaults": (
         DiffusionQL,

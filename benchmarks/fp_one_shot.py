@@ -11,6 +11,7 @@ threshold.
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --weightings self_play --seeds 0 1 2
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --updates simultaneous alternating
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --warm-start   # buffer kept too
+    python benchmarks/fp_one_shot.py run --algos DiffusionQL SAC TD3 --weightings nash          # PSRO's Nash meta-solver
     python benchmarks/fp_one_shot.py summary --game-threshold hide_and_seek=0.5 saddle=0.05 sum_game_2d=0.6
 """
 
@@ -113,7 +114,13 @@ def summary(args: argparse.Namespace) -> None:
             continue
         n_iterations = max(curve.shape[1] for curve, _ in runs.values())
         ideal = matrix_fictitious_play(game.payoff_matrix(), n_iterations)
-        ideal_alternating = matrix_fictitious_play(game.payoff_matrix(), n_iterations, update="alternating")
+        exact_rows = {
+            "exact, alternating": matrix_fictitious_play(game.payoff_matrix(), n_iterations, update="alternating"),
+            "exact, nash": matrix_fictitious_play(game.payoff_matrix(), n_iterations, weighting="nash"),
+            "exact, nash, alternating": matrix_fictitious_play(
+                game.payoff_matrix(), n_iterations, weighting="nash", update="alternating"
+            ),
+        }
         print(f"\n### {game_dir.name}: exact NashConv per iteration (mean ± standard error over seeds)\n")
         print(
             "| learner | seeds | "
@@ -126,9 +133,10 @@ def summary(args: argparse.Namespace) -> None:
         # Exact best responses take no environment steps: their cell gives the iteration instead.
         ideal_cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
         print("| exact best responses (grid) | - | " + " | ".join(f"{v:.3f}" for v in ideal) + f" | {ideal_cell} |")
-        below = np.flatnonzero(ideal_alternating < threshold)
-        cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
-        print("| exact, alternating | - | " + " | ".join(f"{v:.3f}" for v in ideal_alternating) + f" | {cell} |")
+        for label, curve in exact_rows.items():
+            below = np.flatnonzero(curve < threshold)
+            cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
+            print(f"| {label} | - | " + " | ".join(f"{v:.3f}" for v in curve) + f" | {cell} |")
         for name, (curves, steps) in runs.items():
             mean = curves.mean(axis=0)
             se = curves.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros_like(mean)

@@ -30,6 +30,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_difffp.algorithms import ALGORITHMS
 from sb3_difffp.fictitious_play.run_directory import RunFolderInUseError
+from sb3_difffp.fictitious_play.weighting import WEIGHTINGS
 
 # `sb3-difffp train` without rich: a line this often.
 PROGRESS_SECONDS = 5.0
@@ -143,10 +144,13 @@ def _fp(args: argparse.Namespace) -> int:
     config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT, args.trust_code)
     if args.update is not None:
         config.update = args.update
+    if args.weighting is not None:
+        config.weighting = args.weighting
     name = Path(args.config).stem if args.config is not None else "default"
     out = Path(args.out) if args.out is not None else Path("runs") / name
     print(
-        f"fictitious play: {config.game}, {config.algo} best responses ({config.update}), {config.n_iterations} "
+        f"fictitious play: {config.game}, {config.algo} best responses ({config.update}, {config.weighting}), "
+        f"{config.n_iterations} "
         f"iterations of {config.br_timesteps} steps, seeds {config.seeds} -> {out}"
     )
     th.set_num_threads(args.threads)
@@ -337,6 +341,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["simultaneous", "alternating"],
         default=None,
         help="the best responses' order, in place of the config's update (default: the config's)",
+    )
+    fp.add_argument(
+        "--weighting",
+        choices=list(WEIGHTINGS),
+        default=None,
+        help="the averaging rule, in place of the config's weighting; nash: the meta-game's equilibrium (zero-sum games)",
     )
     fp.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")

@@ -118,7 +118,7 @@ def test_rl_zoo_style_hyperparams():
         ({"algo": "ppo"}, "unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3"),
         ({"algo": "stable_baselines3:PPO"}, "not an SB3 off-policy algorithm"),
         ({"algo": {"player_0": "sac"}}, r"per player must name exactly the game's players \['player_0', 'player_1'\]"),
-        ({"weighting": "uniform"}, "'weighting' is 'uniform': choose one of fictitious, linear, self_play"),
+        ({"weighting": "uniform"}, "'weighting' is 'uniform': choose one of fictitious, linear, self_play, nash"),
         ({"update": "both"}, "'update' is 'both': choose one of simultaneous, alternating"),
         ({"n_iterations": 0}, "'n_iterations' must be an integer >= 1"),
         ({"br_timesteps": 1.5}, "'br_timesteps' must be an integer >= 1"),
@@ -465,6 +465,17 @@ def test_fp_update_option_overrides_the_config(tmp_path):
     assert json.loads((tmp_path / "run" / "seed0" / "run.json").read_text())["fingerprint"]["update"] == "alternating"
     # The same folder with the config's own order is another run.
     assert main(["fp", str(config), "--out", str(tmp_path / "run"), "--verbose", "0"]) == 2
+
+
+def test_fp_weighting_option_overrides_the_config(tmp_path):
+    config = write(tmp_path / "tiny.yml", dict(TINY, n_iterations=1))
+    assert main(["fp", str(config), "--out", str(tmp_path / "run"), "--weighting", "nash", "--verbose", "0"]) == 0
+    assert yaml.safe_load((tmp_path / "run" / "config.yml").read_text())["weighting"] == "nash"
+    manifest = json.loads((tmp_path / "run" / "seed0" / "pools" / "player_0" / "manifest.json").read_text())
+    assert manifest["weighting"] == "nash" and (tmp_path / "run" / "seed0" / "payoffs.json").is_file()
+    # Racing's default reward is not zero-sum: refused in one line before anything is trained.
+    racing = write(tmp_path / "racing.yml", dict(TINY, game="racing", weighting="nash"))
+    assert main(["fp", str(racing), "--out", str(tmp_path / "racing"), "--verbose", "0"]) == 2
 
 
 def test_check_of_the_learners_leaves_the_random_streams_alone():

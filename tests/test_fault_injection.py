@@ -98,8 +98,9 @@ def child(argv: list[str]) -> None:
 
     th.set_num_threads(1)
     save_dir, stage, n, name = Path(argv[0]), argv[1], int(argv[2]), argv[3] if len(argv) > 3 else ""
+    weighting = argv[4] if len(argv) > 4 else "fictitious"
     install_kill(stage, n, name)
-    make_run(save_dir).learn()
+    make_run(save_dir, weighting=weighting).learn()
 
 
 def run_child(*args: Any, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -121,6 +122,7 @@ def folder_state(save_dir: Path) -> dict[str, Any]:
         "progress": [{key: value for key, value in row.items() if key != "seconds"} for row in progress],
         "manifests": {agent: json.loads((save_dir / "pools" / agent / "manifest.json").read_text()) for agent in AGENTS},
         "run": json.loads((save_dir / "run.json").read_text()),
+        "payoffs": json.loads((save_dir / "payoffs.json").read_text()),
         "files": sorted(
             str(path.relative_to(save_dir)) for path in save_dir.rglob("*") if path.is_file() and path.name != "run.lock"
         ),
@@ -133,19 +135,21 @@ def uninterrupted(tmp_path_factory) -> dict[str, Any]:
     make_run(save_dir).learn()
     state = folder_state(save_dir)
     assert state["files"] == sorted(
-        ["history.json", "progress.csv", "run.json"]
+        ["history.json", "payoffs.json", "progress.csv", "run.json"]
         + [f"pools/{agent}/manifest.json" for agent in AGENTS]
         + [f"pools/{agent}/iteration_000{k}.{ext}" for agent in AGENTS for k in (1, 2) for ext in ("json", "safetensors")]
     )
     return state
 
 
-def kill_and_resume(save_dir: Path, uninterrupted: dict[str, Any], stage: str, n: int, name: str = "") -> None:
-    killed = run_child(save_dir, stage, n, name)
+def kill_and_resume(
+    save_dir: Path, uninterrupted: dict[str, Any], stage: str, n: int, name: str = "", weighting: str = "fictitious"
+) -> None:
+    killed = run_child(save_dir, stage, n, name, weighting)
     assert killed.returncode == -signal.SIGKILL, killed.stderr
     owner = json.loads((save_dir / "run.lock.owner").read_text())  # the dead holder's sidecar is left behind
     assert owner["pid"] != os.getpid()
-    resumed = make_run(save_dir).learn()  # the lock of the killed process was released by its death
+    resumed = make_run(save_dir, weighting=weighting).learn()  # the lock of the killed process was released by its death
     assert resumed.iteration == 2
     assert not (save_dir / "run.lock.owner").exists()
     assert folder_state(save_dir) == uninterrupted
@@ -155,6 +159,7 @@ FAST_STAGES = [
     ("add", 4, ""),  # between the two players' pool additions of iteration 2
     ("history", 2, ""),  # after iteration 2's pools' update, before its history write
     ("rename", 5, "manifest.json"),  # inside the rename of player_0's manifest of iteration 2: files written, not listed
+    ("rename", 3, "payoffs.json"),  # inside the payoff table's rename of iteration 2: its new pairs played, not kept
 ]
 SLOW_STAGES = [
     ("staged", 1, ""),  # after player_0's first best response is staged
@@ -177,6 +182,24 @@ def test_a_run_killed_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted, s
 @pytest.mark.parametrize("stage, n, name", SLOW_STAGES)
 def test_a_run_killed_at_any_stage_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted, stage, n, name):
     kill_and_resume(tmp_path, uninterrupted, stage, n, name)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_nash(tmp_path_factory) -> dict[str, Any]:
+    save_dir = tmp_path_factory.mktemp("uninterrupted_nash")
+    make_run(save_dir, weighting="nash").learn()
+    return folder_state(save_dir)
+
+
+@pytest.mark.parametrize(
+    "stage, n, name",
+    [
+        ("add", 4, ""),  # between the two players' pool additions of iteration 2: player_1's weights not yet rewritten
+        ("rename", 3, "payoffs.json"),  # inside the table's rename of iteration 2: its best responses listed, not kept
+    ],
+)
+def test_a_nash_run_killed_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted_nash, stage, n, name):
+    kill_and_resume(tmp_path, uninterrupted_nash, stage, n, name, weighting="nash")
 
 
 # -- two writers ----------------------------------------------------------------------------------------------------
@@ -356,9 +379,11 @@ def test_a_run_made_before_fingerprints_resumes_and_gets_one(finished):
     settings = json.loads(run_file.read_text())
     fingerprint = settings.pop("fingerprint")
     run_file.write_text(json.dumps(settings))
+    (finished / "payoffs.json").unlink()  # made before payoff tables too
     make_run(finished, eval_episodes=5)  # the old checks only
     assert json.loads(run_file.read_text())["fingerprint"]["eval_episodes"] == 5
     run_file.write_text(json.dumps(settings))
+    (finished / "payoffs.json").unlink()
     make_run(finished)
     assert json.loads(run_file.read_text())["fingerprint"] == fingerprint
 

@@ -22,6 +22,7 @@ from sb3_difffp.fictitious_play import (
     exploitability,
     fp_weights,
     parameter_hash,
+    payoffs,
     trainer,
 )
 from sb3_difffp.fictitious_play.executors import train_best_response
@@ -553,28 +554,28 @@ def test_parallel_envs_and_progress_bar(tmp_path, monkeypatch):
 
 
 def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
-    # A fake clock that only the best responses (10 s each) and the evaluations (1 s per pairing) move.
+    # A fake clock that only the best responses (10 s each) and the games of the payoff table (1 s per pair) move.
     clock = SimpleNamespace(now=0.0)
     monkeypatch.setattr(trainer, "time", SimpleNamespace(perf_counter=lambda: clock.now))
-    learn, evaluate, evaluate_profile = SAC.learn, exploitability.expected_return, exploitability.expected_returns
+    learn, play = SAC.learn, payoffs.play_episodes
+    pairs = []
 
     def slow_learn(self, *args, **kwargs):
         clock.now += 10.0
         return learn(self, *args, **kwargs)
 
-    def slow(function):
-        def timed(*args, **kwargs):
-            clock.now += 1.0
-            return function(*args, **kwargs)
-
-        return timed
+    def slow_play(env_fn, policies, n_episodes, seed):
+        clock.now += 1.0
+        pairs.append(seed)
+        return play(env_fn, policies, n_episodes, seed)
 
     monkeypatch.setattr(SAC, "learn", slow_learn)
-    monkeypatch.setattr(exploitability, "expected_return", slow(evaluate))
-    monkeypatch.setattr(exploitability, "expected_returns", slow(evaluate_profile))
-    fp = make_fp(tmp_path, n_iterations=1, eval_episodes=4).learn()
-    # Two best responses, each player's best response against the other's average, and the average profile once.
-    assert fp.history[0]["seconds"] == 2 * 10.0 + 3 * 1.0
+    monkeypatch.setattr(payoffs, "play_episodes", slow_play)
+    fp = make_fp(tmp_path, n_iterations=2, eval_episodes=4).learn()
+    # Iteration 1 plays the 2 x 2 pairs of the uniform members and the best responses; iteration 2 only the 5 pairs
+    # of its two best responses (against the other pool's 2 members and each other), never the pairs before.
+    assert [record["seconds"] for record in fp.history] == [2 * 10.0 + 4 * 1.0, 2 * 10.0 + 5 * 1.0]
+    assert len(set(pairs)) == 9 and fp.payoffs.missing() == []
 
 
 def test_bad_br_timesteps_schedule(tmp_path):

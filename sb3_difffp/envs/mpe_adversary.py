@@ -83,6 +83,7 @@ class MPEAdversaryEnv(ParallelEnv):
     :param render_mode: ``None`` or ``"rgb_array"``
     """
 
+    zero_sum = True  # the adversary receives the negative of ego's reward, in both reward modes
     metadata: dict[str, Any] = {  # noqa: RUF012
         "name": "mpe_adversary_v0",
         "render_modes": list(RENDER_MODES),

@@ -12,7 +12,7 @@ A config (``zoo_configs/fp/*.yml``)::
       policy_kwargs: "dict(net_arch=[64, 64])"
     n_iterations: 10
     br_timesteps: 800
-    weighting: fictitious          # fictitious, linear, self_play
+    weighting: fictitious          # fictitious, linear, self_play, or nash (the meta-game's equilibrium; zero-sum games)
     update: simultaneous           # simultaneous (both against pi_k) or alternating (player 1 against pi^0_{k+1})
     eval_episodes: 50
     n_envs: 1
@@ -52,7 +52,7 @@ from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, pre
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
 from sb3_difffp.fictitious_play.run_directory import ExperimentDirectory
-from sb3_difffp.fictitious_play.weighting import UPDATES, WEIGHTING_RULES
+from sb3_difffp.fictitious_play.weighting import UPDATES, WEIGHTINGS
 
 ALGOS = tuple(ALGORITHMS)
 """The learners' short names (:data:`sb3_difffp.algorithms.ALGORITHMS`)."""
@@ -166,8 +166,8 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
     for key in ("warm_start", "keep_replay_buffer"):
         if not isinstance(values[key], bool):
             raise fail(key, f"must be true or false, got {values[key]!r}.")
-    if values["weighting"] not in WEIGHTING_RULES:
-        raise fail("weighting", f"is {values['weighting']!r}: choose one of {', '.join(WEIGHTING_RULES)}.")
+    if values["weighting"] not in WEIGHTINGS:
+        raise fail("weighting", f"is {values['weighting']!r}: choose one of {', '.join(WEIGHTINGS)}.")
     if values["update"] not in UPDATES:
         raise fail("update", f"is {values['update']!r}: choose one of {', '.join(UPDATES)}.")
     seeds = values["seeds"]

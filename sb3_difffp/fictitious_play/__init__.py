@@ -2,7 +2,9 @@
 
 from sb3_difffp.fictitious_play.evaluation import expected_return, play_episodes
 from sb3_difffp.fictitious_play.exploitability import ExactGame, Exploitability, PlayerImprovement
+from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play, nash_equilibrium, solve_zero_sum
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, seeded_predict, validate_weights
+from sb3_difffp.fictitious_play.payoffs import PayoffTable, PayoffTableError
 from sb3_difffp.fictitious_play.pool import (
     CheckpointIntegrityError,
     CheckpointPool,
@@ -14,10 +16,11 @@ from sb3_difffp.fictitious_play.pool import (
     parameter_hash,
 )
 from sb3_difffp.fictitious_play.trainer import FictitiousPlay
-from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES, fp_weights, mixing_rate, resolve_weighting
+from sb3_difffp.fictitious_play.weighting import WEIGHTING_RULES, WEIGHTINGS, fp_weights, mixing_rate, resolve_weighting
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, FPOpponentWrapper
 
 __all__ = [
+    "WEIGHTINGS",
     "WEIGHTING_RULES",
     "CheckpointIntegrityError",
     "CheckpointPool",
@@ -29,6 +32,8 @@ __all__ = [
     "ManifestError",
     "MixturePolicy",
     "OldManifestError",
+    "PayoffTable",
+    "PayoffTableError",
     "PlayerImprovement",
     "PoolMember",
     "StoredPolicy",
@@ -36,10 +41,13 @@ __all__ = [
     "UntrustedClassError",
     "expected_return",
     "fp_weights",
+    "matrix_fictitious_play",
     "mixing_rate",
+    "nash_equilibrium",
     "parameter_hash",
     "play_episodes",
     "resolve_weighting",
     "seeded_predict",
+    "solve_zero_sum",
     "validate_weights",
 ]

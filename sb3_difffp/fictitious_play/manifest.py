@@ -28,7 +28,7 @@ from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.mixture import check_box, validate_weights
 from sb3_difffp.fictitious_play.policy_files import CheckpointIntegrityError as CheckpointIntegrityError
 from sb3_difffp.fictitious_play.policy_files import StoredPolicy, box_from_json, box_to_json, is_digest
-from sb3_difffp.fictitious_play.weighting import MixingRate, resolve_weighting
+from sb3_difffp.fictitious_play.weighting import MixingRate, check_weighting
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
@@ -227,7 +227,7 @@ def decode_manifest(data: Any, manifest_path: Path, trusted: frozenset[str] | bo
     weighting_callable = None
     if isinstance(stored, str):
         weighting = stored
-        resolve_weighting(stored)
+        check_weighting(stored)
     elif isinstance(stored, dict) and isinstance(stored.get("callable"), str):
         # Importing the name runs its module, so a name read from a file is imported only if trusted. Otherwise, as
         # for a lambda or a closure (which cannot be imported at all), the pool keeps the name and no rule, and add()

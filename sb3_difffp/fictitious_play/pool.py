@@ -38,16 +38,19 @@ from sb3_difffp.fictitious_play.manifest import (
     decode_manifest,
     encode_manifest,
     parameter_hash,
+    run_folder_of,
 )
 from sb3_difffp.fictitious_play.mixture import MixturePolicy, UniformRandomPolicy, check_box, validate_weights
+from sb3_difffp.fictitious_play.payoffs import PAYOFFS_FILE, PayoffTable, PayoffTableError, uniform_id
 from sb3_difffp.fictitious_play.policy_files import StoredPolicy, UntrustedClassError, trusted_names
 from sb3_difffp.fictitious_play.seeding import SupportsPredict
 from sb3_difffp.fictitious_play.weighting import (
     MixingRate,
+    check_weighting,
     fp_weights,
+    is_meta_solver,
     mix_weights,
     mixing_rate,
-    resolve_weighting,
     weighting_name,
 )
 
@@ -96,12 +99,15 @@ class CheckpointPool:
         reopen an existing pool with :meth:`load`)
     :param agent: the player whose strategy this is (recorded in the manifest)
     :param action_space: the player's Box action space, with finite bounds (the uniform member samples it)
-    :param weighting: ``"fictitious"``, ``"linear"``, ``"self_play"`` or a callable ``alpha(k)``
+    :param weighting: ``"fictitious"``, ``"linear"``, ``"self_play"`` or a callable ``alpha(k)``; or ``"nash"``, whose
+        weights are solved from ``payoffs`` whenever they are needed (the manifest's copy is not read)
     :param seed: seed of the uniform member
     :param observation_space: the player's observation space, if a Box: lets the uniform member tell a single
         observation from a batch by SB3's rule (without it, arrays of two or more dimensions are batches)
     :param trust_classes: ``"module:QualName"`` names of classes its members may name besides the allowlists (the
         learner classes of the caller's own, as :meth:`load` takes them)
+    :param payoffs: with ``weighting="nash"``, the run's payoff table (:class:`~sb3_difffp.fictitious_play.payoffs.
+        PayoffTable`), which lists the pool's members as they join
     """
 
     def __init__(
@@ -113,6 +119,7 @@ class CheckpointPool:
         seed: int = 0,
         observation_space: spaces.Box | None = None,
         trust_classes: Iterable[str] | None = None,
+        payoffs: PayoffTable | None = None,
     ):
         self.directory = Path(directory)
         self.manifest_path = self.directory / MANIFEST_NAME
@@ -130,7 +137,9 @@ class CheckpointPool:
                 "observation_space must be a gymnasium.spaces.Box or None (the manifest stores Box bounds), "
                 f"got {observation_space!r}."
             )
-        resolve_weighting(weighting)
+        check_weighting(weighting)
+        if is_meta_solver(weighting) and payoffs is None:
+            raise ValueError(f"weighting={weighting!r} needs the run's payoff table: pass payoffs=PayoffTable(...).")
         self.agent = agent
         self.action_space = check_box(action_space, "CheckpointPool (its uniform initial member)")
         self.observation_space = observation_space
@@ -139,6 +148,9 @@ class CheckpointPool:
         self._members = [PoolMember(kind="uniform", iteration=0, weight=1.0, seed=int(seed))]
         self._policies: dict[int, SupportsPredict] = {}
         self._trusted: frozenset[str] | bool = trusted_names(trust_classes, False)
+        self.payoffs = payoffs if is_meta_solver(weighting) else None
+        if self.payoffs is not None and self.payoffs.register(agent, 0, uniform_id(seed)):
+            self.payoffs.save()
         self.directory.mkdir(parents=True, exist_ok=True)
         self._write_manifest(self._members)
 
@@ -151,6 +163,7 @@ class CheckpointPool:
         weighting: str | MixingRate | None = None,
         trust_classes: Iterable[str] | None = None,
         trusted: bool = False,
+        payoffs: PayoffTable | None = None,
     ) -> "CheckpointPool":
         """
         Reopen a pool from ``directory/manifest.json``. Checkpoints are not read until :meth:`policy` needs them.
@@ -161,12 +174,14 @@ class CheckpointPool:
         :param trust_classes: ``"module:QualName"`` names of policy, algorithm or argument classes to accept besides
             the allowlists of :mod:`~sb3_difffp.fictitious_play.policy_files` (importing a class runs its module)
         :param trusted: accept any class the files name: only for a pool you trust
+        :param payoffs: for a ``"nash"`` pool, the payoff table its weights are solved from (default: the run folder's
+            ``payoffs.json``, read and checked against the pool's members)
         :raises FileNotFoundError: if there is no manifest
         :raises OldManifestError: for a version-1 pool (SB3 zips): convert it with ``sb3-difffp convert`` if you trust it
         :raises ManifestError: if the manifest is not valid JSON or not a valid pool
         """
         if weighting is not None:
-            resolve_weighting(weighting)
+            check_weighting(weighting)
         directory = Path(directory)
         manifest_path = directory / MANIFEST_NAME
         if not manifest_path.is_file():
@@ -195,18 +210,50 @@ class CheckpointPool:
                     f"or {pool.weighting!r}, not {weighting!r}."
                 )
             pool.weighting = weighting
-        pool.check_weights()
+        pool.payoffs = None
+        if is_meta_solver(pool.weighting):
+            pool.payoffs = payoffs if payoffs is not None else pool._run_payoffs()
+        # A table the caller gives may still be filled (a run whose table was lost plays its pairs again): it must
+        # list the pool's members, and the weights are solved when they are used.
+        pool.check_weights(solve=payoffs is None)
         return pool
 
-    def check_weights(self) -> None:
+    def _run_payoffs(self) -> PayoffTable:
+        path = run_folder_of(self.directory) / PAYOFFS_FILE
+        try:
+            return PayoffTable.load(path)
+        except FileNotFoundError as error:
+            raise ManifestError(
+                f"The pool at {self.directory} is weighted by {self.weighting!r}, whose weights are solved from the run's "
+                f"payoff table, but there is no {path}."
+            ) from error
+
+    def member_ids(self) -> list[str]:
+        """The members' names in a payoff table: ``"uniform:<seed>"`` for the initial member, else the parameter hash."""
+        return [uniform_id(m.seed or 0) if m.kind == "uniform" else str(m.param_hash) for m in self._members]
+
+    def check_weights(self, solve: bool = True) -> None:
         """
         Refuse weights that are not the weighting rule's for this many best responses: the weights are recomputed
         from the rule (``fp_weights``), not trusted from the manifest. A pool whose rule is a callable that cannot be
         imported by name, reopened without ``weighting=``, is not checked (its rule is unknown).
 
+        A ``"nash"`` pool's weights are solved from the payoff table instead (never read from the manifest): the table
+        must list the pool's members in order, and (with ``solve``) have played their pairs.
+
         :raises ManifestError: naming the manifest, with the weights it holds and the rule's
         """
         if self.weighting is None:
+            return
+        if self.payoffs is not None:
+            try:
+                self.payoffs.check_pool(self.agent, self.member_ids())
+                if solve:
+                    self.payoffs.nash_weights(self.agent, self.n_best_responses)
+            except PayoffTableError as error:
+                raise ManifestError(
+                    f"The weights of the pool manifest {self.manifest_path} cannot be solved: {error}"
+                ) from error
             return
         expected = fp_weights(self.weighting, self.n_best_responses)
         if not np.allclose(self.weights, expected, rtol=1e-9, atol=1e-12):
@@ -231,11 +278,20 @@ class CheckpointPool:
     @property
     def members(self) -> list[PoolMember]:
         """The members, the uniform initial member first (a copy: records are read-only)."""
-        return list(self._members)
+        if self.payoffs is None:
+            return list(self._members)
+        return [dataclasses.replace(m, weight=float(w)) for m, w in zip(self._members, self.weights)]
+
+    @property
+    def iterations(self) -> list[int]:
+        """The members' iterations, in member order (0 for the initial member)."""
+        return [member.iteration for member in self._members]
 
     @property
     def weights(self) -> np.ndarray:
-        """The members' weights, in member order (a new array)."""
+        """The members' weights, in member order (a new array): for ``"nash"``, solved from the payoff table now."""
+        if self.payoffs is not None:
+            return self.payoffs.nash_weights(self.agent, self.n_best_responses)
         return np.array([member.weight for member in self._members], dtype=np.float64)
 
     @property
@@ -299,6 +355,16 @@ class CheckpointPool:
             )
         return policy
 
+    def weights_after(self, n_best_responses: int) -> np.ndarray:
+        """
+        The weights of the initial member and the first ``n_best_responses`` best responses, by the pool's rule: the
+        average strategy after that many iterations (all members' weights, zeros included).
+        """
+        if self.payoffs is not None:
+            return self.payoffs.nash_weights(self.agent, n_best_responses)
+        assert self.weighting is not None
+        return fp_weights(self.weighting, n_best_responses)
+
     def mixture(self, seed: int | None = None, n_best_responses: int | None = None, **kwargs: Any) -> MixturePolicy:
         """
         The average strategy: a :class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy` over the members of
@@ -322,7 +388,7 @@ class CheckpointPool:
                     f"The pool at {self.directory} was built with the weighting callable {self._weighting_callable!r}: "
                     f"reopen it with CheckpointPool.load({str(self.directory)!r}, weighting=...) to rebuild past weights."
                 )
-            weights = fp_weights(self.weighting, int(n_best_responses))
+            weights = self.weights_after(int(n_best_responses))
         indices = np.flatnonzero(weights > 0)
         kwargs.setdefault("observation_space", self.observation_space)
         return MixturePolicy([self.policy(int(i)) for i in indices], weights[indices], seed=seed, member_ids=indices, **kwargs)
@@ -376,7 +442,19 @@ class CheckpointPool:
             raise ValueError(f"The policy of {policy.arguments.policy_class} does not rebuild with the same parameters.")
 
         # Everything that can refuse the model runs before anything is written.
-        if replace:
+        if self.payoffs is not None:
+            position = len(self._members) - 1 if replace else len(self._members)
+            listed = self.payoffs.members[self.agent]
+            if position >= len(listed) or listed[position] != digest:
+                raise ValueError(
+                    f"The payoff table {self.payoffs.path} does not list this best response as {self.agent!r}'s member "
+                    f"{position}: register it and play its pairs first (PayoffTable.register, PayoffTable.play), as "
+                    "FictitiousPlay does."
+                )
+            weights = self.payoffs.nash_weights(self.agent, position)  # refuses pairs not played
+            members = [dataclasses.replace(m, weight=float(w)) for m, w in zip(self._members[:position], weights[:-1])]
+            weight = float(weights[-1])
+        elif replace:
             members = self._members[:-1]
             weight = latest.weight
         else:
@@ -409,6 +487,14 @@ class CheckpointPool:
             self.agent, self.weighting, self._weighting_callable, self.observation_space, self.action_space, members
         )
         return encode_manifest(manifest)
+
+    def write_weights(self) -> None:
+        """Rewrite the manifest with the weights as they are now: a ``"nash"`` pool's change as the other pool grows
+        (the manifest's copy is for readers; the weights are solved from the payoff table whenever they are used)."""
+        members = self.members
+        if [m.weight for m in members] != [m.weight for m in self._members]:
+            self._members = members
+            self._write_manifest(members)
 
     def _write_manifest(self, members: list[PoolMember]) -> None:
         assert all(math.isfinite(member.weight) for member in members)

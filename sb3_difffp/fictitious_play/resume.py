@@ -83,7 +83,7 @@ def check_progress(
                 f"The pool manifest {pool.manifest_path} has the weighting {stored_rule!r}, this run {rule!r}: resume "
                 "with the same settings or choose another save_dir."
             )
-        iterations = [member.iteration for member in pool.members]
+        iterations = pool.iterations
         if iterations != list(range(len(iterations))):
             raise ValueError(
                 f"The pool manifest {pool.manifest_path} lists the iterations {iterations}, not 0, 1, 2, ...: a member "

@@ -30,6 +30,7 @@ from typing import Any
 import filelock
 
 from sb3_difffp.common.io import DamagedFileError, read_json, remove_temporaries, write_atomically, write_json_atomically
+from sb3_difffp.fictitious_play.payoffs import PAYOFFS_FILE
 
 RUN_FILE = "run.json"
 LOCK_FILE = "run.lock"
@@ -142,6 +143,11 @@ class RunDirectory:
     @property
     def progress_file(self) -> Path:
         return self.path / PROGRESS_FILE
+
+    @property
+    def payoffs_file(self) -> Path:
+        """The payoff table of every pair of members (:mod:`~sb3_difffp.fictitious_play.payoffs`)."""
+        return self.path / PAYOFFS_FILE
 
     @property
     def staging(self) -> Path:

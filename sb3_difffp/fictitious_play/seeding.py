@@ -7,6 +7,8 @@ so that adding a step (an evaluation, a reference scoring, an exact NashConv) le
 - :func:`evaluation_seed`: the games on which Eq. 3 scores the profile of iteration k;
 - :func:`reference_best_response_seed`: a scoring learner's best response (``reference_learner``,
   :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score`), apart from the run's own;
+- :func:`pair_seed`: the games of one pair of pool members in the run's payoff table
+  (:mod:`~sb3_difffp.fictitious_play.payoffs`), the same whenever the pair is played;
 - :func:`exact_sample_seed`: the action samples of one mixture member for the exact NashConv of a one-shot game;
 - :func:`episode_seed`: the game of one evaluation episode;
 - :func:`draw_seed` and :func:`game_seed`: a seed drawn from a ``numpy.random.Generator``, for one policy call and
@@ -32,6 +34,8 @@ GAME_SEED_BOUND = 2**31 - 1
 N_PLAYERS = 2
 # The exact NashConv's sample streams start at this "iteration", far beyond any run's.
 _EXACT_SAMPLE_OFFSET = 10_000
+# The payoff table's pair streams start at this "iteration", beyond the exact samples'.
+_PAIR_OFFSET = 20_000
 
 
 def _stream(seed: int, first: int, second: int) -> int:
@@ -56,6 +60,12 @@ def reference_best_response_seed(seed: int, iteration: int, player: int, n_playe
 def exact_sample_seed(seed: int, player: int, member: int) -> int:
     """The seed of the action samples of mixture member ``member`` (its position) of ``player``, for the exact NashConv."""
     return _stream(seed, _EXACT_SAMPLE_OFFSET + player, member)
+
+
+def pair_seed(seed: int, row: int, column: int) -> int:
+    """The seed of the games of player 0's member ``row`` against player 1's member ``column`` (their iterations)."""
+    # Below 2**31: the games are reset with this seed plus the episode's index.
+    return _stream(seed, _PAIR_OFFSET + row, column) % (GAME_SEED_BOUND // 2)
 
 
 def episode_seed(seed: int, episode: int) -> int:

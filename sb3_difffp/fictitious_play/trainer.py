@@ -11,7 +11,9 @@ One iteration k, in OpenSpiel's two named steps:
 
 Between the two, the profile ``pi_k`` the best responses were trained against is scored (Eq. 3):
 ``eps_i = f_i(BR^i_{k+1}, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, undiscounted, every mixture evaluated exactly by its
-weights over the same evaluation seeds (the scorings are in :mod:`~sb3_difffp.fictitious_play.exploitability`). On
+weights from the run's payoff table (:mod:`~sb3_difffp.fictitious_play.payoffs`), in which every pair of members is
+played once, on games seeded for the pair: an iteration plays its best responses against the other pool's members
+and each other, never the pairs before (the scorings are in :mod:`~sb3_difffp.fictitious_play.exploitability`). On
 games with an exact analysis (an :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, the one-shot games)
 the exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
 
@@ -51,16 +53,17 @@ from sb3_difffp.fictitious_play.executors import (
     run_jobs,
     staged_learner_state,
 )
-from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns
+from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns, table_exploitability
 from sb3_difffp.fictitious_play.fingerprint import as_stored, stable
 from sb3_difffp.fictitious_play.history import TensorboardHistory
 from sb3_difffp.fictitious_play.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy, parameter_hash
 from sb3_difffp.fictitious_play.resume import check_missing_pool, check_progress, check_settings
 from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 from sb3_difffp.fictitious_play.seeding import best_response_seed
-from sb3_difffp.fictitious_play.weighting import MixingRate, check_update, resolve_weighting
+from sb3_difffp.fictitious_play.weighting import MixingRate, check_update, check_weighting, is_meta_solver
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 
 __all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
@@ -76,7 +79,11 @@ class FictitiousPlay:
     :param algo_kwargs: keyword arguments of the learner (besides policy, env, seed), or a dict agent -> kwargs
     :param n_iterations: number of FP iterations K
     :param br_timesteps: environment steps of each best response, or a function of the iteration k (0-based)
-    :param weighting: the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k)
+    :param weighting: the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k); or "nash", PSRO's
+        Nash meta-solver: each pool weighted by its player's equilibrium strategy in the zero-sum meta-game among the
+        pools' members (the run's payoff table, ``payoffs.json``; ties broken toward the fictitious-play weights).
+        Zero-sum games only: a game whose ``zero_sum`` attribute is False is refused, and so is a table whose returns
+        do not sum to a constant
     :param update: the order of an iteration's best responses: ``"simultaneous"`` (Algorithm 1, both against
         ``pi_k``) or ``"alternating"`` (Gauss-Seidel: the first player's best response against ``pi^1_k`` joins its
         pool, then the second player's is trained against the updated ``pi^0_{k+1}``). With alternating updates the
@@ -140,6 +147,13 @@ class FictitiousPlay:
         self.observation_spaces = {agent: env.observation_space(agent) for agent in self.agents}
         self.action_spaces = {agent: env.action_space(agent) for agent in self.agents}
         self._exact = env if isinstance(env, ExactGame) else None
+        check_weighting(weighting)  # refuses an unknown rule now
+        if is_meta_solver(weighting) and getattr(getattr(env, "unwrapped", env), "zero_sum", None) is False:
+            env.close()
+            raise ValueError(
+                f"weighting={weighting!r} needs a zero-sum game, and this game says it is not (zero_sum=False): make it "
+                "zero-sum (racing: zero_sum=True) or choose a weighting rule such as 'fictitious'."
+            )
         if self._exact is None:
             env.close()
 
@@ -157,7 +171,6 @@ class FictitiousPlay:
                 raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
         if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
             raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
-        resolve_weighting(weighting)  # refuses an unknown rule now
         check_update(update)
         if keep_replay_buffer and not warm_start:
             raise ValueError(
@@ -203,6 +216,7 @@ class FictitiousPlay:
         self.ray_address = ray_address
 
         self.run_dir = RunDirectory(self.save_dir)
+        self.payoffs: PayoffTable
         self.pools: dict[str, CheckpointPool] = {}
         self.history: list[dict[str, Any]] = []
         with self.run_dir.lock():
@@ -268,6 +282,9 @@ class FictitiousPlay:
         settings = self._settings()
         stored = self.run_dir.read_run()
         history = self.run_dir.read_history()
+        if stored is not None:
+            check_settings(self.run_dir, stored, settings)
+        self.payoffs = PayoffTable.open(self.run_dir.payoffs_file, self.agents, self.eval_episodes, self.seed)
         existing = {agent: self._load_pool(agent) for agent in self.agents if self.run_dir.has_pool(agent)}
         if stored is None:
             done = [f"{len(history)} iterations in {self.run_dir.history_file}"] if history else []
@@ -278,13 +295,23 @@ class FictitiousPlay:
                     "or start the run in another save_dir."
                 )
             self.run_dir.write_run(settings)
-        else:
-            check_settings(self.run_dir, stored, settings)
         for agent in self.agents:
             if agent not in existing:
                 check_missing_pool(self.run_dir, agent, history, existing)
         pools = {agent: existing[agent] if agent in existing else self._new_pool(agent) for agent in self.agents}
         check_progress(self.run_dir, self.agents, self.weighting, pools, history, self.update)
+        changed = False
+        for agent, pool in pools.items():
+            self.payoffs.check_pool(agent, pool.member_ids())
+            # Exactly the pools' members: one listed ahead of its pool is listed and played again when it joins, and
+            # a run made before payoff tables lists its members now (their pairs played when they are needed).
+            changed |= self.payoffs.truncate(agent, len(pool))
+            for position, identity in enumerate(pool.member_ids()):
+                changed |= self.payoffs.register(agent, position, identity)
+        if changed:
+            self.payoffs.save()
+        if is_meta_solver(self.weighting):  # the pools' weights need their pairs: a lost table is played again
+            self.payoffs.play(self.env_fn, lambda agent, position: pools[agent].policy(position))
         if stored is not None and "fingerprint" not in stored:  # a run made before fingerprints: the checks passed
             self.run_dir.write_run({**stored, "fingerprint": settings["fingerprint"]})
         for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
@@ -296,7 +323,10 @@ class FictitiousPlay:
     def _load_pool(self, agent: str) -> CheckpointPool:
         # The run's rule, for a callable the manifest cannot name: the weights are checked against it.
         weighting = None if isinstance(self.weighting, str) else self.weighting
-        return CheckpointPool.load(self.run_dir.pool(agent), weighting=weighting, trust_classes=self._trust_classes)
+        payoffs = self.payoffs if is_meta_solver(self.weighting) else None
+        return CheckpointPool.load(
+            self.run_dir.pool(agent), weighting=weighting, trust_classes=self._trust_classes, payoffs=payoffs
+        )
 
     def _new_pool(self, agent: str) -> CheckpointPool:
         # Both pools start from the same kind of member: a uniform-random policy seeded with the run's seed.
@@ -308,6 +338,7 @@ class FictitiousPlay:
             seed=self.seed,
             observation_space=self.observation_spaces[agent],
             trust_classes=self._trust_classes,
+            payoffs=self.payoffs if is_meta_solver(self.weighting) else None,
         )
 
     def _reopen(self) -> None:
@@ -315,6 +346,10 @@ class FictitiousPlay:
         pools, history = self._open_run()
         if history != self.history or any(pools[agent].members != self.pools[agent].members for agent in self.agents):
             self.pools, self.history = pools, history
+        else:  # the same pools, with their loaded members: they solve "nash" weights from the table read now
+            for pool in self.pools.values():
+                if pool.payoffs is not None:
+                    pool.payoffs = self.payoffs
 
     @property
     def _scorer(self) -> ProfileScorer:
@@ -405,7 +440,10 @@ class FictitiousPlay:
             first, second = self.agents
             models = self._train_or_load([self._best_response_job(first, k)])
             # Line 5 for the first player now: the second best-responds to pi^0_{k+1} (Gauss-Seidel).
-            self.pools[first].add(models[first], iteration=k + 1)
+            self._record_payoffs(k, models)
+            if self.pools[first].n_best_responses == k:  # not taken before the run was stopped
+                self.pools[first].add(models[first], iteration=k + 1)
+            self._write_weights()
             models |= self._train_or_load([self._best_response_job(second, k, opponent_best_responses=k + 1)])
             return {agent: models[agent] for agent in self.agents}
         return self._train_or_load([self._best_response_job(agent, k) for agent in self.agents])
@@ -465,20 +503,49 @@ class FictitiousPlay:
             files, param_hash = staged_learner_state(path)
             keep_learner_state(path.parent, files, self.run_dir.learner_state(agent), k + 1, param_hash)
 
+    def _record_payoffs(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
+        """
+        List the best responses of iteration ``k`` as their players' members ``k + 1`` in the payoff table and play
+        every pair not played yet: each new member against the other pool's members (and the other new one).
+        """
+        changed = False
+        for agent, model in best_responses.items():
+            changed |= self.payoffs.register(agent, k + 1, parameter_hash(StoredPolicy.of(model)))
+
+        def member(agent: str, position: int) -> Any:
+            if position < len(self.pools[agent]):
+                return self.pools[agent].policy(position)
+            return best_responses[agent]
+
+        if not self.payoffs.play(self.env_fn, member) and changed:
+            self.payoffs.save()
+
+    def _write_weights(self) -> None:
+        """A ``"nash"`` pool's weights change as the other pool grows: its manifest shows them as they are now."""
+        if is_meta_solver(self.weighting):
+            for pool in self.pools.values():
+                pool.write_weights()
+
     def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
-        """Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k``."""
+        """
+        Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k`` (with ``"nash"``, the
+        pools' weights are the meta-game's equilibrium, its new pairs played first).
+        """
         with self.run_dir.lock():
+            self._record_payoffs(k, best_responses)
             for agent, model in best_responses.items():
                 latest = self.pools[agent].latest
                 if latest.iteration == k + 1 and latest.param_hash == parameter_hash(StoredPolicy.of(model)):
                     continue  # added already: the first player's with alternating updates, or before a run was killed
                 # Iteration numbers start at 1: the uniform initial member is iteration 0.
                 self.pools[agent].add(model, iteration=k + 1)
+            self._write_weights()
 
     def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
         """
         Eq. 3 for the profile ``pi_k`` the best responses were trained against:
-        ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors.
+        ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors, from the payoff
+        table (the best responses' new pairs played first).
         """
         with self.run_dir.lock():
             return self._evaluate(k, best_responses)
@@ -489,7 +556,9 @@ class FictitiousPlay:
             return json.loads(path.read_text())
         start = time.perf_counter()
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
-        result = self._scorer.learned(k, best_responses, self.eval_episodes)
+        self._record_payoffs(k, best_responses)
+        weights = {agent: self.pools[agent].weights_after(k) for agent in self.agents}
+        result = table_exploitability(self.payoffs, k, weights)
         record.update(result.record())
         if self.reference_learner is not None:
             steps = self._timesteps(k, reference=True)

@@ -43,6 +43,25 @@ WEIGHTING_RULES: dict[str, MixingRate] = {
 }
 
 
+META_SOLVERS = ("nash",)
+"""The weightings that are not mixing rates: ``"nash"`` weights each pool by the equilibrium of the empirical zero-sum
+meta-game among the pools' members (PSRO with a Nash meta-solver; :mod:`~sb3_difffp.fictitious_play.payoffs`)."""
+
+WEIGHTINGS = (*WEIGHTING_RULES, *META_SOLVERS)
+"""Every name ``weighting=`` takes."""
+
+
+def is_meta_solver(weighting: object) -> bool:
+    """Whether ``weighting`` names a meta-solver (its weights come from the payoff table, not from a mixing rate)."""
+    return isinstance(weighting, str) and weighting in META_SOLVERS
+
+
+def check_weighting(weighting: object) -> None:
+    """Refuse a weighting that is neither a name of :data:`WEIGHTINGS` nor a callable ``alpha(k)``, naming the choices."""
+    if not is_meta_solver(weighting):
+        resolve_weighting(weighting)  # type: ignore[arg-type]
+
+
 UPDATES = ("simultaneous", "alternating")
 """The orders of an iteration's two best responses: ``"simultaneous"`` (Algorithm 1: both against ``pi_k``) or
 ``"alternating"`` (Gauss-Seidel: player 0 against ``pi^1_k``, its pool updated, then player 1 against ``pi^0_{k+1}``)."""
@@ -62,17 +81,20 @@ def resolve_weighting(weighting: str | MixingRate) -> MixingRate:
     :raises ValueError: for an unknown name, listing the known ones
     """
     if isinstance(weighting, str):
+        if is_meta_solver(weighting):
+            raise ValueError(
+                f"The weighting {weighting!r} is a meta-solver, not a mixing rate: its weights are solved from the payoff "
+                "table of the pools' members (sb3_difffp.fictitious_play.payoffs)."
+            )
         if weighting not in WEIGHTING_RULES:
             raise ValueError(
-                f"Unknown weighting rule {weighting!r}: choose one of {', '.join(map(repr, WEIGHTING_RULES))}, "
+                f"Unknown weighting rule {weighting!r}: choose one of {', '.join(map(repr, WEIGHTINGS))}, "
                 "or pass a callable alpha(k) returning a mixing rate in (0, 1]."
             )
         return WEIGHTING_RULES[weighting]
     if callable(weighting):
         return weighting
-    raise ValueError(
-        f"weighting must be one of {', '.join(map(repr, WEIGHTING_RULES))} or a callable alpha(k), got {weighting!r}."
-    )
+    raise ValueError(f"weighting must be one of {', '.join(map(repr, WEIGHTINGS))} or a callable alpha(k), got {weighting!r}.")
 
 
 def weighting_name(weighting: str | MixingRate) -> str:
