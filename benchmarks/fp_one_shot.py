@@ -43,6 +43,7 @@ def run_job(
     br_timesteps: int,
     out: str,
     warm_start: bool = False,
+    deterministic_members: bool = False,
 ) -> str:
     import torch as th
     from stable_baselines3 import SAC, TD3
@@ -52,6 +53,7 @@ def run_job(
     th.set_num_threads(1)
     classes = {"DiffusionQL": DiffusionQL, "QSM": QSM, "SAC": SAC, "TD3": TD3}
     suffix = ("" if update == "simultaneous" else f"_{update}") + ("_warm" if warm_start else "")
+    suffix += "_deterministic" if deterministic_members else ""
     save_dir = Path(out) / game / f"{algo}_{weighting}{suffix}" / f"seed{seed}"
     # One-shot games: every step is an episode, gamma is irrelevant; the same small networks for every learner.
     kwargs = {"learning_starts": 100, "policy_kwargs": {"net_arch": [64, 64]}}
@@ -65,6 +67,7 @@ def run_job(
         update=update,
         warm_start=warm_start,
         keep_replay_buffer=warm_start,
+        deterministic_members=deterministic_members,
         save_dir=save_dir,
         seed=seed,
         eval_episodes=100,
@@ -75,7 +78,18 @@ def run_job(
 
 def run(args: argparse.Namespace) -> None:
     jobs = [
-        (game, algo, weighting, update, seed, args.iterations, args.br_timesteps, args.out, args.warm_start)
+        (
+            game,
+            algo,
+            weighting,
+            update,
+            seed,
+            args.iterations,
+            args.br_timesteps,
+            args.out,
+            args.warm_start,
+            args.deterministic_members,
+        )
         for seed in args.seeds
         for game in args.games
         for weighting in args.weightings
@@ -166,6 +180,9 @@ def main() -> None:
     run_parser.add_argument("--updates", nargs="*", default=["simultaneous"], choices=["simultaneous", "alternating"])
     run_parser.add_argument(
         "--warm-start", action="store_true", help="warm starts that keep the optimizers and the replay buffer"
+    )
+    run_parser.add_argument(
+        "--deterministic-members", action="store_true", help="the pools' members play their deterministic actions"
     )
     run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
     run_parser.add_argument("--iterations", type=int, default=10)

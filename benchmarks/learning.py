@@ -84,14 +84,21 @@ def run_job(
         model.learn(checkpoint - model.num_timesteps, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - start
         returns = {}
-        for mode in ("deterministic", "stochastic"):
+        candidates = getattr(model.policy, "deterministic_candidates", 1)
+        # A best-of-N deterministic action is also scored as one sample (N = 1): the same training, both actions. Neither
+        # draws from torch's generator, so the training after the checkpoint is the same.
+        modes = ("deterministic", "stochastic", "one_sample") if candidates > 1 else ("deterministic", "stochastic")
+        for mode in modes:
             eval_env = Monitor(gym.make(env_id))
             eval_env.reset(seed=10_000 + seed)
             eval_env.action_space.seed(10_000 + seed)
-            mean_return, _ = evaluate_policy(
-                model, eval_env, n_eval_episodes=eval_episodes, deterministic=mode == "deterministic"
-            )
+            model.policy.deterministic_candidates = 1 if mode == "one_sample" else candidates
+            deterministic = mode != "stochastic"
+            mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=deterministic)
             returns[mode] = float(mean_return)
+        if candidates > 1:
+            model.policy.deterministic_candidates = candidates
+            record.setdefault("evals_one_sample", {})[str(checkpoint)] = returns["one_sample"]
         record["evals"][str(checkpoint)] = returns["deterministic"]
         record.setdefault("evals_stochastic", {})[str(checkpoint)] = returns["stochastic"]
         record["train_seconds"][str(checkpoint)] = train_seconds
@@ -157,7 +164,10 @@ def summary(args: argparse.Namespace) -> None:
     checkpoints = sorted({int(c) for r in records for c in r["evals"]})
     if args.checkpoints:
         checkpoints = [c for c in checkpoints if c in args.checkpoints]
-    for title, key in (("deterministic", "evals"), ("stochastic", "evals_stochastic")):
+    tables = [("deterministic", "evals"), ("stochastic", "evals_stochastic")]
+    if any("evals_one_sample" in r for r in records):
+        tables.append(("deterministic, one sample (best-of-N configurations)", "evals_one_sample"))
+    for title, key in tables:
         print(f"\n{title} evaluation: mean ± 95% t-interval over seeds; IQM [95% bootstrap interval]\n")
         header = "| configuration | seeds | " + " | ".join(f"{c // 1000}k mean | {c // 1000}k IQM" for c in checkpoints)
         print(header + " |")

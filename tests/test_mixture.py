@@ -276,6 +276,21 @@ def test_stacked_members_act_as_the_members_themselves(deterministic):
             np.testing.assert_allclose(actions, own, rtol=0, atol=1e-5)
 
 
+def test_best_of_n_members_stack_their_samples_and_choose_their_deterministic_actions_alone():
+    # deterministic_candidates > 1: the deterministic action is chosen by each member's critics, so it is not stacked;
+    # samples are, and both equal the member's own.
+    members = diffusion_members(3)
+    for member in members:
+        member.policy.deterministic_candidates = 4
+    mixture = MixturePolicy(members, [1, 1, 1], seed=0)
+    assert mixture._stack() is not None
+    batches = [np.random.default_rng(n).normal(size=(n, 3)).astype(np.float32) for n in (2, 4, 1)]
+    for deterministic in (False, True):
+        actions = mixture.predict_members([0, 1, 2], batches, [1, 2, 3], deterministic)
+        for member, obs, seed, action in zip((0, 1, 2), batches, (1, 2, 3), actions):
+            np.testing.assert_allclose(action, mixture.predict_member(member, obs, seed, deterministic), rtol=0, atol=1e-5)
+
+
 def test_members_that_cannot_share_a_chain_are_called_one_by_one():
     sac = SAC("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs=dict(net_arch=[8]))
     assert MixturePolicy([sac, *diffusion_members(1)], [1, 1])._stack() is None

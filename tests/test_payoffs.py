@@ -18,8 +18,10 @@ from sb3_difffp.fictitious_play import (
     PayoffTableError,
     matrix_fictitious_play,
     nash_equilibrium,
+    seeding,
 )
 from sb3_difffp.fictitious_play.pool import parameter_hash
+from sb3_difffp.fictitious_play.seeding import seeded_predict
 
 RPS = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
 
@@ -279,3 +281,32 @@ def test_nash_on_a_general_sum_game_is_refused(tmp_path):
         FictitiousPlay(parallel_env, SAC, weighting="nash", save_dir=tmp_path)
     with pytest.raises(ValueError, match="Unknown weighting rule 'nahs'"):
         FictitiousPlay(hide_and_seek, SAC, weighting="nahs", save_dir=tmp_path)
+
+
+def test_deterministic_members_play_their_deterministic_actions(tmp_path):
+    fp = make_nash_fp(tmp_path / "run", n_iterations=1, deterministic_members=True).learn()
+    table = PayoffTable.load(tmp_path / "run" / "payoffs.json")
+    assert table.deterministic is True
+    zero = np.zeros((1, 1), dtype=np.float32)
+    a, b = (fp.pools[agent].policy(1).predict(zero, deterministic=True)[0] for agent in fp.agents)
+    # Best response against best response: one pure profile, the same return in every game.
+    means, variances = table.block("player_0", 2, 2)
+    assert means[1, 1] == pytest.approx(float(hide_and_seek().payoff(a.reshape(1, -1), b.reshape(1, -1))[0]), abs=1e-6)
+    assert variances[1, 1] == pytest.approx(0.0, abs=1e-12)
+    # The exact NashConv of the updated profile: each best response a point mass at its deterministic action.
+    game = hide_and_seek()
+    samples = {}
+    for index, agent in enumerate(fp.agents):
+        mixture = fp.pools[agent].mixture()
+        actions, weights = [], []
+        for position, (member, weight) in enumerate(zip(mixture.policies, mixture.weights)):
+            observation = np.zeros((fp.eval_episodes, 1), dtype=np.float32)
+            seed = seeding.exact_sample_seed(fp.seed, index, position)
+            actions.append(seeded_predict(member, observation, seed, deterministic=True)[0].reshape(-1, 1))
+            weights.append(np.full(fp.eval_episodes, weight / fp.eval_episodes))
+        samples[agent] = (np.concatenate(actions), np.concatenate(weights))
+    (x, wx), (y, wy) = samples.values()
+    assert fp.history[0]["nash_conv"] == pytest.approx(game.nash_conv(x, y, wx, wy))
+    # Another choice of actions is another run.
+    with pytest.raises(ValueError, match="deterministic_members"):
+        make_nash_fp(tmp_path / "run", n_iterations=1)

@@ -350,12 +350,12 @@ class DiffusionPolicy(BasePolicy):
 def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:
     """
     The members' denoisers stacked for :func:`predict_stacked`, or None where they cannot share one chain: other
-    noise schedules or clipping, other action spaces or architectures, or a device other than the CPU.
+    noise schedules or clipping, other action spaces or architectures, or a device other than the CPU. (A
+    deterministic action of the best of several candidates needs the critics: :func:`predict_stacked` does not give
+    it, see :func:`stacks_deterministic`.)
     """
     actors = [policy.actor for policy in policies]
     first = actors[0]
-    if any(policy.deterministic_candidates > 1 for policy in policies):  # their deterministic action needs the critics
-        return None
     same = all(
         (actor.n_diffusion_steps, actor.beta_schedule, actor.sample_clip) == (first.n_diffusion_steps, first.beta_schedule,
                                                                               first.sample_clip)
@@ -369,6 +369,12 @@ def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:
         return StackedDenoiser([actor.denoiser for actor in actors])
     except ValueError:  # another architecture
         return None
+
+
+def stacks_deterministic(policies: list[DiffusionPolicy]) -> bool:
+    """Whether :func:`predict_stacked` gives these policies' deterministic actions: not where one is a best of
+    several candidates by the critics (``deterministic_candidates > 1``)."""
+    return all(policy.deterministic_candidates == 1 for policy in policies)
 
 
 def predict_stacked(

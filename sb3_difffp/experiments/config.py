@@ -17,6 +17,7 @@ A config (``zoo_configs/fp/*.yml``)::
     eval_episodes: 50
     n_envs: 1
     warm_start: false
+    deterministic_members: false   # true: the pools' members play their deterministic actions
     seeds: [0, 1, 2]
 
 ``hyperparams`` may also be one dict per player (keyed by the game's player names), or ``{zoo: ENV_ID}`` to take
@@ -66,6 +67,7 @@ OPTIONAL_KEYS = {
     "n_envs": 1,
     "warm_start": False,
     "keep_replay_buffer": False,
+    "deterministic_members": False,
     "seeds": [0],
     "policy": "MlpPolicy",
 }
@@ -87,6 +89,7 @@ class ExperimentConfig:
     n_envs: int = 1
     warm_start: bool = False
     keep_replay_buffer: bool = False
+    deterministic_members: bool = False
     seeds: list[int] = field(default_factory=lambda: [0])
     policy: str = "MlpPolicy"
     source: str = "<dict>"
@@ -163,7 +166,7 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
     for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
         if not is_int(values[key]) or values[key] < 1:
             raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
-    for key in ("warm_start", "keep_replay_buffer"):
+    for key in ("warm_start", "keep_replay_buffer", "deterministic_members"):
         if not isinstance(values[key], bool):
             raise fail(key, f"must be true or false, got {values[key]!r}.")
     if values["weighting"] not in WEIGHTINGS:
@@ -345,6 +348,7 @@ def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed:
         n_envs=config.n_envs,
         warm_start=config.warm_start,
         keep_replay_buffer=config.keep_replay_buffer,
+        deterministic_members=config.deterministic_members,
         policy=config.policy,
         **kwargs,
     )

@@ -97,6 +97,7 @@ def expected_returns(
     policies: dict[str, Any],
     n_episodes: int,
     seed: int = 0,
+    deterministic: bool = False,
 ) -> dict[str, tuple[float, float]]:
     """
     Both players' expected undiscounted returns of a profile, exact over both mixtures' weights: every pair of
@@ -104,6 +105,7 @@ def expected_returns(
     weight. The standard errors combine the pairs' by their weights, as if independent.
 
     :param policies: agent name -> a policy or a MixturePolicy, one per player
+    :param deterministic: every member plays its deterministic action
     :return: agent name -> (mean, standard error)
     """
     agents = list(policies)
@@ -117,7 +119,7 @@ def expected_returns(
         for other_member, other_weight in zip(strategies[second].policies, strategies[second].weights):
             if other_weight == 0:
                 continue
-            returns = play_episodes(env_fn, {first: member, second: other_member}, n_episodes, seed)
+            returns = play_episodes(env_fn, {first: member, second: other_member}, n_episodes, seed, deterministic)
             w = weight * other_weight
             for agent in agents:
                 means[agent] += w * returns[agent].mean()
@@ -132,6 +134,7 @@ def expected_return(
     opponent: Any,
     n_episodes: int,
     seed: int = 0,
+    deterministic: bool = False,
 ) -> tuple[float, float]:
     """
     ``f_agent(policy, opponent)``: the agent's expected undiscounted return, exact over both mixtures' weights
@@ -142,4 +145,4 @@ def expected_return(
     env = env_fn()
     other = next(a for a in env.possible_agents if a != agent)
     env.close()
-    return expected_returns(env_fn, {agent: policy, other: opponent}, n_episodes, seed)[agent]
+    return expected_returns(env_fn, {agent: policy, other: opponent}, n_episodes, seed, deterministic)[agent]

@@ -73,6 +73,8 @@ class BestResponseJob:
     :param keep_replay_buffer: with ``save_state``, the replay buffer too
     :param warm_start_state: with ``warm_start_from``, the learner state to continue from: (its folder, its files and
         digests); None: fresh optimizers and an empty buffer
+    :param deterministic_opponent: the opponent's members play their deterministic actions (``deterministic_members``
+        of the run)
     """
 
     env_fn: Callable[[], ParallelEnv]
@@ -93,6 +95,7 @@ class BestResponseJob:
     save_state: bool = False
     keep_replay_buffer: bool = False
     warm_start_state: tuple[Path, dict[str, str]] | None = None
+    deterministic_opponent: bool = False
 
     def environment(self) -> FPOpponentVecEnv:
         """The learner's vectorised environment against the opponent pool as it is on disk."""
@@ -100,7 +103,7 @@ class BestResponseJob:
         opponent = (
             pool if self.opponent_best_responses is None else pool.mixture(n_best_responses=self.opponent_best_responses)
         )
-        return FPOpponentVecEnv([self.env_fn] * self.n_envs, self.agent, opponent)
+        return FPOpponentVecEnv([self.env_fn] * self.n_envs, self.agent, opponent, self.deterministic_opponent)
 
     @property
     def record_path(self) -> Path:

@@ -22,7 +22,7 @@ from gymnasium import spaces
 from stable_baselines3.common.utils import is_vectorized_observation
 
 from sb3_difffp.common.diffusion import StackedDenoiser
-from sb3_difffp.common.policies import DiffusionPolicy, predict_stacked, stack_denoisers
+from sb3_difffp.common.policies import DiffusionPolicy, predict_stacked, stack_denoisers, stacks_deterministic
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.seeding import Observation, SupportsPredict, draw_seed, seeded_predict
 
@@ -316,6 +316,8 @@ class MixturePolicy:
         """
         positions = [self._position[int(member_id)] for member_id in member_ids]
         stack = self._stack() if 1 < len(positions) == len(set(positions)) else None
+        if deterministic and stack is not None and not stacks_deterministic(self._diffusion_policies):
+            stack = None  # their deterministic actions are chosen by the critics, one member at a time
         if stack is None or any(isinstance(obs, dict) for obs in observations):
             return [self.predict_member(m, obs, seed, deterministic) for m, obs, seed in zip(member_ids, observations, seeds)]
         arrays = [np.asarray(obs) for obs in observations]

@@ -13,7 +13,7 @@ needed, never read from a manifest.
 The file, ``<run>/payoffs.json``, is inert JSON (replaced atomically)::
 
     {"format": "sb3_difffp.PayoffTable", "version": 1, "agents": ["player_0", "player_1"],
-     "episodes": 100, "seed": 0,
+     "episodes": 100, "seed": 0, "deterministic": false,
      "members": {"player_0": ["uniform:0", "<param hash of iteration 1>", ...], "player_1": [...]},
      "pairs": [[i, j, mean_0, mean_1, variance_0, variance_1], ...]}
 
@@ -64,15 +64,17 @@ class PayoffTable:
     :param agents: the two players, in order: player 0's members are the rows
     :param n_episodes: the games played per pair
     :param seed: the run's seed, which the pairs' seeds derive from
+    :param deterministic: the members play their deterministic actions (a run's ``deterministic_members``)
     """
 
-    def __init__(self, path: str | os.PathLike, agents: list[str], n_episodes: int, seed: int):
+    def __init__(self, path: str | os.PathLike, agents: list[str], n_episodes: int, seed: int, deterministic: bool = False):
         if len(agents) != 2 or len(set(agents)) != 2:
             raise ValueError(f"A payoff table needs two distinct players, got {agents!r}.")
         self.path = Path(path)
         self.agents = list(agents)
         self.n_episodes = int(n_episodes)
         self.seed = int(seed)
+        self.deterministic = bool(deterministic)
         self.members: dict[str, list[str]] = {agent: [] for agent in self.agents}
         self._pairs: dict[tuple[int, int], tuple[float, float, float, float]] = {}
         self._solutions: dict[tuple[str, int], np.ndarray] = {}
@@ -80,18 +82,21 @@ class PayoffTable:
     # ----------------------------------------------------------------------------------------------- files
 
     @classmethod
-    def open(cls, path: str | os.PathLike, agents: list[str], n_episodes: int, seed: int) -> "PayoffTable":
-        """The table at ``path`` if there is one (refused if it was made for other players, games or seed), else a new one."""
+    def open(
+        cls, path: str | os.PathLike, agents: list[str], n_episodes: int, seed: int, deterministic: bool = False
+    ) -> "PayoffTable":
+        """The table at ``path`` if there is one (refused if it was made for other players, games, seed or actions),
+        else a new one."""
         path = Path(path)
         if not path.exists():
-            return cls(path, agents, n_episodes, seed)
+            return cls(path, agents, n_episodes, seed, deterministic)
         table = cls.load(path)
-        found = (table.agents, table.n_episodes, table.seed)
-        if found != (list(agents), int(n_episodes), int(seed)):
+        found = (table.agents, table.n_episodes, table.seed, table.deterministic)
+        if found != (list(agents), int(n_episodes), int(seed), bool(deterministic)):
             raise PayoffTableError(
-                f"The payoff table {path} was made for the players {table.agents}, {table.n_episodes} episodes per pair "
-                f"and seed {table.seed}; this run has {list(agents)}, {n_episodes} and {seed}: resume with the same "
-                "settings or choose another save_dir."
+                f"The payoff table {path} was made for the players {table.agents}, {table.n_episodes} episodes per pair, "
+                f"seed {table.seed} and deterministic={table.deterministic}; this run has {list(agents)}, {n_episodes}, "
+                f"{seed} and {bool(deterministic)}: resume with the same settings or choose another save_dir."
             )
         return table
 
@@ -132,7 +137,10 @@ class PayoffTable:
             raise ValueError("agents must be a list of two names")
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in (episodes, seed)) or episodes < 1 or seed < 0:
             raise ValueError("episodes must be an integer >= 1 and seed an integer >= 0")
-        table = cls(path, agents, episodes, seed)
+        deterministic = data.get("deterministic", False)
+        if not isinstance(deterministic, bool):
+            raise ValueError("deterministic must be true or false")
+        table = cls(path, agents, episodes, seed, deterministic)
         members = data["members"]
         if not isinstance(members, dict) or sorted(members) != sorted(agents):
             raise ValueError(f"members must list the members of each of {agents}")
@@ -164,6 +172,7 @@ class PayoffTable:
             "agents": self.agents,
             "episodes": self.n_episodes,
             "seed": self.seed,
+            "deterministic": self.deterministic,
             "members": self.members,
             "pairs": [[i, j, *values] for (i, j), values in sorted(self._pairs.items())],
         }
@@ -251,7 +260,8 @@ class PayoffTable:
         first, second = self.agents
         for count, (i, j) in enumerate(missing, start=1):
             seed = pair_seed(self.seed, i, j)
-            returns = play_episodes(env_fn, {first: policy(first, i), second: policy(second, j)}, self.n_episodes, seed)
+            policies = {first: policy(first, i), second: policy(second, j)}
+            returns = play_episodes(env_fn, policies, self.n_episodes, seed, self.deterministic)
             means = [float(returns[agent].mean()) for agent in self.agents]
             variances = [float(returns[agent].var(ddof=1)) if self.n_episodes > 1 else 0.0 for agent in self.agents]
             self._pairs[(i, j)] = (*means, *variances)  # type: ignore[assignment]

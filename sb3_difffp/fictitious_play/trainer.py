@@ -98,6 +98,10 @@ class FictitiousPlay:
         torch variables (SAC's entropy coefficient), kept as inert files in ``learners/<player>/``; the step counters
         start at 0 (the warm-up and the exploration schedule run again)
     :param keep_replay_buffer: with ``warm_start``, the replay buffer too (its filled rows, as arrays; not for HER)
+    :param deterministic_members: the pools' members play their deterministic actions (``predict(deterministic=True)``)
+        wherever they act, as opponents of a best response and in every evaluation, so that an average strategy is a
+        mixture of pure strategies and its randomness is the weights' alone (PSRO's view; ``"nash"`` weights then mix
+        the members exactly as the meta-game says). Default: each member plays its own stochastic policy
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
@@ -129,6 +133,7 @@ class FictitiousPlay:
         n_envs: int = 1,
         warm_start: bool = False,
         keep_replay_buffer: bool = False,
+        deterministic_members: bool = False,
         policy: str | type = "MlpPolicy",
         torch_threads: int | None = 1,
         progress_bar: bool = False,
@@ -198,6 +203,7 @@ class FictitiousPlay:
         self.n_envs = int(n_envs)
         self.warm_start = warm_start
         self.keep_replay_buffer = keep_replay_buffer
+        self.deterministic_members = bool(deterministic_members)
         self.policy = policy
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
@@ -266,8 +272,11 @@ class FictitiousPlay:
             "reference_kwargs": stable(self.reference_kwargs),
             "reference_timesteps": stable(self.reference_timesteps),
         }
-        if self.update != "simultaneous":  # only where it differs: the runs made before the option keep their fingerprint
+        # Only where they differ from the defaults: the runs made before the options keep their fingerprint.
+        if self.update != "simultaneous":
             fingerprint["update"] = self.update
+        if self.deterministic_members:
+            fingerprint["deterministic_members"] = True
         return as_stored(fingerprint)
 
     def _open_run(self) -> tuple[dict[str, CheckpointPool], list[dict[str, Any]]]:
@@ -284,7 +293,9 @@ class FictitiousPlay:
         history = self.run_dir.read_history()
         if stored is not None:
             check_settings(self.run_dir, stored, settings)
-        self.payoffs = PayoffTable.open(self.run_dir.payoffs_file, self.agents, self.eval_episodes, self.seed)
+        self.payoffs = PayoffTable.open(
+            self.run_dir.payoffs_file, self.agents, self.eval_episodes, self.seed, self.deterministic_members
+        )
         existing = {agent: self._load_pool(agent) for agent in self.agents if self.run_dir.has_pool(agent)}
         if stored is None:
             done = [f"{len(history)} iterations in {self.run_dir.history_file}"] if history else []
@@ -354,7 +365,9 @@ class FictitiousPlay:
     @property
     def _scorer(self) -> ProfileScorer:
         """Eq. 3 for this run's profiles, with the run's settings as they are now."""
-        return ProfileScorer(self.env_fn, self.pools, self.seed, self.policy, self.n_envs, self.torch_threads)
+        return ProfileScorer(
+            self.env_fn, self.pools, self.seed, self.policy, self.n_envs, self.torch_threads, self.deterministic_members
+        )
 
     def _other(self, agent: str) -> str:
         return self.agents[1] if agent == self.agents[0] else self.agents[0]
@@ -486,6 +499,7 @@ class FictitiousPlay:
             trust_classes=self._trust_classes,
             save_state=bool(self.warm_start),
             keep_replay_buffer=bool(self.keep_replay_buffer),
+            deterministic_opponent=self.deterministic_members,
         )
         # The player's best response of the iteration before, whatever the pool holds now: a run stopped after its pools
         # took iteration k's members resumes iteration k, and must start from the same member as the first time.
