@@ -64,8 +64,18 @@ def run(layout: str, net: list[int], seed: int, kwargs: dict | None = None, trac
     model.learn(2500, callback=Trace(env.peaks) if trace else None)
     actions, _ = model.predict(np.zeros((2000, 1), dtype=np.float32), deterministic=False)
     deterministic, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+    candidates, model.policy.deterministic_candidates = model.policy.deterministic_candidates, 1
+    one_chain, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)  # draws nothing from torch
+    model.policy.deterministic_candidates = candidates
     near = [float(np.mean(np.abs(actions.ravel() - peak) < 0.15)) for peak in env.peaks]
-    return {"layout": layout, "net": net, "seed": seed, "near_peaks": near, "deterministic": float(deterministic.item())}
+    return {
+        "layout": layout,
+        "net": net,
+        "seed": seed,
+        "near_peaks": near,
+        "deterministic": float(deterministic.item()),
+        "deterministic_one_chain": float(one_chain.item()),
+    }
 
 
 def summary(out: Path) -> None:

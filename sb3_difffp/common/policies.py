@@ -177,10 +177,10 @@ class DiffusionPolicy(BasePolicy):
     :param sample_clip: clipping of the reverse chain: ``"x0"``, ``"xt"`` or ``"none"``
     :param time_embedding_dim: size of the diffusion-step embedding
     :param deterministic_seed: seed of the noise of deterministic predictions
-    :param deterministic_candidates: the deterministic action: 1 (default) for the DDIM chain from the observation's
-        start, a sample of the policy; N > 1 for the best of N such samples by the critics' ``min_j Q_j(s, a)``, the
-        policy's best guess (a sample lands between two modes as often as the policy has mass there; the best of N
-        lands on the better mode), at N chains and one critic pass per action
+    :param deterministic_candidates: the deterministic action: the best of N (default 8) DDIM samples from
+        observation-keyed starts by the critics' ``min_j Q_j(s, a)``, the policy's best guess (one sample lands
+        between two modes as often as the policy has mass there; the best of N lands on the better mode), at N chains
+        and one critic pass per action; 1 for one such sample, without the critics
     :param features_extractor_class: features extractor to use
     :param features_extractor_kwargs: keyword arguments of the features extractor
     :param normalize_images: whether to divide image observations by 255
@@ -207,7 +207,7 @@ class DiffusionPolicy(BasePolicy):
         sample_clip: SampleClip = "x0",
         time_embedding_dim: int = 16,
         deterministic_seed: int = 0,
-        deterministic_candidates: int = 1,
+        deterministic_candidates: int = 8,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,

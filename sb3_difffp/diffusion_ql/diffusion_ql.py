@@ -47,8 +47,9 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     are counted from the start, as SB3's DQN counts its exploration schedule, so a uniform-random warm-up of at least
     ``exploration_decay_steps`` (a large ``learning_starts``, as on MuJoCo) spends the large noise, and learning
     starts at the final one: there the warm-up has already explored (benchmarks/RESULTS.md). ``predict`` is the policy
-    itself: a chain sample, or with ``deterministic=True`` the deterministic DDIM chain from a start that is a
-    function of the observation. ``train/policy_spread`` logs the policy's per-state spread,
+    itself: a chain sample, or with ``deterministic=True`` its best guess: of 8 deterministic DDIM chains from starts
+    that are functions of the observation, the action the critics rate highest (``policy_kwargs=dict(
+    deterministic_candidates=1)``: the first chain alone). ``train/policy_spread`` logs the policy's per-state spread,
     ``train/exploration_noise_std`` the noise of the current step.
 
     :param policy: the policy model to use ("MlpPolicy", "CnnPolicy" for images, "MultiInputPolicy" for Dict

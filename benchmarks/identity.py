@@ -1,0 +1,53 @@
+"""SB3's continuous identity test (``tests/test_identity.py::test_continuous``, the settings it gives TD3) for the
+diffusion learners, each model scored with both deterministic actions: the best of 8 chains (the default) and one.
+
+    OMP_NUM_THREADS=1 python benchmarks/identity.py --seeds 0 1 2 3 4 --out benchmarks/logs/identity.json
+
+``IdentityEnvBox(eps=0.5)``, 400 steps, ``[64, 64]`` networks, learning rate 1e-3, gamma 0.95, seed k; QSM with SB3's
+action noise 0.1 (as the test gives TD3), DiffusionQL with its own exploration. Mean reward over 20 episodes (100 is
+perfect, the test asks for 90). The deterministic action draws nothing from torch's generator, so both scores are of
+one training.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algos", nargs="*", default=["QSM", "DiffusionQL"], choices=["QSM", "DiffusionQL"])
+    parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--out", default=str(Path(__file__).parent / "logs" / "identity.json"))
+    args = parser.parse_args()
+
+    from stable_baselines3.common.envs import IdentityEnvBox
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from sb3_difffp import QSM, DiffusionQL
+
+    th.set_num_threads(1)
+    results = {}
+    for name in args.algos:
+        for seed in args.seeds:
+            env = IdentityEnvBox(eps=0.5)
+            kwargs = dict(policy_kwargs=dict(net_arch=[64, 64]), seed=seed, gamma=0.95, learning_rate=1e-3)
+            if name == "QSM":
+                kwargs["action_noise"] = NormalActionNoise(mean=np.zeros(1), sigma=0.1 * np.ones(1))
+            model = {"QSM": QSM, "DiffusionQL": DiffusionQL}[name]("MlpPolicy", env, **kwargs).learn(400)
+            row = {}
+            for candidates in (8, 1):
+                model.policy.deterministic_candidates = candidates
+                env.reset(seed=0)
+                row[f"best_of_{candidates}"] = float(evaluate_policy(model, env, n_eval_episodes=20, warn=False)[0])
+            results[f"{name} seed {seed}"] = row
+            print(name, seed, row, flush=True)
+    Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
