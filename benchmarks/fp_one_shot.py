@@ -136,38 +136,41 @@ def summary(args: argparse.Namespace) -> None:
             ),
         }
         print(f"\n### {game_dir.name}: exact NashConv per iteration (mean ± standard error over seeds)\n")
+        levels = [thresholds.get(game_dir.name, args.threshold), *args.also_below]
         print(
             "| learner | seeds | "
             + " | ".join(str(k + 1) for k in range(n_iterations))
-            + f" | env steps to < {thresholds.get(game_dir.name, args.threshold)} |"
+            + "".join(f" | env steps to < {level}" for level in levels)
+            + " |"
         )
-        print("|---" * (n_iterations + 3) + "|")
-        threshold = thresholds.get(game_dir.name, args.threshold)
-        below = np.flatnonzero(ideal < threshold)
-        # Exact best responses take no environment steps: their cell gives the iteration instead.
-        ideal_cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
-        print("| exact best responses (grid) | - | " + " | ".join(f"{v:.3f}" for v in ideal) + f" | {ideal_cell} |")
-        for label, curve in exact_rows.items():
-            below = np.flatnonzero(curve < threshold)
-            cell = f"iteration {below[0] + 1}" if len(below) else "not reached"
-            print(f"| {label} | - | " + " | ".join(f"{v:.3f}" for v in curve) + f" | {cell} |")
+        print("|---" * (n_iterations + 2 + len(levels)) + "|")
+        # Exact best responses take no environment steps: their cells give the iteration instead.
+        for label, curve in {"exact best responses (grid)": ideal, **exact_rows}.items():
+            cells = [iteration_cell(curve, level) for level in levels]
+            print(f"| {label} | - | " + " | ".join(f"{v:.3f}" for v in curve) + "".join(f" | {c}" for c in cells) + " |")
         for name, (curves, steps) in runs.items():
             mean = curves.mean(axis=0)
             se = curves.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros_like(mean)
             # Runs still going have fewer iterations: their missing cells are dashes.
             cells = [f"{m:.3f} ± {s:.3f}" for m, s in zip(mean, se)] + ["-"] * (n_iterations - len(mean))
-            # Both players train a best response per iteration: the environment steps of k iterations are 2 sum(br).
-            crossing = []
-            for curve, budget in zip(curves, steps):
-                below = np.flatnonzero(curve < threshold)
-                crossing.append(2 * budget[: below[0] + 1].sum() if len(below) else np.nan)
-            reached = [c for c in crossing if not np.isnan(c)]
-            cell = (
-                f"{np.mean(reached):.0f} ({len(reached)}/{len(crossing)} seeds)"
-                if reached
-                else f"not reached (0/{len(crossing)})"
-            )
-            print(f"| {name} | {len(curves)} | " + " | ".join(cells) + f" | {cell} |")
+            steps_cells = [steps_cell(curves, steps, level) for level in levels]
+            print(f"| {name} | {len(curves)} | " + " | ".join(cells) + "".join(f" | {c}" for c in steps_cells) + " |")
+
+
+def iteration_cell(curve: np.ndarray, level: float) -> str:
+    below = np.flatnonzero(curve < level)
+    return f"iteration {below[0] + 1}" if len(below) else "not reached"
+
+
+def steps_cell(curves: np.ndarray, steps: np.ndarray, level: float) -> str:
+    """The mean environment steps until the NashConv first falls under ``level``, over the seeds that reach it."""
+    # Both players train a best response per iteration: the environment steps of k iterations are 2 sum(br).
+    crossing = []
+    for curve, budget in zip(curves, steps):
+        below = np.flatnonzero(curve < level)
+        crossing.append(2 * budget[: below[0] + 1].sum() if len(below) else np.nan)
+    reached = [c for c in crossing if not np.isnan(c)]
+    return f"{np.mean(reached):.0f} ({len(reached)}/{len(crossing)} seeds)" if reached else f"not reached (0/{len(crossing)})"
 
 
 def main() -> None:
@@ -193,6 +196,7 @@ def main() -> None:
     summary_parser = commands.add_parser("summary")
     summary_parser.add_argument("--out", default=str(DEFAULT_OUT))
     summary_parser.add_argument("--threshold", type=float, default=0.3)
+    summary_parser.add_argument("--also-below", nargs="*", type=float, default=[], help="further thresholds, every game")
     summary_parser.add_argument(
         "--game-threshold", nargs="*", default=[], help="per-game thresholds, e.g. hide_and_seek=0.5 saddle=0.05"
     )

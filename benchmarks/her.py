@@ -31,12 +31,14 @@ HYPERPARAMS = {
     "learning_starts": 1000,
     "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"},
 }
-LEARNERS = ("DiffusionQL", "SAC", "DiffusionQL noise=0.1", "DiffusionQL best-of-8")
+LEARNERS = ("DiffusionQL", "SAC", "DiffusionQL noise=0.1", "DiffusionQL best-of-8", "DiffusionQL one chain")
 # Arguments of a learner beside the shared ones: the constant acting noise of the zoo's MuJoCo entries; the
-# deterministic action as the best of 8 samples by the critics (training is DiffusionQL's own, to the digit).
+# deterministic action as the best of 8 samples by the critics (the default since 2026-12-16) or as one chain (the
+# default before); training is DiffusionQL's own, to the digit, whichever deterministic action it is scored with.
 VARIANTS = {
     "DiffusionQL noise=0.1": ("DiffusionQL", {"exploration_noise_std": 0.1}),
     "DiffusionQL best-of-8": ("DiffusionQL", {"policy_kwargs": {"deterministic_candidates": 8}}),
+    "DiffusionQL one chain": ("DiffusionQL", {"policy_kwargs": {"deterministic_candidates": 1}}),
 }
 
 
