@@ -564,10 +564,10 @@ def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
         clock.now += 10.0
         return learn(self, *args, **kwargs)
 
-    def slow_play(env_fn, policies, n_episodes, seed):
+    def slow_play(env_fn, policies, n_episodes, seed, deterministic):
         clock.now += 1.0
         pairs.append(seed)
-        return play(env_fn, policies, n_episodes, seed)
+        return play(env_fn, policies, n_episodes, seed, deterministic)
 
     monkeypatch.setattr(SAC, "learn", slow_learn)
     monkeypatch.setattr(payoffs, "play_episodes", slow_play)
