@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.common.io import write_atomically
+from sb3_difffp.common.io import DamagedFileError, read_json, write_atomically
 from sb3_difffp.fictitious_play.evaluation import play_episodes
 from sb3_difffp.fictitious_play.matrix_games import nash_equilibrium
 from sb3_difffp.fictitious_play.seeding import SupportsPredict, pair_seed
@@ -112,9 +112,9 @@ class PayoffTable:
         if not path.is_file():
             raise FileNotFoundError(f"No payoff table at {path}.")
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise PayoffTableError(f"The payoff table {path} is not valid JSON ({error}).") from error
+            data = read_json(path)
+        except DamagedFileError as error:
+            raise PayoffTableError(f"The payoff table {error}") from error
         try:
             return cls._decode(path, data)
         except PayoffTableError:
