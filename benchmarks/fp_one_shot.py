@@ -107,9 +107,16 @@ def summary(args: argparse.Namespace) -> None:
     out = Path(args.out)
     thresholds = dict(item.split("=") for item in args.game_threshold)
     thresholds = {game: float(value) for game, value in thresholds.items()}
+    all_curves: dict[str, dict[str, dict[str, list[float]]]] = {}
     for game_dir in sorted(p for p in out.iterdir() if p.is_dir()):
         game = game_fn(game_dir.name)()
         runs = {}
+        for config_dir in sorted(p for p in game_dir.iterdir() if p.is_dir()):
+            for seed_dir in sorted(config_dir.glob("seed*")):
+                if (seed_dir / "history.json").exists():
+                    history = json.loads((seed_dir / "history.json").read_text())
+                    curve = [record["nash_conv"] for record in history]
+                    all_curves.setdefault(game_dir.name, {}).setdefault(config_dir.name, {})[seed_dir.name] = curve
         for config_dir in sorted(p for p in game_dir.iterdir() if p.is_dir()):
             curves = [
                 [record["nash_conv"] for record in json.loads((seed_dir / "history.json").read_text())]
@@ -156,6 +163,10 @@ def summary(args: argparse.Namespace) -> None:
             steps_cells = [steps_cell(curves, steps, level) for level in levels]
             print(f"| {name} | {len(curves)} | " + " | ".join(cells) + "".join(f" | {c}" for c in steps_cells) + " |")
 
+    if args.curves_out:
+        note = "exact NashConv after each iteration, per game, run and seed; benchmarks/fp_one_shot.py summary"
+        Path(args.curves_out).write_text(json.dumps({"note": note, "curves": all_curves}, indent=1) + "\n")
+
 
 def iteration_cell(curve: np.ndarray, level: float) -> str:
     below = np.flatnonzero(curve < level)
@@ -196,6 +207,7 @@ def main() -> None:
     summary_parser = commands.add_parser("summary")
     summary_parser.add_argument("--out", default=str(DEFAULT_OUT))
     summary_parser.add_argument("--threshold", type=float, default=0.3)
+    summary_parser.add_argument("--curves-out", default=None, help="also write every run's curve to this JSON file")
     summary_parser.add_argument("--also-below", nargs="*", type=float, default=[], help="further thresholds, every game")
     summary_parser.add_argument(
         "--game-threshold", nargs="*", default=[], help="per-game thresholds, e.g. hide_and_seek=0.5 saddle=0.05"
