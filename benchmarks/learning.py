@@ -92,7 +92,8 @@ def run_job(
             eval_env = Monitor(gym.make(env_id))
             eval_env.reset(seed=10_000 + seed)
             eval_env.action_space.seed(10_000 + seed)
-            model.policy.deterministic_candidates = 1 if mode == "one_sample" else candidates
+            if candidates > 1:  # a diffusion policy's deterministic action; SAC and TD3 have no such attribute
+                model.policy.deterministic_candidates = 1 if mode == "one_sample" else candidates
             deterministic = mode != "stochastic"
             mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=deterministic)
             returns[mode] = float(mean_return)

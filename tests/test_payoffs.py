@@ -175,7 +175,8 @@ def test_a_general_sum_table_is_refused(tmp_path):
     (tmp_path / "payoffs.json").write_text(json.dumps(data))
     with pytest.raises(ValueError, match="weighting='nash' needs a zero-sum game"):
         PayoffTable.load(tmp_path / "payoffs.json").nash_weights("player_0", 2)
-    assert table.nash_weights("player_0", 2) is not None
+    # The table as played is zero-sum: the same weights solve.
+    np.testing.assert_allclose(table.nash_weights("player_0", 2), [1 / 3] * 3, atol=1e-7)
 
 
 def test_unplayed_pairs_are_refused(tmp_path):
