@@ -89,6 +89,13 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL lr=1e-3": (DiffusionQL, {"learning_rate": 1e-3}),
     # Same training as "DiffusionQL"; the deterministic action is the best of 8 observation-keyed samples by the critics.
     "DiffusionQL best-of-8": (DiffusionQL, {"policy_kwargs": {"deterministic_candidates": 8}}),
+    # Noise levels spaced geometrically from 0.05 (vp's finest is 0.24 at T = 10), with and without refined actions
+    # written back only after 1,000 gradient steps (the critic's maximum before then moves the whole store).
+    "DiffusionQL geometric": (DiffusionQL, {"beta_schedule": "geometric", "policy_kwargs": {"deterministic_candidates": 8}}),
+    "DiffusionQL geometric late persistence": (
+        DiffusionQL,
+        {"beta_schedule": "geometric", "persistence_starts": 1000, "policy_kwargs": {"deterministic_candidates": 8}},
+    ),
     # The defaults before exploration noise, the DDIM deterministic action and the refinement warm-up.
     "DiffusionQL previous defaults": (
         DiffusionQL,

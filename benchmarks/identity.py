@@ -21,6 +21,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="*", default=["QSM", "DiffusionQL"], choices=["QSM", "DiffusionQL"])
     parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--kwargs", type=json.loads, default={}, help="arguments beside the test's, as JSON")
     parser.add_argument("--out", default=str(Path(__file__).parent / "logs" / "identity.json"))
     args = parser.parse_args()
 
@@ -35,7 +36,7 @@ def main() -> None:
     for name in args.algos:
         for seed in args.seeds:
             env = IdentityEnvBox(eps=0.5)
-            kwargs = dict(policy_kwargs=dict(net_arch=[64, 64]), seed=seed, gamma=0.95, learning_rate=1e-3)
+            kwargs = dict(policy_kwargs=dict(net_arch=[64, 64]), seed=seed, gamma=0.95, learning_rate=1e-3, **args.kwargs)
             if name == "QSM":
                 kwargs["action_noise"] = NormalActionNoise(mean=np.zeros(1), sigma=0.1 * np.ones(1))
             model = {"QSM": QSM, "DiffusionQL": DiffusionQL}[name]("MlpPolicy", env, **kwargs).learn(400)

@@ -41,6 +41,16 @@ def test_vp_final_alpha_bar(n_steps):
     np.testing.assert_allclose(abar_final, np.exp(-(0.1 + 10.0) / 2), rtol=1e-9)
 
 
+@pytest.mark.parametrize("n_steps", [2, 5, 10, 20])
+def test_geometric_noise_levels(n_steps):
+    # sqrt(1 - abar_t) runs geometrically from 0.05 to vp's last noise level: one ratio between every two steps.
+    sigmas = np.sqrt(1.0 - NoiseSchedule("geometric", n_steps).alphas_cumprod)
+    np.testing.assert_allclose(sigmas[0], 0.05, rtol=1e-6)
+    np.testing.assert_allclose(sigmas[-1], np.sqrt(1.0 - NoiseSchedule("vp", n_steps).alphas_cumprod[-1]), rtol=1e-6)
+    ratios = sigmas[1:] / sigmas[:-1]
+    np.testing.assert_allclose(ratios, ratios[0], rtol=1e-5)
+
+
 def test_unknown_schedule():
     with pytest.raises(ValueError, match="'vp', 'cosine', 'linear'"):
         make_beta_schedule("quadratic", 5)

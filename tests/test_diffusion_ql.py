@@ -20,6 +20,8 @@ from sb3_difffp.envs import TwoPeakBandit
         (dict(eta="1"), "eta must be >= 0, got '1'"),
         (dict(refinement_starts=-1), r"refinement_starts must be an integer >= 0"),
         (dict(refinement_starts=2.5), r"refinement_starts must be an integer >= 0"),
+        (dict(persistence_starts=-1), r"persistence_starts must be an integer >= 0"),
+        (dict(persistence_starts=0.5), r"persistence_starts must be an integer >= 0"),
         (dict(refinement_radius=0.0), r"refinement_radius must be None \(no limit\) or a number > 0"),
         (dict(refinement_radius="0.25"), r"refinement_radius must be None \(no limit\) or a number > 0"),
     ],
@@ -36,10 +38,9 @@ def collect(persist_refined_actions, **kwargs):
         "Pendulum-v1",
         learning_starts=200,
         persist_refined_actions=persist_refined_actions,
-        refinement_starts=0,
         policy_kwargs=SMALL,
         seed=0,
-        **kwargs,
+        **{"refinement_starts": 0, "persistence_starts": 0, **kwargs},
     )
     model.learn(200)
     assert model._n_updates == 0
@@ -104,6 +105,16 @@ def test_refinement_starts():
     model.refinement_starts = 10
     model.train(gradient_steps=10, batch_size=64)
     np.testing.assert_array_equal(model.replay_buffer.refined_actions, model.replay_buffer.actions)
+    model.train(gradient_steps=1, batch_size=64)
+    assert np.any(model.replay_buffer.refined_actions != model.replay_buffer.actions)
+
+
+def test_persistence_starts():
+    # Refinement runs from the first update, but its actions are written back only from update persistence_starts.
+    model = collect(persist_refined_actions=True, persistence_starts=10)
+    model.train(gradient_steps=10, batch_size=64)
+    np.testing.assert_array_equal(model.replay_buffer.refined_actions, model.replay_buffer.actions)
+    assert model.logger.name_to_value["train/action_refinement"] > 0
     model.train(gradient_steps=1, batch_size=64)
     assert np.any(model.replay_buffer.refined_actions != model.replay_buffer.actions)
 

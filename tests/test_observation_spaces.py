@@ -177,7 +177,7 @@ def test_her_virtual_rows_do_not_write_back():
 def test_her_training_writes_back_real_rows_only(monkeypatch):
     from sb3_difffp import DiffusionQL
 
-    model = her_model(DiffusionQL, refinement_starts=0, learning_starts=40)
+    model = her_model(DiffusionQL, refinement_starts=0, persistence_starts=0, learning_starts=40)
     written = []
     original = DiffusionHerReplayBuffer.set_refined_actions
 

@@ -79,6 +79,7 @@ def test_refinement_options(persist_refined_actions, action_gradient_steps):
         persist_refined_actions=persist_refined_actions,
         action_gradient_steps=action_gradient_steps,
         refinement_starts=0,
+        persistence_starts=0,
         policy_kwargs=SMALL,
     )
     model.learn(150)

@@ -29,9 +29,13 @@ from torch.nn import functional as F
 
 from sb3_difffp.common.validation import is_int
 
-BETA_SCHEDULES = ("vp", "cosine", "linear")
+BETA_SCHEDULES = ("vp", "cosine", "linear", "geometric")
 SAMPLE_CLIPS = ("x0", "xt", "none")
 SampleClip = Literal["x0", "xt", "none"]
+
+# The geometric schedule's finest noise level (on actions in [-1, 1]) and its coarsest, vp's sqrt(1 - abar_T).
+GEOMETRIC_SIGMA_MIN = 0.05
+GEOMETRIC_SIGMA_MAX = math.sqrt(1.0 - math.exp(-5.05))
 
 # Largest single-step beta: keeps every posterior coefficient finite while letting short schedules reach abar_T ~ 0.
 MAX_BETA = 0.999
@@ -47,10 +51,16 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
     - ``"cosine"``: Nichol & Dhariwal (arXiv 2102.09672), ``s = 0.008``, as in DIPO; ``abar_T ~ 0`` by construction.
     - ``"linear"``: DDPM's 1e-4 .. 0.02, scaled by ``1000 / T`` (Nichol & Dhariwal §3.2). Unscaled, T = 5 gives
       ``abar_5 = 0.95``: the chain would start far from N(0, I).
+    - ``"geometric"``: the noise levels ``sigma_t = sqrt(1 - abar_t)`` spaced geometrically from 0.05 to vp's
+      ``sigma_T`` (``abar_T ~ 0.0064``), so every reverse step shrinks the noise by the same factor (1.39 at
+      T = 10), in the spirit of the log-spaced noise levels of Karras et al. (arXiv 2206.00364). The last step
+      of a chain returns ``E[a_0 | a_1]``, which averages the modes that lie within about ``sigma_1`` of each
+      other; vp's ``sigma_1`` is 0.24 at T = 10 (0.44 at T = 5), wider than a sharp mode, and this schedule's
+      is 0.05.
 
     Every beta is clipped to at most 0.999.
 
-    :param name: one of ``"vp"``, ``"cosine"``, ``"linear"``
+    :param name: one of ``"vp"``, ``"cosine"``, ``"linear"``, ``"geometric"``
     :param n_steps: the number of diffusion steps T (at least 1)
     :return: array of shape (T,)
     """
@@ -72,6 +82,10 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
         scale = 1000.0 / t_count
         # With T = 1 the single step takes the schedule's end value, so abar_1 is small too.
         betas = np.linspace(scale * 1e-4, scale * 0.02, t_count, dtype=np.float64) if t_count > 1 else np.array([scale * 0.02])
+    elif name == "geometric":
+        sigmas = np.geomspace(GEOMETRIC_SIGMA_MIN, GEOMETRIC_SIGMA_MAX, t_count) if t_count > 1 else np.array([GEOMETRIC_SIGMA_MAX])
+        alphas_cumprod = 1.0 - sigmas**2
+        betas = 1.0 - alphas_cumprod / np.concatenate([[1.0], alphas_cumprod[:-1]])
     else:
         raise ValueError(f"Unknown beta_schedule {name!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
     return np.clip(betas, 1e-8, MAX_BETA)
@@ -85,7 +99,7 @@ class NoiseSchedule(nn.Module):
     coefficients of the reverse chain are also kept as Python floats, because the chain indexes
     one step at a time and a float multiplies a tensor without a device round trip.
 
-    :param beta_schedule: ``"vp"``, ``"cosine"`` or ``"linear"`` (see :func:`make_beta_schedule`)
+    :param beta_schedule: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"`` (see :func:`make_beta_schedule`)
     :param n_steps: the number of diffusion steps T
     """
 

@@ -32,7 +32,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
       actions actually taken; refined actions live in a second store of the replay buffer and are written
       back only with ``persist_refined_actions=True``. The first ``refinement_starts`` gradient steps fit
       the actions taken instead: an untrained critic's maximum is arbitrary, and persisted refinement would
-      carry every stored action there (on a reward with two peaks the policy then keeps one).
+      carry every stored action there (on a reward with two peaks the policy then keeps one). For the same
+      reason refinement is written back only from update ``persistence_starts`` on.
     - ``"q_loss"`` (Diffusion-QL, Wang et al. 2022, arXiv 2208.06193): actor loss = DDPM loss on the replay
       actions + ``eta * (-Q_1(s, a_new) / mean|Q_2(s, a_new)|)``, ``a_new`` sampled through the reverse
       chain with gradients.
@@ -75,7 +76,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param policy_improvement: ``"action_gradient"`` (DIPO) or ``"q_loss"`` (Diffusion-QL)
     :param n_diffusion_steps: number of diffusion steps T (Diffusion-QL uses 5, DIPO 100; 5 is too coarse to
         fit two sharp modes, see benchmarks/RESULTS.md)
-    :param beta_schedule: noise schedule: ``"vp"`` (Diffusion-QL), ``"cosine"`` (DIPO) or ``"linear"``
+    :param beta_schedule: noise schedule: ``"geometric"`` (the default: noise levels from 0.05 up, each step
+        the same factor apart, so the chain's last step does not average nearby modes), ``"vp"`` (Diffusion-QL,
+        whose finest noise level is 0.24 at T = 10), ``"cosine"`` (DIPO) or ``"linear"``; see
+        :func:`~sb3_difffp.common.diffusion.make_beta_schedule`
     :param action_gradient_steps: Adam steps K on the refined actions per gradient step (DIPO: 20)
     :param action_lr: learning rate of those Adam steps (DIPO: 0.03)
     :param action_grad_norm: maximum norm of the batch's action gradient, or ``"auto"`` for
@@ -88,6 +92,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         the data but slows learning (measured on Pendulum: benchmarks/RESULTS.md)
     :param refinement_starts: gradient steps during which the actor fits the actions taken, before refinement
         begins
+    :param persistence_starts: gradient steps during which refined actions are not written back (each update
+        refines the actions taken afresh), before ``persist_refined_actions`` takes effect. A young critic
+        is wrong about where its maxima are, and write-back lets it carry the whole store into the wrong basin
+        within a few hundred updates, where later, better critics cannot bring it back
     :param eta: weight of the Q term of ``"q_loss"``
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
@@ -131,13 +139,14 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         n_steps: int = 1,
         policy_improvement: str = "action_gradient",
         n_diffusion_steps: int = 10,
-        beta_schedule: str = "vp",
+        beta_schedule: str = "geometric",
         action_gradient_steps: int = 2,
         action_lr: float = 0.03,
         action_grad_norm: float | str = "auto",
         persist_refined_actions: bool = True,
         refinement_radius: float | None = None,
         refinement_starts: int = 100,
+        persistence_starts: int = 1000,
         eta: float = 1.0,
         exploration_noise_std: float | tuple[float, float] = (0.6, 0.1),
         exploration_decay_steps: int = 5000,
@@ -164,6 +173,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             raise ValueError(f"refinement_radius must be None (no limit) or a number > 0, got {refinement_radius!r}.")
         if not is_count(refinement_starts):
             raise ValueError(f"refinement_starts must be an integer >= 0 (gradient steps), got {refinement_starts!r}.")
+        if not is_count(persistence_starts):
+            raise ValueError(f"persistence_starts must be an integer >= 0 (gradient steps), got {persistence_starts!r}.")
         if not (is_number(eta) and eta >= 0):
             raise ValueError(f"eta must be >= 0, got {eta!r}.")
 
@@ -202,6 +213,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         self.persist_refined_actions = persist_refined_actions
         self.refinement_radius = None if refinement_radius is None else float(refinement_radius)
         self.refinement_starts = int(refinement_starts)
+        self.persistence_starts = int(persistence_starts)
         self.eta = eta
 
         if _init_setup_model:
@@ -222,7 +234,9 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             return self.actor.loss(replay_data.observations, replay_data.actions)
         refined = self._refine_actions(replay_data.observations, replay_data.refined_actions, replay_data.actions)
         logs["action_refinement"].append((refined - replay_data.refined_actions).abs().mean().item())
-        if self.persist_refined_actions:
+        # Before persistence_starts, refinement starts again from the actions taken at every update: the critic
+        # is still finding its maxima, and written-back actions would follow its first guess for good.
+        if self.persist_refined_actions and self._n_updates >= self.persistence_starts:
             # Only the rows the buffer marks writable: a HER buffer's virtual rows were refined for a relabelled goal.
             self.replay_buffer.write_back(replay_data, refined.cpu().numpy())  # type: ignore[union-attr]
         return self.actor.loss(replay_data.observations, refined)

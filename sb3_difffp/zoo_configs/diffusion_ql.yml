@@ -24,11 +24,12 @@ Pendulum-v1:
   gradient_steps: 1
   policy_improvement: 'action_gradient'
   n_diffusion_steps: 10
-  beta_schedule: 'vp'
+  beta_schedule: 'geometric'
   action_gradient_steps: 2
   action_lr: 0.03
   persist_refined_actions: True
   refinement_starts: 100
+  persistence_starts: 1000
   exploration_noise_std: [0.6, 0.1]
   exploration_decay_steps: 5000
   policy_kwargs: "dict(net_arch=[256, 256])"
