@@ -23,14 +23,9 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_difffp import DiffusionQL
+from sb3_difffp.envs import TWO_PEAK_LAYOUTS as LAYOUTS
 from sb3_difffp.envs import TwoPeakBandit
 
-LAYOUTS = {
-    "symmetric": dict(peaks=(-0.6, 0.6), widths=0.25),
-    "narrow": dict(peaks=(-0.5, 0.5), widths=0.15),
-    "uneven": dict(peaks=(-0.7, 0.4), widths=(0.2, 0.3)),
-    "near_bound": dict(peaks=(-0.85, 0.3), widths=0.2),
-}
 DEFAULT_OUT = Path(__file__).parent / "logs" / "two_peak.jsonl"
 
 

@@ -1,9 +1,11 @@
+import multiprocessing
+
 import numpy as np
 import pytest
 from conftest import SMALL
 
 from sb3_difffp import DiffusionQL
-from sb3_difffp.envs import TwoPeakBandit
+from sb3_difffp.envs import TWO_PEAK_LAYOUTS, TwoPeakBandit
 
 
 @pytest.mark.parametrize(
@@ -146,29 +148,46 @@ def near_peaks(model, env, n=2000):
     return [float(np.mean(np.abs(actions.ravel() - peak) < 0.15)) for peak in env.peaks]
 
 
+def two_peak_run(layout: str, seed: int) -> tuple[list[float], list[bool], bool]:
+    """
+    One run of the two-peak test: the shares of 2,000 samples near each peak, whether the one-chain deterministic
+    action lands on a peak for 20 observation keys, and whether the best of 8 chains does for key 0.
+    """
+    import torch as th
+
+    th.set_num_threads(1)
+    env = TwoPeakBandit(**TWO_PEAK_LAYOUTS[layout])
+    model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=[128, 128]))
+    model.learn(2500)
+    shares = near_peaks(model, env)
+    # The one-chain deterministic action is a sample of the policy (DDIM from a start keyed by the observation), so
+    # over many keys it lands on a peak as often as samples do, where a zero-noise chain ends between the peaks.
+    model.policy.deterministic_candidates = 1
+    on_a_peak = []
+    for key in range(20):
+        model.actor.deterministic_seed = key
+        action, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+        on_a_peak.append(bool(np.min(np.abs(action.item() - env.peaks)) < 0.15))
+    # The best of 8 such samples by the critics (the default) lands on a peak for the one key too.
+    model.actor.deterministic_seed = 0
+    model.policy.deterministic_candidates = 8
+    best, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+    return shares, on_a_peak, bool(np.min(np.abs(best.item() - env.peaks)) < 0.15)
+
+
 @pytest.mark.slow
 def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
     # Only learning_starts and net_arch set: in at least 4 of 5 seeds, 25% of the samples or more sit at each peak.
-    # benchmarks/two_peak.py measures other layouts (narrow peaks, uneven ones) with the same settings.
-    env = TwoPeakBandit()
-    kept, on_a_peak, sampled_on_a_peak, best_on_a_peak = [], [], [], []
-    for seed in range(5):
-        model = DiffusionQL("MlpPolicy", env, seed=seed, learning_starts=200, policy_kwargs=dict(net_arch=[128, 128]))
-        model.learn(2500)
-        shares = near_peaks(model, env)
-        kept.append(min(shares) >= 0.25)
-        sampled_on_a_peak.append(sum(shares))
-        # The deterministic action is a sample of the policy (DDIM from a start keyed by the observation), so over
-        # many keys it lands on a peak as often as samples do, where a zero-noise chain ends between the peaks.
-        for key in range(20):
-            model.actor.deterministic_seed = key
-            action, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
-            on_a_peak.append(np.min(np.abs(action.item() - env.peaks)) < 0.15)
-        # The best of 8 such samples by the critics lands on a peak for the one key too.
-        model.actor.deterministic_seed = 0
-        model.policy.deterministic_candidates = 8
-        best, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
-        best_on_a_peak.append(np.min(np.abs(best.item() - env.peaks)) < 0.15)
-    assert sum(kept) >= 4, kept
-    assert np.mean(on_a_peak) >= np.mean(sampled_on_a_peak) - 0.15, (np.mean(on_a_peak), sampled_on_a_peak)
-    assert all(best_on_a_peak), best_on_a_peak
+    # Two layouts: equal peaks, and a narrower peak in the smaller basin (benchmarks/two_peak.py measures all four).
+    # The ten runs are independent: two processes run them side by side.
+    layouts = ("symmetric", "uneven")
+    jobs = [(layout, seed) for layout in layouts for seed in range(5)]
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        results = dict(zip(jobs, pool.starmap(two_peak_run, jobs)))
+    for layout in layouts:
+        runs = [results[(layout, seed)] for seed in range(5)]
+        shares = [run[0] for run in runs]
+        assert sum(min(share) >= 0.25 for share in shares) >= 4, (layout, shares)
+        on_a_peak = np.mean([hit for run in runs for hit in run[1]])
+        assert on_a_peak >= np.mean([sum(share) for share in shares]) - 0.15, (layout, on_a_peak, shares)
+        assert all(run[2] for run in runs), (layout, [run[2] for run in runs])

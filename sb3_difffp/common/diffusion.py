@@ -83,7 +83,11 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
         # With T = 1 the single step takes the schedule's end value, so abar_1 is small too.
         betas = np.linspace(scale * 1e-4, scale * 0.02, t_count, dtype=np.float64) if t_count > 1 else np.array([scale * 0.02])
     elif name == "geometric":
-        sigmas = np.geomspace(GEOMETRIC_SIGMA_MIN, GEOMETRIC_SIGMA_MAX, t_count) if t_count > 1 else np.array([GEOMETRIC_SIGMA_MAX])
+        # With T = 1 the single step goes to the coarsest level, as the other schedules' single step does.
+        if t_count > 1:
+            sigmas = np.geomspace(GEOMETRIC_SIGMA_MIN, GEOMETRIC_SIGMA_MAX, t_count)
+        else:
+            sigmas = np.array([GEOMETRIC_SIGMA_MAX])
         alphas_cumprod = 1.0 - sigmas**2
         betas = 1.0 - alphas_cumprod / np.concatenate([[1.0], alphas_cumprod[:-1]])
     else:

@@ -55,7 +55,7 @@ class DiffusionActor(BasePolicy):
     :param features_extractor: network that extracts features from the observation
     :param features_dim: number of features
     :param n_diffusion_steps: number of diffusion steps T
-    :param beta_schedule: ``"vp"``, ``"cosine"`` or ``"linear"``
+    :param beta_schedule: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"``
     :param sample_clip: ``"x0"``, ``"xt"`` or ``"none"`` (see :func:`~sb3_difffp.common.diffusion.ddpm_sample`)
     :param activation_fn: activation of the denoiser
     :param time_embedding_dim: size of the diffusion-step embedding
@@ -173,7 +173,7 @@ class DiffusionPolicy(BasePolicy):
     :param net_arch: hidden layers, a list for both networks or ``dict(pi=[...], qf=[...])``
     :param activation_fn: activation of every network
     :param n_diffusion_steps: number of diffusion steps T of the actor
-    :param beta_schedule: noise schedule of the actor: ``"vp"``, ``"cosine"`` or ``"linear"``
+    :param beta_schedule: noise schedule of the actor: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"``
     :param sample_clip: clipping of the reverse chain: ``"x0"``, ``"xt"`` or ``"none"``
     :param time_embedding_dim: size of the diffusion-step embedding
     :param deterministic_seed: seed of the noise of deterministic predictions

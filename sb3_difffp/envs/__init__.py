@@ -12,12 +12,13 @@ from sb3_difffp.envs import (
     racing_v0,
     registration,  # noqa: F401 (importing it registers the sb3_difffp/... Gymnasium ids)
 )
-from sb3_difffp.envs.bandit import TwoPeakBandit
+from sb3_difffp.envs.bandit import TWO_PEAK_LAYOUTS, TwoPeakBandit
 from sb3_difffp.envs.mpe_adversary import MPEAdversaryEnv
 from sb3_difffp.envs.one_shot import OneShotZeroSumGame, hide_and_seek, saddle_game, sum_game_2d
 from sb3_difffp.envs.racing import RacingEnv
 
 __all__ = [
+    "TWO_PEAK_LAYOUTS",
     "MPEAdversaryEnv",
     "OneShotZeroSumGame",
     "RacingEnv",

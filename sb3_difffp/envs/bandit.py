@@ -6,6 +6,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+# Layouts of the two peaks that the benchmarks and tests use: equal and apart, narrow, one near a bound, and one
+# both narrower and in the smaller basin (the valley's lowest point at -0.26: 37% of uniform actions start there).
+TWO_PEAK_LAYOUTS: dict[str, dict[str, Any]] = {
+    "symmetric": dict(peaks=(-0.6, 0.6), widths=0.25),
+    "narrow": dict(peaks=(-0.5, 0.5), widths=0.15),
+    "uneven": dict(peaks=(-0.7, 0.4), widths=(0.2, 0.3)),
+    "near_bound": dict(peaks=(-0.85, 0.3), widths=0.2),
+}
+
 
 class TwoPeakBandit(gym.Env):
     """

@@ -56,7 +56,7 @@ class QSM(DiffusionOffPolicyAlgorithm):
     :param optimize_memory_usage: SB3's memory-efficient replay buffer
     :param n_steps: n-step returns for the critic target
     :param n_diffusion_steps: number of diffusion steps T (official: 5)
-    :param beta_schedule: noise schedule: ``"vp"`` (official), ``"cosine"`` or ``"linear"``
+    :param beta_schedule: noise schedule: ``"vp"`` (official and the default), ``"cosine"``, ``"linear"`` or ``"geometric"``
     :param q_score_scale: M_q, the scale of the critic's action gradient the denoiser matches (official: 50, with
         ``q_score_normalization="none"``)
     :param q_score_normalization: ``"batch"`` (scale-free, the default) or ``"none"`` (the official target)
