@@ -6,8 +6,8 @@ each checkpoint, evaluates there (deterministic and stochastic actions, ``--eval
 an evaluation env seeded identically for every configuration), and writes ``<out>/<config>__seed<k>.json``. Finished
 jobs are skipped, so an interrupted study resumes where it stopped.
 
-    python benchmarks/pendulum.py run --seeds 0 1 2 3 4 --timesteps 20000 --workers 2
-    python benchmarks/pendulum.py summary            # markdown tables for RESULTS.md (rliable IQM intervals)
+    python benchmarks/learning.py run --seeds 0 1 2 3 4 --timesteps 20000 --workers 2
+    python benchmarks/learning.py summary            # markdown tables for RESULTS.md (rliable IQM intervals)
 """
 
 import argparse
