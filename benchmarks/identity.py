@@ -4,7 +4,8 @@ diffusion learners, each model scored with both deterministic actions: the best 
     OMP_NUM_THREADS=1 python benchmarks/identity.py --seeds 0 1 2 3 4 --out benchmarks/logs/identity.json
 
 ``IdentityEnvBox(eps=0.5)``, 400 steps, ``[64, 64]`` networks, learning rate 1e-3, gamma 0.95, seed k; QSM with SB3's
-action noise 0.1 (as the test gives TD3), DiffusionQL with its own exploration. Mean reward over 20 episodes (100 is
+action noise 0.1 (as the test gives TD3), DiffusionQL with its own exploration (``--td3-noise``: with TD3's noise too,
+as ``benchmarks/sb3_suite.py`` runs the test). Mean reward over 20 episodes (100 is
 perfect, the test asks for 90). The deterministic action draws nothing from torch's generator, so both scores are of
 one training.
 """
@@ -21,6 +22,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="*", default=["QSM", "DiffusionQL"], choices=["QSM", "DiffusionQL"])
     parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument(
+        "--td3-noise", action="store_true", help="DiffusionQL also gets SB3's action noise 0.1, as SB3's suite gives it TD3's"
+    )
     parser.add_argument("--kwargs", type=json.loads, default={}, help="arguments beside the test's, as JSON")
     parser.add_argument("--out", default=str(Path(__file__).parent / "logs" / "identity.json"))
     args = parser.parse_args()
@@ -37,7 +41,7 @@ def main() -> None:
         for seed in args.seeds:
             env = IdentityEnvBox(eps=0.5)
             kwargs = dict(policy_kwargs=dict(net_arch=[64, 64]), seed=seed, gamma=0.95, learning_rate=1e-3, **args.kwargs)
-            if name == "QSM":
+            if name == "QSM" or args.td3_noise:
                 kwargs["action_noise"] = NormalActionNoise(mean=np.zeros(1), sigma=0.1 * np.ones(1))
             model = {"QSM": QSM, "DiffusionQL": DiffusionQL}[name]("MlpPolicy", env, **kwargs).learn(400)
             row = {}
