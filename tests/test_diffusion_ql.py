@@ -114,11 +114,26 @@ def test_refinement_starts():
 def test_persistence_starts():
     # Refinement runs from the first update, but its actions are written back only from update persistence_starts.
     model = collect(persist_refined_actions=True, persistence_starts=10)
+    model._total_timesteps = 10_000  # a long run: persistence_starts, not a third of the run, decides
     model.train(gradient_steps=10, batch_size=64)
     np.testing.assert_array_equal(model.replay_buffer.refined_actions, model.replay_buffer.actions)
     assert model.logger.name_to_value["train/action_refinement"] > 0
     model.train(gradient_steps=1, batch_size=64)
     assert np.any(model.replay_buffer.refined_actions != model.replay_buffer.actions)
+
+
+@pytest.mark.parametrize("total_timesteps, start", [(100_000, 1000), (3100, 1000), (400, 100), (1000, 300), (50, 0)])
+def test_persistence_start_is_at_most_a_third_of_the_run(total_timesteps, start):
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=SMALL)
+    model._total_timesteps = total_timesteps  # what learn() sets
+    assert model.persistence_start() == start
+
+
+def test_short_run_writes_back():
+    # 400 steps after 100 of warm-up: write-back starts at update 100, with refinement, not after the run.
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=SMALL, seed=0).learn(400)
+    buffer = model.replay_buffer
+    assert np.any(buffer.refined_actions[: buffer.pos] != buffer.actions[: buffer.pos])
 
 
 def test_refinement_without_radius_goes_further():

@@ -93,9 +93,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param refinement_starts: gradient steps during which the actor fits the actions taken, before refinement
         begins
     :param persistence_starts: gradient steps during which refined actions are not written back (each update
-        refines the actions taken afresh), before ``persist_refined_actions`` takes effect. A young critic
-        is wrong about where its maxima are, and write-back lets it carry the whole store into the wrong basin
-        within a few hundred updates, where later, better critics cannot bring it back
+        refines the actions taken afresh), before ``persist_refined_actions`` takes effect; at most a third of
+        the run (``learn``'s environment steps after ``learning_starts``). A young critic is wrong about where
+        its maxima are, and write-back lets it carry the whole store into the wrong basin within a few hundred
+        updates, where later, better critics cannot bring it back
     :param eta: weight of the Q term of ``"q_loss"``
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
@@ -236,10 +237,19 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         logs["action_refinement"].append((refined - replay_data.refined_actions).abs().mean().item())
         # Before persistence_starts, refinement starts again from the actions taken at every update: the critic
         # is still finding its maxima, and written-back actions would follow its first guess for good.
-        if self.persist_refined_actions and self._n_updates >= self.persistence_starts:
+        if self.persist_refined_actions and self._n_updates >= self.persistence_start():
             # Only the rows the buffer marks writable: a HER buffer's virtual rows were refined for a relabelled goal.
             self.replay_buffer.write_back(replay_data, refined.cpu().numpy())  # type: ignore[union-attr]
         return self.actor.loss(replay_data.observations, refined)
+
+    def persistence_start(self) -> int:
+        """
+        The gradient step from which refined actions are written back: ``persistence_starts``, but at most a third
+        of the run's updates after ``learning_starts`` (one update per environment step, the default), so that a
+        run of a few hundred steps still accumulates refinement for most of its length.
+        """
+        planned = max(0, int(self._total_timesteps) - self.learning_starts)
+        return min(self.persistence_starts, planned // 3)
 
     def _refine_actions(self, observations: th.Tensor, actions: th.Tensor, taken_actions: th.Tensor) -> th.Tensor:
         """
