@@ -112,23 +112,15 @@ def summary(args: argparse.Namespace) -> None:
         game = game_fn(game_dir.name)()
         runs = {}
         for config_dir in sorted(p for p in game_dir.iterdir() if p.is_dir()):
-            for seed_dir in sorted(config_dir.glob("seed*")):
-                if (seed_dir / "history.json").exists():
-                    history = json.loads((seed_dir / "history.json").read_text())
-                    curve = [record["nash_conv"] for record in history]
-                    all_curves.setdefault(game_dir.name, {}).setdefault(config_dir.name, {})[seed_dir.name] = curve
-        for config_dir in sorted(p for p in game_dir.iterdir() if p.is_dir()):
-            curves = [
-                [record["nash_conv"] for record in json.loads((seed_dir / "history.json").read_text())]
+            histories = {
+                seed_dir.name: json.loads((seed_dir / "history.json").read_text())
                 for seed_dir in sorted(config_dir.glob("seed*"))
                 if (seed_dir / "history.json").exists()
-            ]
-            steps = [
-                [record["br_timesteps"] for record in json.loads((seed_dir / "history.json").read_text())]
-                for seed_dir in sorted(config_dir.glob("seed*"))
-                if (seed_dir / "history.json").exists()
-            ]
+            }
+            curves = [[record["nash_conv"] for record in history] for history in histories.values()]
+            steps = [[record["br_timesteps"] for record in history] for history in histories.values()]
             if curves:
+                all_curves.setdefault(game_dir.name, {})[config_dir.name] = dict(zip(histories, curves))
                 n = min(len(c) for c in curves)
                 runs[config_dir.name] = (np.array([c[:n] for c in curves]), np.array([s[:n] for s in steps]))
         if not runs:
