@@ -33,9 +33,11 @@ BETA_SCHEDULES = ("vp", "cosine", "linear", "geometric")
 SAMPLE_CLIPS = ("x0", "xt", "none")
 SampleClip = Literal["x0", "xt", "none"]
 
+# Diffusion-QL's variance-preserving SDE: beta(t) from VP_BETA_MIN to VP_BETA_MAX, so abar_T = exp(-(b_min + b_max) / 2).
+VP_BETA_MIN, VP_BETA_MAX = 0.1, 10.0
 # The geometric schedule's finest noise level (on actions in [-1, 1]) and its coarsest, vp's sqrt(1 - abar_T).
 GEOMETRIC_SIGMA_MIN = 0.05
-GEOMETRIC_SIGMA_MAX = math.sqrt(1.0 - math.exp(-5.05))
+GEOMETRIC_SIGMA_MAX = math.sqrt(1.0 - math.exp(-(VP_BETA_MIN + VP_BETA_MAX) / 2))
 
 # Largest single-step beta: keeps every posterior coefficient finite while letting short schedules reach abar_T ~ 0.
 MAX_BETA = 0.999
@@ -68,7 +70,7 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
         raise ValueError(f"n_diffusion_steps must be an integer >= 1, got {n_steps!r}.")
     t_count = int(n_steps)
     if name == "vp":
-        b_min, b_max = 0.1, 10.0
+        b_min, b_max = VP_BETA_MIN, VP_BETA_MAX
         t = np.arange(1, t_count + 1, dtype=np.float64)
         alphas = np.exp(-b_min / t_count - 0.5 * (b_max - b_min) * (2 * t - 1) / t_count**2)
         betas = 1.0 - alphas
