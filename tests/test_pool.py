@@ -181,6 +181,30 @@ def test_round_trip(tmp_path):
     assert actions.shape == (8, 1) and set(state.tolist()) <= {1, 2}
 
 
+def test_member_plays_the_same_under_other_defaults(tmp_path, monkeypatch):
+    # A member's file records its sampling options as built: a release whose policy defaults differ (here one DDIM
+    # chain instead of the best of 8 by the critics, and another schedule) rebuilds the member that was stored.
+    from sb3_difffp.diffusion_ql.policies import DiffusionQLPolicy
+
+    model = tiny_diffusion_ql(seed=2)
+    pool = CheckpointPool(tmp_path, "player_1", ACTION_SPACE, seed=3)
+    pool.add(model, 1)
+    recorded = json.loads((tmp_path / pool[1].arguments).read_text())["policy_kwargs"]
+    assert recorded["deterministic_candidates"] == 8 and recorded["beta_schedule"] == model.beta_schedule
+    assert {"sample_clip", "time_embedding_dim", "deterministic_seed", "n_diffusion_steps"} <= set(recorded)
+    original_init = DiffusionQLPolicy.__init__
+
+    def other_defaults(self, *args, **kwargs):
+        kwargs.setdefault("deterministic_candidates", 1)
+        kwargs.setdefault("beta_schedule", "cosine")
+        original_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(DiffusionQLPolicy, "__init__", other_defaults)
+    policy = CheckpointPool.load(tmp_path).policy(1)
+    assert policy.policy.deterministic_candidates == 8 and policy.policy.actor.beta_schedule == model.beta_schedule
+    np.testing.assert_array_equal(policy.predict(OBS, deterministic=True)[0], model.predict(OBS, deterministic=True)[0])
+
+
 def test_parameter_hash(tmp_path, sac):
     digest = parameter_hash(sac)
     assert len(digest) == 64 and digest == parameter_hash(sac.policy)

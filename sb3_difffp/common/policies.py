@@ -29,6 +29,9 @@ from sb3_difffp.common.diffusion import (
 )
 from sb3_difffp.common.validation import is_int
 
+# The actor's options that decide how it samples (its schedule, clipping, step embedding, deterministic start).
+SAMPLING_KEYS = ("n_diffusion_steps", "beta_schedule", "sample_clip", "time_embedding_dim", "deterministic_seed")
+
 
 def repeat_rows(observations: PyTorchObs, repeats: int) -> PyTorchObs:
     """Each row of a batch of observations ``repeats`` times in a row (``repeat_interleave``, key by key for a dict)."""
@@ -288,6 +291,17 @@ class DiffusionPolicy(BasePolicy):
         self.critic_target.set_training_mode(False)
         self.actor_target.requires_grad_(False)
         self.critic_target.requires_grad_(False)
+
+    def sampling_kwargs(self) -> dict[str, Any]:
+        """
+        The options, besides the weights, that decide this policy's actions, as it was built (defaults included): a
+        policy file records them, so that a member stored by one release plays the same under a later one whose
+        defaults differ.
+        """
+        return {
+            **{key: self.actor_kwargs[key] for key in SAMPLING_KEYS},
+            "deterministic_candidates": self.deterministic_candidates,
+        }
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

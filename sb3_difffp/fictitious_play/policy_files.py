@@ -229,12 +229,17 @@ class PolicyArguments:
 
     @classmethod
     def of(cls, model: BaseAlgorithm) -> "PolicyArguments":
+        # The diffusion learners build their policy with more than policy_kwargs (the actor's noise schedule).
+        kwargs = dict(getattr(model, "policy_constructor_kwargs", model.policy_kwargs))
+        sampling_kwargs = getattr(model.policy, "sampling_kwargs", None)
+        if callable(sampling_kwargs):
+            # The sampling options as built, defaults included: a later release's defaults must not change a stored member.
+            kwargs.update(sampling_kwargs())
         return cls(
             class_path(type(model.policy)),
             model.policy.observation_space,
             model.policy.action_space,
-            # The diffusion learners build their policy with more than policy_kwargs (the actor's noise schedule).
-            dict(getattr(model, "policy_constructor_kwargs", model.policy_kwargs)),
+            kwargs,
             class_path(type(model)),
         )
 
