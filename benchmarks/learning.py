@@ -23,13 +23,8 @@ import numpy as np
 # Two-sided 95% Student t quantiles by degrees of freedom (confidence intervals of a mean over a few seeds).
 T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
 LOGS = Path(__file__).parent / "logs"
-DEFAULT_CONFIGS = [
-    "SAC",
-    "TD3",
-    "DiffusionQL action_gradient",
-    "DiffusionQL action_gradient no-persist",
-    "DiffusionQL q_loss",
-]
+# The learners at their defaults; the named variants of benchmarks/configs.py are asked for with --configs.
+DEFAULT_CONFIGS = ["SAC", "TD3", "DiffusionQL", "QSM"]
 
 
 def default_out(env_id: str) -> Path:
