@@ -12,6 +12,7 @@ threshold.
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --updates simultaneous alternating
     python benchmarks/fp_one_shot.py run --games hide_and_seek --algos DiffusionQL --warm-start   # buffer kept too
     python benchmarks/fp_one_shot.py run --algos DiffusionQL SAC TD3 --weightings nash          # PSRO's Nash meta-solver
+    python benchmarks/fp_one_shot.py run --algos DiffusionQL --weightings nash --nash-uniform-mix 0.05  # softened Nash
     python benchmarks/fp_one_shot.py summary --game-threshold hide_and_seek=0.5 saddle=0.05 sum_game_2d=0.6
 """
 
@@ -44,6 +45,7 @@ def run_job(
     out: str,
     warm_start: bool = False,
     deterministic_members: bool = False,
+    nash_uniform_mix: float = 0.0,
 ) -> str:
     import torch as th
     from stable_baselines3 import SAC, TD3
@@ -51,9 +53,12 @@ def run_job(
     from sb3_difffp import QSM, DiffusionQL, FictitiousPlay
 
     th.set_num_threads(1)
+    if nash_uniform_mix:
+        soften_nash_weights(nash_uniform_mix)
     classes = {"DiffusionQL": DiffusionQL, "QSM": QSM, "SAC": SAC, "TD3": TD3}
     suffix = ("" if update == "simultaneous" else f"_{update}") + ("_warm" if warm_start else "")
     suffix += "_deterministic" if deterministic_members else ""
+    suffix += f"_mix{nash_uniform_mix:g}" if nash_uniform_mix else ""
     save_dir = Path(out) / game / f"{algo}_{weighting}{suffix}" / f"seed{seed}"
     # One-shot games: every step is an episode, gamma is irrelevant; the same small networks for every learner.
     kwargs = {"learning_starts": 100, "policy_kwargs": {"net_arch": [64, 64]}}
@@ -76,6 +81,22 @@ def run_job(
     return str(save_dir)
 
 
+def soften_nash_weights(mix: float) -> None:
+    """
+    The softened Nash meta-solver this study measures (not a weighting of the package): in this process every
+    ``"nash"`` weight vector becomes ``(1 - mix) x + mix / n`` over its n members, x the meta-game's equilibrium.
+    """
+    from sb3_difffp.fictitious_play.payoffs import PayoffTable
+
+    solve = PayoffTable.nash_weights
+
+    def softened(self: PayoffTable, agent: str, n_best_responses: int) -> np.ndarray:
+        weights = solve(self, agent, n_best_responses)
+        return (1.0 - mix) * weights + mix / len(weights)
+
+    PayoffTable.nash_weights = softened  # type: ignore[method-assign]
+
+
 def run(args: argparse.Namespace) -> None:
     jobs = [
         (
@@ -89,6 +110,7 @@ def run(args: argparse.Namespace) -> None:
             args.out,
             args.warm_start,
             args.deterministic_members,
+            args.nash_uniform_mix,
         )
         for seed in args.seeds
         for game in args.games
@@ -189,6 +211,12 @@ def main() -> None:
     )
     run_parser.add_argument(
         "--deterministic-members", action="store_true", help="the pools' members play their deterministic actions"
+    )
+    run_parser.add_argument(
+        "--nash-uniform-mix",
+        type=float,
+        default=0.0,
+        help="the softened Nash variant: the share of uniform weight over the members mixed into every nash weight vector",
     )
     run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
     run_parser.add_argument("--iterations", type=int, default=10)
