@@ -61,6 +61,16 @@ def test_a_ray_run_resumes_locally(tmp_path, local_ray, local_run):
     assert pools(tmp_path / "mixed") == pools(local_run.save_dir)
 
 
+def test_nash_alternating_pure_members_on_ray_give_the_local_pools(tmp_path, local_ray):
+    # The rules compose with the executor: the meta-solver, the Gauss-Seidel order and pure members on Ray, as locally.
+    options = dict(weighting="nash", update="alternating", deterministic_members=True)
+    local = make_fp(tmp_path / "local", **options).learn()
+    remote = make_fp(tmp_path / "ray", executor="ray", **options).learn()
+    assert pools(tmp_path / "ray") == pools(tmp_path / "local")
+    assert [r["nash_conv"] for r in remote.history] == [r["nash_conv"] for r in local.history]
+    assert (tmp_path / "ray" / "payoffs.json").read_bytes() == (tmp_path / "local" / "payoffs.json").read_bytes()
+
+
 def test_unknown_executor(tmp_path):
     with pytest.raises(ValueError, match="Unknown executor 'dask': choose one of 'local', 'ray'"):
         make_fp(tmp_path, executor="dask")
