@@ -10,8 +10,7 @@ conditioned on the observation's features:
 - :class:`SinusoidalTimeEmbedding` and :class:`Denoiser`: ``eps_theta(a_t, t, s)``;
 - :func:`ddpm_sample`: the ancestral reverse chain. It is the one sampler of the package:
   DiffusionQL, QSM and opponent inference all call it;
-- :func:`observation_noise`: Gaussian noise that is a function of the observation, for deterministic actions
-  (:func:`observation_uniforms`: the uniforms it is drawn from).
+- :func:`observation_noise`: Gaussian noise that is a function of the observation, for deterministic actions.
 
 Speed: the chain runs the denoiser T times per action and per target action, so the
 denoiser's first layer is split. Its observation part and its time part do not depend on ``a_t``:
@@ -361,34 +360,6 @@ def _splitmix64(x: np.ndarray) -> np.ndarray:
     return x ^ (x >> np.uint64(31))
 
 
-def observation_uniforms(observations: np.ndarray, seed: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """
-    Two arrays of uniforms in ``(0, 1]`` and ``[0, 1)``, each of shape (batch, dim) and float64, that are a function of
-    each row's observation and ``seed`` (the hash of :func:`observation_noise`, which draws its Gaussians from them).
-
-    :param observations: array of shape (batch, ...), any real dtype
-    :param seed: mixed into every hash, so that two seeds give two functions
-    :param dim: the number of uniforms per row in each array
-    """
-    rows = np.ascontiguousarray(np.asarray(observations, dtype=np.float32).reshape(len(observations), -1) + np.float32(0.0))
-    words = rows.view(np.uint32).astype(np.uint64) if rows.shape[1] else np.zeros((len(rows), 1), dtype=np.uint64)
-    with np.errstate(over="ignore"):
-        # The position enters each word's mix, and the pairwise combine is not symmetric (an odd multiplier on the right
-        # half): rows that hold the same values in another order hash apart.
-        state = _splitmix64(words ^ (np.arange(words.shape[1], dtype=np.uint64) * _GOLDEN))
-        while state.shape[1] > 1:
-            if state.shape[1] % 2:
-                state = np.concatenate([state, np.zeros((len(rows), 1), dtype=np.uint64)], axis=1)
-            state = _splitmix64(state[:, 0::2] ^ (state[:, 1::2] * _ODD))
-        state = _splitmix64(state[:, 0] ^ np.uint64(seed % 2**64))
-        counters = state[:, None] + np.arange(1, dim + 1, dtype=np.uint64) * _GOLDEN
-        first, second = _splitmix64(counters), _splitmix64(counters ^ np.uint64(0xD1B54A32D192ED03))
-    # 53 random bits -> uniforms.
-    return ((first >> np.uint64(11)).astype(np.float64) + 1.0) / 2.0**53, (second >> np.uint64(11)).astype(
-        np.float64
-    ) / 2.0**53
-
-
 def observation_noise(observations: np.ndarray, seed: int, dim: int) -> np.ndarray:
     """
     Standard Gaussian noise of shape (batch, dim) that is a function of each row's observation and ``seed``.
@@ -404,7 +375,22 @@ def observation_noise(observations: np.ndarray, seed: int, dim: int) -> np.ndarr
     :param dim: the noise's size per row
     :return: float32 array of shape (batch, dim)
     """
-    u1, u2 = observation_uniforms(observations, seed, dim)
+    rows = np.ascontiguousarray(np.asarray(observations, dtype=np.float32).reshape(len(observations), -1) + np.float32(0.0))
+    words = rows.view(np.uint32).astype(np.uint64) if rows.shape[1] else np.zeros((len(rows), 1), dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        # The position enters each word's mix, and the pairwise combine is not symmetric (an odd multiplier on the right
+        # half): rows that hold the same values in another order hash apart.
+        state = _splitmix64(words ^ (np.arange(words.shape[1], dtype=np.uint64) * _GOLDEN))
+        while state.shape[1] > 1:
+            if state.shape[1] % 2:
+                state = np.concatenate([state, np.zeros((len(rows), 1), dtype=np.uint64)], axis=1)
+            state = _splitmix64(state[:, 0::2] ^ (state[:, 1::2] * _ODD))
+        state = _splitmix64(state[:, 0] ^ np.uint64(seed % 2**64))
+        counters = state[:, None] + np.arange(1, dim + 1, dtype=np.uint64) * _GOLDEN
+        first, second = _splitmix64(counters), _splitmix64(counters ^ np.uint64(0xD1B54A32D192ED03))
+    # 53 random bits -> uniforms in (0, 1], then Box-Muller.
+    u1 = ((first >> np.uint64(11)).astype(np.float64) + 1.0) / 2.0**53
+    u2 = (second >> np.uint64(11)).astype(np.float64) / 2.0**53
     return (np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)).astype(np.float32)
 
 

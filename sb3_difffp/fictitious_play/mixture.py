@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.utils import is_vectorized_observation
 
-from sb3_difffp.common.diffusion import StackedDenoiser, observation_uniforms
+from sb3_difffp.common.diffusion import StackedDenoiser
 from sb3_difffp.common.policies import DiffusionPolicy, predict_stacked, stack_denoisers, stacks_deterministic
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.seeding import Observation, SupportsPredict, draw_seed, seeded_predict
@@ -140,11 +140,9 @@ class UniformRandomPolicy:
 
     Actions come from the policy's own ``numpy.random.Generator``, started from ``seed``; :meth:`reseed` restarts
     it from another seed (a mixture does so before every call, see :func:`seeded_predict`) and leaves ``seed``, the
-    policy's identity in a manifest, as it is. With ``deterministic=True`` the action is a uniform draw that is a
-    function of the observation and ``seed`` (or 0), the way DiffusionQL's deterministic prediction is a fixed sample
-    rather than a mean (the mean of a uniform policy is a point it would almost never play): the same observation gets
-    the same action in any batch, at any row and at any call, so that the pure strategy a learner trains against is
-    the one the evaluation plays.
+    policy's identity in a manifest, as it is. With ``deterministic=True`` every call returns the same actions
+    (a generator started from ``seed``, or 0, at each call), the way DiffusionQL's deterministic prediction is a
+    fixed sample rather than a mean: the mean of a uniform policy is a point it would almost never play.
 
     :param action_space: a Box with finite bounds
     :param seed: seed of the generator (None: fresh entropy)
@@ -185,16 +183,8 @@ class UniformRandomPolicy:
         observation = _as_observation(observation)
         vectorized = _is_vectorized(observation, self.observation_space)
         n = _n_rows(observation) if vectorized else 1
-        if deterministic:
-            parts = [observation[key] for key in sorted(observation)] if isinstance(observation, dict) else [observation]
-            rows = np.concatenate([np.asarray(part, dtype=np.float32).reshape(n, -1) for part in parts], axis=1)
-            seed = 0 if self.seed is None else self.seed
-            uniforms, _ = observation_uniforms(rows, seed, int(np.prod(self.action_space.shape)))
-            low = self.action_space.low.astype(np.float64)
-            high = self.action_space.high.astype(np.float64)
-            actions = (low + (high - low) * uniforms.reshape(n, *self.action_space.shape)).astype(self.action_space.dtype)
-        else:
-            actions = self.sample(n)
+        rng = np.random.default_rng(0 if self.seed is None else self.seed) if deterministic else None
+        actions = self.sample(n, rng)
         return (actions if vectorized else actions[0]), state
 
     def __repr__(self) -> str:
