@@ -200,9 +200,13 @@ def test_uniform_random_policy():
     policy.reseed(4)
     np.testing.assert_array_equal(policy.predict(observations(3))[0], a)
     assert policy.seed == 0, "reseed changes the stream, not the policy's recorded seed"
+    # deterministic is ignored: the uniform policy stays the uniform distribution, reproducible through its seed.
+    policy.reseed(5)
     deterministic = policy.predict(observations(3), deterministic=True)[0]
-    np.testing.assert_array_equal(policy.predict(observations(3), deterministic=True)[0], deterministic)
-    assert len(np.unique(deterministic[:, 0])) == 3, "a deterministic uniform action is still a sample per row"
+    policy.reseed(5)
+    np.testing.assert_array_equal(policy.predict(observations(3))[0], deterministic)
+    assert len(np.unique(deterministic[:, 0])) == 3, "a sample per row"
+    assert not np.array_equal(policy.predict(observations(3), deterministic=True)[0], deterministic), "and per call"
 
     with pytest.raises(ValueError, match="finite bounds"):
         UniformRandomPolicy(spaces.Box(-np.inf, np.inf, shape=(1,)))

@@ -294,6 +294,9 @@ def test_deterministic_members_play_their_deterministic_actions(tmp_path):
     means, variances = table.block("player_0", 2, 2)
     assert means[1, 1] == pytest.approx(float(hide_and_seek().payoff(a.reshape(1, -1), b.reshape(1, -1))[0]), abs=1e-6)
     assert variances[1, 1] == pytest.approx(0.0, abs=1e-12)
+    # The uniform initial members stay uniform: two independent uniform draws per game (E|a - b| = 2/3), not one
+    # point each (when both pools drew the same points from one seed, every game gave 0).
+    assert variances[0, 0] > 0.01 and 0.3 < means[0, 0] < 1.0
     # The exact NashConv of the updated profile: each best response a point mass at its deterministic action.
     game = hide_and_seek()
     samples = {}

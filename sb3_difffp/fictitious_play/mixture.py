@@ -140,9 +140,11 @@ class UniformRandomPolicy:
 
     Actions come from the policy's own ``numpy.random.Generator``, started from ``seed``; :meth:`reseed` restarts
     it from another seed (a mixture does so before every call, see :func:`seeded_predict`) and leaves ``seed``, the
-    policy's identity in a manifest, as it is. With ``deterministic=True`` every call returns the same actions
-    (a generator started from ``seed``, or 0, at each call), the way DiffusionQL's deterministic prediction is a
-    fixed sample rather than a mean: the mean of a uniform policy is a point it would almost never play.
+    policy's identity in a manifest, as it is. ``deterministic`` is ignored: the uniform distribution has no action
+    that stands for it (its mean is a point it would almost never play), so it stays the uniform distribution also
+    where the pools' members play their deterministic actions (``deterministic_members``), the mixed initial
+    strategy of PSRO, and the start of the exact curves (``matrix_fictitious_play``). Where a learner trains against
+    it, in the payoff table and in the exact NashConv it is the same distribution.
 
     :param action_space: a Box with finite bounds
     :param seed: seed of the generator (None: fresh entropy)
@@ -175,7 +177,7 @@ class UniformRandomPolicy:
         deterministic: bool = False,
     ) -> tuple[np.ndarray, Any]:
         """
-        One uniform action per observation; the observation's values are ignored.
+        One uniform action per observation; the observation's values and ``deterministic`` are ignored.
 
         :return: ``(actions, state)``: shape ``(n, *action_space.shape)`` for a batch of n observations, the
             action shape for a single one; ``state`` is passed through
@@ -183,8 +185,7 @@ class UniformRandomPolicy:
         observation = _as_observation(observation)
         vectorized = _is_vectorized(observation, self.observation_space)
         n = _n_rows(observation) if vectorized else 1
-        rng = np.random.default_rng(0 if self.seed is None else self.seed) if deterministic else None
-        actions = self.sample(n, rng)
+        actions = self.sample(n)
         return (actions if vectorized else actions[0]), state
 
     def __repr__(self) -> str:
