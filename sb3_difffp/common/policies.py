@@ -29,8 +29,16 @@ from sb3_difffp.common.diffusion import (
 )
 from sb3_difffp.common.validation import is_int
 
-# The actor's options that decide how it samples (its schedule, clipping, step embedding, deterministic start).
-SAMPLING_KEYS = ("n_diffusion_steps", "beta_schedule", "sample_clip", "time_embedding_dim", "deterministic_seed")
+# The constructor options that decide how the policy samples: the schedule, the clipping, the step embedding and the
+# deterministic action (its seeded start and the number of candidates).
+SAMPLING_KEYS = (
+    "n_diffusion_steps",
+    "beta_schedule",
+    "sample_clip",
+    "time_embedding_dim",
+    "deterministic_seed",
+    "deterministic_candidates",
+)
 
 
 def repeat_rows(observations: PyTorchObs, repeats: int) -> PyTorchObs:
@@ -298,10 +306,8 @@ class DiffusionPolicy(BasePolicy):
         policy file records them, so that a member stored by one release plays the same under a later one whose
         defaults differ.
         """
-        return {
-            **{key: self.actor_kwargs[key] for key in SAMPLING_KEYS},
-            "deterministic_candidates": self.deterministic_candidates,
-        }
+        parameters = self._get_constructor_parameters()
+        return {key: parameters[key] for key in SAMPLING_KEYS}
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
