@@ -29,6 +29,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_difffp.algorithms import ALGORITHMS
+from sb3_difffp.common.io import write_atomically
 from sb3_difffp.fictitious_play.run_directory import RunFolderInUseError
 from sb3_difffp.fictitious_play.weighting import WEIGHTINGS
 
@@ -187,6 +188,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 def _tournament(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import load_run, tournament, tournament_csv, tournament_markdown
+    from sb3_difffp.experiments.tournament import role_summary, tournament_games_csv
 
     th.set_num_threads(args.threads)
     runs = [load_run(run, trust_code=args.trust_code) for run in args.runs]
@@ -194,11 +196,14 @@ def _tournament(args: argparse.Namespace) -> int:
         print(f"games on {runs[0].config.game} with env_kwargs {args.env_kwargs} in place of the runs' own")
     try:
         with Heartbeat("sb3-difffp tournament"):
-            rows = tournament(runs, n_games=args.games, seed=args.seed, env_kwargs=args.env_kwargs)
-    except ValueError as error:  # runs of different games, or env_kwargs the policies cannot play
+            rows = tournament(runs, n_games=args.games, seed=args.seed, env_kwargs=args.env_kwargs, n_resamples=args.resamples)
+    except ValueError as error:  # runs of different games, env_kwargs the policies cannot play, a bad --resamples
         print(f"sb3-difffp tournament: {error}", file=sys.stderr)
         return 2
-    _print_table(tournament_markdown(rows), tournament_csv(rows), args.out, "tournament")
+    summary = role_summary(rows, n_resamples=args.resamples, seed=args.seed)
+    _print_table(tournament_markdown(rows, summary), tournament_csv(rows), args.out, "tournament")
+    if args.out is not None:
+        write_atomically(Path(args.out) / "games.csv", tournament_games_csv(rows).encode())
     return 0
 
 
@@ -228,8 +233,8 @@ def _print_table(markdown: str, csv: str, out: str | None, name: str) -> None:
     if out is not None:
         folder = Path(out)
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / f"{name}.md").write_text(markdown)
-        (folder / f"{name}.csv").write_text(csv)
+        write_atomically(folder / f"{name}.md", markdown.encode())
+        write_atomically(folder / f"{name}.csv", csv.encode())
         print(f"written to {folder / f'{name}.md'} and {folder / f'{name}.csv'}")
 
 
@@ -369,7 +374,12 @@ def build_parser() -> argparse.ArgumentParser:
     tourney.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`, two or more")
     tourney.add_argument("--games", type=int, default=100, help="games per pairing and role (default: 100)")
     tourney.add_argument("--seed", type=int, default=0, help="seed of the games (default: 0)")
-    tourney.add_argument("--out", default=None, help="also write tournament.md and tournament.csv into this folder")
+    tourney.add_argument(
+        "--resamples", type=int, default=2000, help="bootstrap resamples of each 95%% interval (default: 2000)"
+    )
+    tourney.add_argument(
+        "--out", default=None, help="also write tournament.md, tournament.csv and games.csv (every game) into this folder"
+    )
     _add_key_values(tourney, "--env-kwargs", "play a variant of the runs' game, e.g. --env-kwargs track:oval")
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     _add_trust_code(tourney)

@@ -3,8 +3,9 @@
 Runs a tiny run of every game (the one-shot games, MPE-adversary, racing) with diffusion and SB3 learners, a
 tournament and reference scorings, and writes their histories, pool manifests (member ids, weights, parameter
 hashes), tournament rows and scores to one JSON file. ``tests/test_behaviour.py`` compares a fresh digest with
-``tests/data/behaviour_snapshot.json``. A change that is meant to change results (a learner's default, an
-evaluation seed) writes the file anew, and says so in its commit::
+``tests/data/behaviour_snapshot.json``, floats within the rounding of another CPU model (:func:`differences`). A
+change that is meant to change results (a learner's default, an evaluation seed) writes the file anew, and says so
+in its commit::
 
     OMP_NUM_THREADS=1 python tests/behaviour_snapshot.py --out tests/data/behaviour_snapshot.json
     OMP_NUM_THREADS=1 python tests/behaviour_snapshot.py --out /tmp/after.json --compare tests/data/behaviour_snapshot.json
@@ -12,6 +13,8 @@ evaluation seed) writes the file anew, and says so in its commit::
 
 import argparse
 import json
+import math
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -29,6 +32,33 @@ RUNS = {
     "mpe-sac": dict(game="mpe_adversary", algo="sac", br_timesteps=50, weighting="self_play"),
     "racing-sac": dict(game="racing", algo="sac", br_timesteps=30, env_kwargs={"max_steps": 15}),
 }
+
+
+# SHA-256 digests of parameters: equal only where every float is, which holds on one CPU, not across CPU models.
+DIGEST = re.compile(r"[0-9a-f]{64}")
+# How far one result may round differently on another CPU model (its math libraries take other code paths); a change
+# of behaviour moves results by far more.
+RELATIVE, ABSOLUTE = 1e-5, 1e-6
+
+
+def differences(now: Any, record: Any, path: str = "") -> list[str]:
+    """
+    Where ``now`` differs from ``record``: structure, strings and integers exactly, floats within the rounding of
+    another CPU, and digests (of floats) not at all.
+    """
+    if isinstance(record, dict) and isinstance(now, dict):
+        if sorted(now) != sorted(record):
+            return [f"{path}: keys {sorted(now)} against {sorted(record)}"]
+        return [found for key in record for found in differences(now[key], record[key], f"{path}/{key}")]
+    if isinstance(record, list) and isinstance(now, list):
+        if len(now) != len(record):
+            return [f"{path}: {len(now)} items against {len(record)}"]
+        return [found for i, (a, b) in enumerate(zip(now, record)) for found in differences(a, b, f"{path}[{i}]")]
+    if isinstance(record, float) and isinstance(now, (int, float)) and not isinstance(now, bool):
+        return [] if math.isclose(now, record, rel_tol=RELATIVE, abs_tol=ABSOLUTE) else [f"{path}: {now} against {record}"]
+    if isinstance(record, str) and isinstance(now, str) and DIGEST.fullmatch(record) and DIGEST.fullmatch(now):
+        return []
+    return [] if now == record and type(now) is type(record) else [f"{path}: {now!r} against {record!r}"]
 
 
 TIMINGS = ("seconds",)  # wall-clock figures: the only fields two identical runs may differ in
@@ -85,8 +115,8 @@ def main() -> None:
     if args.compare is not None:
         before = json.loads(args.compare.read_text())
         after = json.loads(text)
-        different = [key for key in sorted(set(before) | set(after)) if before.get(key) != after.get(key)]
-        print("identical" if not different else f"different: {different}")
+        different = differences(after, before)
+        print("the same, within rounding" if not different else f"different ({len(different)}): {different[:10]}")
         raise SystemExit(1 if different else 0)
 
 

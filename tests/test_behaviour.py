@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 import torch as th
-from behaviour_snapshot import snapshot
+from behaviour_snapshot import differences, snapshot
 
 RECORD = Path(__file__).parent / "data" / "behaviour_snapshot.json"
 
@@ -24,8 +24,18 @@ def test_small_runs_of_every_game_match_the_record(tmp_path, one_torch_thread):
     now = json.loads(json.dumps(snapshot(tmp_path), sort_keys=True, default=str))
     record = json.loads(RECORD.read_text())
     assert sorted(now) == sorted(record)
-    different = [key for key in sorted(record) if now[key] != record[key]]
+    different = differences(now, record)
     assert not different, (
-        f"{different} differ from {RECORD.name}: if the change is meant to change results, write the record anew "
-        "(tests/behaviour_snapshot.py) and say so in the commit."
+        f"{different[:5]} ({len(different)} in all) differ from {RECORD.name}: if the change is meant to change results, "
+        "write the record anew (tests/behaviour_snapshot.py) and say so in the commit."
     )
+
+
+def test_the_record_comparison_allows_rounding_only():
+    record = {"a": [1.0, "x", 3], "digest": "0" * 64}
+    assert differences({"a": [1.0 + 1e-9, "x", 3], "digest": "f" * 64}, record) == []
+    assert differences({"a": [1.001, "x", 3], "digest": "0" * 64}, record) == ["/a[0]: 1.001 against 1.0"]
+    assert differences({"a": [1.0, "y", 3], "digest": "0" * 64}, record) == ["/a[1]: 'y' against 'x'"]
+    assert differences({"a": [1.0, "x", 4], "digest": "0" * 64}, record) == ["/a[2]: 4 against 3"]
+    assert differences({"a": [1.0, "x"], "digest": "0" * 64}, record) == ["/a: 2 items against 3"]
+    assert differences({"a": [1.0, "x", 3]}, record) == [": keys ['a'] against ['a', 'digest']"]

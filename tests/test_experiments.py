@@ -157,14 +157,19 @@ def test_tournament_counts_add_up_in_both_roles(mpe_runs, tmp_path, capsys):
     assert [(row["first"], row["second"]) for row in rows] == [("td3", "sac"), ("sac", "td3")]
     for row in rows:
         assert row["first_wins"] + row["second_wins"] + row["draws"] == row["games"] == 6
+        assert len(row["records"]) == 6 and row["first_win_rate_low"] <= row["first_wins"] / 6 <= row["first_win_rate_high"]
     assert tournament(runs, n_games=6, seed=1) == rows  # same seed, same games
-    assert tournament_markdown(rows).splitlines()[0] == "| ego | adversary | ego wins | adversary wins | draws |"
+    assert tournament_markdown(rows).splitlines()[0] == "| ego | adversary | games | ego wins | adversary wins | draws |"
 
     assert main(["tournament", *map(str, mpe_runs), "--games", "4", "--out", str(tmp_path)]) == 0
     table = (tmp_path / "tournament.md").read_text()
-    assert table in capsys.readouterr().out and len(table.splitlines()) == 4
+    # Two pairings, then each run's wins per role over its opponents.
+    assert table in capsys.readouterr().out and len(table.splitlines()) == 4 + 1 + 4
+    assert "| td3 | " in table.splitlines()[-2] and "wins as ego, over its opponents" in table
     csv_lines = (tmp_path / "tournament.csv").read_text().splitlines()
-    assert csv_lines[0].startswith("first,second,") and len(csv_lines) == 3
+    assert csv_lines[0].startswith("first,second,") and "records" not in csv_lines[0] and len(csv_lines) == 3
+    games = (tmp_path / "games.csv").read_text().splitlines()
+    assert games[0] == "first,second,first_seed,second_seed,outcome" and len(games) == 1 + 2 * 4
 
 
 def test_tournament_on_a_variant_of_the_game(mpe_runs, capsys):
@@ -180,7 +185,7 @@ def test_tournament_on_a_variant_of_the_game(mpe_runs, capsys):
 
     args = ["tournament", *map(str, mpe_runs), "--games", "2"]
     assert main([*args, "--env-kwargs", "goal_radius:10", "capture_radius:0.000001"]) == 0
-    assert "| td3 | sac | 2 | 0 | 0 |" in capsys.readouterr().out
+    assert "| td3 | sac | 2 | 100 % [100, 100] | 0 % [0, 0] | 0 % |" in capsys.readouterr().out
     assert main([*args, "--env-kwargs", "N:3"]) == 2
     assert "observation shape" in capsys.readouterr().err
     with pytest.raises(SystemExit):
@@ -260,7 +265,7 @@ def _one_shot_run(tmp_path: Path):
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "zoo_configs" / "fp"
 
 
-@pytest.mark.parametrize("path", sorted(CONFIG_DIR.glob("*.yml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(CONFIG_DIR.rglob("*.yml")), ids=lambda p: str(p.relative_to(CONFIG_DIR)))
 def test_shipped_configs_load_and_build_their_learners(path):
     from sb3_difffp.fictitious_play import FPOpponentWrapper
     from sb3_difffp.fictitious_play.mixture import UniformRandomPolicy
@@ -292,7 +297,7 @@ def test_seeds_outside_the_config_are_refused(tmp_path):
 def _zoo_policy_kwargs_strings() -> list[str]:
     """Every policy_kwargs string of the shipped zoo files and fp configs, and of rl-zoo3's own files if installed."""
     root = Path(__file__).resolve().parents[1] / "zoo_configs"
-    files = sorted(root.glob("*.yml")) + sorted(root.glob("fp/*.yml"))
+    files = sorted(root.glob("*.yml")) + sorted(root.glob("fp/**/*.yml"))
     try:
         import rl_zoo3
 

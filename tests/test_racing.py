@@ -280,6 +280,21 @@ def test_the_defender_is_to_blame_when_it_runs_into_the_attacker():
     assert infos["attacker"]["relative_arclength"] > 0
 
 
+def test_a_lapped_car_that_is_run_into_loses():
+    # The attacker stops in lane 1 at the start; the defender drives round in lane 1 and runs into it a lap later.
+    # The car behind on the track is the defender, but it is a lap ahead in the race: the crawler is to blame.
+    env = parallel_env(track="oval", max_steps=300)
+    observations, infos = env.reset(seed=0, options={"gap": 10.0, "attacker_lane": 1, "defender_lane": 1})
+    while env.agents:
+        actions = {"attacker": FULL_BRAKE, "defender": drive(observations["defender"], 20.0, lane=1, n_lanes=3)}
+        observations, rewards, terminations, _, infos = env.step(actions)
+    assert all(terminations.values()) and infos["attacker"]["ended_by"] == "crash"
+    assert infos["defender"]["laps"] - infos["attacker"]["laps"] == 1
+    assert infos["attacker"]["relative_arclength"] < -env.lap_length / 2
+    assert infos["attacker"]["outcome"] == "loss" and infos["defender"]["outcome"] == "win"
+    assert rewards["attacker"] < -env.crash_penalty and rewards["defender"] > 0
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Arclength
 

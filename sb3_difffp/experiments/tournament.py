@@ -1,29 +1,48 @@
-"""Head-to-head tournaments of runs' average policies, in both roles: the paper's Table 1."""
+"""
+Head-to-head tournaments of runs' average policies, in both roles: the paper's Table 1, with bootstrap intervals.
+
+Games pair the seeds of two runs, so the games of one pairing are not independent draws: two games of the same two
+seeds share both policies. The intervals resample both levels, the runs' seeds and then the games of each pair of
+seeds (:func:`bootstrap_win_rate`); a binomial interval over the games alone would be too narrow.
+"""
 
 import json
+from collections.abc import Sequence
 from typing import Any
 
-from sb3_difffp.common.validation import is_int
+import numpy as np
+
+from sb3_difffp.common.validation import is_int, is_number
 from sb3_difffp.experiments.runs import Run, game_variant, rows_csv
 from sb3_difffp.fictitious_play.evaluation import play_games
+
+OUTCOMES = ("win", "loss", "draw")
 
 
 def tournament(
     runs: list[Run],
     n_games: int = 100,
     seed: int = 0,
-    deterministic: bool = False,
+    deterministic: bool | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
 ) -> list[dict[str, Any]]:
     """
     Head-to-head games of the runs' final average policies, every ordered pair of distinct runs, so each run plays
-    both roles. Games are spread over the runs' seeds in turn (game g pairs seed ``g mod m`` of one run with seed
-    ``g mod n`` of the other). The outcome is the game's own (``info["outcome"]``), or by the higher return for a
-    game without outcomes.
+    both roles. The games of a pairing are spread over every pair of the two runs' seeds in turn (game g plays cell
+    ``g mod (m n)`` of the m x n seed pairs), so that seeds of both runs can be resampled. The outcome is the game's
+    own (``info["outcome"]``), or by the higher return for a game without outcomes.
 
+    :param deterministic: the members play their deterministic actions; ``None`` (default): each run's members play as
+        they played in the run (its ``deterministic_members``), which its pool's weights were computed for
     :param env_kwargs: play a variant of the runs' game: these env_kwargs replace theirs (e.g. ``{"track": "oval"}``
         for racing on a track none of them trained on), see :func:`game_variant`
-    :return: one row per pairing: first, second (run names), games, first_wins, second_wins, draws
+    :param n_resamples: bootstrap resamples of each win rate's interval (:func:`bootstrap_win_rate`)
+    :param confidence: the intervals' coverage
+    :return: one row per pairing: first, second (run names), first_agent, second_agent, games, first_wins,
+        second_wins, draws, the interval of each win rate (``first_win_rate_low``/``_high``, the same for second) and
+        ``records``, the games one by one: (first's seed folder, second's seed folder, first's outcome)
     """
     if len(runs) < 2:
         raise ValueError(f"A tournament needs at least two runs, got {len(runs)}.")
@@ -32,6 +51,7 @@ def tournament(
         raise ValueError(f"All runs of a tournament must play the same game with the same env_kwargs, got {sorted(games)}.")
     if not is_int(n_games, 1):
         raise ValueError(f"n_games must be an integer >= 1, got {n_games!r}.")
+    _check_bootstrap(n_resamples, confidence)
     env_fn = game_variant(runs[0].config, env_kwargs) if env_kwargs else runs[0].config.env_fn()
     first_agent, second_agent = env_fn().possible_agents
     rows = []
@@ -39,52 +59,180 @@ def tournament(
         for j, second in enumerate(runs):
             if i == j:
                 continue
-            counts = {"win": 0, "loss": 0, "draw": 0}
-            pairs: dict[tuple[int, int], int] = {}
-            for g in range(n_games):
-                key = (g % len(first.seed_dirs), g % len(second.seed_dirs))
-                pairs[key] = pairs.get(key, 0) + 1
-            for (a, b), n in sorted(pairs.items()):
-                # Each pairing plays its own episodes: the same seeds for both orders of the same two runs.
-                game_seed = seed + 1000 * (a * len(second.seed_dirs) + b)
+            modes = {
+                first_agent: first.config.deterministic_members if deterministic is None else deterministic,
+                second_agent: second.config.deterministic_members if deterministic is None else deterministic,
+            }
+            m, n = len(first.seed_dirs), len(second.seed_dirs)
+            per_cell = np.bincount(np.arange(n_games) % (m * n), minlength=m * n)
+            records = []
+            for cell, count in enumerate(per_cell):
+                if not count:
+                    continue
+                a, b = divmod(cell, n)
+                # Each pair of seeds plays its own episodes: the same seeds for both orders of the same two runs.
+                game_seed = seed + 1000 * cell
                 policies = {
                     first_agent: first.average_policy(first.seed_dirs[a], first_agent, game_seed),
                     second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1),
                 }
-                returns, outcomes = play_games(env_fn, policies, n, seed=game_seed, deterministic=deterministic)
-                for e in range(n):
+                returns, outcomes = play_games(env_fn, policies, int(count), seed=game_seed, deterministic=modes)
+                for e in range(count):
                     outcome = outcomes[first_agent][e]
-                    if outcome not in counts:
+                    if outcome not in OUTCOMES:
                         difference = returns[first_agent][e] - returns[second_agent][e]
                         outcome = "win" if difference > 0 else "loss" if difference < 0 else "draw"
-                    counts[outcome] += 1
-            rows.append(
-                {
-                    "first": first.name,
-                    "second": second.name,
-                    "first_agent": first_agent,
-                    "second_agent": second_agent,
-                    "games": n_games,
-                    "first_wins": counts["win"],
-                    "second_wins": counts["loss"],
-                    "draws": counts["draw"],
-                }
-            )
+                    records.append((first.seed_dirs[a].name, second.seed_dirs[b].name, str(outcome)))
+            row = {
+                "first": first.name,
+                "second": second.name,
+                "first_agent": first_agent,
+                "second_agent": second_agent,
+                "games": n_games,
+                "first_wins": sum(outcome == "win" for *_, outcome in records),
+                "second_wins": sum(outcome == "loss" for *_, outcome in records),
+                "draws": sum(outcome == "draw" for *_, outcome in records),
+            }
+            for side, won in (("first", "win"), ("second", "loss")):
+                _, low, high = bootstrap_win_rate([records], won, n_resamples=n_resamples, confidence=confidence, seed=seed)
+                row[f"{side}_win_rate_low"], row[f"{side}_win_rate_high"] = low, high
+            row["records"] = records
+            rows.append(row)
     return rows
 
 
-def tournament_markdown(rows: list[dict[str, Any]]) -> str:
-    """Table 1's layout: one line per pairing, the first player's and second player's wins, and draws."""
+def _check_bootstrap(n_resamples: Any, confidence: Any) -> None:
+    if not is_int(n_resamples, 1):
+        raise ValueError(f"n_resamples must be an integer >= 1, got {n_resamples!r}.")
+    if not is_number(confidence) or not 0 < confidence < 1:
+        raise ValueError(f"confidence must be a number strictly between 0 and 1, got {confidence!r}.")
+
+
+def bootstrap_win_rate(
+    pairings: Sequence[Sequence[tuple[str, str, str]]],
+    outcome: str = "win",
+    focal: int = 0,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """
+    The rate of one outcome over the games of one or more pairings that share a run, and its percentile interval by a
+    two-level bootstrap: each resample draws the shared run's seeds with replacement (the same draw for every pairing),
+    each other run's seeds with replacement, and then, for every drawn pair of seeds, as many games as that pair
+    played, with replacement, from its games. With several pairings the rate is their mean (each opponent counts the
+    same, as in Table 1's "average over the baselines").
+
+    :param pairings: per pairing, its games as (first's seed, second's seed, first's outcome) records, the ``records``
+        of a :func:`tournament` row
+    :param outcome: the first player's outcome to count: ``"win"``, ``"loss"`` (the second player's win) or ``"draw"``
+    :param focal: where the shared run sits in the records: 0 (first) or 1 (second)
+    :return: (rate, low, high), as fractions of the games
+    """
+    if outcome not in OUTCOMES:
+        raise ValueError(f"outcome must be one of {OUTCOMES}, got {outcome!r}.")
+    if focal not in (0, 1):
+        raise ValueError(f"focal must be 0 (the records' first run) or 1 (their second), got {focal!r}.")
+    if not pairings or any(not records for records in pairings):
+        raise ValueError("bootstrap_win_rate needs at least one pairing, each with at least one game.")
+    _check_bootstrap(n_resamples, confidence)
+    shared = sorted({record[focal] for records in pairings for record in records})
+    tables = []  # per pairing: its opponent's seeds, and the games and counted outcomes of every pair of seeds
+    for records in pairings:
+        others = sorted({record[1 - focal] for record in records})
+        games, hits = np.zeros((len(shared), len(others))), np.zeros((len(shared), len(others)))
+        for record in records:
+            a, b = shared.index(record[focal]), others.index(record[1 - focal])
+            games[a, b] += 1
+            hits[a, b] += record[2] == outcome
+        tables.append((games, hits))
+    rate = float(np.mean([hits.sum() / games.sum() for games, hits in tables]))
+    rng = np.random.default_rng(seed)
+    resampled = np.empty(n_resamples)
+    for r in range(n_resamples):
+        rows = rng.integers(len(shared), size=len(shared))
+        rates = []
+        for games, hits in tables:
+            columns = rng.integers(games.shape[1], size=games.shape[1])
+            n, k = games[np.ix_(rows, columns)], hits[np.ix_(rows, columns)]
+            # Resampling a cell's games with replacement: its count of the outcome is binomial at the cell's rate.
+            drawn = rng.binomial(n.astype(int), np.divide(k, n, out=np.zeros_like(k), where=n > 0))
+            rates.append(drawn.sum() / n.sum() if n.sum() else np.nan)
+        resampled[r] = np.mean(rates)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.nanpercentile(resampled, [tail, 100 - tail])
+    return rate, float(low), float(high)
+
+
+def role_summary(rows: list[dict[str, Any]], n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0) -> list[dict]:
+    """
+    Each run's wins in each role, averaged over its opponents (Table 1's comparison of one method against all
+    baselines), with the two-level bootstrap interval of :func:`bootstrap_win_rate` in which the run's own seeds are
+    drawn once for all its opponents.
+
+    :param rows: a :func:`tournament`'s rows
+    :return: one row per run: run, first_agent's win rate as first with its interval, the same as second
+    """
+    names = list(dict.fromkeys(row["first"] for row in rows))
+    first_agent, second_agent = rows[0]["first_agent"], rows[0]["second_agent"]
+    summary = []
+    for name in names:
+        entry: dict[str, Any] = {"run": name}
+        for role, agent, focal, won in (("first", first_agent, 0, "win"), ("second", second_agent, 1, "loss")):
+            pairings = [row["records"] for row in rows if row[role] == name]
+            rate, low, high = bootstrap_win_rate(pairings, won, focal, n_resamples, confidence, seed)
+            entry.update({f"{agent}_win_rate": rate, f"{agent}_win_rate_low": low, f"{agent}_win_rate_high": high})
+        summary.append(entry)
+    return summary
+
+
+def _percent(rate: float, low: float, high: float) -> str:
+    return f"{100 * rate:.0f} % [{100 * low:.0f}, {100 * high:.0f}]"
+
+
+def tournament_markdown(rows: list[dict[str, Any]], summary: list[dict[str, Any]] | None = None) -> str:
+    """
+    Table 1's layout: one line per pairing with the first player's and second player's wins (percent of the games
+    and the bootstrap interval) and draws; then, if given, each run's :func:`role_summary`.
+    """
     first, second = rows[0]["first_agent"], rows[0]["second_agent"]
     lines = [
-        f"| {first} | {second} | {first} wins | {second} wins | draws |",
-        "|---|---|---|---|---|",
+        f"| {first} | {second} | games | {first} wins | {second} wins | draws |",
+        "|---|---|---|---|---|---|",
     ]
     for row in rows:
-        lines.append(f"| {row['first']} | {row['second']} | {row['first_wins']} | {row['second_wins']} | {row['draws']} |")
+        cells = [
+            _percent(row[f"{side}_wins"] / row["games"], row[f"{side}_win_rate_low"], row[f"{side}_win_rate_high"])
+            for side in ("first", "second")
+        ]
+        lines.append(
+            f"| {row['first']} | {row['second']} | {row['games']} | {cells[0]} | {cells[1]} | "
+            f"{100 * row['draws'] / row['games']:.0f} % |"
+        )
+    if summary:
+        roles = (first, second)
+        lines += [
+            "",
+            f"| run | wins as {first}, over its opponents | wins as {second}, over its opponents |",
+            "|---|---|---|",
+        ]
+        for entry in summary:
+            cells = [_percent(*(entry[f"{agent}_win_rate{end}"] for end in ("", "_low", "_high"))) for agent in roles]
+            lines.append(f"| {entry['run']} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
 
 def tournament_csv(rows: list[dict[str, Any]]) -> str:
-    """The tournament's rows as CSV."""
-    return rows_csv(rows)
+    """The tournament's rows as CSV, without the games one by one (:func:`tournament_games_csv`)."""
+    return rows_csv([{key: value for key, value in row.items() if key != "records"} for row in rows])
+
+
+def tournament_games_csv(rows: list[dict[str, Any]]) -> str:
+    """Every game of the tournament: the two runs, their seed folders, and the first player's outcome."""
+    return rows_csv(
+        [
+            {"first": row["first"], "second": row["second"], "first_seed": a, "second_seed": b, "outcome": outcome}
+            for row in rows
+            for a, b, outcome in row["records"]
+        ]
+    )

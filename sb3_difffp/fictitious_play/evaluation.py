@@ -6,7 +6,7 @@ the weights, ``sum_j w_j f(., m_j)``, every pairing of members on the same evalu
 scored with one seed see the same games.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -37,7 +37,7 @@ def play_games(
     policies: dict[str, SupportsPredict],
     n_episodes: int,
     seed: int = 0,
-    deterministic: bool = False,
+    deterministic: bool | Mapping[str, bool] = False,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """
     Undiscounted returns and outcomes of ``n_episodes`` episodes, one policy per player, all episodes run in
@@ -52,7 +52,8 @@ def play_games(
         episode)
     :param n_episodes: number of episodes
     :param seed: evaluation seed
-    :param deterministic: passed to every ``predict``
+    :param deterministic: passed to every ``predict``, or per player (agent name -> bool), where the two players'
+        policies come from runs whose members play differently (a tournament's)
     :return: (returns, outcomes): agent name -> returns, shape (n_episodes,), and agent name -> the outcome in the
         agent's last info (``"win"``, ``"loss"``, ``"draw"``; ``""`` where the game reports none), shape (n_episodes,)
     """
@@ -61,11 +62,14 @@ def play_games(
     missing = set(agents) - set(policies)
     if missing:
         raise ValueError(f"No policy for player(s) {sorted(missing)}: give one policy per player of {agents}.")
+    if isinstance(deterministic, Mapping) and set(agents) - set(deterministic):
+        raise ValueError(f"deterministic names players {sorted(deterministic)}: give one bool per player of {agents}.")
     rng = np.random.default_rng(seed)
     observations = [env.reset(seed=episode_seed(seed, e))[0] for e, env in enumerate(envs)]
     returns = {agent: np.zeros(n_episodes) for agent in agents}
     outcomes = {agent: np.full(n_episodes, "", dtype=object) for agent in agents}
     strategies = {agent: MixturePolicy.of(policies[agent]) for agent in agents}
+    modes = {agent: bool(deterministic[agent] if isinstance(deterministic, Mapping) else deterministic) for agent in agents}
     members = {agent: strategy.start_episodes(n_episodes, rng) for agent, strategy in strategies.items()}
     while True:
         live = [e for e, env in enumerate(envs) if env.agents]
@@ -77,7 +81,7 @@ def play_games(
             if not rows:
                 continue
             batch = np.stack([observations[e][agent] for e in rows])
-            batch_actions = strategies[agent].act_episodes(members[agent][rows], batch, rng, deterministic=deterministic)
+            batch_actions = strategies[agent].act_episodes(members[agent][rows], batch, rng, deterministic=modes[agent])
             for e, action in zip(rows, batch_actions):
                 actions[e][agent] = action
         for e in live:

@@ -74,8 +74,9 @@ class RacingEnv(ParallelEnv):
 
     **End.** The episode terminates when a car leaves the track (highway-env's ``on_road``: its centre is off the
     lane it is closest to, which on these tracks means off the road; it loses, the other car wins) or on a crash
-    between the cars: the car behind along the track is to blame and loses (level within
-    0.5 m: a draw), so ramming never pays and the follower must keep its distance. If both cars lose on the same
+    between the cars: the car behind in the race, laps counted, is to blame and loses (level within
+    0.5 m: a draw), so ramming never pays and the follower must keep its distance; a lapped car must yield to the car
+    lapping it. If both cars lose on the same
     step, it is a draw. After ``max_steps`` steps the episode is truncated, and the car ahead in arclength wins
     (level within 0.5 m: a draw). ``info[agent]["outcome"]`` ("win", "loss" or "draw") and
     ``info[agent]["ended_by"]`` ("off_track", "crash" or "max_steps") come with the last step;
@@ -343,13 +344,16 @@ class RacingEnv(ParallelEnv):
         self._poses = {agent: self.track.locate(self._cars[agent]) for agent in AGENTS}
 
     def _blamed_for_crash(self) -> set[str]:
-        """Nobody without a crash; else the car behind along the track, or both when level within the tolerance."""
+        """
+        Nobody without a crash; else the car behind in the race, laps counted, or both when level within the
+        tolerance: on the same lap, the car behind along the track.
+        """
         if not any(car.crashed for car in self._cars.values()):
             return set()
-        # Who is behind is a matter of where the cars are on the lap, not of laps done: a lapped car ahead on the
-        # track that is hit from behind is not to blame.
-        ahead = self._poses["defender"][0] - self._poses["attacker"][0]
-        return _behind((ahead + self.lap_length / 2) % self.lap_length - self.lap_length / 2)
+        # Laps count, as at the time limit. Blaming the car behind on the track instead let a car that crawls win
+        # by being run into when the other car laps it: its slow-driving penalty cost less than the crash penalty
+        # it earned the other car. A lapped car is to yield, as under blue flags.
+        return _behind(self._arclengths["defender"] - self._arclengths["attacker"])
 
     @staticmethod
     def _outcomes(losers: set[str]) -> dict[str, str]:
