@@ -1,11 +1,13 @@
 """
 What the racing runs' average policies do on the track, iteration by iteration: the length of a race, how it ends,
-the distance each car covers and its mean speed (the paper's Fig. 1 reads "completion time" off such races).
+the distance each car covers, its mean speed, and how many of its races complete a lap and in how many steps (the
+paper's Fig. 1 reads "completion time" off such races: 80 steps at the first iteration, 45 at the last).
 
     python benchmarks/racing_races.py benchmarks/logs/racing_study/racing_* --iterations 1 3 6 --races 10 \\
         --out benchmarks/logs/racing_study/races.json
 
-Each (run, seed, iteration) plays the same seeded starts; both players' average strategies draw one member per race.
+Each (run, seed, iteration) plays the same seeded starts; both players' average strategies draw one member per race,
+and the members play as they did in the run (its ``deterministic_members``).
 """
 
 import argparse
@@ -26,15 +28,19 @@ def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -
     lengths, endings, outcomes = [], Counter(), Counter()
     distance = {agent: [] for agent in agents}
     speed = {agent: [] for agent in agents}
+    lap_steps = {agent: [] for agent in agents}  # the step at which the car has covered one lap, where it did
     for race in range(n_races):
-        steps = episode_infos(env, policies, seed + race)
+        steps = episode_infos(env, policies, seed + race, run.config.deterministic_members)
         first, last = steps[0], steps[-1]
         lengths.append(len(steps) - 1)
         endings[last[agents[0]].get("ended_by", "?")] += 1
         outcomes[last[agents[0]].get("outcome", "?")] += 1
         for agent in agents:
-            distance[agent].append(last[agent]["arclength"] - first[agent]["arclength"])
+            covered = np.array([infos[agent]["arclength"] - first[agent]["arclength"] for infos in steps])
+            distance[agent].append(covered[-1])
             speed[agent].append(float(np.mean([infos[agent]["speed"] for infos in steps[1:]])))
+            if covered[-1] >= env.lap_length:
+                lap_steps[agent].append(int(np.argmax(covered >= env.lap_length)))
     env.close()
     return {
         "mean_steps": float(np.mean(lengths)),
@@ -42,6 +48,9 @@ def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -
         f"{agents[0]}_outcomes": dict(outcomes),
         **{f"{agent}_distance_m": float(np.mean(distance[agent])) for agent in agents},
         **{f"{agent}_speed_ms": float(np.mean(speed[agent])) for agent in agents},
+        **{f"{agent}_laps_completed": len(lap_steps[agent]) for agent in agents},
+        # Steps to a lap, over the races that completed one (None if none did).
+        **{f"{agent}_lap_steps": float(np.mean(lap_steps[agent])) if lap_steps[agent] else None for agent in agents},
     }
 
 

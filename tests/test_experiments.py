@@ -241,7 +241,7 @@ def test_plot_writes_pngs(mpe_runs, tmp_path):
         assert data.startswith(b"\x89PNG") and len(data) > 5000
 
 
-def test_racing_trajectories(tmp_path):
+def test_racing_trajectories(tmp_path, monkeypatch):
     config = dict(TINY, game="racing", env_kwargs={"max_steps": 15}, n_iterations=2, br_timesteps=30, eval_episodes=2)
     run_experiment(config, tmp_path / "race")
     run = load_run(tmp_path / "race")
@@ -251,6 +251,22 @@ def test_racing_trajectories(tmp_path):
     for agent in ("attacker", "defender"):
         assert first[agent].shape[1] == 2 and 2 <= len(first[agent]) <= 16
         np.testing.assert_array_equal(first[agent], again[agent])  # same seed, same race
+    # A run of pure members races them as they played in the run: their deterministic actions.
+    run_experiment(dict(config, n_iterations=1, deterministic_members=True), tmp_path / "pure")
+    from sb3_difffp.fictitious_play.mixture import MixturePolicy
+
+    modes = []
+    original = MixturePolicy.predict
+
+    def recording(self, *args, deterministic=False, **kwargs):
+        modes.append(deterministic)
+        return original(self, *args, deterministic=deterministic, **kwargs)
+
+    monkeypatch.setattr(MixturePolicy, "predict", recording)
+    trajectory(load_run(tmp_path / "pure"), 1, seed=3)
+    trajectory(run, 1, seed=3)
+    monkeypatch.undo()
+    assert modes and modes[0] is True and modes[-1] is False and set(modes) == {True, False}
     assert main(["plot", str(tmp_path / "race"), "--trajectories", "0", "2", "--out", str(tmp_path / "png")]) == 0
     assert (tmp_path / "png" / "trajectories_race.png").read_bytes().startswith(b"\x89PNG")
     with pytest.raises(ValueError, match="no positions"):

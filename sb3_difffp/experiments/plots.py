@@ -134,11 +134,14 @@ def plot_normalised_returns(runs: list[Run], path: str | os.PathLike) -> Path:
     return _save(normalised_returns_figure(runs), path)
 
 
-def episode_infos(env: ParallelEnv, policies: dict[str, Any], seed: int) -> list[dict[str, dict[str, Any]]]:
+def episode_infos(
+    env: ParallelEnv, policies: dict[str, Any], seed: int, deterministic: bool = False
+) -> list[dict[str, dict[str, Any]]]:
     """
     One episode of ``policies`` (SB3's ``predict``; a MixturePolicy draws its member as the episode starts), one
     observation at a time.
 
+    :param deterministic: passed to every ``predict`` (a run's ``deterministic_members``: its members' own play)
     :return: the infos of the reset and of every step
     """
     observations, infos = env.reset(seed=seed)
@@ -149,7 +152,7 @@ def episode_infos(env: ParallelEnv, policies: dict[str, Any], seed: int) -> list
         actions = {}
         for agent in env.agents:
             action, states[agent] = policies[agent].predict(
-                observations[agent][None], state=states[agent], episode_start=np.array([start])
+                observations[agent][None], state=states[agent], episode_start=np.array([start]), deterministic=deterministic
             )
             actions[agent] = action[0]
         start = False
@@ -161,7 +164,8 @@ def episode_infos(env: ParallelEnv, policies: dict[str, Any], seed: int) -> list
 def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | None = None) -> dict[str, np.ndarray]:
     """
     One episode of both players' average policies as they were after ``n_best_responses`` iterations, with the
-    positions the game reports in ``info[agent]["position"]`` (the racing cars' x, y).
+    positions the game reports in ``info[agent]["position"]`` (the racing cars' x, y). The members play as they did
+    in the run (its ``deterministic_members``).
 
     :return: agent name -> positions, shape (steps + 1, 2)
     """
@@ -172,7 +176,7 @@ def trajectory(run: Run, n_best_responses: int, seed: int = 0, seed_dir: Path | 
         raise ValueError(f"Game {run.config.game!r} reports no positions in its infos: trajectories are for racing.")
     seed_dir = run.seed_dirs[0] if seed_dir is None else seed_dir
     policies = {agent: run.average_policy(seed_dir, agent, seed + i, n_best_responses) for i, agent in enumerate(agents)}
-    steps = episode_infos(env, policies, seed)
+    steps = episode_infos(env, policies, seed, run.config.deterministic_members)
     env.close()
     return {agent: np.array([infos[agent]["position"] for infos in steps], dtype=np.float64) for agent in agents}
 

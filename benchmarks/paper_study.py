@@ -1,0 +1,250 @@
+"""
+The paper's claims measured again (benchmarks/RESULTS.md §6-§7): convergence speed as ratios of environment steps
+with bootstrap intervals, and the study's figures (exploitability curves by one common scorer, win rates with their
+intervals, lap times per iteration).
+
+    # env steps to NashConv 0.15 (one-shot games) and to a common-scorer exploitability of 1.0 (MPE-adversary)
+    python benchmarks/paper_study.py speed --one-shot benchmarks/logs/fp_one_shot_defaults.json=800 \\
+        benchmarks/logs/fp_one_shot_br400.json=400 --one-shot-level 0.15 \\
+        --scores benchmarks/logs/table1/scores/exploitability.csv --scores-level 1.0 --br-timesteps 10000
+    python benchmarks/paper_study.py curves benchmarks/logs/table1/scores/exploitability.csv \\
+        --out benchmarks/figures/table1/exploitability_common_scorer.png
+    python benchmarks/paper_study.py wins benchmarks/logs/table1/tournament/tournament.csv \\
+        --paper diffusion_ql:sac=79/10 diffusion_ql:td3=75/18 diffusion_ql:qsm=75/27 \\
+        --out benchmarks/figures/table1/win_rates.png
+    python benchmarks/paper_study.py laps benchmarks/logs/racing/races.json --out benchmarks/figures/racing/laps.png
+
+Speed: for each learner the rule (of those in the curves file) that reaches the level in the fewest mean steps is its
+best rule; a seed that never reaches the level counts the steps of one more iteration (a lower bound, marked ">=").
+The ratio is a baseline's mean steps over DiffusionQL's, and its interval a bootstrap over each learner's seeds
+drawn independently (the runs share no seeds' randomness).
+"""
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+RESAMPLES = 10_000
+
+
+def steps_to_level(curve: list[float], steps_per_iteration: float, level: float) -> tuple[float, bool]:
+    """Environment steps until the curve first falls under ``level`` (both players' best responses), and whether it did."""
+    below = np.flatnonzero(np.asarray(curve) < level)
+    if len(below):
+        return steps_per_iteration * (below[0] + 1), True
+    return steps_per_iteration * (len(curve) + 1), False  # censored: at least one more iteration
+
+
+def ratio_interval(baseline: np.ndarray, learner: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
+    """mean(baseline) / mean(learner), and the 95 % percentile interval of a bootstrap over each one's seeds."""
+    rng = np.random.default_rng(seed)
+    b = rng.choice(baseline, size=(RESAMPLES, len(baseline))).mean(axis=1)
+    a = rng.choice(learner, size=(RESAMPLES, len(learner))).mean(axis=1)
+    low, high = np.percentile(b / a, [2.5, 97.5])
+    return float(baseline.mean() / learner.mean()), float(low), float(high)
+
+
+def best_rules(curves: dict[str, dict[str, list[float]]], steps_per_iteration: float, level: float) -> dict[str, tuple]:
+    """Per learner (the name's part before the first "_"), its rule with the fewest mean steps to ``level``."""
+    best: dict[str, tuple] = {}
+    for name, seeds in curves.items():
+        learner = name.split("_")[0]
+        found = [steps_to_level(curve, steps_per_iteration, level) for curve in seeds.values()]
+        steps = np.array([s for s, _ in found])
+        if learner not in best or steps.mean() < best[learner][1].mean():
+            best[learner] = (name, steps, sum(reached for _, reached in found))
+    return best
+
+
+def speed_rows(best: dict[str, tuple], where: str, learner: str = "DiffusionQL") -> list[dict]:
+    rows = []
+    name, steps, reached = best[learner]
+    for other, (other_name, other_steps, other_reached) in best.items():
+        if other == learner:
+            continue
+        ratio, low, high = ratio_interval(other_steps, steps)
+        rows.append(
+            {
+                "where": where,
+                "baseline": other_name,
+                "baseline_steps": float(other_steps.mean()),
+                "baseline_reached": f"{other_reached}/{len(other_steps)}",
+                "learner": name,
+                "learner_steps": float(steps.mean()),
+                "learner_reached": f"{reached}/{len(steps)}",
+                "ratio": ratio,
+                "low": low,
+                "high": high,
+                # A baseline seed that never reached the level makes the ratio a lower bound; a learner's, an upper one.
+                "bound": ">=" if other_reached < len(other_steps) else "<=" if reached < len(steps) else "",
+            }
+        )
+    return rows
+
+
+def read_scores(path: Path) -> dict[str, dict[int, dict[int, float]]]:
+    """run -> seed -> iterations done -> exploitability, from an ``exploitability.csv``."""
+    scores: dict[str, dict[int, dict[int, float]]] = {}
+    with open(path) as file:
+        for row in csv.DictReader(file):
+            scores.setdefault(row["run"], {}).setdefault(int(row["seed"]), {})[int(row["n_best_responses"])] = float(
+                row["exploitability"]
+            )
+    return scores
+
+
+def speed(args: argparse.Namespace) -> None:
+    rows = []
+    for item in args.one_shot or []:
+        path, br_timesteps = item.rsplit("=", 1)
+        data = json.loads(Path(path).read_text())["curves"]
+        for game, curves in data.items():
+            rows += speed_rows(best_rules(curves, 2 * int(br_timesteps), args.one_shot_level), f"{game}, {br_timesteps} steps")
+    for path in args.scores or []:
+        scores = read_scores(Path(path))
+        names = {"diffusion_ql": "DiffusionQL", "qsm": "QSM", "sac": "SAC", "td3": "TD3"}
+        best = {}
+        for run, seeds in scores.items():
+            iterations = sorted(next(iter(seeds.values())))
+            steps, reached = [], 0
+            for by_iteration in seeds.values():
+                below = [k for k in iterations if by_iteration[k] < args.scores_level]
+                steps.append(2 * args.br_timesteps * (below[0] if below else iterations[-1] + 1))
+                reached += bool(below)
+            best[names.get(run, run)] = (run, np.array(steps, dtype=float), reached)
+        rows += speed_rows(best, Path(path).parent.parent.name)
+    print("| where | baseline (best rule) | its env steps | DiffusionQL (best rule) | its env steps | ratio [95 % interval] |")
+    print("|---|---|---|---|---|---|")
+    for row in rows:
+        print(
+            f"| {row['where']} | {row['baseline']} | {row['baseline_steps']:.0f} ({row['baseline_reached']} seeds) | "
+            f"{row['learner']} | {row['learner_steps']:.0f} ({row['learner_reached']} seeds) | "
+            f"{row['bound']}{row['ratio']:.2f} [{row['low']:.2f}, {row['high']:.2f}] |"
+        )
+    if args.out:
+        Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def curves(args: argparse.Namespace) -> None:
+    plt = _pyplot()
+    figure, axis = plt.subplots(figsize=(6, 4))
+    for path in args.scores:
+        for run, seeds in read_scores(Path(path)).items():
+            iterations = sorted(set.intersection(*(set(s) for s in seeds.values())))
+            values = np.array([[s[k] for k in iterations] for s in seeds.values()])
+            mean = values.mean(axis=0)
+            se = values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else np.zeros_like(mean)
+            axis.errorbar(iterations, mean, yerr=se, marker="o", capsize=3, label=f"{run} ({len(values)} seeds)")
+    axis.axhline(0.0, color="grey", linewidth=0.8)
+    axis.set_xlabel("iteration")
+    axis.set_ylabel("exploitability (Eq. 3), common SAC scorer")
+    axis.legend()
+    figure.tight_layout()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(args.out, dpi=120)
+    print("written to", args.out)
+
+
+def wins(args: argparse.Namespace) -> None:
+    """Each pairing's win rates of both sides, with their intervals, and the paper's numbers where given."""
+    plt = _pyplot()
+    with open(args.tournament) as file:
+        rows = list(csv.DictReader(file))
+    paper = {}
+    for item in args.paper or []:
+        pair, numbers = item.split("=")
+        paper[tuple(pair.split(":"))] = [float(x) / 100 for x in numbers.split("/")]
+    figure, axis = plt.subplots(figsize=(max(6, 0.6 * len(rows)), 4))
+    x = np.arange(len(rows))
+    for offset, side, color in ((-0.2, "first", "tab:blue"), (0.2, "second", "tab:orange")):
+        rate = np.array([int(row[f"{side}_wins"]) / int(row["games"]) for row in rows])
+        low = np.array([float(row[f"{side}_win_rate_low"]) for row in rows])
+        high = np.array([float(row[f"{side}_win_rate_high"]) for row in rows])
+        agent = rows[0][f"{side}_agent"]
+        axis.bar(x + offset, rate, 0.4, yerr=[rate - low, high - rate], capsize=3, color=color, label=f"{agent} wins")
+    for i, row in enumerate(rows):
+        for offset, value in zip((-0.2, 0.2), paper.get((row["first"], row["second"]), [])):
+            axis.plot(i + offset, value, "k_", markersize=14, markeredgewidth=2)
+    axis.set_xticks(x, [f"{row['first']}\nvs {row['second']}" for row in rows], fontsize=7)
+    axis.set_ylabel("win rate, 95 % bootstrap interval")
+    axis.set_ylim(0, 1)
+    axis.legend(title="black bars: the paper" if paper else None)
+    figure.tight_layout()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(args.out, dpi=120)
+    print("written to", args.out)
+
+
+def laps(args: argparse.Namespace) -> None:
+    """Steps to a lap and laps completed per iteration, from benchmarks/racing_races.py's output."""
+    plt = _pyplot()
+    races = json.loads(Path(args.races).read_text())
+    figure, (steps_axis, share_axis) = plt.subplots(1, 2, figsize=(10, 4))
+    for run in sorted({row["run"] for row in races}):
+        for agent, style in (("attacker", "-o"), ("defender", "--s")):
+            iterations = sorted({row["iteration"] for row in races if row["run"] == run})
+            lap_steps, share = [], []
+            for k in iterations:
+                group = [row for row in races if row["run"] == run and row["iteration"] == k]
+                done = [row[f"{agent}_lap_steps"] for row in group if row[f"{agent}_lap_steps"] is not None]
+                lap_steps.append(np.mean(done) if done else np.nan)
+                races_run = sum(sum(row["ended_by"].values()) for row in group)
+                share.append(sum(row[f"{agent}_laps_completed"] for row in group) / races_run)
+            steps_axis.plot(iterations, lap_steps, style, label=f"{run} {agent}")
+            share_axis.plot(iterations, share, style, label=f"{run} {agent}")
+    steps_axis.set_xlabel("iteration")
+    steps_axis.set_ylabel("steps to a lap (races that completed one)")
+    share_axis.set_xlabel("iteration")
+    share_axis.set_ylabel("share of races with a lap completed")
+    share_axis.set_ylim(0, 1)
+    share_axis.legend(fontsize=7)
+    figure.tight_layout()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(args.out, dpi=120)
+    print("written to", args.out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+    speed_parser = commands.add_parser("speed")
+    speed_parser.add_argument(
+        "--one-shot", nargs="*", help="FILE=BR_TIMESTEPS: curves files of benchmarks/fp_one_shot.py and their budget"
+    )
+    speed_parser.add_argument("--one-shot-level", type=float, default=0.15)
+    speed_parser.add_argument("--scores", nargs="*", default=None, help="exploitability.csv files of the common scorer")
+    speed_parser.add_argument("--scores-level", type=float, default=1.0)
+    speed_parser.add_argument("--br-timesteps", type=int, default=10_000, help="the scored runs' steps per best response")
+    speed_parser.add_argument("--out", default=None, help="also write the rows as JSON")
+    speed_parser.set_defaults(handler=speed)
+    curves_parser = commands.add_parser("curves")
+    curves_parser.add_argument("scores", nargs="+")
+    curves_parser.add_argument("--out", required=True)
+    curves_parser.set_defaults(handler=curves)
+    wins_parser = commands.add_parser("wins")
+    wins_parser.add_argument("tournament", help="a tournament.csv of `sb3-difffp tournament`")
+    wins_parser.add_argument("--paper", nargs="*", help="FIRST:SECOND=first%%/second%%, the paper's numbers")
+    wins_parser.add_argument("--out", required=True)
+    wins_parser.set_defaults(handler=wins)
+    laps_parser = commands.add_parser("laps")
+    laps_parser.add_argument("races", help="the JSON of benchmarks/racing_races.py")
+    laps_parser.add_argument("--out", required=True)
+    laps_parser.set_defaults(handler=laps)
+    args = parser.parse_args()
+    args.handler(args)
+
+
+if __name__ == "__main__":
+    main()
