@@ -10,7 +10,8 @@ intervals, lap times per iteration).
     python benchmarks/paper_study.py curves benchmarks/logs/table1/scores/exploitability.csv \\
         --out benchmarks/figures/table1/exploitability_common_scorer.png
     python benchmarks/paper_study.py wins benchmarks/logs/table1/tournament/tournament.csv \\
-        --paper diffusion_ql:sac=79/10 diffusion_ql:td3=75/18 diffusion_ql:qsm=75/27 \\
+        --paper diffusion_ql:sac=79/10 diffusion_ql:td3=75/11 diffusion_ql:qsm=75/12 \\
+        sac:diffusion_ql=62/16 td3:diffusion_ql=50/18 qsm:diffusion_ql=63/27 \\
         --out benchmarks/figures/table1/win_rates.png
     python benchmarks/paper_study.py laps benchmarks/logs/racing/races.json --out benchmarks/figures/racing/laps.png
 
@@ -61,6 +62,8 @@ def best_rules(curves: dict[str, dict[str, list[float]]], steps_per_iteration: f
 
 def speed_rows(best: dict[str, tuple], where: str, learner: str = "DiffusionQL") -> list[dict]:
     rows = []
+    if learner not in best:
+        raise SystemExit(f"{where}: no {learner} run among {sorted(best)}: the ratios are {learner}'s.")
     name, steps, reached = best[learner]
     for other, (other_name, other_steps, other_reached) in best.items():
         if other == learner:
