@@ -140,6 +140,13 @@ def _pyplot():
     return plt
 
 
+def _save(figure, out: str) -> None:
+    figure.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=120)
+    print("written to", out)
+
+
 def curves(args: argparse.Namespace) -> None:
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(6, 4))
@@ -154,10 +161,7 @@ def curves(args: argparse.Namespace) -> None:
     axis.set_xlabel("iteration")
     axis.set_ylabel("exploitability (Eq. 3), common SAC scorer")
     axis.legend()
-    figure.tight_layout()
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(args.out, dpi=120)
-    print("written to", args.out)
+    _save(figure, args.out)
 
 
 def wins(args: argparse.Namespace) -> None:
@@ -184,10 +188,7 @@ def wins(args: argparse.Namespace) -> None:
     axis.set_ylabel("win rate, 95 % bootstrap interval")
     axis.set_ylim(0, 1)
     axis.legend(title="black bars: the paper" if paper else None)
-    figure.tight_layout()
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(args.out, dpi=120)
-    print("written to", args.out)
+    _save(figure, args.out)
 
 
 def laps(args: argparse.Namespace) -> None:
@@ -213,10 +214,7 @@ def laps(args: argparse.Namespace) -> None:
     share_axis.set_ylabel("share of races with a lap completed")
     share_axis.set_ylim(0, 1)
     share_axis.legend(fontsize=7)
-    figure.tight_layout()
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(args.out, dpi=120)
-    print("written to", args.out)
+    _save(figure, args.out)
 
 
 def main() -> None:
