@@ -6,6 +6,14 @@ Resumable: a job started again continues its seed where it stopped.
     python benchmarks/fp_study.py run --configs zoo_configs/fp/mpe_adversary_{diffusion_ql,qsm,sac,td3}.yml \\
         --out benchmarks/logs/mpe_study --workers 2
     python benchmarks/fp_study.py summary --out benchmarks/logs/mpe_study
+
+``score`` scores the average profiles of every run and seed with one common learner (``sb3-difffp exploitability``),
+one job per (run, seed, iteration), each written to its own CSV as it finishes, so a stopped scoring resumes; the rows
+are merged into ``<out>/scores/exploitability.csv``:
+
+    python benchmarks/fp_study.py score --out benchmarks/logs/table1 --learner sac --timesteps 10000 \\
+        --hyperparams "{learning_starts: 500, batch_size: 256, gamma: 0.95, policy_kwargs: 'dict(net_arch=[64, 64])'}" \\
+        --eval-episodes 20 --iterations 2 4 6 8 --workers 2
 """
 
 import argparse
@@ -37,6 +45,84 @@ def run(args: argparse.Namespace) -> None:
     with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
         for result in pool.starmap(run_job, jobs, chunksize=1):
             print("finished", result, flush=True)
+
+
+def score_job(
+    seed_dir: str, name: str, k: int, learner: str, hyperparams: dict, timesteps: int, episodes: int, out: str
+) -> str:
+    import torch as th
+
+    from sb3_difffp.common.io import write_atomically
+    from sb3_difffp.experiments import load_run, score_runs
+    from sb3_difffp.experiments.runs import rows_csv
+
+    th.set_num_threads(1)
+    rows = score_runs([load_run(seed_dir, name=name)], learner, hyperparams, timesteps, [k], episodes)
+    write_atomically(Path(out), rows_csv(rows).encode())
+    return f"{name} {Path(seed_dir).name} iteration {k}: {rows[0]['exploitability']:.3f}"
+
+
+def merge_scores(folder: Path) -> Path:
+    """Every finished job's rows, in one CSV sorted by run, seed and iteration."""
+    import csv
+
+    from sb3_difffp.common.io import write_atomically
+    from sb3_difffp.experiments.runs import rows_csv
+
+    rows = []
+    for path in sorted(folder.glob("*/*.csv")):
+        with open(path) as file:
+            rows += list(csv.DictReader(file))
+    rows.sort(key=lambda row: (row["run"], int(row["seed"]), int(row["n_best_responses"])))
+    merged = folder / "exploitability.csv"
+    if rows:
+        write_atomically(merged, rows_csv(rows).encode())
+    return merged
+
+
+def score(args: argparse.Namespace) -> None:
+    import yaml
+
+    from sb3_difffp.experiments import load_run
+    from sb3_difffp.fictitious_play.run_directory import RunDirectory
+
+    hyperparams = yaml.safe_load(args.hyperparams) if args.hyperparams else {}
+    folder = Path(args.out) / "scores"
+    jobs = []
+    for run_dir in sorted(Path(args.out).iterdir()):
+        if not (run_dir / "config.yml").exists() or (args.runs and run_dir.name not in args.runs):
+            continue
+        run = load_run(run_dir)
+        for seed_dir in run.seed_dirs:
+            done = len(RunDirectory(seed_dir).read_history())
+            for k in args.iterations:
+                target = folder / run.name / f"{seed_dir.name}_{k}.csv"
+                if k <= done and not target.exists():
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    jobs.append(
+                        (
+                            str(seed_dir),
+                            run.name,
+                            k,
+                            args.learner,
+                            hyperparams,
+                            args.timesteps,
+                            args.eval_episodes,
+                            str(target),
+                        )
+                    )
+    # Iterations first: every run's curve gets its early points before any run's late ones.
+    jobs.sort(key=lambda job: (job[2], job[1], job[0]))
+    print(f"{len(jobs)} scoring jobs", flush=True)
+    with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
+        for result in pool.imap_unordered(_score_job, jobs):
+            print("scored", result, flush=True)
+            merge_scores(folder)
+    print("written to", merge_scores(folder))
+
+
+def _score_job(job: tuple) -> str:
+    return score_job(*job)
 
 
 def summary(args: argparse.Namespace) -> None:
@@ -78,6 +164,16 @@ def main() -> None:
     run_parser.add_argument("--workers", type=int, default=2)
     run_parser.add_argument("--out", default=str(DEFAULT_OUT))
     run_parser.set_defaults(handler=run)
+    score_parser = commands.add_parser("score")
+    score_parser.add_argument("--out", default=str(DEFAULT_OUT), help="the study's folder, as given to run")
+    score_parser.add_argument("--runs", nargs="*", default=None, help="only these runs (folder names; default: all)")
+    score_parser.add_argument("--learner", default="sac")
+    score_parser.add_argument("--hyperparams", default=None, help="the scoring learner's hyperparams, as a YAML mapping")
+    score_parser.add_argument("--timesteps", type=int, required=True)
+    score_parser.add_argument("--eval-episodes", type=int, default=None)
+    score_parser.add_argument("--iterations", type=int, nargs="+", required=True)
+    score_parser.add_argument("--workers", type=int, default=2)
+    score_parser.set_defaults(handler=score)
     summary_parser = commands.add_parser("summary")
     summary_parser.add_argument("--out", default=str(DEFAULT_OUT))
     summary_parser.set_defaults(handler=summary)
