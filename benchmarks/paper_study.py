@@ -101,11 +101,15 @@ def read_scores(path: Path) -> dict[str, dict[int, dict[int, float]]]:
 
 def speed(args: argparse.Namespace) -> None:
     rows = []
+    # Curves files of one budget are one study: each learner's best rule is chosen among all their rules.
+    budgets: dict[int, dict[str, dict]] = {}
     for item in args.one_shot or []:
         path, br_timesteps = item.rsplit("=", 1)
-        data = json.loads(Path(path).read_text())["curves"]
-        for game, curves in data.items():
-            rows += speed_rows(best_rules(curves, 2 * int(br_timesteps), args.one_shot_level), f"{game}, {br_timesteps} steps")
+        for game, curves in json.loads(Path(path).read_text())["curves"].items():
+            budgets.setdefault(int(br_timesteps), {}).setdefault(game, {}).update(curves)
+    for br_timesteps, games in budgets.items():
+        for game, curves in games.items():
+            rows += speed_rows(best_rules(curves, 2 * br_timesteps, args.one_shot_level), f"{game}, {br_timesteps} steps")
     for path in args.scores or []:
         scores = read_scores(Path(path))
         names = {"diffusion_ql": "DiffusionQL", "qsm": "QSM", "sac": "SAC", "td3": "TD3"}
@@ -222,7 +226,9 @@ def main() -> None:
     commands = parser.add_subparsers(dest="command", required=True)
     speed_parser = commands.add_parser("speed")
     speed_parser.add_argument(
-        "--one-shot", nargs="*", help="FILE=BR_TIMESTEPS: curves files of benchmarks/fp_one_shot.py and their budget"
+        "--one-shot",
+        nargs="*",
+        help="FILE=BR_TIMESTEPS: curves files of benchmarks/fp_one_shot.py and their budget (files of one budget merge)",
     )
     speed_parser.add_argument("--one-shot-level", type=float, default=0.15)
     speed_parser.add_argument("--scores", nargs="*", default=None, help="exploitability.csv files of the common scorer")
