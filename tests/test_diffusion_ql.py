@@ -192,7 +192,9 @@ def two_peak_run(layout: str, seed: int) -> tuple[list[float], list[bool], bool]
 
 @pytest.mark.slow
 def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
-    # Only learning_starts and net_arch set: in at least 4 of 5 seeds, 25% of the samples or more sit at each peak.
+    # Only learning_starts and net_arch set: over 5 seeds the smaller mode holds 25% of the samples or more on average,
+    # and at least 15% in every seed. (Collapse, as with the previous defaults, left 3-18% at the smaller peak. A
+    # count of seeds over 25% sits on the edge: one seed at 20-23% passes on one CPU model and fails on another.)
     # Two layouts: equal peaks, and a narrower peak in the smaller basin (benchmarks/two_peak.py measures all four).
     # The ten runs are independent: two processes run them side by side.
     layouts = ("symmetric", "uneven")
@@ -202,7 +204,8 @@ def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
     for layout in layouts:
         runs = [results[(layout, seed)] for seed in range(5)]
         shares = [run[0] for run in runs]
-        assert sum(min(share) >= 0.25 for share in shares) >= 4, (layout, shares)
+        smaller = [min(share) for share in shares]
+        assert np.mean(smaller) >= 0.25 and min(smaller) >= 0.15, (layout, shares)
         on_a_peak = np.mean([hit for run in runs for hit in run[1]])
         assert on_a_peak >= np.mean([sum(share) for share in shares]) - 0.15, (layout, on_a_peak, shares)
         assert all(run[2] for run in runs), (layout, [run[2] for run in runs])
