@@ -4,6 +4,7 @@ import importlib
 
 import numpy as np
 import pytest
+import test_experiments
 
 from sb3_difffp.experiments import load_run, run_experiment, tournament
 from sb3_difffp.experiments.tournament import bootstrap_win_rate, role_summary
@@ -12,15 +13,8 @@ from sb3_difffp.fictitious_play.evaluation import play_games
 # The module, not the function the package exports under the same name.
 tournament_module = importlib.import_module("sb3_difffp.experiments.tournament")
 
-TINY = {
-    "game": "hide_and_seek",
-    "algo": "td3",
-    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
-    "n_iterations": 1,
-    "br_timesteps": 30,
-    "eval_episodes": 2,
-    "seeds": [0, 1],
-}
+# The experiment tests' tiny config, on two seeds: the tournament's players.
+TINY = dict(test_experiments.TINY, n_iterations=1, br_timesteps=30, eval_episodes=2, seeds=[0, 1])
 
 
 def games(cells: dict[tuple[str, str], list[str]]) -> list[tuple[str, str, str]]:
