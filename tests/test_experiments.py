@@ -158,8 +158,13 @@ def test_tournament_counts_add_up_in_both_roles(mpe_runs, tmp_path, capsys):
     for row in rows:
         assert row["first_wins"] + row["second_wins"] + row["draws"] == row["games"] == 6
         assert len(row["records"]) == 6 and row["first_win_rate_low"] <= row["first_wins"] / 6 <= row["first_win_rate_high"]
+        # The mean returns are the games' own, and MPE-adversary's rewards are zero-sum.
+        assert row["first_return"] == pytest.approx(np.mean([record[3] for record in row["records"]]))
+        assert row["first_return"] == pytest.approx(-row["second_return"], abs=1e-9)
     assert tournament(runs, n_games=6, seed=1) == rows  # same seed, same games
-    assert tournament_markdown(rows).splitlines()[0] == "| ego | adversary | games | ego wins | adversary wins | draws |"
+    assert tournament_markdown(rows).splitlines()[0] == (
+        "| ego | adversary | games | ego wins | adversary wins | draws | mean returns (ego / adversary) |"
+    )
 
     assert main(["tournament", *map(str, mpe_runs), "--games", "4", "--out", str(tmp_path)]) == 0
     table = (tmp_path / "tournament.md").read_text()
@@ -169,7 +174,7 @@ def test_tournament_counts_add_up_in_both_roles(mpe_runs, tmp_path, capsys):
     csv_lines = (tmp_path / "tournament.csv").read_text().splitlines()
     assert csv_lines[0].startswith("first,second,") and "records" not in csv_lines[0] and len(csv_lines) == 3
     games = (tmp_path / "games.csv").read_text().splitlines()
-    assert games[0] == "first,second,first_seed,second_seed,outcome" and len(games) == 1 + 2 * 4
+    assert games[0] == "first,second,first_seed,second_seed,outcome,first_return,second_return" and len(games) == 1 + 2 * 4
 
 
 def test_tournament_on_a_variant_of_the_game(mpe_runs, capsys):

@@ -94,7 +94,7 @@ def two_seed_runs(tmp_path_factory):
 def test_every_pair_of_seeds_plays(two_seed_runs):
     rows = tournament(two_seed_runs, n_games=10, seed=2, n_resamples=50)
     for row in rows:
-        pairs = [(a, b) for a, b, _ in row["records"]]
+        pairs = [(a, b) for a, b, *_ in row["records"]]
         # 10 games over 2 x 2 pairs of seeds: 3, 3, 2 and 2.
         assert sorted(pairs.count(pair) for pair in set(pairs)) == [2, 2, 3, 3]
         assert {a for a, _ in pairs} == {b for _, b in pairs} == {"seed0", "seed1"}

@@ -41,8 +41,10 @@ def tournament(
     :param n_resamples: bootstrap resamples of each win rate's interval (:func:`bootstrap_win_rate`)
     :param confidence: the intervals' coverage
     :return: one row per pairing: first, second (run names), first_agent, second_agent, games, first_wins,
-        second_wins, draws, the interval of each win rate (``first_win_rate_low``/``_high``, the same for second) and
-        ``records``, the games one by one: (first's seed folder, second's seed folder, first's outcome)
+        second_wins, draws, the interval of each win rate (``first_win_rate_low``/``_high``, the same for second), each
+        side's mean undiscounted return (``first_return``, ``second_return``: the payoff that fictitious play's weights
+        are computed for, which a win rate need not follow) and ``records``, the games one by one: (first's seed
+        folder, second's seed folder, first's outcome, first's return, second's return)
     """
     if len(runs) < 2:
         raise ValueError(f"A tournament needs at least two runs, got {len(runs)}.")
@@ -82,16 +84,26 @@ def tournament(
                     if outcome not in OUTCOMES:
                         difference = returns[first_agent][e] - returns[second_agent][e]
                         outcome = "win" if difference > 0 else "loss" if difference < 0 else "draw"
-                    records.append((first.seed_dirs[a].name, second.seed_dirs[b].name, str(outcome)))
+                    records.append(
+                        (
+                            first.seed_dirs[a].name,
+                            second.seed_dirs[b].name,
+                            str(outcome),
+                            float(returns[first_agent][e]),
+                            float(returns[second_agent][e]),
+                        )
+                    )
             row = {
                 "first": first.name,
                 "second": second.name,
                 "first_agent": first_agent,
                 "second_agent": second_agent,
                 "games": n_games,
-                "first_wins": sum(outcome == "win" for *_, outcome in records),
-                "second_wins": sum(outcome == "loss" for *_, outcome in records),
-                "draws": sum(outcome == "draw" for *_, outcome in records),
+                "first_wins": sum(record[2] == "win" for record in records),
+                "second_wins": sum(record[2] == "loss" for record in records),
+                "draws": sum(record[2] == "draw" for record in records),
+                "first_return": float(np.mean([record[3] for record in records])),
+                "second_return": float(np.mean([record[4] for record in records])),
             }
             for side, won in (("first", "win"), ("second", "loss")):
                 _, low, high = bootstrap_win_rate([records], won, n_resamples=n_resamples, confidence=confidence, seed=seed)
@@ -123,8 +135,8 @@ def bootstrap_win_rate(
     played, with replacement, from its games. With several pairings the rate is their mean (each opponent counts the
     same, as in Table 1's "average over the baselines").
 
-    :param pairings: per pairing, its games as (first's seed, second's seed, first's outcome) records, the ``records``
-        of a :func:`tournament` row
+    :param pairings: per pairing, its games as (first's seed, second's seed, first's outcome, ...) records, the
+        ``records`` of a :func:`tournament` row (what follows the outcome is not read)
     :param outcome: the first player's outcome to count: ``"win"``, ``"loss"`` (the second player's win) or ``"draw"``
     :param focal: where the shared run sits in the records: 0 (first) or 1 (second)
     :return: (rate, low, high), as fractions of the games
@@ -193,12 +205,12 @@ def _percent(rate: float, low: float, high: float) -> str:
 def tournament_markdown(rows: list[dict[str, Any]], summary: list[dict[str, Any]] | None = None) -> str:
     """
     Table 1's layout: one line per pairing with the first player's and second player's wins (percent of the games
-    and the bootstrap interval) and draws; then, if given, each run's :func:`role_summary`.
+    and the bootstrap interval), draws and both mean returns; then, if given, each run's :func:`role_summary`.
     """
     first, second = rows[0]["first_agent"], rows[0]["second_agent"]
     lines = [
-        f"| {first} | {second} | games | {first} wins | {second} wins | draws |",
-        "|---|---|---|---|---|---|",
+        f"| {first} | {second} | games | {first} wins | {second} wins | draws | mean returns ({first} / {second}) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         cells = [
@@ -207,7 +219,7 @@ def tournament_markdown(rows: list[dict[str, Any]], summary: list[dict[str, Any]
         ]
         lines.append(
             f"| {row['first']} | {row['second']} | {row['games']} | {cells[0]} | {cells[1]} | "
-            f"{100 * row['draws'] / row['games']:.0f} % |"
+            f"{100 * row['draws'] / row['games']:.0f} % | {row['first_return']:.2f} / {row['second_return']:.2f} |"
         )
     if summary:
         roles = (first, second)
@@ -228,11 +240,7 @@ def tournament_csv(rows: list[dict[str, Any]]) -> str:
 
 
 def tournament_games_csv(rows: list[dict[str, Any]]) -> str:
-    """Every game of the tournament: the two runs, their seed folders, and the first player's outcome."""
-    return rows_csv(
-        [
-            {"first": row["first"], "second": row["second"], "first_seed": a, "second_seed": b, "outcome": outcome}
-            for row in rows
-            for a, b, outcome in row["records"]
-        ]
-    )
+    """Every game of the tournament: the two runs, their seed folders, the first player's outcome and both returns."""
+    keys = ("first_seed", "second_seed", "outcome", "first_return", "second_return")
+    games = [(row["first"], row["second"], record) for row in rows for record in row["records"]]
+    return rows_csv([{"first": first, "second": second, **dict(zip(keys, record))} for first, second, record in games])
