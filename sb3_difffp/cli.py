@@ -186,6 +186,10 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+# How the members act in a tournament: as in their run (its deterministic_members), or all one way.
+MEMBER_MODES = {"run": None, "deterministic": True, "stochastic": False}
+
+
 def _tournament(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import load_run, tournament, tournament_csv, tournament_markdown
     from sb3_difffp.experiments.tournament import role_summary, tournament_games_csv
@@ -196,7 +200,14 @@ def _tournament(args: argparse.Namespace) -> int:
         print(f"games on {runs[0].config.game} with env_kwargs {args.env_kwargs} in place of the runs' own")
     try:
         with Heartbeat("sb3-difffp tournament"):
-            rows = tournament(runs, n_games=args.games, seed=args.seed, env_kwargs=args.env_kwargs, n_resamples=args.resamples)
+            rows = tournament(
+                runs,
+                n_games=args.games,
+                seed=args.seed,
+                deterministic=MEMBER_MODES[args.members],
+                env_kwargs=args.env_kwargs,
+                n_resamples=args.resamples,
+            )
     except ValueError as error:  # runs of different games, env_kwargs the policies cannot play, a bad --resamples
         print(f"sb3-difffp tournament: {error}", file=sys.stderr)
         return 2
@@ -379,6 +390,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tourney.add_argument(
         "--out", default=None, help="also write tournament.md, tournament.csv and games.csv (every game) into this folder"
+    )
+    tourney.add_argument(
+        "--members",
+        choices=sorted(MEMBER_MODES),
+        default="run",
+        help="how the members act: as in their run (its deterministic_members; the default), or all deterministic, "
+        "or all stochastic",
     )
     _add_key_values(tourney, "--env-kwargs", "play a variant of the runs' game, e.g. --env-kwargs track:oval")
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")

@@ -176,6 +176,16 @@ def test_tournament_counts_add_up_in_both_roles(mpe_runs, tmp_path, capsys):
     games = (tmp_path / "games.csv").read_text().splitlines()
     assert games[0] == "first,second,first_seed,second_seed,outcome,first_return,second_return" and len(games) == 1 + 2 * 4
 
+    # These runs' members are stochastic: --members deterministic plays what tournament(deterministic=True) plays,
+    # other games than the runs' own mode. An unknown mode is refused by name.
+    assert main(["tournament", *map(str, mpe_runs), "--games", "4", "--members", "deterministic", "--out", str(tmp_path)]) == 0
+    greedy = tournament(runs, n_games=4, deterministic=True)
+    assert (tmp_path / "tournament.md").read_text().startswith(tournament_markdown(greedy))
+    assert greedy[0]["first_return"] != tournament(runs, n_games=4)[0]["first_return"]
+    with pytest.raises(SystemExit):
+        main(["tournament", *map(str, mpe_runs), "--members", "greedy"])
+    assert "argument --members: invalid choice: 'greedy'" in capsys.readouterr().err
+
 
 def test_tournament_on_a_variant_of_the_game(mpe_runs, capsys):
     runs = [load_run(path) for path in mpe_runs]
