@@ -188,7 +188,7 @@ def wins(args: argparse.Namespace) -> None:
     for i, row in enumerate(rows):
         for offset, value in zip((-0.2, 0.2), paper.get((row["first"], row["second"]), [])):
             axis.plot(i + offset, value, "k_", markersize=14, markeredgewidth=2)
-    axis.set_xticks(x, [f"{row['first']}\nvs {row['second']}" for row in rows], fontsize=7)
+    axis.set_xticks(x, [f"{row['first']} vs {row['second']}" for row in rows], fontsize=7, rotation=35, ha="right")
     axis.set_ylabel("win rate, 95 % bootstrap interval")
     axis.set_ylim(0, 1)
     axis.legend(title="black bars: the paper" if paper else None)
