@@ -9,7 +9,7 @@ Resumable: a job started again continues its seed where it stopped.
 
 ``score`` scores the average profiles of every run and seed with one common learner (``sb3-difffp exploitability``),
 one job per (run, seed, iteration), each written to its own CSV as it finishes, so a stopped scoring resumes; the rows
-are merged into ``<out>/scores/exploitability.csv``:
+are merged into ``<out>/scores/exploitability.csv`` (``--scores-dir`` names another folder, for a second scorer):
 
     python benchmarks/fp_study.py score --out benchmarks/logs/table1 --learner sac --timesteps 10000 \\
         --hyperparams "{learning_starts: 500, batch_size: 256, gamma: 0.95, policy_kwargs: 'dict(net_arch=[64, 64])'}" \\
@@ -87,7 +87,7 @@ def score(args: argparse.Namespace) -> None:
     from sb3_difffp.fictitious_play.run_directory import RunDirectory
 
     hyperparams = yaml.safe_load(args.hyperparams) if args.hyperparams else {}
-    folder = Path(args.out) / "scores"
+    folder = Path(args.out) / args.scores_dir
     jobs = []
     for run_dir in sorted(Path(args.out).iterdir()):
         if not (run_dir / "config.yml").exists() or (args.runs and run_dir.name not in args.runs):
@@ -173,6 +173,9 @@ def main() -> None:
     score_parser.add_argument("--eval-episodes", type=int, default=None)
     score_parser.add_argument("--iterations", type=int, nargs="+", required=True)
     score_parser.add_argument("--workers", type=int, default=2)
+    score_parser.add_argument(
+        "--scores-dir", default="scores", help="the subfolder of --out for the rows (another per scoring learner)"
+    )
     score_parser.set_defaults(handler=score)
     summary_parser = commands.add_parser("summary")
     summary_parser.add_argument("--out", default=str(DEFAULT_OUT))
