@@ -7,7 +7,9 @@ paper's Fig. 1 reads "completion time" off such races: 80 steps at the first ite
         --out benchmarks/logs/racing_study/races.json
 
 Each (run, seed, iteration) plays the same seeded starts; both players' average strategies draw one member per race,
-and the members play as they did in the run (its ``deterministic_members``).
+and the members play as they did in the run (its ``deterministic_members``). A seed that has not reached an iteration
+yet is skipped, and rows already in ``--out`` are kept, not played again: the script can run while the runs go on, and
+again once they are done, to fill in the rest.
 """
 
 import argparse
@@ -57,7 +59,9 @@ def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -
 def main() -> None:
     import torch as th
 
+    from sb3_difffp.common.io import write_atomically
     from sb3_difffp.experiments import load_run
+    from sb3_difffp.fictitious_play.run_directory import RunDirectory
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="racing results folders of `sb3-difffp fp`")
@@ -67,18 +71,24 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     th.set_num_threads(1)
-    results = []
+    results = json.loads(args.out.read_text()) if args.out is not None and args.out.exists() else []
+    # A row is reused only if it was played with the same number of races.
+    done = {(row["run"], row["seed_dir"], row["iteration"]) for row in results if row.get("races") == args.races}
+    results = [row for row in results if (row["run"], row["seed_dir"], row["iteration"]) in done]
     for path in args.runs:
         run = load_run(path)
         for seed_dir in run.seed_dirs:
+            completed = len(RunDirectory(seed_dir).read_history())
             for k in args.iterations:
-                row = {"run": run.name, "seed_dir": seed_dir.name, "iteration": k}
+                if (run.name, seed_dir.name, k) in done or k > completed:
+                    continue
+                row = {"run": run.name, "seed_dir": seed_dir.name, "iteration": k, "races": args.races}
                 row.update(races(run, seed_dir, k, args.races, args.seed))
                 results.append(row)
-                print(json.dumps(row))
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(results, indent=1) + "\n")
+                print(json.dumps(row), flush=True)
+                if args.out is not None:
+                    args.out.parent.mkdir(parents=True, exist_ok=True)
+                    write_atomically(args.out, (json.dumps(results, indent=1) + "\n").encode())
 
 
 if __name__ == "__main__":
