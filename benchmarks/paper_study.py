@@ -196,22 +196,51 @@ def wins(args: argparse.Namespace) -> None:
 
 
 def laps(args: argparse.Namespace) -> None:
-    """Steps to a lap and laps completed per iteration, from benchmarks/racing_races.py's output."""
+    """
+    Steps to a lap and laps completed per iteration, from benchmarks/racing_races.py's output: a figure, and the same
+    numbers as a markdown table with how the races ended, summed over each run's seeds.
+    """
     plt = _pyplot()
     races = json.loads(Path(args.races).read_text())
     figure, (steps_axis, share_axis) = plt.subplots(1, 2, figsize=(10, 4))
+    table = []
     for run in sorted({row["run"] for row in races}):
+        iterations = sorted({row["iteration"] for row in races if row["run"] == run})
+        groups = {k: [row for row in races if row["run"] == run and row["iteration"] == k] for k in iterations}
+        summary = {
+            k: {"seeds": len(group), "races": sum(sum(row["ended_by"].values()) for row in group)}
+            for k, group in groups.items()
+        }
         for agent, style in (("attacker", "-o"), ("defender", "--s")):
-            iterations = sorted({row["iteration"] for row in races if row["run"] == run})
             lap_steps, share = [], []
-            for k in iterations:
-                group = [row for row in races if row["run"] == run and row["iteration"] == k]
-                done = [row[f"{agent}_lap_steps"] for row in group if row[f"{agent}_lap_steps"] is not None]
-                lap_steps.append(np.mean(done) if done else np.nan)
-                races_run = sum(sum(row["ended_by"].values()) for row in group)
-                share.append(sum(row[f"{agent}_laps_completed"] for row in group) / races_run)
+            for k, group in groups.items():
+                # Each seed's mean over its races with a lap, weighted by those races: the mean over all of them.
+                done = [
+                    (row[f"{agent}_lap_steps"], row[f"{agent}_laps_completed"]) for row in group if row[f"{agent}_lap_steps"]
+                ]
+                laps_done = sum(count for _, count in done)
+                lap_steps.append(sum(steps * count for steps, count in done) / laps_done if laps_done else np.nan)
+                share.append(sum(row[f"{agent}_laps_completed"] for row in group) / summary[k]["races"])
+                summary[k][agent] = (share[-1], lap_steps[-1])
             steps_axis.plot(iterations, lap_steps, style, label=f"{run} {agent}")
             share_axis.plot(iterations, share, style, label=f"{run} {agent}")
+        for k, group in groups.items():
+            outcomes, endings = {}, {}
+            for row in group:
+                for key, count in row["attacker_outcomes"].items():
+                    outcomes[key] = outcomes.get(key, 0) + count
+                for key, count in row["ended_by"].items():
+                    endings[key] = endings.get(key, 0) + count
+            table.append((run, k, summary[k], outcomes, endings))
+    # The fewest steps a lap can take: all of it at top speed (the cars start at half of it, so a little more).
+    from sb3_difffp.envs.racing import parallel_env
+    from sb3_difffp.envs.racing.config import POLICY_FREQUENCY
+
+    env = parallel_env(track="racetrack")
+    floor = env.lap_length / env.max_speed * POLICY_FREQUENCY
+    env.close()
+    steps_axis.axhline(floor, color="grey", linestyle=":", label=f"a lap at top speed ({floor:.0f} steps)")
+    steps_axis.legend(fontsize=7)
     steps_axis.set_xlabel("iteration")
     steps_axis.set_ylabel("steps to a lap (races that completed one)")
     share_axis.set_xlabel("iteration")
@@ -219,6 +248,21 @@ def laps(args: argparse.Namespace) -> None:
     share_axis.set_ylim(0, 1)
     share_axis.legend(fontsize=7)
     _save(figure, args.out)
+    print(
+        "| run | iteration | seeds | races | laps completed, attacker / defender | steps to a lap, attacker / defender "
+        "| attacker won / lost / drew | how the races ended |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for run, k, summary, outcomes, endings in table:
+        steps = " / ".join(
+            "-" if np.isnan(summary[agent][1]) else f"{summary[agent][1]:.0f}" for agent in ("attacker", "defender")
+        )
+        shares = " / ".join(f"{summary[agent][0]:.0%}" for agent in ("attacker", "defender"))
+        won = "/".join(str(outcomes.get(key, 0)) for key in ("win", "loss", "draw"))
+        ended = ", ".join(
+            f"{key.replace('_', ' ')} {count}" for key, count in sorted(endings.items(), key=lambda item: -item[1])
+        )
+        print(f"| {run} | {k} | {summary['seeds']} | {summary['races']} | {shares} | {steps} | {won} | {ended} |")
 
 
 def main() -> None:
