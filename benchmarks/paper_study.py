@@ -14,6 +14,7 @@ intervals, lap times per iteration).
         sac:diffusion_ql=62/16 td3:diffusion_ql=50/18 qsm:diffusion_ql=63/27 \\
         --out benchmarks/figures/table1/win_rates.png
     python benchmarks/paper_study.py laps benchmarks/logs/racing/races.json --out benchmarks/figures/racing/laps.png
+    python benchmarks/paper_study.py edge benchmarks/logs/racing/tournament/games.csv --run diffusion_ql
 
 Speed: for each learner the rule (of those in the curves file) that reaches the level in the fewest mean steps is its
 best rule; a seed that never reaches the level counts the steps of one more iteration (a lower bound, marked ">=").
@@ -265,6 +266,62 @@ def laps(args: argparse.Namespace) -> None:
         print(f"| {run} | {k} | {summary['seeds']} | {summary['races']} | {shares} | {steps} | {won} | {ended} |")
 
 
+def _edge_difference(cells: dict, pairs: list[tuple[str, str]], rng: np.random.Generator | None) -> np.ndarray:
+    """(win rate, mean return) of the run's first player minus the other's, over these pairs of seeds (a pair drawn
+    twice counts twice); with ``rng``, each pair's games are drawn with replacement."""
+    totals, counts = np.zeros((2, 2)), np.zeros(2)  # per order (run first, other first): sums of wins and returns
+    for pair in pairs:
+        for order, values in enumerate(cells[pair]):
+            values = np.array(values, dtype=float)
+            if rng is not None:
+                values = values[rng.integers(len(values), size=len(values))]
+            totals[order] += values.sum(axis=0)
+            counts[order] += len(values)
+    means = totals / counts[:, None]
+    return means[0] - means[1]
+
+
+def edge(args: argparse.Namespace) -> None:
+    """
+    One run's edge over each other run in both roles, from a tournament's games.csv: the difference between its
+    first player's result against the other run and the other run's first player's result against it (its win rate,
+    and its mean return). In a zero-sum game this one difference says both roles: the run's first player does
+    better against the other's second than the other's first does against its second. The interval is a bootstrap
+    that draws both runs' seeds with replacement (the same draw for both pairings, whose games pair the same seeds)
+    and then each pair of seeds' games with replacement.
+    """
+    with open(args.games) as file:
+        games = list(csv.DictReader(file))
+    rng = np.random.default_rng(args.seed)
+    print("| run | other | first player's wins, run's - other's [95 %] | first player's return, run's - other's [95 %] |")
+    print("|---|---|---|---|")
+    for other in sorted({row["second"] for row in games if row["first"] == args.run}):
+        own_seeds = sorted({row["first_seed"] for row in games if row["first"] == args.run and row["second"] == other})
+        other_seeds = sorted({row["second_seed"] for row in games if row["first"] == args.run and row["second"] == other})
+        # cells[(a, b)]: the games of own seed a against other seed b, in each order (run first, other first).
+        cells = {}
+        for row in games:
+            if (row["first"], row["second"]) == (args.run, other):
+                key, order = (row["first_seed"], row["second_seed"]), 0
+            elif (row["first"], row["second"]) == (other, args.run):
+                key, order = (row["second_seed"], row["first_seed"]), 1
+            else:
+                continue
+            cells.setdefault(key, ([], []))[order].append((row["outcome"] == "win", float(row["first_return"])))
+
+        observed = _edge_difference(cells, list(cells), None)
+        resampled = []
+        for _ in range(args.resamples):
+            own = rng.choice(own_seeds, size=len(own_seeds))
+            others = rng.choice(other_seeds, size=len(other_seeds))
+            resampled.append(_edge_difference(cells, [(a, b) for a in own for b in others], rng))
+        low, high = np.percentile(np.array(resampled), [2.5, 97.5], axis=0)
+        print(
+            f"| {args.run} | {other} | {100 * observed[0]:+.0f} points [{100 * low[0]:+.0f}, {100 * high[0]:+.0f}] "
+            f"| {observed[1]:+.2f} [{low[1]:+.2f}, {high[1]:+.2f}] |"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -289,6 +346,12 @@ def main() -> None:
     wins_parser.add_argument("--paper", nargs="*", help="FIRST:SECOND=first%%/second%%, the paper's numbers")
     wins_parser.add_argument("--out", required=True)
     wins_parser.set_defaults(handler=wins)
+    edge_parser = commands.add_parser("edge")
+    edge_parser.add_argument("games", help="a games.csv of `sb3-difffp tournament`")
+    edge_parser.add_argument("--run", required=True, help="the run whose edge over every other run is measured")
+    edge_parser.add_argument("--resamples", type=int, default=2000)
+    edge_parser.add_argument("--seed", type=int, default=0)
+    edge_parser.set_defaults(handler=edge)
     laps_parser = commands.add_parser("laps")
     laps_parser.add_argument("races", help="the JSON of benchmarks/racing_races.py")
     laps_parser.add_argument("--out", required=True)
