@@ -196,6 +196,14 @@ def wins(args: argparse.Namespace) -> None:
     _save(figure, args.out)
 
 
+def top_speed_lap_steps(env) -> float:
+    """The fewest steps a lap of a racing env can take: all of it at top speed (the cars start at half of it, so a
+    little more in practice)."""
+    from sb3_difffp.envs.racing.config import POLICY_FREQUENCY
+
+    return env.lap_length / env.max_speed * POLICY_FREQUENCY
+
+
 def laps(args: argparse.Namespace) -> None:
     """
     Steps to a lap and laps completed per iteration, from benchmarks/racing_races.py's output: a figure, and the same
@@ -233,12 +241,10 @@ def laps(args: argparse.Namespace) -> None:
                 for key, count in row["ended_by"].items():
                     endings[key] = endings.get(key, 0) + count
             table.append((run, k, summary[k], outcomes, endings))
-    # The fewest steps a lap can take: all of it at top speed (the cars start at half of it, so a little more).
     from sb3_difffp.envs.racing import parallel_env
-    from sb3_difffp.envs.racing.config import POLICY_FREQUENCY
 
     env = parallel_env(track="racetrack")
-    floor = env.lap_length / env.max_speed * POLICY_FREQUENCY
+    floor = top_speed_lap_steps(env)
     env.close()
     steps_axis.axhline(floor, color="grey", linestyle=":", label=f"a lap at top speed ({floor:.0f} steps)")
     steps_axis.legend(fontsize=7)

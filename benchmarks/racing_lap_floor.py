@@ -13,10 +13,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from test_racing import AGENTS, drive
+from paper_study import top_speed_lap_steps
+from test_racing import drive
 
-from sb3_difffp.envs.racing import parallel_env
-from sb3_difffp.envs.racing.config import POLICY_FREQUENCY
+from sb3_difffp.envs.racing import AGENTS, parallel_env
 
 
 def main() -> None:
@@ -33,7 +33,7 @@ def main() -> None:
             for agent in AGENTS:
                 if agent not in lap and infos[agent]["arclength"] - start[agent] >= env.lap_length:
                     lap[agent] = steps
-        floor = env.lap_length / env.max_speed * POLICY_FREQUENCY
+        floor = top_speed_lap_steps(env)
         print(f"| {track} | {env.lap_length:.0f} | {floor:.0f} | {lap.get('attacker', '-')} | {lap.get('defender', '-')} |")
         env.close()
 
