@@ -25,6 +25,7 @@ drawn independently (the runs share no seeds' randomness).
 import argparse
 import csv
 import json
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -298,7 +299,6 @@ def edge(args: argparse.Namespace) -> None:
     """
     with open(args.games) as file:
         games = list(csv.DictReader(file))
-    rng = np.random.default_rng(args.seed)
     print("| run | other | first player's wins, run's - other's [95 %] | first player's return, run's - other's [95 %] |")
     print("|---|---|---|---|")
     for other in sorted({row["second"] for row in games if row["first"] == args.run}):
@@ -316,6 +316,8 @@ def edge(args: argparse.Namespace) -> None:
             cells.setdefault(key, ([], []))[order].append((row["outcome"] == "win", float(row["first_return"])))
 
         observed = _edge_difference(cells, list(cells), None)
+        # One stream per pairing, so that its interval does not depend on which other runs the tournament had.
+        rng = np.random.default_rng([args.seed, zlib.crc32(f"{args.run}|{other}".encode())])
         resampled = []
         for _ in range(args.resamples):
             own = rng.choice(own_seeds, size=len(own_seeds))
