@@ -50,6 +50,15 @@ def ratio_interval(baseline: np.ndarray, learner: np.ndarray, seed: int = 0) -> 
     return float(baseline.mean() / learner.mean()), float(low), float(high)
 
 
+def difference_interval(learner: np.ndarray, baseline: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
+    """mean(learner) - mean(baseline), and the 95 % percentile interval of a bootstrap over each one's seeds."""
+    rng = np.random.default_rng(seed)
+    a = rng.choice(learner, size=(RESAMPLES, len(learner))).mean(axis=1)
+    b = rng.choice(baseline, size=(RESAMPLES, len(baseline))).mean(axis=1)
+    low, high = np.percentile(a - b, [2.5, 97.5])
+    return float(learner.mean() - baseline.mean()), float(low), float(high)
+
+
 def best_rules(curves: dict[str, dict[str, list[float]]], steps_per_iteration: float, level: float) -> dict[str, tuple]:
     """Per learner (the name's part before the first "_"), its rule with the fewest mean steps to ``level``."""
     best: dict[str, tuple] = {}
@@ -168,6 +177,22 @@ def curves(args: argparse.Namespace) -> None:
     axis.set_ylabel("exploitability (Eq. 3), common SAC scorer")
     axis.legend()
     _save(figure, args.out)
+    if args.run:
+        print_differences({run: seeds for path in args.scores for run, seeds in read_scores(Path(path)).items()}, args.run)
+
+
+def print_differences(scores: dict[str, dict[int, dict[int, float]]], learner: str) -> None:
+    """Per scored iteration, every run's mean exploitability and the learner's minus each other run's, with the
+    bootstrap interval of :func:`difference_interval` (the runs' seeds drawn independently)."""
+    iterations = sorted(set.intersection(*(set(s) for seeds in scores.values() for s in seeds.values())))
+    others = sorted(run for run in scores if run != learner)
+    print("| iteration | " + " | ".join(sorted(scores)) + " | " + " | ".join(f"{learner} - {o} [95 %]" for o in others) + " |")
+    print("|---|" + "---|" * (len(scores) + len(others)))
+    for k in iterations:
+        values = {run: np.array([s[k] for s in seeds.values()]) for run, seeds in scores.items()}
+        means = [f"{v.mean():.2f} ± {v.std(ddof=1) / np.sqrt(len(v)):.2f}" for _, v in sorted(values.items())]
+        gaps = ["{:+.2f} [{:+.2f}, {:+.2f}]".format(*difference_interval(values[learner], values[o])) for o in others]
+        print(f"| {k} | " + " | ".join(means + gaps) + " |")
 
 
 def wins(args: argparse.Namespace) -> None:
@@ -348,6 +373,7 @@ def main() -> None:
     curves_parser = commands.add_parser("curves")
     curves_parser.add_argument("scores", nargs="+")
     curves_parser.add_argument("--out", required=True)
+    curves_parser.add_argument("--run", help="also print a table: each iteration's means, and this run's minus each other's")
     curves_parser.set_defaults(handler=curves)
     wins_parser = commands.add_parser("wins")
     wins_parser.add_argument("tournament", help="a tournament.csv of `sb3-difffp tournament`")
