@@ -41,11 +41,23 @@ def steps_to_level(curve: list[float], steps_per_iteration: float, level: float)
     return steps_per_iteration * (len(curve) + 1), False  # censored: at least one more iteration
 
 
+def resampled_means(rng: np.random.Generator, values: np.ndarray) -> np.ndarray:
+    """The means of ``RESAMPLES`` bootstrap draws of ``values`` (its seeds, with replacement)."""
+    return rng.choice(values, size=(RESAMPLES, len(values))).mean(axis=1)
+
+
+def mean_and_se(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mean over seeds (axis 0) and its standard error, zero for a single seed (which draws no error bar)."""
+    mean = values.mean(axis=0)
+    se = values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else np.zeros_like(mean)
+    return mean, se
+
+
 def ratio_interval(baseline: np.ndarray, learner: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
     """mean(baseline) / mean(learner), and the 95 % percentile interval of a bootstrap over each one's seeds."""
     rng = np.random.default_rng(seed)
-    b = rng.choice(baseline, size=(RESAMPLES, len(baseline))).mean(axis=1)
-    a = rng.choice(learner, size=(RESAMPLES, len(learner))).mean(axis=1)
+    b = resampled_means(rng, baseline)
+    a = resampled_means(rng, learner)
     low, high = np.percentile(b / a, [2.5, 97.5])
     return float(baseline.mean() / learner.mean()), float(low), float(high)
 
@@ -53,8 +65,8 @@ def ratio_interval(baseline: np.ndarray, learner: np.ndarray, seed: int = 0) -> 
 def difference_interval(learner: np.ndarray, baseline: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
     """mean(learner) - mean(baseline), and the 95 % percentile interval of a bootstrap over each one's seeds."""
     rng = np.random.default_rng(seed)
-    a = rng.choice(learner, size=(RESAMPLES, len(learner))).mean(axis=1)
-    b = rng.choice(baseline, size=(RESAMPLES, len(baseline))).mean(axis=1)
+    a = resampled_means(rng, learner)
+    b = resampled_means(rng, baseline)
     low, high = np.percentile(a - b, [2.5, 97.5])
     return float(learner.mean() - baseline.mean()), float(low), float(high)
 
@@ -165,20 +177,19 @@ def _save(figure, out: str) -> None:
 def curves(args: argparse.Namespace) -> None:
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(6, 4))
-    for path in args.scores:
-        for run, seeds in read_scores(Path(path)).items():
-            iterations = sorted(set.intersection(*(set(s) for s in seeds.values())))
-            values = np.array([[s[k] for k in iterations] for s in seeds.values()])
-            mean = values.mean(axis=0)
-            se = values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else np.zeros_like(mean)
-            axis.errorbar(iterations, mean, yerr=se, marker="o", capsize=3, label=f"{run} ({len(values)} seeds)")
+    scores = {run: seeds for path in args.scores for run, seeds in read_scores(Path(path)).items()}
+    for run, seeds in scores.items():
+        iterations = sorted(set.intersection(*(set(s) for s in seeds.values())))
+        values = np.array([[s[k] for k in iterations] for s in seeds.values()])
+        mean, se = mean_and_se(values)
+        axis.errorbar(iterations, mean, yerr=se, marker="o", capsize=3, label=f"{run} ({len(values)} seeds)")
     axis.axhline(0.0, color="grey", linewidth=0.8)
     axis.set_xlabel("iteration")
     axis.set_ylabel("exploitability (Eq. 3), common SAC scorer")
     axis.legend()
     _save(figure, args.out)
     if args.run:
-        print_differences({run: seeds for path in args.scores for run, seeds in read_scores(Path(path)).items()}, args.run)
+        print_differences(scores, args.run)
 
 
 def print_differences(scores: dict[str, dict[int, dict[int, float]]], learner: str) -> None:
@@ -190,7 +201,7 @@ def print_differences(scores: dict[str, dict[int, dict[int, float]]], learner: s
     print("|---|" + "---|" * (len(scores) + len(others)))
     for k in iterations:
         values = {run: np.array([s[k] for s in seeds.values()]) for run, seeds in scores.items()}
-        means = [f"{v.mean():.2f} ± {v.std(ddof=1) / np.sqrt(len(v)):.2f}" for _, v in sorted(values.items())]
+        means = ["{:.2f} ± {:.2f}".format(*mean_and_se(v)) for _, v in sorted(values.items())]
         gaps = ["{:+.2f} [{:+.2f}, {:+.2f}]".format(*difference_interval(values[learner], values[o])) for o in others]
         print(f"| {k} | " + " | ".join(means + gaps) + " |")
 
