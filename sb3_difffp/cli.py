@@ -191,11 +191,11 @@ MEMBER_MODES = {"run": None, "deterministic": True, "stochastic": False}
 
 
 def _tournament(args: argparse.Namespace) -> int:
-    from sb3_difffp.experiments import load_run, tournament, tournament_csv, tournament_markdown
+    from sb3_difffp.experiments import load_runs, tournament, tournament_csv, tournament_markdown
     from sb3_difffp.experiments.tournament import role_summary, tournament_games_csv
 
     th.set_num_threads(args.threads)
-    runs = [load_run(run, trust_code=args.trust_code) for run in args.runs]
+    runs = load_runs(args.runs, trust_code=args.trust_code)
     if args.env_kwargs:
         print(f"games on {runs[0].config.game} with env_kwargs {args.env_kwargs} in place of the runs' own")
     try:
@@ -219,11 +219,11 @@ def _tournament(args: argparse.Namespace) -> int:
 
 
 def _exploitability(args: argparse.Namespace) -> int:
-    from sb3_difffp.experiments import load_run, score_runs, scores_markdown
+    from sb3_difffp.experiments import load_runs, score_runs, scores_markdown
     from sb3_difffp.experiments.runs import rows_csv
 
     th.set_num_threads(args.threads)
-    runs = [load_run(run, trust_code=args.trust_code) for run in args.runs]
+    runs = load_runs(args.runs, trust_code=args.trust_code)
     budget = f"{args.timesteps} steps" if args.timesteps else "each run's br_timesteps"
     print(f"scoring {len(runs)} run(s) with {args.learner} best responses of {budget}")
     try:
@@ -250,10 +250,11 @@ def _print_table(markdown: str, csv: str, out: str | None, name: str) -> None:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from sb3_difffp.experiments import load_run, plot_exploitability, plot_normalised_returns
+    from sb3_difffp.experiments import load_runs, plot_exploitability, plot_normalised_returns
+    from sb3_difffp.experiments.runs import split_run_spec
 
-    runs = [load_run(run, trust_code=args.trust_code) for run in args.runs]
-    out = Path(args.out) if args.out is not None else Path(args.runs[0])
+    runs = load_runs(args.runs, trust_code=args.trust_code)
+    out = Path(args.out) if args.out is not None else Path(split_run_spec(args.runs[0])[1])
     paths = [plot_exploitability(runs, out / "exploitability.png"), plot_normalised_returns(runs, out / "returns.png")]
     if args.trajectories:
         from sb3_difffp.experiments.plots import plot_trajectories
@@ -382,7 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.set_defaults(handler=_sweep)
 
     tourney = commands.add_parser("tournament", help="head-to-head games of saved average policies, in both roles")
-    tourney.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`, two or more")
+    tourney.add_argument(
+        "runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`, two or more; NAME=PATH names one"
+    )
     tourney.add_argument("--games", type=int, default=100, help="games per pairing and role (default: 100)")
     tourney.add_argument("--seed", type=int, default=0, help="seed of the games (default: 0)")
     tourney.add_argument(
@@ -406,7 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
     score = commands.add_parser(
         "exploitability", help="Eq. 3 for saved average profiles, every run scored by the same learner and budget"
     )
-    score.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`")
+    score.add_argument("runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`; NAME=PATH names one")
     score.add_argument("--learner", default="sac", help="the scoring learner: diffusion_ql, qsm, sac, td3 (default: sac)")
     score.add_argument("--timesteps", type=int, default=None, help="its training steps (default: each run's br_timesteps)")
     _add_key_values(
@@ -422,7 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     score.set_defaults(handler=_exploitability)
 
     plot = commands.add_parser("plot", help="exploitability and normalised returns per iteration, as PNG")
-    plot.add_argument("runs", nargs="+", help="results folders of `sb3-difffp fp`")
+    plot.add_argument("runs", nargs="+", help="results folders of `sb3-difffp fp`; NAME=PATH names one")
     plot.add_argument("--out", default=None, help="folder for the PNGs (default: the first run's folder)")
     plot.add_argument(
         "--trajectories", type=int, nargs="+", default=None, help="racing: also draw one race of these iterations (e.g. 1 8)"

@@ -1,6 +1,8 @@
 """Fictitious-play experiments from YAML: config checks, `sb3-difffp fp` end to end and resumed, tournaments, scores, plots."""
 
+import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +16,14 @@ from sb3_difffp.experiments import (
     ConfigError,
     load_config,
     load_run,
+    load_runs,
     run_experiment,
     score_runs,
     tournament,
     tournament_markdown,
 )
 from sb3_difffp.experiments.config import learner_kwargs, preprocess_hyperparams
+from sb3_difffp.experiments.runs import split_run_spec
 
 TINY = {
     "game": "hide_and_seek",
@@ -215,6 +219,33 @@ def test_tournament_refuses_different_games_and_one_run(mpe_runs, tmp_path):
     with pytest.raises(ValueError, match="at least two runs"):
         tournament([load_run(mpe_runs[0])])
     assert main(["tournament", str(tmp_path / "nothing"), str(mpe_runs[0])]) == 2
+
+
+def test_runs_of_one_name_are_refused_unless_named(mpe_runs, tmp_path, capsys):
+    # Two studies' runs of one learner share a folder name: here SAC's run copied into a folder named td3.
+    twin = tmp_path / "second_study" / "td3"
+    shutil.copytree(mpe_runs[1], twin)
+    with pytest.raises(ValueError, match=r"Two runs are named 'td3' \(.*second_study.*\): give each its own name"):
+        tournament([load_run(mpe_runs[0]), load_run(twin)], n_games=2)
+    with pytest.raises(ValueError, match="Two runs are named 'td3'"):
+        score_runs([load_run(mpe_runs[0]), load_run(twin)], "td3")
+    assert main(["tournament", str(mpe_runs[0]), str(twin), "--games", "2"]) == 2
+    assert "Two runs are named 'td3'" in capsys.readouterr().err
+
+    # NAME=PATH names a run; the games are those of the same two runs under their own names.
+    out = tmp_path / "named"
+    assert main(["tournament", str(mpe_runs[0]), f"sac_copy={twin}", "--games", "2", "--out", str(out)]) == 0
+    own = tournament([load_run(mpe_runs[0]), load_run(mpe_runs[1])], n_games=2)
+    with open(out / "tournament.csv") as file:
+        named = list(csv.DictReader(file))
+    assert [(row["first"], row["second"]) for row in named] == [("td3", "sac_copy"), ("sac_copy", "td3")]
+    assert [float(row["first_return"]) for row in named] == pytest.approx([row["first_return"] for row in own])
+    assert [run.name for run in load_runs([f"a={mpe_runs[0]}", str(mpe_runs[1])])] == ["a", "sac"]
+    # A path that exists is a path, though it holds a "=".
+    odd = tmp_path / "x=y"
+    shutil.copytree(mpe_runs[1], odd)
+    assert split_run_spec(str(odd)) == (None, str(odd)) and load_runs([str(odd)])[0].name == "x=y"
+    assert split_run_spec("=folder") == (None, "=folder")
 
 
 def test_exploitability_of_runs_on_one_scale(mpe_runs, tmp_path, capsys):

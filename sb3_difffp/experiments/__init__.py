@@ -10,7 +10,7 @@ from sb3_difffp.experiments.config import (
     run_experiment,
 )
 from sb3_difffp.experiments.plots import plot_exploitability, plot_normalised_returns
-from sb3_difffp.experiments.runs import Run, load_run
+from sb3_difffp.experiments.runs import Run, load_run, load_runs
 from sb3_difffp.experiments.scoring import score_runs, scores_markdown
 from sb3_difffp.experiments.tournament import tournament, tournament_csv, tournament_markdown
 
@@ -36,6 +36,7 @@ __all__ = [
     "fictitious_play",
     "load_config",
     "load_run",
+    "load_runs",
     "plot_exploitability",
     "plot_normalised_returns",
     "run_experiment",

@@ -71,6 +71,39 @@ def load_run(path: str | os.PathLike, name: str | None = None, trust_code: bool 
     return Run(label, load_config(root / CONFIG_FILE, trust_code), seed_dirs, trusted=trust_code)
 
 
+def load_runs(specs: list[str], trust_code: bool = False) -> list[Run]:
+    """
+    Runs from the command line: each a results folder (or seed folder), named after it, or ``NAME=PATH`` to name it
+    (two studies' runs of one learner share a folder name). An existing path is always a path, even with a ``=``.
+
+    :raises ValueError: if two runs would have the same name (:func:`check_distinct_names`)
+    """
+    runs = [load_run(path, name=name, trust_code=trust_code) for name, path in map(split_run_spec, specs)]
+    check_distinct_names(runs)
+    return runs
+
+
+def split_run_spec(spec: str) -> tuple[str | None, str]:
+    """``NAME=PATH`` as (NAME, PATH); a plain path, or one that exists though it holds a ``=``, as (None, PATH)."""
+    name, separator, path = spec.partition("=")
+    if not separator or not name or Path(spec).exists():
+        return None, spec
+    return name, path
+
+
+def check_distinct_names(runs: list[Run]) -> None:
+    """Results are keyed by run name, so two runs of one name would be merged: refuse them, naming both folders."""
+    seen: dict[str, Run] = {}
+    for run in runs:
+        if run.name in seen:
+            folders = sorted({str(run.seed_dirs[0].parent), str(seen[run.name].seed_dirs[0].parent)})
+            raise ValueError(
+                f"Two runs are named {run.name!r} ({' and '.join(folders)}): give each its own name, "
+                f"e.g. {run.name}_a=PATH on the command line or load_run(path, name=...)."
+            )
+        seen[run.name] = run
+
+
 # ------------------------------------------------------------------------------------------------------------------
 # Tournaments
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from sb3_difffp.experiments.config import ActionNoiseSpec, ConfigError, fictitious_play, preprocess_hyperparams, resolve_algo
-from sb3_difffp.experiments.runs import Run
+from sb3_difffp.experiments.runs import Run, check_distinct_names
 from sb3_difffp.fictitious_play.run_directory import RunDirectory
 
 
@@ -34,7 +34,9 @@ def score_runs(
     :param eval_episodes: evaluation episodes per pair of members (default: each run's)
     :param trust_code: import a ``"module:Class"`` scoring learner outside the installed ones
     :return: one row per run, seed and profile: run, seed and the keys of ``FictitiousPlay.score``
+    :raises ValueError: for two runs of one name (their rows could not be told apart)
     """
+    check_distinct_names(runs)
     where = "the scoring learner"
     learner_class = resolve_algo(learner, where, trust_code)
     kwargs = preprocess_hyperparams(hyperparams or {}, learner, f"{where}'s hyperparams", trust_code)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from sb3_difffp.common.validation import is_int, is_number
-from sb3_difffp.experiments.runs import Run, game_variant, rows_csv
+from sb3_difffp.experiments.runs import Run, check_distinct_names, game_variant, rows_csv
 from sb3_difffp.fictitious_play.evaluation import play_games
 
 OUTCOMES = ("win", "loss", "draw")
@@ -40,6 +40,7 @@ def tournament(
         for racing on a track none of them trained on), see :func:`game_variant`
     :param n_resamples: bootstrap resamples of each win rate's interval (:func:`bootstrap_win_rate`)
     :param confidence: the intervals' coverage
+    :raises ValueError: for fewer than two runs, two runs of one name, or runs of different games
     :return: one row per pairing: first, second (run names), first_agent, second_agent, games, first_wins,
         second_wins, draws, the interval of each win rate (``first_win_rate_low``/``_high``, the same for second), each
         side's mean undiscounted return (``first_return``, ``second_return``: the payoff that fictitious play's weights
@@ -48,6 +49,7 @@ def tournament(
     """
     if len(runs) < 2:
         raise ValueError(f"A tournament needs at least two runs, got {len(runs)}.")
+    check_distinct_names(runs)
     games = {(run.config.game, json.dumps(run.config.env_kwargs, sort_keys=True)) for run in runs}
     if len(games) != 1:
         raise ValueError(f"All runs of a tournament must play the same game with the same env_kwargs, got {sorted(games)}.")
