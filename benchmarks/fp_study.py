@@ -94,6 +94,9 @@ def score(args: argparse.Namespace) -> None:
             continue
         run = load_run(run_dir)
         for seed_dir in run.seed_dirs:
+            if RunDirectory(seed_dir).owner_file.exists():  # a run still writes there: scoring needs its lock
+                print(f"{seed_dir} is in use, scored once its run stops", flush=True)
+                continue
             done = len(RunDirectory(seed_dir).read_history())
             for k in args.iterations:
                 target = folder / run.name / f"{seed_dir.name}_{k}.csv"

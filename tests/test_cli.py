@@ -151,7 +151,7 @@ def test_broken_run_file(run_copy, capsys):
 def test_broken_manifest(run_copy, finished_run, capsys):
     manifest = run_copy / "seed0" / "pools" / "player_0" / "manifest.json"
     manifest.write_text(manifest.read_text()[:40])
-    assert main(["tournament", str(run_copy), str(finished_run)]) == 2
+    assert main(["tournament", f"copy={run_copy}", str(finished_run)]) == 2
     assert str(manifest) in one_line(capsys, "tournament")
     config = write_config(run_copy.parent / "tiny.yml", dict(TINY, n_iterations=2))
     assert main(["fp", str(config), "--out", str(run_copy)]) == 2
