@@ -84,7 +84,7 @@ def score(args: argparse.Namespace) -> None:
     import yaml
 
     from sb3_difffp.experiments import load_run
-    from sb3_difffp.fictitious_play.run_directory import RunDirectory
+    from sb3_difffp.fictitious_play.run_directory import RunDirectory, RunFolderInUseError
 
     hyperparams = yaml.safe_load(args.hyperparams) if args.hyperparams else {}
     folder = Path(args.out) / args.scores_dir
@@ -94,7 +94,10 @@ def score(args: argparse.Namespace) -> None:
             continue
         run = load_run(run_dir)
         for seed_dir in run.seed_dirs:
-            if RunDirectory(seed_dir).owner_file.exists():  # a run still writes there: scoring needs its lock
+            try:  # scoring takes the seed's lock: one a run still holds is left for a later call
+                with RunDirectory(seed_dir).lock():
+                    pass
+            except RunFolderInUseError:
                 print(f"{seed_dir} is in use, scored once its run stops", flush=True)
                 continue
             done = len(RunDirectory(seed_dir).read_history())
