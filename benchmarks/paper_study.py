@@ -170,23 +170,46 @@ def _pyplot():
 def _save(figure, out: str) -> None:
     figure.tight_layout()
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=120)
+    figure.savefig(out, dpi=120, bbox_inches="tight")
     print("written to", out)
 
 
 def curves(args: argparse.Namespace) -> None:
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(6, 4))
-    scores = {run: seeds for path in args.scores for run, seeds in read_scores(Path(path)).items()}
+    scores, styles = {}, {}
+    for index, spec in enumerate(args.scores):
+        # TAG=FILE names that file's runs RUN_TAG: two studies' files name their runs alike. One colour per run of
+        # the files, one line style per file.
+        tag, separator, path = spec.partition("=")
+        if not separator or Path(spec).exists():
+            tag, path = "", spec
+        for run, seeds in read_scores(Path(path)).items():
+            name = f"{run}_{tag}" if tag else run
+            scores[name], styles[name] = seeds, (run, ("-", "--", ":", "-.")[index % 4])
+    colours = {run: f"C{i}" for i, run in enumerate(dict.fromkeys(run for run, _ in styles.values()))}
     for run, seeds in scores.items():
         iterations = sorted(set.intersection(*(set(s) for s in seeds.values())))
         values = np.array([[s[k] for k in iterations] for s in seeds.values()])
         mean, se = mean_and_se(values)
-        axis.errorbar(iterations, mean, yerr=se, marker="o", capsize=3, label=f"{run} ({len(values)} seeds)")
+        base, linestyle = styles[run]
+        axis.errorbar(
+            iterations,
+            mean,
+            yerr=se,
+            marker="o",
+            capsize=3,
+            color=colours[base],
+            linestyle=linestyle,
+            label=f"{run} ({len(values)} seeds)",
+        )
     axis.axhline(0.0, color="grey", linewidth=0.8)
     axis.set_xlabel("iteration")
     axis.set_ylabel("exploitability (Eq. 3), common SAC scorer")
-    axis.legend()
+    if len(scores) > 4:  # many curves: the legend beside the axes, not over them
+        axis.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        axis.legend()
     _save(figure, args.out)
     if args.run:
         print_differences(scores, args.run)
@@ -382,7 +405,7 @@ def main() -> None:
     speed_parser.add_argument("--out", default=None, help="also write the rows as JSON")
     speed_parser.set_defaults(handler=speed)
     curves_parser = commands.add_parser("curves")
-    curves_parser.add_argument("scores", nargs="+")
+    curves_parser.add_argument("scores", nargs="+", help="exploitability.csv files; TAG=FILE names its runs RUN_TAG")
     curves_parser.add_argument("--out", required=True)
     curves_parser.add_argument("--run", help="also print a table: each iteration's means, and this run's minus each other's")
     curves_parser.set_defaults(handler=curves)
