@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_difffp.experiments.runs import split_run_spec
+
 RESAMPLES = 10_000
 
 
@@ -181,9 +183,7 @@ def curves(args: argparse.Namespace) -> None:
     for index, spec in enumerate(args.scores):
         # TAG=FILE names that file's runs RUN_TAG: two studies' files name their runs alike. One colour per run of
         # the files, one line style per file.
-        tag, separator, path = spec.partition("=")
-        if not separator or Path(spec).exists():
-            tag, path = "", spec
+        tag, path = split_run_spec(spec)
         for run, seeds in read_scores(Path(path)).items():
             name = f"{run}_{tag}" if tag else run
             scores[name], styles[name] = seeds, (run, ("-", "--", ":", "-.")[index % 4])
