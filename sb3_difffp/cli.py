@@ -8,8 +8,6 @@
 - ``sb3-difffp exploitability RUN... [--learner sac]`` scores saved average profiles with one learner, the same for
   every run.
 - ``sb3-difffp plot RUN...`` draws exploitability and normalised returns per iteration.
-- ``sb3-difffp convert RUN`` rewrites the pools of a run folder made before version 2 (SB3 zips) as inert files:
-  only for runs you trust, as it unpickles their checkpoints.
 - ``sb3-difffp train`` trains one algorithm on one Gymnasium environment, with its progress, and prints its evaluation
   return.
 """
@@ -267,19 +265,6 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
-def _convert(args: argparse.Namespace) -> int:
-    from sb3_difffp.fictitious_play.convert import convert
-
-    for folder in args.folders:
-        converted = convert(folder)
-        if converted:
-            for directory in converted:
-                print(f"converted {directory}")
-        else:
-            print(f"{folder}: every pool is in the current format already")
-    return 0
-
-
 def _key_value(text: str) -> tuple[str, Any]:
     """``key:value`` as rl-zoo3 writes env kwargs, the value read as YAML (``oval``, ``400``, ``0.2``, ``true``)."""
     import yaml
@@ -434,18 +419,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_trust_code(plot)
     plot.set_defaults(handler=_plot)
 
-    convert = commands.add_parser(
-        "convert",
-        help="rewrite an old run's pools (SB3 zip checkpoints) as inert files; ONLY for runs you trust",
-        description=(
-            "Rewrite the pools of run folders made before manifest version 2, whose checkpoints are SB3 zip files, in "
-            "the inert format (safetensors weights, JSON arguments, sha256 digests in the manifest), and remove the "
-            "zips. It loads the old checkpoints with SB3's load, which UNPICKLES them: a checkpoint from someone else "
-            "can run any code on this machine. Run it only on folders you made or got from someone you trust."
-        ),
-    )
-    convert.add_argument("folders", nargs="+", help="run folders, experiment folders or pool directories")
-    convert.set_defaults(handler=_convert)
     return parser
 
 

@@ -374,18 +374,13 @@ def test_the_fingerprint_renders_settings_stably():
     assert stable(object()) == "<object object>"  # no memory address: the same in every process
 
 
-def test_a_run_made_before_fingerprints_resumes_and_gets_one(finished):
+def test_a_run_file_without_its_fingerprint_is_refused_naming_it(finished):
     run_file = finished / "run.json"
     settings = json.loads(run_file.read_text())
-    fingerprint = settings.pop("fingerprint")
+    settings.pop("fingerprint")
     run_file.write_text(json.dumps(settings))
-    (finished / "payoffs.json").unlink()  # made before payoff tables too
-    make_run(finished, eval_episodes=5)  # the old checks only
-    assert json.loads(run_file.read_text())["fingerprint"]["eval_episodes"] == 5
-    run_file.write_text(json.dumps(settings))
-    (finished / "payoffs.json").unlink()
-    make_run(finished)
-    assert json.loads(run_file.read_text())["fingerprint"] == fingerprint
+    with pytest.raises(ValueError, match=rf"{run_file} has no fingerprint"):
+        make_run(finished)
 
 
 def test_readers_take_the_last_completed_iteration_and_never_staging(tmp_path, uninterrupted):

@@ -349,7 +349,7 @@ def test_warm_start_starts_from_the_previous_weights(tmp_path, algo):
 def test_warm_start_with_a_diffusion_learner_warns(tmp_path):
     import warnings
 
-    with pytest.warns(UserWarning, match=r"warm_start=True with DiffusionQL best responses: .*collapsed in the third"):
+    with pytest.warns(UserWarning, match=r"warm_start=True with DiffusionQL best responses: .*no better than fresh ones"):
         make_fp(tmp_path / "dql", algo=DiffusionQL, algo_kwargs=tiny_kwargs(), warm_start=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error")

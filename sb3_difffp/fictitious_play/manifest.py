@@ -8,8 +8,7 @@
   algorithm classes and weighting callables.
 
 Version 2 lists each checkpoint as two inert files (:mod:`~sb3_difffp.fictitious_play.policy_files`) with the sha256
-of their bytes. Version 1 listed SB3 zip files, which loading unpickles: it is refused with the command that converts
-a trusted run (:class:`OldManifestError`).
+of their bytes; no other version is read.
 """
 
 import contextlib
@@ -33,7 +32,6 @@ from sb3_difffp.fictitious_play.weighting import MixingRate, check_weighting
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
 MANIFEST_VERSION = 2
-CONVERT_COMMAND = "sb3-difffp convert"
 
 
 def parameter_hash(model_or_policy: BaseAlgorithm | StoredPolicy | nn.Module) -> str:
@@ -71,23 +69,10 @@ class ManifestError(ValueError):
     """A pool manifest that cannot be read or does not describe a valid pool."""
 
 
-class OldManifestError(ManifestError):
-    """A pool manifest of version 1 (SB3 zip checkpoints, which only unpickling reads): convert the run if you trust it."""
-
-
 def run_folder_of(pool_directory: Path) -> Path:
     """The run folder a pool directory belongs to (``<run>/pools/<player>``), or the directory itself."""
     pool_directory = Path(pool_directory)
     return pool_directory.parent.parent if pool_directory.parent.name == "pools" else pool_directory
-
-
-def old_manifest_message(manifest_path: Path) -> str:
-    folder = run_folder_of(Path(manifest_path).parent)
-    return (
-        f"{manifest_path} is a version-1 pool manifest: its checkpoints are SB3 zip files, which only unpickling reads, "
-        f"so they are not loaded. If you trust the run folder {folder} (you made it, or it comes from someone you trust), "
-        f"convert it once with `{CONVERT_COMMAND} {folder}`, which rewrites its checkpoints as inert files."
-    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -216,8 +201,6 @@ def decode_manifest(data: Any, manifest_path: Path, trusted: frozenset[str] | bo
     """
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         raise ValueError(f"it is not a {MANIFEST_FORMAT} manifest (no 'format': {MANIFEST_FORMAT!r} entry)")
-    if data["version"] == 1:
-        raise OldManifestError(old_manifest_message(manifest_path))
     if data["version"] != MANIFEST_VERSION:
         raise ValueError(f"version {data['version']!r} is not supported (this code reads version {MANIFEST_VERSION})")
     agent = str(data["agent"])

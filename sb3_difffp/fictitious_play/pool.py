@@ -33,7 +33,6 @@ from sb3_difffp.fictitious_play.manifest import (
     CheckpointIntegrityError,
     Manifest,
     ManifestError,
-    OldManifestError,
     PoolMember,
     decode_manifest,
     encode_manifest,
@@ -62,7 +61,6 @@ __all__ = [
     "CheckpointIntegrityError",
     "CheckpointPool",
     "ManifestError",
-    "OldManifestError",
     "PoolMember",
     "StoredPolicy",
     "UntrustedClassError",
@@ -177,7 +175,6 @@ class CheckpointPool:
         :param payoffs: for a ``"nash"`` pool, the payoff table its weights are solved from (default: the run folder's
             ``payoffs.json``, read and checked against the pool's members)
         :raises FileNotFoundError: if there is no manifest
-        :raises OldManifestError: for a version-1 pool (SB3 zips): convert it with ``sb3-difffp convert`` if you trust it
         :raises ManifestError: if the manifest is not valid JSON or not a valid pool
         """
         if weighting is not None:

@@ -24,9 +24,12 @@ def check_settings(run_dir: RunDirectory, stored: dict[str, Any], settings: dict
                 f"{key}={value!r}: resume with the same settings or choose another save_dir."
             )
     fingerprint = stored.get("fingerprint")
-    if fingerprint is None:
-        return
-    changed = differences(fingerprint, settings["fingerprint"]) if isinstance(fingerprint, dict) else ["fingerprint"]
+    if not isinstance(fingerprint, dict):
+        raise ValueError(
+            f"{run_dir.run_file} has no fingerprint of the run's settings (a JSON object under 'fingerprint'): the file "
+            "was changed after the run wrote it. Restore it, or start the run in another save_dir."
+        )
+    changed = differences(fingerprint, settings["fingerprint"])
     if changed:
         raise ValueError(
             f"{run_dir.run_file} was written by a run with other settings: {'; '.join(changed)}. Resume with "

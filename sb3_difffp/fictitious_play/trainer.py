@@ -185,10 +185,9 @@ class FictitiousPlay:
         diffusion = sorted({cls.__name__ for cls in self.algos.values() if issubclass(cls, DiffusionOffPolicyAlgorithm)})
         if warm_start and diffusion:
             warnings.warn(
-                f"warm_start=True with {', '.join(diffusion)} best responses: measured with DiffusionQL on hide-and-seek "
-                "(benchmarks/RESULTS.md §3), warm-started best responses were no better than fresh ones in 2 seeds of 3 "
-                "and collapsed in the third (its NashConv rose from 0.59 to 1.03 in 10 iterations), with or without the "
-                "kept optimizers and replay buffer: mean 0.64 after 10 iterations, fresh best responses 0.43.",
+                f"warm_start=True with {', '.join(diffusion)} best responses: warm-started diffusion best responses "
+                "were measured no better than fresh ones, and unstable: see benchmarks/RESULTS.md, 'Update orders and "
+                "warm starts'.",
                 UserWarning,
                 stacklevel=2,
             )
@@ -271,12 +270,9 @@ class FictitiousPlay:
             "reference_learner": stable(self.reference_learner),
             "reference_kwargs": stable(self.reference_kwargs),
             "reference_timesteps": stable(self.reference_timesteps),
+            "update": self.update,
+            "deterministic_members": self.deterministic_members,
         }
-        # Only where they differ from the defaults: the runs made before the options keep their fingerprint.
-        if self.update != "simultaneous":
-            fingerprint["update"] = self.update
-        if self.deterministic_members:
-            fingerprint["deterministic_members"] = True
         return as_stored(fingerprint)
 
     def _open_run(self) -> tuple[dict[str, CheckpointPool], list[dict[str, Any]]]:
@@ -323,8 +319,6 @@ class FictitiousPlay:
             self.payoffs.save()
         if is_meta_solver(self.weighting):  # the pools' weights need their pairs: a lost table is played again
             self.payoffs.play(self.env_fn, lambda agent, position: pools[agent].policy(position))
-        if stored is not None and "fingerprint" not in stored:  # a run made before fingerprints: the checks passed
-            self.run_dir.write_run({**stored, "fingerprint": settings["fingerprint"]})
         for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
             for path in self.run_dir.staged_files(k):
                 path.unlink()
