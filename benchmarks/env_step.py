@@ -53,8 +53,8 @@ def time_parallel(make, steps: int, seed: int = 0) -> float:
 
 def time_wrapped(make, steps: int, seed: int = 0) -> float:
     """Milliseconds per step of the first player's FPOpponentWrapper against a uniform-random opponent."""
+    from sb3_difffp.common.uniform import UniformRandomPolicy
     from sb3_difffp.fictitious_play import FPOpponentWrapper
-    from sb3_difffp.fictitious_play.mixture import UniformRandomPolicy
 
     env = make()
     learner, other = env.possible_agents

@@ -84,7 +84,7 @@ def score(args: argparse.Namespace) -> None:
     import yaml
 
     from sb3_difffp.experiments import load_run
-    from sb3_difffp.fictitious_play.run_directory import RunDirectory, RunFolderInUseError
+    from sb3_difffp.store.run_directory import RunDirectory, RunFolderInUseError
 
     hyperparams = yaml.safe_load(args.hyperparams) if args.hyperparams else {}
     folder = Path(args.out) / args.scores_dir

@@ -36,8 +36,9 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_difffp import DiffusionQL
+from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.envs import hide_and_seek
-from sb3_difffp.fictitious_play import FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy, UniformRandomPolicy
+from sb3_difffp.fictitious_play import FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
 
 DEFAULT_OUT = Path(__file__).parent / "logs" / "opponent_inference.json"
 LEARNER, OPPONENT = "player_0", "player_1"

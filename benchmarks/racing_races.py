@@ -61,7 +61,7 @@ def main() -> None:
 
     from sb3_difffp.common.io import write_atomically
     from sb3_difffp.experiments import load_run
-    from sb3_difffp.fictitious_play.run_directory import RunDirectory
+    from sb3_difffp.store.run_directory import RunDirectory
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="racing results folders of `sb3-difffp fp`")

@@ -28,8 +28,8 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_difffp.algorithms import ALGORITHMS
 from sb3_difffp.common.io import write_atomically
-from sb3_difffp.fictitious_play.run_directory import RunFolderInUseError
-from sb3_difffp.fictitious_play.weighting import WEIGHTINGS
+from sb3_difffp.fictitious_play.meta_solvers import WEIGHTINGS
+from sb3_difffp.store.run_directory import RunFolderInUseError
 
 # `sb3-difffp train` without rich: a line this often.
 PROGRESS_SECONDS = 5.0

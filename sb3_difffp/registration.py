@@ -33,9 +33,9 @@ the spec.
 
 from typing import Any
 
+from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.envs.games import GAMES
 from sb3_difffp.envs.registration import ENV_IDS, NAMESPACE, EnvEntry, register_envs
-from sb3_difffp.fictitious_play.mixture import UniformRandomPolicy
 from sb3_difffp.fictitious_play.wrapper import FPOpponentWrapper
 
 __all__ = ["ENV_IDS", "NAMESPACE", "EnvEntry", "register_envs", "single_agent_env"]

@@ -5,8 +5,9 @@ from conftest import SpacesEnv
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
+from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
-from sb3_difffp.fictitious_play import MixturePolicy, UniformRandomPolicy, expected_return, play_episodes
+from sb3_difffp.fictitious_play import MixturePolicy, expected_return, play_episodes
 from sb3_difffp.fictitious_play.evaluation import expected_returns
 
 BOX = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)

@@ -329,8 +329,8 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "zoo_configs" / "fp"
 
 @pytest.mark.parametrize("path", sorted(CONFIG_DIR.rglob("*.yml")), ids=lambda p: str(p.relative_to(CONFIG_DIR)))
 def test_shipped_configs_load_and_build_their_learners(path):
+    from sb3_difffp.common.uniform import UniformRandomPolicy
     from sb3_difffp.fictitious_play import FPOpponentWrapper
-    from sb3_difffp.fictitious_play.mixture import UniformRandomPolicy
 
     config = load_config(path)
     algos, kwargs = learner_kwargs(config)

@@ -58,7 +58,8 @@ def kill_self() -> None:
 
 def install_kill(stage: str, n: int, name: str = "") -> None:
     """Make this process SIGKILL itself at the ``n``-th call of the stage's function (before or after it)."""
-    from sb3_difffp.fictitious_play import executors, pool, run_directory
+    from sb3_difffp.fictitious_play import executors, pool
+    from sb3_difffp.store import run_directory
 
     calls = [0]
 
@@ -272,9 +273,9 @@ def test_a_second_writer_is_refused_at_once_and_the_first_ends_as_alone(tmp_path
 
 
 def test_a_killed_holder_leaves_the_folder_usable(tmp_path):
-    from sb3_difffp.fictitious_play.run_directory import RunDirectory
+    from sb3_difffp.store.run_directory import RunDirectory
 
-    script = "import os, signal, sys\nfrom sb3_difffp.fictitious_play.run_directory import RunDirectory\n"
+    script = "import os, signal, sys\nfrom sb3_difffp.store.run_directory import RunDirectory\n"
     script += "with RunDirectory(sys.argv[1]).lock():\n    os.kill(os.getpid(), signal.SIGKILL)\n"
     killed = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True, timeout=60)
     assert killed.returncode == -signal.SIGKILL
@@ -303,7 +304,7 @@ def test_a_deleted_manifest_is_refused(finished):
 
 
 def test_an_edited_weight_is_refused(finished):
-    from sb3_difffp.fictitious_play import ManifestError
+    from sb3_difffp.store import ManifestError
 
     path = finished / "pools" / "player_0" / "manifest.json"
     manifest = json.loads(path.read_text())
@@ -351,7 +352,7 @@ def test_the_fingerprint_renders_settings_stably():
     from stable_baselines3.common.utils import LinearSchedule
     from torch import nn
 
-    from sb3_difffp.fictitious_play.fingerprint import stable
+    from sb3_difffp.store.fingerprint import stable
 
     kwargs = {
         "policy_kwargs": {"net_arch": (8, 8), "activation_fn": nn.ReLU},
@@ -407,7 +408,7 @@ def test_config_yml_is_compared_and_written_under_a_lock(tmp_path, monkeypatch, 
     import filelock
 
     from sb3_difffp import cli
-    from sb3_difffp.fictitious_play import run_directory
+    from sb3_difffp.store import run_directory
 
     monkeypatch.setattr(run_directory, "CONFIG_LOCK_TIMEOUT", 0.2)
     config = tmp_path / "config.yml"

@@ -11,16 +11,11 @@ from gymnasium import spaces
 from stable_baselines3 import SAC, TD3
 
 from sb3_difffp import QSM, DiffusionQL
-from sb3_difffp.fictitious_play import (
-    CheckpointIntegrityError,
-    CheckpointPool,
-    StoredPolicy,
-    UntrustedClassError,
-    parameter_hash,
-    seeded_predict,
-)
+from sb3_difffp.common.predict import seeded_predict
+from sb3_difffp.fictitious_play import CheckpointPool
 from sb3_difffp.fictitious_play.executors import BestResponseJob
-from sb3_difffp.fictitious_play.policy_files import file_digest
+from sb3_difffp.store import CheckpointIntegrityError, StoredPolicy, UntrustedClassError, parameter_hash
+from sb3_difffp.store.policy_files import file_digest
 
 ACTION_SPACE = spaces.Box(-2.0, 2.0, shape=(1,), dtype=np.float32)  # Pendulum-v1's
 OBS = np.random.default_rng(0).uniform(-1, 1, size=(8, 3)).astype(np.float32)

@@ -14,18 +14,19 @@ PARTS = {part for part in PARTS if (PACKAGE / part / "__init__.py").is_file() or
 
 # What each part may import from the package. The environments know nothing of fictitious play and fictitious play
 # nothing of the learners' own modules (it takes any SB3 off-policy class); the experiments, the zoo and the CLI are
-# the top.
+# the top. The run folder (store) sits just above common: it knows no learner, no game and no weighting rule.
 ALLOWED: dict[str, set[str]] = {
     "common": set(),
     "diffusion_ql": {"common"},
     "qsm": {"common"},
     "algorithms": {"common", "diffusion_ql", "qsm"},
     "envs": {"common"},
-    "fictitious_play": {"common"},
+    "store": {"common"},
+    "fictitious_play": {"common", "store"},
     "registration": {"common", "envs", "fictitious_play"},
-    "experiments": {"algorithms", "common", "envs", "fictitious_play", "registration"},
+    "experiments": {"algorithms", "common", "envs", "fictitious_play", "registration", "store"},
     "zoo": {"algorithms", "common", "registration"},
-    "cli": {"algorithms", "common", "experiments", "fictitious_play"},
+    "cli": {"algorithms", "common", "experiments", "fictitious_play", "store"},
 }
 
 

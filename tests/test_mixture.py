@@ -5,7 +5,10 @@ from gymnasium import spaces
 from scipy import stats
 from stable_baselines3 import SAC
 
-from sb3_difffp.fictitious_play import MixturePolicy, UniformRandomPolicy, seeded_predict, validate_weights
+from sb3_difffp.common.predict import seeded_predict
+from sb3_difffp.common.uniform import UniformRandomPolicy
+from sb3_difffp.common.validation import validate_weights
+from sb3_difffp.fictitious_play import MixturePolicy
 
 OBS_SPACE = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 ACTION_SPACE = spaces.Box(np.array([-2.0, 0.0], dtype=np.float32), np.array([2.0, 1.0], dtype=np.float32))

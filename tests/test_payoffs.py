@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 from stable_baselines3 import SAC, TD3
 
+from sb3_difffp.common.predict import seeded_predict
 from sb3_difffp.envs.one_shot import OneShotZeroSumGame, hide_and_seek
 from sb3_difffp.fictitious_play import (
     CheckpointPool,
     FictitiousPlay,
-    ManifestError,
     PayoffTable,
     PayoffTableError,
     matrix_fictitious_play,
     nash_equilibrium,
     seeding,
 )
-from sb3_difffp.fictitious_play.pool import parameter_hash
-from sb3_difffp.fictitious_play.seeding import seeded_predict
+from sb3_difffp.store import ManifestError
+from sb3_difffp.store.manifest import parameter_hash
 
 RPS = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
 

@@ -11,18 +11,9 @@ from stable_baselines3 import SAC
 
 from sb3_difffp import DiffusionQL
 from sb3_difffp.common.imports import class_path
-from sb3_difffp.fictitious_play import (
-    WEIGHTING_RULES,
-    CheckpointIntegrityError,
-    CheckpointPool,
-    ManifestError,
-    MixturePolicy,
-    StoredPolicy,
-    UniformRandomPolicy,
-    fp_weights,
-    mixing_rate,
-    parameter_hash,
-)
+from sb3_difffp.common.uniform import UniformRandomPolicy
+from sb3_difffp.fictitious_play import WEIGHTING_RULES, CheckpointPool, MixturePolicy, fp_weights, mixing_rate
+from sb3_difffp.store import CheckpointIntegrityError, ManifestError, StoredPolicy, parameter_hash
 
 ACTION_SPACE = spaces.Box(-2.0, 2.0, shape=(1,), dtype=np.float32)  # Pendulum-v1's
 OBS = np.random.default_rng(0).uniform(-1, 1, size=(8, 3)).astype(np.float32)

@@ -15,7 +15,7 @@ from sb3_difffp.common.io import (
     write_atomically,
     write_json_atomically,
 )
-from sb3_difffp.fictitious_play.run_directory import ExperimentDirectory, RunDirectory
+from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory
 
 
 def test_paths(tmp_path):

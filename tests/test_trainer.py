@@ -14,20 +14,19 @@ from stable_baselines3 import PPO, SAC, TD3
 from sb3_difffp import DiffusionQL
 from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
 from sb3_difffp.fictitious_play import (
-    CheckpointIntegrityError,
     CheckpointPool,
     FictitiousPlay,
     MixturePolicy,
     executors,
     exploitability,
     fp_weights,
-    parameter_hash,
     payoffs,
     trainer,
 )
 from sb3_difffp.fictitious_play.executors import train_best_response
 from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play
 from sb3_difffp.fictitious_play.trainer import best_response_seed
+from sb3_difffp.store import CheckpointIntegrityError, parameter_hash
 
 AGENTS = ["player_0", "player_1"]
 BOX = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)

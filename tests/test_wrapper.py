@@ -13,14 +13,9 @@ from stable_baselines3.common import env_checker as sb3_env_checker
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_difffp import DiffusionQL
+from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.envs import hide_and_seek, saddle_game, sum_game_2d
-from sb3_difffp.fictitious_play import (
-    CheckpointPool,
-    FPOpponentVecEnv,
-    FPOpponentWrapper,
-    MixturePolicy,
-    UniformRandomPolicy,
-)
+from sb3_difffp.fictitious_play import CheckpointPool, FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
 
 GAMES = {"saddle_game": saddle_game, "hide_and_seek": hide_and_seek, "sum_game_2d": sum_game_2d}
 LEARNERS = ("player_0", "player_1")

@@ -1,5 +1,6 @@
 """
-The checks every argument of the package shares: what counts as a number and as an integer.
+The checks every argument of the package shares: what counts as a number and as an integer, a weight vector, a Box
+with finite bounds.
 
 Python and NumPy scalars both count (a value read from an array is a NumPy scalar); a bool never does, though
 Python's ``bool`` is an ``int``: ``n_iterations=True`` is a mistake, not 1.
@@ -9,6 +10,7 @@ import math
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
 
 def is_number(value: Any) -> bool:
@@ -31,3 +33,51 @@ def is_int(value: Any, minimum: int | None = None) -> bool:
 def is_count(value: Any) -> bool:
     """An integer >= 0 (Python or NumPy), not a bool: what the step-count arguments accept."""
     return is_int(value, 0)
+
+
+def validate_weights(weights: Any, name: str = "weights") -> np.ndarray:
+    """
+    Check a vector of mixture weights and return it as a float64 array (not normalised).
+
+    A weight vector is invalid only if an entry is negative, NaN or infinite, or if all entries are zero: a
+    member of weight 0 is allowed, it is never drawn. This is what the FP update produces for the initial member
+    once the first best response joins (``alpha_0 = 1``).
+
+    :param weights: a one-dimensional sequence of numbers
+    :param name: what the weights are, for the error message
+    :return: the weights, as a new float64 array
+    :raises ValueError: with the vector shown, if the weights are invalid
+    """
+    try:
+        vector = np.array(weights, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a one-dimensional sequence of numbers, got {weights!r}.") from error
+    if vector.ndim != 1 or vector.size == 0:
+        raise ValueError(f"{name} must be a non-empty one-dimensional sequence of numbers, got {weights!r}.")
+    if np.isnan(vector).any():
+        problem = "contain NaN"
+    elif np.isinf(vector).any():
+        problem = "contain an infinite entry"
+    elif (vector < 0).any():
+        problem = "contain a negative entry"
+    elif not (vector > 0).any():
+        problem = "are all zero"
+    else:
+        return vector
+    raise ValueError(
+        f"Invalid {name} {np.array2string(vector, separator=', ')}: they {problem}. "
+        "Weights must be finite and >= 0 with at least one > 0 (single zero entries are fine)."
+    )
+
+
+def check_box(action_space: Any, what: str) -> spaces.Box:
+    """Refuse anything but a Box with finite bounds: a uniform distribution needs both."""
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(f"{what} needs a gymnasium.spaces.Box action space, got {action_space!r}.")
+    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        raise ValueError(
+            f"{what} needs a Box with finite bounds (it samples uniformly between them), "
+            f"got low={action_space.low}, high={action_space.high}. "
+            "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
+        )
+    return action_space

@@ -52,8 +52,8 @@ from sb3_difffp.envs.games import GAMES
 from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
-from sb3_difffp.fictitious_play.run_directory import ExperimentDirectory
-from sb3_difffp.fictitious_play.weighting import UPDATES, WEIGHTINGS
+from sb3_difffp.fictitious_play.meta_solvers import UPDATES, WEIGHTINGS
+from sb3_difffp.store.run_directory import ExperimentDirectory
 
 ALGOS = tuple(ALGORITHMS)
 """The learners' short names (:data:`sb3_difffp.algorithms.ALGORITHMS`)."""

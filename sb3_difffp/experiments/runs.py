@@ -16,7 +16,7 @@ from pettingzoo import ParallelEnv
 from sb3_difffp.experiments.config import ExperimentConfig, load_config
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.run_directory import CONFIG_FILE, ExperimentDirectory, RunDirectory
+from sb3_difffp.store.run_directory import CONFIG_FILE, ExperimentDirectory, RunDirectory
 
 
 @dataclass

@@ -10,7 +10,7 @@ import numpy as np
 
 from sb3_difffp.experiments.config import ActionNoiseSpec, ConfigError, fictitious_play, preprocess_hyperparams, resolve_algo
 from sb3_difffp.experiments.runs import Run, check_distinct_names
-from sb3_difffp.fictitious_play.run_directory import RunDirectory
+from sb3_difffp.store.run_directory import RunDirectory
 
 
 def score_runs(

@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.seeding import SupportsPredict, episode_seed
+from sb3_difffp.fictitious_play.seeding import episode_seed
 
 
 def play_episodes(

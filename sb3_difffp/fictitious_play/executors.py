@@ -2,7 +2,7 @@
 Where best responses are trained: in this process (``"local"``) or as Ray tasks (``"ray"``).
 
 A best response is a self-contained job, :class:`BestResponseJob`: it reads the opponent's pool from disk, trains,
-and writes its policy to the run's staging folder as inert files (:mod:`~sb3_difffp.fictitious_play.policy_files`),
+and writes its policy to the run's staging folder as inert files (:mod:`~sb3_difffp.store.policy_files`),
 then a record of them (their digests, and what the job was) written last. A staged best response is read back only
 through its record, only if the record is the job's, and only after each file's digest matched: a file in
 ``staging/`` that no record of this job lists is never read (the job trains again and overwrites it).
@@ -30,16 +30,16 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import write_json_atomically
-from sb3_difffp.fictitious_play.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
-from sb3_difffp.fictitious_play.manifest import MANIFEST_NAME
-from sb3_difffp.fictitious_play.policy_files import is_digest
-from sb3_difffp.fictitious_play.pool import CheckpointIntegrityError, CheckpointPool, StoredPolicy, parameter_hash
+from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
+from sb3_difffp.store.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
+from sb3_difffp.store.manifest import MANIFEST_NAME, parameter_hash
+from sb3_difffp.store.policy_files import CheckpointIntegrityError, StoredPolicy, is_digest
+from sb3_difffp.store.run_directory import RECORD_SUFFIX
 
 EXECUTORS = ("local", "ray")
 STAGED_FORMAT = "sb3_difffp.StagedBestResponse"
 STAGED_VERSION = 1
-RECORD_SUFFIX = ".record.json"
 
 
 @dataclass
@@ -68,7 +68,7 @@ class BestResponseJob:
     :param trust_classes: class names the pools' files may name besides the allowlists: the run's own learner and
         policy classes (given as classes, by the run's owner)
     :param save_state: also save the learner's optimizers and torch variables (and with ``keep_replay_buffer`` its
-        replay buffer) as inert files beside its policy (:mod:`~sb3_difffp.fictitious_play.learner_state`), listed in
+        replay buffer) as inert files beside its policy (:mod:`~sb3_difffp.store.learner_state`), listed in
         the record: what the next warm start continues from
     :param keep_replay_buffer: with ``save_state``, the replay buffer too
     :param warm_start_state: with ``warm_start_from``, the learner state to continue from: (its folder, its files and
@@ -237,7 +237,7 @@ def load_warm_start(
     Give ``model`` the weights of a pool member: the member's files are verified against their digests and its
     classes against the allowlist before anything is read (no pickle), then its parameters against ``param_hash``.
     Only the networks start where the member ended; the optimizers and the replay buffer are the learner state's
-    (:func:`~sb3_difffp.fictitious_play.learner_state.load_learner_state`), or fresh without one.
+    (:func:`~sb3_difffp.store.learner_state.load_learner_state`), or fresh without one.
 
     :raises CheckpointIntegrityError: if a file or the parameters are not the recorded ones, or the member's policy
         does not fit the learner's (another architecture)

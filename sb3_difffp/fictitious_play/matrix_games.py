@@ -19,13 +19,13 @@ import numpy as np
 from scipy.optimize import linprog, minimize
 
 from sb3_difffp.common.validation import is_int
-from sb3_difffp.fictitious_play.weighting import (
+from sb3_difffp.fictitious_play.meta_solvers import (
     MixingRate,
     check_update,
     check_weighting,
     fp_weights,
-    is_meta_solver,
     mixing_rate,
+    uses_payoffs,
 )
 
 # Strategies that guarantee the value to within this much (relative to the matrix's largest entry) count as
@@ -148,8 +148,8 @@ def matrix_fictitious_play(
     :param n_iterations: the number of iterations K (>= 1)
     :param weighting: the step size rule: "fictitious" (alpha_k = 1 / (k + 1), Algorithm 1), "linear"
         (alpha_k = 2 / (k + 2)), "self_play" (alpha_k = 1), or a callable ``alpha(k)`` with values in (0, 1]
-        (see :mod:`sb3_difffp.fictitious_play.weighting`); or the meta-solver "nash"
-    :param update: ``"simultaneous"`` or ``"alternating"`` (see :data:`~sb3_difffp.fictitious_play.weighting.UPDATES`)
+        (see :mod:`sb3_difffp.fictitious_play.meta_solvers`); or the meta-solver "nash"
+    :param update: ``"simultaneous"`` or ``"alternating"`` (see :data:`~sb3_difffp.fictitious_play.meta_solvers.UPDATES`)
     :return: the NashConv of the average profile ``(pi_{k+1}^0, pi_{k+1}^1)`` after each iteration,
         ``max_i (M y)_i - min_j (x^T M)_j``, shape (K,)
     """
@@ -158,7 +158,7 @@ def matrix_fictitious_play(
     check_update(update)
     check_weighting(weighting)
     matrix = _as_matrix(matrix)
-    if is_meta_solver(weighting):
+    if uses_payoffs(weighting):
         return _matrix_psro(matrix, int(n_iterations), update)
     m, n = matrix.shape
     average_0 = np.full(m, 1.0 / m)

@@ -8,10 +8,9 @@ the mistakes of the authors' released MPE code) plays a different, per-step mixt
 - :class:`MixturePolicy`: the mixture, with SB3's ``predict(observation, state, episode_start, deterministic)``.
   The member drawn for each row is the recurrent ``state`` that SB3's API already passes back and forth. The
   opponent inside an environment and the evaluation play it too; a single policy is its pure case.
-- :class:`UniformRandomPolicy`: the initial member ``pi_0`` of both players' pools, uniform over a Box.
-- :func:`~sb3_difffp.fictitious_play.seeding.seeded_predict` (re-exported): one member's ``predict`` under a given
-  seed, without touching torch's global RNG.
-- :func:`validate_weights`: the one check of a weight vector, shared with the checkpoint pool.
+
+The initial member ``pi_0`` of both players' pools is :class:`~sb3_difffp.common.uniform.UniformRandomPolicy`; one
+member's ``predict`` under a given seed is :func:`~sb3_difffp.common.predict.seeded_predict`.
 """
 
 from collections.abc import Sequence
@@ -19,177 +18,22 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.utils import is_vectorized_observation
 
 from sb3_difffp.common.diffusion import StackedDenoiser
 from sb3_difffp.common.policies import DiffusionPolicy, predict_stacked, stack_denoisers, stacks_deterministic
-from sb3_difffp.common.validation import is_int
-from sb3_difffp.fictitious_play.seeding import Observation, SupportsPredict, draw_seed, seeded_predict
-
-__all__ = [
-    "MixturePolicy",
-    "Observation",
-    "SupportsPredict",
-    "UniformRandomPolicy",
-    "check_box",
-    "seeded_predict",
-    "validate_weights",
-]
-
-
-def validate_weights(weights: Any, name: str = "weights") -> np.ndarray:
-    """
-    Check a vector of mixture weights and return it as a float64 array (not normalised).
-
-    A weight vector is invalid only if an entry is negative, NaN or infinite, or if all entries are zero: a
-    member of weight 0 is allowed, it is never drawn. This is what the FP update produces for the initial member
-    once the first best response joins (``alpha_0 = 1``).
-
-    :param weights: a one-dimensional sequence of numbers
-    :param name: what the weights are, for the error message
-    :return: the weights, as a new float64 array
-    :raises ValueError: with the vector shown, if the weights are invalid
-    """
-    try:
-        vector = np.array(weights, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a one-dimensional sequence of numbers, got {weights!r}.") from error
-    if vector.ndim != 1 or vector.size == 0:
-        raise ValueError(f"{name} must be a non-empty one-dimensional sequence of numbers, got {weights!r}.")
-    if np.isnan(vector).any():
-        problem = "contain NaN"
-    elif np.isinf(vector).any():
-        problem = "contain an infinite entry"
-    elif (vector < 0).any():
-        problem = "contain a negative entry"
-    elif not (vector > 0).any():
-        problem = "are all zero"
-    else:
-        return vector
-    raise ValueError(
-        f"Invalid {name} {np.array2string(vector, separator=', ')}: they {problem}. "
-        "Weights must be finite and >= 0 with at least one > 0 (single zero entries are fine)."
-    )
-
-
-def _is_vectorized(observation: Observation, observation_space: spaces.Space | None) -> bool:
-    """
-    Whether ``observation`` is a batch, by SB3's rule when the observation space is known.
-
-    Without an observation space, an array with at least two dimensions (a dict: its first value) is a batch
-    along its first axis and anything smaller is one observation: the rule for flat Box observations.
-    """
-    if observation_space is not None:
-        return is_vectorized_observation(observation, observation_space)
-    first = next(iter(observation.values())) if isinstance(observation, dict) else observation
-    return np.ndim(first) >= 2
-
-
-def _n_rows(observation: Observation) -> int:
-    first = next(iter(observation.values())) if isinstance(observation, dict) else observation
-    return len(first)
-
-
-def _take_rows(observation: Observation, rows: np.ndarray) -> Observation:
-    if isinstance(observation, dict):
-        return {key: value[rows] for key, value in observation.items()}
-    return observation[rows]
-
-
-def _add_batch_axis(observation: Observation) -> Observation:
-    if isinstance(observation, dict):
-        return {key: np.asarray(value)[np.newaxis] for key, value in observation.items()}
-    return np.asarray(observation)[np.newaxis]
-
-
-def _as_observation(observation: Any) -> Observation:
-    if isinstance(observation, dict):
-        return {key: np.asarray(value) for key, value in observation.items()}
-    if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
-        raise ValueError(
-            "predict() got a tuple (observation, info) instead of an observation: "
-            "pass the observation of `obs, info = env.reset()`, not the tuple."
-        )
-    return np.asarray(observation)
-
-
-def _check_seed(seed: Any) -> int | None:
-    if seed is not None and not is_int(seed, 0):
-        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}.")
-    return None if seed is None else int(seed)
-
-
-def check_box(action_space: Any, what: str) -> spaces.Box:
-    """Refuse anything but a Box with finite bounds: a uniform distribution needs both."""
-    if not isinstance(action_space, spaces.Box):
-        raise ValueError(f"{what} needs a gymnasium.spaces.Box action space, got {action_space!r}.")
-    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-        raise ValueError(
-            f"{what} needs a Box with finite bounds (it samples uniformly between them), "
-            f"got low={action_space.low}, high={action_space.high}. "
-            "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
-        )
-    return action_space
-
-
-class UniformRandomPolicy:
-    """
-    The uniform distribution over a Box action space, with SB3's ``predict``: the initial member ``pi_0`` of both
-    players' pools. An untrained network would be a different ``pi_0`` for every algorithm; this is
-    the same for all of them, and it needs no file: a pool's manifest stores its seed and bounds.
-
-    Actions come from the policy's own ``numpy.random.Generator``, started from ``seed``; :meth:`reseed` restarts
-    it from another seed (a mixture does so before every call, see :func:`seeded_predict`) and leaves ``seed``, the
-    policy's identity in a manifest, as it is. ``deterministic`` is ignored: the uniform distribution has no action
-    that stands for it (its mean is a point it would almost never play), so it stays the uniform distribution also
-    where the pools' members play their deterministic actions (``deterministic_members``), the mixed initial
-    strategy of PSRO, and the start of the exact curves (``matrix_fictitious_play``). Where a learner trains against
-    it, in the payoff table and in the exact NashConv it is the same distribution.
-
-    :param action_space: a Box with finite bounds
-    :param seed: seed of the generator (None: fresh entropy)
-    :param observation_space: used only to tell a batch of observations from a single one (SB3's rule);
-        without it an array of at least two dimensions is a batch
-    """
-
-    def __init__(self, action_space: spaces.Box, seed: int | None = None, observation_space: spaces.Space | None = None):
-        self.action_space = check_box(action_space, "UniformRandomPolicy")
-        self.observation_space = observation_space
-        self.seed = _check_seed(seed)
-        self._rng = np.random.default_rng(self.seed)
-
-    def reseed(self, seed: int | None) -> None:
-        """Restart the generator from ``seed`` (None: fresh entropy)."""
-        self._rng = np.random.default_rng(_check_seed(seed))
-
-    def sample(self, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
-        """``n`` uniform actions, shape ``(n, *action_space.shape)``, from ``rng`` (default: the own generator)."""
-        rng = self._rng if rng is None else rng
-        low = self.action_space.low.astype(np.float64)
-        high = self.action_space.high.astype(np.float64)
-        return rng.uniform(low, high, size=(n, *self.action_space.shape)).astype(self.action_space.dtype)
-
-    def predict(
-        self,
-        observation: Observation,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, Any]:
-        """
-        One uniform action per observation; the observation's values and ``deterministic`` are ignored.
-
-        :return: ``(actions, state)``: shape ``(n, *action_space.shape)`` for a batch of n observations, the
-            action shape for a single one; ``state`` is passed through
-        """
-        observation = _as_observation(observation)
-        vectorized = _is_vectorized(observation, self.observation_space)
-        n = _n_rows(observation) if vectorized else 1
-        actions = self.sample(n)
-        return (actions if vectorized else actions[0]), state
-
-    def __repr__(self) -> str:
-        return f"UniformRandomPolicy(low={self.action_space.low}, high={self.action_space.high}, seed={self.seed})"
+from sb3_difffp.common.predict import (
+    Observation,
+    SupportsPredict,
+    add_batch_axis,
+    as_observation,
+    check_seed,
+    is_vectorized,
+    n_rows,
+    seeded_predict,
+    take_rows,
+)
+from sb3_difffp.common.validation import validate_weights
+from sb3_difffp.fictitious_play.seeding import draw_seed
 
 
 class MixturePolicy:
@@ -265,7 +109,7 @@ class MixturePolicy:
 
     def reseed(self, seed: int | None) -> None:
         """Restart the mixture's generator from ``seed`` (None: fresh entropy); ``self.seed`` records it."""
-        self.seed = _check_seed(seed)
+        self.seed = check_seed(seed)
         self._rng = np.random.default_rng(self.seed)
 
     def __len__(self) -> int:
@@ -403,15 +247,15 @@ class MixturePolicy:
         :return: ``(actions, state)``: one action per row (the action alone for a single observation) and the
             member id of every row, an int64 array of shape ``(n,)`` (``(1,)`` for a single observation)
         """
-        observation = _as_observation(observation)
-        vectorized = _is_vectorized(observation, self.observation_space)
+        observation = as_observation(observation)
+        vectorized = is_vectorized(observation, self.observation_space)
         if not vectorized:
-            observation = _add_batch_axis(observation)
-        n = _n_rows(observation)
+            observation = add_batch_axis(observation)
+        n = n_rows(observation)
         positions = self._positions(state, n, episode_start)
 
         groups = [(position, np.flatnonzero(positions == position)) for position in np.unique(positions)]
-        rows_obs = [_take_rows(observation, rows) for _, rows in groups]
+        rows_obs = [take_rows(observation, rows) for _, rows in groups]
         if self.isolate_torch_rng:
             seeds = [draw_seed(self._rng) for _ in groups]  # in group order, as the calls one by one would draw them
             member_ids = [self.member_ids[position] for position, _ in groups]

@@ -18,7 +18,7 @@ The file, ``<run>/payoffs.json``, is inert JSON (replaced atomically)::
      "pairs": [[i, j, mean_0, mean_1, variance_0, variance_1], ...]}
 
 ``members[agent][k]`` is the member of iteration k (the uniform initial member is ``"uniform:<seed>"``, a best
-response is its :func:`~sb3_difffp.fictitious_play.manifest.parameter_hash`); a pair ``[i, j, ...]`` holds the mean
+response is its :func:`~sb3_difffp.store.manifest.parameter_hash`); a pair ``[i, j, ...]`` holds the mean
 return of each player over the pair's games, and its variance over episodes (``ddof=1``), for player 0's member
 ``i`` against player 1's member ``j``.
 """
@@ -34,12 +34,12 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from sb3_difffp.common.io import DamagedFileError, read_json, write_atomically
+from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.fictitious_play.evaluation import play_episodes
 from sb3_difffp.fictitious_play.matrix_games import nash_equilibrium
-from sb3_difffp.fictitious_play.seeding import SupportsPredict, pair_seed
-from sb3_difffp.fictitious_play.weighting import fp_weights
+from sb3_difffp.fictitious_play.meta_solvers import fp_weights
+from sb3_difffp.fictitious_play.seeding import pair_seed
 
-PAYOFFS_FILE = "payoffs.json"
 PAYOFFS_FORMAT = "sb3_difffp.PayoffTable"
 PAYOFFS_VERSION = 1
 # A game is taken as zero-sum (or constant-sum) when f_0 + f_1 is the same for every pair to within this much,
@@ -49,11 +49,6 @@ CONSTANT_SUM_TOLERANCE = 1e-6
 
 class PayoffTableError(ValueError):
     """A payoff table that cannot be read, or that disagrees with the pools or the run."""
-
-
-def uniform_id(seed: int) -> str:
-    """The table's name of a pool's uniform initial member."""
-    return f"uniform:{int(seed)}"
 
 
 class PayoffTable:

@@ -19,12 +19,7 @@ have always had (the evaluation after the players' best responses, the reference
 samples at ``10_000 + player``), so runs made before stay reproducible.
 """
 
-from typing import Any, Protocol, runtime_checkable
-
 import numpy as np
-import torch as th
-
-Observation = np.ndarray | dict[str, np.ndarray]
 
 # th.manual_seed takes seeds below 2**64; numpy's integers() draws int64, so stay below 2**63.
 SEED_BOUND = 2**63 - 1
@@ -81,60 +76,3 @@ def draw_seed(rng: np.random.Generator) -> int:
 def game_seed(rng: np.random.Generator) -> int:
     """A seed for one reset of a game, drawn from ``rng``."""
     return int(rng.integers(GAME_SEED_BOUND))
-
-
-@runtime_checkable
-class SupportsPredict(Protocol):
-    """Anything with SB3's ``predict``: an algorithm, a policy, or a uniform-random policy."""
-
-    def predict(
-        self,
-        observation: Observation,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, Any]: ...
-
-
-def fork_devices() -> list[int]:
-    """The CUDA devices whose RNG state ``torch.random.fork_rng`` must save and restore."""
-    # Only CUDA devices that are already in use have a state worth restoring; forking the others would start CUDA.
-    return list(range(th.cuda.device_count())) if th.cuda.is_available() and th.cuda.is_initialized() else []
-
-
-def seeded_predict(
-    policy: SupportsPredict,
-    observation: Observation,
-    seed: int,
-    deterministic: bool = False,
-    state: Any = None,
-    episode_start: np.ndarray | None = None,
-) -> tuple[np.ndarray, Any]:
-    """
-    ``policy.predict`` with torch's RNG seeded to ``seed``, leaving torch's global RNG as it was.
-
-    SB3 models (SAC, TD3, DiffusionQL sampling) draw their noise from torch's global generator, so an opponent
-    that calls them plainly changes the learner's random stream and gives different actions on a replay:
-    gymnasium's step-determinism check (run by SB3's ``check_env``) fails. Here the call runs inside
-    ``torch.random.fork_rng`` after ``manual_seed(seed)``. A policy with its own generator (a ``reseed(seed)``
-    method, such as :class:`~sb3_difffp.fictitious_play.mixture.UniformRandomPolicy`) is re-seeded with ``seed``
-    instead, which changes only its own generator.
-
-    :param policy: anything with SB3's ``predict``
-    :param observation: its input
-    :param seed: the seed of this call, in [0, 2**64)
-    :param deterministic: passed to ``predict``
-    :param state: passed to ``predict``
-    :param episode_start: passed to ``predict``
-    :return: what ``predict`` returns
-    """
-    reseed = getattr(policy, "reseed", None)
-    if callable(reseed):
-        reseed(seed)
-    devices = fork_devices()
-    with th.random.fork_rng(devices=devices):
-        # th.manual_seed would also queue a seed for CUDA devices not yet started, which outlives the fork.
-        th.default_generator.manual_seed(seed)
-        for device in devices:
-            th.cuda.default_generators[device].manual_seed(seed)
-        return policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)

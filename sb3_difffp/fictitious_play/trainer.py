@@ -23,7 +23,7 @@ pools' manifests and the history are written atomically, and :meth:`FictitiousPl
 ``save_dir`` picks up at the first step not on disk.
 
 One process writes a run folder at a time: opening it, :meth:`FictitiousPlay.learn` and :meth:`FictitiousPlay.score`
-hold its lock (:meth:`~sb3_difffp.fictitious_play.run_directory.RunDirectory.lock`), and a second writer is refused at
+hold its lock (:meth:`~sb3_difffp.store.run_directory.RunDirectory.lock`), and a second writer is refused at
 once. Opening an existing folder checks that its files agree with each other and with this run's settings (their
 fingerprint in ``run.json``): the pools hold the best responses of the iterations of the history, in order, with the
 weighting rule's weights, and a file that is missing or was changed is refused, named.
@@ -54,17 +54,19 @@ from sb3_difffp.fictitious_play.executors import (
     staged_learner_state,
 )
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns, table_exploitability
-from sb3_difffp.fictitious_play.fingerprint import as_stored, stable
 from sb3_difffp.fictitious_play.history import TensorboardHistory
-from sb3_difffp.fictitious_play.learner_state import keep_learner_state, kept_learner_state
+from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_update, check_weighting, meta_solver, uses_payoffs
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
-from sb3_difffp.fictitious_play.pool import CheckpointPool, StoredPolicy, parameter_hash
-from sb3_difffp.fictitious_play.resume import check_missing_pool, check_progress, check_settings
-from sb3_difffp.fictitious_play.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
+from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.seeding import best_response_seed
-from sb3_difffp.fictitious_play.weighting import MixingRate, check_update, check_weighting, is_meta_solver
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
+from sb3_difffp.store.checks import check_missing_pool, check_progress, check_settings
+from sb3_difffp.store.fingerprint import as_stored, stable
+from sb3_difffp.store.learner_state import keep_learner_state, kept_learner_state
+from sb3_difffp.store.manifest import parameter_hash
+from sb3_difffp.store.policy_files import StoredPolicy
+from sb3_difffp.store.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
 
 __all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
 
@@ -153,7 +155,7 @@ class FictitiousPlay:
         self.action_spaces = {agent: env.action_space(agent) for agent in self.agents}
         self._exact = env if isinstance(env, ExactGame) else None
         check_weighting(weighting)  # refuses an unknown rule now
-        if is_meta_solver(weighting) and getattr(getattr(env, "unwrapped", env), "zero_sum", None) is False:
+        if uses_payoffs(weighting) and getattr(getattr(env, "unwrapped", env), "zero_sum", None) is False:
             env.close()
             raise ValueError(
                 f"weighting={weighting!r} needs a zero-sum game, and this game says it is not (zero_sum=False): make it "
@@ -252,7 +254,7 @@ class FictitiousPlay:
 
     def fingerprint(self) -> dict[str, Any]:
         """
-        The settings that decide the run's results, as stable JSON data (:mod:`~sb3_difffp.fictitious_play.fingerprint`):
+        The settings that decide the run's results, as stable JSON data (:mod:`~sb3_difffp.store.fingerprint`):
         a resume with other ones is refused. Not in it: ``n_iterations`` (a run may go on), the executor, torch's
         threads, the progress bar, ``verbose`` and ``tensorboard_log`` (also as learner arguments).
         """
@@ -306,7 +308,7 @@ class FictitiousPlay:
             if agent not in existing:
                 check_missing_pool(self.run_dir, agent, history, existing)
         pools = {agent: existing[agent] if agent in existing else self._new_pool(agent) for agent in self.agents}
-        check_progress(self.run_dir, self.agents, self.weighting, pools, history, self.update)
+        check_progress(self.run_dir, self.agents, self._rule_label(), pools, history, self.update)
         changed = False
         for agent, pool in pools.items():
             self.payoffs.check_pool(agent, pool.member_ids())
@@ -317,7 +319,7 @@ class FictitiousPlay:
                 changed |= self.payoffs.register(agent, position, identity)
         if changed:
             self.payoffs.save()
-        if is_meta_solver(self.weighting):  # the pools' weights need their pairs: a lost table is played again
+        if uses_payoffs(self.weighting):  # the pools' weights need their pairs: a lost table is played again
             self.payoffs.play(self.env_fn, lambda agent, position: pools[agent].policy(position))
         for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
             for path in self.run_dir.staged_files(k):
@@ -325,10 +327,16 @@ class FictitiousPlay:
         self.run_dir.write_progress(history, only_if_stale=True)
         return pools, history
 
+    def _rule_label(self) -> str | dict[str, str] | None:
+        """The rule as the pools' manifests record it (None for a callable object without a name: not compared)."""
+        if isinstance(self.weighting, str) or hasattr(self.weighting, "__qualname__"):
+            return meta_solver(self.weighting, self.payoffs).label
+        return None
+
     def _load_pool(self, agent: str) -> CheckpointPool:
         # The run's rule, for a callable the manifest cannot name: the weights are checked against it.
         weighting = None if isinstance(self.weighting, str) else self.weighting
-        payoffs = self.payoffs if is_meta_solver(self.weighting) else None
+        payoffs = self.payoffs if uses_payoffs(self.weighting) else None
         return CheckpointPool.load(
             self.run_dir.pool(agent), weighting=weighting, trust_classes=self._trust_classes, payoffs=payoffs
         )
@@ -343,7 +351,7 @@ class FictitiousPlay:
             seed=self.seed,
             observation_space=self.observation_spaces[agent],
             trust_classes=self._trust_classes,
-            payoffs=self.payoffs if is_meta_solver(self.weighting) else None,
+            payoffs=self.payoffs if uses_payoffs(self.weighting) else None,
         )
 
     def _reopen(self) -> None:
@@ -530,7 +538,7 @@ class FictitiousPlay:
 
     def _write_weights(self) -> None:
         """A ``"nash"`` pool's weights change as the other pool grows: its manifest shows them as they are now."""
-        if is_meta_solver(self.weighting):
+        if uses_payoffs(self.weighting):
             for pool in self.pools.values():
                 pool.write_weights()
 

@@ -4,14 +4,11 @@
   turn a :class:`Manifest` into the JSON document ``manifest.json`` and back, checking every entry.
 - :func:`parameter_hash`: the identity of a checkpoint. SB3's zip files embed timestamps, so two saves of the
   same model differ as files; the hash covers the policy's tensors only.
-- :func:`class_path` and :func:`import_class`: the ``"module:QualName"`` names under which a manifest stores
-  algorithm classes and weighting callables.
 
-Version 2 lists each checkpoint as two inert files (:mod:`~sb3_difffp.fictitious_play.policy_files`) with the sha256
+Version 2 lists each checkpoint as two inert files (:mod:`~sb3_difffp.store.policy_files`) with the sha256
 of their bytes; no other version is read.
 """
 
-import contextlib
 import dataclasses
 import hashlib
 from pathlib import Path
@@ -22,12 +19,8 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from torch import nn
 
-from sb3_difffp.common.imports import class_path, import_object
-from sb3_difffp.common.validation import is_int
-from sb3_difffp.fictitious_play.mixture import check_box, validate_weights
-from sb3_difffp.fictitious_play.policy_files import CheckpointIntegrityError as CheckpointIntegrityError
-from sb3_difffp.fictitious_play.policy_files import StoredPolicy, box_from_json, box_to_json, is_digest
-from sb3_difffp.fictitious_play.weighting import MixingRate, check_weighting
+from sb3_difffp.common.validation import check_box, is_int, validate_weights
+from sb3_difffp.store.policy_files import StoredPolicy, box_from_json, box_to_json, is_digest
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"
@@ -42,7 +35,7 @@ def parameter_hash(model_or_policy: BaseAlgorithm | StoredPolicy | nn.Module) ->
     An SB3 algorithm is hashed through its ``policy``, so the hash does not depend on the optimizers, the replay
     buffer or the zip file's timestamps: a model and its saved-then-loaded copy have the same hash.
 
-    :param model_or_policy: an SB3 algorithm, a :class:`~sb3_difffp.fictitious_play.policy_files.StoredPolicy` or any
+    :param model_or_policy: an SB3 algorithm, a :class:`~sb3_difffp.store.policy_files.StoredPolicy` or any
         ``torch.nn.Module`` (such as a policy)
     """
     stored = isinstance(model_or_policy, (BaseAlgorithm, StoredPolicy))
@@ -67,12 +60,6 @@ def parameter_hash(model_or_policy: BaseAlgorithm | StoredPolicy | nn.Module) ->
 
 class ManifestError(ValueError):
     """A pool manifest that cannot be read or does not describe a valid pool."""
-
-
-def run_folder_of(pool_directory: Path) -> Path:
-    """The run folder a pool directory belongs to (``<run>/pools/<player>``), or the directory itself."""
-    pool_directory = Path(pool_directory)
-    return pool_directory.parent.parent if pool_directory.parent.name == "pools" else pool_directory
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,44 +102,28 @@ class PoolMember:
         }
 
 
-def import_class(name: str) -> type:
-    """The SB3 algorithm class named by ``"module:QualName"``."""
-    obj = import_object(name)
-    if not (isinstance(obj, type) and issubclass(obj, BaseAlgorithm)):
-        raise ValueError(f"{name!r} is not a Stable-Baselines3 algorithm class.")
-    return obj
-
-
 @dataclasses.dataclass
 class Manifest:
     """
     What a pool's manifest says.
 
     :param agent: the player whose strategy the pool is
-    :param weighting: the weighting rule, or None for a callable that cannot be imported by name
-    :param weighting_callable: the ``"module:QualName"`` of a weighting callable that could not be imported
+    :param rule: what the manifest records of the weighting rule, as it stands in the file: a name, or
+        ``{"callable": "module:QualName"}``; the store reads no rule (the meta-solvers do)
     :param observation_space: the player's observation space, if a Box
     :param action_space: the Box the uniform initial member samples
     :param members: the members, the uniform initial member first
     """
 
     agent: str
-    weighting: str | MixingRate | None
-    weighting_callable: str | None
+    rule: str | dict[str, str]
     observation_space: spaces.Box | None
     action_space: spaces.Box
     members: list[PoolMember]
 
 
 def encode_manifest(manifest: Manifest) -> dict[str, Any]:
-    """The JSON document of a manifest (see :class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`)."""
-    if isinstance(manifest.weighting, str):
-        weighting: Any = manifest.weighting
-    elif manifest.weighting is None:
-        weighting = {"callable": manifest.weighting_callable}
-    else:
-        rule = manifest.weighting
-        weighting = {"callable": class_path(rule) if hasattr(rule, "__qualname__") else repr(rule)}
+    """The JSON document of a manifest (see :class:`~sb3_difffp.store.pool.StoredPool`)."""
     records = []
     for member in manifest.members:
         if member.kind == "uniform":
@@ -181,22 +152,20 @@ def encode_manifest(manifest: Manifest) -> dict[str, Any]:
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,
         "agent": manifest.agent,
-        "weighting": weighting,
+        "weighting": manifest.rule,
         "observation_space": None if observation_space is None else box_to_json(observation_space),
         "members": records,
     }
 
 
-def decode_manifest(data: Any, manifest_path: Path, trusted: frozenset[str] | bool = frozenset()) -> Manifest:
+def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
     """
     The manifest a JSON document describes, every entry checked.
 
-    A weighting rule stored as ``{"callable": "module:QualName"}`` is imported (which runs its module) only if that
-    name is in ``trusted`` (or ``trusted`` is True); otherwise the manifest keeps the name and no rule, as for a
-    lambda, and the pool's owner passes the callable itself (``CheckpointPool.load(..., weighting=...)``).
+    The weighting rule is kept as it stands (a string, or ``{"callable": "module:QualName"}``), neither checked against
+    the known names nor imported: that is the meta-solvers' (:mod:`~sb3_difffp.fictitious_play.meta_solvers`).
 
     :param manifest_path: where the document was read, for messages
-    :param trusted: the ``"module:QualName"`` names that may be imported, or True for any
     :raises KeyError, TypeError, ValueError, AttributeError: for a missing or invalid entry
     """
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
@@ -205,23 +174,10 @@ def decode_manifest(data: Any, manifest_path: Path, trusted: frozenset[str] | bo
         raise ValueError(f"version {data['version']!r} is not supported (this code reads version {MANIFEST_VERSION})")
     agent = str(data["agent"])
 
-    stored = data["weighting"]
-    weighting: str | MixingRate | None = None
-    weighting_callable = None
-    if isinstance(stored, str):
-        weighting = stored
-        check_weighting(stored)
-    elif isinstance(stored, dict) and isinstance(stored.get("callable"), str):
-        # Importing the name runs its module, so a name read from a file is imported only if trusted. Otherwise, as
-        # for a lambda or a closure (which cannot be imported at all), the pool keeps the name and no rule, and add()
-        # asks for the callable itself.
-        weighting_callable = stored["callable"]
-        if trusted is True or (trusted is not False and weighting_callable in trusted):
-            with contextlib.suppress(Exception):
-                obj = import_object(weighting_callable)
-                weighting = obj if callable(obj) else None
-    else:
-        raise ValueError(f"'weighting' must be a rule name or {{'callable': 'module:QualName'}}, got {stored!r}")
+    rule = data["weighting"]
+    named_callable = isinstance(rule, dict) and set(rule) == {"callable"} and isinstance(rule["callable"], str)
+    if not (isinstance(rule, str) or named_callable):
+        raise ValueError(f"'weighting' must be a rule name or {{'callable': 'module:QualName'}}, got {rule!r}")
 
     observation_space = data.get("observation_space")
     observation_box = None if observation_space is None else box_from_json(observation_space)
@@ -278,4 +234,4 @@ def decode_manifest(data: Any, manifest_path: Path, trusted: frozenset[str] | bo
         )
     validate_weights([member.weight for member in members], f"member weights in {manifest_path}")
     assert action_space is not None
-    return Manifest(agent, weighting, weighting_callable, observation_box, action_space, members)
+    return Manifest(agent, rule, observation_box, action_space, members)

@@ -29,7 +29,7 @@ from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import write_atomically
-from sb3_difffp.fictitious_play.policy_files import CheckpointIntegrityError, file_digest, read_verified
+from sb3_difffp.store.policy_files import CheckpointIntegrityError, file_digest, read_verified
 
 STATE_FORMAT = "sb3_difffp.LearnerState"
 STATE_VERSION = 1
@@ -125,7 +125,7 @@ def save_learner_state(model: BaseAlgorithm, directory: Path, stem: str, replay_
 
 
 def _read_verified(directory: Path, name: Any, digest: Any, where: str) -> bytes:
-    """:func:`~sb3_difffp.fictitious_play.policy_files.read_verified` of a file that a record names in ``directory``."""
+    """:func:`~sb3_difffp.store.policy_files.read_verified` of a file that a record names in ``directory``."""
     if not isinstance(name, str) or Path(name).name != name:
         raise CheckpointIntegrityError(f"{where} lists the learner-state file {name!r}, not a file name.")
     return read_verified(directory / name, digest, where)

@@ -16,12 +16,10 @@ Every read is checked against the sha256 of the file's bytes that the caller rec
 best response's record) before anything is decoded; the bytes that were hashed are the bytes decoded.
 """
 
-import contextlib
 import dataclasses
 import hashlib
 import json
-import random
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +31,7 @@ from stable_baselines3.common.policies import BasePolicy
 
 from sb3_difffp.common.imports import ALGORITHM_CLASSES, class_path, import_object
 from sb3_difffp.common.io import write_atomically
-from sb3_difffp.fictitious_play.seeding import Observation, fork_devices
+from sb3_difffp.common.predict import Observation, global_rngs_preserved
 
 WEIGHTS_SUFFIX = ".safetensors"
 ARGUMENTS_SUFFIX = ".json"
@@ -278,22 +276,6 @@ class PolicyArguments:
             decode_value(kwargs, trusted),
             algorithm,
         )
-
-
-@contextlib.contextmanager
-def global_rngs_preserved() -> Iterator[None]:
-    """
-    Restore Python's, numpy's and torch's global RNG states on exit: building a policy draws its initial weights
-    from torch's RNG, and loading an opponent in the middle of an episode must not change the learner's streams.
-    """
-    python_state = random.getstate()
-    numpy_state = np.random.get_state()
-    try:
-        with th.random.fork_rng(devices=fork_devices()):
-            yield
-    finally:
-        random.setstate(python_state)
-        np.random.set_state(numpy_state)
 
 
 class StoredPolicy:

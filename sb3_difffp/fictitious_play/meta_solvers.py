@@ -1,16 +1,29 @@
-"""The fictitious-play weighting rules: ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` (Algorithm 1, line 5).
+"""The meta-solvers of fictitious play: the weights of each player's average strategy, one object per rule.
 
-``k`` counts the best responses already in the average and ``alpha_0 = 1``, so the initial member ``pi_0``
-(a uniform-random policy) has weight 0 once the first best response joins. Used by
-:class:`~sb3_difffp.fictitious_play.pool.CheckpointPool` and by
-:func:`~sb3_difffp.fictitious_play.matrix_games.matrix_fictitious_play` (fictitious play with exact best responses).
+Two kinds, behind one protocol (:class:`MetaSolver`), in the manner of OpenSpiel's PSRO meta-strategies:
+
+- a mixing rate ``alpha_k``: ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` (Algorithm 1, line 5), with ``k``
+  counting the best responses already in the average and ``alpha_0 = 1``, so the initial member ``pi_0`` (a
+  uniform-random policy) has weight 0 once the first best response joins: ``"fictitious"``, ``"linear"``,
+  ``"self_play"`` or any callable ``alpha(k)`` (:class:`MixingRateSolver`);
+- ``"nash"``: the equilibrium of the empirical zero-sum meta-game among the pools' members, solved from the run's
+  payoff table (PSRO's Nash meta-solver, :class:`NashSolver`).
+
+:func:`meta_solver` maps a ``weighting=`` argument to its solver; it is the one place the names are read. The pools
+store the weights they are handed (:class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`); the exact fictitious
+play of :func:`~sb3_difffp.fictitious_play.matrix_games.matrix_fictitious_play` uses the same rates.
 """
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.validation import is_int
+
+if TYPE_CHECKING:  # the payoff table imports this module's fp_weights
+    from sb3_difffp.fictitious_play.payoffs import PayoffTable
 
 MixingRate = Callable[[int], float]
 
@@ -51,14 +64,14 @@ WEIGHTINGS = (*WEIGHTING_RULES, *META_SOLVERS)
 """Every name ``weighting=`` takes."""
 
 
-def is_meta_solver(weighting: object) -> bool:
-    """Whether ``weighting`` names a meta-solver (its weights come from the payoff table, not from a mixing rate)."""
+def uses_payoffs(weighting: object) -> bool:
+    """Whether ``weighting`` names a meta-solver whose weights come from the payoff table, not from a mixing rate."""
     return isinstance(weighting, str) and weighting in META_SOLVERS
 
 
 def check_weighting(weighting: object) -> None:
     """Refuse a weighting that is neither a name of :data:`WEIGHTINGS` nor a callable ``alpha(k)``, naming the choices."""
-    if not is_meta_solver(weighting):
+    if not uses_payoffs(weighting):
         resolve_weighting(weighting)  # type: ignore[arg-type]
 
 
@@ -81,7 +94,7 @@ def resolve_weighting(weighting: str | MixingRate) -> MixingRate:
     :raises ValueError: for an unknown name, listing the known ones
     """
     if isinstance(weighting, str):
-        if is_meta_solver(weighting):
+        if uses_payoffs(weighting):
             raise ValueError(
                 f"The weighting {weighting!r} is a meta-solver, not a mixing rate: its weights are solved from the payoff "
                 "table of the pools' members (sb3_difffp.fictitious_play.payoffs)."
@@ -145,3 +158,82 @@ def fp_weights(weighting: str | MixingRate, n_best_responses: int) -> np.ndarray
     for k in range(int(n_best_responses)):
         weights = mix_weights(weights, mixing_rate(weighting, k))
     return weights
+
+
+class MetaSolver(Protocol):
+    """
+    The weights of one player's average strategy after ``n`` best responses: ``[pi_0, BR_1, ..., BR_n]``.
+
+    ``label`` is what a pool's manifest records of the rule (a name, or ``{"callable": "module:QualName"}``);
+    ``uses_payoffs`` says whether the weights are solved from the run's payoff table (so its pairs must be played
+    before the weights are asked for, and a pool's weights change as the other pool grows).
+    """
+
+    label: str | dict[str, str]
+    uses_payoffs: bool
+
+    def weights(self, agent: str, n_best_responses: int) -> np.ndarray: ...
+
+
+class MixingRateSolver:
+    """
+    A mixing rate ``alpha_k`` (Algorithm 1, line 5): the weights of :func:`fp_weights`, the same for both players.
+
+    :param weighting: a name of :data:`WEIGHTING_RULES` or a callable ``alpha(k)``
+    """
+
+    uses_payoffs = False
+
+    def __init__(self, weighting: str | MixingRate):
+        self.rate = resolve_weighting(weighting)
+        self.weighting = weighting
+        self.label: str | dict[str, str] = weighting if isinstance(weighting, str) else {"callable": rule_path(weighting)}
+
+    def weights(self, agent: str, n_best_responses: int) -> np.ndarray:
+        return fp_weights(self.weighting, n_best_responses)
+
+    def __repr__(self) -> str:
+        return f"MixingRateSolver({weighting_name(self.weighting)!r})"
+
+
+class NashSolver:
+    """
+    PSRO's Nash meta-solver: each player's equilibrium strategy in the zero-sum meta-game among the pools' members,
+    solved from the run's payoff table whenever it is asked (:meth:`~sb3_difffp.fictitious_play.payoffs.PayoffTable.
+    nash_weights`; ties broken toward the fictitious-play weights).
+
+    :param payoffs: the run's payoff table
+    """
+
+    uses_payoffs = True
+    label = "nash"
+    weighting = "nash"
+
+    def __init__(self, payoffs: "PayoffTable"):
+        self.payoffs = payoffs
+
+    def weights(self, agent: str, n_best_responses: int) -> np.ndarray:
+        return self.payoffs.nash_weights(agent, n_best_responses)
+
+    def __repr__(self) -> str:
+        return f"NashSolver({str(self.payoffs.path)!r})"
+
+
+def meta_solver(weighting: str | MixingRate, payoffs: "PayoffTable | None" = None) -> MetaSolver:
+    """
+    The meta-solver of a ``weighting=`` argument: the one place its names are read.
+
+    :param weighting: a name of :data:`WEIGHTINGS` or a callable ``alpha(k)``
+    :param payoffs: the run's payoff table, which ``"nash"`` solves its weights from
+    :raises ValueError: for an unknown name (listing the known ones), or ``"nash"`` without a payoff table
+    """
+    if uses_payoffs(weighting):
+        if payoffs is None:
+            raise ValueError(f"weighting={weighting!r} needs the run's payoff table: pass payoffs=PayoffTable(...).")
+        return NashSolver(payoffs)
+    return MixingRateSolver(weighting)
+
+
+def rule_path(weighting: Any) -> str:
+    """The name a manifest records for a weighting callable: ``"module:QualName"``, or its repr if it has none."""
+    return class_path(weighting) if hasattr(weighting, "__qualname__") else repr(weighting)

@@ -7,12 +7,10 @@ folder.
 
 from typing import Any
 
-from sb3_difffp.common.io import read_json
-from sb3_difffp.fictitious_play.executors import RECORD_SUFFIX
-from sb3_difffp.fictitious_play.fingerprint import differences, stable
-from sb3_difffp.fictitious_play.manifest import MANIFEST_NAME
-from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.run_directory import RunDirectory
+from sb3_difffp.store.fingerprint import differences
+from sb3_difffp.store.manifest import MANIFEST_NAME
+from sb3_difffp.store.pool import StoredPool
+from sb3_difffp.store.run_directory import RECORD_SUFFIX, RunDirectory
 
 
 def check_settings(run_dir: RunDirectory, stored: dict[str, Any], settings: dict[str, Any]) -> None:
@@ -38,7 +36,7 @@ def check_settings(run_dir: RunDirectory, stored: dict[str, Any], settings: dict
 
 
 def check_missing_pool(
-    run_dir: RunDirectory, agent: str, history: list[dict[str, Any]], existing: dict[str, CheckpointPool]
+    run_dir: RunDirectory, agent: str, history: list[dict[str, Any]], existing: dict[str, StoredPool]
 ) -> None:
     """A missing manifest is a new run's (killed before it wrote it) only if no iteration was done."""
     done = [f"{run_dir.history_file} records {len(history)} iterations"] if history else []
@@ -57,8 +55,8 @@ def check_missing_pool(
 def check_progress(
     run_dir: RunDirectory,
     agents: list[str],
-    weighting: Any,
-    pools: dict[str, CheckpointPool],
+    rule: str | dict[str, str] | None,
+    pools: dict[str, StoredPool],
     history: list[dict[str, Any]],
     update: str = "simultaneous",
 ) -> None:
@@ -68,6 +66,9 @@ def check_progress(
     between the pools' update and the history's write: then the iteration's best responses and evaluation are
     staged, and the resume adds them again. With alternating updates the first player's pool takes its member before
     the second player trains: that pool alone may be ahead, with its own best response staged.
+
+    :param rule: the weighting rule's label as the manifests must record it (None: not compared, for a callable
+        object without a name, which a manifest records by its repr)
     """
     h = len(history)
     for position, record in enumerate(history):
@@ -76,14 +77,10 @@ def check_progress(
                 f"{run_dir.history_file} holds iteration {record.get('iteration')!r} as record {position + 1}: "
                 "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
             )
-    # As the manifest names the rule; a callable object without a name is named by its repr there (not compared).
-    named = isinstance(weighting, str) or hasattr(weighting, "__qualname__")
-    rule = weighting if isinstance(weighting, str) else {"callable": stable(weighting)}
     for pool in pools.values():
-        stored_rule = read_json(pool.manifest_path, dict).get("weighting")
-        if named and stored_rule != rule:
+        if rule is not None and pool.rule != rule:
             raise ValueError(
-                f"The pool manifest {pool.manifest_path} has the weighting {stored_rule!r}, this run {rule!r}: resume "
+                f"The pool manifest {pool.manifest_path} has the weighting {pool.rule!r}, this run {rule!r}: resume "
                 "with the same settings or choose another save_dir."
             )
         iterations = pool.iterations

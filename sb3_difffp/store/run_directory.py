@@ -30,7 +30,6 @@ from typing import Any
 import filelock
 
 from sb3_difffp.common.io import DamagedFileError, read_json, remove_temporaries, write_atomically, write_json_atomically
-from sb3_difffp.fictitious_play.payoffs import PAYOFFS_FILE
 
 RUN_FILE = "run.json"
 LOCK_FILE = "run.lock"
@@ -42,6 +41,20 @@ CONFIG_LOCK_FILE = "config.lock"
 CONFIG_LOCK_TIMEOUT = 30.0
 """Seconds a start waits for another start's comparison and write of ``config.yml`` (which take milliseconds)."""
 MANIFEST_FILE = "manifest.json"
+PAYOFFS_FILE = "payoffs.json"
+RECORD_SUFFIX = ".record.json"
+"""The suffix of a staged best response's record of its files and digests, beside them in ``staging/``."""
+
+
+def run_folder_of(pool_directory: Path) -> Path:
+    """The run folder a pool directory belongs to (``<run>/pools/<player>``), or the directory itself."""
+    pool_directory = Path(pool_directory)
+    return pool_directory.parent.parent if pool_directory.parent.name == "pools" else pool_directory
+
+
+def payoffs_file_of(pool_directory: Path) -> Path:
+    """The payoff table of the run a pool directory belongs to."""
+    return run_folder_of(pool_directory) / PAYOFFS_FILE
 
 
 class RunFolderInUseError(RuntimeError):
@@ -175,7 +188,7 @@ class RunDirectory:
     def learner_state(self, player: str) -> Path:
         """
         The folder of the learner state of ``player``'s latest best response, with warm starts: ``state.safetensors``,
-        ``state.json`` and ``state.record.json`` (:mod:`~sb3_difffp.fictitious_play.learner_state`).
+        ``state.json`` and ``state.record.json`` (:mod:`~sb3_difffp.store.learner_state`).
         """
         return self.path / "learners" / player
 

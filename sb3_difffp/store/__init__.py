@@ -1,0 +1,23 @@
+"""
+The run folder of fictitious play: its layout and lock, the pools on disk with their manifests and digests, the inert
+policy files, the learners' kept state, the history, and the checks a resume makes. It imports only
+:mod:`sb3_difffp.common` and libraries: it knows no learner and no weighting rule.
+"""
+
+from sb3_difffp.store.manifest import ManifestError, PoolMember, parameter_hash
+from sb3_difffp.store.policy_files import CheckpointIntegrityError, StoredPolicy, UntrustedClassError
+from sb3_difffp.store.pool import StoredPool
+from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderInUseError
+
+__all__ = [
+    "CheckpointIntegrityError",
+    "ExperimentDirectory",
+    "ManifestError",
+    "PoolMember",
+    "RunDirectory",
+    "RunFolderInUseError",
+    "StoredPolicy",
+    "StoredPool",
+    "UntrustedClassError",
+    "parameter_hash",
+]
