@@ -24,7 +24,7 @@ def test_train_prints_return_and_saves(algo, model_class, tmp_path, capsys):
 
 def test_train_shows_progress(monkeypatch, capsys):
     """SB3's progress bar where rich is installed, else a line every few seconds; nothing with --no-progress-bar."""
-    from sb3_difffp import cli
+    from sb3_difffp.cli import progress
 
     seen = []
     learn = DiffusionQL.learn
@@ -39,10 +39,10 @@ def test_train_shows_progress(monkeypatch, capsys):
     assert seen[-1] == (True, None)
     assert capsys.readouterr().out.startswith("training diffusion_ql on Pendulum-v1 for 20 steps")
 
-    monkeypatch.setattr(cli, "progress_bar_available", lambda: False)
-    monkeypatch.setattr(cli, "PROGRESS_SECONDS", 0.0)  # a line every step
+    monkeypatch.setattr(progress, "progress_bar_available", lambda: False)
+    monkeypatch.setattr(progress, "PROGRESS_SECONDS", 0.0)  # a line every step
     assert main(argv) == 0
-    assert seen[-1][0] is False and isinstance(seen[-1][1], cli.ProgressLines)
+    assert seen[-1][0] is False and isinstance(seen[-1][1], progress.ProgressLines)
     lines = capsys.readouterr().out.splitlines()
     assert "20/20 steps, " in "\n".join(lines) and "steps/s" in lines[2]
 
@@ -53,7 +53,7 @@ def test_train_shows_progress(monkeypatch, capsys):
 def test_heartbeat_says_a_long_command_is_running(capsys):
     import time
 
-    from sb3_difffp.cli import Heartbeat
+    from sb3_difffp.cli.progress import Heartbeat
 
     with Heartbeat("sb3-difffp fp", interval=0.05):
         time.sleep(0.3)

@@ -11,11 +11,9 @@ from gymnasium import spaces
 from stable_baselines3 import SAC, TD3
 
 from sb3_difffp import QSM, DiffusionQL
-from sb3_difffp.cli import main
 from sb3_difffp.fictitious_play import (
     CheckpointIntegrityError,
     CheckpointPool,
-    OldManifestError,
     StoredPolicy,
     UntrustedClassError,
     parameter_hash,
@@ -138,38 +136,6 @@ def test_corrupted_file_is_named(pool_dir):
             CheckpointPool.load(pool_dir).policy(1)
         path.write_bytes(good)
     CheckpointPool.load(pool_dir).policy(1)
-
-
-def test_old_pool_is_refused_then_converted(tmp_path):
-    run = tmp_path / "run"
-    directory = run / "pools" / "p0"
-    directory.mkdir(parents=True)
-    model = tiny(DiffusionQL, seed=4)
-    model.save(directory / "iteration_0001.zip")
-    pool = CheckpointPool(tmp_path / "new", "p0", ACTION_SPACE)
-    pool.add(model, 1)
-    manifest = json.loads((tmp_path / "new" / "manifest.json").read_text())
-    record = manifest["members"][1]
-    manifest["version"] = 1
-    manifest["members"][1] = {key: record[key] for key in ("kind", "iteration", "weight", "algorithm", "param_hash")}
-    manifest["members"][1]["path"] = "iteration_0001.zip"
-    (directory / "manifest.json").write_text(json.dumps(manifest))
-
-    with pytest.raises(OldManifestError, match=rf"version-1.*sb3-difffp convert {run}`"):
-        CheckpointPool.load(directory)
-    assert main(["convert", str(run)]) == 0
-    assert not (directory / "iteration_0001.zip").exists()
-    policy = CheckpointPool.load(directory).policy(1)
-    for deterministic in (True, False):
-        expected, _ = seeded_predict(model, OBS, 5, deterministic=deterministic)
-        np.testing.assert_array_equal(seeded_predict(policy, OBS, 5, deterministic=deterministic)[0], expected)
-    assert main(["convert", str(run)]) == 0  # already converted: nothing to do
-
-
-def test_convert_help_says_to_trust_the_run(capsys):
-    with pytest.raises(SystemExit):
-        main(["convert", "--help"])
-    assert "trust" in capsys.readouterr().out
 
 
 def job(tmp_path, pool_dir, name="iteration_0001_p1", seed=11):

@@ -1,0 +1,48 @@
+"""Argument types and options that several verbs of ``sb3-difffp`` share."""
+
+import argparse
+from typing import Any
+
+
+def _key_value(text: str) -> tuple[str, Any]:
+    """``key:value`` as rl-zoo3 writes env kwargs, the value read as YAML (``oval``, ``400``, ``0.2``, ``true``)."""
+    import yaml
+
+    key, colon, value = text.partition(":")
+    if not colon or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY:VALUE (e.g. track:oval), got {text!r}")
+    try:
+        return key, yaml.safe_load(value)
+    except yaml.YAMLError as error:
+        raise argparse.ArgumentTypeError(f"the value of {key!r} is not valid YAML: {value!r}") from error
+
+
+class _MergeKeyValues(argparse.Action):
+    """Collects ``KEY:VALUE`` items into one dict."""
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
+    ) -> None:
+        setattr(namespace, self.dest, {**(getattr(namespace, self.dest) or {}), **dict(values)})
+
+
+def _add_key_values(parser: argparse.ArgumentParser, flag: str, help: str) -> None:
+    """An option of ``KEY:VALUE`` items, merged into one dict (None when not given)."""
+    parser.add_argument(
+        flag,
+        type=_key_value,
+        nargs="+",
+        action=_MergeKeyValues,
+        default=None,
+        metavar="KEY:VALUE",
+        help=help + " (YAML values)",
+    )
+
+
+def _add_trust_code(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--trust-code",
+        action="store_true",
+        help="import a learner named 'module:Class' outside the installed ones (runs that module's code: only for "
+        "configs you trust)",
+    )

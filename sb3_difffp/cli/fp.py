@@ -1,0 +1,93 @@
+"""``sb3-difffp fp`` and ``sb3-difffp sweep``: fictitious-play experiments from a config, one or many at a time."""
+
+import argparse
+from pathlib import Path
+
+import torch as th
+
+from sb3_difffp.cli.arguments import _add_trust_code
+from sb3_difffp.cli.progress import Heartbeat
+from sb3_difffp.fictitious_play.run_directory import RunDirectory
+from sb3_difffp.fictitious_play.weighting import WEIGHTINGS
+
+
+def _fp(args: argparse.Namespace) -> int:
+    from sb3_difffp.experiments import DEFAULT_EXPERIMENT, load_config, run_experiment
+
+    config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT, args.trust_code)
+    if args.update is not None:
+        config.update = args.update
+    if args.weighting is not None:
+        config.weighting = args.weighting
+    name = Path(args.config).stem if args.config is not None else "default"
+    out = Path(args.out) if args.out is not None else Path("runs") / name
+    print(
+        f"fictitious play: {config.game}, {config.algo} best responses ({config.update}, {config.weighting}), "
+        f"{config.n_iterations} "
+        f"iterations of {config.br_timesteps} steps, seeds {config.seeds} -> {out}"
+    )
+    th.set_num_threads(args.threads)
+    with Heartbeat("sb3-difffp fp", enabled=args.verbose > 0):
+        for seed_dir in run_experiment(config, out, seeds=args.seeds, progress_bar=args.progress_bar, verbose=args.verbose):
+            last = RunDirectory(seed_dir).read_history()[-1]
+            exact = f", exact NashConv {last['nash_conv']:.4f}" if "nash_conv" in last else ""
+            print(f"{seed_dir}: iteration {last['iteration']}, exploitability {last['exploitability']:.4f}{exact}")
+    print(f"results in {out}; plot them with: sb3-difffp plot {out}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from sb3_difffp.experiments.sweep import expand_sweep, run_sweep
+
+    configs = expand_sweep(args.config, args.trust_code)
+    out = Path(args.out) if args.out is not None else Path("runs") / Path(args.config).stem
+    print(f"sweep: {len(configs)} configs ({', '.join(configs)}) -> {out}, executor {args.executor}")
+    with Heartbeat("sb3-difffp sweep"):  # run_sweep returns once every task has finished
+        lines = run_sweep(
+            args.config,
+            out,
+            executor=args.executor,
+            ray_address=args.ray_address,
+            torch_threads=args.threads,
+            trust_code=args.trust_code,
+        )
+    for line in lines:
+        print("finished", line)
+    print(f"results in {out}; compare them with: sb3-difffp plot {out}/*")
+    return 0
+
+
+def add_parser(commands: argparse._SubParsersAction) -> None:
+    """Add ``fp`` and ``sweep`` to ``commands``, the subparsers of ``sb3-difffp``."""
+    fp = commands.add_parser("fp", help="run or resume a fictitious-play experiment from a YAML config")
+    fp.add_argument("config", nargs="?", default=None, help="the config (zoo_configs/fp/*.yml); none: a small default")
+    fp.add_argument("--out", default=None, help="results folder (default: runs/<config name>)")
+    fp.add_argument("--seeds", type=int, nargs="+", default=None, help="run only these of the config's seeds")
+    fp.add_argument(
+        "--update",
+        choices=["simultaneous", "alternating"],
+        default=None,
+        help="the best responses' order, in place of the config's update (default: the config's)",
+    )
+    fp.add_argument(
+        "--weighting",
+        choices=list(WEIGHTINGS),
+        default=None,
+        help="the averaging rule, in place of the config's weighting; nash: the meta-game's equilibrium (zero-sum games)",
+    )
+    fp.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")
+    fp.add_argument(
+        "--verbose", type=int, default=1, help="0 silent, 1 one line per iteration and one every 10 s meanwhile (default: 1)"
+    )
+    _add_trust_code(fp)
+    fp.set_defaults(handler=_fp)
+
+    sweep = commands.add_parser("sweep", help="seeds x algorithms x games of a config, as Ray tasks (resumable)")
+    sweep.add_argument("config", help="a fictitious-play config whose game and algo may be lists")
+    sweep.add_argument("--out", default=None, help="results folder (default: runs/<config name>), one folder per config")
+    sweep.add_argument("--executor", choices=["ray", "local"], default="ray", help="ray (default) or local")
+    sweep.add_argument("--ray-address", default=None, help="a Ray cluster (default: RAY_ADDRESS, else a local Ray)")
+    sweep.add_argument("--threads", type=int, default=1, help="torch CPU threads per task (default: 1)")
+    _add_trust_code(sweep)
+    sweep.set_defaults(handler=_sweep)
