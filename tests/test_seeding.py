@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from sb3_difffp.fictitious_play import seeding
-from sb3_difffp.fictitious_play.trainer import best_response_seed
 
 
 def sequence_seed(*entries: int) -> int:
@@ -26,7 +25,6 @@ def test_stream_values():
     assert seeding.reference_best_response_seed(5, 1, 1) == 1766933311
     assert seeding.exact_sample_seed(0, 1, 2) == 262527307
     assert seeding.episode_seed(10, 3) == 13
-    assert best_response_seed is seeding.best_response_seed  # still importable from the trainer
 
 
 def test_streams_are_distinct():

@@ -17,6 +17,7 @@ from sb3_difffp.fictitious_play import (
     CheckpointPool,
     FictitiousPlay,
     MixturePolicy,
+    best_responses,
     executors,
     exploitability,
     fp_weights,
@@ -25,7 +26,7 @@ from sb3_difffp.fictitious_play import (
 )
 from sb3_difffp.fictitious_play.executors import train_best_response
 from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play
-from sb3_difffp.fictitious_play.trainer import best_response_seed
+from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.store import CheckpointIntegrityError, parameter_hash
 
 AGENTS = ["player_0", "player_1"]
@@ -460,18 +461,18 @@ def test_a_run_stopped_while_it_keeps_the_learner_states_resumes_as_uninterrupte
     # and the resumed run keeps both again, then ends as a run never stopped.
     options = dict(algo=RecordingSAC, warm_start=True, keep_replay_buffer=True)
     make_fp(tmp_path / "whole", **options).learn()
-    keep = trainer.keep_learner_state
+    keep = best_responses.keep_learner_state
 
     def stop_at_player_1(source, files, target, iteration, param_hash):
         if target.name == "player_1" and iteration == 1:
             raise KeyboardInterrupt
         keep(source, files, target, iteration, param_hash)
 
-    monkeypatch.setattr(trainer, "keep_learner_state", stop_at_player_1)
+    monkeypatch.setattr(best_responses, "keep_learner_state", stop_at_player_1)
     with pytest.raises(KeyboardInterrupt):
         make_fp(tmp_path / "stopped", **options).learn()
     assert not (tmp_path / "stopped" / "history.json").exists()
-    monkeypatch.setattr(trainer, "keep_learner_state", keep)
+    monkeypatch.setattr(best_responses, "keep_learner_state", keep)
     make_fp(tmp_path / "stopped", **options).learn()
     assert on_disk(tmp_path / "stopped") == on_disk(tmp_path / "whole")
     for agent in AGENTS:

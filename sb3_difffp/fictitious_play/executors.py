@@ -23,13 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
 from sb3_difffp.store.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
@@ -209,10 +209,7 @@ def staged_learner_state(path: Path) -> tuple[dict[str, str], str]:
 
 def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
     """Train one best response and save its policy under the job's path; return the learner."""
-    threads = th.get_num_threads()
-    if job.torch_threads is not None:
-        th.set_num_threads(job.torch_threads)
-    try:
+    with torch_threads(job.torch_threads):
         opponent_hashes = job._opponent_hashes()
         env = job.environment()
         env.seed(job.seed)
@@ -226,8 +223,6 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         model.learn(job.timesteps)
         job.save_trained(model, opponent_hashes)
         return model
-    finally:
-        th.set_num_threads(threads)
 
 
 def load_warm_start(

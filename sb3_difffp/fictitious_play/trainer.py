@@ -29,46 +29,56 @@ fingerprint in ``run.json``): the pools hold the best responses of the iteration
 weighting rule's weights, and a file that is missing or was changed is refused, named.
 """
 
+import functools
 import json
 import os
 import time
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import torch as th
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.io import write_json_atomically
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.common.validation import is_int
+from sb3_difffp.fictitious_play.best_responses import (
+    best_response_job,
+    keep_learner_states,
+    record_payoffs,
+    train_or_load,
+    write_weights,
+)
 from sb3_difffp.fictitious_play.executors import (
-    BestResponseJob,
-    check_executor,
-    is_off_policy_class,
     learners_per_agent,
     own_classes,
-    run_jobs,
-    staged_learner_state,
 )
 from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns, table_exploitability
 from sb3_difffp.fictitious_play.history import TensorboardHistory
-from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_update, check_weighting, meta_solver, uses_payoffs
+from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_weighting, uses_payoffs
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.opening import open_run
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.seeding import best_response_seed
+from sb3_difffp.fictitious_play.settings import check_arguments, check_score_arguments, fingerprint, warn_warm_start
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
-from sb3_difffp.store.checks import check_missing_pool, check_progress, check_settings
-from sb3_difffp.store.fingerprint import as_stored, stable
-from sb3_difffp.store.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
-from sb3_difffp.store.run_directory import HISTORY_FILE, PROGRESS_FILE, RUN_FILE, RunDirectory
+from sb3_difffp.store.run_directory import RunDirectory
 
-__all__ = ["HISTORY_FILE", "PROGRESS_FILE", "RUN_FILE", "FictitiousPlay", "best_response_seed"]
+__all__ = ["FictitiousPlay"]
+
+
+def holding_the_lock(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A method that writes the run folder: it holds the folder's lock (reentrant) while it runs."""
+
+    @functools.wraps(method)
+    def locked(self: "FictitiousPlay", *args: Any, **kwargs: Any) -> Any:
+        with self.run_dir.lock():
+            return method(self, *args, **kwargs)
+
+    return locked
 
 
 class FictitiousPlay:
@@ -169,30 +179,19 @@ class FictitiousPlay:
         # The classes this run was given (as classes, by its owner) may be named by its own files.
         self._trust_classes = own_classes(self.algos.values(), policy)
 
-        for name, value, minimum in (
-            ("n_iterations", n_iterations, 0),
-            ("eval_episodes", eval_episodes, 1),
-            ("n_envs", n_envs, 1),
-        ):
-            if not is_int(value, minimum):
-                raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-        if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
-            raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
-        check_update(update)
-        if keep_replay_buffer and not warm_start:
-            raise ValueError(
-                "keep_replay_buffer=True needs warm_start=True: the buffer is kept for the next best response of the same "
-                "player, which starts from the previous one's weights and optimizers."
-            )
-        diffusion = sorted({cls.__name__ for cls in self.algos.values() if issubclass(cls, DiffusionOffPolicyAlgorithm)})
-        if warm_start and diffusion:
-            warnings.warn(
-                f"warm_start=True with {', '.join(diffusion)} best responses: warm-started diffusion best responses "
-                "were measured no better than fresh ones, and unstable: see benchmarks/RESULTS.md, 'Update orders and "
-                "warm starts'.",
-                UserWarning,
-                stacklevel=2,
-            )
+        check_arguments(
+            n_iterations,
+            br_timesteps,
+            eval_episodes,
+            n_envs,
+            update,
+            warm_start,
+            keep_replay_buffer,
+            reference_learner,
+            reference_timesteps,
+            executor,
+        )
+        warn_warm_start(self.algos.values(), warm_start)
 
         self.n_iterations = int(n_iterations)
         self.br_timesteps = br_timesteps
@@ -209,16 +208,11 @@ class FictitiousPlay:
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
         self.verbose = verbose
-        if reference_learner is not None and not is_off_policy_class(reference_learner):
-            raise ValueError(f"reference_learner must be an SB3 off-policy algorithm class, got {reference_learner!r}.")
-        if reference_timesteps is not None and not (callable(reference_timesteps) or is_int(reference_timesteps, 1)):
-            raise ValueError(f"reference_timesteps must be an integer >= 1 or a function, got {reference_timesteps!r}.")
         self.reference_learner = reference_learner
         self.reference_kwargs = dict(reference_kwargs or {})
         self.reference_timesteps = reference_timesteps
         self.tensorboard_log = tensorboard_log
         self._tensorboard = TensorboardHistory(tensorboard_log)
-        check_executor(executor)
         self.executor = executor
         self.ray_address = ray_address
 
@@ -227,7 +221,7 @@ class FictitiousPlay:
         self.pools: dict[str, CheckpointPool] = {}
         self.history: list[dict[str, Any]] = []
         with self.run_dir.lock():
-            self.pools, self.history = self._open_run()
+            self.pools, self.history = open_run(self)
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
@@ -240,123 +234,13 @@ class FictitiousPlay:
             return dict(value)
         return dict.fromkeys(self.agents, value)
 
-    def _settings(self) -> dict[str, Any]:
-        """What ``run.json`` holds: the run's identity (compared one by one, as before fingerprints) and the fingerprint."""
-        return {
-            "agents": self.agents,
-            "seed": self.seed,
-            "weighting": self.weighting
-            if isinstance(self.weighting, str)
-            else getattr(self.weighting, "__qualname__", "callable"),
-            "algos": {agent: f"{cls.__module__}:{cls.__qualname__}" for agent, cls in self.algos.items()},
-            "fingerprint": self.fingerprint(),
-        }
-
     def fingerprint(self) -> dict[str, Any]:
-        """
-        The settings that decide the run's results, as stable JSON data (:mod:`~sb3_difffp.store.fingerprint`):
-        a resume with other ones is refused. Not in it: ``n_iterations`` (a run may go on), the executor, torch's
-        threads, the progress bar, ``verbose`` and ``tensorboard_log`` (also as learner arguments).
-        """
-        fingerprint = {
-            "weighting": stable(self.weighting),
-            "br_timesteps": stable(self.br_timesteps),
-            "algo_kwargs": {
-                agent: stable({key: value for key, value in kwargs.items() if key not in ("verbose", "tensorboard_log")})
-                for agent, kwargs in self.algo_kwargs.items()
-            },
-            "eval_episodes": self.eval_episodes,
-            "n_envs": self.n_envs,
-            "policy": stable(self.policy),
-            "warm_start": bool(self.warm_start),
-            "reference_learner": stable(self.reference_learner),
-            "reference_kwargs": stable(self.reference_kwargs),
-            "reference_timesteps": stable(self.reference_timesteps),
-            "update": self.update,
-            "deterministic_members": self.deterministic_members,
-        }
-        return as_stored(fingerprint)
-
-    def _open_run(self) -> tuple[dict[str, CheckpointPool], list[dict[str, Any]]]:
-        """
-        Open the run folder (the lock held): check ``run.json``, the pools and the history against each other and
-        against this run's settings, create what a new run lacks, and tidy what a killed run left (temporary files,
-        the staged files of completed iterations, a stale ``progress.csv``).
-
-        :raises ValueError: for other settings, naming each one, or files that disagree, naming the file
-        """
-        self.run_dir.create()
-        settings = self._settings()
-        stored = self.run_dir.read_run()
-        history = self.run_dir.read_history()
-        if stored is not None:
-            check_settings(self.run_dir, stored, settings)
-        self.payoffs = PayoffTable.open(
-            self.run_dir.payoffs_file, self.agents, self.eval_episodes, self.seed, self.deterministic_members
-        )
-        existing = {agent: self._load_pool(agent) for agent in self.agents if self.run_dir.has_pool(agent)}
-        if stored is None:
-            done = [f"{len(history)} iterations in {self.run_dir.history_file}"] if history else []
-            done += [f"{pool.n_best_responses} best responses in {pool.manifest_path}" for pool in existing.values()]
-            if any(pool.n_best_responses for pool in existing.values()) or history:
-                raise ValueError(
-                    f"{self.run_dir.run_file} is missing, but the run folder holds {', '.join(done)}: restore the file, "
-                    "or start the run in another save_dir."
-                )
-            self.run_dir.write_run(settings)
-        for agent in self.agents:
-            if agent not in existing:
-                check_missing_pool(self.run_dir, agent, history, existing)
-        pools = {agent: existing[agent] if agent in existing else self._new_pool(agent) for agent in self.agents}
-        check_progress(self.run_dir, self.agents, self._rule_label(), pools, history, self.update)
-        changed = False
-        for agent, pool in pools.items():
-            self.payoffs.check_pool(agent, pool.member_ids())
-            # Exactly the pools' members: one listed ahead of its pool is listed and played again when it joins, and
-            # a run made before payoff tables lists its members now (their pairs played when they are needed).
-            changed |= self.payoffs.truncate(agent, len(pool))
-            for position, identity in enumerate(pool.member_ids()):
-                changed |= self.payoffs.register(agent, position, identity)
-        if changed:
-            self.payoffs.save()
-        if uses_payoffs(self.weighting):  # the pools' weights need their pairs: a lost table is played again
-            self.payoffs.play(self.env_fn, lambda agent, position: pools[agent].policy(position))
-        for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
-            for path in self.run_dir.staged_files(k):
-                path.unlink()
-        self.run_dir.write_progress(history, only_if_stale=True)
-        return pools, history
-
-    def _rule_label(self) -> str | dict[str, str] | None:
-        """The rule as the pools' manifests record it (None for a callable object without a name: not compared)."""
-        if isinstance(self.weighting, str) or hasattr(self.weighting, "__qualname__"):
-            return meta_solver(self.weighting, self.payoffs).label
-        return None
-
-    def _load_pool(self, agent: str) -> CheckpointPool:
-        # The run's rule, for a callable the manifest cannot name: the weights are checked against it.
-        weighting = None if isinstance(self.weighting, str) else self.weighting
-        payoffs = self.payoffs if uses_payoffs(self.weighting) else None
-        return CheckpointPool.load(
-            self.run_dir.pool(agent), weighting=weighting, trust_classes=self._trust_classes, payoffs=payoffs
-        )
-
-    def _new_pool(self, agent: str) -> CheckpointPool:
-        # Both pools start from the same kind of member: a uniform-random policy seeded with the run's seed.
-        return CheckpointPool(
-            self.run_dir.pool(agent),
-            agent,
-            self.action_spaces[agent],
-            weighting=self.weighting,
-            seed=self.seed,
-            observation_space=self.observation_spaces[agent],
-            trust_classes=self._trust_classes,
-            payoffs=self.payoffs if uses_payoffs(self.weighting) else None,
-        )
+        """The settings that decide the run's results (:func:`~sb3_difffp.fictitious_play.settings.fingerprint`)."""
+        return fingerprint(self)
 
     def _reopen(self) -> None:
         """Under the lock: read the folder again (another process may have written it since), with its checks."""
-        pools, history = self._open_run()
+        pools, history = open_run(self)
         if history != self.history or any(pools[agent].members != self.pools[agent].members for agent in self.agents):
             self.pools, self.history = pools, history
         else:  # the same pools, with their loaded members: they solve "nash" weights from the table read now
@@ -389,37 +273,31 @@ class FictitiousPlay:
         """The number of completed iterations."""
         return len(self.history)
 
+    @holding_the_lock
     def learn(self, n_iterations: int | None = None) -> "FictitiousPlay":
         """
         Run iterations until ``n_iterations`` (default: the constructor's) are complete, resuming from ``save_dir``.
         """
         target = self.n_iterations if n_iterations is None else int(n_iterations)
-        with self.run_dir.lock():
-            self._reopen()
-            return self._learn(target)
+        self._reopen()
+        with torch_threads(self.torch_threads):
+            progress = None
+            if self.progress_bar:
+                from tqdm.auto import tqdm
 
-    def _learn(self, target: int) -> "FictitiousPlay":
-        threads = th.get_num_threads()
-        if self.torch_threads is not None:
-            th.set_num_threads(self.torch_threads)
-        progress = None
-        if self.progress_bar:
-            from tqdm.auto import tqdm
-
-            progress = tqdm(total=target, initial=min(self.iteration, target), desc="fictitious play", unit="iteration")
-        try:
-            while self.iteration < target:
-                record = self._run_iteration(self.iteration)
+                progress = tqdm(total=target, initial=min(self.iteration, target), desc="fictitious play", unit="iteration")
+            try:
+                while self.iteration < target:
+                    record = self._run_iteration(self.iteration)
+                    if progress is not None:
+                        progress.update(1)
+                        progress.set_postfix(exploitability=f"{record['exploitability']:.3g}")
+                    if self.verbose:
+                        exact = f", exact NashConv {record['nash_conv']:.4f}" if "nash_conv" in record else ""
+                        print(f"iteration {record['iteration']}: exploitability {record['exploitability']:.4f}{exact}")
+            finally:
                 if progress is not None:
-                    progress.update(1)
-                    progress.set_postfix(exploitability=f"{record['exploitability']:.3g}")
-                if self.verbose:
-                    exact = f", exact NashConv {record['nash_conv']:.4f}" if "nash_conv" in record else ""
-                    print(f"iteration {record['iteration']}: exploitability {record['exploitability']:.4f}{exact}")
-        finally:
-            if progress is not None:
-                progress.close()
-            th.set_num_threads(threads)
+                    progress.close()
         return self
 
     def _run_iteration(self, k: int) -> dict[str, Any]:
@@ -431,7 +309,7 @@ class FictitiousPlay:
         record = self.evaluate(k, best_responses)
         self.update_average_policies(k, best_responses)
         if self.warm_start:  # before the history: a run killed in between redoes it from the staged files
-            self._keep_learner_states(k)
+            keep_learner_states(self, k)
         if self._exact is not None:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
@@ -442,137 +320,55 @@ class FictitiousPlay:
             path.unlink()
         return record
 
+    @holding_the_lock
     def compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm | StoredPolicy]:
         """
         Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now).
         Both train at once with ``executor="ray"``; one after the other with ``"local"``.
         """
-        with self.run_dir.lock():
-            return self._compute_best_responses(k)
-
-    def _compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm | StoredPolicy]:
         if self.update == "alternating":
             first, second = self.agents
-            models = self._train_or_load([self._best_response_job(first, k)])
+            models = train_or_load(self, [best_response_job(self, first, k)])
             # Line 5 for the first player now: the second best-responds to pi^0_{k+1} (Gauss-Seidel).
-            self._record_payoffs(k, models)
+            record_payoffs(self, k, models)
             if self.pools[first].n_best_responses == k:  # not taken before the run was stopped
                 self.pools[first].add(models[first], iteration=k + 1)
-            self._write_weights()
-            models |= self._train_or_load([self._best_response_job(second, k, opponent_best_responses=k + 1)])
+            write_weights(self)
+            models |= train_or_load(self, [best_response_job(self, second, k, opponent_best_responses=k + 1)])
             return {agent: models[agent] for agent in self.agents}
-        return self._train_or_load([self._best_response_job(agent, k) for agent in self.agents])
-
-    def _train_or_load(self, jobs: list[BestResponseJob]) -> dict[str, BaseAlgorithm | StoredPolicy]:
-        """Each job's best response: read back if it was trained before the run was interrupted, else trained now."""
-        models: dict[str, BaseAlgorithm | StoredPolicy] = {}
-        to_train = []
-        for job in jobs:
-            if job.is_saved():  # its record lists its files
-                models[job.agent] = job.load_trained()
-            else:
-                to_train.append(job)
-        for job, model in zip(to_train, run_jobs(to_train, self.executor, self.ray_address)):
-            models[job.agent] = model
-        return {job.agent: models[job.agent] for job in jobs}
+        return train_or_load(self, [best_response_job(self, agent, k) for agent in self.agents])
 
     def _staged(self, k: int, agent: str, suffix: str) -> Path:
         return self.run_dir.staged(k, agent, suffix)
 
-    def _best_response_job(self, agent: str, k: int, opponent_best_responses: int | None = None) -> BestResponseJob:
-        """
-        The job of ``agent``'s best response of iteration ``k``, with the player's own learner: against ``pi^-agent_k``,
-        or the opponent's average after ``opponent_best_responses`` iterations (alternating updates).
-        """
-        job = BestResponseJob(
-            env_fn=self.env_fn,
-            agent=agent,
-            algo=self.algos[agent],
-            policy=self.policy,
-            algo_kwargs=self.algo_kwargs[agent],
-            seed=best_response_seed(self.seed, k, self.agents.index(agent)),
-            timesteps=self._timesteps(k),
-            opponent_pool=self.pools[self._other(agent)].directory,
-            n_envs=self.n_envs,
-            path=self._staged(k, agent, ""),
-            torch_threads=self.torch_threads,
-            iteration=k,
-            opponent_best_responses=opponent_best_responses,
-            trust_classes=self._trust_classes,
-            save_state=bool(self.warm_start),
-            keep_replay_buffer=bool(self.keep_replay_buffer),
-            deterministic_opponent=self.deterministic_members,
-        )
-        # The player's best response of the iteration before, whatever the pool holds now: a run stopped after its pools
-        # took iteration k's members resumes iteration k, and must start from the same member as the first time.
-        previous = self.pools[agent].members[k]
-        if self.warm_start and previous.kind == "checkpoint":
-            job.warm_start_from = (self.pools[agent].directory, previous.files, previous.param_hash)
-            directory = self.run_dir.learner_state(agent)
-            job.warm_start_state = (directory, kept_learner_state(directory, previous.iteration, str(previous.param_hash)))
-        return job
-
-    def _keep_learner_states(self, k: int) -> None:
-        """With warm starts: each player's learner state of iteration ``k``, from staging to ``learners/<player>/``."""
-        for agent in self.agents:
-            path = self._staged(k, agent, "")
-            files, param_hash = staged_learner_state(path)
-            keep_learner_state(path.parent, files, self.run_dir.learner_state(agent), k + 1, param_hash)
-
-    def _record_payoffs(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
-        """
-        List the best responses of iteration ``k`` as their players' members ``k + 1`` in the payoff table and play
-        every pair not played yet: each new member against the other pool's members (and the other new one).
-        """
-        changed = False
-        for agent, model in best_responses.items():
-            changed |= self.payoffs.register(agent, k + 1, parameter_hash(StoredPolicy.of(model)))
-
-        def member(agent: str, position: int) -> Any:
-            if position < len(self.pools[agent]):
-                return self.pools[agent].policy(position)
-            return best_responses[agent]
-
-        if not self.payoffs.play(self.env_fn, member) and changed:
-            self.payoffs.save()
-
-    def _write_weights(self) -> None:
-        """A ``"nash"`` pool's weights change as the other pool grows: its manifest shows them as they are now."""
-        if uses_payoffs(self.weighting):
-            for pool in self.pools.values():
-                pool.write_weights()
-
+    @holding_the_lock
     def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
         """
         Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k`` (with ``"nash"``, the
         pools' weights are the meta-game's equilibrium, its new pairs played first).
         """
-        with self.run_dir.lock():
-            self._record_payoffs(k, best_responses)
-            for agent, model in best_responses.items():
-                latest = self.pools[agent].latest
-                if latest.iteration == k + 1 and latest.param_hash == parameter_hash(StoredPolicy.of(model)):
-                    continue  # added already: the first player's with alternating updates, or before a run was killed
-                # Iteration numbers start at 1: the uniform initial member is iteration 0.
-                self.pools[agent].add(model, iteration=k + 1)
-            self._write_weights()
+        record_payoffs(self, k, best_responses)
+        for agent, model in best_responses.items():
+            latest = self.pools[agent].latest
+            if latest.iteration == k + 1 and latest.param_hash == parameter_hash(StoredPolicy.of(model)):
+                continue  # added already: the first player's with alternating updates, or before a run was killed
+            # Iteration numbers start at 1: the uniform initial member is iteration 0.
+            self.pools[agent].add(model, iteration=k + 1)
+        write_weights(self)
 
+    @holding_the_lock
     def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
         """
         Eq. 3 for the profile ``pi_k`` the best responses were trained against:
         ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors, from the payoff
         table (the best responses' new pairs played first).
         """
-        with self.run_dir.lock():
-            return self._evaluate(k, best_responses)
-
-    def _evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
         path = self._staged(k, "profile", ".json")
         if path.exists():
             return json.loads(path.read_text())
         start = time.perf_counter()
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
-        self._record_payoffs(k, best_responses)
+        record_payoffs(self, k, best_responses)
         weights = {agent: self.pools[agent].weights_after(k) for agent in self.agents}
         result = table_exploitability(self.payoffs, k, weights)
         record.update(result.record())
@@ -601,6 +397,7 @@ class FictitiousPlay:
             raise ValueError(f"Unknown player {agent!r}: the players are {self.agents}.")
         return self.pools[agent].mixture(seed=seed, n_best_responses=n_best_responses)
 
+    @holding_the_lock
     def score(
         self,
         learner: type[BaseAlgorithm],
@@ -629,41 +426,16 @@ class FictitiousPlay:
         :return: ``n_best_responses``, per player ``{agent}/best_response_return``, ``{agent}/average_return``,
             ``{agent}/exploitability`` (each with ``_se``), and the total ``exploitability`` with ``exploitability_se``
         """
-        with self.run_dir.lock():
-            self._reopen()
-            return self._score(learner, learner_kwargs, timesteps, n_best_responses, eval_episodes)
-
-    def _score(
-        self,
-        learner: type[BaseAlgorithm],
-        learner_kwargs: dict[str, Any] | None,
-        timesteps: int | None,
-        n_best_responses: int | None,
-        eval_episodes: int | None,
-    ) -> dict[str, Any]:
+        self._reopen()
         done = min(pool.n_best_responses for pool in self.pools.values())
-        n = done if n_best_responses is None else n_best_responses
-        if not is_int(n, 0) or n > done:
-            raise ValueError(f"n_best_responses must be an integer from 0 to {done} (the iterations done), got {n!r}.")
-        n = int(n)
-        if not is_off_policy_class(learner):
-            raise ValueError(f"The scoring learner must be an SB3 off-policy algorithm class, got {learner!r}.")
         episodes = self.eval_episodes if eval_episodes is None else eval_episodes
-        if not is_int(episodes, 1):
-            raise ValueError(f"eval_episodes must be an integer >= 1, got {episodes!r}.")
-        if timesteps is not None and not is_int(timesteps, 1):
-            raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
+        n = check_score_arguments(learner, done if n_best_responses is None else n_best_responses, done, episodes, timesteps)
         steps = self._timesteps(n) if timesteps is None else int(timesteps)
         kwargs = dict(learner_kwargs or {})
-        threads = th.get_num_threads()
-        if self.torch_threads is not None:
-            th.set_num_threads(self.torch_threads)
-        try:
+        with torch_threads(self.torch_threads):
             return self._scorer.score(
                 self.run_dir.scores_root, n, learner, kwargs, steps, episodes, lambda: self._average_returns(n, episodes)
             )
-        finally:
-            th.set_num_threads(threads)
 
     def _average_returns(self, k: int, episodes: int) -> Returns:
         """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
