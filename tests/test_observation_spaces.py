@@ -9,13 +9,13 @@ from stable_baselines3.common.envs import BitFlippingEnv, FakeImageEnv, SimpleMu
 from stable_baselines3.common.torch_layers import CombinedExtractor, NatureCNN
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
+from sb3_difffp.common.argument_checks import UnsupportedSpaceError
 from sb3_difffp.common.buffers import (
     DiffusionDictReplayBuffer,
     DiffusionHerReplayBuffer,
     DiffusionReplayBuffer,
     RefinedActionsMixin,
 )
-from sb3_difffp.common.off_policy import UnsupportedSpaceError
 
 TINY = dict(learning_starts=50, batch_size=16, n_diffusion_steps=3, seed=0)
 BOX = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

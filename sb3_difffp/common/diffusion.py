@@ -12,6 +12,8 @@ conditioned on the observation's features:
   DiffusionQL, QSM and opponent inference all call it;
 - :func:`observation_noise`: Gaussian noise that is a function of the observation, for deterministic actions.
 
+Several denoisers stacked into one chain (``StackedDenoiser``) are in :mod:`~sb3_difffp.common.stacking`.
+
 Speed: the chain runs the denoiser T times per action and per target action, so the
 denoiser's first layer is split. Its observation part and its time part do not depend on ``a_t``:
 they are computed once per chain (the time part once per call, for the T steps only), and each
@@ -236,52 +238,6 @@ class Denoiser(nn.Module):
     def forward(self, x_t: th.Tensor, t: th.Tensor, features: th.Tensor) -> th.Tensor:
         """``eps_theta(a_t, t, s)`` for a batch, with one 0-based step index per row."""
         return self.denoise(x_t, self.time_table()[t], self.condition(features))
-
-
-class StackedDenoiser:
-    """
-    Several denoisers of one architecture as stacked weights, for :func:`ddpm_sample`: a batch of shape (k, rows, .)
-    is denoised member by member in one batched product per layer (``torch.bmm``), where k separate calls cost k times
-    the per-call overhead that dominates these small networks. It has a :class:`Denoiser`'s ``condition``,
-    ``time_table`` and ``denoise``, with a leading member axis; only for acting (no gradients).
-
-    :param denoisers: the members' denoisers, each with the same layer shapes and activations
-    :raises ValueError: if they differ in architecture
-    """
-
-    def __init__(self, denoisers: list[Denoiser]):
-        first = denoisers[0]
-        shapes = [[tuple(p.shape) for p in d.parameters()] for d in denoisers]
-        kinds = [[type(m) for m in d.body] for d in denoisers]
-        if any(s != shapes[0] for s in shapes) or any(k != kinds[0] for k in kinds):
-            raise ValueError("StackedDenoiser needs denoisers of one architecture (layer shapes and activations).")
-        self.action_dim, self.features_dim, self.n_steps = first.action_dim, first.features_dim, first.n_steps
-        self._time_slice, self._features_slice = first._time_slice, first._features_slice
-        with th.no_grad():
-            self.weight = th.stack([d.input_layer.weight for d in denoisers])  # (k, hidden, a + e + f)
-            self.bias = th.stack([d.input_layer.bias for d in denoisers])
-            self.times = th.stack([d.time_table() for d in denoisers])  # (k, T, hidden)
-            self.body: list[tuple[th.Tensor, th.Tensor] | nn.Module] = [
-                (th.stack([d.body[i].weight for d in denoisers]), th.stack([d.body[i].bias for d in denoisers]))
-                if isinstance(module, nn.Linear)
-                else module
-                for i, module in enumerate(first.body)
-            ]
-
-    def condition(self, features: th.Tensor) -> th.Tensor:
-        """``W_f f + b`` per member: features (k, rows, f) -> (k, rows, hidden)."""
-        return th.baddbmm(self.bias.unsqueeze(1), features, self.weight[:, :, self._features_slice].transpose(1, 2))
-
-    def time_table(self) -> th.Tensor:
-        """``W_e emb(t)`` per step and member, shape (T, k, 1, hidden): row t broadcasts over a member's rows."""
-        return self.times.transpose(0, 1).unsqueeze(2)
-
-    def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
-        """Each member's noise estimate of its rows: x_t (k, rows, a) -> (k, rows, a)."""
-        h = th.bmm(x_t, self.weight[:, :, : self.action_dim].transpose(1, 2)) + time_part + condition
-        for layer in self.body:
-            h = th.baddbmm(layer[1].unsqueeze(1), h, layer[0].transpose(1, 2)) if isinstance(layer, tuple) else layer(h)
-        return h
 
 
 def ddpm_sample(

@@ -1,4 +1,7 @@
-"""What DiffusionQL and QSM share as SB3 off-policy algorithms: input checks, the replay buffer, target updates, saving."""
+"""
+What DiffusionQL and QSM share as SB3 off-policy algorithms: the replay buffer, target updates, saving. Their input
+checks (arguments and action space) are in :mod:`~sb3_difffp.common.argument_checks`.
+"""
 
 import warnings
 from collections import defaultdict
@@ -12,11 +15,18 @@ from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
-from stable_baselines3.common.type_aliases import GymEnv, TrainFrequencyUnit
+from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from torch.nn import functional as F
 
+from sb3_difffp.common.argument_checks import (
+    check_diffusion_arguments,
+    check_off_policy_arguments,
+    check_positive_learning_rate,
+    check_spaces,
+    exploration_noise_range,
+)
 from sb3_difffp.common.buffers import (
     DiffusionDictReplayBuffer,
     DiffusionHerReplayBuffer,
@@ -25,9 +35,8 @@ from sb3_difffp.common.buffers import (
     DiffusionReplayBufferSamples,
     RefinedActionsMixin,
 )
-from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
 from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy, repeat_rows
-from sb3_difffp.common.validation import is_count, is_int, is_number
+from sb3_difffp.common.validation import is_number
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
 # chain samples each (one chain over 128 rows every 250 updates: under 1% of the training time).
@@ -40,117 +49,11 @@ SCHEDULE_KEYS = ("n_diffusion_steps", "beta_schedule")
 """The algorithm's arguments that its policy is built with (the actor's noise schedule)."""
 
 
-def check_positive_learning_rate(learning_rate: Any) -> None:
-    """
-    Refuse a learning rate that is not > 0. A schedule must start > 0 and never be negative: SB3's linear
-    schedule (rl-zoo3's ``lin_3e-4``) reaches 0 at the end of training, which is allowed.
-    """
-
-    start, end = (learning_rate(1.0), learning_rate(0.0)) if callable(learning_rate) else (learning_rate, learning_rate)
-    if not (is_number(start) and start > 0 and is_number(end) and end >= 0):
-        shown = start if not (is_number(start) and start > 0) else end
-        raise ValueError(f"learning_rate must be a positive number or a schedule of positive numbers, got {shown!r}.")
-
-
-TRAIN_FREQ_UNITS = ("step", "episode")
-
-
-def check_off_policy_arguments(**arguments: Any) -> None:
-    """
-    Refuse the SB3 off-policy arguments among ``arguments`` (learning_rate, buffer_size, learning_starts, batch_size,
-    tau, gamma, train_freq, gradient_steps) that no learner can train with; the others are left to the learner. DiffusionQL and
-    QSM check theirs on creation; the experiments check every learner's with this before a run starts.
-    """
-    checks = {
-        "learning_rate": (lambda v: callable(v) or (is_number(v) and v > 0), "a number > 0 or a schedule"),
-        "buffer_size": (lambda v: is_int(v, 1), "an integer >= 1 (transitions)"),
-        "learning_starts": (is_count, "an integer >= 0 (environment steps)"),
-        "batch_size": (lambda v: is_int(v, 1), "an integer >= 1"),
-        "tau": (lambda v: is_number(v) and 0 <= v <= 1, "a number in [0, 1]"),
-        "gamma": (lambda v: is_number(v) and 0 <= v <= 1, "a number in [0, 1]"),
-        "train_freq": (
-            _is_train_freq,
-            "an integer >= 1 (environment steps) or a tuple (integer >= 1, 'step' or 'episode'), e.g. (2, 'episode')",
-        ),
-        # 0 collects without training, as in SB3.
-        "gradient_steps": (lambda v: is_int(v, 0) or (is_int(v) and v == -1), "an integer >= 0, or -1 (as many as steps)"),
-    }
-    for name, value in arguments.items():
-        if name in checks and not checks[name][0](value):
-            raise ValueError(f"{name} must be {checks[name][1]}, got {value!r}.")
-
-
-def _is_train_freq(value: Any) -> bool:
-    if isinstance(value, tuple):  # SB3 reads a list as a frequency
-        if len(value) != 2:
-            return False
-        frequency, unit = value
-        return is_int(frequency, 1) and (isinstance(unit, TrainFrequencyUnit) or unit in TRAIN_FREQ_UNITS)
-    return is_int(value, 1)
-
-
-class UnsupportedSpaceError(ValueError, AssertionError):
-    """
-    A space the algorithm cannot handle. A ``ValueError`` with a message that says what to do instead, and an
-    ``AssertionError`` too: SB3's algorithms refuse an unsupported action space with an ``AssertionError``
-    (``supported_action_spaces``), and code written against SB3 expects that.
-    """
-
-
-def check_spaces(name: str, observation_space: spaces.Space | None, action_space: spaces.Space | None) -> None:
-    """
-    Refuse the action spaces a diffusion actor-critic cannot handle, with what to do instead
-    (:class:`UnsupportedSpaceError`). Observations are SB3's business: Box, Discrete, MultiBinary and images with
-    ``MlpPolicy`` or ``CnnPolicy``, Dict observations with ``MultiInputPolicy`` (SB3 refuses the others).
-    """
-    if action_space is not None:
-        if not isinstance(action_space, spaces.Box):
-            raise UnsupportedSpaceError(
-                f"{name} supports only continuous Box action spaces (its DDPM denoises real-valued actions), "
-                f"but the environment has {action_space}. For discrete actions use an algorithm such as DQN or PPO."
-            )
-        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-            raise UnsupportedSpaceError(
-                f"{name} needs a Box action space with finite bounds (actions are sampled in [-1, 1] and rescaled), "
-                f"got low={action_space.low}, high={action_space.high}. "
-                "Wrap the environment with gymnasium.wrappers.RescaleAction or ClipAction."
-            )
-
-
 def _batch_rows(observations: th.Tensor | dict[str, th.Tensor], count: int) -> th.Tensor | dict[str, th.Tensor]:
     """The first ``count`` rows of a batch of observations (a tensor, or a dict of tensors)."""
     if isinstance(observations, dict):
         return {key: value[:count] for key, value in observations.items()}
     return observations[:count]
-
-
-def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tuple[float, float]:
-    """
-    The (initial, final) standard deviations of the acting noise: one number for a constant noise, or a pair annealed
-    linearly from the first to the second over the first ``decay_steps`` environment steps. Refuses anything else.
-    """
-
-    if is_number(exploration_noise_std):
-        stds = (float(exploration_noise_std), float(exploration_noise_std))
-    elif isinstance(exploration_noise_std, (tuple, list)) and len(exploration_noise_std) == 2:
-        stds = tuple(float(std) if is_number(std) else float("nan") for std in exploration_noise_std)  # type: ignore[assignment]
-    else:
-        stds = (float("nan"), float("nan"))
-    if not all(std >= 0 for std in stds):
-        raise ValueError(
-            "exploration_noise_std must be a number >= 0 (a constant noise) or a pair (initial, final) of numbers >= 0 "
-            f"(annealed over exploration_decay_steps environment steps), got {exploration_noise_std!r}."
-        )
-    if not is_count(decay_steps):
-        raise ValueError(f"exploration_decay_steps must be an integer >= 0 (environment steps), got {decay_steps!r}.")
-    return stds
-
-
-def check_diffusion_arguments(n_diffusion_steps: Any, beta_schedule: Any) -> None:
-    """Refuse an unknown noise schedule or a number of diffusion steps below 1, before any environment is built."""
-    if beta_schedule not in BETA_SCHEDULES:
-        raise ValueError(f"Unknown beta_schedule {beta_schedule!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
-    make_beta_schedule(beta_schedule, n_diffusion_steps)  # raises on n_diffusion_steps < 1 or a non-integer
 
 
 class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):

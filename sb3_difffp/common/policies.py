@@ -4,11 +4,13 @@ The layout follows SB3's TD3 policy, so tools written for SAC/TD3 find what they
 ``policy.actor``, ``policy.actor_target``, ``policy.critic``, ``policy.critic_target``, each with
 its own features extractor unless ``share_features_extractor``; ``net_arch`` as a list or as
 ``dict(pi=..., qf=...)``; ``n_critics``.
+
+Several such policies acting through one chain of stacked denoisers (``predict_stacked``) are in
+:mod:`~sb3_difffp.common.stacking`.
 """
 
 from typing import Any
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
@@ -22,7 +24,6 @@ from sb3_difffp.common.diffusion import (
     Denoiser,
     NoiseSchedule,
     SampleClip,
-    StackedDenoiser,
     ddpm_loss,
     ddpm_sample,
     observation_noise,
@@ -365,79 +366,3 @@ class DiffusionPolicy(BasePolicy):
         self.actor.set_training_mode(mode)
         self.critic.set_training_mode(mode)
         self.training = mode
-
-
-def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:
-    """
-    The members' denoisers stacked for :func:`predict_stacked`, or None where they cannot share one chain: other
-    noise schedules or clipping, other action spaces or architectures, or a device other than the CPU. (A
-    deterministic action of the best of several candidates needs the critics: :func:`predict_stacked` does not give
-    it, see :func:`stacks_deterministic`.)
-    """
-    actors = [policy.actor for policy in policies]
-    first = actors[0]
-    same = all(
-        (actor.n_diffusion_steps, actor.beta_schedule, actor.sample_clip) == (first.n_diffusion_steps, first.beta_schedule,
-                                                                              first.sample_clip)
-        and policy.action_space == policies[0].action_space
-        and actor.device.type == "cpu"
-        for actor, policy in zip(actors, policies)
-    )  # fmt: skip
-    if not same:
-        return None
-    try:
-        return StackedDenoiser([actor.denoiser for actor in actors])
-    except ValueError:  # another architecture
-        return None
-
-
-def stacks_deterministic(policies: list[DiffusionPolicy]) -> bool:
-    """Whether :func:`predict_stacked` gives these policies' deterministic actions: not where one is a best of
-    several candidates by the critics (``deterministic_candidates > 1``)."""
-    return all(policy.deterministic_candidates == 1 for policy in policies)
-
-
-def predict_stacked(
-    policies: list[DiffusionPolicy],
-    stack: StackedDenoiser,
-    positions: list[int],
-    observations: list[np.ndarray],
-    seeds: list[int],
-    deterministic: bool = False,
-) -> list[np.ndarray]:
-    """
-    ``policies[positions[i]].predict(observations[i], deterministic)`` under the seed ``seeds[i]`` for every i, as
-    :func:`~sb3_difffp.fictitious_play.seeding.seeded_predict` calls it, through one chain of ``stack``: each call's
-    chain noise is drawn as that policy would draw it (one ``randn`` from a generator seeded with its seed: the
-    numbers of torch's seeded global generator, which stays untouched), or its observation-seeded start. The
-    actions equal the separate calls' to float precision.
-
-    The chain runs every member of ``stack`` on a (members, rows) batch, members without a call on zero rows: no
-    weights are copied, and the extra rows cost little next to the per-call overhead they save.
-
-    :param stack: :func:`stack_denoisers` of ``policies``
-    """
-    first = policies[0].actor
-    rows = max(len(obs) for obs in observations)
-    steps, action_dim = first.n_diffusion_steps, first.denoiser.action_dim
-    features = th.zeros((len(policies), rows, first.denoiser.features_dim))
-    noise = th.zeros((steps + 1, len(policies), rows, action_dim))
-    with th.inference_mode():
-        for position, obs, seed in zip(positions, observations, seeds):
-            policy = policies[position]
-            if policy.training:  # as predict() does; the walk over the modules costs more than the chain when done twice
-                policy.set_training_mode(False)
-            obs_tensor, _ = policy.obs_to_tensor(obs)
-            n = len(obs)
-            features[position, :n] = policy.actor.extract_features(obs_tensor, policy.actor.features_extractor)
-            if deterministic:
-                noise[:, position, :n] = policy.actor.deterministic_noise(obs_tensor)
-            else:
-                noise[:, position, :n] = th.randn((steps + 1, n, action_dim), generator=th.Generator().manual_seed(seed))
-        actions = ddpm_sample(stack, first.schedule, features, noise=noise, clip=first.sample_clip, ddim=deterministic)
-    results = []
-    for position, obs in zip(positions, observations):
-        policy = policies[position]
-        scaled = actions[position, : len(obs)].cpu().numpy().reshape((-1, *policy.action_space.shape))
-        results.append(policy.unscale_action(scaled))  # squash_output: the chain's [-1, 1] to the space's bounds
-    return results

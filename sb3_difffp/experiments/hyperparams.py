@@ -18,7 +18,7 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import algorithm_class, hyperparams_path
-from sb3_difffp.common.off_policy import check_off_policy_arguments
+from sb3_difffp.common.argument_checks import check_off_policy_arguments
 from sb3_difffp.common.validation import is_number
 
 
@@ -110,7 +110,7 @@ def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str, trust_code:
     """
     Refuse a learner's keyword arguments that its constructor does not take (naming the closest one it does), and the
     SB3 off-policy arguments no learner can train with (``batch_size``, ``gamma``, ``tau``, ... of
-    :func:`~sb3_difffp.common.off_policy.check_off_policy_arguments`), before anything is built.
+    :func:`~sb3_difffp.common.argument_checks.check_off_policy_arguments`), before anything is built.
 
     :raises ConfigError: naming ``where``, the key and what is allowed
     """

@@ -21,8 +21,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.utils import is_vectorized_observation
 
-from sb3_difffp.common.diffusion import StackedDenoiser
-from sb3_difffp.common.policies import DiffusionPolicy, predict_stacked, stack_denoisers, stacks_deterministic
+from sb3_difffp.common.policies import DiffusionPolicy
+from sb3_difffp.common.stacking import StackedDenoiser, predict_stacked, stack_denoisers, stacks_deterministic
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.seeding import Observation, SupportsPredict, draw_seed, seeded_predict
 
@@ -312,7 +312,7 @@ class MixturePolicy:
         """
         :meth:`predict_member` of ``member_ids[i]`` on ``observations[i]`` under ``seeds[i]``, for every i. Where the
         members are diffusion policies of one architecture, all the calls run as one chain of stacked denoisers
-        (:func:`~sb3_difffp.common.policies.predict_stacked`): the same actions, to float precision, for about the
+        (:func:`~sb3_difffp.common.stacking.predict_stacked`): the same actions, to float precision, for about the
         cost of one call, where k calls of these small networks cost k times their overhead.
         """
         positions = [self._position[int(member_id)] for member_id in member_ids]

@@ -5,8 +5,9 @@ The attacker starts behind the defender; each is paid for the arclength it gains
 race by leaving the track or by running into the other car from behind. highway-env (an optional dependency,
 the ``games`` extra) simulates the cars and the road (:mod:`~sb3_difffp.envs.racing.simulator`, imported when a
 race is built); :class:`RacingEnv` (:mod:`~sb3_difffp.envs.racing.env`) places the cars, measures progress on the
-track's geometry (:mod:`~sb3_difffp.envs.racing.track`), scores both cars, ends the episode and builds each
-driver's observation from highway-env's state, since the stock environment scores and checks only its first car
+track's geometry (:mod:`~sb3_difffp.envs.racing.track`), scores both cars, ends the episode (who wins:
+:mod:`~sb3_difffp.envs.racing.outcome`) and builds each driver's observation from highway-env's state
+(:mod:`~sb3_difffp.envs.racing.observation`), since the stock environment scores and checks only its first car
 and its stock observations are not a driver's view. The settings are in :mod:`~sb3_difffp.envs.racing.config`.
 
 PettingZoo's way: ``from sb3_difffp.envs import racing_v0; racing_v0.parallel_env(track="oval")``.

@@ -1,6 +1,8 @@
 """
 The race as a PettingZoo ``ParallelEnv``: :class:`RacingEnv` places the two cars, measures their progress, scores
-both, ends the episode and builds each driver's observation from highway-env's state.
+both and ends the episode. Who wins a race (the car to blame for a crash, the car behind) is in
+:mod:`~sb3_difffp.envs.racing.outcome`; each driver's observation and info, built from highway-env's state, in
+:mod:`~sb3_difffp.envs.racing.observation`.
 """
 
 import functools
@@ -16,20 +18,17 @@ from sb3_difffp.common.validation import is_finite_number, is_int
 from sb3_difffp.envs.common import StepResult, as_env_action
 from sb3_difffp.envs.racing.config import (
     AGENTS,
-    ARCLENGTH_SCALE,
     ATTACKER_START,
-    CURVATURE_SCALE,
-    DRAW_TOLERANCE,
     DT,
-    LOOKAHEAD,
     OBSERVATION_SIZE,
     POLICY_FREQUENCY,
-    POSITION_SCALE,
     PROGRESS_UNIT,
     TRACKS,
     check_gap_range,
     highway_config,
 )
+from sb3_difffp.envs.racing.observation import car_infos, observe
+from sb3_difffp.envs.racing.outcome import behind, blamed_for_crash, race_outcomes
 from sb3_difffp.envs.racing.track import CAR_LENGTH, START_SEGMENT, Track, unwrap_arclength
 
 
@@ -235,7 +234,7 @@ class RacingEnv(ParallelEnv):
         after = self._arclengths["attacker"] - self._arclengths["defender"]
 
         off_track = {agent: not self._cars[agent].on_road for agent in AGENTS}
-        blamed = self._blamed_for_crash()
+        blamed = blamed_for_crash(self._cars, self._arclengths)
         penalties = {
             agent: self.off_track_penalty * off_track[agent] + self.crash_penalty * (agent in blamed) for agent in AGENTS
         }
@@ -258,11 +257,11 @@ class RacingEnv(ParallelEnv):
         if terminated or truncated:
             if terminated:
                 ended_by = "off_track" if any(off_track.values()) else "crash"
-                outcomes = self._outcomes(losers)
+                outcomes = race_outcomes(losers)
             else:
                 ended_by = "max_steps"
                 # At the time limit the race goes to the car ahead, laps counted.
-                outcomes = self._outcomes(_behind(-after))
+                outcomes = race_outcomes(behind(-after))
             for agent in AGENTS:
                 infos[agent]["outcome"] = outcomes[agent]
                 infos[agent]["ended_by"] = ended_by
@@ -343,76 +342,14 @@ class RacingEnv(ParallelEnv):
     def _locate(self) -> None:
         self._poses = {agent: self.track.locate(self._cars[agent]) for agent in AGENTS}
 
-    def _blamed_for_crash(self) -> set[str]:
-        """
-        Nobody without a crash; else the car behind in the race, laps counted, or both when level within the
-        tolerance: on the same lap, the car behind along the track.
-        """
-        if not any(car.crashed for car in self._cars.values()):
-            return set()
-        # Laps count, as at the time limit. Blaming the car behind on the track instead let a car that crawls win
-        # by being run into when the other car laps it: its slow-driving penalty cost less than the crash penalty
-        # it earned the other car. A lapped car is to yield, as under blue flags.
-        return _behind(self._arclengths["defender"] - self._arclengths["attacker"])
-
-    @staticmethod
-    def _outcomes(losers: set[str]) -> dict[str, str]:
-        if len(losers) == 1:
-            return {agent: "loss" if agent in losers else "win" for agent in AGENTS}
-        return dict.fromkeys(AGENTS, "draw")
-
     # ------------------------------------------------------------------------------------------------------------
     # What each car sees
 
     def _observations(self) -> dict[str, np.ndarray]:
-        return {agent: self._observe(agent, other) for agent, other in zip(AGENTS, AGENTS[::-1])}
-
-    def _observe(self, agent: str, other: str) -> np.ndarray:
-        car, rival = self._cars[agent], self._cars[other]
-        track_position, lateral, heading_error, segment = self._poses[agent]
-        centres = self.track.centres[segment]
-        half_lane = self.track.lane_width / 2
-        lane_offset = lateral - centres[np.argmin(np.abs(centres - lateral))]
-        road_middle = (centres[0] + centres[-1]) / 2
-        road_half_width = (abs(centres[-1] - centres[0]) + self.track.lane_width) / 2
-        curvatures = [self.track.curvature_at(track_position + ahead) * CURVATURE_SCALE for ahead in LOOKAHEAD]
-        # The other car in the own car's frame: x along the heading, y to the side of positive steering.
-        cos, sin = math.cos(car.heading), math.sin(car.heading)
-        offset = rival.position - car.position
-        velocity = rival.velocity - car.velocity
-        observation = np.array(
-            [
-                car.speed / self.max_speed,
-                math.sin(heading_error),
-                math.cos(heading_error),
-                lane_offset / half_lane,
-                (lateral - road_middle) / road_half_width,
-                *curvatures,
-                math.tanh((cos * offset[0] + sin * offset[1]) / POSITION_SCALE),
-                math.tanh((-sin * offset[0] + cos * offset[1]) / POSITION_SCALE),
-                (cos * velocity[0] + sin * velocity[1]) / self.max_speed,
-                (-sin * velocity[0] + cos * velocity[1]) / self.max_speed,
-                math.tanh((self._arclengths[agent] - self._arclengths[other]) / ARCLENGTH_SCALE),
-            ]
-        )
-        return np.clip(observation, -1.0, 1.0).astype(np.float32)
+        return observe(self.track, self._cars, self._poses, self._arclengths, self.max_speed)
 
     def _infos(self) -> dict[str, dict[str, Any]]:
-        infos = {}
-        for agent, other in zip(AGENTS, AGENTS[::-1]):
-            car = self._cars[agent]
-            arclength = self._arclengths[agent]
-            infos[agent] = {
-                "arclength": float(arclength),
-                "laps": math.floor(arclength / self.lap_length),
-                "track_position": float(self._poses[agent][0]),
-                "relative_arclength": float(arclength - self._arclengths[other]),
-                "speed": float(car.speed),
-                "on_road": bool(car.on_road),
-                "crashed": bool(car.crashed),
-                "position": (float(car.position[0]), float(car.position[1])),
-            }
-        return infos
+        return car_infos(self._cars, self._poses, self._arclengths, self.lap_length)
 
 
 def parallel_env(
@@ -428,12 +365,3 @@ def parallel_env(
     :param kwargs: the other arguments of :class:`RacingEnv` (speeds, gap range, penalties)
     """
     return RacingEnv(track=track, zero_sum=zero_sum, max_steps=max_steps, render_mode=render_mode, **kwargs)
-
-
-def _behind(defender_ahead: float) -> set[str]:
-    """The car behind, given how far the defender is ahead of the attacker [m]; both when level within the tolerance."""
-    if defender_ahead > DRAW_TOLERANCE:
-        return {"attacker"}
-    if defender_ahead < -DRAW_TOLERANCE:
-        return {"defender"}
-    return set(AGENTS)
