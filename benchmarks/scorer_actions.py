@@ -22,8 +22,9 @@ import torch as th
 from sb3_difffp.common.io import write_atomically
 from sb3_difffp.experiments import load_run
 from sb3_difffp.fictitious_play.evaluation import play_games
+from sb3_difffp.store.inert import CheckpointIntegrityError
 from sb3_difffp.store.manifest import parameter_hash
-from sb3_difffp.store.policy_files import CheckpointIntegrityError, StoredPolicy
+from sb3_difffp.store.policy_files import StoredPolicy
 
 FILES = ("weights", "weights_sha256", "arguments", "arguments_sha256")
 # The deterministic action; a diffusion policy's deterministic action of one chain, without the critics' pick among

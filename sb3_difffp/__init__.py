@@ -2,6 +2,8 @@
 
 from importlib.metadata import PackageNotFoundError, version
 
+# The learner table: importing it registers the classes a run folder may name (sb3_difffp.store.policy_files).
+from sb3_difffp.algorithms import ALGORITHMS
 from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.fictitious_play import CheckpointPool, FictitiousPlay, FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
@@ -13,6 +15,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
 __all__ = [
+    "ALGORITHMS",
     "QSM",
     "CheckpointPool",
     "DiffusionNStepReplayBuffer",

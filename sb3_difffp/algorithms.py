@@ -16,15 +16,39 @@ from typing import Any
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.common.imports import TRUSTED_PACKAGES, import_object, is_trusted_module
+from sb3_difffp.common.imports import import_object
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.qsm import QSM
+from sb3_difffp.store.policy_files import register_learner
 
 ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3}
 """Every learner by its short name (rl-zoo3's names for SAC and TD3)."""
 
+RECORDED_ALGORITHMS = ("stable_baselines3.ddpg.ddpg:DDPG", "sb3_contrib.tqc.tqc:TQC", "sb3_contrib.crossq.crossq:CrossQ")
+"""Off-policy learners outside the table that a policy file may still name as the algorithm that trained it."""
+
+# What a run folder may name without trust_classes: each learner of the table with its policy classes (the diffusion
+# learners' common base too, which a user may pass as the policy), and the further learners by name.
+for _learner in ALGORITHMS.values():
+    _diffusion = [DiffusionPolicy] if issubclass(_learner, DiffusionOffPolicyAlgorithm) else []
+    register_learner(_learner, [*_learner.policy_aliases.values(), *_diffusion])
+for _name in RECORDED_ALGORITHMS:
+    register_learner(_name)
+
 OUR_ALGORITHMS = ("diffusion_ql", "qsm")
 """The learners of this package, which rl-zoo3 does not know until :func:`sb3_difffp.zoo.register`."""
+
+TRUSTED_PACKAGES = ("sb3_difffp", "stable_baselines3", "sb3_contrib")
+"""The packages whose modules a config may name (``algo: "stable_baselines3:SAC"``) without ``trust_code``: importing
+them runs only the code of these installed packages, where any other module name could be a file beside the config."""
+
+
+def is_trusted_module(name: str) -> bool:
+    """Whether the ``"module:QualName"`` ``name`` lies in one of the :data:`TRUSTED_PACKAGES`."""
+    return name.partition(":")[0].split(".")[0] in TRUSTED_PACKAGES
+
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "zoo_configs"
 """The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
@@ -35,7 +59,7 @@ def algorithm_class(name: Any, trust_code: bool = False) -> type[OffPolicyAlgori
     The learner class of a short name (a key of :data:`ALGORITHMS`) or of ``"module:Class"``.
 
     A ``"module:Class"`` name is imported, which runs its module's code: without ``trust_code`` only modules of the
-    installed learner packages (:data:`~sb3_difffp.common.imports.TRUSTED_PACKAGES`) are, so that a config received
+    installed learner packages (:data:`TRUSTED_PACKAGES`) are, so that a config received
     with a results folder cannot make this machine import a module of its choosing (a file beside it, say).
 
     :param name: a short name or ``"module:Class"``

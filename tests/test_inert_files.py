@@ -4,6 +4,7 @@ import io
 import json
 import pickle
 import zipfile
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -11,11 +12,14 @@ from gymnasium import spaces
 from stable_baselines3 import SAC, TD3
 
 from sb3_difffp import QSM, DiffusionQL
+from sb3_difffp.algorithms import ALGORITHMS as LEARNERS
+from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.predict import seeded_predict
 from sb3_difffp.fictitious_play import CheckpointPool
 from sb3_difffp.fictitious_play.executors import BestResponseJob
-from sb3_difffp.store import CheckpointIntegrityError, StoredPolicy, UntrustedClassError, parameter_hash
-from sb3_difffp.store.policy_files import file_digest
+from sb3_difffp.store import CheckpointIntegrityError, StoredPolicy, UntrustedClassError, parameter_hash, policy_files
+from sb3_difffp.store.inert import file_digest
+from sb3_difffp.store.policy_files import register_learner, registered_classes
 
 ACTION_SPACE = spaces.Box(-2.0, 2.0, shape=(1,), dtype=np.float32)  # Pendulum-v1's
 OBS = np.random.default_rng(0).uniform(-1, 1, size=(8, 3)).astype(np.float32)
@@ -120,6 +124,39 @@ def test_trust_classes_accepts_a_named_class(pool_dir):
     # Accepted, then refused by the parameter hash check only if the tensors differ: here they are the same.
     policy = CheckpointPool.load(pool_dir, trust_classes=["torch.nn.modules.activation:Hardswish"]).policy(1)
     assert type(policy.policy.actor.latent_pi[1]).__name__ == "Hardswish"
+
+
+class OwnSACPolicy(SAC.policy_aliases["MlpPolicy"]):
+    """A learner's own policy class, outside the package's table."""
+
+
+class OwnSAC(SAC):
+    policy_aliases: ClassVar[dict[str, type]] = {"MlpPolicy": OwnSACPolicy}
+
+
+def test_every_learner_of_the_table_is_registered_with_its_policies():
+    policies, algorithms = registered_classes()
+    for learner in LEARNERS.values():
+        assert class_path(learner) in algorithms
+        assert {class_path(policy) for policy in learner.policy_aliases.values()} <= policies
+    assert "sb3_difffp.common.policies:DiffusionPolicy" in policies  # the diffusion learners' common base
+    assert "sb3_contrib.tqc.tqc:TQC" in algorithms  # named in records without being imported
+    assert class_path(OwnSACPolicy) not in policies
+
+
+def test_a_learner_registered_by_its_package_is_read_without_trust(tmp_path, monkeypatch):
+    pool = CheckpointPool(tmp_path / "own", "p0", ACTION_SPACE, trust_classes=[class_path(OwnSAC), class_path(OwnSACPolicy)])
+    model = tiny(OwnSAC)
+    pool.add(model, 1)
+    with pytest.raises(UntrustedClassError, match="OwnSACPolicy"):
+        CheckpointPool.load(tmp_path / "own").policy(1)
+    # A package registers its learner beside its policies; the registry is put back as it was after the test.
+    monkeypatch.setattr(policy_files, "_POLICY_CLASSES", set(policy_files._POLICY_CLASSES))
+    monkeypatch.setattr(policy_files, "_ALGORITHM_CLASSES", set(policy_files._ALGORITHM_CLASSES))
+    register_learner(OwnSAC, [OwnSACPolicy])
+    policy = CheckpointPool.load(tmp_path / "own").policy(1)
+    expected, _ = seeded_predict(model, OBS, 3, deterministic=True)
+    np.testing.assert_array_equal(seeded_predict(policy, OBS, 3, deterministic=True)[0], expected)
 
 
 def test_corrupted_file_is_named(pool_dir):

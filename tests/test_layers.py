@@ -19,7 +19,7 @@ ALLOWED: dict[str, set[str]] = {
     "common": set(),
     "diffusion_ql": {"common"},
     "qsm": {"common"},
-    "algorithms": {"common", "diffusion_ql", "qsm"},
+    "algorithms": {"common", "diffusion_ql", "qsm", "store"},
     "envs": {"common"},
     "store": {"common"},
     "fictitious_play": {"common", "store"},
@@ -69,3 +69,57 @@ def test_imports_point_down(part):
 
 def test_the_check_sees_imports():
     assert imported_parts(PACKAGE / "registration.py") >= {"envs", "fictitious_play"}
+
+
+def test_every_file_of_the_package_is_at_most_400_lines():
+    long = {
+        str(path.relative_to(PACKAGE.parent)): n
+        for path in PACKAGE.rglob("*.py")
+        if (n := len(path.read_text().splitlines())) > 400
+    }
+    assert not long, f"split these files, one concept per module: {long}"
+
+
+LEARNER_MODULES = (
+    "sb3_difffp.diffusion_ql",
+    "sb3_difffp.qsm",
+    "stable_baselines3.sac",
+    "stable_baselines3.td3",
+    "sb3_contrib",
+)
+
+
+def named_learners(path: Path) -> list[str]:
+    """The learner modules a file imports or names in a string (docstrings left out: they may give examples)."""
+    tree = ast.parse(path.read_text())
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module]
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            names = [node.value]
+        else:
+            continue
+        found += [name for name in names if any(name.startswith(module) for module in LEARNER_MODULES)]
+    return found
+
+
+@pytest.mark.parametrize("part", ["common", "store", "fictitious_play"])
+def test_the_lower_parts_name_no_learner(part):
+    # The learners' table registers what a run folder may name (sb3_difffp.algorithms); the layers below know none.
+    for path in sorted((PACKAGE / part).rglob("*.py")):
+        assert not named_learners(path), f"{path.relative_to(PACKAGE.parent)} names {named_learners(path)}"
+
+
+def test_the_learner_check_sees_names():
+    assert named_learners(PACKAGE / "algorithms.py")  # it registers SB3's and sb3-contrib's learners by name

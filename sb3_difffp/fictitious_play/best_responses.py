@@ -48,7 +48,7 @@ def best_response_job(fp: "FictitiousPlay", agent: str, k: int, opponent_best_re
         timesteps=fp._timesteps(k),
         opponent_pool=fp.pools[fp._other(agent)].directory,
         n_envs=fp.n_envs,
-        path=fp._staged(k, agent, ""),
+        path=fp.run_dir.staged(k, agent, ""),
         torch_threads=fp.torch_threads,
         iteration=k,
         opponent_best_responses=opponent_best_responses,
@@ -70,7 +70,7 @@ def best_response_job(fp: "FictitiousPlay", agent: str, k: int, opponent_best_re
 def keep_learner_states(fp: "FictitiousPlay", k: int) -> None:
     """With warm starts: each player's learner state of iteration ``k``, from staging to ``learners/<player>/``."""
     for agent in fp.agents:
-        path = fp._staged(k, agent, "")
+        path = fp.run_dir.staged(k, agent, "")
         files, param_hash = staged_learner_state(path)
         keep_learner_state(path.parent, files, fp.run_dir.learner_state(agent), k + 1, param_hash)
 

@@ -32,9 +32,10 @@ from sb3_difffp.common.io import write_json_atomically
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
+from sb3_difffp.store.inert import CheckpointIntegrityError, is_digest
 from sb3_difffp.store.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
 from sb3_difffp.store.manifest import MANIFEST_NAME, parameter_hash
-from sb3_difffp.store.policy_files import CheckpointIntegrityError, StoredPolicy, is_digest
+from sb3_difffp.store.policy_files import ARGUMENTS_SUFFIX, WEIGHTS_SUFFIX, StoredPolicy
 from sb3_difffp.store.run_directory import RECORD_SUFFIX
 
 EXECUTORS = ("local", "ray")
@@ -180,7 +181,7 @@ class BestResponseJob:
                 "Remove it (and the files it lists) to train this best response again."
             )
         files = {key: record.get(key) for key in ("weights", "weights_sha256", "arguments", "arguments_sha256")}
-        if files["weights"] != self.path.name + ".safetensors" or files["arguments"] != self.path.name + ".json":
+        if files["weights"] != self.path.name + WEIGHTS_SUFFIX or files["arguments"] != self.path.name + ARGUMENTS_SUFFIX:
             listed = f"{files['weights']!r} and {files['arguments']!r}"
             raise CheckpointIntegrityError(f"{where} lists the files {listed}, not this job's.")
         policy = StoredPolicy.load(self.path.parent, files, where, frozenset(self.trust_classes))  # type: ignore[arg-type]

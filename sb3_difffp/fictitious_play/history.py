@@ -1,10 +1,12 @@
-"""A run's history as tensorboard scalars (``history.json`` and ``progress.csv`` are written by the run folder).
+"""A run's history as it is reported: tensorboard scalars, a progress bar, a line per iteration (``history.json``
+and ``progress.csv`` are written by the run folder, :mod:`sb3_difffp.store`).
 
 A record holds the iteration, its best responses' budget, Eq. 3 of the profile the best responses were trained
 against (:meth:`~sb3_difffp.fictitious_play.exploitability.Exploitability.record`, and ``reference/...`` for a
 reference learner), the exact NashConv on games that compute one, and the iteration's seconds.
 """
 
+from types import TracebackType
 from typing import Any
 
 
@@ -30,3 +32,37 @@ class TensorboardHistory:
             if key != "iteration" and isinstance(value, (int, float)):
                 self._logger.record(f"fp/{key}", value)
         self._logger.dump(step=record["iteration"])
+
+
+class IterationReport:
+    """
+    The iterations of :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.learn` as they complete: a tqdm progress bar
+    (``progress_bar``) and, with ``verbose``, one line each. A context manager: the bar is closed on exit.
+
+    :param target: the iterations the call runs to
+    :param done: the iterations complete when it starts
+    """
+
+    def __init__(self, target: int, done: int, progress_bar: bool, verbose: int):
+        self.verbose = verbose
+        self._bar: Any = None
+        if progress_bar:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=target, initial=min(done, target), desc="fictitious play", unit="iteration")
+
+    def done(self, record: dict[str, Any]) -> None:
+        """One iteration complete, with its record."""
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.set_postfix(exploitability=f"{record['exploitability']:.3g}")
+        if self.verbose:
+            exact = f", exact NashConv {record['nash_conv']:.4f}" if "nash_conv" in record else ""
+            print(f"iteration {record['iteration']}: exploitability {record['exploitability']:.4f}{exact}")
+
+    def __enter__(self) -> "IterationReport":
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None) -> None:
+        if self._bar is not None:
+            self._bar.close()

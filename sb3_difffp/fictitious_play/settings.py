@@ -4,19 +4,71 @@ of them (the run's identity and the fingerprint of every setting that decides it
 """
 
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.executors import check_executor, is_off_policy_class
-from sb3_difffp.fictitious_play.meta_solvers import check_update
+from sb3_difffp.fictitious_play.exploitability import ExactGame
+from sb3_difffp.fictitious_play.meta_solvers import check_update, check_weighting, uses_payoffs
+from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 from sb3_difffp.store.fingerprint import as_stored, stable
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay
+
+
+def inspect_game(
+    env_fn: Callable[[], ParallelEnv], weighting: Any
+) -> tuple[list[str], dict[str, spaces.Space], dict[str, spaces.Space], ExactGame | None]:
+    """
+    The players of the game ``env_fn`` builds, their observation and action spaces, and the game itself if it has
+    an exact analysis (kept open for it); refuses a game that is not a two-player Box game, an unknown weighting,
+    and a weighting that needs a zero-sum game on a game that says it is not one.
+    """
+    env = env_fn()
+    agents = list(getattr(env, "possible_agents", []))
+    check_two_player_env(env, agents[0] if agents else "")
+    observation_spaces = {agent: env.observation_space(agent) for agent in agents}
+    action_spaces = {agent: env.action_space(agent) for agent in agents}
+    exact = env if isinstance(env, ExactGame) else None
+    check_weighting(weighting)  # refuses an unknown rule now
+    if uses_payoffs(weighting) and getattr(getattr(env, "unwrapped", env), "zero_sum", None) is False:
+        env.close()
+        raise ValueError(
+            f"weighting={weighting!r} needs a zero-sum game, and this game says it is not (zero_sum=False): make it "
+            "zero-sum (racing: zero_sum=True) or choose a weighting rule such as 'fictitious'."
+        )
+    if exact is None:
+        env.close()
+    return agents, observation_spaces, action_spaces, exact
+
+
+def per_agent(value: Any, name: str, agents: list[str]) -> dict[str, Any]:
+    """``value`` for each player: a dict keyed by exactly the players, or one value for both."""
+    if isinstance(value, dict):
+        if set(value) != set(agents):
+            raise ValueError(f"{name} as a dict needs exactly the players {agents}, got {sorted(value)}.")
+        return dict(value)
+    return dict.fromkeys(agents, value)
+
+
+def budget(reference_timesteps: Any, br_timesteps: Any, iteration: int) -> int:
+    """
+    The training steps of a best response at ``iteration``: ``br_timesteps``, or ``reference_timesteps`` for a
+    reference scoring where given (each a number or a function of the iteration, checked here).
+    """
+    steps_of = br_timesteps if reference_timesteps is None else reference_timesteps
+    steps = steps_of(iteration) if callable(steps_of) else steps_of
+    if not is_int(steps, 1):
+        name = "br_timesteps" if reference_timesteps is None else "reference_timesteps"
+        raise ValueError(f"{name}({iteration}) must be an integer >= 1, got {steps!r}.")
+    return int(steps)
 
 
 def check_arguments(

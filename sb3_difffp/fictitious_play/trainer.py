@@ -7,26 +7,13 @@ One iteration k, in OpenSpiel's two named steps:
    :class:`~sb3_difffp.fictitious_play.wrapper.FPOpponentVecEnv`), with any SB3 off-policy algorithm, seeded from
    (seed, k, player). The two best responses are independent: both see ``pi_k``.
 2. :meth:`FictitiousPlay.update_average_policies`: ``pi^i_{k+1} = (1 - alpha_k) pi^i_k + alpha_k BR^i_{k+1}``, by the
-   weighting rule of the pools.
+   run's meta-solver (:mod:`~sb3_difffp.fictitious_play.meta_solvers`).
 
-Between the two, the profile ``pi_k`` the best responses were trained against is scored (Eq. 3):
-``eps_i = f_i(BR^i_{k+1}, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, undiscounted, every mixture evaluated exactly by its
-weights from the run's payoff table (:mod:`~sb3_difffp.fictitious_play.payoffs`), in which every pair of members is
-played once, on games seeded for the pair: an iteration plays its best responses against the other pool's members
-and each other, never the pairs before (the scorings are in :mod:`~sb3_difffp.fictitious_play.exploitability`). On
-games with an exact analysis (an :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, the one-shot games)
-the exact NashConv of the updated profile ``pi_{k+1}`` is recorded too.
-
-Nothing is lost when a run is killed: each best response's policy is saved as inert files (to a temporary name, then
-renamed) as soon as it is trained, with a record of their digests written after them, the evaluation likewise, the
-pools' manifests and the history are written atomically, and :meth:`FictitiousPlay.learn` on the same
-``save_dir`` picks up at the first step not on disk.
-
-One process writes a run folder at a time: opening it, :meth:`FictitiousPlay.learn` and :meth:`FictitiousPlay.score`
-hold its lock (:meth:`~sb3_difffp.store.run_directory.RunDirectory.lock`), and a second writer is refused at
-once. Opening an existing folder checks that its files agree with each other and with this run's settings (their
-fingerprint in ``run.json``): the pools hold the best responses of the iterations of the history, in order, with the
-weighting rule's weights, and a file that is missing or was changed is refused, named.
+Between the two, :meth:`FictitiousPlay.evaluate` scores the profile ``pi_k`` the best responses were trained against
+(Eq. 3) from the run's payoff table (:mod:`~sb3_difffp.fictitious_play.payoffs`); on games with an exact analysis the
+exact NashConv of ``pi_{k+1}`` is recorded too. Every step is written to the run folder (:mod:`sb3_difffp.store`)
+as it completes, so :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk; one
+process writes a folder at a time (its lock), and a folder whose files disagree with the run's settings is refused.
 """
 
 import functools
@@ -42,7 +29,6 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.io import write_json_atomically
 from sb3_difffp.common.threads import torch_threads
-from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.best_responses import (
     best_response_job,
     keep_learner_states,
@@ -54,15 +40,15 @@ from sb3_difffp.fictitious_play.executors import (
     learners_per_agent,
     own_classes,
 )
-from sb3_difffp.fictitious_play.exploitability import ExactGame, ProfileScorer, Returns, table_exploitability
-from sb3_difffp.fictitious_play.history import TensorboardHistory
-from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_weighting, uses_payoffs
+from sb3_difffp.fictitious_play.exploitability import table_exploitability
+from sb3_difffp.fictitious_play.history import IterationReport, TensorboardHistory
+from sb3_difffp.fictitious_play.meta_solvers import MixingRate
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.opening import open_run
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.settings import check_arguments, check_score_arguments, fingerprint, warn_warm_start
-from sb3_difffp.fictitious_play.wrapper import check_two_player_env
+from sb3_difffp.fictitious_play.scoring import reference_record, score_profile, scorer
+from sb3_difffp.fictitious_play.settings import budget, check_arguments, fingerprint, inspect_game, per_agent, warn_warm_start
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
 from sb3_difffp.store.run_directory import RunDirectory
@@ -157,24 +143,9 @@ class FictitiousPlay:
         executor: str = "local",
         ray_address: str | None = None,
     ):
-        env = env_fn()
-        self.agents = list(getattr(env, "possible_agents", []))
-        check_two_player_env(env, self.agents[0] if self.agents else "")
         self.env_fn = env_fn
-        self.observation_spaces = {agent: env.observation_space(agent) for agent in self.agents}
-        self.action_spaces = {agent: env.action_space(agent) for agent in self.agents}
-        self._exact = env if isinstance(env, ExactGame) else None
-        check_weighting(weighting)  # refuses an unknown rule now
-        if uses_payoffs(weighting) and getattr(getattr(env, "unwrapped", env), "zero_sum", None) is False:
-            env.close()
-            raise ValueError(
-                f"weighting={weighting!r} needs a zero-sum game, and this game says it is not (zero_sum=False): make it "
-                "zero-sum (racing: zero_sum=True) or choose a weighting rule such as 'fictitious'."
-            )
-        if self._exact is None:
-            env.close()
-
-        self.algos = self._per_agent(algo, "algo")
+        self.agents, self.observation_spaces, self.action_spaces, self._exact = inspect_game(env_fn, weighting)
+        self.algos = per_agent(algo, "algo", self.agents)
         self.algo_kwargs = learners_per_agent(self.algos, algo_kwargs, self.agents)
         # The classes this run was given (as classes, by its owner) may be named by its own files.
         self._trust_classes = own_classes(self.algos.values(), policy)
@@ -225,15 +196,6 @@ class FictitiousPlay:
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
-    def _per_agent(self, value: Any, name: str) -> dict[str, Any]:
-        if isinstance(value, dict):
-            unknown = set(value) - set(self.agents)
-            missing = set(self.agents) - set(value)
-            if unknown or missing:
-                raise ValueError(f"{name} as a dict needs exactly the players {self.agents}, got {sorted(value)}.")
-            return dict(value)
-        return dict.fromkeys(self.agents, value)
-
     def fingerprint(self) -> dict[str, Any]:
         """The settings that decide the run's results (:func:`~sb3_difffp.fictitious_play.settings.fingerprint`)."""
         return fingerprint(self)
@@ -248,23 +210,11 @@ class FictitiousPlay:
                 if pool.payoffs is not None:
                     pool.payoffs = self.payoffs
 
-    @property
-    def _scorer(self) -> ProfileScorer:
-        """Eq. 3 for this run's profiles, with the run's settings as they are now."""
-        return ProfileScorer(
-            self.env_fn, self.pools, self.seed, self.policy, self.n_envs, self.torch_threads, self.deterministic_members
-        )
-
     def _other(self, agent: str) -> str:
         return self.agents[1] if agent == self.agents[0] else self.agents[0]
 
     def _timesteps(self, iteration: int, reference: bool = False) -> int:
-        budget = self.reference_timesteps if reference and self.reference_timesteps is not None else self.br_timesteps
-        steps = budget(iteration) if callable(budget) else budget
-        if not is_int(steps, 1):
-            name = "reference_timesteps" if budget is self.reference_timesteps else "br_timesteps"
-            raise ValueError(f"{name}({iteration}) must be an integer >= 1, got {steps!r}.")
-        return int(steps)
+        return budget(self.reference_timesteps if reference else None, self.br_timesteps, iteration)
 
     # -- Algorithm 1 ----------------------------------------------------------------------------------------------
 
@@ -280,24 +230,12 @@ class FictitiousPlay:
         """
         target = self.n_iterations if n_iterations is None else int(n_iterations)
         self._reopen()
-        with torch_threads(self.torch_threads):
-            progress = None
-            if self.progress_bar:
-                from tqdm.auto import tqdm
-
-                progress = tqdm(total=target, initial=min(self.iteration, target), desc="fictitious play", unit="iteration")
-            try:
-                while self.iteration < target:
-                    record = self._run_iteration(self.iteration)
-                    if progress is not None:
-                        progress.update(1)
-                        progress.set_postfix(exploitability=f"{record['exploitability']:.3g}")
-                    if self.verbose:
-                        exact = f", exact NashConv {record['nash_conv']:.4f}" if "nash_conv" in record else ""
-                        print(f"iteration {record['iteration']}: exploitability {record['exploitability']:.4f}{exact}")
-            finally:
-                if progress is not None:
-                    progress.close()
+        with (
+            torch_threads(self.torch_threads),
+            IterationReport(target, self.iteration, self.progress_bar, self.verbose) as report,
+        ):
+            while self.iteration < target:
+                report.done(self._run_iteration(self.iteration))
         return self
 
     def _run_iteration(self, k: int) -> dict[str, Any]:
@@ -305,7 +243,7 @@ class FictitiousPlay:
         best_responses = self.compute_best_responses(k)
         # An evaluation staged by an interrupted run took its seconds in that run: count them too. One made now is
         # already inside this iteration's time.
-        evaluated_before = self._staged(k, "profile", ".json").exists()
+        evaluated_before = self.run_dir.staged_evaluation(k).exists()
         record = self.evaluate(k, best_responses)
         self.update_average_policies(k, best_responses)
         if self.warm_start:  # before the history: a run killed in between redoes it from the staged files
@@ -338,9 +276,6 @@ class FictitiousPlay:
             return {agent: models[agent] for agent in self.agents}
         return train_or_load(self, [best_response_job(self, agent, k) for agent in self.agents])
 
-    def _staged(self, k: int, agent: str, suffix: str) -> Path:
-        return self.run_dir.staged(k, agent, suffix)
-
     @holding_the_lock
     def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
         """
@@ -363,7 +298,7 @@ class FictitiousPlay:
         ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors, from the payoff
         table (the best responses' new pairs played first).
         """
-        path = self._staged(k, "profile", ".json")
+        path = self.run_dir.staged_evaluation(k)
         if path.exists():
             return json.loads(path.read_text())
         start = time.perf_counter()
@@ -373,17 +308,7 @@ class FictitiousPlay:
         result = table_exploitability(self.payoffs, k, weights)
         record.update(result.record())
         if self.reference_learner is not None:
-            steps = self._timesteps(k, reference=True)
-            reference = self._scorer.reference(
-                k,
-                self.reference_learner,
-                self.reference_kwargs,
-                steps,
-                self.eval_episodes,
-                result.average_returns,
-                self.run_dir.staging,
-            )
-            record.update({f"reference/{key}": value for key, value in reference.record().items()})
+            record.update(reference_record(self, k, result.average_returns))
         record["seconds"] = time.perf_counter() - start
         write_json_atomically(path, record)
         return record
@@ -427,25 +352,8 @@ class FictitiousPlay:
             ``{agent}/exploitability`` (each with ``_se``), and the total ``exploitability`` with ``exploitability_se``
         """
         self._reopen()
-        done = min(pool.n_best_responses for pool in self.pools.values())
-        episodes = self.eval_episodes if eval_episodes is None else eval_episodes
-        n = check_score_arguments(learner, done if n_best_responses is None else n_best_responses, done, episodes, timesteps)
-        steps = self._timesteps(n) if timesteps is None else int(timesteps)
-        kwargs = dict(learner_kwargs or {})
         with torch_threads(self.torch_threads):
-            return self._scorer.score(
-                self.run_dir.scores_root, n, learner, kwargs, steps, episodes, lambda: self._average_returns(n, episodes)
-            )
-
-    def _average_returns(self, k: int, episodes: int) -> Returns:
-        """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
-        if k < len(self.history) and episodes == self.eval_episodes:
-            record = self.history[k]
-            if all(f"{agent}/average_return_se" in record for agent in self.agents):
-                return {
-                    agent: (record[f"{agent}/average_return"], record[f"{agent}/average_return_se"]) for agent in self.agents
-                }
-        return self._scorer.average_returns(k, episodes)
+            return score_profile(self, learner, learner_kwargs, timesteps, n_best_responses, eval_episodes)
 
     def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
         """
@@ -456,4 +364,4 @@ class FictitiousPlay:
         if self._exact is None:
             raise ValueError("This game has no exact analysis (no nash_conv method): use the learned exploitability.")
         n = samples_per_member or self.eval_episodes
-        return self._scorer.exact_nash_conv(self._exact, self.observation_spaces, n)
+        return scorer(self).exact_nash_conv(self._exact, self.observation_spaces, n)

@@ -4,8 +4,9 @@ policy files, the learners' kept state, the history, and the checks a resume mak
 :mod:`sb3_difffp.common` and libraries: it knows no learner and no weighting rule.
 """
 
+from sb3_difffp.store.inert import CheckpointIntegrityError
 from sb3_difffp.store.manifest import ManifestError, PoolMember, parameter_hash
-from sb3_difffp.store.policy_files import CheckpointIntegrityError, StoredPolicy, UntrustedClassError
+from sb3_difffp.store.policy_files import StoredPolicy, UntrustedClassError
 from sb3_difffp.store.pool import StoredPool
 from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderInUseError
 

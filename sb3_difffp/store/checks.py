@@ -101,7 +101,7 @@ def check_progress(
                 staged = [run_dir.staged(h, agents[0], RECORD_SUFFIX)]
             else:
                 staged = [run_dir.staged(h, name, RECORD_SUFFIX) for name in agents]
-                staged.append(run_dir.staged(h, "profile", ".json"))
+                staged.append(run_dir.staged_evaluation(h))
             missing = [str(path) for path in staged if not path.is_file()]
             if missing:
                 raise ValueError(

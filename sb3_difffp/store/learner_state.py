@@ -29,7 +29,7 @@ from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import write_atomically
-from sb3_difffp.store.policy_files import CheckpointIntegrityError, file_digest, read_verified
+from sb3_difffp.store.inert import CheckpointIntegrityError, file_digest, read_verified
 
 STATE_FORMAT = "sb3_difffp.LearnerState"
 STATE_VERSION = 1

@@ -20,7 +20,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from torch import nn
 
 from sb3_difffp.common.validation import check_box, is_int, validate_weights
-from sb3_difffp.store.policy_files import StoredPolicy, box_from_json, box_to_json, is_digest
+from sb3_difffp.store.inert import box_from_json, box_to_json, is_digest
+from sb3_difffp.store.policy_files import StoredPolicy
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "sb3_difffp.CheckpointPool"

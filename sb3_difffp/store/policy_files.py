@@ -7,7 +7,8 @@ Nothing here unpickles. A saved policy is two files:
   ``policy_kwargs`` (classes such as activation functions by name, tuples tagged) and, for information, the
   algorithm class that trained it.
 
-Rebuilding a policy imports only classes of an allowlist (:data:`POLICY_CLASSES`, :data:`ARGUMENT_CLASSES`), builds
+Rebuilding a policy imports only classes of an allowlist (the learners' policy classes, registered by
+:func:`register_learner`, and :data:`ARGUMENT_CLASSES`), builds
 ``policy_class(observation_space, action_space, lr_schedule, **policy_kwargs)`` as the algorithm built it, then loads
 the tensors. It acts through the policy's own ``predict``, which is all an SB3 algorithm's ``predict`` calls: a
 rebuilt policy gives the loaded algorithm's actions for the same observations and torch seed.
@@ -17,7 +18,6 @@ best response's record) before anything is decoded; the bytes that were hashed a
 """
 
 import dataclasses
-import hashlib
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -29,33 +29,39 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_difffp.common.imports import ALGORITHM_CLASSES, class_path, import_object
+from sb3_difffp.common.imports import class_path, import_object
 from sb3_difffp.common.io import write_atomically
 from sb3_difffp.common.predict import Observation, global_rngs_preserved
+from sb3_difffp.store.inert import CheckpointIntegrityError, file_digest, read_verified, space_from_json, space_to_json
 
 WEIGHTS_SUFFIX = ".safetensors"
 ARGUMENTS_SUFFIX = ".json"
 POLICY_FORMAT = "sb3_difffp.Policy"
 POLICY_FORMAT_VERSION = 1
 
-POLICY_CLASSES = frozenset(
-    {
-        "sb3_difffp.common.policies:DiffusionPolicy",
-        "sb3_difffp.diffusion_ql.policies:DiffusionQLPolicy",
-        "sb3_difffp.diffusion_ql.policies:CnnPolicy",
-        "sb3_difffp.diffusion_ql.policies:MultiInputPolicy",
-        "sb3_difffp.qsm.policies:QSMPolicy",
-        "sb3_difffp.qsm.policies:CnnPolicy",
-        "sb3_difffp.qsm.policies:MultiInputPolicy",
-        "stable_baselines3.sac.policies:SACPolicy",
-        "stable_baselines3.sac.policies:CnnPolicy",
-        "stable_baselines3.sac.policies:MultiInputPolicy",
-        "stable_baselines3.td3.policies:TD3Policy",
-        "stable_baselines3.td3.policies:CnnPolicy",
-        "stable_baselines3.td3.policies:MultiInputPolicy",
-    }
-)
-"""The policy classes a policy file may name without ``trust_classes``."""
+_POLICY_CLASSES: set[str] = set()
+_ALGORITHM_CLASSES: set[str] = set()
+
+
+def register_learner(algorithm: type | str, policies: Iterable[type | str] = ()) -> None:
+    """
+    Let policy files name ``algorithm`` and its ``policies`` without ``trust_classes``: the learners' own table
+    registers them (:mod:`sb3_difffp.algorithms`), beside the classes; the store itself names no learner.
+
+    A record's algorithm is information (it is never imported to rebuild a policy); a policy class is imported and
+    built, so register only classes whose modules are safe to import.
+
+    :param algorithm: the learner class, or its ``"module:QualName"`` (a package that need not be installed)
+    :param policies: its policy classes (or names) that a policy file may name
+    """
+    _ALGORITHM_CLASSES.add(algorithm if isinstance(algorithm, str) else class_path(algorithm))
+    _POLICY_CLASSES.update(policy if isinstance(policy, str) else class_path(policy) for policy in policies)
+
+
+def registered_classes() -> tuple[frozenset[str], frozenset[str]]:
+    """The policy classes and the algorithm classes that policy files may name without ``trust_classes``."""
+    return frozenset(_POLICY_CLASSES), frozenset(_ALGORITHM_CLASSES)
+
 
 _ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Mish", "Sigmoid", "Softplus", "SELU", "CELU", "Identity")
 _OPTIMIZERS = ("Adam", "AdamW", "SGD", "RMSprop", "Adagrad", "Adamax", "NAdam", "RAdam")
@@ -69,87 +75,8 @@ ARGUMENT_CLASSES = frozenset(
 """The classes that ``policy_kwargs`` may name (activation functions, optimizers, features extractors)."""
 
 
-class CheckpointIntegrityError(ValueError):
-    """A checkpoint that cannot be loaded, or whose bytes or parameters are not the ones its record holds."""
-
-
 class UntrustedClassError(CheckpointIntegrityError):
     """A file names a class outside the allowlist (and outside ``trust_classes``)."""
-
-
-def file_digest(data: bytes) -> str:
-    """The sha256 of a file's bytes, as 64 hex digits."""
-    return hashlib.sha256(data).hexdigest()
-
-
-def is_digest(value: Any) -> bool:
-    return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value)
-
-
-def read_verified(path: Path, digest: str, record: str) -> bytes:
-    """
-    The bytes of ``path``, after checking that their sha256 is ``digest``.
-
-    :param record: the file that recorded the digest, for messages
-    :raises FileNotFoundError: if the file is missing
-    :raises CheckpointIntegrityError: naming the file, if its bytes are not the recorded ones
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} is missing (listed in {record}).")
-    data = path.read_bytes()
-    actual = file_digest(data)
-    if actual != digest:
-        raise CheckpointIntegrityError(
-            f"{path} is not the file recorded in {record}: sha256 {actual} != {digest}. The file was replaced or "
-            "modified after it was written; it was not read."
-        )
-    return data
-
-
-# -------------------------------------------------------------------------------------------- the JSON codec
-
-
-def box_to_json(space: spaces.Box) -> dict[str, Any]:
-    """A Box as JSON: its bounds, shape and dtype (a pool manifest's form; :func:`space_to_json` adds its type)."""
-    return {"low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape), "dtype": space.dtype.name}
-
-
-def box_from_json(data: dict[str, Any]) -> spaces.Box:
-    """The Box of :func:`box_to_json`, its bounds checked against its shape."""
-    dtype = np.dtype(data["dtype"])
-    low = np.asarray(data["low"], dtype=dtype)
-    high = np.asarray(data["high"], dtype=dtype)
-    shape = tuple(data["shape"])
-    if low.shape != shape or high.shape != shape:
-        raise ValueError(f"Box bounds of shapes {low.shape} and {high.shape} do not match its shape {shape}.")
-    return spaces.Box(low=low, high=high, dtype=dtype)
-
-
-def space_to_json(space: spaces.Space) -> dict[str, Any]:
-    """A Box, Discrete, MultiDiscrete or MultiBinary space as JSON."""
-    if isinstance(space, spaces.Box):
-        return {"type": "Box", **box_to_json(space)}
-    if isinstance(space, spaces.Discrete):
-        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
-    if isinstance(space, spaces.MultiDiscrete):
-        return {"type": "MultiDiscrete", "nvec": space.nvec.tolist()}
-    if isinstance(space, spaces.MultiBinary):
-        return {"type": "MultiBinary", "n": np.asarray(space.n).tolist()}
-    raise ValueError(f"The space {space} cannot be stored (Box, Discrete, MultiDiscrete and MultiBinary can).")
-
-
-def space_from_json(data: Any) -> spaces.Space:
-    kind = data["type"]
-    if kind == "Box":
-        return box_from_json(data)
-    if kind == "Discrete":
-        return spaces.Discrete(int(data["n"]), start=int(data["start"]))
-    if kind == "MultiDiscrete":
-        return spaces.MultiDiscrete(np.asarray(data["nvec"], dtype=np.int64))
-    if kind == "MultiBinary":
-        return spaces.MultiBinary(data["n"])
-    raise ValueError(f"unknown space type {kind!r}")
 
 
 def _check_class(name: str, allowed: frozenset[str], trusted: frozenset[str] | bool, what: str) -> None:
@@ -264,8 +191,9 @@ class PolicyArguments:
         algorithm = data["algorithm"]
         if not isinstance(policy_class, str) or not isinstance(algorithm, str):
             raise ValueError("'policy_class' and 'algorithm' must be 'module:QualName' strings")
-        _check_class(policy_class, POLICY_CLASSES, trusted, "The policy class")
-        _check_class(algorithm, ALGORITHM_CLASSES, trusted, "The algorithm class")
+        policy_classes, algorithm_classes = registered_classes()
+        _check_class(policy_class, policy_classes, trusted, "The policy class")
+        _check_class(algorithm, algorithm_classes, trusted, "The algorithm class")
         kwargs = data["policy_kwargs"]
         if not isinstance(kwargs, dict):
             raise ValueError("'policy_kwargs' must be an object")

@@ -26,6 +26,7 @@ from sb3_difffp.common.io import write_atomically
 from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.common.validation import check_box, is_int, validate_weights
+from sb3_difffp.store.inert import CheckpointIntegrityError
 from sb3_difffp.store.manifest import (
     MANIFEST_NAME,
     Manifest,
@@ -35,7 +36,7 @@ from sb3_difffp.store.manifest import (
     encode_manifest,
     parameter_hash,
 )
-from sb3_difffp.store.policy_files import CheckpointIntegrityError, StoredPolicy, UntrustedClassError, trusted_names
+from sb3_difffp.store.policy_files import StoredPolicy, UntrustedClassError, trusted_names
 
 
 def uniform_id(seed: int) -> str:

@@ -52,6 +52,11 @@ def run_folder_of(pool_directory: Path) -> Path:
     return pool_directory.parent.parent if pool_directory.parent.name == "pools" else pool_directory
 
 
+def scoring_result(scoring: Path, n_best_responses: int) -> Path:
+    """The result of a reference scoring of the profile after ``n_best_responses`` iterations, in its folder."""
+    return Path(scoring) / f"after_{n_best_responses:04d}.json"
+
+
 def payoffs_file_of(pool_directory: Path) -> Path:
     """The payoff table of the run a pool directory belongs to."""
     return run_folder_of(pool_directory) / PAYOFFS_FILE
@@ -180,6 +185,10 @@ class RunDirectory:
     def staged(self, iteration: int, name: str, suffix: str) -> Path:
         """A file of iteration ``iteration`` (0-based) in progress: ``staging/iteration_<k+1>_<name><suffix>``."""
         return self.staging / f"iteration_{iteration + 1:04d}_{name}{suffix}"
+
+    def staged_evaluation(self, iteration: int) -> Path:
+        """The staged evaluation (Eq. 3 of the profile) of iteration ``iteration`` (0-based)."""
+        return self.staged(iteration, "profile", ".json")
 
     def staged_files(self, iteration: int) -> list[Path]:
         """Every staged file of iteration ``iteration`` (0-based)."""

@@ -1,0 +1,57 @@
+"""
+Eq. 3 of a saved average profile with a fresh best response of one learner
+(:meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score`): the same seeds and games as a ``reference_learner``, and the
+profile's returns taken from the history where it played the same games.
+"""
+
+from typing import TYPE_CHECKING, Any
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_difffp.fictitious_play.exploitability import ProfileScorer, Returns
+from sb3_difffp.fictitious_play.settings import check_score_arguments
+
+if TYPE_CHECKING:
+    from sb3_difffp.fictitious_play.trainer import FictitiousPlay
+
+
+def scorer(fp: "FictitiousPlay") -> ProfileScorer:
+    """Eq. 3 for ``fp``'s profiles, with the run's settings as they are now."""
+    return ProfileScorer(fp.env_fn, fp.pools, fp.seed, fp.policy, fp.n_envs, fp.torch_threads, fp.deterministic_members)
+
+
+def score_profile(
+    fp: "FictitiousPlay",
+    learner: type[BaseAlgorithm],
+    learner_kwargs: dict[str, Any] | None,
+    timesteps: int | None,
+    n_best_responses: int | None,
+    eval_episodes: int | None,
+) -> dict[str, Any]:
+    """What :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score` returns (its arguments checked here)."""
+    done = min(pool.n_best_responses for pool in fp.pools.values())
+    episodes = fp.eval_episodes if eval_episodes is None else eval_episodes
+    n = check_score_arguments(learner, done if n_best_responses is None else n_best_responses, done, episodes, timesteps)
+    steps = fp._timesteps(n) if timesteps is None else int(timesteps)
+    kwargs = dict(learner_kwargs or {})
+    return scorer(fp).score(
+        fp.run_dir.scores_root, n, learner, kwargs, steps, episodes, lambda: average_returns(fp, n, episodes)
+    )
+
+
+def average_returns(fp: "FictitiousPlay", k: int, episodes: int) -> Returns:
+    """``f_i(pi^i_k, pi^-i_k)`` with standard errors, on the games iteration ``k + 1`` played."""
+    if k < len(fp.history) and episodes == fp.eval_episodes:
+        record = fp.history[k]
+        if all(f"{agent}/average_return_se" in record for agent in fp.agents):
+            return {agent: (record[f"{agent}/average_return"], record[f"{agent}/average_return_se"]) for agent in fp.agents}
+    return scorer(fp).average_returns(k, episodes)
+
+
+def reference_record(fp: "FictitiousPlay", k: int, average: Returns) -> dict[str, Any]:
+    """The ``reference/...`` keys of iteration ``k + 1``'s record: Eq. 3 of ``pi_k`` by ``fp``'s ``reference_learner``."""
+    steps = fp._timesteps(k, reference=True)
+    learner, kwargs, episodes = fp.reference_learner, fp.reference_kwargs, fp.eval_episodes
+    assert learner is not None
+    reference = scorer(fp).reference(k, learner, kwargs, steps, episodes, average, fp.run_dir.staging)
+    return {f"reference/{key}": value for key, value in reference.record().items()}
