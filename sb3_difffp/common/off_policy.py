@@ -39,7 +39,7 @@ from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy, repeat_r
 from sb3_difffp.common.validation import is_number
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
-# chain samples each (one chain over 128 rows every 250 updates: under 1% of the training time).
+# chain samples each (one chain over 128 rows every 250 updates: a small share of the training time).
 SPREAD_EVERY = 250
 SPREAD_STATES = 16
 SPREAD_SAMPLES = 8

@@ -324,7 +324,7 @@ def connect_ray(ray_address: str | None = None) -> Any:
         address = ray_address or os.environ.get("RAY_ADDRESS")
         if address is None:
             # A local Ray started here runs its workers at niceness 0, not Ray's 15: the driver only waits on them, and
-            # niced workers starve behind any other job on a shared machine (20x slower here, on 2 loaded cores).
+            # niced workers starve behind any other job on a shared machine (many times slower on loaded cores).
             os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     return ray
