@@ -15,12 +15,11 @@ from sb3_difffp.fictitious_play import (
     CheckpointPool,
     FictitiousPlay,
     PayoffTable,
-    PayoffTableError,
     matrix_fictitious_play,
     nash_equilibrium,
     seeding,
 )
-from sb3_difffp.store import ManifestError
+from sb3_difffp.store import ManifestError, PayoffTableError
 from sb3_difffp.store.manifest import parameter_hash
 
 RPS = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])

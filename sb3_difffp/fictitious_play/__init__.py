@@ -8,7 +8,7 @@ from sb3_difffp.fictitious_play.exploitability import ExactGame, Exploitability,
 from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play, nash_equilibrium, solve_zero_sum
 from sb3_difffp.fictitious_play.meta_solvers import WEIGHTING_RULES, WEIGHTINGS, fp_weights, mixing_rate, resolve_weighting
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.payoffs import PayoffTable, PayoffTableError
+from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.trainer import FictitiousPlay
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, FPOpponentWrapper
@@ -24,7 +24,6 @@ __all__ = [
     "FictitiousPlay",
     "MixturePolicy",
     "PayoffTable",
-    "PayoffTableError",
     "PlayerImprovement",
     "expected_return",
     "fp_weights",

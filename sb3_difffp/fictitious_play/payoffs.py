@@ -1,240 +1,42 @@
 """A run's payoff table: every pair of pool members played once, and the Nash meta-solver's weights from it.
 
-Fictitious play scores its profiles (Eq. 3) from the expected returns of members against members: a best response
-against the opponent's average ``pi^-i_k`` is ``sum_j w_j f_i(BR_i, m_j)`` and the average profile is
-``sum_ij w_i w_j f_i(m_i, m_j)``. :class:`PayoffTable` keeps ``f_i`` of every pair ``(m_i, m_j)`` of the two pools'
-members, each pair played once on ``n_episodes`` games seeded for that pair
-(:func:`~sb3_difffp.fictitious_play.seeding.pair_seed`), so that an iteration plays one new row and one new column
-and never the pairs before. The same table is the empirical meta-game of PSRO (Lanctot et al. 2017): with
-``weighting="nash"`` each pool's weights are the equilibrium of the zero-sum game between the members
-(:meth:`PayoffTable.nash_weights`), solved by linear programming and recomputed from the table whenever they are
-needed, never read from a manifest.
-
-The file, ``<run>/payoffs.json``, is inert JSON (replaced atomically)::
-
-    {"format": "sb3_difffp.PayoffTable", "version": 1, "agents": ["player_0", "player_1"],
-     "episodes": 100, "seed": 0, "deterministic": false,
-     "members": {"player_0": ["uniform:0", "<param hash of iteration 1>", ...], "player_1": [...]},
-     "pairs": [[i, j, mean_0, mean_1, variance_0, variance_1], ...]}
-
-``members[agent][k]`` is the member of iteration k (the uniform initial member is ``"uniform:<seed>"``, a best
-response is its :func:`~sb3_difffp.store.manifest.parameter_hash`); a pair ``[i, j, ...]`` holds the mean
-return of each player over the pair's games, and its variance over episodes (``ddof=1``), for player 0's member
-``i`` against player 1's member ``j``.
+Fictitious play scores its profiles (Eq. 3) from the expected returns of members against members, each pair of the
+two pools' members played once on games seeded for that pair (the table and its file: :mod:`sb3_difffp.store.
+payoff_file`). The same table is the empirical meta-game of PSRO (Lanctot et al. 2017): with ``weighting="nash"``
+each pool's weights are the equilibrium of the zero-sum game between the members (:meth:`PayoffTable.nash_weights`),
+solved by linear programming and recomputed from the table whenever they are needed, never read from a manifest.
 """
 
-import json
-import math
-import os
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.common.io import DamagedFileError, read_json, write_atomically
 from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.fictitious_play.evaluation import play_episodes
 from sb3_difffp.fictitious_play.matrix_games import nash_equilibrium
 from sb3_difffp.fictitious_play.meta_solvers import fp_weights
 from sb3_difffp.fictitious_play.seeding import pair_seed
+from sb3_difffp.store.payoff_file import PayoffTableError, StoredPayoffs
 
-PAYOFFS_FORMAT = "sb3_difffp.PayoffTable"
-PAYOFFS_VERSION = 1
 # A game is taken as zero-sum (or constant-sum) when f_0 + f_1 is the same for every pair to within this much,
 # relative to the largest return: the meta-solver refuses any other.
 CONSTANT_SUM_TOLERANCE = 1e-6
 
 
-class PayoffTableError(ValueError):
-    """A payoff table that cannot be read, or that disagrees with the pools or the run."""
-
-
-class PayoffTable:
+class PayoffTable(StoredPayoffs):
     """
-    The expected returns of every pair of members of two pools (see the module docstring), kept in ``path``.
-
-    :param path: the table's file (written when the first pair is played, or a member registered)
-    :param agents: the two players, in order: player 0's members are the rows
-    :param n_episodes: the games played per pair
-    :param seed: the run's seed, which the pairs' seeds derive from
-    :param deterministic: the members play their deterministic actions (a run's ``deterministic_members``)
+    The run's payoff table (:class:`~sb3_difffp.store.payoff_file.StoredPayoffs`, same arguments), whose missing
+    pairs it plays and whose zero-sum meta-game it solves.
     """
 
-    def __init__(self, path: str | os.PathLike, agents: list[str], n_episodes: int, seed: int, deterministic: bool = False):
-        if len(agents) != 2 or len(set(agents)) != 2:
-            raise ValueError(f"A payoff table needs two distinct players, got {agents!r}.")
-        self.path = Path(path)
-        self.agents = list(agents)
-        self.n_episodes = int(n_episodes)
-        self.seed = int(seed)
-        self.deterministic = bool(deterministic)
-        self.members: dict[str, list[str]] = {agent: [] for agent in self.agents}
-        self._pairs: dict[tuple[int, int], tuple[float, float, float, float]] = {}
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
         self._solutions: dict[tuple[str, int], np.ndarray] = {}
 
-    # ----------------------------------------------------------------------------------------------- files
-
-    @classmethod
-    def open(
-        cls, path: str | os.PathLike, agents: list[str], n_episodes: int, seed: int, deterministic: bool = False
-    ) -> "PayoffTable":
-        """The table at ``path`` if there is one (refused if it was made for other players, games, seed or actions),
-        else a new one."""
-        path = Path(path)
-        if not path.exists():
-            return cls(path, agents, n_episodes, seed, deterministic)
-        table = cls.load(path)
-        found = (table.agents, table.n_episodes, table.seed, table.deterministic)
-        if found != (list(agents), int(n_episodes), int(seed), bool(deterministic)):
-            raise PayoffTableError(
-                f"The payoff table {path} was made for the players {table.agents}, {table.n_episodes} episodes per pair, "
-                f"seed {table.seed} and deterministic={table.deterministic}; this run has {list(agents)}, {n_episodes}, "
-                f"{seed} and {bool(deterministic)}: resume with the same settings or choose another save_dir."
-            )
-        return table
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "PayoffTable":
-        """
-        Read a table, checking every entry.
-
-        :raises FileNotFoundError: if there is no file
-        :raises PayoffTableError: naming the file, if it is not a valid table
-        """
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"No payoff table at {path}.")
-        try:
-            data = read_json(path)
-        except DamagedFileError as error:
-            raise PayoffTableError(f"The payoff table {error}") from error
-        try:
-            return cls._decode(path, data)
-        except PayoffTableError:
-            raise
-        except (KeyError, TypeError, ValueError) as error:
-            what = f"missing entry {error}" if isinstance(error, KeyError) else str(error)
-            raise PayoffTableError(f"The payoff table {path} is invalid: {what}.") from error
-
-    @classmethod
-    def _decode(cls, path: Path, data: Any) -> "PayoffTable":
-        if not isinstance(data, dict) or data.get("format") != PAYOFFS_FORMAT:
-            raise PayoffTableError(f"{path} is not a payoff table (its format is not {PAYOFFS_FORMAT!r}).")
-        if data.get("version") != PAYOFFS_VERSION:
-            raise PayoffTableError(
-                f"The payoff table {path} has version {data.get('version')!r}; this release reads {PAYOFFS_VERSION}."
-            )
-        agents = data["agents"]
-        episodes, seed = data["episodes"], data["seed"]
-        if not (isinstance(agents, list) and all(isinstance(a, str) for a in agents)):
-            raise ValueError("agents must be a list of two names")
-        if not all(isinstance(v, int) and not isinstance(v, bool) for v in (episodes, seed)) or episodes < 1 or seed < 0:
-            raise ValueError("episodes must be an integer >= 1 and seed an integer >= 0")
-        deterministic = data.get("deterministic", False)
-        if not isinstance(deterministic, bool):
-            raise ValueError("deterministic must be true or false")
-        table = cls(path, agents, episodes, seed, deterministic)
-        members = data["members"]
-        if not isinstance(members, dict) or sorted(members) != sorted(agents):
-            raise ValueError(f"members must list the members of each of {agents}")
-        for agent in agents:
-            ids = members[agent]
-            if not (isinstance(ids, list) and all(isinstance(i, str) and i for i in ids)):
-                raise ValueError(f"members of {agent!r} must be a list of names")
-            table.members[agent] = list(ids)
-        sizes = [len(table.members[agent]) for agent in agents]
-        for pair in data["pairs"]:
-            if not (isinstance(pair, list) and len(pair) == 6):
-                raise ValueError(f"a pair must be [i, j, mean_0, mean_1, variance_0, variance_1], got {pair!r}")
-            i, j, *values = pair
-            valid_index = all(isinstance(v, int) and not isinstance(v, bool) for v in (i, j))
-            if not valid_index or not (0 <= i < sizes[0] and 0 <= j < sizes[1]):
-                raise ValueError(f"the pair {pair!r} names no pair of listed members")
-            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
-                raise ValueError(f"the pair {pair!r} holds a value that is not a finite number")
-            if values[2] < 0 or values[3] < 0:
-                raise ValueError(f"the pair {pair!r} holds a negative variance")
-            table._pairs[(i, j)] = tuple(float(v) for v in values)  # type: ignore[assignment]
-        return table
-
-    def save(self) -> None:
-        """Write the table (to a temporary name, then renamed)."""
-        data = {
-            "format": PAYOFFS_FORMAT,
-            "version": PAYOFFS_VERSION,
-            "agents": self.agents,
-            "episodes": self.n_episodes,
-            "seed": self.seed,
-            "deterministic": self.deterministic,
-            "members": self.members,
-            "pairs": [[i, j, *values] for (i, j), values in sorted(self._pairs.items())],
-        }
-        write_atomically(self.path, (json.dumps(data) + "\n").encode("utf-8"))
-
-    # ----------------------------------------------------------------------------------------------- members
-
-    def register(self, agent: str, iteration: int, identity: str) -> bool:
-        """
-        List ``identity`` as ``agent``'s member of ``iteration`` (the next one, or one listed already).
-
-        :return: whether the table changed (then :meth:`save` it, or :meth:`play` its new pairs, which saves)
-        :raises PayoffTableError: if another member is listed for that iteration, or an earlier one is missing
-        """
-        ids = self.members[agent]
-        if iteration < len(ids):
-            if ids[iteration] != identity:
-                raise PayoffTableError(
-                    f"The payoff table {self.path} lists another member of {agent!r} for iteration {iteration} "
-                    f"({ids[iteration][:16]}..., not {identity[:16]}...): the pools and the table disagree. Restore the "
-                    "run folder's files, or delete the table to have every pair played again."
-                )
-            return False
-        if iteration > len(ids):
-            raise PayoffTableError(
-                f"Cannot list {agent!r}'s member of iteration {iteration} in {self.path}: it lists {len(ids)} members "
-                f"of that player, so the next is iteration {len(ids)}."
-            )
-        ids.append(identity)
+    def _changed(self) -> None:
         self._solutions.clear()
-        return True
-
-    def truncate(self, agent: str, n_members: int) -> bool:
-        """
-        Forget ``agent``'s members after its first ``n_members`` and their pairs (a best response listed before its
-        pool took it, by a run that was stopped): they are listed and played again, on the same seeds, when needed.
-
-        :return: whether the table changed
-        """
-        ids = self.members[agent]
-        if len(ids) <= n_members:
-            return False
-        index = self.agents.index(agent)
-        del ids[n_members:]
-        self._pairs = {pair: values for pair, values in self._pairs.items() if pair[index] < n_members}
-        self._solutions.clear()
-        return True
-
-    def check_pool(self, agent: str, identities: list[str]) -> None:
-        """
-        Refuse a table that does not list a pool's members in order (it may list one more: a best response that was
-        played before its pool took it).
-        """
-        ids = self.members[agent]
-        if ids[: len(identities)] != identities[: len(ids)] or len(ids) > len(identities) + 1:
-            raise PayoffTableError(
-                f"The payoff table {self.path} lists {len(ids)} members of {agent!r} that are not the {len(identities)} "
-                "members of its pool, in order (the table may list one more): one of the files was changed or replaced. "
-                "Restore the run folder's files, or delete the table to have every pair played again."
-            )
-
-    # ----------------------------------------------------------------------------------------------- playing
-
-    def missing(self) -> list[tuple[int, int]]:
-        """The pairs of listed members not played yet, in order."""
-        rows, columns = (len(self.members[agent]) for agent in self.agents)
-        return [(i, j) for i in range(rows) for j in range(columns) if (i, j) not in self._pairs]
 
     def play(
         self,
@@ -263,44 +65,9 @@ class PayoffTable:
             if count % save_every == 0:
                 self.save()
         if missing:
-            self._solutions.clear()
+            self._changed()
             self.save()
         return len(missing)
-
-    # ----------------------------------------------------------------------------------------------- reading
-
-    def block(self, agent: str, rows: int, columns: int) -> tuple[np.ndarray, np.ndarray]:
-        """
-        ``agent``'s mean returns and their variances over episodes, its first ``rows`` members (rows) against the
-        other player's first ``columns`` members.
-
-        :raises PayoffTableError: if a pair of the block was not played
-        """
-        index = self.agents.index(agent)
-        means, variances = np.empty((rows, columns)), np.empty((rows, columns))
-        for r in range(rows):
-            for c in range(columns):
-                pair = (r, c) if index == 0 else (c, r)
-                if pair not in self._pairs:
-                    raise PayoffTableError(
-                        f"The payoff table {self.path} has not played {self.agents[0]}'s member {pair[0]} against "
-                        f"{self.agents[1]}'s member {pair[1]}: play its pairs first."
-                    )
-                values = self._pairs[pair]
-                means[r, c], variances[r, c] = values[index], values[2 + index]
-        return means, variances
-
-    def _played_against(self, agent: str, rows: int) -> int:
-        """How many of the other player's members (a prefix) have played all of ``agent``'s first ``rows``."""
-        index = self.agents.index(agent)
-        other = self.agents[1 - index]
-        count = 0
-        for c in range(len(self.members[other])):
-            if all(((r, c) if index == 0 else (c, r)) in self._pairs for r in range(rows)):
-                count += 1
-            else:
-                break
-        return count
 
     def nash_weights(self, agent: str, n_best_responses: int) -> np.ndarray:
         """

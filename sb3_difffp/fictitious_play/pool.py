@@ -21,8 +21,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_difffp.common.imports import import_object
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver, MixingRate, check_weighting, meta_solver, weighting_name
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.payoffs import PayoffTable, PayoffTableError
+from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.store.manifest import ManifestError, PoolMember
+from sb3_difffp.store.payoff_file import PayoffTableError
 from sb3_difffp.store.policy_files import StoredPolicy
 from sb3_difffp.store.pool import StoredPool, uniform_id
 from sb3_difffp.store.run_directory import payoffs_file_of
