@@ -17,6 +17,7 @@ from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.common.imports import import_object
+from sb3_difffp.common.io import quote
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.diffusion_ql import DiffusionQL
@@ -69,24 +70,24 @@ def algorithm_class(name: Any, trust_code: bool = False) -> type[OffPolicyAlgori
     """
     choices = ", ".join(ALGORITHMS)
     if not isinstance(name, str):
-        raise ValueError(f"an algorithm is a name ({choices}) or 'module:Class', got {name!r}.")
+        raise ValueError(f"an algorithm is a name ({choices}) or 'module:Class', got {quote(name)}.")
     if name in ALGORITHMS:
         return ALGORITHMS[name]
     if ":" not in name:
-        raise ValueError(f"unknown algo {name!r}: choose one of {choices}, or give 'module:Class'.")
+        raise ValueError(f"unknown algo {quote(name)}: choose one of {choices}, or give 'module:Class'.")
     if not (trust_code or is_trusted_module(name)):
         packages = ", ".join(TRUSTED_PACKAGES)
         raise ValueError(
-            f"algo {name!r} is outside the packages whose learners are imported without trust ({packages}): importing "
+            f"algo {quote(name)} is outside the packages whose learners are imported without trust ({packages}): importing "
             "it would run its module's code. If the class and the config are yours, pass --trust-code (sb3-difffp) or "
             "trust_code=True."
         )
     try:
         cls = import_object(name)
     except (ImportError, AttributeError) as error:
-        raise ValueError(f"cannot import algo {name!r} ({error}).") from error
+        raise ValueError(f"cannot import algo {quote(name)} ({error}).") from error
     if not (isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)):
-        raise ValueError(f"algo {name!r} is not an SB3 off-policy algorithm; best responses need one (e.g. SAC).")
+        raise ValueError(f"algo {quote(name)} is not an SB3 off-policy algorithm; best responses need one (e.g. SAC).")
     return cls
 
 
@@ -99,5 +100,5 @@ def hyperparams_path(name: str) -> Path:
     """
     path = HYPERPARAMS_DIR / f"{name}.yml"
     if name not in ALGORITHMS or not path.is_file():
-        raise ValueError(f"No sb3-difffp zoo config for algo {name!r}: there are {', '.join(map(repr, ALGORITHMS))}.")
+        raise ValueError(f"No sb3-difffp zoo config for algo {quote(name)}: there are {', '.join(map(repr, ALGORITHMS))}.")
     return path

@@ -236,3 +236,82 @@ def test_leftover_temporaries_removed_on_resume(run_copy, capsys):
     assert not any(path.exists() for path in leftovers)
     assert all(path.read_bytes() == data for path, data in others.items() if path.name != "manifest.json")
     assert [record["iteration"] for record in json.loads((seed / "history.json").read_text())] == [1, 2]
+
+
+@pytest.mark.parametrize("name", ["history.json", "run.json", "payoffs.json", "pools/player_0/manifest.json"])
+def test_a_run_file_nested_far_too_deep_is_one_line_naming_it(run_copy, capsys, name):
+    path = run_copy / "seed0" / name
+    path.write_text("[" * 100_000 + "]" * 100_000)  # json.loads would raise RecursionError
+    for verb in ("plot", "tournament", "exploitability"):
+        args = [verb, f"a={run_copy}", f"b={run_copy}"] if verb == "tournament" else [verb, str(run_copy)]
+        if verb == "plot" and name != "history.json":
+            continue  # plot reads the history only
+        if verb == "tournament" and name in ("run.json", "payoffs.json"):
+            continue  # the tournament reads no run.json, and a "nash"-free run's pools need no payoff table
+        assert main(args) == 2
+        line = one_line(capsys, verb)
+        assert str(path) in line and "100000 levels deep" in line, line
+
+
+def test_a_config_with_yaml_aliases_is_refused_at_once(run_copy, tmp_path, capsys):
+    # A few hundred bytes that expand to 9**9 list items: refused before any value is used.
+    laughs = ["a: &a [x, x, x, x, x, x, x, x, x]"] + [
+        f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]" for i in range(8)
+    ]
+    config = tmp_path / "laughs.yml"
+    config.write_text("\n".join([*laughs, f"seeds: *{chr(97 + 8)}"]) + "\n")
+    assert main(["fp", str(config), "--out", str(tmp_path / "out")]) == 2
+    assert one_line(capsys, "fp") == f"{config} uses a YAML alias (line 2): aliases are not accepted here."
+    assert not (tmp_path / "out").exists()
+    (run_copy / "config.yml").write_text(config.read_text())  # a results folder's config, read by plot and tournament
+    for verb in ("plot", "tournament"):
+        assert main([verb, f"a={run_copy}", f"b={run_copy}"] if verb == "tournament" else [verb, str(run_copy)]) == 2
+        assert "uses a YAML alias" in one_line(capsys, verb)
+
+
+def test_a_refused_value_is_quoted_short(tmp_path, capsys):
+    config = write_config(
+        tmp_path / "long.yml", dict(TINY, hyperparams={"policy_kwargs": "dict(net_arch=[" + "1, " * 50_000 + "])" + " + x"})
+    )
+    assert main(["fp", str(config), "--out", str(tmp_path / "out")]) == 2
+    line = one_line(capsys, "fp")
+    assert len(line) < 1_000 and "characters)" in line, line[:300]
+
+
+def test_a_link_in_a_run_folder_is_refused_and_nothing_outside_it_is_touched(run_copy, tmp_path, capsys):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "iteration_0002_player_0.json").write_text("someone else's file")
+    staging = run_copy / "seed0" / "staging"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.symlink_to(outside, target_is_directory=True)
+    config = write_config(tmp_path / "tiny.yml", dict(TINY, n_iterations=2))
+    for verb, args in [
+        ("fp", [str(config), "--out", str(run_copy)]),
+        ("exploitability", [str(run_copy)]),
+        ("plot", [str(run_copy)]),
+    ]:
+        assert main([verb, *args]) == 2
+        assert one_line(capsys, verb).startswith(f"{run_copy / 'seed0'} holds symbolic links ({staging})")
+    assert (outside / "iteration_0002_player_0.json").read_text() == "someone else's file"
+
+
+def test_a_linked_manifest_is_not_read(run_copy, tmp_path, capsys):
+    manifest = run_copy / "seed0" / "pools" / "player_0" / "manifest.json"
+    moved = tmp_path / "manifest.json"
+    manifest.rename(moved)
+    manifest.symlink_to(moved)
+    assert main(["tournament", f"a={run_copy}", f"b={run_copy}"]) == 2
+    assert f"holds symbolic links ({manifest})" in one_line(capsys, "tournament")
+
+
+def test_a_tampered_mixture_is_refused_by_every_reader(run_copy, capsys):
+    manifest = run_copy / "seed0" / "pools" / "player_0" / "manifest.json"
+    data = json.loads(manifest.read_text())
+    data["weighting"] = {"callable": "x:y"}  # a rule no reader can check, and weights that pick the first member
+    for position, member in enumerate(data["members"]):
+        member["weight"] = 1.0 if position == 0 else 0.0
+    manifest.write_text(json.dumps(data))
+    for verb, args in [("tournament", [f"a={run_copy}", f"b={run_copy}"]), ("exploitability", [str(run_copy)])]:
+        assert main([verb, *args]) == 2
+        assert f"{manifest} has the weighting" in one_line(capsys, verb)

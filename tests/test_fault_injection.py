@@ -393,7 +393,10 @@ def test_readers_take_the_last_completed_iteration_and_never_staging(tmp_path, u
     shutil.copytree(tmp_path, copy)
     for path in (copy / "staging").iterdir():
         path.write_bytes(b"not what a reader may read")
-    run = Run("killed", None, [copy])  # type: ignore[arg-type]
+    from sb3_difffp.experiments import load_config
+
+    config = load_config({"game": "hide_and_seek", "algo": "sac", "n_iterations": 2, "br_timesteps": 40})  # its rule
+    run = Run("killed", config, [copy])
     for agent in AGENTS:
         assert run.average_policy(copy, agent, seed=0).member_ids.tolist() == [1]  # iteration 1's best response alone
     assert len(run.histories()[0]) == 1

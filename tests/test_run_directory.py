@@ -15,7 +15,7 @@ from sb3_difffp.common.io import (
     write_atomically,
     write_json_atomically,
 )
-from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory
+from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderLinkError
 
 
 def test_paths(tmp_path):
@@ -168,17 +168,25 @@ def test_leftover_temporaries_removed_when_a_run_starts(tmp_path):
         path.write_bytes(b"x")
     outside = tmp_path / ".config.yml.abcdefgh.tmp"  # the experiment folder's: another run's business
     outside.write_bytes(b"x")
-    (run.path / "link").symlink_to(tmp_path)
-    folder = tmp_path / "elsewhere"
-    folder.mkdir()
-    (folder / ".manifest.json.a1b2c3d4.tmp").write_bytes(b"x")
-    (run.path / "linked").symlink_to(folder)
 
     RunDirectory(run.path).create()
     assert not any(path.exists() for path in leftovers)
     assert all(path.read_bytes() == b"x" for path in kept)
-    assert outside.exists() and (folder / ".manifest.json.a1b2c3d4.tmp").exists()  # links are not followed
+    assert outside.exists()
     assert remove_temporaries(run.path) == []
+
+
+def test_a_run_folder_with_links_is_refused_before_anything_is_removed(tmp_path):
+    run = RunDirectory(tmp_path / "seed0").create()
+    folder = tmp_path / "elsewhere"
+    folder.mkdir()
+    (folder / ".manifest.json.a1b2c3d4.tmp").write_bytes(b"x")
+    (run.path / "linked").symlink_to(folder)
+    (run.path / "link").symlink_to(tmp_path / "elsewhere" / ".manifest.json.a1b2c3d4.tmp")
+    with pytest.raises(RunFolderLinkError, match=r"seed0 holds symbolic links \(.*seed0/link(ed)?, .*seed0/link(ed)?\)"):
+        RunDirectory(run.path).create()
+    assert (folder / ".manifest.json.a1b2c3d4.tmp").exists()  # links are not followed, nothing is removed through them
+    assert remove_temporaries(run.path) == []  # nor by the sweep of temporaries, which follows no link either
 
 
 def test_reading_a_run_removes_nothing(tmp_path):

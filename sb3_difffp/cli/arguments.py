@@ -3,6 +3,8 @@
 import argparse
 from typing import Any
 
+from sb3_difffp.common.io import DamagedFileError, parse_yaml, quote
+
 
 def _key_value(text: str) -> tuple[str, Any]:
     """``key:value`` as rl-zoo3 writes env kwargs, the value read as YAML (``oval``, ``400``, ``0.2``, ``true``)."""
@@ -10,11 +12,13 @@ def _key_value(text: str) -> tuple[str, Any]:
 
     key, colon, value = text.partition(":")
     if not colon or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY:VALUE (e.g. track:oval), got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected KEY:VALUE (e.g. track:oval), got {quote(text)}")
     try:
-        return key, yaml.safe_load(value)
+        return key, parse_yaml(value, f"the value of {key!r}")
+    except DamagedFileError as error:
+        raise argparse.ArgumentTypeError(str(error)) from error
     except yaml.YAMLError as error:
-        raise argparse.ArgumentTypeError(f"the value of {key!r} is not valid YAML: {value!r}") from error
+        raise argparse.ArgumentTypeError(f"the value of {key!r} is not valid YAML: {quote(value)}") from error
 
 
 class _MergeKeyValues(argparse.Action):

@@ -44,7 +44,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import ALGORITHMS
-from sb3_difffp.common.io import write_atomically
+from sb3_difffp.common.io import DamagedFileError, parse_yaml, quote, write_atomically
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.envs.games import GAMES
 
@@ -124,11 +124,14 @@ def read_mapping(source: str | os.PathLike | dict[str, Any], what: str) -> tuple
     else:
         where = str(source)
         try:
-            data = _yaml().safe_load(Path(source).read_text())
+            # Bounded, and without aliases: a config may come with a results folder from someone else.
+            data = parse_yaml(Path(source).read_text(), where)
         except FileNotFoundError as error:
             raise ConfigError(f"No {what} file at {where}.") from error
+        except DamagedFileError as error:
+            raise ConfigError(str(error)) from error
         except _yaml().YAMLError as error:
-            raise ConfigError(f"{where} is not valid YAML: {error}") from error
+            raise ConfigError(f"{where} is not valid YAML: {quote(str(error))}") from error
     if not isinstance(data, dict):
         raise ConfigError(
             f"{where}: a {what} is a mapping of keys ({', '.join(REQUIRED_KEYS)}, ...), got {type(data).__name__}."

@@ -19,6 +19,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import algorithm_class, hyperparams_path
 from sb3_difffp.common.argument_checks import check_off_policy_arguments
+from sb3_difffp.common.io import quote
 from sb3_difffp.common.validation import is_number
 
 
@@ -70,13 +71,13 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str, t
         value = kwargs.get(key)
         if isinstance(value, str):
             if not value.startswith("lin_"):
-                raise ConfigError(f"{where}: {key} {value!r}: give a number or 'lin_<initial value>'.")
+                raise ConfigError(f"{where}: {key} {quote(value)}: give a number or 'lin_<initial value>'.")
             from stable_baselines3.common.utils import LinearSchedule
 
             try:
                 initial = float(value[4:])
             except ValueError as error:
-                raise ConfigError(f"{where}: {key} {value!r}: give a number or 'lin_<initial value>'.") from error
+                raise ConfigError(f"{where}: {key} {quote(value)}: give a number or 'lin_<initial value>'.") from error
             kwargs[key] = LinearSchedule(initial, 0.0, 1.0)
     if "train_freq" in kwargs and isinstance(kwargs["train_freq"], list):
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
@@ -178,12 +179,12 @@ def parse_policy_kwargs(text: str, where: str) -> Any:
         tree = ast.parse(text.strip(), mode="eval")
     except (SyntaxError, ValueError, RecursionError, MemoryError) as error:
         raise ConfigError(
-            f"{where}: policy_kwargs {text!r} cannot be read ({error}); it may hold {POLICY_KWARGS_ALLOWED}."
+            f"{where}: policy_kwargs {quote(text)} cannot be read ({error}); it may hold {POLICY_KWARGS_ALLOWED}."
         ) from error
     names = policy_kwargs_names()
 
     def refuse(node: ast.AST, why: str = "is not allowed") -> ConfigError:
-        expression = f"{text!r}" if node is tree.body else f"{text!r}: {ast.unparse(node)!r}"
+        expression = f"{quote(text)}" if node is tree.body else f"{quote(text)}: {quote(ast.unparse(node))}"
         return ConfigError(f"{where}: policy_kwargs {expression} {why}; it may hold {POLICY_KWARGS_ALLOWED}.")
 
     def value(node: ast.expr) -> Any:

@@ -46,7 +46,8 @@ class Run:
         run = RunDirectory(seed_dir)
         if n_best_responses is None:
             n_best_responses = len(run.read_history())  # before the pool: the pool is never behind the history
-        pool = CheckpointPool.load(run.pool(agent), trusted=self.trusted)
+        # With the run's own rule, as the run itself reopens it: weights that are not the rule's are refused.
+        pool = CheckpointPool.load(run.pool(agent), weighting=self.config.weighting, trusted=self.trusted)
         return pool.mixture(seed=seed, n_best_responses=n_best_responses)
 
 
@@ -64,6 +65,8 @@ def load_run(path: str | os.PathLike, name: str | None = None, trust_code: bool 
     if found is None:
         raise FileNotFoundError(f"{path} is not a results folder: no {CONFIG_FILE} in it or above it (see `sb3-difffp fp`).")
     experiment, runs = found
+    for run in runs:  # read only inside themselves, as a writer does
+        run.refuse_links()
     root, seed_dirs = experiment.path, [run.path for run in runs]
     if not seed_dirs:
         raise FileNotFoundError(f"{path} has no seed folder with pools yet: has `sb3-difffp fp` run on it?")

@@ -16,7 +16,6 @@ thread count is set inside the job).
 """
 
 import copy
-import json
 import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.common.imports import class_path
-from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.common.io import DamagedFileError, parse_json, write_json_atomically
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
@@ -163,11 +162,11 @@ class BestResponseJob:
         """
         where = str(self.record_path)
         try:
-            record = json.loads(self.record_path.read_text(encoding="utf-8"))
+            record = parse_json(self.record_path.read_bytes(), self.record_path)
             valid = isinstance(record, dict) and record.get("format") == STAGED_FORMAT
             valid = valid and record.get("version") == STAGED_VERSION and is_digest(record.get("param_hash"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise CheckpointIntegrityError(f"The staged record {where} is not valid JSON ({error}).") from error
+        except DamagedFileError as error:
+            raise CheckpointIntegrityError(f"The staged record {error}") from error
         if not valid:
             raise CheckpointIntegrityError(f"{where} is not a {STAGED_FORMAT} record of version {STAGED_VERSION}.")
         expected = self._identity(self._opponent_hashes())
@@ -199,8 +198,8 @@ def staged_learner_state(path: Path) -> tuple[dict[str, str], str]:
     """
     record_path = path.with_name(path.name + RECORD_SUFFIX)
     try:
-        record = json.loads(record_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        record = parse_json(record_path.read_bytes(), record_path)
+    except (OSError, DamagedFileError) as error:
         raise CheckpointIntegrityError(f"The staged record {record_path} cannot be read ({error}).") from error
     files = {key: record.get(key) for key in STATE_KEYS}
     if not (all(isinstance(value, str) for value in files.values()) and is_digest(record.get("param_hash"))):

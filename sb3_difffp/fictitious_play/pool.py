@@ -19,6 +19,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.imports import import_object
+from sb3_difffp.common.io import quote
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver, MixingRate, check_weighting, meta_solver, weighting_name
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
@@ -116,6 +117,11 @@ class CheckpointPool(StoredPool):
         pool = cls.read(directory, trust_classes, trusted)
         stored = pool._rule_of_manifest()
         if weighting is not None:
+            if isinstance(weighting, str) and not isinstance(pool.rule, str):  # a named rule where a callable is
+                raise ManifestError(
+                    f"The pool manifest {pool.manifest_path} has the weighting {quote(pool.rule)}, not the run's "
+                    f"{weighting!r}: the manifest was changed after the run wrote it."
+                )
             if isinstance(stored, str) and weighting != stored:
                 raise ValueError(
                     f"The pool at {pool.directory} uses weighting {stored!r}: reopen it with weighting=None "

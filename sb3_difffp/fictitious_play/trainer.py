@@ -17,7 +17,6 @@ process writes a folder at a time (its lock), and a folder whose files disagree 
 """
 
 import functools
-import json
 import os
 import time
 from collections.abc import Callable
@@ -27,7 +26,7 @@ from typing import Any
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.io import write_json_atomically
+from sb3_difffp.common.io import read_json, write_json_atomically
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.best_responses import (
     best_response_job,
@@ -300,7 +299,7 @@ class FictitiousPlay:
         """
         path = self.run_dir.staged_evaluation(k)
         if path.exists():
-            return json.loads(path.read_text())
+            return read_json(path, dict, "a JSON object (the iteration's evaluation)")
         start = time.perf_counter()
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
         record_payoffs(self, k, best_responses)

@@ -9,7 +9,7 @@ from sb3_difffp.store.manifest import ManifestError, PoolMember, parameter_hash
 from sb3_difffp.store.payoff_file import PayoffTableError, StoredPayoffs
 from sb3_difffp.store.policy_files import StoredPolicy, UntrustedClassError
 from sb3_difffp.store.pool import StoredPool
-from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderInUseError
+from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderInUseError, RunFolderLinkError
 
 __all__ = [
     "CheckpointIntegrityError",
@@ -19,6 +19,7 @@ __all__ = [
     "PoolMember",
     "RunDirectory",
     "RunFolderInUseError",
+    "RunFolderLinkError",
     "StoredPayoffs",
     "StoredPolicy",
     "StoredPool",

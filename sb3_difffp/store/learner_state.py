@@ -28,7 +28,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_difffp.common.imports import class_path
-from sb3_difffp.common.io import write_atomically
+from sb3_difffp.common.io import DamagedFileError, parse_json, write_atomically
 from sb3_difffp.store.inert import CheckpointIntegrityError, file_digest, read_verified
 
 STATE_FORMAT = "sb3_difffp.LearnerState"
@@ -152,7 +152,7 @@ def load_learner_state(model: BaseAlgorithm, directory: Path, files: dict[str, s
     weights = _read_verified(directory, files.get("state"), files.get("state_sha256"), where)
     document = _read_verified(directory, files.get("state_arguments"), files.get("state_arguments_sha256"), where)
     try:
-        arguments = json.loads(document)
+        arguments = parse_json(document, where)
         tensors = load_arrays(weights)
     except Exception as error:  # JSON's errors and safetensors' own: the bytes are not a state this code wrote
         raise CheckpointIntegrityError(f"The learner state of {where} cannot be decoded ({error}).") from error
@@ -273,13 +273,13 @@ def kept_learner_state(target: Path, iteration: int, param_hash: str) -> dict[st
     """
     path = target / KEPT_STATE_RECORD
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
+        record = parse_json(path.read_bytes(), path)
     except FileNotFoundError:
         raise CheckpointIntegrityError(
             f"{path} is missing: a warm start continues the learner state of the previous best response (iteration "
             f"{iteration}), which this run keeps there. Restore the folder, or start the run in another save_dir."
         ) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+    except (OSError, DamagedFileError) as error:
         raise CheckpointIntegrityError(f"{path} cannot be read ({error}).") from error
     valid = isinstance(record, dict) and record.get("format") == KEPT_STATE_FORMAT and record.get("version") == STATE_VERSION
     if not valid or (record.get("iteration"), record.get("param_hash")) != (iteration, param_hash):

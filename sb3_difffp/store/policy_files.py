@@ -30,7 +30,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_difffp.common.imports import class_path, import_object
-from sb3_difffp.common.io import write_atomically
+from sb3_difffp.common.io import parse_json, write_atomically
 from sb3_difffp.common.predict import Observation, global_rngs_preserved
 from sb3_difffp.store.inert import CheckpointIntegrityError, file_digest, read_verified, space_from_json, space_to_json
 
@@ -320,7 +320,7 @@ class StoredPolicy:
     ) -> "StoredPolicy":
         """:meth:`load` of bytes already verified (the paths name them in messages)."""
         try:
-            arguments = PolicyArguments.from_json(json.loads(arguments_bytes.decode("utf-8")), trusted)
+            arguments = PolicyArguments.from_json(parse_json(arguments_bytes, arguments_path), trusted)
         except UntrustedClassError as error:
             raise UntrustedClassError(f"{arguments_path}: {error}") from error
         except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, ImportError) as error:

@@ -22,7 +22,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.io import write_atomically
+from sb3_difffp.common.io import DamagedFileError, parse_json, write_atomically
 from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.common.validation import check_box, is_int, validate_weights
@@ -135,9 +135,9 @@ class StoredPool:
         if not manifest_path.is_file():
             raise FileNotFoundError(f"No pool manifest at {manifest_path}: is {str(directory)!r} a CheckpointPool directory?")
         try:
-            data = json.loads(manifest_path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise ManifestError(f"Pool manifest {manifest_path} is not valid JSON ({error}).") from error
+            data = parse_json(manifest_path.read_bytes(), f"Pool manifest {manifest_path}")
+        except DamagedFileError as error:
+            raise ManifestError(str(error)) from error
         pool = cls.__new__(cls)
         pool.directory = directory
         pool.manifest_path = manifest_path

@@ -20,7 +20,6 @@ one run folder per seed, ``seed<k>/``; ``config.lock`` is held while ``config.ym
 
 import contextlib
 import datetime
-import json
 import os
 import socket
 from collections.abc import Iterator
@@ -29,7 +28,14 @@ from typing import Any
 
 import filelock
 
-from sb3_difffp.common.io import DamagedFileError, read_json, remove_temporaries, write_atomically, write_json_atomically
+from sb3_difffp.common.io import (
+    DamagedFileError,
+    parse_json,
+    read_json,
+    remove_temporaries,
+    write_atomically,
+    write_json_atomically,
+)
 
 RUN_FILE = "run.json"
 LOCK_FILE = "run.lock"
@@ -62,6 +68,10 @@ def payoffs_file_of(pool_directory: Path) -> Path:
     return run_folder_of(pool_directory) / PAYOFFS_FILE
 
 
+class RunFolderLinkError(ValueError):
+    """A run folder that holds a symbolic link: the message names the links."""
+
+
 class RunFolderInUseError(RuntimeError):
     """Another process holds the lock of a run folder (it writes there): the message names the folder and the holder."""
 
@@ -91,9 +101,29 @@ class RunDirectory:
         Make the folder and its staging folder (for a run that writes), and remove the temporary files that writes
         interrupted by a crash left anywhere under the folder (:func:`~sb3_difffp.common.io.remove_temporaries`).
         """
+        self.refuse_links()
         self.staging.mkdir(parents=True, exist_ok=True)
         remove_temporaries(self.path)
         return self
+
+    def refuse_links(self) -> None:
+        """
+        Refuse a run folder that holds a symbolic link (to a file or a folder), or is one: a run folder is read and
+        written only inside itself, and a link (say ``staging/`` to another folder, in a folder shared as an archive)
+        would have its writes, and the removal of its staged files, happen elsewhere. Links are not followed.
+
+        :raises RunFolderLinkError: naming the links (the first few)
+        """
+        links = [self.path] if self.path.is_symlink() else []
+        if not links and self.path.is_dir():
+            for directory, folders, files in os.walk(self.path):
+                links += [Path(directory) / name for name in (*folders, *files) if (Path(directory) / name).is_symlink()]
+        if links:
+            shown = ", ".join(str(link) for link in links[:3]) + (f" and {len(links) - 3} more" if len(links) > 3 else "")
+            raise RunFolderLinkError(
+                f"{self.path} holds symbolic links ({shown}): a run folder is read and written only inside itself. "
+                "Replace each link by the file or folder it points to, or start the run in another folder."
+            )
 
     @contextlib.contextmanager
     def lock(self) -> Iterator["RunDirectory"]:
@@ -133,7 +163,7 @@ class RunDirectory:
     def _in_use_message(self) -> str:
         holder = "another process"
         with contextlib.suppress(OSError, ValueError):
-            owner = json.loads(self.owner_file.read_text(encoding="utf-8"))
+            owner = parse_json(self.owner_file.read_bytes(), self.owner_file)
             holder = f"process {int(owner['pid'])} on {owner['host']} (since {owner['since']})"
         return (
             f"{self.path} is in use: {holder} holds {self.lock_file} and writes the run there. Wait for it to end, "
