@@ -80,9 +80,11 @@ def test_no_command_prints_help(capsys):
     ],
 )
 def test_bad_arguments(argv, message, capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit:
         main(argv)
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert exit.value.code == 2 and len(err.splitlines()) == 1 and message in err, err
+    assert err.startswith("sb3-difffp train: ") and err.rstrip().endswith("(see sb3-difffp train --help)")
 
 
 # ------------------------------------------------------------------------------------------------------------------

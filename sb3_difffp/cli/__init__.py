@@ -16,17 +16,23 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from sb3_difffp.cli import exploitability, fp, plot, tournament, train
 from sb3_difffp.store.run_directory import RunFolderInUseError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse's parser whose errors are one line on stderr (the error and where the help is), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command's parser: each verb's module adds its subcommand, in the order the help lists them."""
-    parser = argparse.ArgumentParser(
-        prog="sb3-difffp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    commands = parser.add_subparsers(dest="command")
+    parser = OneLineParser(prog="sb3-difffp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", parser_class=OneLineParser)
     for verbs in (train, fp, tournament, exploitability, plot):
         verbs.add_parser(commands)
     return parser
@@ -56,10 +62,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    verbs = next(action for action in parser._actions if isinstance(action, argparse._SubParsersAction))
     for name in ("timesteps", "threads", "games", "eval_episodes"):
         value = getattr(args, name, None)
         if value is not None and value < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+            verbs.choices[args.command].error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     try:
         return args.handler(args)
     # Bad input (ValueError: ConfigError, ManifestError, CheckpointIntegrityError, invalid JSON ...), files that
