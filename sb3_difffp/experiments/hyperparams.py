@@ -128,6 +128,23 @@ def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str, trust_code:
         check_off_policy_arguments(**kwargs)
     except ValueError as error:
         raise ConfigError(f"{where}: {error}") from error
+    # A best response must learn: a config that never takes a gradient step trains nothing, silently.
+    if kwargs.get("gradient_steps") == 0:
+        raise ConfigError(f"{where}: gradient_steps 0 never trains the best response: give an integer >= 1, or -1.")
+    check_net_arch((kwargs.get("policy_kwargs") or {}).get("net_arch"), where)
+
+
+def check_net_arch(net_arch: Any, where: str) -> None:
+    """Refuse a ``net_arch`` with a layer that is not a positive integer (a list, or a dict of lists as SB3 takes)."""
+    if net_arch is None:
+        return
+    layers = [layer for part in net_arch.values() for layer in part] if isinstance(net_arch, dict) else net_arch
+    if not isinstance(layers, (list, tuple)) or not all(
+        isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in layers
+    ):
+        raise ConfigError(
+            f"{where}: policy_kwargs net_arch {quote(net_arch)} must list layer widths, integers >= 1 (e.g. [64, 64])."
+        )
 
 
 def policy_kwargs_names() -> dict[str, Any]:

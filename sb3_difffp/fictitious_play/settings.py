@@ -72,6 +72,7 @@ def budget(reference_timesteps: Any, br_timesteps: Any, iteration: int) -> int:
 
 
 def check_arguments(
+    seed: Any,
     n_iterations: Any,
     br_timesteps: Any,
     eval_episodes: Any,
@@ -85,6 +86,7 @@ def check_arguments(
 ) -> None:
     """Refuse a bad argument of :class:`~sb3_difffp.fictitious_play.FictitiousPlay`, saying what is allowed."""
     for name, value, minimum in (
+        ("seed", seed, 0),
         ("n_iterations", n_iterations, 0),
         ("eval_episodes", eval_episodes, 1),
         ("n_envs", n_envs, 1),

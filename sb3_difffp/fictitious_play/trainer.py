@@ -150,6 +150,7 @@ class FictitiousPlay:
         self._trust_classes = own_classes(self.algos.values(), policy)
 
         check_arguments(
+            seed,
             n_iterations,
             br_timesteps,
             eval_episodes,

@@ -7,6 +7,8 @@ folder.
 
 from typing import Any
 
+from sb3_difffp.common.io import quote
+from sb3_difffp.common.validation import is_finite_number
 from sb3_difffp.store.fingerprint import differences
 from sb3_difffp.store.manifest import MANIFEST_NAME
 from sb3_difffp.store.pool import StoredPool
@@ -77,6 +79,12 @@ def check_progress(
                 f"{run_dir.history_file} holds iteration {record.get('iteration')!r} as record {position + 1}: "
                 "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
             )
+        for key, value in record.items():
+            if not (is_finite_number(value) and isinstance(key, str)):
+                raise ValueError(
+                    f"{run_dir.history_file} holds {key!r}: {quote(value)} in iteration {position + 1}: every value of a "
+                    "record is a finite number. The file was changed after the run wrote it."
+                )
     for pool in pools.values():
         if rule is not None and pool.rule != rule:
             raise ValueError(

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from torch import nn
 
+from sb3_difffp.common.io import quote
 from sb3_difffp.common.validation import check_box, is_int, validate_weights
 from sb3_difffp.store.inert import box_from_json, box_to_json, is_digest
 from sb3_difffp.store.policy_files import StoredPolicy
@@ -173,7 +174,9 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
         raise ValueError(f"it is not a {MANIFEST_FORMAT} manifest (no 'format': {MANIFEST_FORMAT!r} entry)")
     if data["version"] != MANIFEST_VERSION:
         raise ValueError(f"version {data['version']!r} is not supported (this code reads version {MANIFEST_VERSION})")
-    agent = str(data["agent"])
+    agent = data["agent"]
+    if not isinstance(agent, str) or not agent:
+        raise ValueError(f"'agent' must be the player's name, a non-empty string, got {quote(agent)}")
 
     rule = data["weighting"]
     named_callable = isinstance(rule, dict) and set(rule) == {"callable"} and isinstance(rule["callable"], str)
