@@ -185,7 +185,7 @@ class MixingRateSolver:
     uses_payoffs = False
 
     def __init__(self, weighting: str | MixingRate):
-        self.rate = resolve_weighting(weighting)
+        resolve_weighting(weighting)  # refuses an unknown name or a non-callable now
         self.weighting = weighting
         self.label: str | dict[str, str] = weighting if isinstance(weighting, str) else {"callable": rule_path(weighting)}
 
