@@ -2,15 +2,31 @@
 
 import json
 
+import numpy as np
 import pytest
+import yaml
+from gymnasium import spaces
+from stable_baselines3 import SAC
 from test_fault_injection import make_run
 
+from sb3_difffp.cli import main
+from sb3_difffp.envs.one_shot import OneShotZeroSumGame
 from sb3_difffp.experiments import load_config
 from sb3_difffp.experiments.hyperparams import ConfigError
 from sb3_difffp.fictitious_play import CheckpointPool
 from sb3_difffp.store import ManifestError
 
 BASE = {"game": "hide_and_seek", "algo": "sac", "n_iterations": 1, "br_timesteps": 10}
+# A config that runs in about a second.
+TINY = {
+    "game": "hide_and_seek",
+    "algo": "td3",
+    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
+    "n_iterations": 1,
+    "br_timesteps": 50,
+    "eval_episodes": 5,
+    "seeds": [0],
+}
 
 
 @pytest.mark.parametrize(
@@ -57,3 +73,137 @@ def test_a_history_record_that_is_not_numbers_is_refused_on_resume(tmp_path, val
     history.write_text(json.dumps(records))
     with pytest.raises(ValueError, match=r"history\.json holds 'exploitability': .* in iteration 1: every value of a record"):
         make_run(tmp_path / "run")
+
+
+# -- every check before the first write: the API ---------------------------------------------------------------------
+
+
+class UnboundedActions(OneShotZeroSumGame):
+    def __init__(self):
+        super().__init__(lambda a, b: (a * b).sum(axis=1), name="unbounded")
+        self.action_spaces = {
+            agent: spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32) for agent in self.possible_agents
+        }
+
+
+class WrongObservationShape(OneShotZeroSumGame):
+    """Declares observations of shape (1,) and returns shape (3,)."""
+
+    def __init__(self):
+        super().__init__(lambda a, b: (a * b).sum(axis=1), name="wrong_shape")
+
+    def _observations(self):
+        return {agent: np.zeros(3, dtype=np.float32) for agent in self.possible_agents}
+
+
+class RewardAtStep(OneShotZeroSumGame):
+    """Gives player_1 the reward ``value`` at its one step."""
+
+    value = float("nan")
+
+    def __init__(self):
+        super().__init__(lambda a, b: (a * b).sum(axis=1), name="bad_reward")
+
+    def step(self, actions):
+        observations, rewards, terminations, truncations, infos = super().step(actions)
+        return observations, {**rewards, "player_1": self.value}, terminations, truncations, infos
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"env_fn": UnboundedActions}, r"Player 'player_0' has an unbounded action space"),
+        ({"env_fn": WrongObservationShape}, r"Player 'player_0' observes arrays of shape \(3,\) where .* declares \(1,\)"),
+        ({"weighting": lambda k: 2.0}, r"returned alpha_1 = 2.0: a mixing rate must lie in \(0, 1\]"),
+        ({"weighting": lambda k: float("nan")}, r"returned alpha_1 = nan"),
+        ({"weighting": lambda k: -0.5 if k == 3 else 0.5}, r"returned alpha_3 = -0.5"),
+        (
+            {"algo_kwargs": {"learnin_starts": 20}},
+            r"'learnin_starts' is not a hyperparameter of SAC: did you mean 'learning_starts'",
+        ),
+        ({"algo_kwargs": {"gamma": 2}}, r"algo_kwargs of 'player_0' are refused by SAC: gamma must be a number in \[0, 1\]"),
+        ({"algo_kwargs": {"device": "tpu9"}}, r"device 'tpu9' is not a torch device"),
+        ({"algo_kwargs": {"policy_kwargs": {"net_arch": [-32, 32]}}}, r"net_arch \[-32, 32\] must list layer widths"),
+        ({"algo_kwargs": {"gradient_steps": 0}}, "gradient_steps 0 never trains the best response"),
+        ({"algo_kwargs": {"train_freq": 100}}, r"train_freq 100 steps is more than the best response's 40 steps"),
+        ({"algo_kwargs": {"ent_coef": "auto_x"}}, "refused by SAC: could not convert string to float: 'x'"),
+        ({"keep_replay_buffer": True}, "keep_replay_buffer=True needs warm_start=True"),
+        ({"opponent_sampling": "agent"}, "Unknown opponent_sampling 'agent': choose one of 'episode', 'step'"),
+        ({"random_prefill": -1}, "random_prefill must be an integer >= 0, got -1"),
+        (
+            {"reference_learner": SAC, "reference_kwargs": {"tau": 3}},
+            r"reference_kwargs of 'player_0' are refused by SAC: tau must be a number in \[0, 1\]",
+        ),
+    ],
+)
+def test_the_api_refuses_bad_input_before_the_folder_is_made_and_the_fix_then_runs(tmp_path, overrides, message):
+    with pytest.raises(ValueError, match=message) as refused:
+        make_run(tmp_path / "run", **overrides)
+    assert len(str(refused.value).splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+    make_run(tmp_path / "run", n_iterations=1).learn()  # the corrected call on the same save_dir
+    assert (tmp_path / "run" / "history.json").is_file()
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")])
+def test_a_reward_that_is_not_finite_stops_the_run_naming_the_player_and_step(tmp_path, value):
+    game = type("Bad", (RewardAtStep,), {"value": value})
+    fp = make_run(tmp_path / "run", env_fn=game)
+    with pytest.raises(ValueError, match=rf"The game gave player 'player_1' a reward of {value!r} at step 1 of an episode"):
+        fp.learn()
+
+
+def test_a_reward_that_is_not_finite_stops_an_evaluation():
+    from sb3_difffp.common.uniform import UniformRandomPolicy
+    from sb3_difffp.fictitious_play.evaluation import play_episodes
+
+    game = RewardAtStep()
+    policies = {agent: UniformRandomPolicy(game.action_space(agent), seed=0) for agent in game.possible_agents}
+    with pytest.raises(ValueError, match=r"player 'player_1' a reward of nan at step 1"):
+        play_episodes(RewardAtStep, policies, n_episodes=2)
+
+
+# -- every check before the first write: the CLI ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"keep_replay_buffer": True}, "keep_replay_buffer=True needs warm_start=True"),
+        ({"hyperparams": {"device": "tpu9"}}, "device 'tpu9' is not a torch device"),
+        ({"hyperparams": {"train_freq": 500}}, "train_freq 500 steps is more than the best response's 50 steps"),
+    ],
+)
+def test_a_refused_config_writes_nothing_and_the_corrected_one_runs(tmp_path, capsys, change, message):
+    good = TINY
+    path = tmp_path / "config.yml"
+    path.write_text(yaml.safe_dump({**good, **change}))
+    out = tmp_path / "out"
+    assert main(["fp", str(path), "--out", str(out), "--verbose", "0"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not out.exists()
+    path.write_text(yaml.safe_dump(good))
+    assert main(["fp", str(path), "--out", str(out), "--verbose", "0", "--no-progress-bar"]) == 0
+
+
+def test_nash_on_a_game_that_is_not_zero_sum_writes_nothing(tmp_path, capsys):
+    pytest.importorskip("highway_env")
+    path = tmp_path / "racing.yml"
+    path.write_text(yaml.safe_dump({**TINY, "game": "racing", "weighting": "nash"}))
+    assert main(["fp", str(path), "--out", str(tmp_path / "out"), "--verbose", "0"]) == 2
+    assert "needs a zero-sum game" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (["--env", "NoSuchEnv-v0"], "--env 'NoSuchEnv-v0' is not a registered Gymnasium environment"),
+        (["--device", "tpu9"], "device 'tpu9' is not a torch device"),
+    ],
+)
+def test_train_refuses_an_unknown_env_or_device_in_one_line(capsys, arguments, message):
+    assert main(["train", *arguments, "--timesteps", "10"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("sb3-difffp train: ") and message in err and len(err.splitlines()) == 1

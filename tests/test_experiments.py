@@ -124,6 +124,8 @@ def test_rl_zoo_style_hyperparams():
         ({"algo": {"player_0": "sac"}}, r"per player must name exactly the game's players \['player_0', 'player_1'\]"),
         ({"weighting": "uniform"}, "'weighting' is 'uniform': choose one of fictitious, linear, self_play, nash"),
         ({"update": "both"}, "'update' is 'both': choose one of simultaneous, alternating"),
+        ({"opponent_sampling": "agent"}, "'opponent_sampling' is 'agent': choose one of episode, step"),
+        ({"random_prefill": -5}, "'random_prefill' must be an integer >= 0"),
         ({"n_iterations": 0}, "'n_iterations' must be an integer >= 1"),
         ({"br_timesteps": 1.5}, "'br_timesteps' must be an integer >= 1"),
         ({"seeds": [0, 0]}, "'seeds' must be a list of distinct integers >= 0"),
@@ -525,6 +527,14 @@ def test_learner_outside_the_installed_packages_needs_trust_code(tmp_path, capsy
     assert main(["plot", str(tmp_path / "run")]) == 2
 
 
+def test_a_configs_opponent_sampling_and_prefill_reach_the_run(tmp_path):
+    config = write(tmp_path / "tiny.yml", dict(TINY, n_iterations=1, opponent_sampling="step", random_prefill=20))
+    assert load_config(config).opponent_sampling == "step" and load_config(dict(TINY)).opponent_sampling == "episode"
+    assert main(["fp", str(config), "--out", str(tmp_path / "run"), "--verbose", "0", "--no-progress-bar"]) == 0
+    fingerprint = json.loads((tmp_path / "run" / "seed0" / "run.json").read_text())["fingerprint"]
+    assert (fingerprint["opponent_sampling"], fingerprint["random_prefill"]) == ("step", 20)
+
+
 def test_fp_update_option_overrides_the_config(tmp_path):
     config = write(tmp_path / "tiny.yml", dict(TINY, n_iterations=1))
     assert main(["fp", str(config), "--out", str(tmp_path / "run"), "--update", "alternating", "--verbose", "0"]) == 0
@@ -545,18 +555,18 @@ def test_fp_weighting_option_overrides_the_config(tmp_path):
     assert main(["fp", str(racing), "--out", str(tmp_path / "racing"), "--verbose", "0"]) == 2
 
 
-def test_check_of_the_learners_leaves_the_random_streams_alone():
+def test_check_of_the_learners_leaves_the_random_streams_alone(tmp_path):
     import random
 
     import torch as th
 
-    from sb3_difffp.experiments.config import check_learners
+    from sb3_difffp.experiments.config import fictitious_play
 
     config = load_config(dict(TINY, algo="diffusion_ql"))
     random.seed(1), np.random.seed(1), th.manual_seed(1)
     expected = random.random(), np.random.rand(), th.rand(1).item()
     random.seed(1), np.random.seed(1), th.manual_seed(1)
-    check_learners(config)
+    fictitious_play(config, tmp_path / "run", seed=0)  # builds each learner once before it opens the folder
     assert (random.random(), np.random.rand(), th.rand(1).item()) == expected
 
 

@@ -333,8 +333,22 @@ def test_other_settings_are_refused_by_name(finished):
         make_run(finished, algo_kwargs=kwargs)
     with pytest.raises(ValueError, match=r"br_timesteps 40 \(this run: 'test_fault_injection:budget'\)"):
         make_run(finished, br_timesteps=budget)
+    with pytest.raises(ValueError, match=r"opponent_sampling 'episode' \(this run: 'step'\)"):
+        make_run(finished, opponent_sampling="step")
     # What does not decide the results may change, and n_iterations may grow.
     make_run(finished, n_iterations=2, verbose=0, torch_threads=None, progress_bar=False).learn()
+
+
+def test_a_run_made_before_a_setting_existed_resumes_at_its_default(finished):
+    make_run(finished, n_iterations=1).learn()
+    run_file = finished / "run.json"
+    settings = json.loads(run_file.read_text())
+    for key in ("opponent_sampling", "random_prefill"):
+        del settings["fingerprint"][key]
+    run_file.write_text(json.dumps(settings))
+    make_run(finished).learn()  # the defaults: the same run
+    with pytest.raises(ValueError, match=r"opponent_sampling 'episode' \(this run: 'step'\)"):
+        make_run(finished, opponent_sampling="step")
 
 
 def budget(k: int) -> int:

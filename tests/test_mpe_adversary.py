@@ -51,10 +51,14 @@ def play(env: MPEAdversaryEnv, ego_policy, adversary_policy):
     return rewards, terminated, truncated, infos
 
 
-@pytest.mark.parametrize("action_mode", ["xy", "raw"])
-def test_pettingzoo_api_and_seed(action_mode):
-    parallel_api_test(mpe_adversary_v0.parallel_env(action_mode=action_mode), num_cycles=100)
-    parallel_seed_test(lambda: mpe_adversary_v0.parallel_env(action_mode=action_mode))
+# The world of the paper's public code: 2 good agents, 3 landmarks, 100-step episodes.
+AUTHORS_WORLD = {"N": 2, "n_landmarks": 3, "max_cycles": 100}
+
+
+@pytest.mark.parametrize("kwargs", [{"action_mode": "xy"}, {"action_mode": "raw"}, AUTHORS_WORLD, {"team": "shared"}])
+def test_pettingzoo_api_and_seed(kwargs):
+    parallel_api_test(mpe_adversary_v0.parallel_env(**kwargs), num_cycles=100)
+    parallel_seed_test(lambda: mpe_adversary_v0.parallel_env(**kwargs))
 
 
 @pytest.mark.parametrize("learner", ["ego", "adversary"])
@@ -64,12 +68,15 @@ def test_wrapped_env_passes_sb3_check_env(learner):
     check_env(FPOpponentWrapper(env, learner, Idle(env.action_space(opponent))))
 
 
-@pytest.mark.parametrize(("N", "action_mode"), [(2, "xy"), (3, "xy"), (2, "raw"), (1, "raw")])
-def test_spaces(N, action_mode):
-    env = MPEAdversaryEnv(N=N, action_mode=action_mode)
+@pytest.mark.parametrize(
+    ("N", "action_mode", "n_landmarks"), [(2, "xy", None), (3, "xy", None), (2, "raw", None), (1, "raw", None), (2, "xy", 3)]
+)
+def test_spaces(N, action_mode, n_landmarks):
+    env = MPEAdversaryEnv(N=N, action_mode=action_mode, n_landmarks=n_landmarks)
+    L = N if n_landmarks is None else n_landmarks
     assert env.possible_agents == ["ego", "adversary"]
-    assert env.observation_space("ego").shape == (N * (2 + 4 * N),)
-    assert env.observation_space("adversary").shape == (4 * N,)
+    assert env.observation_space("ego").shape == (N * (2 + 2 * L + 2 * N),)
+    assert env.observation_space("adversary").shape == (2 * L + 2 * N,)
     per_agent, low = (2, -1.0) if action_mode == "xy" else (5, 0.0)
     assert env.action_space("ego").shape == (N * per_agent,)
     assert env.action_space("adversary").shape == (per_agent,)
@@ -79,15 +86,18 @@ def test_spaces(N, action_mode):
         assert env.observation_space(agent).contains(observations[agent])
 
 
-def test_observation_layout_is_mpe2s_in_agent_order():
-    env = MPEAdversaryEnv(N=2)
+@pytest.mark.parametrize("n_landmarks", [2, 3])
+def test_observation_layout_is_mpe2s_in_agent_order(n_landmarks):
+    env = MPEAdversaryEnv(N=2, n_landmarks=n_landmarks)
     observations, _ = env.reset(seed=3)
     world = env._env.unwrapped.world
     adversary, good = world.agents[0], world.agents[1:]
     goal = adversary.goal_a.state.p_pos
     landmarks = [landmark.state.p_pos for landmark in world.landmarks]
+    assert len(landmarks) == n_landmarks and len({tuple(p) for p in landmarks}) == n_landmarks  # placed apart
+    size = 2 + 2 * n_landmarks + 4
     for i, agent in enumerate(good):
-        block = observations["ego"][10 * i : 10 * (i + 1)]
+        block = observations["ego"][size * i : size * (i + 1)]
         others = [adversary] + [other for other in good if other is not agent]
         expected = np.concatenate(
             [goal - agent.state.p_pos]
@@ -217,6 +227,42 @@ def test_rewards_are_zero_sum_and_follow_the_mode(reward):
     assert outcomes == {"win", "loss", "draw"}  # random play reaches every outcome in 30 games
 
 
+def test_the_authors_world_draws_its_goal_among_three_landmarks_and_lasts_100_steps():
+    env = MPEAdversaryEnv(**AUTHORS_WORLD)
+    goals = set()
+    for seed in range(40):
+        env.reset(seed=seed)
+        world = env._env.unwrapped.world
+        goals.add(world.landmarks.index(world.agents[0].goal_a))
+    assert goals == {0, 1, 2}
+    env.reset(seed=0)
+    place(env, goal=(0.9, 0.9), good=[(-0.9, -0.9), (-0.9, 0.9)], adversary=(0.9, -0.9))
+    idle = np.zeros(4, np.float32), np.zeros(2, np.float32)
+    rewards, terminated, truncated, infos = play(env, lambda: idle[0], lambda: idle[1])
+    assert len(rewards) == 100 and truncated["ego"] and not terminated["ego"]
+    assert infos["ego"] == {"outcome": "draw", "reason": "time"}
+
+
+@pytest.mark.parametrize("action_mode", ["xy", "raw"])
+def test_a_shared_team_observes_and_acts_row_by_row_as_the_joint_team_does(action_mode):
+    joint = MPEAdversaryEnv(N=3, action_mode=action_mode, max_cycles=10)
+    shared = MPEAdversaryEnv(N=3, action_mode=action_mode, max_cycles=10, team="shared")
+    assert shared.parameter_sharing == {"ego": 3} and joint.parameter_sharing == {}
+    per_agent = 2 if action_mode == "xy" else 5
+    assert shared.observation_space("ego").shape == (3, 14) and shared.action_space("ego").shape == (3, per_agent)
+    assert shared.observation_space("adversary") == joint.observation_space("adversary")
+    observations = joint.reset(seed=4)[0], shared.reset(seed=4)[0]
+    for _ in range(5):
+        np.testing.assert_array_equal(observations[1]["ego"], observations[0]["ego"].reshape(3, 14))  # row i: agent_i
+        ego = shared.action_space("ego").sample()
+        adversary = joint.action_space("adversary").sample()
+        steps = [
+            env.step({"ego": action, "adversary": adversary}) for env, action in ((joint, ego.reshape(-1)), (shared, ego))
+        ]
+        observations = steps[0][0], steps[1][0]
+        assert steps[0][1] == steps[1][1]  # the same rewards: the same moves
+
+
 def test_render_rgb_array():
     env = MPEAdversaryEnv(render_mode="rgb_array")
     env.reset(seed=0)
@@ -236,6 +282,8 @@ def test_render_rgb_array():
         ({"capture_radius": float("nan")}, "capture_radius must be a finite distance > 0"),
         ({"outcome_bonus": -1.0}, "outcome_bonus must be a finite number >= 0"),
         ({"N": 0}, "N must be an integer >= 1"),
+        ({"n_landmarks": 0}, "n_landmarks must be an integer >= 1"),
+        ({"team": "split"}, "Unknown team 'split': choose one of 'joint', 'shared'"),
         ({"max_cycles": 2.5}, "max_cycles must be an integer >= 1"),
         ({"render_mode": "human"}, "Unknown render_mode 'human'"),
     ],

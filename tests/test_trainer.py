@@ -404,6 +404,18 @@ def test_a_stray_staged_file_is_not_read_and_a_foreign_record_is_refused(tmp_pat
         fp.learn()
 
 
+def test_opponent_sampling_reaches_the_best_responses_environments(tmp_path):
+    from sb3_difffp.fictitious_play.best_responses import best_response_job
+
+    fp = make_fp(tmp_path / "run", opponent_sampling="step", n_iterations=1)
+    env = best_response_job(fp, "player_0", 0).environment()
+    assert [wrapper.opponent_sampling for wrapper in env.fp_envs] == ["step"]
+    fp.learn()
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["fingerprint"]["opponent_sampling"] == "step"
+    default = best_response_job(make_fp(tmp_path / "other"), "player_0", 0).environment()
+    assert default.fp_envs[0].opponent_sampling == "episode"
+
+
 def test_keep_replay_buffer_needs_warm_start(tmp_path):
     with pytest.raises(ValueError, match=r"keep_replay_buffer=True needs warm_start=True"):
         make_fp(tmp_path, keep_replay_buffer=True)
@@ -437,6 +449,35 @@ def test_warm_start_continues_the_optimizers_and_the_buffer(tmp_path, keep_repla
         member = fp.pools[agent].latest
         assert (record["iteration"], record["param_hash"]) == (2, member.param_hash)
     assert not list((tmp_path / "staging").iterdir())
+
+
+@pytest.mark.parametrize("keep_replay_buffer", [True, False])
+def test_a_random_prefill_fills_an_empty_buffer_once_without_training(tmp_path, keep_replay_buffer, monkeypatch):
+    # The continuing learner: with a kept buffer only each player's first best response is prefilled.
+    monkeypatch.setattr(RecordingSAC, "starts", [])
+    options = dict(algo=RecordingSAC, warm_start=True, keep_replay_buffer=keep_replay_buffer, random_prefill=30)
+    make_fp(tmp_path, **options).learn()
+    updates = BR_TIMESTEPS - 50
+    prefill, fresh = (0, 0.0, 0.0), (30, 0.0, 0.0)  # the prefill's learn, then the learner's own on 30 random rows
+    first = [prefill, fresh] * 2
+    assert RecordingSAC.starts[:4] == first
+    second = RecordingSAC.starts[4:]
+    if keep_replay_buffer:  # one learn each, on the kept rows: the prefill's and the first best response's
+        assert [(pos, step) for pos, step, _ in second] == [(30 + BR_TIMESTEPS, updates)] * 2
+    else:  # an empty buffer again: prefilled again, the optimizers continued
+        assert [(pos, step) for pos, step, _ in second] == [(0, updates), (30, updates)] * 2
+
+
+def test_prefill_replay_buffer_takes_uniform_random_steps_and_no_gradient_step():
+    from sb3_difffp.fictitious_play.executors import prefill_replay_buffer
+
+    model = SAC("MlpPolicy", "Pendulum-v1", learning_starts=5, buffer_size=1000, seed=0)
+    prefill_replay_buffer(model, 300)
+    actions = model.replay_buffer.actions[:300, 0, 0]
+    assert model.replay_buffer.size() == 300 and model._n_updates == 0 and model.learning_starts == 5
+    assert actions.min() < -0.9 and actions.max() > 0.9 and abs(actions.mean()) < 0.15  # uniform on [-1, 1]
+    model.learn(10)
+    assert model.replay_buffer.size() == 310 and model._n_updates > 0 and model.num_timesteps == 10
 
 
 def test_warm_start_state_is_verified_and_survives_a_restart(tmp_path, monkeypatch):
@@ -579,9 +620,13 @@ def test_iteration_seconds_count_the_evaluation_once(tmp_path, monkeypatch):
 
 
 def test_bad_br_timesteps_schedule(tmp_path):
-    fp = make_fp(tmp_path, br_timesteps=lambda k: 0)
+    # Its first value is read before the folder is made; a later one when its iteration comes.
     with pytest.raises(ValueError, match=r"br_timesteps\(0\) must be an integer >= 1, got 0"):
-        fp.learn()
+        make_fp(tmp_path / "first", br_timesteps=lambda k: 0)
+    assert not (tmp_path / "first").exists()
+    fp = make_fp(tmp_path / "later", br_timesteps=lambda k: 40 if k == 0 else 0.5)
+    with pytest.raises(ValueError, match=r"br_timesteps\(1\) must be an integer >= 1, got 0.5"):
+        fp.learn(2)
 
 
 # -- convergence -----------------------------------------------------------------------------------------------------

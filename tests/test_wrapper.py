@@ -285,6 +285,61 @@ def test_opponent_fixed_within_an_episode(truncate):
     assert seen == {3, 7}
 
 
+def step_sampled_members(env, n_episodes: int, length: int) -> np.ndarray:
+    """The member whose action each step of ``n_episodes`` episodes shows (RepeatedGame's other_action)."""
+    offsets = {3: -0.5, 7: 0.3}
+    rows = []
+    env.reset(seed=0)
+    for _ in range(n_episodes):
+        members = []
+        for t in range(1, length + 1):
+            _, _, _, _, info = env.step(np.array([0.5], dtype=np.float32))
+            member = info["opponent_id"]
+            assert info["other_action"] == pytest.approx(offsets[member] + 0.1 * (t - 1))  # that member acted
+            members.append(member)
+        rows.append(members)
+        env.reset()
+    return np.array(rows)
+
+
+def test_a_step_sampled_opponent_draws_its_member_at_every_step_with_its_weight():
+    mixture = MixturePolicy([ObservationPolicy(-0.5), ObservationPolicy(0.3)], [0.25, 0.75], member_ids=[3, 7])
+    env = FPOpponentWrapper(RepeatedGame(length=5), "player_0", mixture, opponent_sampling="step")
+    members = step_sampled_members(env, n_episodes=800, length=5)
+    n = members.size
+    assert abs(np.mean(members == 3) - 0.25) < 4 * np.sqrt(0.25 * 0.75 / n)
+    # Drawn independently at each step: an episode changes member as often as two independent draws differ.
+    changes = np.mean(members[:, 1:] != members[:, :-1])
+    assert abs(changes - 2 * 0.25 * 0.75) < 4 * np.sqrt(0.375 * 0.625 / members[:, 1:].size), changes
+    # The episode default keeps one member per episode.
+    env = FPOpponentWrapper(RepeatedGame(length=5), "player_0", mixture)
+    members = step_sampled_members(env, n_episodes=50, length=5)
+    assert (members == members[:, :1]).all() and len(np.unique(members[:, 0])) == 2
+
+
+def test_a_step_sampled_vec_env_draws_per_step_and_is_seeded():
+    mixture = MixturePolicy([ObservationPolicy(-0.5), ObservationPolicy(0.3)], [0.5, 0.5], member_ids=[3, 7])
+
+    def members(seed: int) -> list[list[int]]:
+        env = vec_env(lambda: RepeatedGame(length=5), mixture, n_envs=4, opponent_sampling="step")
+        env.seed(seed)
+        env.reset()
+        rows = []
+        for _ in range(10):
+            _, _, _, infos = env.step(np.full((4, 1), 0.5, dtype=np.float32))
+            rows.append([info["opponent_id"] for info in infos])
+        return rows
+
+    rows = np.array(members(0))
+    assert members(0) == rows.tolist() and members(1) != rows.tolist()
+    assert (rows[1:5] != rows[0:4]).any()  # within the first episode of some copy the member changed
+
+
+def test_an_unknown_opponent_sampling_is_refused():
+    with pytest.raises(ValueError, match="Unknown opponent_sampling 'agent': choose one of 'episode', 'step'"):
+        FPOpponentWrapper(hide_and_seek(), "player_0", ConstantPolicy(0.1), opponent_sampling="agent")
+
+
 def test_learner_player_1_multi_step():
     env = FPOpponentWrapper(RepeatedGame(length=3), "player_1", ConstantPolicy(0.25))
     env.reset(seed=0)

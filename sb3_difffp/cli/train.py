@@ -4,14 +4,21 @@ import argparse
 import time
 import warnings
 
+import gymnasium as gym
 import torch as th
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_difffp.algorithms import ALGORITHMS
 from sb3_difffp.cli import progress
+from sb3_difffp.common.argument_checks import check_device
 
 
 def _train(args: argparse.Namespace) -> int:
+    check_device(args.device)
+    try:
+        gym.spec(args.env)
+    except gym.error.Error as error:  # gymnasium's own errors are not ValueErrors: said here in one line
+        raise ValueError(f"--env {args.env!r} is not a registered Gymnasium environment: {error}") from error
     th.set_num_threads(args.threads)
     model_class = ALGORITHMS[args.algo]
     print(f"training {args.algo} on {args.env} for {args.timesteps} steps ({args.threads} torch thread(s))", flush=True)

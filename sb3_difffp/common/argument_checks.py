@@ -1,16 +1,21 @@
 """
 The checks DiffusionQL and QSM make on their input before SB3's constructor sees it, with messages that say what is
 allowed: the SB3 off-policy arguments, the noise schedule, the exploration noise, and the environment's action space
-(:class:`UnsupportedSpaceError`). The experiments check every learner's off-policy arguments with them too.
+(:class:`UnsupportedSpaceError`). Fictitious play and the experiments check every learner's keyword arguments with
+:func:`check_learner_kwargs` before anything is built or written.
 """
 
+import difflib
+import inspect
 from typing import Any
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
 from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
+from sb3_difffp.common.io import quote
 from sb3_difffp.common.validation import is_count, is_int, is_number
 
 
@@ -118,3 +123,81 @@ def check_diffusion_arguments(n_diffusion_steps: Any, beta_schedule: Any) -> Non
     if beta_schedule not in BETA_SCHEDULES:
         raise ValueError(f"Unknown beta_schedule {beta_schedule!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
     make_beta_schedule(beta_schedule, n_diffusion_steps)  # raises on n_diffusion_steps < 1 or a non-integer
+
+
+def learner_parameters(algo_class: type) -> set[str] | None:
+    """
+    The keyword arguments a learner class takes, from the signatures of its constructors (following ``**kwargs`` up
+    to the class that spells them out); None if every constructor takes ``**kwargs``.
+    """
+    names: set[str] = set()
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    for cls in algo_class.__mro__:
+        if "__init__" not in vars(cls):
+            continue
+        parameters = list(inspect.signature(cls.__init__).parameters.values())[1:]  # without self
+        names |= {parameter.name for parameter in parameters if parameter.kind in named}
+        if not any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in parameters):
+            return names
+    return None
+
+
+def check_net_arch(net_arch: Any) -> None:
+    """Refuse a ``net_arch`` with a layer that is not a positive integer (a list, or a dict of lists as SB3 takes)."""
+    if net_arch is None:
+        return
+    layers = [layer for part in net_arch.values() for layer in part] if isinstance(net_arch, dict) else net_arch
+    if not isinstance(layers, (list, tuple)) or not all(is_int(n, 1) for n in layers):
+        raise ValueError(f"policy_kwargs net_arch {quote(net_arch)} must list layer widths, integers >= 1 (e.g. [64, 64]).")
+
+
+def check_device(device: Any) -> None:
+    """Refuse a device torch does not know, before a learner is built on it (torch's own error is a traceback)."""
+    if isinstance(device, th.device) or device == "auto":
+        return
+    try:
+        th.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(
+            f"device {quote(device)} is not a torch device: give 'auto', 'cpu', 'cuda' or 'cuda:<index>' ({error})."
+        ) from error
+
+
+def check_learner_kwargs(algo_class: type, kwargs: dict[str, Any]) -> None:
+    """
+    Refuse keyword arguments of ``algo_class`` that its constructor does not take (naming the closest one it does),
+    the SB3 off-policy arguments no learner can train with (:func:`check_off_policy_arguments`), layer widths below 1
+    and an unknown device, before anything is built. The arguments the caller sets itself (policy, env, seed) are
+    not among them.
+    """
+    allowed = learner_parameters(algo_class)
+    if allowed is not None:
+        allowed -= {"policy", "env", "seed", "_init_setup_model"}
+        for key in kwargs:
+            if key not in allowed:
+                close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
+                hint = f"did you mean {close[0]!r}?" if close else f"it takes {', '.join(sorted(allowed))}."
+                raise ValueError(f"{quote(key)} is not a hyperparameter of {algo_class.__name__}: {hint}")
+    check_off_policy_arguments(**{str(key): value for key, value in kwargs.items()})
+    policy_kwargs = kwargs.get("policy_kwargs") or {}
+    if not isinstance(policy_kwargs, dict):
+        raise ValueError(f"policy_kwargs must be a dict of the policy's arguments, got {quote(policy_kwargs)}.")
+    check_net_arch(policy_kwargs.get("net_arch"))
+    if "device" in kwargs:
+        check_device(kwargs["device"])
+
+
+def check_trains(kwargs: dict[str, Any], timesteps: int | None = None) -> None:
+    """
+    Refuse the learner's arguments of a best response that would never take a gradient step: ``gradient_steps`` 0,
+    or (given its budget of ``timesteps`` environment steps) a ``train_freq`` in steps beyond the budget.
+    """
+    if kwargs.get("gradient_steps") == 0:
+        raise ValueError("gradient_steps 0 never trains the best response: give an integer >= 1, or -1.")
+    train_freq = kwargs.get("train_freq", 1)
+    frequency, unit = train_freq if isinstance(train_freq, tuple) else (train_freq, "step")
+    if timesteps is not None and getattr(unit, "value", unit) == "step" and is_int(frequency) and frequency > timesteps:
+        raise ValueError(
+            f"train_freq {frequency} steps is more than the best response's {timesteps} steps: it would never train; "
+            f"give a train_freq of at most {timesteps} steps."
+        )

@@ -11,6 +11,7 @@ intercepted; the adversary wins only if it intercepts the goal-directed good age
 adversary's failure. mpe2's agents do not collide, so interception is decided here, by distance.
 """
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ EGO, ADVERSARY = "ego", "adversary"
 ACTION_MODES = ("xy", "raw")
 REWARD_MODES = ("shaped", "sparse")
 DECOY_CATCH_MODES = ("failure", "ignore")
+TEAM_MODES = ("joint", "shared")
 RENDER_MODES = ("rgb_array",)
 
 # mpe2's continuous action per agent: [no-op, left, right, down, up] in [0, 1]; the force is (right - left, up - down).
@@ -34,12 +36,23 @@ class MPEAdversaryEnv(ParallelEnv):
     """
     Two players, ``"ego"`` (the team of ``N`` good agents) and ``"adversary"``, on mpe2's simple_adversary.
 
+    **The world**: ``N`` good agents and ``n_landmarks`` landmarks (default ``N``, mpe2's world); ``n_landmarks=3``
+    with ``N=2`` and ``max_cycles=100`` is the world of the paper's public code (a fork of PettingZoo's
+    simple_adversary with its landmark count and episode length changed, its rewards mpe2's).
+
     **Observations** (float32; mpe2's own, all positions relative to the observing agent, nobody sees velocities).
-    Good agent ``agent_i`` sees ``2 + 4N`` values: the true goal (2), the N landmarks (2 each, landmark order),
-    the other agents (2 each: the adversary first, then the other good agents in order). ``"ego"`` observes the
-    concatenation of ``agent_0, ..., agent_{N-1}``: ``N (2 + 4N)`` values, 20 at N = 2, ``agent_i``'s block at
-    ``[i (2 + 4N), (i + 1) (2 + 4N))``. ``"adversary"`` sees ``4N`` values: the N landmarks, then the N good
-    agents (8 at N = 2); it does not observe which landmark is the goal.
+    With ``L = n_landmarks``, good agent ``agent_i`` sees ``d = 2 + 2L + 2N`` values: the true goal (2), the L
+    landmarks (2 each, landmark order), the other agents (2 each: the adversary first, then the other good agents in
+    order). ``"ego"`` observes the concatenation of ``agent_0, ..., agent_{N-1}``: ``N d`` values, 20 at N = L = 2,
+    ``agent_i``'s block at ``[i d, (i + 1) d)``. ``"adversary"`` sees ``2L + 2N`` values: the L landmarks, then the
+    N good agents (8 at N = L = 2); it does not observe which landmark is the goal.
+
+    **The team**: ``team="joint"`` (default): ``"ego"`` is one policy on the joint observation and action of its N
+    agents (the concatenations above). ``team="shared"``: the N good agents share one policy that acts for each from
+    its own observation (parameter sharing, as SuperSuit vectorises a PettingZoo env): ``"ego"`` observes a Box of
+    shape ``(N, d)``, row i agent_i's observation, and acts in a Box of shape ``(N, 2)`` (``(N, 5)`` in raw mode), row i
+    agent_i's action; the game declares it in ``parameter_sharing = {"ego": N}``, and fictitious play learns one
+    policy of one agent's spaces, each agent a slot of the learner's vectorised environment.
 
     **Actions.** ``action_mode="xy"`` (default): 2 values per agent in [-1, 1], the force along x and y, so
     ``"ego"`` acts in Box(-1, 1, (2N,)) as ``[x_0, y_0, x_1, y_1, ...]`` and ``"adversary"`` in Box(-1, 1, (2,)).
@@ -72,7 +85,10 @@ class MPEAdversaryEnv(ParallelEnv):
     agent's distance to it), counted once for the team, plus ``outcome_bonus`` at a win and minus it at a loss.
     ``reward="sparse"``: +1 for a win, -1 for a loss, 0 for a draw, at the last step only.
 
-    :param N: the number of good agents, and of landmarks (>= 1)
+    :param N: the number of good agents (>= 1)
+    :param n_landmarks: the number of landmarks, one of them the goal (>= 1; default ``N``)
+    :param team: ``"joint"`` (one policy on the team's joint observation and action) or ``"shared"`` (one policy
+        shared by the good agents, each acting from its own observation)
     :param max_cycles: the number of steps before a draw (>= 1)
     :param action_mode: ``"xy"`` or ``"raw"`` (see above)
     :param reward: ``"shaped"`` or ``"sparse"``
@@ -102,13 +118,18 @@ class MPEAdversaryEnv(ParallelEnv):
         decoy_catch: str = "failure",
         outcome_bonus: float = 10.0,
         render_mode: str | None = None,
+        n_landmarks: int | None = None,
+        team: str = "joint",
     ):
         check_positive_int("N", N)
+        if n_landmarks is not None:
+            check_positive_int("n_landmarks", n_landmarks)
         check_positive_int("max_cycles", max_cycles)
         for name, value, allowed in (
             ("action_mode", action_mode, ACTION_MODES),
             ("reward", reward, REWARD_MODES),
             ("decoy_catch", decoy_catch, DECOY_CATCH_MODES),
+            ("team", team, TEAM_MODES),
         ):
             if value not in allowed:
                 raise ValueError(f"Unknown {name} {value!r}: choose one of {', '.join(map(repr, allowed))}.")
@@ -125,6 +146,9 @@ class MPEAdversaryEnv(ParallelEnv):
             raise ImportError("MPEAdversaryEnv needs mpe2: pip install 'sb3-difffp[games]'.") from error
 
         self.N = int(N)
+        self.n_landmarks = self.N if n_landmarks is None else int(n_landmarks)
+        self.team = team
+        self.parameter_sharing = {EGO: self.N} if team == "shared" else {}
         self.max_cycles = int(max_cycles)
         self.action_mode = action_mode
         self.reward_mode = reward
@@ -135,24 +159,40 @@ class MPEAdversaryEnv(ParallelEnv):
         self.render_mode = render_mode
         self._env = simple_adversary_v3.parallel_env(N=self.N, continuous_actions=True, render_mode=render_mode)
         self._world = self._env.unwrapped.world
+        self._set_landmarks(self.n_landmarks)
         self._good_agents = [f"agent_{i}" for i in range(self.N)]
         self._adversary_agent = "adversary_0"
 
         self.possible_agents = [EGO, ADVERSARY]
         self.agents: list[str] = []
-        good_obs_dim = 2 + 4 * self.N
+        good_obs_dim = 2 + 2 * self.n_landmarks + 2 * self.N
         per_agent = 2 if action_mode == "xy" else RAW_ACTION_DIM
         low = -1.0 if action_mode == "xy" else 0.0
         # One space object per agent, returned as is by the space methods: PettingZoo requires the same object.
+        ego_obs_shape = (self.N, good_obs_dim) if team == "shared" else (self.N * good_obs_dim,)
+        ego_action_shape = (self.N, per_agent) if team == "shared" else (self.N * per_agent,)
         self.observation_spaces = {
-            EGO: spaces.Box(-np.inf, np.inf, shape=(self.N * good_obs_dim,), dtype=np.float32),
-            ADVERSARY: spaces.Box(-np.inf, np.inf, shape=(4 * self.N,), dtype=np.float32),
+            EGO: spaces.Box(-np.inf, np.inf, shape=ego_obs_shape, dtype=np.float32),
+            ADVERSARY: spaces.Box(-np.inf, np.inf, shape=(2 * self.n_landmarks + 2 * self.N,), dtype=np.float32),
         }
         self.action_spaces = {
-            EGO: spaces.Box(low, 1.0, shape=(self.N * per_agent,), dtype=np.float32),
+            EGO: spaces.Box(low, 1.0, shape=ego_action_shape, dtype=np.float32),
             ADVERSARY: spaces.Box(low, 1.0, shape=(per_agent,), dtype=np.float32),
         }
         self._steps = 0
+
+    def _set_landmarks(self, count: int) -> None:
+        """
+        Give mpe2's world ``count`` landmarks, each made like mpe2's own (its scenario places and colours all of them at
+        every reset, and draws the goal among them; its observations list them all).
+        """
+        landmarks = self._world.landmarks
+        while len(landmarks) > count:
+            landmarks.pop()
+        while len(landmarks) < count:
+            landmark = copy.deepcopy(landmarks[0])
+            landmark.name = f"landmark {len(landmarks)}"
+            landmarks.append(landmark)
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
@@ -227,14 +267,15 @@ class MPEAdversaryEnv(ParallelEnv):
         return None, None
 
     def _observations(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        ego = np.concatenate([observations[agent] for agent in self._good_agents]).astype(np.float32)
+        rows = [observations[agent] for agent in self._good_agents]
+        ego = (np.stack(rows) if self.team == "shared" else np.concatenate(rows)).astype(np.float32)
         return {EGO: ego, ADVERSARY: np.asarray(observations[self._adversary_agent], dtype=np.float32)}
 
     def _check_action(self, action: Any, agent: str) -> np.ndarray:
         space = self.action_spaces[agent]
-        size = space.shape[0]
+        size = int(np.prod(space.shape))
         expected = f"{size} values (action_mode={self.action_mode!r}, action space {space})"
-        return as_env_action(action, agent, size, expected, space.low, space.high, dtype=np.float32)
+        return as_env_action(action, agent, size, expected, space.low.reshape(-1), space.high.reshape(-1), dtype=np.float32)
 
     def _raw(self, action: np.ndarray) -> np.ndarray:
         """One agent's action in mpe2's 5-value layout."""

@@ -18,6 +18,8 @@ A config (``zoo_configs/fp/*.yml``)::
     n_envs: 1
     warm_start: false
     deterministic_members: false   # true: the pools' members play their deterministic actions
+    opponent_sampling: episode     # episode (one member per episode) or step (one drawn before each action)
+    random_prefill: 0              # uniform-random steps that fill a best response's empty replay buffer first
     seeds: [0, 1, 2]
 
 ``hyperparams`` may also be one dict per player (keyed by the game's player names), or ``{zoo: ENV_ID}`` to take
@@ -31,15 +33,11 @@ import copy
 import functools
 import math
 import os
-import random
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
@@ -53,6 +51,9 @@ from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, pre
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
 from sb3_difffp.fictitious_play.meta_solvers import UPDATES, WEIGHTINGS
+from sb3_difffp.fictitious_play.settings import LearnerArgumentError
+from sb3_difffp.fictitious_play.sharing import policy_spaces
+from sb3_difffp.fictitious_play.wrapper import OPPONENT_SAMPLINGS
 from sb3_difffp.store.run_directory import ExperimentDirectory
 
 ALGOS = tuple(ALGORITHMS)
@@ -68,6 +69,8 @@ OPTIONAL_KEYS = {
     "warm_start": False,
     "keep_replay_buffer": False,
     "deterministic_members": False,
+    "opponent_sampling": "episode",
+    "random_prefill": 0,
     "seeds": [0],
     "policy": "MlpPolicy",
 }
@@ -90,6 +93,8 @@ class ExperimentConfig:
     warm_start: bool = False
     keep_replay_buffer: bool = False
     deterministic_members: bool = False
+    opponent_sampling: str = "episode"
+    random_prefill: int = 0
     seeds: list[int] = field(default_factory=lambda: [0])
     policy: str = "MlpPolicy"
     source: str = "<dict>"
@@ -169,6 +174,8 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
     for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
         if not is_int(values[key]) or values[key] < 1:
             raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
+    if not is_int(values["random_prefill"], 0):
+        raise fail("random_prefill", f"must be an integer >= 0 (environment steps), got {values['random_prefill']!r}.")
     for key in ("warm_start", "keep_replay_buffer", "deterministic_members"):
         if not isinstance(values[key], bool):
             raise fail(key, f"must be true or false, got {values[key]!r}.")
@@ -176,6 +183,8 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
         raise fail("weighting", f"is {values['weighting']!r}: choose one of {', '.join(WEIGHTINGS)}.")
     if values["update"] not in UPDATES:
         raise fail("update", f"is {values['update']!r}: choose one of {', '.join(UPDATES)}.")
+    if values["opponent_sampling"] not in OPPONENT_SAMPLINGS:
+        raise fail("opponent_sampling", f"is {values['opponent_sampling']!r}: choose one of {', '.join(OPPONENT_SAMPLINGS)}.")
     seeds = values["seeds"]
     if is_int(seeds):
         seeds = [seeds]
@@ -227,63 +236,13 @@ def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorit
         raw = config.hyperparams.get(player, {}) if set(config.hyperparams) == set(players) else config.hyperparams
         kwargs = preprocess_hyperparams(raw, algo_name, config.source, config.trust_code)
         if isinstance(kwargs.get("action_noise"), ActionNoiseSpec):
-            kwargs["action_noise"] = kwargs["action_noise"].build(int(math.prod(env.action_space(player).shape)))
+            kwargs["action_noise"] = kwargs["action_noise"].build(int(math.prod(policy_spaces(env, player)[1].shape)))
         return kwargs
 
     names = {player: config.algo[player] if isinstance(config.algo, dict) else config.algo for player in players}
     algos = {player: resolve_algo(name, config.source, config.trust_code) for player, name in names.items()}
     env.close()
     return algos, {player: kwargs_for(player) for player in players}
-
-
-class _SpacesEnv(gym.Env):
-    """An environment with a player's spaces that is never stepped: what :func:`check_learners` builds learners on."""
-
-    def __init__(self, observation_space: gym.Space, action_space: gym.Space):
-        self.observation_space = observation_space
-        self.action_space = action_space
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        super().reset(seed=seed)
-        return self.observation_space.sample(), {}
-
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:  # pragma: no cover - never stepped
-        return self.observation_space.sample(), 0.0, True, False, {}
-
-
-def check_learners(config: ExperimentConfig) -> None:
-    """
-    Build each player's learner once, with its hyperparameters, on that player's spaces: a value of the right name but
-    of a wrong type or range fails here, before anything is written, not at the first best response. The global
-    random states are put back as they were, and the learners are thrown away.
-
-    :raises ConfigError: naming the config, the player, the learner and the learner's message
-    """
-    import torch as th
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    algos, algo_kwargs = learner_kwargs(config)
-    game = config.env_fn()()
-    states = random.getstate(), np.random.get_state(), th.get_rng_state()
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for player, algo_class in algos.items():
-                spaces = game.observation_space(player), game.action_space(player)
-                env = DummyVecEnv([functools.partial(_SpacesEnv, *spaces)] * config.n_envs)
-                try:
-                    algo_class(config.policy, env, **{**copy.deepcopy(algo_kwargs[player]), "verbose": 0})
-                except (TypeError, ValueError, AssertionError, KeyError) as error:
-                    raise ConfigError(
-                        f"{config.source}: hyperparams of {player!r} are refused by {algo_class.__name__}: {error}"
-                    ) from error
-                finally:
-                    env.close()
-    finally:
-        random.setstate(states[0])
-        np.random.set_state(states[1])
-        th.set_rng_state(states[2])
-        game.close()
 
 
 def run_experiment(
@@ -305,26 +264,34 @@ def run_experiment(
         config = load_config(config)
     if seeds is not None and not set(seeds) <= set(config.seeds):
         raise ConfigError(f"seeds {sorted(set(seeds) - set(config.seeds))} are not among the config's seeds {config.seeds}.")
-    check_learners(config)
     experiment = ExperimentDirectory(out)
-    stored_path = experiment.config_file
     current = config.as_dict()
+    chosen = config.seeds if seeds is None else seeds
+    # Every check first, the learners built once on the game's spaces, writing nothing: a refused config leaves
+    # nothing behind, and a corrected one starts where it would have.
+    check_stored_config(experiment, config, current)
+    fictitious_play(config, experiment.run(chosen[0]).path, chosen[0], _init_run_folder=False)
     with experiment.config_lock():  # compared and written by one start at a time
-        if stored_path.exists():
-            stored = load_config(stored_path, config.trust_code).as_dict()
-            changed = [key for key in current if key not in ("n_iterations", "seeds") and current[key] != stored[key]]
-            if changed:
-                raise ConfigError(
-                    f"{stored_path} was written by a config with other {changed}: resume with the same config "
-                    "(n_iterations and seeds may grow), or choose another results folder."
-                )
-        write_atomically(stored_path, _yaml().safe_dump(current, sort_keys=False).encode())
+        check_stored_config(experiment, config, current)
+        write_atomically(experiment.config_file, _yaml().safe_dump(current, sort_keys=False).encode())
     folders = []
-    for seed in config.seeds if seeds is None else seeds:
+    for seed in chosen:
         save_dir = experiment.run(seed).path
         fictitious_play(config, save_dir, seed, progress_bar=progress_bar, verbose=verbose).learn()
         folders.append(save_dir)
     return folders
+
+
+def check_stored_config(experiment: ExperimentDirectory, config: ExperimentConfig, current: dict[str, Any]) -> None:
+    """Refuse a config other than the one the results folder was started with (n_iterations and seeds may grow)."""
+    if experiment.config_file.exists():
+        stored = load_config(experiment.config_file, config.trust_code).as_dict()
+        changed = [key for key in current if key not in ("n_iterations", "seeds") and current[key] != stored[key]]
+        if changed:
+            raise ConfigError(
+                f"{experiment.config_file} was written by a config with other {changed}: resume with the same config "
+                "(n_iterations and seeds may grow), or choose another results folder."
+            )
 
 
 def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed: int, **kwargs: Any) -> Any:
@@ -337,21 +304,28 @@ def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed:
     from sb3_difffp.fictitious_play import FictitiousPlay
 
     algos, algo_kwargs = learner_kwargs(config)
-    return FictitiousPlay(
-        config.env_fn(),
-        algos,
-        algo_kwargs,
-        n_iterations=config.n_iterations,
-        br_timesteps=config.br_timesteps,
-        weighting=config.weighting,
-        update=config.update,
-        save_dir=save_dir,
-        seed=seed,
-        eval_episodes=config.eval_episodes,
-        n_envs=config.n_envs,
-        warm_start=config.warm_start,
-        keep_replay_buffer=config.keep_replay_buffer,
-        deterministic_members=config.deterministic_members,
-        policy=config.policy,
-        **kwargs,
-    )
+    try:
+        return FictitiousPlay(
+            config.env_fn(),
+            algos,
+            algo_kwargs,
+            n_iterations=config.n_iterations,
+            br_timesteps=config.br_timesteps,
+            weighting=config.weighting,
+            update=config.update,
+            save_dir=save_dir,
+            seed=seed,
+            eval_episodes=config.eval_episodes,
+            n_envs=config.n_envs,
+            warm_start=config.warm_start,
+            keep_replay_buffer=config.keep_replay_buffer,
+            deterministic_members=config.deterministic_members,
+            opponent_sampling=config.opponent_sampling,
+            random_prefill=config.random_prefill,
+            policy=config.policy,
+            **kwargs,
+        )
+    except LearnerArgumentError as error:  # said of the config's hyperparams, where the user fixes them
+        raise ConfigError(
+            f"{config.source}: hyperparams of {error.agent!r} are refused by {error.learner.__name__}: {error.reason}"
+        ) from error

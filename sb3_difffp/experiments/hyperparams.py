@@ -7,8 +7,6 @@ rl-zoo3's action noise, and every key checked against the learner's constructor.
 
 import ast
 import copy
-import difflib
-import inspect
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,7 +16,7 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import algorithm_class, hyperparams_path
-from sb3_difffp.common.argument_checks import check_off_policy_arguments
+from sb3_difffp.common.argument_checks import check_learner_kwargs, check_trains
 from sb3_difffp.common.io import quote
 from sb3_difffp.common.validation import is_number
 
@@ -90,61 +88,20 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str, t
     return kwargs
 
 
-def learner_parameters(algo_class: type) -> set[str] | None:
-    """
-    The keyword arguments a learner class takes, from the signatures of its constructors (following ``**kwargs`` up
-    to the class that spells them out); None if every constructor takes ``**kwargs``.
-    """
-    names: set[str] = set()
-    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-    for cls in algo_class.__mro__:
-        if "__init__" not in vars(cls):
-            continue
-        parameters = list(inspect.signature(cls.__init__).parameters.values())[1:]  # without self
-        names |= {parameter.name for parameter in parameters if parameter.kind in named}
-        if not any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in parameters):
-            return names
-    return None
-
-
 def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str, trust_code: bool = False) -> None:
     """
-    Refuse a learner's keyword arguments that its constructor does not take (naming the closest one it does), and the
-    SB3 off-policy arguments no learner can train with (``batch_size``, ``gamma``, ``tau``, ... of
-    :func:`~sb3_difffp.common.argument_checks.check_off_policy_arguments`), before anything is built.
+    Refuse a learner's keyword arguments that its constructor does not take, or that no learner can train with
+    (:func:`~sb3_difffp.common.argument_checks.check_learner_kwargs`), and a ``gradient_steps`` of 0 (a best response
+    must learn), before anything is built.
 
     :raises ConfigError: naming ``where``, the key and what is allowed
     """
     algo_class = resolve_algo(algo, where, trust_code)
-    allowed = learner_parameters(algo_class)
-    if allowed is not None:
-        allowed -= {"policy", "env", "seed", "_init_setup_model"}
-        for key in kwargs:
-            if key not in allowed:
-                close = difflib.get_close_matches(key, sorted(allowed), n=1)
-                hint = f"did you mean {close[0]!r}?" if close else f"it takes {', '.join(sorted(allowed))}."
-                raise ConfigError(f"{where}: {key!r} is not a hyperparameter of {algo_class.__name__}: {hint}")
     try:
-        check_off_policy_arguments(**kwargs)
+        check_learner_kwargs(algo_class, kwargs)
+        check_trains(kwargs)
     except ValueError as error:
         raise ConfigError(f"{where}: {error}") from error
-    # A best response must learn: a config that never takes a gradient step trains nothing, silently.
-    if kwargs.get("gradient_steps") == 0:
-        raise ConfigError(f"{where}: gradient_steps 0 never trains the best response: give an integer >= 1, or -1.")
-    check_net_arch((kwargs.get("policy_kwargs") or {}).get("net_arch"), where)
-
-
-def check_net_arch(net_arch: Any, where: str) -> None:
-    """Refuse a ``net_arch`` with a layer that is not a positive integer (a list, or a dict of lists as SB3 takes)."""
-    if net_arch is None:
-        return
-    layers = [layer for part in net_arch.values() for layer in part] if isinstance(net_arch, dict) else net_arch
-    if not isinstance(layers, (list, tuple)) or not all(
-        isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in layers
-    ):
-        raise ConfigError(
-            f"{where}: policy_kwargs net_arch {quote(net_arch)} must list layer widths, integers >= 1 (e.g. [64, 64])."
-        )
 
 
 def policy_kwargs_names() -> dict[str, Any]:

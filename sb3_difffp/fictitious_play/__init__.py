@@ -10,6 +10,7 @@ from sb3_difffp.fictitious_play.meta_solvers import WEIGHTING_RULES, WEIGHTINGS,
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.sharing import SharedPolicyVecEnv
 from sb3_difffp.fictitious_play.trainer import FictitiousPlay
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, FPOpponentWrapper
 
@@ -25,6 +26,7 @@ __all__ = [
     "MixturePolicy",
     "PayoffTable",
     "PlayerImprovement",
+    "SharedPolicyVecEnv",
     "expected_return",
     "fp_weights",
     "matrix_fictitious_play",

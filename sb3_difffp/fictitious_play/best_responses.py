@@ -56,6 +56,8 @@ def best_response_job(fp: "FictitiousPlay", agent: str, k: int, opponent_best_re
         save_state=bool(fp.warm_start),
         keep_replay_buffer=bool(fp.keep_replay_buffer),
         deterministic_opponent=fp.deterministic_members,
+        opponent_sampling=fp.opponent_sampling,
+        random_prefill=fp.random_prefill,
     )
     # The player's best response of the iteration before, whatever the pool holds now: a run stopped after its pools
     # took iteration k's members resumes iteration k, and must start from the same member as the first time.

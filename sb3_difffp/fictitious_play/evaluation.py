@@ -6,6 +6,7 @@ the weights, ``sum_j w_j f(., m_j)``, every pairing of members on the same evalu
 scored with one seed see the same games.
 """
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -15,6 +16,25 @@ from pettingzoo import ParallelEnv
 from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.seeding import episode_seed
+from sb3_difffp.fictitious_play.sharing import as_rows, from_rows, rows_per_observation, shared_slots
+
+
+def finite_rewards(rewards: dict[str, Any], step: int) -> dict[str, Any]:
+    """
+    ``rewards`` as the game gave them at ``step`` of an episode (1-based), refused where one is not a finite number:
+    one NaN would make every return, payoff and exploitability after it NaN without a word.
+    """
+    for agent, reward in rewards.items():
+        try:
+            finite = math.isfinite(float(reward))
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            raise ValueError(
+                f"The game gave player {agent!r} a reward of {reward!r} at step {step} of an episode: rewards must be "
+                "finite numbers."
+            )
+    return rewards
 
 
 def play_episodes(
@@ -68,10 +88,12 @@ def play_games(
     rng = np.random.default_rng(seed)
     observations = [env.reset(seed=episode_seed(seed, e))[0] for e, env in enumerate(envs)]
     returns = {agent: np.zeros(n_episodes) for agent in agents}
+    steps = [0] * n_episodes
     outcomes = {agent: np.full(n_episodes, "", dtype=object) for agent in agents}
     strategies = {agent: MixturePolicy.of(policies[agent]) for agent in agents}
     modes = {agent: bool(deterministic[agent] if isinstance(deterministic, Mapping) else deterministic) for agent in agents}
     members = {agent: strategy.start_episodes(n_episodes, rng) for agent, strategy in strategies.items()}
+    slots = {agent: shared_slots(envs[0], agent) for agent in agents}
     while True:
         live = [e for e, env in enumerate(envs) if env.agents]
         if not live:
@@ -81,13 +103,16 @@ def play_games(
             rows = [e for e in live if agent in envs[e].agents]
             if not rows:
                 continue
-            batch = np.stack([observations[e][agent] for e in rows])
-            batch_actions = strategies[agent].act_episodes(members[agent][rows], batch, rng, deterministic=modes[agent])
-            for e, action in zip(rows, batch_actions):
+            # A team sharing one policy acts from its agents' rows, every row with the member of its episode.
+            batch = as_rows(np.stack([observations[e][agent] for e in rows]), slots[agent])
+            row_members = np.repeat(members[agent][rows], rows_per_observation(slots[agent]))
+            batch_actions = strategies[agent].act_episodes(row_members, batch, rng, deterministic=modes[agent])
+            for e, action in zip(rows, from_rows(batch_actions, len(rows), slots[agent])):
                 actions[e][agent] = action
         for e in live:
             observations[e], rewards, _, _, infos = envs[e].step(actions[e])
-            for agent, reward in rewards.items():
+            steps[e] += 1
+            for agent, reward in finite_rewards(rewards, steps[e]).items():
                 returns[agent][e] += float(reward)
             for agent, info in infos.items():
                 if agent in outcomes and isinstance(info, dict) and "outcome" in info:

@@ -25,11 +25,13 @@ from typing import Any
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import DamagedFileError, parse_json, write_json_atomically
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.sharing import SharedPolicyVecEnv, shared_slots
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
 from sb3_difffp.store.inert import CheckpointIntegrityError, is_digest
 from sb3_difffp.store.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
@@ -75,6 +77,9 @@ class BestResponseJob:
         digests); None: fresh optimizers and an empty buffer
     :param deterministic_opponent: the opponent's members play their deterministic actions (``deterministic_members``
         of the run)
+    :param opponent_sampling: when the opponent draws its member: ``"episode"`` or ``"step"`` (the run's)
+    :param random_prefill: uniform-random steps against the opponent that fill an empty replay buffer before the
+        learner's own steps (:func:`prefill_replay_buffer`); 0: none
     """
 
     env_fn: Callable[[], ParallelEnv]
@@ -96,14 +101,28 @@ class BestResponseJob:
     keep_replay_buffer: bool = False
     warm_start_state: tuple[Path, dict[str, str]] | None = None
     deterministic_opponent: bool = False
+    opponent_sampling: str = "episode"
+    random_prefill: int = 0
 
-    def environment(self) -> FPOpponentVecEnv:
-        """The learner's vectorised environment against the opponent pool as it is on disk."""
+    def environment(self) -> VecEnv:
+        """
+        The learner's vectorised environment against the opponent pool as it is on disk: one slot per game copy, or
+        one per agent of a team that shares the learner's policy
+        (:class:`~sb3_difffp.fictitious_play.sharing.SharedPolicyVecEnv`).
+        """
         pool = CheckpointPool.load(self.opponent_pool, trust_classes=self.trust_classes)
         opponent = (
             pool if self.opponent_best_responses is None else pool.mixture(n_best_responses=self.opponent_best_responses)
         )
-        return FPOpponentVecEnv([self.env_fn] * self.n_envs, self.agent, opponent, self.deterministic_opponent)
+        env = FPOpponentVecEnv(
+            [self.env_fn] * self.n_envs,
+            self.agent,
+            opponent,
+            self.deterministic_opponent,
+            opponent_sampling=self.opponent_sampling,
+        )
+        slots = shared_slots(env.fp_envs[0].env, self.agent)
+        return env if slots is None else SharedPolicyVecEnv(env, slots)
 
     @property
     def record_path(self) -> Path:
@@ -220,9 +239,26 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         if job.warm_start_state is not None:
             directory, files = job.warm_start_state
             load_learner_state(model, directory, files, str(directory / KEPT_STATE_RECORD))
+        if job.random_prefill and model.replay_buffer.size() == 0:  # a kept buffer holds its prefill already
+            prefill_replay_buffer(model, job.random_prefill)
         model.learn(job.timesteps)
         job.save_trained(model, opponent_hashes)
         return model
+
+
+def prefill_replay_buffer(model: OffPolicyAlgorithm, steps: int) -> None:
+    """
+    Fill ``model``'s replay buffer with ``steps`` transitions of uniform-random actions in its environment, taking no
+    gradient step: SB3's own warm-up (it samples the action space until ``learning_starts`` steps), run alone. The
+    learner's step counters start again at 0 in the ``learn`` that follows, so its schedules and its own
+    ``learning_starts`` are those of a learner handed a filled buffer.
+    """
+    learning_starts = model.learning_starts
+    model.learning_starts = steps  # SB3 trains only once more than learning_starts steps are done: never, here
+    try:
+        model.learn(steps)
+    finally:
+        model.learning_starts = learning_starts
 
 
 def load_warm_start(

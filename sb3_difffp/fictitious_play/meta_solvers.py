@@ -70,9 +70,14 @@ def uses_payoffs(weighting: object) -> bool:
 
 
 def check_weighting(weighting: object) -> None:
-    """Refuse a weighting that is neither a name of :data:`WEIGHTINGS` nor a callable ``alpha(k)``, naming the choices."""
+    """
+    Refuse a weighting that is neither a name of :data:`WEIGHTINGS` nor a callable ``alpha(k)``, naming the choices,
+    and a callable whose first rates ``alpha_1 .. alpha_3`` are not numbers in (0, 1] (before a run writes anything).
+    """
     if not uses_payoffs(weighting):
         resolve_weighting(weighting)  # type: ignore[arg-type]
+        for k in (1, 2, 3):
+            mixing_rate(weighting, k)  # type: ignore[arg-type]
 
 
 UPDATES = ("simultaneous", "alternating")

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 from sb3_difffp.fictitious_play.meta_solvers import meta_solver, uses_payoffs
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.settings import run_settings
+from sb3_difffp.fictitious_play.settings import SETTINGS_ADDED_LATER, run_settings
 from sb3_difffp.store.checks import check_missing_pool, check_progress, check_settings
 
 if TYPE_CHECKING:
@@ -28,6 +28,8 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
     stored = fp.run_dir.read_run()
     history = fp.run_dir.read_history()
     if stored is not None:
+        if isinstance(stored.get("fingerprint"), dict):  # a run made before a setting existed was made at its default
+            stored["fingerprint"] = {**SETTINGS_ADDED_LATER, **stored["fingerprint"]}
         check_settings(fp.run_dir, stored, settings)
     fp.payoffs = PayoffTable.open(fp.run_dir.payoffs_file, fp.agents, fp.eval_episodes, fp.seed, fp.deterministic_members)
     existing = {agent: _load_pool(fp, agent) for agent in fp.agents if fp.run_dir.has_pool(agent)}

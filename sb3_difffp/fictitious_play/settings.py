@@ -3,19 +3,26 @@ The settings of a fictitious-play run: their checks, made before anything is wri
 of them (the run's identity and the fingerprint of every setting that decides its results).
 """
 
+import copy
+import functools
 import warnings
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
+import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_difffp.common.argument_checks import check_learner_kwargs, check_trains
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.common.predict import global_rngs_preserved
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.executors import check_executor, is_off_policy_class
 from sb3_difffp.fictitious_play.exploitability import ExactGame
 from sb3_difffp.fictitious_play.meta_solvers import check_update, check_weighting, uses_payoffs
+from sb3_difffp.fictitious_play.sharing import policy_spaces
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 from sb3_difffp.store.fingerprint import as_stored, stable
 
@@ -27,17 +34,24 @@ def inspect_game(
     env_fn: Callable[[], ParallelEnv], weighting: Any
 ) -> tuple[list[str], dict[str, spaces.Space], dict[str, spaces.Space], ExactGame | None]:
     """
-    The players of the game ``env_fn`` builds, their observation and action spaces, and the game itself if it has
+    The players of the game ``env_fn`` builds, their policies' observation and action spaces (one agent's, for a team
+    that shares its policy: :mod:`~sb3_difffp.fictitious_play.sharing`), and the game itself if it has
     an exact analysis (kept open for it); refuses a game that is not a two-player Box game, an unknown weighting,
     and a weighting that needs a zero-sum game on a game that says it is not one.
     """
     env = env_fn()
     agents = list(getattr(env, "possible_agents", []))
     check_two_player_env(env, agents[0] if agents else "")
-    observation_spaces = {agent: env.observation_space(agent) for agent in agents}
-    action_spaces = {agent: env.action_space(agent) for agent in agents}
     exact = env if isinstance(env, ExactGame) else None
-    check_weighting(weighting)  # refuses an unknown rule now
+    try:
+        check_observations(env, {agent: env.observation_space(agent) for agent in agents})
+    except Exception:
+        env.close()
+        raise
+    # What each player's policy sees and does: one agent's rows where a team shares it (parameter sharing).
+    observation_spaces = {agent: policy_spaces(env, agent)[0] for agent in agents}
+    action_spaces = {agent: policy_spaces(env, agent)[1] for agent in agents}
+    check_weighting(weighting)  # refuses an unknown rule, or a callable whose first rates are not in (0, 1], now
     if uses_payoffs(weighting) and getattr(getattr(env, "unwrapped", env), "zero_sum", None) is False:
         env.close()
         raise ValueError(
@@ -47,6 +61,92 @@ def inspect_game(
     if exact is None:
         env.close()
     return agents, observation_spaces, action_spaces, exact
+
+
+def check_observations(env: ParallelEnv, observation_spaces: dict[str, spaces.Space]) -> None:
+    """
+    Reset the game once and refuse observations that are not of their player's declared shape: a learner's buffer is
+    made for the declared one, and the first best response would fail deep inside it.
+    """
+    observations, _ = env.reset(seed=0)
+    for agent, space in observation_spaces.items():
+        shape = np.shape(observations.get(agent)) if isinstance(observations, dict) else None
+        if shape != space.shape:
+            raise ValueError(
+                f"Player {agent!r} observes arrays of shape {shape} where its observation_space declares {space.shape}: "
+                "make the game's observation_space(agent) describe what reset and step return."
+            )
+
+
+class LearnerArgumentError(ValueError):
+    """A player's learner refuses its keyword arguments: :attr:`agent`, :attr:`learner` (its class) and :attr:`reason`."""
+
+    def __init__(self, agent: str, learner: type, reason: str, argument: str = "algo_kwargs"):
+        super().__init__(f"{argument} of {agent!r} are refused by {learner.__name__}: {reason}")
+        self.agent, self.learner, self.reason = agent, learner, reason
+
+
+class _SpacesEnv(gym.Env):
+    """An environment with a player's spaces that is never stepped: what :func:`check_learners` builds learners on."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space):
+        self.observation_space = observation_space
+        self.action_space = action_space
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:  # pragma: no cover - never stepped
+        return self.observation_space.sample(), 0.0, True, False, {}
+
+
+def check_learners(
+    algos: dict[str, type[BaseAlgorithm]],
+    algo_kwargs: dict[str, dict[str, Any]],
+    policy: str | type,
+    policy_spaces: tuple[dict[str, spaces.Space], dict[str, spaces.Space]],
+    n_envs: int,
+    br_timesteps: Any,
+    reference: tuple[type[BaseAlgorithm] | None, dict[str, Any] | None, Any] = (None, None, None),
+) -> None:
+    """
+    Build each player's learner once, with its keyword arguments, on that player's spaces: a value of the right name
+    but of a wrong type or range fails here, before anything is written, not at the first best response. The keyword
+    arguments are checked first (:func:`~sb3_difffp.common.argument_checks.check_learner_kwargs`, and a best response
+    must train within its first budget of ``br_timesteps``), and so is the ``reference`` scorer's (its class, keyword
+    arguments and budget, where there is one). The global random states are left as they were, and the learners are
+    thrown away.
+
+    :raises LearnerArgumentError: naming the player, the learner and what it refused
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    observation_spaces, action_spaces = policy_spaces
+    timesteps = budget(None, br_timesteps, 0)
+    learners = [(agent, algo_class, algo_kwargs[agent], timesteps, "algo_kwargs") for agent, algo_class in algos.items()]
+    reference_learner, reference_kwargs, reference_timesteps = reference
+    if reference_learner is not None:
+        timesteps = budget(reference_timesteps, br_timesteps, 0)
+        learners += [
+            (agent, reference_learner, dict(reference_kwargs or {}), timesteps, "reference_kwargs") for agent in algos
+        ]
+    for agent, algo_class, kwargs, timesteps, argument in learners:
+        try:
+            check_learner_kwargs(algo_class, kwargs)
+            check_trains(kwargs, timesteps)
+        except ValueError as error:
+            raise LearnerArgumentError(agent, algo_class, str(error), argument) from error
+        env = DummyVecEnv([functools.partial(_SpacesEnv, observation_spaces[agent], action_spaces[agent])] * n_envs)
+        try:
+            with global_rngs_preserved(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                algo_class(policy, env, **{**copy.deepcopy(kwargs), "verbose": 0})
+        except (TypeError, ValueError, AssertionError, KeyError, RuntimeError) as error:
+            reason = " ".join(str(error).split()) or type(error).__name__
+            raise LearnerArgumentError(agent, algo_class, reason, argument) from error
+        finally:
+            env.close()
 
 
 def per_agent(value: Any, name: str, agents: list[str]) -> dict[str, Any]:
@@ -83,6 +183,7 @@ def check_arguments(
     reference_learner: Any,
     reference_timesteps: Any,
     executor: Any,
+    random_prefill: Any = 0,
 ) -> None:
     """Refuse a bad argument of :class:`~sb3_difffp.fictitious_play.FictitiousPlay`, saying what is allowed."""
     for name, value, minimum in (
@@ -90,6 +191,7 @@ def check_arguments(
         ("n_iterations", n_iterations, 0),
         ("eval_episodes", eval_episodes, 1),
         ("n_envs", n_envs, 1),
+        ("random_prefill", random_prefill, 0),
     ):
         if not is_int(value, minimum):
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
@@ -134,6 +236,10 @@ def check_score_arguments(learner: Any, n: Any, done: int, episodes: Any, timest
     return int(n)
 
 
+SETTINGS_ADDED_LATER = {"opponent_sampling": "episode", "random_prefill": 0}
+"""Settings of the fingerprint that earlier run folders do not record, with the value those runs had: their default."""
+
+
 def run_settings(fp: "FictitiousPlay") -> dict[str, Any]:
     """What ``run.json`` holds: the run's identity (compared one by one) and the fingerprint."""
     return {
@@ -168,5 +274,7 @@ def fingerprint(fp: "FictitiousPlay") -> dict[str, Any]:
             "reference_timesteps": stable(fp.reference_timesteps),
             "update": fp.update,
             "deterministic_members": fp.deterministic_members,
+            "opponent_sampling": fp.opponent_sampling,
+            "random_prefill": fp.random_prefill,
         }
     )

@@ -16,7 +16,6 @@ as it completes, so :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks 
 process writes a folder at a time (its lock), and a folder whose files disagree with the run's settings is refused.
 """
 
-import functools
 import os
 import time
 from collections.abc import Callable
@@ -47,23 +46,21 @@ from sb3_difffp.fictitious_play.opening import open_run
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.scoring import reference_record, score_profile, scorer
-from sb3_difffp.fictitious_play.settings import budget, check_arguments, fingerprint, inspect_game, per_agent, warn_warm_start
+from sb3_difffp.fictitious_play.settings import (
+    budget,
+    check_arguments,
+    check_learners,
+    fingerprint,
+    inspect_game,
+    per_agent,
+    warn_warm_start,
+)
+from sb3_difffp.fictitious_play.wrapper import check_opponent_sampling
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
-from sb3_difffp.store.run_directory import RunDirectory
+from sb3_difffp.store.run_directory import RunDirectory, holding_the_lock
 
 __all__ = ["FictitiousPlay"]
-
-
-def holding_the_lock(method: Callable[..., Any]) -> Callable[..., Any]:
-    """A method that writes the run folder: it holds the folder's lock (reentrant) while it runs."""
-
-    @functools.wraps(method)
-    def locked(self: "FictitiousPlay", *args: Any, **kwargs: Any) -> Any:
-        with self.run_dir.lock():
-            return method(self, *args, **kwargs)
-
-    return locked
 
 
 class FictitiousPlay:
@@ -99,6 +96,14 @@ class FictitiousPlay:
         wherever they act, as opponents of a best response and in every evaluation, so that an average strategy is a
         mixture of pure strategies and its randomness is the weights' alone (PSRO's view; ``"nash"`` weights then mix
         the members exactly as the meta-game says). Default: each member plays its own stochastic policy
+    :param opponent_sampling: when, while a best response trains, the opponent's average strategy draws the member
+        that plays: ``"episode"`` (one member per episode, the mixture played as a behaviour strategy) or ``"step"``
+        (a member drawn again before each of its actions, as the paper's public code plays it). Evaluations and the
+        exploitability always play one member per episode
+    :param random_prefill: uniform-random steps that fill a best response's empty replay buffer before it learns
+        (against its opponent, no gradient step, not counted in ``br_timesteps``); with ``keep_replay_buffer`` only
+        each player's first best response takes them, and the later ones keep them: the continuing learner of the
+        paper's public code, whose buffer is filled with random steps once
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
@@ -113,6 +118,9 @@ class FictitiousPlay:
     :param executor: ``"local"`` trains the two best responses of an iteration one after the other in this process;
         ``"ray"`` as two parallel Ray tasks (``save_dir`` must then be a path every Ray worker reads and writes)
     :param ray_address: the Ray cluster to use with ``executor="ray"`` (default: ``RAY_ADDRESS``, else a local Ray)
+    :param _init_run_folder: open (or create) ``save_dir`` now, as SB3's ``_init_setup_model`` builds the model; with
+        False every check is made and nothing is written until :meth:`learn` (how ``sb3-difffp fp`` checks a config
+        before it writes ``config.yml``)
     """
 
     def __init__(
@@ -131,6 +139,8 @@ class FictitiousPlay:
         warm_start: bool = False,
         keep_replay_buffer: bool = False,
         deterministic_members: bool = False,
+        opponent_sampling: str = "episode",
+        random_prefill: int = 0,
         policy: str | type = "MlpPolicy",
         torch_threads: int | None = 1,
         progress_bar: bool = False,
@@ -141,6 +151,7 @@ class FictitiousPlay:
         verbose: int = 0,
         executor: str = "local",
         ray_address: str | None = None,
+        _init_run_folder: bool = True,
     ):
         self.env_fn = env_fn
         self.agents, self.observation_spaces, self.action_spaces, self._exact = inspect_game(env_fn, weighting)
@@ -161,6 +172,16 @@ class FictitiousPlay:
             reference_learner,
             reference_timesteps,
             executor,
+            random_prefill,
+        )
+        check_learners(
+            self.algos,
+            self.algo_kwargs,
+            policy,
+            (self.observation_spaces, self.action_spaces),
+            int(n_envs),
+            br_timesteps,
+            (reference_learner, reference_kwargs, reference_timesteps),
         )
         warn_warm_start(self.algos.values(), warm_start)
 
@@ -175,6 +196,8 @@ class FictitiousPlay:
         self.warm_start = warm_start
         self.keep_replay_buffer = keep_replay_buffer
         self.deterministic_members = bool(deterministic_members)
+        self.opponent_sampling = check_opponent_sampling(opponent_sampling)
+        self.random_prefill = int(random_prefill)
         self.policy = policy
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
@@ -191,8 +214,9 @@ class FictitiousPlay:
         self.payoffs: PayoffTable
         self.pools: dict[str, CheckpointPool] = {}
         self.history: list[dict[str, Any]] = []
-        with self.run_dir.lock():
-            self.pools, self.history = open_run(self)
+        if _init_run_folder:
+            with self.run_dir.lock():
+                self.pools, self.history = open_run(self)
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
@@ -203,7 +227,8 @@ class FictitiousPlay:
     def _reopen(self) -> None:
         """Under the lock: read the folder again (another process may have written it since), with its checks."""
         pools, history = open_run(self)
-        if history != self.history or any(pools[agent].members != self.pools[agent].members for agent in self.agents):
+        changed = any(pools[agent].members != self.pools.get(agent, pools[agent]).members for agent in self.agents)
+        if not self.pools or history != self.history or changed:
             self.pools, self.history = pools, history
         else:  # the same pools, with their loaded members: they solve "nash" weights from the table read now
             for pool in self.pools.values():

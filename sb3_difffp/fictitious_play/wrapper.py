@@ -7,13 +7,18 @@ average strategy are its environment, the learner is SB3's own:
 
 - the opponent (a :class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`, a
   :class:`~sb3_difffp.fictitious_play.mixture.MixturePolicy`, an SB3 model, or any object with SB3's
-  ``predict``, all taken as a MixturePolicy by :func:`as_opponent`) plays ONE member PER EPISODE, drawn with
+  ``predict``, all taken as a MixturePolicy by :func:`as_opponent`) plays ONE member PER EPISODE (or, with
+  ``opponent_sampling="step"``, one member per step, drawn again before each of its actions), drawn with
   probability equal to its mixture weight from the wrapper's ``np_random``; its own sampling is seeded from
   ``np_random`` too, with torch's global RNG left untouched, so the environment is deterministic given its seed
   (gymnasium's step-determinism check, run by SB3's ``check_env``, fails otherwise);
 - terminal transitions are reported as terminal (``terminated``), truncations as truncations, so the learner's
   critic stops bootstrapping where the game ends;
-- ``info["opponent_id"]`` names the member played this episode.
+- ``info["opponent_id"]`` names the member played this episode (with ``"step"``: at this step).
+
+Drawing per episode plays the average strategy as a behaviour strategy of the mixture (Eq. 2's sampling); drawing
+per step mixes the members' actions state by state instead, which is another strategy in a sequential game (the
+paper's public code draws that way).
 
 :class:`FPOpponentVecEnv` runs n such environments and batches the opponent's inference across them: at each
 step the rows are grouped by the member they drew, and each member runs one forward pass for its rows, instead
@@ -30,9 +35,23 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_difffp.fictitious_play.evaluation import finite_rewards
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.seeding import draw_seed, game_seed
+from sb3_difffp.fictitious_play.sharing import as_rows, check_parameter_sharing, from_rows, shared_slots
+
+OPPONENT_SAMPLINGS = ("episode", "step")
+"""When the opponent draws the member it plays: at each episode's start (the default) or before each of its actions."""
+
+
+def check_opponent_sampling(opponent_sampling: Any) -> str:
+    """Refuse an opponent sampling other than those of :data:`OPPONENT_SAMPLINGS`, naming them."""
+    if opponent_sampling not in OPPONENT_SAMPLINGS:
+        raise ValueError(
+            f"Unknown opponent_sampling {opponent_sampling!r}: choose one of {', '.join(map(repr, OPPONENT_SAMPLINGS))}."
+        )
+    return opponent_sampling
 
 
 def as_opponent(opponent: Any) -> MixturePolicy:
@@ -71,6 +90,13 @@ def check_two_player_env(env: ParallelEnv, learner: str) -> str:
                 raise ValueError(
                     f"Player {agent!r} has a {type(space).__name__} {kind} space: the two-player protocol needs Box spaces."
                 )
+        action_space = env.action_space(agent)
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError(
+                f"Player {agent!r} has an unbounded action space {action_space}: the learners sample actions in a "
+                "bounded box; give the game finite action bounds (gymnasium's RescaleAction does it for an env)."
+            )
+    check_parameter_sharing(env)
     return agents[1] if agents[0] == learner else agents[0]
 
 
@@ -83,27 +109,43 @@ class FPOpponentWrapper(gym.Env):
     :param opponent: a CheckpointPool, a MixturePolicy, an SB3 model, or any object with SB3's ``predict``; it is
         queried only through ``predict``, in its own action space
     :param deterministic_opponent: passed to the opponent's ``predict``
+    :param opponent_sampling: ``"episode"`` (one member per episode) or ``"step"`` (one drawn before each action)
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
 
-    def __init__(self, env: ParallelEnv, learner: str, opponent: Any, deterministic_opponent: bool = False):
+    def __init__(
+        self,
+        env: ParallelEnv,
+        learner: str,
+        opponent: Any,
+        deterministic_opponent: bool = False,
+        opponent_sampling: str = "episode",
+    ):
         self.env = env
         self.learner = learner
         self.opponent_agent = check_two_player_env(env, learner)
         self.opponent = as_opponent(opponent)
         self.deterministic_opponent = deterministic_opponent
+        self.opponent_sampling = check_opponent_sampling(opponent_sampling)
+        self.opponent_slots = shared_slots(env, self.opponent_agent)  # None: the opponent is one agent
         self.observation_space = env.observation_space(learner)
         self.action_space = env.action_space(learner)
         self.render_mode = getattr(env, "render_mode", None)
         self._member_id = int(self.opponent.member_ids[0])
         self._observations: dict[str, np.ndarray] = {}
         self._pending_opponent_action: np.ndarray | None = None
+        self._steps = 0  # of the current episode, for the error that names a NaN reward's step
 
     @property
     def opponent_id(self) -> int:
-        """The id of the member the opponent plays in the current episode."""
+        """The id of the member the opponent plays in the current episode (with ``"step"``: at the current step)."""
         return self._member_id
+
+    def draw_step_member(self) -> None:
+        """With ``opponent_sampling="step"``: draw the member of the opponent's next action (else keep the episode's)."""
+        if self.opponent_sampling == "step":
+            self._member_id = int(self.opponent.draw(1, self.np_random)[0])
 
     def opponent_observation(self) -> np.ndarray:
         """What the opponent sees now."""
@@ -113,6 +155,7 @@ class FPOpponentWrapper(gym.Env):
         super().reset(seed=seed)
         # The game and the opponent's draw both come from np_random: one seed fixes the whole sequence of episodes.
         self._observations, infos = self.env.reset(seed=game_seed(self.np_random), options=options)
+        self._steps = 0
         self._member_id = int(self.opponent.draw(1, self.np_random)[0])
         info = dict(infos.get(self.learner, {}))
         info["opponent_id"] = self.opponent_id
@@ -126,15 +169,19 @@ class FPOpponentWrapper(gym.Env):
         actions = {self.learner: np.asarray(action, dtype=self.action_space.dtype)}
         if self.opponent_agent in self.env.agents:
             if self._pending_opponent_action is None:
-                observation = self.opponent_observation()[None]
+                self.draw_step_member()
+                # A team sharing one policy acts from its agents' rows, all with the member of the episode.
+                observation = as_rows(self.opponent_observation()[None], self.opponent_slots)
                 seed = draw_seed(self.np_random)
                 action = self.opponent.predict_member(self._member_id, observation, seed, self.deterministic_opponent)
-                opponent_action = action[0]
+                opponent_action = from_rows(action, 1, self.opponent_slots)[0]
             else:
                 opponent_action = self._pending_opponent_action
             actions[self.opponent_agent] = opponent_action
         self._pending_opponent_action = None
         self._observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        self._steps += 1
+        finite_rewards(rewards, self._steps)
         info = dict(infos.get(self.learner, {}))
         info["opponent_id"] = self.opponent_id
         terminated = bool(terminations.get(self.learner, False))
@@ -171,6 +218,7 @@ class FPOpponentVecEnv(DummyVecEnv):
     :param opponent: as for :class:`FPOpponentWrapper`, shared by every copy
     :param deterministic_opponent: passed to the opponent's ``predict``
     :param monitor: wrap each copy in SB3's ``Monitor`` (episode returns for the logger)
+    :param opponent_sampling: ``"episode"`` or ``"step"``, as for :class:`FPOpponentWrapper`
     """
 
     def __init__(
@@ -180,9 +228,12 @@ class FPOpponentVecEnv(DummyVecEnv):
         opponent: Any,
         deterministic_opponent: bool = False,
         monitor: bool = True,
+        opponent_sampling: str = "episode",
     ):
         self.opponent = as_opponent(opponent)
-        self.fp_envs = [FPOpponentWrapper(make(), learner, self.opponent, deterministic_opponent) for make in env_fns]
+        self.fp_envs = [
+            FPOpponentWrapper(make(), learner, self.opponent, deterministic_opponent, opponent_sampling) for make in env_fns
+        ]
         # DummyVecEnv refuses a repeated env instance, but each copy here is a new wrapper: check the games themselves.
         if len({id(env.env) for env in self.fp_envs}) != len(self.fp_envs):
             raise ValueError(
@@ -196,17 +247,20 @@ class FPOpponentVecEnv(DummyVecEnv):
 
     def step_wait(self) -> Any:
         live = [i for i, env in enumerate(self.fp_envs) if env.opponent_agent in env.env.agents]
+        for i in live:
+            self.fp_envs[i].draw_step_member()
         if live:
             observations = np.stack([self.fp_envs[i].opponent_observation() for i in live])
             members = np.array([self.fp_envs[i].opponent_id for i in live])
             groups = [np.flatnonzero(members == member) for member in np.unique(members)]
             seeds = [draw_seed(self.fp_envs[live[rows[0]]].np_random) for rows in groups]
-            batches = [observations[rows] for rows in groups]
+            slots = self.fp_envs[0].opponent_slots
+            batches = [as_rows(observations[rows], slots) for rows in groups]
             # One call for all the members (stacked where they are diffusion policies of one kind).
             outputs = self.opponent.predict_members(
                 [members[rows[0]] for rows in groups], batches, seeds, self.deterministic_opponent
             )
             for rows, actions in zip(groups, outputs):
-                for row, action in zip(rows, actions):
+                for row, action in zip(rows, from_rows(actions, len(rows), slots)):
                     self.fp_envs[live[row]].set_opponent_action(action)
         return super().step_wait()

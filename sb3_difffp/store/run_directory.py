@@ -20,9 +20,10 @@ one run folder per seed, ``seed<k>/``; ``config.lock`` is held while ``config.ym
 
 import contextlib
 import datetime
+import functools
 import os
 import socket
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,17 @@ class RunFolderLinkError(ValueError):
 
 class RunFolderInUseError(RuntimeError):
     """Another process holds the lock of a run folder (it writes there): the message names the folder and the holder."""
+
+
+def holding_the_lock(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A method of an object with a ``run_dir`` that writes that folder: it holds the folder's lock (reentrant)."""
+
+    @functools.wraps(method)
+    def locked(self: Any, *args: Any, **kwargs: Any) -> Any:
+        with self.run_dir.lock():
+            return method(self, *args, **kwargs)
+
+    return locked
 
 
 class RunDirectory:
