@@ -24,6 +24,7 @@ drawn independently (the runs share no seeds' randomness).
 
 import argparse
 import csv
+import gzip
 import json
 import zlib
 from pathlib import Path
@@ -356,7 +357,9 @@ def edge(args: argparse.Namespace) -> None:
     that draws both runs' seeds with replacement (the same draw for both pairings, whose games pair the same seeds)
     and then each pair of seeds' games with replacement.
     """
-    with open(args.games) as file:
+    # benchmarks/results/ keeps the tournaments' games compressed (games.csv.gz); a fresh tournament writes games.csv.
+    opener = gzip.open if str(args.games).endswith(".gz") else open
+    with opener(args.games, "rt") as file:
         games = list(csv.DictReader(file))
     print("| run | other | first player's wins, run's - other's [95 %] | first player's return, run's - other's [95 %] |")
     print("|---|---|---|---|")
@@ -415,7 +418,7 @@ def main() -> None:
     wins_parser.add_argument("--out", required=True)
     wins_parser.set_defaults(handler=wins)
     edge_parser = commands.add_parser("edge")
-    edge_parser.add_argument("games", help="a games.csv of `sb3-difffp tournament`")
+    edge_parser.add_argument("games", help="a games.csv of `sb3-difffp tournament` (or games.csv.gz)")
     edge_parser.add_argument("--run", required=True, help="the run whose edge over every other run is measured")
     edge_parser.add_argument("--resamples", type=int, default=2000)
     edge_parser.add_argument("--seed", type=int, default=0)
