@@ -1,0 +1,145 @@
+"""
+The documentation site builds with warnings as errors, and its examples run as written.
+
+- The build (``sphinx-build -W -b html docs ...``) runs whenever Sphinx, myst-parser and the Read the Docs theme are
+  installed (the ``docs`` extra), and is skipped otherwise: a broken reference or a docstring autodoc cannot read
+  fails it.
+- Every ```python block of a page runs, the page's blocks in order in one namespace (a page builds its example up
+  block by block), with the learners' budgets capped as the README's test caps them. A block preceded by a MyST
+  comment line ``% test: skip (why)`` is not run.
+- Every ```yaml block is read as a fictitious-play config.
+- Every ``sb3-difffp`` line of a shell block is parsed by the command's own parser, so the docs name no verb or
+  option that the command does not have.
+"""
+
+import importlib.util
+import re
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_difffp.cli import build_parser
+from sb3_difffp.fictitious_play import FictitiousPlay
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+PAGES = sorted(path for path in DOCS.rglob("*.md") if "_build" not in path.parts)
+MAX_TIMESTEPS = 150
+MAX_ITERATIONS = 2
+
+# The info string is taken whole, so that MyST directives (```{eval-rst}, ```{command-help} fp) pair up like the rest.
+FENCE = re.compile(r"(?:^%\s*test:(?P<tag>[^\n]*)\n)?^```(?P<language>[^\n]*)\n(?P<body>.*?)^```", re.DOTALL | re.MULTILINE)
+
+
+def blocks(page: Path) -> list[tuple[str, str, str | None, int]]:
+    """(language, body, tag or None, line) of every fenced block of a page, in order."""
+    text = page.read_text()
+    return [
+        (
+            match.group("language").strip(),
+            match.group("body"),
+            None if match.group("tag") is None else match.group("tag").strip(),
+            text.count("\n", 0, match.start("body")),
+        )
+        for match in FENCE.finditer(text)
+    ]
+
+
+def page_id(page: Path) -> str:
+    return str(page.relative_to(DOCS))
+
+
+def test_pages_found():
+    assert {"index.md", "guide/games.md", "modules/diffusion_ql.md"} <= {page_id(page) for page in PAGES}
+
+
+@pytest.mark.skipif(
+    not all(importlib.util.find_spec(name) for name in ("sphinx", "myst_parser", "sphinx_rtd_theme")),
+    reason="the docs extra is not installed (pip install -e '.[docs]')",
+)
+def test_docs_build_with_warnings_as_errors(tmp_path):
+    start = time.perf_counter()
+    result = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS), str(tmp_path / "html")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, f"sphinx-build -W failed:\n{result.stderr[-6000:]}"
+    assert (tmp_path / "html" / "modules" / "diffusion_ql.html").exists()
+    print(f"docs built in {time.perf_counter() - start:.1f} s")
+
+
+@pytest.fixture
+def capped(monkeypatch, tmp_path):
+    """Budgets cut to MAX_TIMESTEPS steps per learn() and MAX_ITERATIONS per fictitious-play run, in tmp_path."""
+    setup_learn = BaseAlgorithm._setup_learn
+
+    def capped_setup_learn(self, total_timesteps, *args, **kwargs):
+        return setup_learn(self, min(int(total_timesteps), MAX_TIMESTEPS), *args, **kwargs)
+
+    learn = FictitiousPlay.learn
+
+    def capped_learn(self, n_iterations=None):
+        target = self.n_iterations if n_iterations is None else n_iterations
+        return learn(self, min(target, MAX_ITERATIONS))
+
+    monkeypatch.setattr(BaseAlgorithm, "_setup_learn", capped_setup_learn)
+    monkeypatch.setattr(FictitiousPlay, "learn", capped_learn)
+    (tmp_path / "zoo_configs").symlink_to(ROOT / "zoo_configs")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+PYTHON_PAGES = [page for page in PAGES if any(language == "python" for language, *_ in blocks(page))]
+
+
+@pytest.mark.parametrize("page", PYTHON_PAGES, ids=[page_id(page) for page in PYTHON_PAGES])
+def test_python_blocks_run(page, capped):
+    namespace = {"__name__": "__docs__"}
+    for language, body, tag, line in blocks(page):
+        if language != "python" or (tag is not None and tag.startswith("skip")):
+            continue
+        exec(compile(body, f"{page_id(page)}:{line}", "exec"), namespace)
+
+
+YAML = [(page, body, line) for page in PAGES for language, body, _, line in blocks(page) if language == "yaml"]
+
+
+@pytest.mark.parametrize("page, body, line", YAML, ids=[f"{page_id(page)}:{line}" for page, _, line in YAML])
+def test_yaml_blocks_are_valid_configs(page, body, line, capped):
+    from sb3_difffp.experiments import load_config
+
+    if "mpe_adversary" in body:
+        pytest.importorskip("mpe2")
+    path = capped / "config.yml"
+    path.write_text(body)
+    load_config(path)
+
+
+COMMANDS = [
+    (page, command, line)
+    for page in PAGES
+    for language, body, _, line in blocks(page)
+    if language in ("bash", "sh", "")
+    for command in (text.split("#")[0].strip() for text in body.replace("\\\n", " ").splitlines())
+    if command.startswith("sb3-difffp ")
+]
+
+
+def test_docs_show_the_command():
+    assert COMMANDS, "no sb3-difffp command found in the docs' shell blocks"
+
+
+@pytest.mark.parametrize("page, command, line", COMMANDS, ids=[f"{page_id(page)}:{line}" for page, _, line in COMMANDS])
+def test_shell_commands_parse(page, command, line):
+    words = shlex.split(command)[1:]
+    try:
+        build_parser().parse_args(words)
+    except SystemExit as error:
+        pytest.fail(f"{page_id(page)} line {line}: sb3-difffp refuses {command!r} (exit {error.code})")
