@@ -139,6 +139,30 @@ def test_fictitious_play_learns_one_shared_policy_of_one_agents_spaces(tmp_path)
     assert fp.history[0]["iteration"] == 1 and np.isfinite(fp.history[0]["exploitability"])
 
 
+def test_a_shared_team_run_with_the_authors_loop_resumes_as_an_uninterrupted_one(tmp_path):
+    # Round trip: members saved and read back, step-drawn opponents, a prefilled kept buffer; same seed, same run.
+    from test_trainer import on_disk
+
+    kwargs = dict(learning_starts=0, batch_size=16, buffer_size=500, policy_kwargs=dict(net_arch=[8]))
+    options = dict(
+        n_iterations=2,
+        br_timesteps=30,
+        eval_episodes=3,
+        opponent_sampling="step",
+        random_prefill=24,
+        warm_start=True,
+        keep_replay_buffer=True,
+    )
+    FictitiousPlay(TeamGame, SAC, kwargs, save_dir=tmp_path / "whole", **options).learn()
+    FictitiousPlay(TeamGame, SAC, kwargs, save_dir=tmp_path / "resumed", **options).learn(1)
+    resumed = FictitiousPlay(TeamGame, SAC, kwargs, save_dir=tmp_path / "resumed", **options).learn()
+    assert on_disk(tmp_path / "resumed", agents=("team", "solo")) == on_disk(tmp_path / "whole", agents=("team", "solo"))
+    member = resumed.pools["team"].policy(2)
+    rows = np.arange(SLOTS, dtype=np.float32)[:, None]
+    reloaded = FictitiousPlay(TeamGame, SAC, kwargs, save_dir=tmp_path / "whole", **options).pools["team"].policy(2)
+    np.testing.assert_array_equal(member.predict(rows, deterministic=True)[0], reloaded.predict(rows, deterministic=True)[0])
+
+
 @pytest.mark.parametrize(
     "sharing, message",
     [

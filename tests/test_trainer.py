@@ -55,11 +55,11 @@ def make_fp(save_dir: Path, **overrides: Any) -> FictitiousPlay:
     return FictitiousPlay(**kwargs)
 
 
-def on_disk(save_dir: Path) -> tuple[dict[str, list[tuple]], list[dict[str, Any]]]:
+def on_disk(save_dir: Path, agents: tuple[str, ...] = tuple(AGENTS)) -> tuple[dict[str, list[tuple]], list[dict[str, Any]]]:
     """The pools' members and the history as a resumed run would read them (wall-clock times left out)."""
     pools = {
         agent: [(m.kind, m.iteration, m.weight, m.param_hash) for m in CheckpointPool.load(save_dir / "pools" / agent).members]
-        for agent in AGENTS
+        for agent in agents
     }
     history = json.loads((save_dir / "history.json").read_text())
     return pools, [{key: value for key, value in record.items() if key != "seconds"} for record in history]
