@@ -330,18 +330,13 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "zoo_configs" / "fp"
 
 
 @pytest.mark.parametrize("path", sorted(CONFIG_DIR.rglob("*.yml")), ids=lambda p: str(p.relative_to(CONFIG_DIR)))
-def test_shipped_configs_load_and_build_their_learners(path):
-    from sb3_difffp.common.uniform import UniformRandomPolicy
-    from sb3_difffp.fictitious_play import FPOpponentWrapper
+def test_shipped_configs_load_and_build_their_learners(path, tmp_path):
+    from sb3_difffp.experiments.config import fictitious_play
 
     config = load_config(path)
-    algos, kwargs = learner_kwargs(config)
-    env = config.env_fn()()
-    for agent, algo in algos.items():
-        other = next(a for a in env.possible_agents if a != agent)
-        wrapped = FPOpponentWrapper(config.env_fn()(), agent, UniformRandomPolicy(env.action_space(other)))
-        model = algo(config.policy, wrapped, **kwargs[agent])
-        assert model.action_space == env.action_space(agent)
+    # Every check of a start, each learner built once on its policy's spaces, and nothing written.
+    fp = fictitious_play(config, tmp_path / "run", config.seeds[0], _init_run_folder=False)
+    assert not (tmp_path / "run").exists() and set(fp.algos) == set(fp.agents)
 
 
 def test_configs_are_shipped():
