@@ -130,6 +130,7 @@ class RewardAtStep(OneShotZeroSumGame):
         ({"keep_replay_buffer": True}, "keep_replay_buffer=True needs warm_start=True"),
         ({"opponent_sampling": "agent"}, "Unknown opponent_sampling 'agent': choose one of 'episode', 'step'"),
         ({"random_prefill": -1}, "random_prefill must be an integer >= 0, got -1"),
+        ({"evaluation": "exact"}, "Unknown evaluation 'exact': choose one of 'payoffs', 'episodes'"),
         (
             {"reference_learner": SAC, "reference_kwargs": {"tau": 3}},
             r"reference_kwargs of 'player_0' are refused by SAC: tau must be a number in \[0, 1\]",

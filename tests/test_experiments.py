@@ -126,6 +126,7 @@ def test_rl_zoo_style_hyperparams():
         ({"update": "both"}, "'update' is 'both': choose one of simultaneous, alternating"),
         ({"opponent_sampling": "agent"}, "'opponent_sampling' is 'agent': choose one of episode, step"),
         ({"random_prefill": -5}, "'random_prefill' must be an integer >= 0"),
+        ({"evaluation": "exact"}, "'evaluation' is 'exact': choose one of payoffs, episodes"),
         ({"n_iterations": 0}, "'n_iterations' must be an integer >= 1"),
         ({"br_timesteps": 1.5}, "'br_timesteps' must be an integer >= 1"),
         ({"seeds": [0, 0]}, "'seeds' must be a list of distinct integers >= 0"),

@@ -416,6 +416,34 @@ def test_opponent_sampling_reaches_the_best_responses_environments(tmp_path):
     assert default.fp_envs[0].opponent_sampling == "episode"
 
 
+def test_an_evaluation_by_episodes_estimates_the_payoff_tables_eq_3_at_a_constant_cost(tmp_path, monkeypatch):
+    from sb3_difffp.fictitious_play import evaluation
+
+    options = dict(n_iterations=3, deterministic_members=True, eval_episodes=400)
+    exact = make_fp(tmp_path / "exact", **options).learn()
+    calls: list[int] = []
+    play = evaluation.play_episodes
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return play(*args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "play_episodes", counted)
+    counts = []
+    sampled = make_fp(tmp_path / "sampled", evaluation="episodes", **options)
+    for k in range(3):
+        calls.clear()
+        sampled.learn(k + 1)
+        counts.append(len(calls))
+    assert counts == [3, 3, 3]  # pi_k, and each best response against the other's pi_k: whatever the pools' sizes
+    assert on_disk(tmp_path / "sampled")[0] == on_disk(tmp_path / "exact")[0]  # the same best responses and pools
+    assert json.loads((tmp_path / "sampled" / "payoffs.json").read_text())["pairs"] == []  # no table played
+    for estimate, record in zip(sampled.history, exact.history):
+        for key in ("player_0/average_return", "player_0/best_response_return", "player_1/best_response_return"):
+            assert abs(estimate[key] - record[key]) <= 4 * estimate[f"{key}_se"] + 1e-9, (key, estimate, record)
+    assert json.loads((tmp_path / "sampled" / "run.json").read_text())["fingerprint"]["evaluation"] == "episodes"
+
+
 def test_keep_replay_buffer_needs_warm_start(tmp_path):
     with pytest.raises(ValueError, match=r"keep_replay_buffer=True needs warm_start=True"):
         make_fp(tmp_path, keep_replay_buffer=True)

@@ -20,6 +20,7 @@ A config (``zoo_configs/fp/*.yml``)::
     deterministic_members: false   # true: the pools' members play their deterministic actions
     opponent_sampling: episode     # episode (one member per episode) or step (one drawn before each action)
     random_prefill: 0              # uniform-random steps that fill a best response's empty replay buffer first
+    evaluation: payoffs            # payoffs (Eq. 3 exact over the weights, every pair) or episodes (games of the profile)
     seeds: [0, 1, 2]
 
 ``hyperparams`` may also be one dict per player (keyed by the game's player names), or ``{zoo: ENV_ID}`` to take
@@ -50,7 +51,7 @@ from sb3_difffp.envs.games import GAMES
 from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
-from sb3_difffp.fictitious_play.meta_solvers import UPDATES, WEIGHTINGS
+from sb3_difffp.fictitious_play.meta_solvers import EVALUATIONS, UPDATES, WEIGHTINGS
 from sb3_difffp.fictitious_play.settings import LearnerArgumentError
 from sb3_difffp.fictitious_play.sharing import policy_spaces
 from sb3_difffp.fictitious_play.wrapper import OPPONENT_SAMPLINGS
@@ -71,6 +72,7 @@ OPTIONAL_KEYS = {
     "deterministic_members": False,
     "opponent_sampling": "episode",
     "random_prefill": 0,
+    "evaluation": "payoffs",
     "seeds": [0],
     "policy": "MlpPolicy",
 }
@@ -95,6 +97,7 @@ class ExperimentConfig:
     deterministic_members: bool = False
     opponent_sampling: str = "episode"
     random_prefill: int = 0
+    evaluation: str = "payoffs"
     seeds: list[int] = field(default_factory=lambda: [0])
     policy: str = "MlpPolicy"
     source: str = "<dict>"
@@ -174,6 +177,8 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
     for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
         if not is_int(values[key]) or values[key] < 1:
             raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
+    if values["evaluation"] not in EVALUATIONS:
+        raise fail("evaluation", f"is {values['evaluation']!r}: choose one of {', '.join(EVALUATIONS)}.")
     if not is_int(values["random_prefill"], 0):
         raise fail("random_prefill", f"must be an integer >= 0 (environment steps), got {values['random_prefill']!r}.")
     for key in ("warm_start", "keep_replay_buffer", "deterministic_members"):
@@ -322,6 +327,7 @@ def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed:
             deterministic_members=config.deterministic_members,
             opponent_sampling=config.opponent_sampling,
             random_prefill=config.random_prefill,
+            evaluation=config.evaluation,
             policy=config.policy,
             **kwargs,
         )

@@ -80,7 +80,8 @@ def keep_learner_states(fp: "FictitiousPlay", k: int) -> None:
 def record_payoffs(fp: "FictitiousPlay", k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
     """
     List the best responses of iteration ``k`` as their players' members ``k + 1`` in the payoff table and play
-    every pair not played yet: each new member against the other pool's members (and the other new one).
+    every pair not played yet: each new member against the other pool's members (and the other new one). A run that
+    needs no table (``evaluation="episodes"`` with a mixing rate) lists its members and plays nothing.
     """
     changed = False
     for agent, model in best_responses.items():
@@ -91,8 +92,14 @@ def record_payoffs(fp: "FictitiousPlay", k: int, best_responses: dict[str, BaseA
             return fp.pools[agent].policy(position)
         return best_responses[agent]
 
-    if not fp.payoffs.play(fp.env_fn, member) and changed:
+    played = fp.payoffs.play(fp.env_fn, member) if needs_payoffs(fp) else 0
+    if not played and changed:
         fp.payoffs.save()
+
+
+def needs_payoffs(fp: "FictitiousPlay") -> bool:
+    """Whether the run plays its payoff table: for the Nash meta-solver's weights, or to score by it (Eq. 3)."""
+    return uses_payoffs(fp.weighting) or fp.evaluation == "payoffs"
 
 
 def write_weights(fp: "FictitiousPlay") -> None:

@@ -122,6 +122,27 @@ def play_games(
     return returns, outcomes
 
 
+def sampled_returns(
+    env_fn: Callable[[], ParallelEnv],
+    policies: dict[str, Any],
+    n_episodes: int,
+    seed: int = 0,
+    deterministic: bool = False,
+) -> dict[str, tuple[float, float]]:
+    """
+    Both players' mean undiscounted returns of a profile over ``n_episodes`` seeded episodes, each mixture drawing a
+    member per episode with its weight: an unbiased estimate of :func:`expected_returns`, whose cost does not grow
+    with the mixtures' sizes.
+
+    :return: agent name -> (mean, standard error of the mean)
+    """
+    returns = play_episodes(env_fn, policies, n_episodes, seed, deterministic)
+    return {
+        agent: (float(r.mean()), float(r.std(ddof=1) / math.sqrt(n_episodes)) if n_episodes > 1 else 0.0)
+        for agent, r in returns.items()
+    }
+
+
 def expected_returns(
     env_fn: Callable[[], ParallelEnv],
     policies: dict[str, Any],

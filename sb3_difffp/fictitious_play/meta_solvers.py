@@ -85,6 +85,19 @@ UPDATES = ("simultaneous", "alternating")
 ``"alternating"`` (Gauss-Seidel: player 0 against ``pi^1_k``, its pool updated, then player 1 against ``pi^0_{k+1}``)."""
 
 
+EVALUATIONS = ("payoffs", "episodes")
+"""How an iteration's profile is scored by Eq. 3: ``"payoffs"``, exact over both mixtures' weights from the payoff
+table (every pair of members played on the same games, a cost that grows with the square of the iterations), or
+``"episodes"``, estimated from games of the profile itself, each mixture drawing a member per episode (the same cost
+at every iteration)."""
+
+
+def check_evaluation(evaluation: object) -> None:
+    """Refuse an evaluation other than those of :data:`EVALUATIONS`, naming them."""
+    if evaluation not in EVALUATIONS:
+        raise ValueError(f"Unknown evaluation {evaluation!r}: choose one of {', '.join(map(repr, EVALUATIONS))}.")
+
+
 def check_update(update: object) -> None:
     """Refuse an update order other than those of :data:`UPDATES`, naming them."""
     if update not in UPDATES:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.fictitious_play.exploitability import ProfileScorer, Returns
+from sb3_difffp.fictitious_play.exploitability import Exploitability, ProfileScorer, Returns, table_exploitability
 from sb3_difffp.fictitious_play.settings import check_score_arguments
 
 if TYPE_CHECKING:
@@ -55,3 +55,15 @@ def reference_record(fp: "FictitiousPlay", k: int, average: Returns) -> dict[str
     assert learner is not None
     reference = scorer(fp).reference(k, learner, kwargs, steps, episodes, average, fp.run_dir.staging)
     return {f"reference/{key}": value for key, value in reference.record().items()}
+
+
+def history_exploitability(fp: "FictitiousPlay", k: int, best_responses: dict[str, Any]) -> Exploitability:
+    """
+    Eq. 3 of ``pi_k`` as the history records it: from the payoff table, exact over the weights, or with
+    ``evaluation="episodes"`` from games of the profile (:meth:`~sb3_difffp.fictitious_play.exploitability.
+    ProfileScorer.sampled`).
+    """
+    if fp.evaluation == "episodes":
+        return scorer(fp).sampled(k, best_responses, fp.eval_episodes)
+    weights = {agent: fp.pools[agent].weights_after(k) for agent in fp.agents}
+    return table_exploitability(fp.payoffs, k, weights)

@@ -236,7 +236,7 @@ def check_score_arguments(learner: Any, n: Any, done: int, episodes: Any, timest
     return int(n)
 
 
-SETTINGS_ADDED_LATER = {"opponent_sampling": "episode", "random_prefill": 0}
+SETTINGS_ADDED_LATER = {"opponent_sampling": "episode", "random_prefill": 0, "evaluation": "payoffs"}
 """Settings of the fingerprint that earlier run folders do not record, with the value those runs had: their default."""
 
 
@@ -276,5 +276,6 @@ def fingerprint(fp: "FictitiousPlay") -> dict[str, Any]:
             "deterministic_members": fp.deterministic_members,
             "opponent_sampling": fp.opponent_sampling,
             "random_prefill": fp.random_prefill,
+            "evaluation": fp.evaluation,
         }
     )

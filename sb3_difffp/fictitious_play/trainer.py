@@ -38,14 +38,13 @@ from sb3_difffp.fictitious_play.executors import (
     learners_per_agent,
     own_classes,
 )
-from sb3_difffp.fictitious_play.exploitability import table_exploitability
 from sb3_difffp.fictitious_play.history import IterationReport, TensorboardHistory
-from sb3_difffp.fictitious_play.meta_solvers import MixingRate
+from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_evaluation
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.opening import open_run
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.scoring import reference_record, score_profile, scorer
+from sb3_difffp.fictitious_play.scoring import history_exploitability, reference_record, score_profile, scorer
 from sb3_difffp.fictitious_play.settings import (
     budget,
     check_arguments,
@@ -104,6 +103,11 @@ class FictitiousPlay:
         (against its opponent, no gradient step, not counted in ``br_timesteps``); with ``keep_replay_buffer`` only
         each player's first best response takes them, and the later ones keep them: the continuing learner of the
         paper's public code, whose buffer is filled with random steps once
+    :param evaluation: how the history scores each profile by Eq. 3: ``"payoffs"`` (exact over both mixtures'
+        weights, from the payoff table: every pair of members played on ``eval_episodes`` games, a cost that grows with
+        the square of the iterations) or ``"episodes"`` (``eval_episodes`` games of the profile itself, each mixture
+        drawing a member per episode: an estimate, at the same cost every iteration, for runs of many iterations;
+        with a mixing-rate weighting the payoff table is then never played)
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
@@ -141,6 +145,7 @@ class FictitiousPlay:
         deterministic_members: bool = False,
         opponent_sampling: str = "episode",
         random_prefill: int = 0,
+        evaluation: str = "payoffs",
         policy: str | type = "MlpPolicy",
         torch_threads: int | None = 1,
         progress_bar: bool = False,
@@ -198,6 +203,8 @@ class FictitiousPlay:
         self.deterministic_members = bool(deterministic_members)
         self.opponent_sampling = check_opponent_sampling(opponent_sampling)
         self.random_prefill = int(random_prefill)
+        check_evaluation(evaluation)
+        self.evaluation = evaluation
         self.policy = policy
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
@@ -321,7 +328,7 @@ class FictitiousPlay:
         """
         Eq. 3 for the profile ``pi_k`` the best responses were trained against:
         ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors, from the payoff
-        table (the best responses' new pairs played first).
+        table (the best responses' new pairs played first), or with ``evaluation="episodes"`` from games of the profile.
         """
         path = self.run_dir.staged_evaluation(k)
         if path.exists():
@@ -329,8 +336,7 @@ class FictitiousPlay:
         start = time.perf_counter()
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
         record_payoffs(self, k, best_responses)
-        weights = {agent: self.pools[agent].weights_after(k) for agent in self.agents}
-        result = table_exploitability(self.payoffs, k, weights)
+        result = history_exploitability(self, k, best_responses)
         record.update(result.record())
         if self.reference_learner is not None:
             record.update(reference_record(self, k, result.average_returns))
