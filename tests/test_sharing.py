@@ -1,6 +1,6 @@
 """Players whose agents share one policy (parameter sharing): each agent a slot of the learner, a row of the opponent."""
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -137,6 +137,25 @@ def test_fictitious_play_learns_one_shared_policy_of_one_agents_spaces(tmp_path)
     actions, _ = member.predict(np.zeros((SLOTS, 1), dtype=np.float32), deterministic=True)
     assert actions.shape == (SLOTS, 1)
     assert fp.history[0]["iteration"] == 1 and np.isfinite(fp.history[0]["exploitability"])
+
+
+class BudgetSAC(SAC):
+    """SAC that notes the total_timesteps of each learn() call, and which player's environment it learns in."""
+
+    calls: ClassVar[list] = []
+
+    def learn(self, total_timesteps, *args, **kwargs):
+        BudgetSAC.calls.append((self.env.get_attr("learner")[0], total_timesteps))
+        return super().learn(total_timesteps, *args, **kwargs)
+
+
+def test_budgets_count_game_steps_for_a_shared_team_too(tmp_path, monkeypatch):
+    monkeypatch.setattr(BudgetSAC, "calls", [])
+    kwargs = dict(learning_starts=0, batch_size=16, buffer_size=500, policy_kwargs=dict(net_arch=[8]))
+    options = dict(n_iterations=1, br_timesteps=30, eval_episodes=2, random_prefill=12, evaluation="episodes")
+    FictitiousPlay(TeamGame, BudgetSAC, kwargs, save_dir=tmp_path / "run", **options).learn()
+    # The team's learner takes K transitions per game step: its prefill and budget are K times the solo's.
+    assert BudgetSAC.calls == [("team", 12 * SLOTS), ("team", 30 * SLOTS), ("solo", 12), ("solo", 30)]
 
 
 def test_a_shared_team_run_with_the_authors_loop_resumes_as_an_uninterrupted_one(tmp_path):

@@ -239,9 +239,11 @@ def train_best_response(job: BestResponseJob) -> BaseAlgorithm:
         if job.warm_start_state is not None:
             directory, files = job.warm_start_state
             load_learner_state(model, directory, files, str(directory / KEPT_STATE_RECORD))
+        # Budgets count game steps for every player: a team of K agents sharing the policy takes K transitions per step.
+        per_step = env.slots if isinstance(env, SharedPolicyVecEnv) else 1
         if job.random_prefill and model.replay_buffer.size() == 0:  # a kept buffer holds its prefill already
-            prefill_replay_buffer(model, job.random_prefill)
-        model.learn(job.timesteps)
+            prefill_replay_buffer(model, job.random_prefill * per_step)
+        model.learn(job.timesteps * per_step)
         job.save_trained(model, opponent_hashes)
         return model
 

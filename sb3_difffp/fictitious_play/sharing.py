@@ -7,8 +7,9 @@ space is a Box of shape ``(K, *d)``, one row per agent, and its action space a B
 for agent i. Fictitious play then learns, stores and plays ONE policy of the rows' spaces (:func:`policy_spaces`):
 
 - as a learner, each agent is a slot of the learner's vectorised environment (:class:`SharedPolicyVecEnv`): a game
-  copy gives K transitions per step, each with the team's reward, so a best response's ``br_timesteps`` count agent
-  steps (K per game step);
+  copy gives K transitions per step, each with the team's reward. A best response's ``br_timesteps`` (and
+  ``random_prefill``) still count game steps, as for the other player: its learner takes K times as many transitions
+  (SB3's own counters, ``learning_starts`` and ``train_freq``, count transitions);
 - as an opponent or in an evaluation, the policy acts for the K rows of the player's observation in one batch, all
   K rows with the member of the episode (one member per team).
 
