@@ -1,33 +1,18 @@
+from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
+import pytest
 import torch as th
-from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp import QSM, DiffusionQL
 from sb3_difffp.common.diffusion import Denoiser, NoiseSchedule
+from sb3_difffp.fictitious_play.settings import SpacesEnv as SpacesEnv  # the tests' one-step env of given spaces
 
 # The algorithms that share the diffusion actor-critic base class: generic tests run for each of them.
 MODEL_LIST = [DiffusionQL, QSM]
 SMALL = dict(net_arch=[32, 32])
-
-
-class SpacesEnv(gym.Env):
-    """A one-step environment with the given spaces, to check how an algorithm treats them."""
-
-    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
-
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space):
-        self.observation_space = observation_space
-        self.action_space = action_space
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        super().reset(seed=seed)
-        return self.observation_space.sample(), {}
-
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        return self.observation_space.sample(), 0.0, True, False, {}
 
 
 class PointMassOracle(Denoiser):
@@ -87,3 +72,34 @@ def check_one_fictitious_play_iteration(env_fn: Any, algos: dict[str, type], sav
     for agent in algos:
         assert np.isfinite(record[f"{agent}/exploitability"])
         assert list(fp.average_policy(agent).member_ids) == [1]
+
+
+# The README's and the docs' examples run with every learner's budget, and every fictitious-play run's iterations,
+# cut to these (the ``capped`` fixture).
+MAX_TIMESTEPS = 150
+MAX_ITERATIONS = 2
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def capped(monkeypatch, tmp_path):
+    """Budgets cut to MAX_TIMESTEPS steps per learn() and MAX_ITERATIONS per fictitious-play run, in tmp_path."""
+    setup_learn = BaseAlgorithm._setup_learn
+
+    def capped_setup_learn(self, total_timesteps, *args, **kwargs):
+        return setup_learn(self, min(int(total_timesteps), MAX_TIMESTEPS), *args, **kwargs)
+
+    from sb3_difffp.fictitious_play import FictitiousPlay
+
+    learn = FictitiousPlay.learn
+
+    def capped_learn(self, n_iterations=None):
+        target = self.n_iterations if n_iterations is None else n_iterations
+        return learn(self, min(target, MAX_ITERATIONS))
+
+    monkeypatch.setattr(BaseAlgorithm, "_setup_learn", capped_setup_learn)
+    monkeypatch.setattr(FictitiousPlay, "learn", capped_learn)
+    # The config paths the README gives are relative to the repository's root.
+    (tmp_path / "zoo_configs").symlink_to(ROOT / "zoo_configs")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path

@@ -7,6 +7,7 @@ import pytest
 import yaml
 from gymnasium import spaces
 from stable_baselines3 import SAC
+from test_cli import TINY  # a config that runs in about a second
 from test_fault_injection import make_run
 
 from sb3_difffp.cli import main
@@ -17,16 +18,6 @@ from sb3_difffp.fictitious_play import CheckpointPool
 from sb3_difffp.store import ManifestError
 
 BASE = {"game": "hide_and_seek", "algo": "sac", "n_iterations": 1, "br_timesteps": 10}
-# A config that runs in about a second.
-TINY = {
-    "game": "hide_and_seek",
-    "algo": "td3",
-    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
-    "n_iterations": 1,
-    "br_timesteps": 50,
-    "eval_episodes": 5,
-    "seeds": [0],
-}
 
 
 @pytest.mark.parametrize(

@@ -21,16 +21,12 @@ import time
 from pathlib import Path
 
 import pytest
-from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.cli import build_parser
-from sb3_difffp.fictitious_play import FictitiousPlay
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 PAGES = sorted(path for path in DOCS.rglob("*.md") if "_build" not in path.parts)
-MAX_TIMESTEPS = 150
-MAX_ITERATIONS = 2
 
 # The info string is taken whole, so that MyST directives (```{eval-rst}, ```{command-help} fp) pair up like the rest.
 FENCE = re.compile(r"(?:^%\s*test:(?P<tag>[^\n]*)\n)?^```(?P<language>[^\n]*)\n(?P<body>.*?)^```", re.DOTALL | re.MULTILINE)
@@ -73,27 +69,6 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
     assert result.returncode == 0, f"sphinx-build -W failed:\n{result.stderr[-6000:]}"
     assert (tmp_path / "html" / "modules" / "diffusion_ql.html").exists()
     print(f"docs built in {time.perf_counter() - start:.1f} s")
-
-
-@pytest.fixture
-def capped(monkeypatch, tmp_path):
-    """Budgets cut to MAX_TIMESTEPS steps per learn() and MAX_ITERATIONS per fictitious-play run, in tmp_path."""
-    setup_learn = BaseAlgorithm._setup_learn
-
-    def capped_setup_learn(self, total_timesteps, *args, **kwargs):
-        return setup_learn(self, min(int(total_timesteps), MAX_TIMESTEPS), *args, **kwargs)
-
-    learn = FictitiousPlay.learn
-
-    def capped_learn(self, n_iterations=None):
-        target = self.n_iterations if n_iterations is None else n_iterations
-        return learn(self, min(target, MAX_ITERATIONS))
-
-    monkeypatch.setattr(BaseAlgorithm, "_setup_learn", capped_setup_learn)
-    monkeypatch.setattr(FictitiousPlay, "learn", capped_learn)
-    (tmp_path / "zoo_configs").symlink_to(ROOT / "zoo_configs")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
 
 
 PYTHON_PAGES = [page for page in PAGES if any(language == "python" for language, *_ in blocks(page))]

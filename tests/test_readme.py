@@ -19,17 +19,12 @@ import shlex
 from pathlib import Path
 
 import pytest
-from stable_baselines3.common.base_class import BaseAlgorithm
 
 import sb3_difffp
 from sb3_difffp.cli import main as cli_main
-from sb3_difffp.fictitious_play import FictitiousPlay
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
-# Every learner's budget, and every fictitious-play run's iterations, are cut to these.
-MAX_TIMESTEPS = 150
-MAX_ITERATIONS = 2
 
 FENCE = re.compile(r"(?:<!--\s*test:(?P<tag>.*?)-->\s*\n)?```(?P<language>[a-z]*)\n(?P<body>.*?)```", re.DOTALL)
 
@@ -71,28 +66,6 @@ def block_commands(body: str) -> set[tuple[str, ...]]:
             if words:
                 heads.add(head(words))
     return heads
-
-
-@pytest.fixture
-def capped(monkeypatch, tmp_path):
-    """Budgets cut to MAX_TIMESTEPS steps per learn() and MAX_ITERATIONS per fictitious-play run, in tmp_path."""
-    setup_learn = BaseAlgorithm._setup_learn
-
-    def capped_setup_learn(self, total_timesteps, *args, **kwargs):
-        return setup_learn(self, min(int(total_timesteps), MAX_TIMESTEPS), *args, **kwargs)
-
-    learn = FictitiousPlay.learn
-
-    def capped_learn(self, n_iterations=None):
-        target = self.n_iterations if n_iterations is None else n_iterations
-        return learn(self, min(target, MAX_ITERATIONS))
-
-    monkeypatch.setattr(BaseAlgorithm, "_setup_learn", capped_setup_learn)
-    monkeypatch.setattr(FictitiousPlay, "learn", capped_learn)
-    # The config paths the README gives are relative to the repository's root.
-    (tmp_path / "zoo_configs").symlink_to(ROOT / "zoo_configs")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
 
 
 def test_package_is_this_checkout():

@@ -86,8 +86,11 @@ class LearnerArgumentError(ValueError):
         self.agent, self.learner, self.reason = agent, learner, reason
 
 
-class _SpacesEnv(gym.Env):
-    """An environment with a player's spaces that is never stepped: what :func:`check_learners` builds learners on."""
+class SpacesEnv(gym.Env):
+    """
+    A one-step environment with the given spaces and random observations: what :func:`check_learners` builds learners
+    on (never stepped there), and a way to see how an algorithm treats a pair of spaces.
+    """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space):
         self.observation_space = observation_space
@@ -97,7 +100,7 @@ class _SpacesEnv(gym.Env):
         super().reset(seed=seed)
         return self.observation_space.sample(), {}
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:  # pragma: no cover - never stepped
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         return self.observation_space.sample(), 0.0, True, False, {}
 
 
@@ -137,7 +140,7 @@ def check_learners(
             check_trains(kwargs, timesteps)
         except ValueError as error:
             raise LearnerArgumentError(agent, algo_class, str(error), argument) from error
-        env = DummyVecEnv([functools.partial(_SpacesEnv, observation_spaces[agent], action_spaces[agent])] * n_envs)
+        env = DummyVecEnv([functools.partial(SpacesEnv, observation_spaces[agent], action_spaces[agent])] * n_envs)
         try:
             with global_rngs_preserved(), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
