@@ -2,9 +2,12 @@
 
 Each configuration gets a model on Pendulum-v1 whose buffer holds 1000 uniform-random transitions;
 then, interleaving the configurations round after round (the machine is shared and noisy), we time
-``train(gradient_steps=n)`` and single-observation ``predict``. Ratios are to SAC of the same round.
+``train(gradient_steps=n)`` and single-observation ``predict``, and with ``--learn-steps n`` the wall time per
+environment step of ``learn(n)`` (collection, updates and SB3's bookkeeping together, continuing the same model
+round after round). Ratios are to SAC of the same round.
 
     python benchmarks/speed.py --rounds 5 --updates 200 --actions 500 --out benchmarks/logs/speed.json
+    python benchmarks/speed.py --rounds 5 --updates 0 --actions 0 --learn-steps 300 --configs SAC DiffusionQL
 """
 
 import argparse
@@ -41,39 +44,43 @@ def time_actions(model, n: int) -> float:
     return (time.perf_counter() - start) / n
 
 
+def time_learn(model, n: int) -> float:
+    start = time.perf_counter()
+    model.learn(n, reset_num_timesteps=False)
+    return (time.perf_counter() - start) / n
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--updates", type=int, default=200)
     parser.add_argument("--actions", type=int, default=500)
+    parser.add_argument("--learn-steps", type=int, default=0, help="also time learn(n) per environment step (0: not)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--configs", nargs="*", default=list(CONFIGS))
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     models = {name: make(name) for name in args.configs}
-    results: dict[str, dict[str, list[float]]] = {name: {"update_s": [], "action_s": []} for name in args.configs}
+    timers = {"update": (time_updates, args.updates), "action": (time_actions, args.actions), "step": (time_learn, args.learn_steps)}
+    timers = {kind: timer for kind, timer in timers.items() if timer[1] > 0}
+    results: dict[str, dict[str, list[float]]] = {name: {f"{kind}_s": [] for kind in timers} for name in args.configs}
     for _ in range(args.rounds):
         for name, model in models.items():
             # Slow configurations get fewer repetitions: the per-call cost is what is compared.
             scale = 10 if "DIPO" in name else 1
-            results[name]["update_s"].append(time_updates(model, max(args.updates // scale, 5)))
-            results[name]["action_s"].append(time_actions(model, max(args.actions // scale, 20)))
-    sac_update = np.array(results["SAC"]["update_s"])
-    sac_action = np.array(results["SAC"]["action_s"])
-    print(f"{'configuration':40s} {'update ms':>10s} {'x SAC':>7s} {'action ms':>10s} {'x SAC':>7s}")
+            for kind, (timer, n) in timers.items():
+                results[name][f"{kind}_s"].append(timer(model, max(n // scale, 5)))
+    print(f"{'configuration':40s}" + "".join(f" {kind + ' ms':>10s} {'x SAC':>7s}" for kind in timers))
     summary = {}
     for name, res in results.items():
-        update_ratio = statistics.median(np.array(res["update_s"]) / sac_update)
-        action_ratio = statistics.median(np.array(res["action_s"]) / sac_action)
-        summary[name] = {
-            "update_ms": 1e3 * statistics.median(res["update_s"]),
-            "update_ratio": update_ratio,
-            "action_ms": 1e3 * statistics.median(res["action_s"]),
-            "action_ratio": action_ratio,
-        }
+        summary[name] = {}
+        for kind in timers:
+            times = np.array(res[f"{kind}_s"])
+            summary[name][f"{kind}_ms"] = 1e3 * statistics.median(times)
+            summary[name][f"{kind}_ratio"] = statistics.median(times / np.array(results["SAC"][f"{kind}_s"]))
         s = summary[name]
-        print(f"{name:40s} {s['update_ms']:10.2f} {update_ratio:7.2f} {s['action_ms']:10.3f} {action_ratio:7.2f}")
+        print(f"{name:40s}" + "".join(f" {s[f'{kind}_ms']:10.3f} {s[f'{kind}_ratio']:7.2f}" for kind in timers))
     if args.out:
         with open(args.out, "w") as f:
             json.dump({"args": vars(args), "summary": summary, "raw": results}, f, indent=2)
