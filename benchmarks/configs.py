@@ -111,6 +111,11 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL q_loss": (DiffusionQL, {"policy_improvement": "q_loss"}),
     "QSM": (QSM, {}),
     "DiffusionQL T=10": (DiffusionQL, {"n_diffusion_steps": 10}),
+    # The critic target's a' from a k-step DDIM chain of the EMA actor (the default: k = 2), or from its full 10-step
+    # ancestral chain (the default before 2026-12-21).
+    "DiffusionQL target k=1": (DiffusionQL, {"target_diffusion_steps": 1}),
+    "DiffusionQL target k=3": (DiffusionQL, {"target_diffusion_steps": 3}),
+    "DiffusionQL full target chain": (DiffusionQL, {"target_diffusion_steps": None}),
     "DiffusionQL K=5": (DiffusionQL, {"action_gradient_steps": 5}),
     "DiffusionQL cosine": (DiffusionQL, {"beta_schedule": "cosine"}),
     "DiffusionQL Mish": (DiffusionQL, {"policy_kwargs": {"activation_fn": th.nn.Mish}}),

@@ -62,7 +62,11 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     models = {name: make(name) for name in args.configs}
-    timers = {"update": (time_updates, args.updates), "action": (time_actions, args.actions), "step": (time_learn, args.learn_steps)}
+    timers = {
+        "update": (time_updates, args.updates),
+        "action": (time_actions, args.actions),
+        "step": (time_learn, args.learn_steps),
+    }
     timers = {kind: timer for kind, timer in timers.items() if timer[1] > 0}
     results: dict[str, dict[str, list[float]]] = {name: {f"{kind}_s": [] for kind in timers} for name in args.configs}
     for _ in range(args.rounds):

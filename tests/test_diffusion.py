@@ -143,6 +143,36 @@ def test_ddim_chain_maps_any_start_to_the_point_mass(clip, name, n_steps):
     np.testing.assert_allclose(samples.numpy(), np.broadcast_to(target, (64, 2)), atol=1e-4)
 
 
+@pytest.mark.parametrize("n_steps", [1, 2, 10])
+def test_strided_ddim_chain_maps_any_start_to_the_point_mass(n_steps):
+    schedule = NoiseSchedule("geometric", 10)
+    start = 3 * th.randn(1, 64, 2, generator=th.Generator().manual_seed(0))
+    oracle = PointMassOracle(schedule, np.array([0.3, -0.7]))
+    samples = ddpm_sample(oracle, schedule, th.zeros(64, 1), noise=start, ddim=True, ddim_steps=n_steps)
+    np.testing.assert_allclose(samples.numpy(), np.broadcast_to([0.3, -0.7], (64, 2)), atol=1e-4)
+
+
+def test_ddim_timesteps_run_from_the_coarsest_step_to_the_finest():
+    schedule = NoiseSchedule("geometric", 10)
+    assert schedule.ddim_timesteps() == list(range(9, -1, -1)) == schedule.ddim_timesteps(10) == schedule.ddim_timesteps(50)
+    assert schedule.ddim_timesteps(1) == [9]
+    assert schedule.ddim_timesteps(2) == [9, 0]
+    assert schedule.ddim_timesteps(3) == [9, 4, 0]
+
+
+def test_strided_ddim_chain_of_every_step_is_the_full_one():
+    schedule = NoiseSchedule("geometric", 10)
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=10, net_arch=[16])
+    features = th.randn(8, 3, generator=th.Generator().manual_seed(1))
+    noise = th.randn(11, 8, 2, generator=th.Generator().manual_seed(2))
+    with th.no_grad():
+        full = ddpm_sample(denoiser, schedule, features, noise=noise, ddim=True)
+        strided = ddpm_sample(denoiser, schedule, features, noise=noise[-1:], ddim=True, ddim_steps=10)
+        short = ddpm_sample(denoiser, schedule, features, noise=noise, ddim=True, ddim_steps=2)
+    assert th.equal(full, strided)
+    assert not th.allclose(full, short)
+
+
 def test_ddim_chain_uses_only_the_start():
     schedule = NoiseSchedule("vp", 5)
     denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[16])

@@ -2,6 +2,7 @@ import multiprocessing
 
 import numpy as np
 import pytest
+import torch as th
 from conftest import SMALL
 
 from sb3_difffp import DiffusionQL
@@ -26,6 +27,8 @@ from sb3_difffp.envs import TWO_PEAK_LAYOUTS, TwoPeakBandit
         (dict(persistence_starts=0.5), r"persistence_starts must be an integer >= 0"),
         (dict(refinement_radius=0.0), r"refinement_radius must be None \(no limit\) or a number > 0"),
         (dict(refinement_radius="0.25"), r"refinement_radius must be None \(no limit\) or a number > 0"),
+        (dict(target_diffusion_steps=0), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
+        (dict(target_diffusion_steps=1.5), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
     ],
 )
 def test_bad_arguments(kwargs, match):
@@ -209,3 +212,14 @@ def test_two_peak_bandit_keeps_both_peaks_at_the_defaults():
         on_a_peak = np.mean([hit for run in runs for hit in run[1]])
         assert on_a_peak >= np.mean([sum(share) for share in shares]) - 0.15, (layout, on_a_peak, shares)
         assert all(run[2] for run in runs), (layout, [run[2] for run in runs])
+
+
+@pytest.mark.parametrize("target_diffusion_steps", [None, 1, 2])
+def test_critic_target_chain(target_diffusion_steps, monkeypatch):
+    model = DiffusionQL("MlpPolicy", "Pendulum-v1", target_diffusion_steps=target_diffusion_steps, seed=0, policy_kwargs=SMALL)
+    passes = []
+    denoise = model.actor_target.denoiser.denoise
+    monkeypatch.setattr(model.actor_target.denoiser, "denoise", lambda *args: passes.append(1) or denoise(*args))
+    actions = model._target_actions(th.zeros(4, 3))
+    assert actions.shape == (4, 1) and actions.abs().max() <= 1
+    assert len(passes) == (model.n_diffusion_steps if target_diffusion_steps is None else target_diffusion_steps)

@@ -15,6 +15,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from sb3_difffp import QSM, DiffusionNStepReplayBuffer, DiffusionQL, DiffusionReplayBuffer
+from sb3_difffp.common.critics import StackedLinear
 
 # What each algorithm logs under train/ besides what every one of them logs.
 COMMON_TRAIN_KEYS = (
@@ -175,7 +176,7 @@ def test_net_arch(model_class, net_arch):
     pi_arch = net_arch["pi"] if isinstance(net_arch, dict) else net_arch
     qf_arch = net_arch["qf"] if isinstance(net_arch, dict) else net_arch
     assert model.actor.net_arch == pi_arch
-    linear_layers = [m for m in model.critic.q_networks[0] if isinstance(m, nn.Linear)]
+    linear_layers = [m for m in model.critic.q_net if isinstance(m, StackedLinear)]
     assert [layer.out_features for layer in linear_layers[:-1]] == qf_arch
 
 
@@ -206,8 +207,8 @@ def test_sample_clip(model_class, sample_clip):
 def test_n_critics(model_class):
     model = model_class("MlpPolicy", "Pendulum-v1", learning_starts=100, policy_kwargs=dict(net_arch=[32, 32], n_critics=3))
     model.learn(150)
-    assert len(model.critic.q_networks) == 3
-    assert len(model.critic_target.q_networks) == 3
+    assert len(model.critic(th.zeros(5, 3), th.zeros(5, 1))) == 3
+    assert model.critic_target.stacked_forward(th.zeros(5, 3), th.zeros(5, 1)).shape == (3, 5, 1)
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)

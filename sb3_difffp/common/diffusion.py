@@ -138,17 +138,25 @@ class NoiseSchedule(nn.Module):
         # Same mean in the noise form (Ho et al. Eq. 11), used when x0 is not clipped.
         self.eps_coef = (betas / np.sqrt(1.0 - alphas_cumprod)).tolist()
         self.recip_sqrt_alpha = (1.0 / np.sqrt(alphas)).tolist()
-        # DDIM's deterministic step (Song et al. Eq. 12, eta = 0).
+        # DDIM's deterministic step (Song et al. Eq. 12, eta = 0), from step t to any earlier step of the chain.
         self.sqrt_alphas_cumprod_list = np.sqrt(alphas_cumprod).tolist()
         self.sqrt_one_minus_alphas_cumprod_list = np.sqrt(1.0 - alphas_cumprod).tolist()
-        self.sqrt_abar_prev = np.sqrt(alphas_cumprod_prev).tolist()
-        self.sqrt_one_minus_abar_prev = np.sqrt(1.0 - alphas_cumprod_prev).tolist()
         posterior_variance = betas * (1.0 - alphas_cumprod_prev) / (1.0 - alphas_cumprod)
         self.posterior_std = np.sqrt(posterior_variance).tolist()
 
     def q_sample(self, x0: th.Tensor, t: th.Tensor, noise: th.Tensor) -> th.Tensor:
         """Forward process: ``a_t = sqrt(abar_t) a_0 + sqrt(1 - abar_t) eps`` (Ho et al. Eq. 4), ``t`` 0-based."""
         return self.sqrt_alphas_cumprod[t].unsqueeze(-1) * x0 + self.sqrt_one_minus_alphas_cumprod[t].unsqueeze(-1) * noise
+
+    def ddim_timesteps(self, n_steps: int | None = None) -> list[int]:
+        """
+        The 0-based steps a DDIM chain of ``n_steps`` denoiser passes visits, from the coarsest (T - 1) to the finest
+        (0), spread evenly over the chain (Song et al. 2020 §4.2: DDIM may skip steps of the chain it was trained
+        on). None: every step.
+        """
+        if n_steps is None or n_steps >= self.n_steps:
+            return list(reversed(range(self.n_steps)))
+        return sorted({round(t) for t in np.linspace(self.n_steps - 1, 0, n_steps)}, reverse=True)
 
     def sample_timesteps(self, batch_size: int, device: th.device) -> th.Tensor:
         """Uniform step indices in ``{0, ..., T - 1}``, one per row."""
@@ -248,12 +256,14 @@ def ddpm_sample(
     generator: th.Generator | None = None,
     clip: SampleClip = "x0",
     ddim: bool = False,
+    ddim_steps: int | None = None,
 ) -> th.Tensor:
     """
     Ancestral sampling of the reverse chain (Ho et al. Algorithm 2) from ``a_T ~ N(0, I)``, or with ``ddim=True``
     the deterministic DDIM chain (Song et al. 2020, arXiv 2010.02502, Eq. 12 with eta = 0):
-    ``a_{t-1} = sqrt(abar_{t-1}) x0 + sqrt(1 - abar_{t-1}) eps``, which maps its start to a sample without adding
-    noise on the way (an ancestral chain run without its noise drifts to the mean of the modes instead).
+    ``a_{s} = sqrt(abar_{s}) x0 + sqrt(1 - abar_{s}) eps`` from step t to the chain's next step s (t - 1, or fewer
+    steps with ``ddim_steps``), which maps its start to a sample without adding noise on the way (an ancestral chain
+    run without its noise drifts to the mean of the modes instead).
 
     Gradients flow through the chain when grad mode is on (Diffusion-QL's Q-loss needs them);
     callers that only act wrap the call in ``th.inference_mode()``.
@@ -267,6 +277,7 @@ def ddpm_sample(
     :param clip: ``"x0"`` clamps the predicted clean action to [-1, 1] at each step (Diffusion-QL, DIPO);
         ``"xt"`` clamps the iterate itself (QSM); ``"none"`` clamps only the final action.
     :param ddim: the deterministic DDIM chain: only row T of ``noise`` is used
+    :param ddim_steps: with ``ddim``, the number of denoiser passes (:meth:`NoiseSchedule.ddim_timesteps`); None: T
     :return: actions in [-1, 1], shape (batch, action_dim)
     """
     if clip not in SAMPLE_CLIPS:
@@ -274,14 +285,15 @@ def ddpm_sample(
     n_steps = schedule.n_steps
     batch_size = features.shape[0]
     if noise is None:
-        # One draw for the whole chain: T calls to randn would cost more than the small tensors they fill.
-        noise = th.randn(
-            (n_steps + 1, batch_size, denoiser.action_dim), device=features.device, dtype=features.dtype, generator=generator
-        )
+        # One draw for the whole chain: T calls to randn would cost more than the small tensors they fill. A DDIM chain
+        # uses its start only (the row of step T).
+        shape = (1 if ddim else n_steps + 1, batch_size, denoiser.action_dim)
+        noise = th.randn(shape, device=features.device, dtype=features.dtype, generator=generator)
     condition = denoiser.condition(features)
     time_table = denoiser.time_table()
-    x = noise[n_steps]
-    for t in reversed(range(n_steps)):
+    x = noise[-1]
+    timesteps = schedule.ddim_timesteps(ddim_steps) if ddim else list(reversed(range(n_steps)))
+    for t, s in zip(timesteps, [*timesteps[1:], None]):
         eps = denoiser.denoise(x, time_table[t], condition)
         if ddim:
             x0 = schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps
@@ -289,7 +301,10 @@ def ddpm_sample(
                 x0 = x0.clamp(-1.0, 1.0)
                 # The noise that the clamped x0 implies, so that the step stays on the line from x0 through a_t.
                 eps = (x - schedule.sqrt_alphas_cumprod_list[t] * x0) / schedule.sqrt_one_minus_alphas_cumprod_list[t]
-            x = schedule.sqrt_abar_prev[t] * x0 + schedule.sqrt_one_minus_abar_prev[t] * eps if t > 0 else x0
+            if s is None:
+                x = x0
+            else:
+                x = schedule.sqrt_alphas_cumprod_list[s] * x0 + schedule.sqrt_one_minus_alphas_cumprod_list[s] * eps
             if clip == "xt":
                 x = x.clamp(-1.0, 1.0)
             continue

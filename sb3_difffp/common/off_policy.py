@@ -14,7 +14,7 @@ from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
@@ -35,6 +35,7 @@ from sb3_difffp.common.buffers import (
     DiffusionReplayBufferSamples,
     RefinedActionsMixin,
 )
+from sb3_difffp.common.critics import StackedCritic
 from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy, repeat_rows
 from sb3_difffp.common.validation import is_number
 
@@ -72,8 +73,8 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
     policy: DiffusionPolicy
     actor: DiffusionActor
     actor_target: DiffusionActor
-    critic: ContinuousCritic
-    critic_target: ContinuousCritic
+    critic: StackedCritic
+    critic_target: StackedCritic
 
     def __init__(
         self,
@@ -327,8 +328,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
         with th.no_grad():
             next_actions = self._target_actions(replay_data.next_observations)
-            next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
-            next_q, _ = th.min(next_q, dim=1, keepdim=True)
+            next_q = self.critic_target.min_forward(replay_data.next_observations, next_actions)
             target_q = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q
         current_q = self.critic(replay_data.observations, replay_data.actions)
         critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)

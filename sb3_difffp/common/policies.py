@@ -13,12 +13,13 @@ from typing import Any
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, get_actor_critic_arch
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_difffp.common.critics import StackedCritic
 from sb3_difffp.common.diffusion import (
     SAMPLE_CLIPS,
     Denoiser,
@@ -129,10 +130,17 @@ class DiffusionActor(BasePolicy):
         )
         return data
 
-    def sample(self, obs: PyTorchObs, noise: th.Tensor | None = None, ddim: bool = False) -> th.Tensor:
-        """Actions in [-1, 1] from the reverse chain (the DDIM chain with ``ddim``); differentiable when grad mode is on."""
+    def sample(
+        self, obs: PyTorchObs, noise: th.Tensor | None = None, ddim: bool = False, ddim_steps: int | None = None
+    ) -> th.Tensor:
+        """
+        Actions in [-1, 1] from the reverse chain (the DDIM chain with ``ddim``, of ``ddim_steps`` denoiser passes if
+        given); differentiable when grad mode is on.
+        """
         features = self.extract_features(obs, self.features_extractor)
-        return ddpm_sample(self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=ddim)
+        return ddpm_sample(
+            self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=ddim, ddim_steps=ddim_steps
+        )
 
     def deterministic_noise(self, obs: PyTorchObs, candidates: int = 1) -> th.Tensor:
         """
@@ -177,7 +185,8 @@ class DiffusionActor(BasePolicy):
 
 class DiffusionPolicy(BasePolicy):
     """
-    Diffusion actor, its target (EMA) copy, and twin critics with their Polyak targets.
+    Diffusion actor, its target (EMA) copy, and twin critics with their Polyak targets, each pair of critics one
+    :class:`~sb3_difffp.common.critics.StackedCritic` (SB3's ``ContinuousCritic`` interface, evaluated in one pass).
 
     :param observation_space: observation space
     :param action_space: action space
@@ -204,8 +213,8 @@ class DiffusionPolicy(BasePolicy):
 
     actor: DiffusionActor
     actor_target: DiffusionActor
-    critic: ContinuousCritic
-    critic_target: ContinuousCritic
+    critic: StackedCritic
+    critic_target: StackedCritic
 
     def __init__(
         self,
@@ -286,7 +295,7 @@ class DiffusionPolicy(BasePolicy):
             self.critic = self.make_critic(features_extractor=self.actor.features_extractor)
             # The critic target shares the actor target's extractor, as in SB3's TD3: both move by Polyak updates.
             self.critic_target = self.make_critic(features_extractor=self.actor_target.features_extractor)
-            # The shared extractor learns from the actor loss only (ContinuousCritic computes its features without grad).
+            # The shared extractor learns from the actor loss only (StackedCritic computes its features without grad).
             critic_parameters = [param for name, param in self.critic.named_parameters() if "features_extractor" not in name]
         else:
             self.critic = self.make_critic()
@@ -337,9 +346,9 @@ class DiffusionPolicy(BasePolicy):
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         return DiffusionActor(**actor_kwargs).to(self.device)
 
-    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> StackedCritic:
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
-        return ContinuousCritic(**critic_kwargs).to(self.device)
+        return StackedCritic(**critic_kwargs).to(self.device)
 
     def forward(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self._predict(observation, deterministic=deterministic)
@@ -358,7 +367,7 @@ class DiffusionPolicy(BasePolicy):
         repeated = repeat_rows(observation, candidates)
         noise = self.actor.deterministic_noise(observation, candidates)
         actions = self.actor.sample(repeated, noise=noise, ddim=True)
-        q_values = th.min(th.cat(self.critic(repeated, actions), dim=1), dim=1).values.view(-1, candidates)
+        q_values = self.critic.min_forward(repeated, actions).view(-1, candidates)
         best = q_values.argmax(dim=1)
         return actions.view(-1, candidates, actions.shape[-1])[th.arange(len(best), device=best.device), best]
 

@@ -22,8 +22,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     Diffusion policy with double Q-learning, the best-response learner of DiffFP (paper §3).
 
     A DDPM actor over actions in [-1, 1], twin critics with Polyak targets whose target
-    ``y = r + gamma (1 - done) min_j Q'_j(s', a')`` uses ``a'`` sampled from the EMA target actor,
-    and one of two policy improvements:
+    ``y = r + gamma (1 - done) min_j Q'_j(s', a')`` uses ``a'`` sampled from the EMA target actor (by a short DDIM
+    chain, ``target_diffusion_steps``), and one of two policy improvements:
 
     - ``"action_gradient"`` (DIPO, Yang et al. 2023, arXiv 2305.13122, the improvement DiffFP uses): the
       batch's refined actions take ``action_gradient_steps`` Adam steps up ``min_j Q_j(s, a)``, with the
@@ -98,6 +98,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         its maxima are, and write-back lets it carry the whole store into the wrong basin within a few hundred
         updates, where later, better critics cannot bring it back
     :param eta: weight of the Q term of ``"q_loss"``
+    :param target_diffusion_steps: the critic target's actions ``a'`` come from a DDIM chain of the EMA actor with this
+        many denoiser passes (Song et al. 2020, arXiv 2010.02502, §4.2; the default 2: the coarsest step, then the finest)
+        from a Gaussian start; None: the full ancestral chain of ``n_diffusion_steps``. The target's chain was the
+        largest part of an update's cost (benchmarks/RESULTS.md, "Speed")
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
         number for a constant noise (0 disables it: DIPO's behaviour)
@@ -149,6 +153,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         refinement_starts: int = 100,
         persistence_starts: int = 1000,
         eta: float = 1.0,
+        target_diffusion_steps: int | None = 2,
         exploration_noise_std: float | tuple[float, float] = (0.6, 0.1),
         exploration_decay_steps: int = 5000,
         max_grad_norm: float | None = None,
@@ -178,6 +183,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             raise ValueError(f"persistence_starts must be an integer >= 0 (gradient steps), got {persistence_starts!r}.")
         if not (is_number(eta) and eta >= 0):
             raise ValueError(f"eta must be >= 0, got {eta!r}.")
+        if target_diffusion_steps is not None and not (is_count(target_diffusion_steps) and target_diffusion_steps >= 1):
+            raise ValueError(
+                f"target_diffusion_steps must be None (the full chain) or an integer >= 1, got {target_diffusion_steps!r}."
+            )
 
         super().__init__(
             policy,
@@ -216,6 +225,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         self.refinement_starts = int(refinement_starts)
         self.persistence_starts = int(persistence_starts)
         self.eta = eta
+        self.target_diffusion_steps = None if target_diffusion_steps is None else int(target_diffusion_steps)
 
         if _init_setup_model:
             self._setup_model()
@@ -265,17 +275,28 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         refined = th.clamp(actions, low, high).requires_grad_(True)
         if self.action_gradient_steps == 0:
             return refined.detach()
-        optimizer = th.optim.Adam([refined], lr=self.action_lr, eps=1e-5)
         max_norm = self._max_action_grad_norm()
-        for _ in range(self.action_gradient_steps):
-            min_q, _ = th.min(th.cat(self.critic(observations, refined), dim=1), dim=1)
+        # Adam (DIPO: lr action_lr, eps 1e-5, torch's betas) on the one tensor, written out as torch.optim.Adam computes
+        # it: a fresh optimizer per update costs more than the K steps it takes on a (batch, action_dim) tensor.
+        beta1, beta2, eps = 0.9, 0.999, 1e-5
+        exp_avg, exp_avg_sq = th.zeros_like(refined), th.zeros_like(refined)
+        for step in range(1, self.action_gradient_steps + 1):
+            min_q = self.critic.min_forward(observations, refined)
             # Gradient with respect to the actions only: the critic's weights need none here.
             (grad,) = th.autograd.grad(-min_q.sum(), refined)
-            refined.grad = grad * (max_norm / (grad.norm() + 1e-6)).clamp(max=1.0)
-            optimizer.step()
             with th.no_grad():
+                grad.mul_((max_norm / (grad.norm() + 1e-6)).clamp(max=1.0))
+                exp_avg.lerp_(grad, 1 - beta1)
+                exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+                denom = (exp_avg_sq.sqrt() / (1 - beta2**step) ** 0.5).add_(eps)
+                refined.addcdiv_(exp_avg, denom, value=-self.action_lr / (1 - beta1**step))
                 refined.copy_(th.clamp(refined, low, high))
         return refined.detach()
+
+    def _target_actions(self, next_observations: th.Tensor) -> th.Tensor:
+        if self.target_diffusion_steps is None:
+            return super()._target_actions(next_observations)
+        return self.actor_target.sample(next_observations, ddim=True, ddim_steps=self.target_diffusion_steps)
 
     def _q_loss(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Diffusion-QL's actor loss: DDPM loss + eta * (-Q_1(s, a_new) / mean|Q_2(s, a_new)|), a_new through the chain."""
