@@ -286,9 +286,11 @@ def ddpm_sample(
     batch_size = features.shape[0]
     if noise is None:
         # One draw for the whole chain: T calls to randn would cost more than the small tensors they fill. A DDIM chain
-        # uses its start only (the row of step T).
-        shape = (1 if ddim else n_steps + 1, batch_size, denoiser.action_dim)
-        noise = th.randn(shape, device=features.device, dtype=features.dtype, generator=generator)
+        # uses only its start (the row of step T) but draws the same: a seed's stream of random numbers is then the same
+        # whatever chain a caller runs, and chains of other lengths are compared on the same draws.
+        noise = th.randn(
+            (n_steps + 1, batch_size, denoiser.action_dim), device=features.device, dtype=features.dtype, generator=generator
+        )
     condition = denoiser.condition(features)
     time_table = denoiser.time_table()
     x = noise[-1]
