@@ -111,9 +111,10 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL q_loss": (DiffusionQL, {"policy_improvement": "q_loss"}),
     "QSM": (QSM, {}),
     "DiffusionQL T=10": (DiffusionQL, {"n_diffusion_steps": 10}),
-    # The critic target's a' from a k-step DDIM chain of the EMA actor (the default: k = 2), or from its full 10-step
-    # ancestral chain (the default before 2026-12-21).
+    # The critic target's a' from a k-step DDIM chain of the EMA actor instead of its full 10-step ancestral chain (the
+    # default; "DiffusionQL full target chain" names it for the speed runs of 2026-12-21).
     "DiffusionQL target k=1": (DiffusionQL, {"target_diffusion_steps": 1}),
+    "DiffusionQL target k=2": (DiffusionQL, {"target_diffusion_steps": 2}),
     "DiffusionQL target k=3": (DiffusionQL, {"target_diffusion_steps": 3}),
     "DiffusionQL full target chain": (DiffusionQL, {"target_diffusion_steps": None}),
     "DiffusionQL K=5": (DiffusionQL, {"action_gradient_steps": 5}),

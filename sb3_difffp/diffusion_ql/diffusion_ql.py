@@ -22,8 +22,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     Diffusion policy with double Q-learning, the best-response learner of DiffFP (paper §3).
 
     A DDPM actor over actions in [-1, 1], twin critics with Polyak targets whose target
-    ``y = r + gamma (1 - done) min_j Q'_j(s', a')`` uses ``a'`` sampled from the EMA target actor (by a short DDIM
-    chain, ``target_diffusion_steps``), and one of two policy improvements:
+    ``y = r + gamma (1 - done) min_j Q'_j(s', a')`` uses ``a'`` sampled from the EMA target actor (its full chain, or a
+    short DDIM chain with ``target_diffusion_steps``), and one of two policy improvements:
 
     - ``"action_gradient"`` (DIPO, Yang et al. 2023, arXiv 2305.13122, the improvement DiffFP uses): the
       batch's refined actions take ``action_gradient_steps`` Adam steps up ``min_j Q_j(s, a)``, with the
@@ -98,10 +98,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         its maxima are, and write-back lets it carry the whole store into the wrong basin within a few hundred
         updates, where later, better critics cannot bring it back
     :param eta: weight of the Q term of ``"q_loss"``
-    :param target_diffusion_steps: the critic target's actions ``a'`` come from a DDIM chain of the EMA actor with this
-        many denoiser passes (Song et al. 2020, arXiv 2010.02502, §4.2; the default 2: the coarsest step, then the finest)
-        from a Gaussian start; None: the full ancestral chain of ``n_diffusion_steps``. The target's chain was the
-        largest part of an update's cost (benchmarks/RESULTS.md, "Speed")
+    :param target_diffusion_steps: None (the default): the critic target's actions ``a'`` come from the EMA actor's full
+        ancestral chain of ``n_diffusion_steps``; a number k: from its DDIM chain of k denoiser passes (Song et al. 2020,
+        arXiv 2010.02502, §4.2; k = 2: the coarsest step, then the finest) from a Gaussian start. The full chain is the
+        largest part of an update's cost; k = 2 is faster, but its returns are not yet shown to match (RESULTS.md, "Speed")
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
         number for a constant noise (0 disables it: DIPO's behaviour)
@@ -153,7 +153,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         refinement_starts: int = 100,
         persistence_starts: int = 1000,
         eta: float = 1.0,
-        target_diffusion_steps: int | None = 2,
+        target_diffusion_steps: int | None = None,
         exploration_noise_std: float | tuple[float, float] = (0.6, 0.1),
         exploration_decay_steps: int = 5000,
         max_grad_norm: float | None = None,

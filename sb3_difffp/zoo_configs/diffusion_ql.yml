@@ -30,7 +30,6 @@ Pendulum-v1:
   persist_refined_actions: True
   refinement_starts: 100
   persistence_starts: 1000
-  target_diffusion_steps: 2
   exploration_noise_std: [0.6, 0.1]
   exploration_decay_steps: 5000
   policy_kwargs: "dict(net_arch=[256, 256])"
