@@ -1,9 +1,9 @@
 """Twin (or n) Q networks evaluated as one module: their weights stacked, every layer one batched product.
 
 DiffusionQL and QSM run their critics on the same batch several times per gradient step (the critic update, the
-target, and DiffusionQL's action refinement). Separate networks cost one call per layer and per network, and on
-these small networks that per-call overhead is a large share of the time; stacked, each layer is one
-``torch.baddbmm`` over all of them. The module keeps SB3's ``ContinuousCritic`` interface (``forward`` gives one
+target, and DiffusionQL's action refinement). Separate networks cost one call per layer and per network; stacked,
+each layer is one ``torch.baddbmm`` over all of them, which saves that per-call overhead on these small networks
+(benchmarks/RESULTS.md, "Speed again"). The module keeps SB3's ``ContinuousCritic`` interface (``forward`` gives one
 Q-value tensor per network, ``q1_forward`` the first), so tools written for SAC and TD3 critics still work.
 """
 
@@ -99,7 +99,7 @@ class StackedCritic(BaseModel):
         return self.stacked_forward(obs, actions).min(dim=0).values
 
     def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """The first network's ``Q_1(s, a)`` (with the others: one batched pass costs about what one network does)."""
+        """The first network's ``Q_1(s, a)``, taken from the one stacked pass of all networks."""
         with th.no_grad():
             features = self.extract_features(obs, self.features_extractor)
         return self.q_net(th.cat([features, actions], dim=1))[0]
