@@ -105,9 +105,9 @@ class RewardAtStep(OneShotZeroSumGame):
     [
         ({"env_fn": UnboundedActions}, r"Player 'player_0' has an unbounded action space"),
         ({"env_fn": WrongObservationShape}, r"Player 'player_0' observes arrays of shape \(3,\) where .* declares \(1,\)"),
-        ({"weighting": lambda k: 2.0}, r"returned alpha_1 = 2.0: a mixing rate must lie in \(0, 1\]"),
-        ({"weighting": lambda k: float("nan")}, r"returned alpha_1 = nan"),
-        ({"weighting": lambda k: -0.5 if k == 3 else 0.5}, r"returned alpha_3 = -0.5"),
+        ({"weighting": lambda k: 2.0}, r"returned alpha_0 = 2.0: a mixing rate must lie in \(0, 1\]"),
+        ({"weighting": lambda k: float("nan")}, r"returned alpha_0 = nan"),
+        ({"weighting": lambda k: -0.5 if k == 2 else 0.5}, r"returned alpha_2 = -0.5"),
         (
             {"algo_kwargs": {"learnin_starts": 20}},
             r"'learnin_starts' is not a hyperparameter of SAC: did you mean 'learning_starts'",

@@ -72,11 +72,11 @@ def uses_payoffs(weighting: object) -> bool:
 def check_weighting(weighting: object) -> None:
     """
     Refuse a weighting that is neither a name of :data:`WEIGHTINGS` nor a callable ``alpha(k)``, naming the choices,
-    and a callable whose first rates ``alpha_1 .. alpha_3`` are not numbers in (0, 1] (before a run writes anything).
+    and a callable whose first rates ``alpha_0 .. alpha_2`` are not numbers in (0, 1] (before a run writes anything).
     """
     if not uses_payoffs(weighting):
         resolve_weighting(weighting)  # type: ignore[arg-type]
-        for k in (1, 2, 3):
+        for k in (0, 1, 2):
             mixing_rate(weighting, k)  # type: ignore[arg-type]
 
 
