@@ -9,14 +9,13 @@ import difflib
 import inspect
 from typing import Any
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
 from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
 from sb3_difffp.common.io import quote
-from sb3_difffp.common.validation import is_count, is_int, is_number
+from sb3_difffp.common.validation import is_bounded, is_count, is_int, is_number
 
 
 def check_positive_learning_rate(learning_rate: Any) -> None:
@@ -88,7 +87,7 @@ def check_spaces(name: str, observation_space: spaces.Space | None, action_space
                 f"{name} supports only continuous Box action spaces (its DDPM denoises real-valued actions), "
                 f"but the environment has {action_space}. For discrete actions use an algorithm such as DQN or PPO."
             )
-        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        if not is_bounded(action_space):
             raise UnsupportedSpaceError(
                 f"{name} needs a Box action space with finite bounds (actions are sampled in [-1, 1] and rescaled), "
                 f"got low={action_space.low}, high={action_space.high}. "

@@ -17,7 +17,8 @@ from torch import nn
 
 class StackedLinear(nn.Module):
     """
-    ``n`` linear layers of one shape applied to ``n`` inputs at once: ``y_j = x_j W_j^T + b_j``.
+    ``n`` linear layers of one shape applied to ``n`` inputs at once: ``y_j = x_j W_j^T + b_j`` (the stacked critics'
+    layers, and the hidden layers of :class:`~sb3_difffp.common.stacking.StackedDenoiser`).
 
     The weights keep ``nn.Linear``'s layout per network (``weight[j]`` is network j's ``(out, in)`` matrix).
 

@@ -11,6 +11,7 @@ import numpy as np
 import torch as th
 from torch import nn
 
+from sb3_difffp.common.critics import StackedLinear
 from sb3_difffp.common.diffusion import Denoiser, ddpm_sample
 from sb3_difffp.common.policies import DiffusionPolicy
 
@@ -39,12 +40,13 @@ class StackedDenoiser:
             self.weight = th.stack([d.input_layer.weight for d in denoisers])  # (k, hidden, a + e + f)
             self.bias = th.stack([d.input_layer.bias for d in denoisers])
             self.times = th.stack([d.time_table() for d in denoisers])  # (k, T, hidden)
-            self.body: list[tuple[th.Tensor, th.Tensor] | nn.Module] = [
-                (th.stack([d.body[i].weight for d in denoisers]), th.stack([d.body[i].bias for d in denoisers]))
-                if isinstance(module, nn.Linear)
-                else module
-                for i, module in enumerate(first.body)
-            ]
+            # The hidden layers as the stacked critics' layers: one batched product per layer for all members.
+            self.body = nn.Sequential(
+                *(
+                    StackedLinear([d.body[i] for d in denoisers]) if isinstance(module, nn.Linear) else module
+                    for i, module in enumerate(first.body)
+                )
+            ).requires_grad_(False)
 
     def condition(self, features: th.Tensor) -> th.Tensor:
         """``W_f f + b`` per member: features (k, rows, f) -> (k, rows, hidden)."""
@@ -57,9 +59,7 @@ class StackedDenoiser:
     def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
         """Each member's noise estimate of its rows: x_t (k, rows, a) -> (k, rows, a)."""
         h = th.bmm(x_t, self.weight[:, :, : self.action_dim].transpose(1, 2)) + time_part + condition
-        for layer in self.body:
-            h = th.baddbmm(layer[1].unsqueeze(1), h, layer[0].transpose(1, 2)) if isinstance(layer, tuple) else layer(h)
-        return h
+        return self.body(h)
 
 
 def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:

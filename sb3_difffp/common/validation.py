@@ -70,11 +70,16 @@ def validate_weights(weights: Any, name: str = "weights") -> np.ndarray:
     )
 
 
+def is_bounded(space: spaces.Box) -> bool:
+    """Whether every bound of a Box is finite."""
+    return bool(np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high)))
+
+
 def check_box(action_space: Any, what: str) -> spaces.Box:
     """Refuse anything but a Box with finite bounds: a uniform distribution needs both."""
     if not isinstance(action_space, spaces.Box):
         raise ValueError(f"{what} needs a gymnasium.spaces.Box action space, got {action_space!r}.")
-    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+    if not is_bounded(action_space):
         raise ValueError(
             f"{what} needs a Box with finite bounds (it samples uniformly between them), "
             f"got low={action_space.low}, high={action_space.high}. "

@@ -35,6 +35,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_difffp.common.validation import is_bounded
 from sb3_difffp.fictitious_play.evaluation import finite_rewards
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
@@ -91,7 +92,7 @@ def check_two_player_env(env: ParallelEnv, learner: str) -> str:
                     f"Player {agent!r} has a {type(space).__name__} {kind} space: the two-player protocol needs Box spaces."
                 )
         action_space = env.action_space(agent)
-        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        if not is_bounded(action_space):
             raise ValueError(
                 f"Player {agent!r} has an unbounded action space {action_space}: the learners sample actions in a "
                 "bounded box; give the game finite action bounds (gymnasium's RescaleAction does it for an env)."
