@@ -1,5 +1,5 @@
 """
-The paper's claims measured again (benchmarks/RESULTS.md §6-§7): convergence speed as ratios of environment steps
+The paper's claims measured again (benchmarks/studies/6_mpe_adversary.md-§7): convergence speed as ratios of environment steps
 with bootstrap intervals, and the study's figures (exploitability curves by one common scorer, win rates with their
 intervals, lap times per iteration).
 

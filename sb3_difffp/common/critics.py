@@ -3,7 +3,7 @@
 DiffusionQL and QSM run their critics on the same batch several times per gradient step (the critic update, the
 target, and DiffusionQL's action refinement). Separate networks cost one call per layer and per network; stacked,
 each layer is one ``torch.baddbmm`` over all of them, which saves that per-call overhead on these small networks
-(benchmarks/RESULTS.md, "Speed again"). The module keeps SB3's ``ContinuousCritic`` interface (``forward`` gives one
+(benchmarks/studies/1_learners.md, "Speed again"). The module keeps SB3's ``ContinuousCritic`` interface (``forward`` gives one
 Q-value tensor per network, ``q1_forward`` the first), so tools written for SAC and TD3 critics still work.
 """
 

@@ -47,9 +47,9 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     the part of SAC's entropy bonus (on Pendulum it makes the swing-up start thousands of steps sooner). The steps
     are counted from the start, as SB3's DQN counts its exploration schedule, so a uniform-random warm-up of at least
     ``exploration_decay_steps`` (a large ``learning_starts``, as on MuJoCo) spends the large noise, and learning
-    starts at the final one: there the warm-up has already explored (benchmarks/RESULTS.md). ``predict`` is the policy
-    itself: a chain sample, or with ``deterministic=True`` its best guess: of 8 deterministic DDIM chains from starts
-    that are functions of the observation, the action the critics rate highest (``policy_kwargs=dict(
+    starts at the final one: there the warm-up has already explored (benchmarks/studies/1_learners.md). ``predict`` is
+    the policy itself: a chain sample, or with ``deterministic=True`` its best guess: of 8 deterministic DDIM chains from
+    starts that are functions of the observation, the action the critics rate highest (``policy_kwargs=dict(
     deterministic_candidates=1)``: the first chain alone). ``train/policy_spread`` logs the policy's per-state spread,
     ``train/exploration_noise_std`` the noise of the current step.
 
@@ -75,7 +75,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param n_steps: n-step returns for the critic target (1: one-step TD)
     :param policy_improvement: ``"action_gradient"`` (DIPO) or ``"q_loss"`` (Diffusion-QL)
     :param n_diffusion_steps: number of diffusion steps T (Diffusion-QL uses 5, DIPO 100; 5 is too coarse to
-        fit two sharp modes, see benchmarks/RESULTS.md)
+        fit two sharp modes, see benchmarks/studies/1_learners.md)
     :param beta_schedule: noise schedule: ``"geometric"`` (the default: noise levels from 0.05 up, each step
         the same factor apart, so the chain's last step does not average nearby modes), ``"vp"`` (Diffusion-QL,
         whose finest noise level is 0.24 at T = 10), ``"cosine"`` (DIPO) or ``"linear"``; see
@@ -85,11 +85,11 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param action_grad_norm: maximum norm of the batch's action gradient, or ``"auto"`` for
         ``0.1 * action_dim`` (DIPO)
     :param persist_refined_actions: write the refined actions back into the buffer's refined store, so
-        refinement accumulates over updates (DIPO's paper; the default, see benchmarks/RESULTS.md); False
+        refinement accumulates over updates (DIPO's paper; the default, see benchmarks/studies/1_learners.md); False
         refines the stored actions afresh each time (DIPO's released code, whose write-back has no effect)
     :param refinement_radius: if given, a refined action stays within this distance (per dimension, in the
         [-1, 1] scale) of the action taken; None (the default) leaves it free. A radius keeps the store near
-        the data but slows learning (measured on Pendulum: benchmarks/RESULTS.md)
+        the data but slows learning (measured on Pendulum: benchmarks/studies/1_learners.md)
     :param refinement_starts: gradient steps during which the actor fits the actions taken, before refinement
         begins
     :param persistence_starts: gradient steps during which refined actions are not written back (each update
@@ -101,7 +101,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param target_diffusion_steps: None (the default): the critic target's actions ``a'`` come from the EMA actor's full
         ancestral chain of ``n_diffusion_steps``; a number k: from its DDIM chain of k denoiser passes (Song et al. 2020,
         arXiv 2010.02502, §4.2; k = 2: the coarsest step, then the finest) from a Gaussian start. The full chain is the
-        largest part of an update's cost; k = 2 is faster, but its returns are not yet shown to match (RESULTS.md, "Speed")
+        largest part of an update's cost; k = 2 is faster, but its returns are not yet shown to match
+        (benchmarks/studies/1_learners.md, "Speed again")
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
         number for a constant noise (0 disables it: DIPO's behaviour)

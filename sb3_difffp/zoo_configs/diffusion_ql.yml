@@ -10,7 +10,7 @@ default:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
 
-# The defaults of DiffusionQL, spelled out (benchmarks/RESULTS.md section 1: 5 seeds against SAC, TD3 and QSM)
+# The defaults of DiffusionQL, spelled out (benchmarks/studies/1_learners.md: 5 seeds against SAC, TD3 and QSM)
 Pendulum-v1:
   n_timesteps: 20000
   policy: 'MlpPolicy'

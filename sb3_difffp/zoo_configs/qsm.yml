@@ -10,7 +10,7 @@ default:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
 
-# The defaults of QSM, spelled out: the scale-free target (benchmarks/RESULTS.md section 1). The official settings
+# The defaults of QSM, spelled out: the scale-free target (benchmarks/studies/1_learners.md). The official settings
 # are q_score_normalization: 'none', q_score_scale: 50.0, n_diffusion_steps: 5.
 Pendulum-v1:
   n_timesteps: 20000
@@ -52,7 +52,7 @@ sb3_difffp/HideAndSeek-v0: &one-shot
   batch_size: 256
   n_diffusion_steps: 5
   q_score_scale: 50.0
-  q_score_normalization: 'none'  # the official target, as these entries were measured (RESULTS sections 6-7)
+  q_score_normalization: 'none'  # the official target, as these entries were measured (benchmarks/studies/6_mpe_adversary.md and 7_racing.md)
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 sb3_difffp/Saddle-v0:
@@ -69,7 +69,7 @@ sb3_difffp/MPEAdversaryEgo-v0: &mpe
   gamma: 0.95
   n_diffusion_steps: 5
   q_score_scale: 50.0
-  q_score_normalization: 'none'  # the official target, as these entries were measured (RESULTS sections 6-7)
+  q_score_normalization: 'none'  # the official target, as these entries were measured (benchmarks/studies/6_mpe_adversary.md and 7_racing.md)
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 sb3_difffp/MPEAdversaryAdversary-v0:
@@ -86,7 +86,7 @@ sb3_difffp/RacingAttacker-v0: &racing
   gamma: 0.99
   n_diffusion_steps: 5
   q_score_scale: 50.0
-  q_score_normalization: 'none'  # the official target, as these entries were measured (RESULTS sections 6-7)
+  q_score_normalization: 'none'  # the official target, as these entries were measured (benchmarks/studies/6_mpe_adversary.md and 7_racing.md)
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 sb3_difffp/RacingDefender-v0:

@@ -1,4 +1,4 @@
-# Table 1's setup (zoo_configs/fp/table1/, benchmarks/RESULTS.md §6) with the baseline SAC of the paper's public code
+# Table 1's setup (zoo_configs/fp/table1/, benchmarks/studies/6_mpe_adversary.md) with the baseline SAC of the paper's public code
 # emulated in SB3's SAC: its critic target multiplies by the discount twice (r + gamma * gamma * Q, so an effective
 # gamma of 0.99^2 = 0.9801) and its entropy coefficient is fixed at 0.1 instead of learned.
 #

@@ -1,4 +1,4 @@
-# Table 1's setup (zoo_configs/fp/table1/, benchmarks/RESULTS.md §6) with the baseline TD3 of the paper's public code
+# Table 1's setup (zoo_configs/fp/table1/, benchmarks/studies/6_mpe_adversary.md) with the baseline TD3 of the paper's public code
 # emulated in SB3's TD3: its distributional critic is handed the discount 0.99 as the "done" flag, so it bootstraps
 # with (1 - 0.99) * 0.99 = 0.0099, a nearly myopic critic. Not emulated: its C51 critic with a support clamped to
 # [0, 5] (SB3 has no distributional critic; SB3's TD3 regresses the mean return, unclamped).

@@ -1,4 +1,4 @@
-# The racing study's fictitious play with qsm best responses (benchmarks/RESULTS.md §7; QSM, the strongest learner of
+# The racing study's fictitious play with qsm best responses (benchmarks/studies/7_racing.md; QSM, the strongest learner of
 # the MPE study of §6, joined it after that study): highway-env's racetrack, 6 iterations of 20k steps per best response,
 # the zero-sum reward (so that the Nash meta-solver applies and Eq. 3 is a NashConv), the Nash meta-solver over pure
 # members with alternating updates, as on MPE-adversary; 2 x 64 networks.

@@ -1,4 +1,4 @@
-# The racing study's fictitious play with sac best responses (benchmarks/RESULTS.md §7): highway-env's racetrack,
+# The racing study's fictitious play with sac best responses (benchmarks/studies/7_racing.md): highway-env's racetrack,
 # 6 iterations of 20k steps per best response, the zero-sum reward (so that the Nash meta-solver applies and Eq. 3 is
 # a NashConv), the Nash meta-solver over pure members with alternating updates, as on MPE-adversary; 2 x 64 networks.
 #

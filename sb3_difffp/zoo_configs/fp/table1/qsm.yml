@@ -1,4 +1,4 @@
-# Table 1's fictitious play on MPE-adversary with qsm best responses (benchmarks/RESULTS.md §6): 8 iterations of
+# Table 1's fictitious play on MPE-adversary with qsm best responses (benchmarks/studies/6_mpe_adversary.md): 8 iterations of
 # 10k steps per best response, the Nash meta-solver over pure members with alternating updates (DiffusionQL's and
 # TD3's fastest rule on the one-shot games, §3), 2 x 64 networks sized for 2 CPU cores.
 #

@@ -1,4 +1,4 @@
-# Table 1's fictitious play on MPE-adversary with qsm best responses, under the second rule of RESULTS.md §6:
+# Table 1's fictitious play on MPE-adversary with qsm best responses, under the second rule of benchmarks/studies/6_mpe_adversary.md:
 # the paper's Algorithm 1 (fictitious weighting, simultaneous updates, each member playing its own stochastic
 # policy), beside table1/qsm.yml's Nash meta-solver over pure members, to find which rule suits each learner.
 #
