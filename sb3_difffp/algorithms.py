@@ -16,6 +16,7 @@ from typing import Any
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_difffp.common.gaussian import SquashedGaussianPolicy
 from sb3_difffp.common.imports import import_object
 from sb3_difffp.common.io import quote
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
@@ -37,6 +38,9 @@ for _learner in ALGORITHMS.values():
     register_learner(_learner, [*_learner.policy_aliases.values(), *_diffusion])
 for _name in RECORDED_ALGORITHMS:
     register_learner(_name)
+# Fictitious play's distilled averages (sb3_difffp.fictitious_play.distillation): a diffusion policy, registered above,
+# or the Gaussian control, fitted by the distiller that their files name.
+register_learner("sb3_difffp.fictitious_play.distillation:fit_average", [SquashedGaussianPolicy])
 
 OUR_ALGORITHMS = ("diffusion_ql", "qsm")
 """The learners of this package, which rl-zoo3 does not know until :func:`sb3_difffp.zoo.register`."""

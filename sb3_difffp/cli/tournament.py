@@ -32,6 +32,7 @@ def _tournament(args: argparse.Namespace) -> int:
                 deterministic=MEMBER_MODES[args.members],
                 env_kwargs=args.env_kwargs,
                 n_resamples=args.resamples,
+                average=args.average,
             )
     except ValueError as error:  # runs of different games, env_kwargs the policies cannot play, a bad --resamples
         print(f"sb3-difffp tournament: {error}", file=sys.stderr)
@@ -63,6 +64,13 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         default="run",
         help="how the members act: as in their run (its deterministic_members; the default), or all deterministic, "
         "or all stochastic",
+    )
+    tourney.add_argument(
+        "--average",
+        choices=["mixture", "distilled"],
+        default="mixture",
+        help="which average policy each run plays: its pools' mixture (the default), or the policy it was distilled into "
+        "(runs made with average: distilled)",
     )
     _add_key_values(tourney, "--env-kwargs", "play a variant of the runs' game, e.g. --env-kwargs track:oval")
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")

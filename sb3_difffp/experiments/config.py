@@ -21,6 +21,9 @@ A config (``zoo_configs/fp/*.yml``)::
     opponent_sampling: episode     # episode (one member per episode) or step (one drawn before each action)
     random_prefill: 0              # uniform-random steps that fill a best response's empty replay buffer first
     evaluation: payoffs            # payoffs (Eq. 3 exact over the weights, every pair) or episodes (games of the profile)
+    average: mixture               # mixture, or distilled: each average also fitted into one diffusion policy
+    opponent: mixture              # mixture, or distilled: best responses train against the distilled average
+    distill_kwargs: null           # with average: distilled, the fit (episodes, gradient_steps, batch_size, ...)
     seeds: [0, 1, 2]
 
 ``hyperparams`` may also be one dict per player (keyed by the game's player names), or ``{zoo: ENV_ID}`` to take
@@ -51,6 +54,7 @@ from sb3_difffp.envs.games import GAMES
 from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
+from sb3_difffp.fictitious_play.distillation import AVERAGES
 from sb3_difffp.fictitious_play.meta_solvers import EVALUATIONS, UPDATES, WEIGHTINGS
 from sb3_difffp.fictitious_play.settings import LearnerArgumentError
 from sb3_difffp.fictitious_play.sharing import policy_spaces
@@ -73,6 +77,9 @@ OPTIONAL_KEYS = {
     "opponent_sampling": "episode",
     "random_prefill": 0,
     "evaluation": "payoffs",
+    "average": "mixture",
+    "opponent": "mixture",
+    "distill_kwargs": None,
     "seeds": [0],
     "policy": "MlpPolicy",
 }
@@ -98,6 +105,9 @@ class ExperimentConfig:
     opponent_sampling: str = "episode"
     random_prefill: int = 0
     evaluation: str = "payoffs"
+    average: str = "mixture"
+    opponent: str = "mixture"
+    distill_kwargs: dict[str, Any] | None = None
     seeds: list[int] = field(default_factory=lambda: [0])
     policy: str = "MlpPolicy"
     source: str = "<dict>"
@@ -190,6 +200,13 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
         raise fail("update", f"is {values['update']!r}: choose one of {', '.join(UPDATES)}.")
     if values["opponent_sampling"] not in OPPONENT_SAMPLINGS:
         raise fail("opponent_sampling", f"is {values['opponent_sampling']!r}: choose one of {', '.join(OPPONENT_SAMPLINGS)}.")
+    for key in ("average", "opponent"):
+        if values[key] not in AVERAGES:
+            raise fail(key, f"is {values[key]!r}: choose one of {', '.join(AVERAGES)}.")
+    if values["distill_kwargs"] is not None and not isinstance(values["distill_kwargs"], dict):
+        raise fail(
+            "distill_kwargs", f"must be a mapping (episodes, gradient_steps, ...) or null, got {values['distill_kwargs']!r}."
+        )
     seeds = values["seeds"]
     if is_int(seeds):
         seeds = [seeds]
@@ -328,6 +345,9 @@ def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed:
             opponent_sampling=config.opponent_sampling,
             random_prefill=config.random_prefill,
             evaluation=config.evaluation,
+            average=config.average,
+            opponent=config.opponent,
+            distill_kwargs=copy.deepcopy(config.distill_kwargs),
             policy=config.policy,
             **kwargs,
         )

@@ -14,8 +14,10 @@ from typing import Any
 from pettingzoo import ParallelEnv
 
 from sb3_difffp.experiments.config import ExperimentConfig, load_config
+from sb3_difffp.fictitious_play.distillation import AVERAGES, DistilledAverage
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.store.distilled import distilled_record_path, load_distilled
 from sb3_difffp.store.run_directory import CONFIG_FILE, ExperimentDirectory, RunDirectory
 
 
@@ -36,16 +38,28 @@ class Run:
         found = [RunDirectory(seed_dir).read_history() for seed_dir in self.seed_dirs]
         return [history for history in found if history]
 
-    def average_policy(self, seed_dir: Path, agent: str, seed: int, n_best_responses: int | None = None) -> MixturePolicy:
+    def average_policy(
+        self, seed_dir: Path, agent: str, seed: int, n_best_responses: int | None = None, average: str = "mixture"
+    ) -> MixturePolicy | DistilledAverage:
         """
         The average strategy of ``agent`` in one seed folder, after its last completed iteration (the history's: a
         run in progress may have updated a pool already) or after ``n_best_responses`` iterations. Reads the history,
         then the pool's manifest (both replaced atomically, so a run that goes on meanwhile changes neither), never
         ``staging/``, and takes no lock.
+
+        :param average: ``"mixture"``, the pool's mixture, or ``"distilled"``, the policy it was distilled into by a
+            run made with ``average: distilled`` (read from its verified files)
         """
         run = RunDirectory(seed_dir)
         if n_best_responses is None:
             n_best_responses = len(run.read_history())  # before the pool: the pool is never behind the history
+        if average not in AVERAGES:
+            raise ValueError(f"Unknown average {average!r}: choose one of {', '.join(map(repr, AVERAGES))}.")
+        if average == "distilled" and n_best_responses > 0:
+            if not distilled_record_path(run.distilled(agent), n_best_responses).is_file():
+                raise ValueError(f"{seed_dir} holds no distilled average of {agent!r}: was it run with average: distilled?")
+            stored = load_distilled(run.distilled(agent), n_best_responses, True if self.trusted else frozenset())
+            return DistilledAverage(stored, n_best_responses, seed)
         # With the run's own rule, as the run itself reopens it: weights that are not the rule's are refused.
         pool = CheckpointPool.load(run.pool(agent), weighting=self.config.weighting, trusted=self.trusted)
         return pool.mixture(seed=seed, n_best_responses=n_best_responses)

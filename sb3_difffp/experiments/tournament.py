@@ -27,6 +27,7 @@ def tournament(
     env_kwargs: dict[str, Any] | None = None,
     n_resamples: int = 2000,
     confidence: float = 0.95,
+    average: str = "mixture",
 ) -> list[dict[str, Any]]:
     """
     Head-to-head games of the runs' final average policies, every ordered pair of distinct runs, so each run plays
@@ -40,6 +41,8 @@ def tournament(
         for racing on a track none of them trained on), see :func:`game_variant`
     :param n_resamples: bootstrap resamples of each win rate's interval (:func:`bootstrap_win_rate`)
     :param confidence: the intervals' coverage
+    :param average: which average policy each run plays: its pools' ``"mixture"``, or the ``"distilled"`` policy of a run
+        made with ``average: distilled`` (:meth:`~sb3_difffp.experiments.runs.Run.average_policy`)
     :raises ValueError: for fewer than two runs, two runs of one name, or runs of different games
     :return: one row per pairing: first, second (run names), first_agent, second_agent, games, first_wins,
         second_wins, draws, the interval of each win rate (``first_win_rate_low``/``_high``, the same for second), each
@@ -77,8 +80,8 @@ def tournament(
                 # Each pair of seeds plays its own episodes: the same seeds for both orders of the same two runs.
                 game_seed = seed + 1000 * cell
                 policies = {
-                    first_agent: first.average_policy(first.seed_dirs[a], first_agent, game_seed),
-                    second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1),
+                    first_agent: first.average_policy(first.seed_dirs[a], first_agent, game_seed, average=average),
+                    second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1, average=average),
                 }
                 returns, outcomes = play_games(env_fn, policies, int(count), seed=game_seed, deterministic=modes)
                 for e in range(count):

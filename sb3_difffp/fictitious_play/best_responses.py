@@ -11,6 +11,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_difffp.fictitious_play.executors import BestResponseJob, run_jobs, staged_learner_state
 from sb3_difffp.fictitious_play.meta_solvers import uses_payoffs
 from sb3_difffp.fictitious_play.seeding import best_response_seed
+from sb3_difffp.store.distilled import read_distilled_record
 from sb3_difffp.store.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
@@ -36,7 +37,8 @@ def train_or_load(fp: "FictitiousPlay", jobs: list[BestResponseJob]) -> dict[str
 def best_response_job(fp: "FictitiousPlay", agent: str, k: int, opponent_best_responses: int | None = None) -> BestResponseJob:
     """
     The job of ``agent``'s best response of iteration ``k``, with the player's own learner: against ``pi^-agent_k``,
-    or the opponent's average after ``opponent_best_responses`` iterations (alternating updates).
+    or the opponent's average after ``opponent_best_responses`` iterations (alternating updates); with
+    ``opponent="distilled"``, against that average's distilled policy.
     """
     job = BestResponseJob(
         env_fn=fp.env_fn,
@@ -59,6 +61,13 @@ def best_response_job(fp: "FictitiousPlay", agent: str, k: int, opponent_best_re
         opponent_sampling=fp.opponent_sampling,
         random_prefill=fp.random_prefill,
     )
+    n_opponent = k if opponent_best_responses is None else opponent_best_responses
+    if fp.opponent == "distilled" and n_opponent > 0:  # after 0 iterations the distilled average is the uniform member
+        directory = fp.run_dir.distilled(fp._other(agent))
+        record = read_distilled_record(directory, n_opponent)
+        if record is None:
+            raise FileNotFoundError(f"The distilled average after iteration {n_opponent} is missing from {directory}.")
+        job.opponent_distilled = (directory, n_opponent, record["param_hash"])
     # The player's best response of the iteration before, whatever the pool holds now: a run stopped after its pools
     # took iteration k's members resumes iteration k, and must start from the same member as the first time.
     previous = fp.pools[agent].members[k]

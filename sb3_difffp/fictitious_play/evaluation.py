@@ -59,6 +59,7 @@ def play_games(
     n_episodes: int,
     seed: int = 0,
     deterministic: bool | Mapping[str, bool] = False,
+    pairs: Mapping[str, list[tuple[np.ndarray, np.ndarray]]] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """
     Undiscounted returns and outcomes of ``n_episodes`` episodes, one policy per player, all episodes run in
@@ -75,6 +76,8 @@ def play_games(
     :param seed: evaluation seed
     :param deterministic: passed to every ``predict``, or per player (agent name -> bool), where the two players'
         policies come from runs whose members play differently (a tournament's)
+    :param pairs: agent -> a list to which each step's (observations, actions) of that player are appended, as its
+        policy saw and played them (one row per agent of a team that shares it): a behaviour strategy's own play
     :return: (returns, outcomes): agent name -> returns, shape (n_episodes,), and agent name -> the outcome in the
         agent's last info (``"win"``, ``"loss"``, ``"draw"``; ``""`` where the game reports none), shape (n_episodes,)
     """
@@ -107,6 +110,8 @@ def play_games(
             batch = as_rows(np.stack([observations[e][agent] for e in rows]), slots[agent])
             row_members = np.repeat(members[agent][rows], rows_per_observation(slots[agent]))
             batch_actions = strategies[agent].act_episodes(row_members, batch, rng, deterministic=modes[agent])
+            if pairs is not None and agent in pairs:
+                pairs[agent].append((batch, np.asarray(batch_actions)))
             for e, action in zip(rows, from_rows(batch_actions, len(rows), slots[agent])):
                 actions[e][agent] = action
         for e in live:

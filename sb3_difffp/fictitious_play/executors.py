@@ -30,9 +30,11 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import DamagedFileError, parse_json, write_json_atomically
 from sb3_difffp.common.threads import torch_threads
+from sb3_difffp.fictitious_play.distillation import DistilledAverage
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.sharing import SharedPolicyVecEnv, shared_slots
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
+from sb3_difffp.store.distilled import load_distilled
 from sb3_difffp.store.inert import CheckpointIntegrityError, is_digest
 from sb3_difffp.store.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
 from sb3_difffp.store.manifest import MANIFEST_NAME, parameter_hash
@@ -80,6 +82,8 @@ class BestResponseJob:
     :param opponent_sampling: when the opponent draws its member: ``"episode"`` or ``"step"`` (the run's)
     :param random_prefill: uniform-random steps against the opponent that fill an empty replay buffer before the
         learner's own steps (:func:`prefill_replay_buffer`); 0: none
+    :param opponent_distilled: train against the opponent's distilled average instead of its mixture: (its folder, its
+        iteration, its parameter hash), read from its verified files (``opponent="distilled"`` of the run)
     """
 
     env_fn: Callable[[], ParallelEnv]
@@ -103,6 +107,7 @@ class BestResponseJob:
     deterministic_opponent: bool = False
     opponent_sampling: str = "episode"
     random_prefill: int = 0
+    opponent_distilled: tuple[Path, int, str] | None = None
 
     def environment(self) -> VecEnv:
         """
@@ -111,9 +116,14 @@ class BestResponseJob:
         (:class:`~sb3_difffp.fictitious_play.sharing.SharedPolicyVecEnv`).
         """
         pool = CheckpointPool.load(self.opponent_pool, trust_classes=self.trust_classes)
-        opponent = (
+        opponent: Any = (
             pool if self.opponent_best_responses is None else pool.mixture(n_best_responses=self.opponent_best_responses)
         )
+        if self.opponent_distilled is not None:
+            directory, iteration, param_hash = self.opponent_distilled
+            opponent = DistilledAverage(load_distilled(directory, iteration, frozenset(self.trust_classes)), iteration)
+            if parameter_hash(opponent.stored) != param_hash:
+                raise CheckpointIntegrityError(f"The distilled opponent in {directory} is not the one of this job.")
         env = FPOpponentVecEnv(
             [self.env_fn] * self.n_envs,
             self.agent,
@@ -142,6 +152,8 @@ class BestResponseJob:
             "timesteps": int(self.timesteps),
             "opponent_param_hashes": opponent_hashes,
         }
+        if self.opponent_distilled is not None:  # and one against a distilled opponent, to that policy
+            identity["opponent_distilled_param_hash"] = self.opponent_distilled[2]
         if self.warm_start_from is not None:  # a warm start is bound to the member it started from
             identity["warm_start_param_hash"] = self.warm_start_from[2]
         if self.warm_start_state is not None:  # and to the learner state it continued

@@ -10,6 +10,8 @@ so that adding a step (an evaluation, a reference scoring, an exact NashConv) le
 - :func:`pair_seed`: the games of one pair of pool members in the run's payoff table
   (:mod:`~sb3_difffp.fictitious_play.payoffs`), the same whenever the pair is played;
 - :func:`exact_sample_seed`: the action samples of one mixture member for the exact NashConv of a one-shot game;
+- :func:`distillation_seed`: the games, the initial weights and the batches of player i's distilled average after
+  iteration k (:mod:`~sb3_difffp.fictitious_play.distillation`);
 - :func:`episode_seed`: the game of one evaluation episode;
 - :func:`draw_seed` and :func:`game_seed`: a seed drawn from a ``numpy.random.Generator``, for one policy call and
   for one game reset.
@@ -31,6 +33,8 @@ N_PLAYERS = 2
 _EXACT_SAMPLE_OFFSET = 10_000
 # The payoff table's pair streams start at this "iteration", beyond the exact samples'.
 _PAIR_OFFSET = 20_000
+# The distillations' streams start here, beyond the pairs'.
+_DISTILLATION_OFFSET = 30_000
 
 
 def _stream(seed: int, first: int, second: int) -> int:
@@ -61,6 +65,11 @@ def pair_seed(seed: int, row: int, column: int) -> int:
     """The seed of the games of player 0's member ``row`` against player 1's member ``column`` (their iterations)."""
     # Below 2**31: the games are reset with this seed plus the episode's index.
     return _stream(seed, _PAIR_OFFSET + row, column) % (GAME_SEED_BOUND // 2)
+
+
+def distillation_seed(seed: int, iteration: int, player: int) -> int:
+    """The seed of player ``player``'s distilled average after ``iteration`` iterations (below 2**30: games add to it)."""
+    return _stream(seed, _DISTILLATION_OFFSET + iteration, player) % (GAME_SEED_BOUND // 2)
 
 
 def episode_seed(seed: int, episode: int) -> int:

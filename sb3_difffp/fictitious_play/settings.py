@@ -239,7 +239,14 @@ def check_score_arguments(learner: Any, n: Any, done: int, episodes: Any, timest
     return int(n)
 
 
-SETTINGS_ADDED_LATER = {"opponent_sampling": "episode", "random_prefill": 0, "evaluation": "payoffs"}
+SETTINGS_ADDED_LATER = {
+    "opponent_sampling": "episode",
+    "random_prefill": 0,
+    "evaluation": "payoffs",
+    "average": "mixture",
+    "opponent": "mixture",
+    "distill_kwargs": None,
+}
 """Settings of the fingerprint that earlier run folders do not record, with the value those runs had: their default."""
 
 
@@ -280,5 +287,8 @@ def fingerprint(fp: "FictitiousPlay") -> dict[str, Any]:
             "opponent_sampling": fp.opponent_sampling,
             "random_prefill": fp.random_prefill,
             "evaluation": fp.evaluation,
+            "average": fp.average,
+            "opponent": fp.opponent,
+            "distill_kwargs": stable(fp.distill_kwargs),
         }
     )

@@ -27,6 +27,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.io import read_json, write_json_atomically
 from sb3_difffp.common.threads import torch_threads
+from sb3_difffp.fictitious_play.averages import AverageStrategies
 from sb3_difffp.fictitious_play.best_responses import (
     best_response_job,
     keep_learner_states,
@@ -34,17 +35,14 @@ from sb3_difffp.fictitious_play.best_responses import (
     train_or_load,
     write_weights,
 )
-from sb3_difffp.fictitious_play.executors import (
-    learners_per_agent,
-    own_classes,
-)
+from sb3_difffp.fictitious_play.distillation import check_distillation, distil_average
+from sb3_difffp.fictitious_play.executors import learners_per_agent, own_classes
 from sb3_difffp.fictitious_play.history import IterationReport, TensorboardHistory
 from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_evaluation
-from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.opening import open_run
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.scoring import history_exploitability, reference_record, score_profile, scorer
+from sb3_difffp.fictitious_play.scoring import history_exploitability, reference_record, score_profile
 from sb3_difffp.fictitious_play.settings import (
     budget,
     check_arguments,
@@ -62,7 +60,7 @@ from sb3_difffp.store.run_directory import RunDirectory, holding_the_lock
 __all__ = ["FictitiousPlay"]
 
 
-class FictitiousPlay:
+class FictitiousPlay(AverageStrategies):
     """
     Fictitious play in a two-player game, each best response learned from scratch by an SB3 algorithm.
 
@@ -108,6 +106,16 @@ class FictitiousPlay:
         the square of the iterations) or ``"episodes"`` (``eval_episodes`` games of the profile itself, each mixture
         drawing a member per episode: an estimate, at the same cost every iteration, for runs of many iterations;
         with a mixing-rate weighting the payoff table is then never played)
+    :param average: what :meth:`average_policy` is: ``"mixture"``, the pool's mixture, or ``"distilled"``: after each
+        iteration's update, each player's average is also fitted into one diffusion policy from its mixture's own play
+        (:mod:`~sb3_difffp.fictitious_play.distillation`, kept in ``distilled/<player>/``), scored beside the mixture
+        (history keys ``distilled/...``)
+    :param opponent: what best responses train against: the other player's ``"mixture"``, or its ``"distilled"``
+        average (NFSP's use: the opponent costs one policy whatever the pool's size; needs ``average="distilled"``)
+    :param distill_kwargs: with ``average="distilled"``, the fit: ``policy`` (``"diffusion"``, or ``"gaussian"``, the
+        control), ``episodes`` of the mixture's play per player and iteration, ``gradient_steps``, ``batch_size``,
+        ``learning_rate`` and ``policy_kwargs`` (defaults: :data:`~sb3_difffp.fictitious_play.distillation.
+        DISTILL_DEFAULTS`)
     :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
@@ -146,6 +154,9 @@ class FictitiousPlay:
         opponent_sampling: str = "episode",
         random_prefill: int = 0,
         evaluation: str = "payoffs",
+        average: str = "mixture",
+        opponent: str = "mixture",
+        distill_kwargs: dict[str, Any] | None = None,
         policy: str | type = "MlpPolicy",
         torch_threads: int | None = 1,
         progress_bar: bool = False,
@@ -189,6 +200,10 @@ class FictitiousPlay:
             (reference_learner, reference_kwargs, reference_timesteps),
         )
         warn_warm_start(self.algos.values(), warm_start)
+        spaces_of = self.observation_spaces, self.action_spaces
+        self.distill_kwargs = check_distillation(average, opponent, distill_kwargs, *spaces_of)
+        self.average, self.opponent = average, opponent
+        self._distilled: dict[tuple[str, int], StoredPolicy] = {}  # the distilled averages read, by (player, iteration)
 
         self.n_iterations = int(n_iterations)
         self.br_timesteps = br_timesteps
@@ -278,6 +293,8 @@ class FictitiousPlay:
         evaluated_before = self.run_dir.staged_evaluation(k).exists()
         record = self.evaluate(k, best_responses)
         self.update_average_policies(k, best_responses)
+        if self.average == "distilled":
+            record.update(self.update_distilled_averages(k, best_responses))
         if self.warm_start:  # before the history: a run killed in between redoes it from the staged files
             keep_learner_states(self, k)
         if self._exact is not None:
@@ -304,6 +321,8 @@ class FictitiousPlay:
             if self.pools[first].n_best_responses == k:  # not taken before the run was stopped
                 self.pools[first].add(models[first], iteration=k + 1)
             write_weights(self)
+            if self.average == "distilled":  # the second best-responds to it with opponent="distilled"
+                distil_average(self, first, k)
             models |= train_or_load(self, [best_response_job(self, second, k, opponent_best_responses=k + 1)])
             return {agent: models[agent] for agent in self.agents}
         return train_or_load(self, [best_response_job(self, agent, k) for agent in self.agents])
@@ -344,15 +363,6 @@ class FictitiousPlay:
         write_json_atomically(path, record)
         return record
 
-    def average_policy(self, agent: str, seed: int | None = None, n_best_responses: int | None = None) -> MixturePolicy:
-        """
-        Player ``agent``'s average strategy: the mixture of its pool (one member drawn per episode), now or as it was
-        after ``n_best_responses`` iterations.
-        """
-        if agent not in self.pools:
-            raise ValueError(f"Unknown player {agent!r}: the players are {self.agents}.")
-        return self.pools[agent].mixture(seed=seed, n_best_responses=n_best_responses)
-
     @holding_the_lock
     def score(
         self,
@@ -385,14 +395,3 @@ class FictitiousPlay:
         self._reopen()
         with torch_threads(self.torch_threads):
             return score_profile(self, learner, learner_kwargs, timesteps, n_best_responses, eval_episodes)
-
-    def exact_nash_conv(self, samples_per_member: int | None = None) -> float:
-        """
-        The exact NashConv of the current average profile on a game with an exact analysis (an
-        :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, such as the one-shot games): each member's
-        actions are sampled on the game's constant observation, weighted by the member's weight.
-        """
-        if self._exact is None:
-            raise ValueError("This game has no exact analysis (no nash_conv method): use the learned exploitability.")
-        n = samples_per_member or self.eval_episodes
-        return scorer(self).exact_nash_conv(self._exact, self.observation_spaces, n)

@@ -10,6 +10,7 @@ A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fic
     progress.csv          the same records as a table
     pools/<player>/       each player's pool: manifest.json and two inert files per best response (docs/design.md)
     learners/<player>/    with warm starts: the latest best response's optimizers (and replay buffer), inert files
+    distilled/<player>/   with average="distilled": the average strategy of each iteration as one policy, inert files
     staging/              best responses (inert files and a record) and evaluations of the iteration in progress
                           (deleted once it completes)
     scores/<scoring>/     best responses and results of a reference scoring, one folder per learner and budget
@@ -242,6 +243,10 @@ class RunDirectory:
         ``state.json`` and ``state.record.json`` (:mod:`~sb3_difffp.store.learner_state`).
         """
         return self.path / "learners" / player
+
+    def distilled(self, player: str) -> Path:
+        """The folder of ``player``'s distilled average strategies, one per iteration (:mod:`~sb3_difffp.store.distilled`)."""
+        return self.path / "distilled" / player
 
     @property
     def scores_root(self) -> Path:

@@ -1,0 +1,304 @@
+"""The average strategy as one policy: fictitious play's supervised step, done by a diffusion model.
+
+With ``average="distilled"``, after each iteration's update (Algorithm 1, line 5) each player's average strategy
+``pi^i_{k+1}``, the mixture of its pool, is also fitted into ONE policy, as FSP and NFSP do (Heinrich et al. 2015,
+arXiv 1506.00051 and 2016, arXiv 1603.01121): a :class:`~sb3_difffp.common.policies.DiffusionPolicy` trained by the
+DDPM loss (Ho et al. 2020, Eq. 14) on (observation, action) pairs of the mixture's own play, or, as a control, a squashed
+Gaussian of SAC's actor shape (:class:`~sb3_difffp.common.gaussian.SquashedGaussianPolicy`) by maximum likelihood.
+
+The pairs come from episodes in which the mixture plays as it does everywhere else, one member drawn per episode and
+kept until the episode ends, against the other player's average strategy (its mixture). Their distribution at a
+state is then the realisation-weighted average of the members' strategies, each member weighted by its mixture
+weight times the probability that it reaches the state (XFP, Heinrich et al. 2015, Theorem 7): the average
+behaviour strategy that is equivalent to the mixture. Relabelling states by every member in turn would weight the
+members by their mixture weights at every state instead, a different strategy in a sequential game.
+
+The members are played again at every iteration (no reservoir): the pairs are a sample of ``pi^i_{k+1}`` itself
+whatever the weighting rule, where a reservoir of past play holds the fictitious ``1 / k`` average only, and cannot
+follow the ``"nash"`` weights, which move mass between old members. Nothing but the policies is then kept between
+iterations, and a resumed run fits the same pairs again. Each fit starts from the previous iteration's policy (its
+weights; a fresh optimizer), its budget is ``distill_kwargs``, and its seed its own stream
+(:func:`~sb3_difffp.fictitious_play.seeding.distillation_seed`).
+"""
+
+import difflib
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_difffp.common.gaussian import SquashedGaussianPolicy
+from sb3_difffp.common.imports import class_path
+from sb3_difffp.common.policies import DiffusionPolicy
+from sb3_difffp.common.predict import Observation, check_seed, global_rngs_preserved, seeded_predict
+from sb3_difffp.common.validation import is_int, is_number
+from sb3_difffp.fictitious_play.evaluation import play_games
+from sb3_difffp.fictitious_play.seeding import distillation_seed, draw_seed
+from sb3_difffp.store.distilled import load_distilled, read_distilled_record, save_distilled
+from sb3_difffp.store.policy_files import PolicyArguments, StoredPolicy, encode_value
+
+if TYPE_CHECKING:
+    from sb3_difffp.fictitious_play.trainer import FictitiousPlay
+
+AVERAGES = ("mixture", "distilled")
+"""What :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.average_policy` returns: the pool's mixture or one policy."""
+OPPONENTS = ("mixture", "distilled")
+"""What a best response trains against: the other player's mixture, or its distilled average (NFSP's use)."""
+DISTILLED_POLICIES = {"diffusion": DiffusionPolicy, "gaussian": SquashedGaussianPolicy}
+"""The policies an average is distilled into: the package's diffusion policy, or the Gaussian control."""
+DISTILLER = "sb3_difffp.fictitious_play.distillation:fit_average"
+"""The name a distilled policy's file gives as the algorithm that trained it (information, never imported)."""
+
+DISTILL_DEFAULTS: dict[str, Any] = {
+    "policy": "diffusion",
+    "episodes": 1000,
+    "gradient_steps": 1000,
+    "batch_size": 256,
+    "learning_rate": 1e-3,
+    "policy_kwargs": {},
+}
+"""``distill_kwargs``: the policy, the episodes of the mixture's play per player and iteration, the fit's gradient
+steps, batch size and Adam learning rate, and the policy's keyword arguments (over :data:`POLICY_DEFAULTS`)."""
+
+POLICY_DEFAULTS: dict[str, dict[str, Any]] = {
+    # A DiffusionPolicy always carries critics: unused here, they are one small network. Its deterministic action is one
+    # observation-keyed DDIM sample, which needs no critic (never used to score: see DistilledAverage).
+    "diffusion": {"net_arch": {"pi": [256, 256], "qf": [16]}, "n_critics": 1, "deterministic_candidates": 1},
+    "gaussian": {"net_arch": [256, 256]},
+}
+_EPISODES_PER_CALL = 100  # games played side by side in one call: memory stays bounded whatever the budget
+
+
+def check_distillation(
+    average: Any,
+    opponent: Any,
+    distill_kwargs: Any,
+    observation_spaces: dict[str, spaces.Space],
+    action_spaces: dict[str, spaces.Space],
+) -> dict[str, Any] | None:
+    """
+    Refuse a bad ``average``, ``opponent`` or ``distill_kwargs`` of :class:`~sb3_difffp.fictitious_play.FictitiousPlay`
+    (an unknown key named with the closest one), and build each player's policy once on its spaces, so that a bad
+    ``policy_kwargs`` fails now, before anything is written.
+
+    :return: ``distill_kwargs`` with every default filled in (the fingerprint's form), None for ``average="mixture"``
+    """
+    for name, value, allowed in (("average", average, AVERAGES), ("opponent", opponent, OPPONENTS)):
+        if value not in allowed:
+            raise ValueError(f"Unknown {name} {value!r}: choose one of {', '.join(map(repr, allowed))}.")
+    if average == "mixture":
+        for name, value in (("opponent", opponent != "mixture"), ("distill_kwargs", distill_kwargs is not None)):
+            if value:
+                raise ValueError(f"{name} is set but average='mixture' distils nothing: give average='distilled' too.")
+        return None
+    given = {} if distill_kwargs is None else distill_kwargs
+    if not isinstance(given, dict):
+        raise ValueError(f"distill_kwargs must be a dict (keys {', '.join(DISTILL_DEFAULTS)}), got {given!r}.")
+    for key in given:
+        if key not in DISTILL_DEFAULTS:
+            close = difflib.get_close_matches(str(key), list(DISTILL_DEFAULTS), n=1)
+            hint = f"did you mean {close[0]!r}?" if close else f"the keys are {', '.join(DISTILL_DEFAULTS)}."
+            raise ValueError(f"Unknown distill_kwargs key {key!r}: {hint}")
+    settings = {**DISTILL_DEFAULTS, **given}
+    if settings["policy"] not in DISTILLED_POLICIES:
+        choices = ", ".join(map(repr, DISTILLED_POLICIES))
+        raise ValueError(f"Unknown distill_kwargs policy {settings['policy']!r}: choose one of {choices}.")
+    for key in ("episodes", "gradient_steps", "batch_size"):
+        if not is_int(settings[key], 1):
+            raise ValueError(f"distill_kwargs {key} must be an integer >= 1, got {settings[key]!r}.")
+        settings[key] = int(settings[key])
+    rate = settings["learning_rate"]
+    if not (is_number(rate) and 0 < rate < float("inf")):
+        raise ValueError(f"distill_kwargs learning_rate must be a number > 0, got {rate!r}.")
+    if not isinstance(settings["policy_kwargs"], dict):
+        raise ValueError(f"distill_kwargs policy_kwargs must be a dict, got {settings['policy_kwargs']!r}.")
+    settings["learning_rate"] = float(rate)
+    settings["policy_kwargs"] = dict(settings["policy_kwargs"])
+    encode_value(policy_kwargs(settings), "distill_kwargs policy_kwargs")  # a policy file must be able to hold them
+    for agent, space in observation_spaces.items():
+        try:
+            new_policy(settings, space, action_spaces[agent], seed=0)
+        except (TypeError, ValueError, AssertionError, KeyError, RuntimeError) as error:
+            reason = " ".join(str(error).split()) or type(error).__name__
+            kind = settings["policy"]
+            raise ValueError(
+                f"distill_kwargs policy_kwargs are refused by the {kind} policy of {agent!r}: {reason}."
+            ) from None
+    return settings
+
+
+def policy_kwargs(settings: dict[str, Any]) -> dict[str, Any]:
+    """The distilled policy's keyword arguments: the defaults of its kind, replaced key by key by the settings'."""
+    return {**POLICY_DEFAULTS[settings["policy"]], **settings["policy_kwargs"]}
+
+
+def new_policy(settings: dict[str, Any], observation_space: spaces.Space, action_space: spaces.Space, seed: int) -> BasePolicy:
+    """A new distilled policy, its initial weights from ``seed`` (the global random states left as they were)."""
+    rate = settings["learning_rate"]
+    with global_rngs_preserved():
+        th.manual_seed(seed)
+        policy = DISTILLED_POLICIES[settings["policy"]](
+            observation_space, action_space, lambda _: rate, **policy_kwargs(settings)
+        )
+    return policy.to("cpu")
+
+
+def fit_average(
+    policy: BasePolicy, observations: np.ndarray, actions: np.ndarray, settings: dict[str, Any], seed: int
+) -> float:
+    """
+    Fit ``policy`` to the (observation, action) pairs: ``gradient_steps`` Adam steps on batches drawn with replacement,
+    of the DDPM loss (a diffusion policy) or the negative log-likelihood (the Gaussian control), seeded by ``seed``
+    (the global random states left as they were).
+
+    :return: the mean loss of the last tenth of the steps
+    """
+    diffusion = isinstance(policy, DiffusionPolicy)
+    network = policy.actor if diffusion else policy
+    optimizer = network.optimizer
+    scaled = np.clip(policy.scale_action(np.asarray(actions, dtype=np.float64)), -1.0, 1.0)
+    obs = th.as_tensor(np.asarray(observations), dtype=th.float32)
+    targets = th.as_tensor(scaled, dtype=th.float32).reshape(len(obs), -1)
+    losses = []
+    with global_rngs_preserved():
+        th.manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        policy.set_training_mode(True)
+        for _ in range(settings["gradient_steps"]):
+            rows = th.as_tensor(rng.integers(len(obs), size=settings["batch_size"]))
+            loss = network.loss(obs[rows], targets[rows])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(float(loss.detach()))
+        policy.set_training_mode(False)
+    return float(np.mean(losses[-max(1, len(losses) // 10) :]))
+
+
+class DistilledAverage:
+    """
+    A distilled average strategy with SB3's ``predict``: its policy's samples, each call seeded from the average's own
+    generator (torch's global generator is left as it was). ``deterministic`` is ignored, as a mixture's member draw
+    ignores it: the policy's randomness is the average strategy it stands for, also where the members play their
+    deterministic actions (``deterministic_members``).
+
+    :param stored: the fitted policy (with the arguments that rebuild it)
+    :param iteration: the iterations of the average strategy it was fitted to
+    :param seed: seed of the generator (None: fresh entropy)
+    """
+
+    def __init__(self, stored: StoredPolicy, iteration: int, seed: int | None = None):
+        self.stored = stored
+        self.iteration = int(iteration)
+        self.observation_space = stored.observation_space
+        self.action_space = stored.action_space
+        self.reseed(seed)
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart the generator from ``seed`` (None: fresh entropy)."""
+        self._rng = np.random.default_rng(check_seed(seed))
+
+    def predict(
+        self, observation: Observation, state: Any = None, episode_start: np.ndarray | None = None, deterministic: bool = False
+    ) -> tuple[np.ndarray, Any]:
+        """Sampled actions of the average strategy (``deterministic`` ignored; ``state`` passed through)."""
+        actions, _ = seeded_predict(self.stored, observation, draw_seed(self._rng))
+        return actions, state
+
+    def __repr__(self) -> str:
+        return f"DistilledAverage({self.stored.arguments.policy_class}, after iteration {self.iteration})"
+
+
+def distil_mixture(
+    env_fn: Callable[[], ParallelEnv],
+    agent: str,
+    profile: dict[str, Any],
+    player_spaces: tuple[spaces.Space, spaces.Space],
+    settings: dict[str, Any],
+    seed: int,
+    deterministic: bool = False,
+    previous: BasePolicy | None = None,
+) -> BasePolicy:
+    """
+    One policy fitted to ``agent``'s average strategy in ``profile`` (agent -> policy or mixture, both players): the
+    (observation, action) pairs of ``settings["episodes"]`` games of the profile, each mixture drawing one member per
+    episode, then :func:`fit_average`, from ``previous``'s weights where given.
+
+    :param player_spaces: the observation and action spaces of ``agent``'s policy
+    :param settings: ``distill_kwargs`` with their defaults (:func:`check_distillation`)
+    :param seed: the games', the initial weights' and the fit's seed
+    :param deterministic: the members play their deterministic actions (``deterministic_members``)
+    """
+    pairs: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {agent: []}
+    for start in range(0, settings["episodes"], _EPISODES_PER_CALL):
+        n = min(_EPISODES_PER_CALL, settings["episodes"] - start)
+        play_games(env_fn, profile, n, seed + start, deterministic, pairs=pairs)
+    observations = np.concatenate([obs for obs, _ in pairs[agent]])
+    actions = np.concatenate([act for _, act in pairs[agent]])
+    policy = new_policy(settings, *player_spaces, seed)
+    if previous is not None:
+        policy.load_state_dict(previous.state_dict())
+    fit_average(policy, observations, actions, settings, seed)
+    return policy
+
+
+def distilled_opponents(fp: "FictitiousPlay", agent: str, k: int) -> int:
+    """
+    How many best responses the other player's mixture held when ``agent``'s average after iteration ``k + 1`` was
+    distilled: ``k`` for the first player under alternating updates (distilled before the second's best response,
+    which trains against it), else ``k + 1``.
+    """
+    return k if fp.update == "alternating" and agent == fp.agents[0] else k + 1
+
+
+def distil_average(fp: "FictitiousPlay", agent: str, k: int) -> DistilledAverage:
+    """
+    ``agent``'s average strategy after iteration ``k + 1``, distilled (or read back, verified, if a run stopped after
+    it was saved): pairs of ``pi^agent_{k+1}``'s own play, a fit started from the average after iteration ``k``.
+    """
+    index = fp.agents.index(agent)
+    other = fp._other(agent)
+    n_other = distilled_opponents(fp, agent, k)
+    own_pool, other_pool = fp.pools[agent], fp.pools[other]
+    fitted_to = {
+        "members": own_pool.member_ids()[: k + 2],
+        "weights": own_pool.weights_after(k + 1).tolist(),
+        "opponent_members": other_pool.member_ids()[: n_other + 1],
+        "opponent_weights": other_pool.weights_after(n_other).tolist(),
+        "distill_kwargs": fp.fingerprint()["distill_kwargs"],
+    }
+    directory = fp.run_dir.distilled(agent)
+    if (record := read_distilled_record(directory, k + 1)) is not None and record.get("fitted_to") == fitted_to:
+        return distilled_policy(fp, agent, k + 1)
+    settings = fp.distill_kwargs
+    assert settings is not None
+    profile = {agent: own_pool.mixture(n_best_responses=k + 1), other: other_pool.mixture(n_best_responses=n_other)}
+    # Warm start: the weights of the average after iteration k (the first fit starts afresh).
+    previous = distilled_policy(fp, agent, k).stored.policy if k > 0 else None
+    seed = distillation_seed(fp.seed, k, index)
+    player_spaces = (fp.observation_spaces[agent], fp.action_spaces[agent])
+    policy = distil_mixture(fp.env_fn, agent, profile, player_spaces, settings, seed, fp.deterministic_members, previous)
+    kwargs = policy_kwargs(settings)
+    if callable(getattr(policy, "sampling_kwargs", None)):  # as a pool member records them: defaults included
+        kwargs.update(policy.sampling_kwargs())
+    arguments = PolicyArguments(class_path(type(policy)), policy.observation_space, policy.action_space, kwargs, DISTILLER)
+    save_distilled(directory, k + 1, StoredPolicy(policy, arguments), fitted_to)
+    fp._distilled.pop((agent, k + 1), None)
+    return distilled_policy(fp, agent, k + 1)
+
+
+def distilled_policy(fp: "FictitiousPlay", agent: str, n: int, seed: int | None = None) -> Any:
+    """
+    ``agent``'s distilled average after ``n`` iterations, read from its verified files once and kept; after 0, the
+    pool's uniform initial member (a single member is its own average).
+    """
+    if n == 0:
+        return fp.pools[agent].policy(0)
+    if (agent, n) not in fp._distilled:
+        stored = load_distilled(fp.run_dir.distilled(agent), n, frozenset(fp._trust_classes))
+        fp._distilled[(agent, n)] = stored
+    return DistilledAverage(fp._distilled[(agent, n)], n, seed)
