@@ -122,6 +122,34 @@ class RewardAtStep(OneShotZeroSumGame):
         ({"opponent_sampling": "agent"}, "Unknown opponent_sampling 'agent': choose one of 'episode', 'step'"),
         ({"random_prefill": -1}, "random_prefill must be an integer >= 0, got -1"),
         ({"evaluation": "exact"}, "Unknown evaluation 'exact': choose one of 'payoffs', 'episodes'"),
+        ({"average": "distiled"}, "Unknown average 'distiled': choose one of 'mixture', 'distilled'"),
+        ({"opponent": "nfsp"}, "Unknown opponent 'nfsp': choose one of 'mixture', 'distilled'"),
+        ({"opponent": "distilled"}, "opponent is set but average='mixture' distils nothing: give average='distilled' too"),
+        ({"distill_kwargs": {"episodes": 10}}, "distill_kwargs is set but average='mixture' distils nothing"),
+        (
+            {"average": "distilled", "distill_kwargs": {"episode": 10}},
+            "Unknown distill_kwargs key 'episode': did you mean 'episodes'",
+        ),
+        (
+            {"average": "distilled", "distill_kwargs": {"gradient_steps": 0}},
+            "distill_kwargs gradient_steps must be an integer >= 1, got 0",
+        ),
+        (
+            {"average": "distilled", "distill_kwargs": {"learning_rate": -1}},
+            "distill_kwargs learning_rate must be a number > 0, got -1",
+        ),
+        (
+            {"average": "distilled", "distill_kwargs": {"policy": "gmm"}},
+            "Unknown distill_kwargs policy 'gmm': choose one of 'diffusion', 'gaussian'",
+        ),
+        (
+            {"average": "distilled", "distill_kwargs": {"policy_kwargs": {"n_diffusion_steps": 0}}},
+            "distill_kwargs policy_kwargs are refused by the diffusion policy of 'player_0': n_diffusion_steps must be",
+        ),
+        (
+            {"average": "distilled", "distill_kwargs": {"policy_kwargs": {"activation_fn": print}}},
+            "cannot be stored as JSON",
+        ),
         (
             {"reference_learner": SAC, "reference_kwargs": {"tau": 3}},
             r"reference_kwargs of 'player_0' are refused by SAC: tau must be a number in \[0, 1\]",

@@ -65,9 +65,17 @@ DISTILL_DEFAULTS: dict[str, Any] = {
 steps, batch size and Adam learning rate, and the policy's keyword arguments (over :data:`POLICY_DEFAULTS`)."""
 
 POLICY_DEFAULTS: dict[str, dict[str, Any]] = {
+    # The geometric schedule's finest noise level is narrower than a sharp mode (common/diffusion.py), so a mixture of
+    # pure strategies stays one point per member, where vp's last step spreads each over its neighbourhood.
     # A DiffusionPolicy always carries critics: unused here, they are one small network. Its deterministic action is one
     # observation-keyed DDIM sample, which needs no critic (never used to score: see DistilledAverage).
-    "diffusion": {"net_arch": {"pi": [256, 256], "qf": [16]}, "n_critics": 1, "deterministic_candidates": 1},
+    "diffusion": {
+        "net_arch": {"pi": [256, 256], "qf": [16]},
+        "n_diffusion_steps": 10,
+        "beta_schedule": "geometric",
+        "n_critics": 1,
+        "deterministic_candidates": 1,
+    },
     "gaussian": {"net_arch": [256, 256]},
 }
 _EPISODES_PER_CALL = 100  # games played side by side in one call: memory stays bounded whatever the budget
@@ -168,7 +176,10 @@ def fit_average(
         th.manual_seed(seed)
         rng = np.random.default_rng(seed)
         policy.set_training_mode(True)
-        for _ in range(settings["gradient_steps"]):
+        steps = settings["gradient_steps"]
+        for step in range(steps):
+            for group in optimizer.param_groups:  # decayed linearly to 0: the last steps settle the modes' masses
+                group["lr"] = settings["learning_rate"] * (1 - step / steps)
             rows = th.as_tensor(rng.integers(len(obs), size=settings["batch_size"]))
             loss = network.loss(obs[rows], targets[rows])
             optimizer.zero_grad()

@@ -1,0 +1,256 @@
+"""
+The average strategy as one policy (``average="distilled"``): the fit's known answer, a run's distilled averages on
+disk (verified, reloaded, resumed after a kill), the same seed giving the same run, and best responses against them.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).resolve()
+AGENTS = ["player_0", "player_1"]
+TINY_FIT = {"episodes": 40, "gradient_steps": 30, "batch_size": 16, "policy_kwargs": {"net_arch": {"pi": [16], "qf": [4]}}}
+
+
+def make_run(save_dir: Path, **overrides: Any) -> Any:
+    """Two iterations of tiny SAC best responses on hide and seek, each average distilled into a small diffusion policy."""
+    from stable_baselines3 import SAC
+
+    from sb3_difffp.envs.one_shot import hide_and_seek
+    from sb3_difffp.fictitious_play import FictitiousPlay
+
+    kwargs: dict[str, Any] = dict(
+        env_fn=hide_and_seek,
+        algo=SAC,
+        algo_kwargs=dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200),
+        n_iterations=2,
+        br_timesteps=40,
+        eval_episodes=4,
+        save_dir=save_dir,
+        seed=0,
+        average="distilled",
+        distill_kwargs=TINY_FIT,
+    )
+    kwargs.update(overrides)
+    return FictitiousPlay(**kwargs)
+
+
+def folder_state(save_dir: Path) -> dict[str, Any]:
+    """What must not depend on how the run was made: the history (less its seconds) and every file's bytes."""
+    history = json.loads((save_dir / "history.json").read_text())
+    files = {
+        str(path.relative_to(save_dir)): path.read_bytes()
+        for path in sorted(save_dir.rglob("*"))
+        if path.is_file() and path.name not in ("run.lock", "history.json", "progress.csv")
+    }
+    return {"history": [{k: v for k, v in record.items() if k != "seconds"} for record in history], "files": files}
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> tuple[Path, dict[str, Any]]:
+    save_dir = tmp_path_factory.mktemp("distilled")
+    make_run(save_dir).learn()
+    return save_dir, folder_state(save_dir)
+
+
+# -- the fit ----------------------------------------------------------------------------------------------------------
+
+
+class Constant:
+    """A pure strategy: the same action everywhere."""
+
+    def __init__(self, value: float):
+        self.value = value
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = False) -> Any:
+        rows = np.asarray(observation).reshape(-1, 1)
+        return np.full((len(rows), 1), self.value, dtype=np.float32), state
+
+
+@pytest.mark.parametrize("weights", [(1 / 3, 2 / 3), pytest.param((2 / 3, 1 / 3), marks=pytest.mark.slow)])
+def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights):
+    from sb3_difffp.common.uniform import UniformRandomPolicy
+    from sb3_difffp.envs.one_shot import hide_and_seek
+    from sb3_difffp.fictitious_play.distillation import check_distillation, distil_mixture
+    from sb3_difffp.fictitious_play.mixture import MixturePolicy
+
+    game = hide_and_seek()
+    observation_space, action_space = game.observation_space("player_0"), game.action_space("player_0")
+    fit = {
+        "episodes": 600,
+        "gradient_steps": 2000,
+        "batch_size": 256,
+        "policy_kwargs": {"net_arch": {"pi": [128, 128], "qf": [4]}},
+    }
+    settings = check_distillation("distilled", "mixture", fit, {"player_0": observation_space}, {"player_0": action_space})
+    profile = {
+        "player_0": MixturePolicy([Constant(-0.6), Constant(0.6)], weights, seed=0, observation_space=observation_space),
+        "player_1": UniformRandomPolicy(action_space, seed=0),
+    }
+    policy = distil_mixture(hide_and_seek, "player_0", profile, (observation_space, action_space), settings, seed=1)
+    actions, _ = policy.predict(np.zeros((4000, 1), dtype=np.float32))
+    near = np.abs(np.abs(actions[:, 0]) - 0.6) < 0.2
+    assert near.mean() > 0.85  # two sharp modes, not one Gaussian between them
+    # About the weights: a short fit gives the smaller mode a few points less than its weight (measured 0.28 to 0.30
+    # for 1/3 at this budget), as an undertrained diffusion model does.
+    assert np.mean(actions[:, 0] < 0) == pytest.approx(weights[0], abs=0.07)
+
+
+def test_bad_distill_kwargs_name_the_value_and_what_is_allowed():
+    from gymnasium import spaces
+
+    from sb3_difffp.fictitious_play.distillation import DISTILL_DEFAULTS, check_distillation
+
+    box = {"p": spaces.Box(-1, 1, (1,))}
+    assert check_distillation("mixture", "mixture", None, box, box) is None
+    assert check_distillation("distilled", "distilled", None, box, box) == DISTILL_DEFAULTS  # the defaults, filled in
+    with pytest.raises(ValueError, match="Unknown distill_kwargs key 'batchsize': did you mean 'batch_size'"):
+        check_distillation("distilled", "mixture", {"batchsize": 3}, box, box)
+    with pytest.raises(ValueError, match=r"distill_kwargs must be a dict \(keys policy, episodes"):
+        check_distillation("distilled", "mixture", [1], box, box)
+
+
+# -- a run ------------------------------------------------------------------------------------------------------------
+
+
+def test_the_distilled_averages_are_kept_scored_and_listed_in_the_fingerprint(finished):
+    save_dir, state = finished
+    for agent in AGENTS:
+        for k in (1, 2):
+            for suffix in ("safetensors", "json", "record.json"):
+                assert f"distilled/{agent}/iteration_000{k}.{suffix}" in state["files"]
+    for record in state["history"]:
+        assert {"distilled/exploitability", "distilled/nash_conv", "nash_conv"} <= set(record)
+        assert 0 <= record["distilled/nash_conv"] <= 2
+    fingerprint = json.loads((save_dir / "run.json").read_text())["fingerprint"]
+    assert fingerprint["average"] == "distilled" and fingerprint["opponent"] == "mixture"
+    assert fingerprint["distill_kwargs"]["episodes"] == 40 and fingerprint["distill_kwargs"]["learning_rate"] == 1e-3
+
+
+def test_the_same_seed_gives_the_same_run(tmp_path, finished):
+    make_run(tmp_path).learn()
+    assert folder_state(tmp_path) == finished[1]
+
+
+def test_a_reloaded_distilled_policy_gives_the_same_actions(finished):
+    from sb3_difffp.fictitious_play.distillation import DistilledAverage
+    from sb3_difffp.fictitious_play.mixture import MixturePolicy
+
+    save_dir, _ = finished
+    observations = np.zeros((64, 1), dtype=np.float32)
+    first = make_run(save_dir)
+    policy = first.average_policy("player_0", seed=3)
+    assert isinstance(policy, DistilledAverage) and policy.iteration == 2
+    assert isinstance(first.mixture_policy("player_0"), MixturePolicy)
+    actions = policy.predict(observations)[0]
+    reopened = make_run(save_dir).average_policy("player_0", seed=3)  # a new process's view: read from the files
+    np.testing.assert_array_equal(reopened.predict(observations)[0], actions)
+    # deterministic is ignored: the policy's randomness is the average strategy's
+    np.testing.assert_array_equal(
+        make_run(save_dir).average_policy("player_0", seed=3).predict(observations, deterministic=True)[0], actions
+    )
+    assert np.std(actions) > 0.05
+    earlier = first.average_policy("player_1", n_best_responses=1)
+    assert earlier.iteration == 1
+    assert type(first.average_policy("player_1", n_best_responses=0)).__name__ == "UniformRandomPolicy"
+    with pytest.raises(ValueError, match="no distilled average after 5 iterations"):
+        first.average_policy("player_1", n_best_responses=5)
+
+
+def test_a_changed_distilled_file_is_refused(tmp_path, finished):
+    import shutil
+
+    from sb3_difffp.store import CheckpointIntegrityError
+
+    save_dir = tmp_path / "run"
+    shutil.copytree(finished[0], save_dir)
+    weights = save_dir / "distilled" / "player_1" / "iteration_0002.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[-1] ^= 1
+    weights.write_bytes(bytes(data))
+    with pytest.raises(CheckpointIntegrityError, match="iteration_0002.safetensors is not the file recorded in"):
+        make_run(save_dir).average_policy("player_1")
+
+
+def test_a_mixture_run_made_before_distillation_resumes_at_its_defaults(tmp_path):
+    make_run(tmp_path, n_iterations=1, average="mixture", distill_kwargs=None).learn()
+    run_file = tmp_path / "run.json"
+    settings = json.loads(run_file.read_text())
+    for key in ("average", "opponent", "distill_kwargs"):
+        del settings["fingerprint"][key]
+    run_file.write_text(json.dumps(settings))
+    fp = make_run(tmp_path, average="mixture", distill_kwargs=None).learn()
+    assert fp.iteration == 2 and not (tmp_path / "distilled").exists()
+    assert type(fp.average_policy("player_0")).__name__ == "MixturePolicy"
+    with pytest.raises(ValueError, match=r"average 'mixture' \(this run: 'distilled'\)"):
+        make_run(tmp_path)
+
+
+def test_best_responses_train_against_the_distilled_opponent(tmp_path):
+    from sb3_difffp.fictitious_play.best_responses import best_response_job
+    from sb3_difffp.store.distilled import read_distilled_record
+
+    fp = make_run(tmp_path, opponent="distilled", update="alternating", n_iterations=1).learn()
+    assert best_response_job(fp, "player_0", 0).opponent_distilled is None  # after 0 iterations: the uniform member
+    job = best_response_job(fp, "player_0", 1)
+    directory, iteration, param_hash = job.opponent_distilled
+    assert iteration == 1 and param_hash == read_distilled_record(fp.run_dir.distilled("player_1"), 1)["param_hash"]
+    opponent = job.environment().fp_envs[0].opponent
+    assert type(opponent.policies[0]).__name__ == "DistilledAverage"
+    # alternating: the second player's best response of iteration 2 trains against the first's distilled average of 2
+    fp.learn(2)
+    assert best_response_job(fp, "player_1", 1, opponent_best_responses=2).opponent_distilled[1] == 2
+
+
+def test_the_gaussian_control_is_kept_and_reloaded(tmp_path):
+    fp = make_run(tmp_path, n_iterations=1, distill_kwargs={**TINY_FIT, "policy": "gaussian", "policy_kwargs": {}}).learn()
+    policy = make_run(tmp_path, n_iterations=1, distill_kwargs={**TINY_FIT, "policy": "gaussian", "policy_kwargs": {}})
+    assert type(policy.average_policy("player_0").stored.policy).__name__ == "SquashedGaussianPolicy"
+    assert "distilled/nash_conv" in fp.history[0]
+
+
+# -- a kill while a distilled average is written ----------------------------------------------------------------------
+
+
+def child(argv: list[str]) -> None:
+    import torch as th
+
+    th.set_num_threads(1)
+    save_dir, name, n = Path(argv[0]), argv[1], int(argv[2])
+    calls, replace = [0], os.replace
+
+    def killing_replace(source: Any, destination: Any) -> None:
+        if Path(destination).name == name and Path(destination).parent.parent.name == "distilled":
+            calls[0] += 1
+            if calls[0] == n:  # the file written under its temporary name, not renamed
+                os.kill(os.getpid(), signal.SIGKILL)
+        replace(source, destination)
+
+    os.replace = killing_replace
+    make_run(save_dir).learn()
+
+
+@pytest.mark.parametrize(
+    "name, n",
+    [
+        ("iteration_0002.record.json", 2),  # player_1's last record: its policy's files written, the record not
+        pytest.param("iteration_0001.safetensors", 1, marks=pytest.mark.slow),  # player_0's first policy, half written
+    ],
+)
+def test_a_run_killed_while_it_writes_a_distilled_average_resumes_as_an_uninterrupted_run(tmp_path, finished, name, n):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    killed = subprocess.run([sys.executable, str(HERE), str(tmp_path), name, str(n)], env=env, capture_output=True, text=True)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    assert make_run(tmp_path).learn().iteration == 2
+    assert folder_state(tmp_path) == finished[1]
+
+
+if __name__ == "__main__":
+    child(sys.argv[1:])
