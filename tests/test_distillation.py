@@ -175,7 +175,7 @@ def test_a_changed_distilled_file_is_refused(tmp_path, finished):
     data = bytearray(weights.read_bytes())
     data[-1] ^= 1
     weights.write_bytes(bytes(data))
-    with pytest.raises(CheckpointIntegrityError, match="iteration_0002.safetensors is not the file recorded in"):
+    with pytest.raises(CheckpointIntegrityError, match=r"iteration_0002\.safetensors is not the file recorded in"):
         make_run(save_dir).average_policy("player_1")
 
 
@@ -201,7 +201,8 @@ def test_best_responses_train_against_the_distilled_opponent(tmp_path):
     assert best_response_job(fp, "player_0", 0).opponent_distilled is None  # after 0 iterations: the uniform member
     job = best_response_job(fp, "player_0", 1)
     directory, iteration, param_hash = job.opponent_distilled
-    assert iteration == 1 and param_hash == read_distilled_record(fp.run_dir.distilled("player_1"), 1)["param_hash"]
+    assert directory == fp.run_dir.distilled("player_1")
+    assert iteration == 1 and param_hash == read_distilled_record(directory, 1)["param_hash"]
     opponent = job.environment().fp_envs[0].opponent
     assert type(opponent.policies[0]).__name__ == "DistilledAverage"
     # alternating: the second player's best response of iteration 2 trains against the first's distilled average of 2
