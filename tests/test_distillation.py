@@ -255,3 +255,29 @@ def test_a_run_killed_while_it_writes_a_distilled_average_resumes_as_an_uninterr
 
 if __name__ == "__main__":
     child(sys.argv[1:])
+
+
+# -- experiments: a config's keys and tournaments of the distilled averages -------------------------------------------
+
+
+def test_tournaments_play_the_distilled_averages_of_runs_made_with_average_distilled(tmp_path, capsys):
+    import test_tournament
+
+    from sb3_difffp import cli
+    from sb3_difffp.experiments import load_run, run_experiment, tournament
+
+    config = dict(test_tournament.TINY, seeds=[0], average="distilled", distill_kwargs=TINY_FIT)
+    run_experiment(config, tmp_path / "distilled")
+    run_experiment(dict(test_tournament.TINY, seeds=[0]), tmp_path / "mixture")
+    runs = [load_run(tmp_path / "distilled"), load_run(tmp_path / "mixture")]
+    assert (
+        type(runs[0].average_policy(runs[0].seed_dirs[0], "player_0", 0, average="distilled")).__name__ == "DistilledAverage"
+    )
+    with pytest.raises(
+        ValueError, match=r"mixture.seed0 holds no distilled average of 'player_.': was it run with average: distilled"
+    ):
+        tournament(runs, n_games=2, average="distilled")
+    rows = tournament([runs[0], load_run(tmp_path / "distilled", name="again")], n_games=4, average="distilled")
+    assert [row["games"] for row in rows] == [4, 4]
+    assert cli.main(["tournament", str(tmp_path / "distilled"), str(tmp_path / "mixture"), "--average", "distilled"]) == 2
+    assert "holds no distilled average" in capsys.readouterr().err
