@@ -105,7 +105,7 @@ def summary(args: argparse.Namespace) -> None:
                 "mixture_nash_conv": mixture,
                 "distilled_nash_conv": distilled,
                 "difference_mean": difference[0],
-                "difference_95": [difference[1], difference[2]],
+                "difference_95": None if math.isnan(difference[1]) else [difference[1], difference[2]],
                 "curves": {
                     seed: {
                         "nash_conv": [record["nash_conv"] for record in history],
