@@ -75,7 +75,7 @@ def without_timings(data: Any) -> Any:
 def folder_digest(folder: Path) -> dict[str, Any]:
     """
     Every JSON file of a run folder (history, run, manifests) but its timings, by relative path; run.json without the
-    fingerprint of the settings (a record of what the run was given, not of what it produced).
+    fingerprint of the settings and the run's config (records of what the run was given, not of what it produced).
     """
     digest = {
         str(path.relative_to(folder)): without_timings(json.loads(path.read_text()))
@@ -84,7 +84,8 @@ def folder_digest(folder: Path) -> dict[str, Any]:
     }
     for name, data in digest.items():
         if Path(name).name == "run.json":
-            data.pop("fingerprint", None)
+            for key in ("fingerprint", "config", "config_unavailable"):
+                data.pop(key, None)
     return digest
 
 

@@ -100,10 +100,21 @@ class RewardAtStep(OneShotZeroSumGame):
         return observations, {**rewards, "player_1": self.value}, terminations, truncations, infos
 
 
+class UndeclaredZeroSum(OneShotZeroSumGame):
+    """A zero-sum game that does not say so, as a game without the attribute (``getattr`` gives None)."""
+
+    zero_sum = None
+
+
 @pytest.mark.parametrize(
     "overrides, message",
     [
         ({"env_fn": UnboundedActions}, r"Player 'player_0' has an unbounded action space"),
+        (
+            {"env_fn": lambda: UndeclaredZeroSum(lambda a, b: (a * b).sum(axis=1)), "weighting": "nash"},
+            r"weighting='nash' needs a zero-sum game, and this game does not declare it \(zero_sum=None\): set "
+            r"zero_sum = True on a game whose two rewards always sum to a constant",
+        ),
         ({"env_fn": WrongObservationShape}, r"Player 'player_0' observes arrays of shape \(3,\) where .* declares \(1,\)"),
         ({"weighting": lambda k: 2.0}, r"returned alpha_0 = 2.0: a mixing rate must lie in \(0, 1\]"),
         ({"weighting": lambda k: float("nan")}, r"returned alpha_0 = nan"),

@@ -47,6 +47,6 @@ def _add_trust_code(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--trust-code",
         action="store_true",
-        help="import a learner named 'module:Class' outside the installed ones (runs that module's code: only for "
-        "configs you trust)",
+        help="import a learner 'module:Class' or a game 'module:factory' outside the installed packages (runs that "
+        "module's code: only for configs and runs you trust)",
     )

@@ -12,7 +12,7 @@ from sb3_difffp.store.run_directory import RunDirectory
 
 
 def _fp(args: argparse.Namespace) -> int:
-    from sb3_difffp.experiments import DEFAULT_EXPERIMENT, load_config, run_experiment
+    from sb3_difffp.experiments import DEFAULT_EXPERIMENT, DEFAULT_RULE, load_config, run_experiment
 
     config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT, args.trust_code)
     if args.update is not None:
@@ -26,12 +26,14 @@ def _fp(args: argparse.Namespace) -> int:
         f"{config.n_iterations} "
         f"iterations of {config.br_timesteps} steps, seeds {config.seeds} -> {out}"
     )
+    if args.config is None and args.weighting is None and args.update is None:
+        print(DEFAULT_RULE)
     th.set_num_threads(args.threads)
-    with Heartbeat("sb3-difffp fp", enabled=args.verbose > 0):
-        for seed_dir in run_experiment(config, out, seeds=args.seeds, progress_bar=args.progress_bar, verbose=args.verbose):
-            last = RunDirectory(seed_dir).read_history()[-1]
-            exact = f", exact NashConv {last['nash_conv']:.4f}" if "nash_conv" in last else ""
-            print(f"{seed_dir}: iteration {last['iteration']}, exploitability {last['exploitability']:.4f}{exact}")
+    # With --verbose 1 the run itself says every few seconds what it is doing (FictitiousPlay's heartbeat).
+    for seed_dir in run_experiment(config, out, seeds=args.seeds, progress_bar=args.progress_bar, verbose=args.verbose):
+        last = RunDirectory(seed_dir).read_history()[-1]
+        exact = f", exact NashConv {last['nash_conv']:.4f}" if "nash_conv" in last else ""
+        print(f"{seed_dir}: iteration {last['iteration']}, exploitability {last['exploitability']:.4f}{exact}")
     print(f"results in {out}; plot them with: sb3-difffp plot {out}")
     return 0
 

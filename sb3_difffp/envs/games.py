@@ -44,21 +44,45 @@ def _racing(**kwargs: Any) -> ParallelEnv:
 
 class Game(NamedTuple):
     """
-    A two-player game: how to build it, whether it renders (the one-shot games do not), and its players, the
+    A two-player game: how to build it, whether it renders (the one-shot games do not), its players, the
     ``possible_agents`` of the environments it builds, in their order (known without building one, which for the
-    benchmarks needs their optional dependencies).
+    benchmarks needs their optional dependencies), and its public factories as ``"module:function"``, where they are
+    defined and where users import them from (what a run made from Python with one records, read back as this game:
+    :func:`game_named_by`).
     """
 
     make: Callable[..., ParallelEnv]
     renders: bool
     players: tuple[str, str]
+    factories: tuple[str, ...] = ()
 
 
 GAMES: dict[str, Game] = {
-    "hide_and_seek": Game(_hide_and_seek, renders=False, players=("player_0", "player_1")),
-    "saddle": Game(_saddle, renders=False, players=("player_0", "player_1")),
-    "sum_game_2d": Game(_sum_game_2d, renders=False, players=("player_0", "player_1")),
-    "mpe_adversary": Game(_mpe_adversary, renders=True, players=("ego", "adversary")),
-    "racing": Game(_racing, renders=True, players=("attacker", "defender")),
+    "hide_and_seek": Game(_hide_and_seek, False, ("player_0", "player_1"), ("sb3_difffp.envs.one_shot:hide_and_seek",)),
+    "saddle": Game(_saddle, False, ("player_0", "player_1"), ("sb3_difffp.envs.one_shot:saddle_game",)),
+    "sum_game_2d": Game(_sum_game_2d, False, ("player_0", "player_1"), ("sb3_difffp.envs.one_shot:sum_game_2d",)),
+    "mpe_adversary": Game(
+        _mpe_adversary,
+        True,
+        ("ego", "adversary"),
+        ("sb3_difffp.envs.mpe_adversary:parallel_env", "sb3_difffp.envs.mpe_adversary_v0:parallel_env"),
+    ),
+    "racing": Game(
+        _racing,
+        True,
+        ("attacker", "defender"),
+        ("sb3_difffp.envs.racing.env:parallel_env", "sb3_difffp.envs.racing_v0:parallel_env"),
+    ),
 }
 """The games, by name."""
+
+
+def game_named_by(path: str) -> str | None:
+    """
+    The name of the game of :data:`GAMES` whose factory ``path`` (``"module:function"``) names, its public one or the
+    table's own; None for any other path.
+    """
+    for name, game in GAMES.items():
+        if path in (*game.factories, f"{game.make.__module__}:{game.make.__qualname__}"):
+            return name
+    return None

@@ -14,21 +14,30 @@ from sb3_difffp.experiments.runs import Run, load_run, load_runs
 from sb3_difffp.experiments.scoring import score_runs, scores_markdown
 from sb3_difffp.experiments.tournament import tournament, tournament_csv, tournament_markdown
 
-# `sb3-difffp fp` with no config: DiffusionQL best responses on hide-and-seek, a few minutes on 2 CPU cores.
+# `sb3-difffp fp` with no config: DiffusionQL best responses on hide-and-seek, a few minutes on 2 CPU cores, with the
+# rule the benchmarks recommend (docs/guide/fictitious_play.md, "The averaging rules and the Nash meta-solver").
 DEFAULT_EXPERIMENT = {
     "game": "hide_and_seek",
     "algo": "diffusion_ql",
     "hyperparams": {"learning_starts": 100, "policy_kwargs": "dict(net_arch=[64, 64])"},
     "n_iterations": 5,
     "br_timesteps": 600,
-    "weighting": "fictitious",
+    "weighting": "nash",
+    "update": "alternating",
+    "deterministic_members": True,
     "eval_episodes": 50,
     "seeds": [0],
 }
+DEFAULT_RULE = (
+    "rule: weighting nash, pure members, alternating updates, the one the benchmarks recommend: it converges in the "
+    "fewest iterations on the one-shot games (docs/guide/fictitious_play.md, 'The averaging rules')"
+)
+"""The line ``sb3-difffp fp`` prints before the default experiment: which rule it runs, and why."""
 
 __all__ = [
     "ALGOS",
     "DEFAULT_EXPERIMENT",
+    "DEFAULT_RULE",
     "GAMES",
     "ConfigError",
     "ExperimentConfig",

@@ -4,7 +4,7 @@ its hyperparameters, and the FP schedule; :func:`run_experiment` runs it for eve
 
 A config (``zoo_configs/fp/*.yml``)::
 
-    game: hide_and_seek            # see GAMES
+    game: hide_and_seek            # see GAMES, or "module:factory" (your own game; with trust_code)
     env_kwargs: {}                 # passed to the game's factory
     algo: diffusion_ql             # diffusion_ql, qsm, sac, td3, "module:Class", or one per player: {ego: ..., adversary: ...}
     hyperparams:                   # the learner's keyword arguments, rl-zoo3 style (policy_kwargs may be a string)
@@ -43,9 +43,10 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import ALGORITHMS
+from sb3_difffp.common.imports import import_named
 from sb3_difffp.common.io import DamagedFileError, parse_yaml, quote, write_atomically
 from sb3_difffp.common.validation import is_int
-from sb3_difffp.envs.games import GAMES
+from sb3_difffp.envs.games import GAMES, game_named_by
 
 # The hyperparameters' reading and checks live in hyperparams.py; these names were imported from here before.
 from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
@@ -105,12 +106,33 @@ class ExperimentConfig:
 
     def env_fn(self, **overrides: Any) -> Callable[[], ParallelEnv]:
         """A picklable factory of the game with its env_kwargs, any of them replaced by ``overrides``."""
-        return functools.partial(GAMES[self.game].make, **{**self.env_kwargs, **overrides})
+        return functools.partial(game_factory(self.game, self.trust_code), **{**self.env_kwargs, **overrides})
 
     def as_dict(self) -> dict[str, Any]:
         """The config as its YAML file holds it."""
         keys = (*REQUIRED_KEYS, *OPTIONAL_KEYS)
         return {key: copy.deepcopy(getattr(self, key)) for key in keys}
+
+
+def game_factory(name: Any, trust_code: bool = False) -> Callable[..., ParallelEnv]:
+    """
+    What builds a config's game: a name of :data:`~sb3_difffp.envs.games.GAMES`, or ``"module:factory"``, a function
+    or class that builds a PettingZoo ``ParallelEnv`` from the config's ``env_kwargs``, imported as a ``"module:Class"``
+    learner is (:func:`~sb3_difffp.common.imports.import_named`: outside the installed packages only with
+    ``trust_code``).
+
+    :raises ValueError: for an unknown name, an untrusted or missing module, or an object that is not callable
+    """
+    if isinstance(name, str) and name in GAMES:
+        return GAMES[name].make
+    if not isinstance(name, str) or ":" not in name:
+        raise ValueError(
+            f"'game' is {quote(name)}: choose one of {', '.join(GAMES)}, or give 'module:factory' (your own game)."
+        )
+    factory = import_named(name, "game", trust_code)
+    if not callable(factory):
+        raise ValueError(f"game {quote(name)} is not callable: name a function or class that builds a PettingZoo ParallelEnv.")
+    return factory
 
 
 def _yaml() -> Any:
@@ -121,14 +143,17 @@ def _yaml() -> Any:
     return yaml
 
 
-def read_mapping(source: str | os.PathLike | dict[str, Any], what: str) -> tuple[dict[str, Any], str]:
+def read_mapping(
+    source: str | os.PathLike | dict[str, Any], what: str, where: str | None = None
+) -> tuple[dict[str, Any], str]:
     """
-    A config's raw keys, from a YAML file or a dict (copied), and where they come from, for error messages.
+    A config's raw keys, from a YAML file or a dict (copied), and where they come from, for error messages (``where``
+    for a dict: the file it was read from).
 
     :raises ConfigError: if the file is missing, is not YAML, or does not hold a mapping
     """
     if isinstance(source, dict):
-        data, where = copy.deepcopy(source), "<dict>"
+        data, where = copy.deepcopy(source), where or "<dict>"
     else:
         where = str(source)
         try:
@@ -147,16 +172,20 @@ def read_mapping(source: str | os.PathLike | dict[str, Any], what: str) -> tuple
     return data, where
 
 
-def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = False) -> ExperimentConfig:
+def load_config(
+    source: str | os.PathLike | dict[str, Any], trust_code: bool = False, where: str | None = None
+) -> ExperimentConfig:
     """
     Read and check a config, from a YAML file or a dict: every error names the key and what is allowed, before any
-    environment or learner is built. Nothing in it is evaluated, and an ``algo`` of ``"module:Class"`` is imported
-    only if it is an installed learner, or with ``trust_code``.
+    environment or learner is built. Nothing in it is evaluated, and an ``algo`` of ``"module:Class"`` or a ``game``
+    of ``"module:factory"`` is imported only from the installed packages, or with ``trust_code``.
 
-    :param trust_code: import any ``"module:Class"`` learner the config names (only for a config you trust)
+    :param trust_code: import any ``"module:Class"`` learner and ``"module:factory"`` game the config names (only for
+        a config you trust)
+    :param where: for a dict, where it was read from (the messages name it)
     :raises ConfigError: on a missing or unknown key, a bad value, an unknown game, learner or weighting
     """
-    data, where = read_mapping(source, "config")
+    data, where = read_mapping(source, "config", where)
 
     def fail(key: str, message: str) -> ConfigError:
         return ConfigError(f"{where}: {key!r} {message}")
@@ -170,8 +199,12 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
     values = {key: data.get(key, copy.deepcopy(default)) for key, default in OPTIONAL_KEYS.items()}
     values.update({key: data[key] for key in REQUIRED_KEYS})
 
-    if values["game"] not in GAMES:
-        raise fail("game", f"is {values['game']!r}: choose one of {', '.join(GAMES)}.")
+    if isinstance(values["game"], str):  # a shipped game's own factory, as a run made from Python records it
+        values["game"] = game_named_by(values["game"]) or values["game"]
+    try:
+        make_game = game_factory(values["game"], trust_code)
+    except ValueError as error:
+        raise ConfigError(f"{where}: {error}") from error
     if not isinstance(values["env_kwargs"], dict):
         raise fail("env_kwargs", f"must be a mapping of the game's keyword arguments, got {values['env_kwargs']!r}.")
     for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
@@ -203,7 +236,7 @@ def load_config(source: str | os.PathLike | dict[str, Any], trust_code: bool = F
     values["seeds"] = [int(s) for s in seeds]
 
     try:
-        players = list(GAMES[values["game"]].make(**values["env_kwargs"]).possible_agents)
+        players = list(make_game(**values["env_kwargs"]).possible_agents)
     except ImportError as error:
         raise ConfigError(f"{where}: game {values['game']!r} needs an optional dependency: {error}") from error
     except (TypeError, ValueError) as error:

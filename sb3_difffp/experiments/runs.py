@@ -1,6 +1,7 @@
 """
 Reading results folders: a *run* is a folder written by :func:`~sb3_difffp.experiments.config.run_experiment`
-(``config.yml`` and ``seed<k>/``), or one of its seed folders; and tables of rows as CSV.
+(``config.yml`` and ``seed<k>/``), or one of its seed folders, or the ``save_dir`` of a run made from Python, whose
+``run.json`` describes it as a config (:mod:`~sb3_difffp.fictitious_play.description`); and tables of rows as CSV.
 """
 
 import csv
@@ -14,6 +15,7 @@ from typing import Any
 from pettingzoo import ParallelEnv
 
 from sb3_difffp.experiments.config import ExperimentConfig, load_config
+from sb3_difffp.fictitious_play.description import CONFIG_KEY, UNAVAILABLE_KEY
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.store.run_directory import CONFIG_FILE, ExperimentDirectory, RunDirectory
@@ -53,17 +55,20 @@ class Run:
 
 def load_run(path: str | os.PathLike, name: str | None = None, trust_code: bool = False) -> Run:
     """
-    A run from its results folder or one seed folder of it. Its ``config.yml`` is read as
-    :func:`~sb3_difffp.experiments.config.load_config` reads a config: a learner named ``"module:Class"`` outside the
-    installed ones is refused unless ``trust_code`` (a results folder from someone else must not choose what to import),
-    and with ``trust_code`` its pools may name any class (:attr:`Run.trusted`).
+    A run from its results folder or one seed folder of it, or from the ``save_dir`` of a run made from Python. Its
+    ``config.yml`` (or the config its ``run.json`` records) is read as :func:`~sb3_difffp.experiments.config.load_config`
+    reads a config: a learner named ``"module:Class"`` or a game ``"module:factory"`` outside the installed packages is
+    refused unless ``trust_code`` (a results folder from someone else must not choose what to import), and with
+    ``trust_code`` its pools may name any class (:attr:`Run.trusted`).
 
-    :raises FileNotFoundError: if neither the folder nor its parent holds a ``config.yml``, or no seed has a pool
+    :raises FileNotFoundError: if neither the folder nor its parent holds a ``config.yml`` and it is no run folder, or
+        no seed has a pool
+    :raises ValueError: for a run made from Python whose ``run.json`` holds no config, saying why and what to do
     """
     path = Path(path)
     found = ExperimentDirectory.of(path)
     if found is None:
-        raise FileNotFoundError(f"{path} is not a results folder: no {CONFIG_FILE} in it or above it (see `sb3-difffp fp`).")
+        return _load_python_run(path, name, trust_code)
     experiment, runs = found
     for run in runs:  # read only inside themselves, as a writer does
         run.refuse_links()
@@ -72,6 +77,28 @@ def load_run(path: str | os.PathLike, name: str | None = None, trust_code: bool 
         raise FileNotFoundError(f"{path} has no seed folder with pools yet: has `sb3-difffp fp` run on it?")
     label = name or (root.name if root == path else f"{root.name}/{path.name}")
     return Run(label, load_config(root / CONFIG_FILE, trust_code), seed_dirs, trusted=trust_code)
+
+
+def _load_python_run(path: Path, name: str | None, trust_code: bool) -> Run:
+    """A run made by FictitiousPlay(save_dir=path): its config is the one its ``run.json`` records."""
+    run = RunDirectory(path)
+    settings = run.read_run() if run.run_file.is_file() else None
+    if settings is None or not run.has_pools():
+        raise FileNotFoundError(
+            f"{path} is not a results folder: no {CONFIG_FILE} in it or above it, and no run.json and pools of a run made "
+            "from Python (see `sb3-difffp fp`, or FictitiousPlay(save_dir=...))."
+        )
+    if not isinstance(settings.get(CONFIG_KEY), dict):
+        why = settings.get(UNAVAILABLE_KEY)
+        if isinstance(why, str):
+            raise ValueError(f"{path} was made from Python with settings a config cannot describe: {why}")
+        raise ValueError(
+            f"{run.run_file} records no config (the run was made before runs recorded one): open it once with "
+            "FictitiousPlay(...) and the same settings, which adds it, or run it again from a config."
+        )
+    run.refuse_links()
+    config = load_config(settings[CONFIG_KEY], trust_code, where=f"{run.run_file} (its 'config')")
+    return Run(name or path.name, config, [path], trusted=trust_code)
 
 
 def load_runs(specs: list[str], trust_code: bool = False) -> list[Run]:

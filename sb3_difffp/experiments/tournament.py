@@ -17,6 +17,11 @@ from sb3_difffp.experiments.runs import Run, check_distinct_names, game_variant,
 from sb3_difffp.fictitious_play.evaluation import play_games
 
 OUTCOMES = ("win", "loss", "draw")
+RETURN_NOTE = (
+    "Ranked by return: {n} of {games} games reported no info['outcome'], and each was won by the higher return, so "
+    "these win rates rank by return (a game that decides wins reports info[agent]['outcome'] at its end)."
+)
+"""The line above a tournament's table whose games, some or all, were decided by the higher return."""
 
 
 def tournament(
@@ -32,7 +37,8 @@ def tournament(
     Head-to-head games of the runs' final average policies, every ordered pair of distinct runs, so each run plays
     both roles. The games of a pairing are spread over every pair of the two runs' seeds in turn (game g plays cell
     ``g mod (m n)`` of the m x n seed pairs), so that seeds of both runs can be resampled. The outcome is the game's
-    own (``info["outcome"]``), or by the higher return for a game without outcomes.
+    own (``info["outcome"]``), or by the higher return for a game without outcomes: such games are counted in each
+    row's ``decided_by_return``, and :func:`tournament_markdown` says that its win rates then rank by return.
 
     :param deterministic: the members play their deterministic actions; ``None`` (default): each run's members play as
         they played in the run (its ``deterministic_members``), which its pool's weights were computed for
@@ -44,7 +50,8 @@ def tournament(
     :return: one row per pairing: first, second (run names), first_agent, second_agent, games, first_wins,
         second_wins, draws, the interval of each win rate (``first_win_rate_low``/``_high``, the same for second), each
         side's mean undiscounted return (``first_return``, ``second_return``: the payoff that fictitious play's weights
-        are computed for, which a win rate need not follow) and ``records``, the games one by one: (first's seed
+        are computed for, which a win rate need not follow), ``decided_by_return`` (the games without an outcome of
+        their own) and ``records``, the games one by one: (first's seed
         folder, second's seed folder, first's outcome, first's return, second's return)
     """
     if len(runs) < 2:
@@ -69,7 +76,7 @@ def tournament(
             }
             m, n = len(first.seed_dirs), len(second.seed_dirs)
             per_cell = np.bincount(np.arange(n_games) % (m * n), minlength=m * n)
-            records = []
+            records, by_return = [], 0
             for cell, count in enumerate(per_cell):
                 if not count:
                     continue
@@ -84,6 +91,7 @@ def tournament(
                 for e in range(count):
                     outcome = outcomes[first_agent][e]
                     if outcome not in OUTCOMES:
+                        by_return += 1
                         difference = returns[first_agent][e] - returns[second_agent][e]
                         outcome = "win" if difference > 0 else "loss" if difference < 0 else "draw"
                     records.append(
@@ -106,6 +114,7 @@ def tournament(
                 "draws": sum(record[2] == "draw" for record in records),
                 "first_return": float(np.mean([record[3] for record in records])),
                 "second_return": float(np.mean([record[4] for record in records])),
+                "decided_by_return": by_return,
             }
             for side, won in (("first", "win"), ("second", "loss")):
                 _, low, high = bootstrap_win_rate([records], won, n_resamples=n_resamples, confidence=confidence, seed=seed)
@@ -210,7 +219,9 @@ def tournament_markdown(rows: list[dict[str, Any]], summary: list[dict[str, Any]
     and the bootstrap interval), draws and both mean returns; then, if given, each run's :func:`role_summary`.
     """
     first, second = rows[0]["first_agent"], rows[0]["second_agent"]
-    lines = [
+    by_return, games = sum(row.get("decided_by_return", 0) for row in rows), sum(row["games"] for row in rows)
+    lines = [RETURN_NOTE.format(n=by_return, games=games), ""] if by_return else []
+    lines += [
         f"| {first} | {second} | games | {first} wins | {second} wins | draws | mean returns ({first} / {second}) |",
         "|---|---|---|---|---|---|---|",
     ]

@@ -28,6 +28,9 @@ def train_or_load(fp: "FictitiousPlay", jobs: list[BestResponseJob]) -> dict[str
             models[job.agent] = job.load_trained()
         else:
             to_train.append(job)
+    if to_train:
+        iteration = "" if to_train[0].iteration is None else f"iteration {to_train[0].iteration + 1}: "
+        fp.progress.at(f"{iteration}best response of {' and '.join(job.agent for job in to_train)}")
     for job, model in zip(to_train, run_jobs(to_train, fp.executor, fp.ray_address)):
         models[job.agent] = model
     return {job.agent: models[job.agent] for job in jobs}
@@ -92,6 +95,8 @@ def record_payoffs(fp: "FictitiousPlay", k: int, best_responses: dict[str, BaseA
             return fp.pools[agent].policy(position)
         return best_responses[agent]
 
+    if needs_payoffs(fp):
+        fp.progress.at(f"iteration {k + 1}: payoff table (each new member against the other pool's)")
     played = fp.payoffs.play(fp.env_fn, member) if needs_payoffs(fp) else 0
     if not played and changed:
         fp.payoffs.save()

@@ -6,8 +6,11 @@ against (:meth:`~sb3_difffp.fictitious_play.exploitability.Exploitability.record
 reference learner), the exact NashConv on games that compute one, and the iteration's seconds.
 """
 
+import sys
 from types import TracebackType
 from typing import Any
+
+from sb3_difffp.common.progress import Heartbeat
 
 
 class TensorboardHistory:
@@ -37,7 +40,9 @@ class TensorboardHistory:
 class IterationReport:
     """
     The iterations of :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.learn` as they complete: a tqdm progress bar
-    (``progress_bar``) and, with ``verbose``, one line each. A context manager: the bar is closed on exit.
+    (``progress_bar``) and, with ``verbose``, one line each; meanwhile, what the run is doing (:meth:`at`) every
+    :data:`~sb3_difffp.common.progress.HEARTBEAT_SECONDS`, as a line on stdout with ``verbose`` or in the bar's postfix
+    (where it shows at once). A context manager: the bar is closed on exit.
 
     :param target: the iterations the call runs to
     :param done: the iterations complete when it starts
@@ -50,6 +55,11 @@ class IterationReport:
             from tqdm.auto import tqdm
 
             self._bar = tqdm(total=target, initial=min(done, target), desc="fictitious play", unit="iteration")
+        self.heartbeat = Heartbeat("fictitious play", enabled=bool(verbose) or progress_bar, file=sys.stdout, bar=self._bar)
+
+    def at(self, stage: str) -> None:
+        """What the run does from now on (``iteration 2 of 5, best response of player_1``)."""
+        self.heartbeat.at(stage)
 
     def done(self, record: dict[str, Any]) -> None:
         """One iteration complete, with its record."""
@@ -61,8 +71,10 @@ class IterationReport:
             print(f"iteration {record['iteration']}: exploitability {record['exploitability']:.4f}{exact}")
 
     def __enter__(self) -> "IterationReport":
+        self.heartbeat.__enter__()
         return self
 
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None) -> None:
+        self.heartbeat.__exit__(kind, error, trace)
         if self._bar is not None:
             self._bar.close()

@@ -5,6 +5,7 @@ and the payoff table made or reopened, and what a killed run left tidied (docs/d
 
 from typing import TYPE_CHECKING, Any
 
+from sb3_difffp.fictitious_play.description import CONFIG_KEY, UNAVAILABLE_KEY, describe_run
 from sb3_difffp.fictitious_play.meta_solvers import meta_solver, uses_payoffs
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
@@ -31,6 +32,8 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
         if isinstance(stored.get("fingerprint"), dict):  # a run made before a setting existed was made at its default
             stored["fingerprint"] = {**SETTINGS_ADDED_LATER, **stored["fingerprint"]}
         check_settings(fp.run_dir, stored, settings)
+        if CONFIG_KEY not in stored and UNAVAILABLE_KEY not in stored:  # a folder written before runs described themselves
+            fp.run_dir.write_run({**fp.run_dir.read_run(), **describe_run(fp)})  # type: ignore[dict-item]
     fp.payoffs = PayoffTable.open(fp.run_dir.payoffs_file, fp.agents, fp.eval_episodes, fp.seed, fp.deterministic_members)
     existing = {agent: _load_pool(fp, agent) for agent in fp.agents if fp.run_dir.has_pool(agent)}
     if stored is None:
@@ -41,7 +44,8 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
                 f"{fp.run_dir.run_file} is missing, but the run folder holds {', '.join(done)}: restore the file, "
                 "or start the run in another save_dir."
             )
-        fp.run_dir.write_run(settings)
+        # With the run as a config (not compared on a resume): what the analysis commands open it by.
+        fp.run_dir.write_run({**settings, **describe_run(fp)})
     for agent in fp.agents:
         if agent not in existing:
             check_missing_pool(fp.run_dir, agent, history, existing)

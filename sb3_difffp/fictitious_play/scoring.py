@@ -4,11 +4,19 @@ Eq. 3 of a saved average profile with a fresh best response of one learner
 profile's returns taken from the history where it played the same games.
 """
 
+import sys
 from typing import TYPE_CHECKING, Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.fictitious_play.exploitability import Exploitability, ProfileScorer, Returns, table_exploitability
+from sb3_difffp.common.progress import Heartbeat
+from sb3_difffp.fictitious_play.exploitability import (
+    Exploitability,
+    ProfileScorer,
+    Returns,
+    negative_note,
+    table_exploitability,
+)
 from sb3_difffp.fictitious_play.settings import check_score_arguments
 
 if TYPE_CHECKING:
@@ -28,15 +36,29 @@ def score_profile(
     n_best_responses: int | None,
     eval_episodes: int | None,
 ) -> dict[str, Any]:
-    """What :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score` returns (its arguments checked here)."""
+    """
+    What :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score` returns (its arguments checked here); with the run's
+    ``verbose``, a line every few seconds while it trains and plays, and the result in one line (with why a negative
+    score can happen, under one).
+    """
     done = min(pool.n_best_responses for pool in fp.pools.values())
     episodes = fp.eval_episodes if eval_episodes is None else eval_episodes
     n = check_score_arguments(learner, done if n_best_responses is None else n_best_responses, done, episodes, timesteps)
     steps = fp._timesteps(n) if timesteps is None else int(timesteps)
     kwargs = dict(learner_kwargs or {})
-    return scorer(fp).score(
-        fp.run_dir.scores_root, n, learner, kwargs, steps, episodes, lambda: average_returns(fp, n, episodes)
-    )
+    stage = f"scoring the average after {n} iterations with {learner.__name__} best responses of {steps} steps"
+    with Heartbeat("fictitious play", enabled=fp.verbose > 0, file=sys.stdout) as heartbeat:
+        heartbeat.at(stage)
+        result = scorer(fp).score(
+            fp.run_dir.scores_root, n, learner, kwargs, steps, episodes, lambda: average_returns(fp, n, episodes)
+        )
+    if fp.verbose > 0:
+        players = ", ".join(f"{agent} {result[f'{agent}/exploitability']:.4f}" for agent in fp.agents)
+        print(f"{stage}: exploitability {result['exploitability']:.4f} ± {result['exploitability_se']:.4f} ({players})")
+        note = negative_note([result["exploitability"], *(result[f"{agent}/exploitability"] for agent in fp.agents)])
+        if note:
+            print(note)
+    return result
 
 
 def average_returns(fp: "FictitiousPlay", k: int, episodes: int) -> Returns:

@@ -37,7 +37,7 @@ def inspect_game(
     The players of the game ``env_fn`` builds, their policies' observation and action spaces (one agent's, for a team
     that shares its policy: :mod:`~sb3_difffp.fictitious_play.sharing`), and the game itself if it has
     an exact analysis (kept open for it); refuses a game that is not a two-player Box game, an unknown weighting,
-    and a weighting that needs a zero-sum game on a game that says it is not one.
+    and a weighting that needs a zero-sum game on a game that does not declare ``zero_sum = True``.
     """
     env = env_fn()
     agents = list(getattr(env, "possible_agents", []))
@@ -52,11 +52,13 @@ def inspect_game(
     observation_spaces = {agent: policy_spaces(env, agent)[0] for agent in agents}
     action_spaces = {agent: policy_spaces(env, agent)[1] for agent in agents}
     check_weighting(weighting)  # refuses an unknown rule, or a callable whose first rates are not in (0, 1], now
-    if uses_payoffs(weighting) and getattr(getattr(env, "unwrapped", env), "zero_sum", None) is False:
+    zero_sum = getattr(getattr(env, "unwrapped", env), "zero_sum", None)
+    if uses_payoffs(weighting) and zero_sum is not True:
         env.close()
+        said = "says it is not (zero_sum=False)" if zero_sum is False else f"does not declare it (zero_sum={zero_sum!r})"
         raise ValueError(
-            f"weighting={weighting!r} needs a zero-sum game, and this game says it is not (zero_sum=False): make it "
-            "zero-sum (racing: zero_sum=True) or choose a weighting rule such as 'fictitious'."
+            f"weighting={weighting!r} needs a zero-sum game, and this game {said}: set zero_sum = True on a game whose "
+            "two rewards always sum to a constant (racing: zero_sum=True), or choose a weighting rule such as 'fictitious'."
         )
     if exact is None:
         env.close()

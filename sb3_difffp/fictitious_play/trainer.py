@@ -26,6 +26,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.io import read_json, write_json_atomically
+from sb3_difffp.common.progress import Heartbeat
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.best_responses import (
     best_response_job,
@@ -34,10 +35,7 @@ from sb3_difffp.fictitious_play.best_responses import (
     train_or_load,
     write_weights,
 )
-from sb3_difffp.fictitious_play.executors import (
-    learners_per_agent,
-    own_classes,
-)
+from sb3_difffp.fictitious_play.executors import learners_per_agent, own_classes
 from sb3_difffp.fictitious_play.history import IterationReport, TensorboardHistory
 from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_evaluation
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
@@ -221,6 +219,7 @@ class FictitiousPlay:
         self.payoffs: PayoffTable
         self.pools: dict[str, CheckpointPool] = {}
         self.history: list[dict[str, Any]] = []
+        self.progress = Heartbeat("fictitious play", enabled=False)  # what learn() or score() does now (at(...))
         if _init_run_folder:
             with self.run_dir.lock():
                 self.pools, self.history = open_run(self)
@@ -266,6 +265,7 @@ class FictitiousPlay:
             torch_threads(self.torch_threads),
             IterationReport(target, self.iteration, self.progress_bar, self.verbose) as report,
         ):
+            self.progress = report.heartbeat
             while self.iteration < target:
                 report.done(self._run_iteration(self.iteration))
         return self
@@ -334,6 +334,7 @@ class FictitiousPlay:
         if path.exists():
             return read_json(path, dict, "a JSON object (the iteration's evaluation)")
         start = time.perf_counter()
+        self.progress.at(f"iteration {k + 1}: evaluation (Eq. 3)")
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
         record_payoffs(self, k, best_responses)
         result = history_exploitability(self, k, best_responses)

@@ -1,0 +1,147 @@
+"""
+A run described as a config of ``sb3-difffp fp`` would give it: what ``run.json`` records under ``"config"``, so that
+the analysis commands (``sb3-difffp tournament``, ``exploitability``, ``plot``) open a run made from Python as they
+open one made from a config. Where the run's settings are Python objects a config cannot name (a game built by a
+lambda, a learner argument that is a class), ``run.json`` records under ``"config_unavailable"`` why, and what to pass
+instead; the run itself is not affected.
+
+The description names the game's factory and the learners as ``"module:QualName"``, the way a config names your own
+game (``game: my_games:make_game``) and learner; the experiments layer reads it back as a config
+(:func:`sb3_difffp.experiments.runs.load_run`).
+"""
+
+import functools
+import math
+from typing import TYPE_CHECKING, Any
+
+from sb3_difffp.common.imports import class_path, import_object
+
+if TYPE_CHECKING:
+    from sb3_difffp.fictitious_play.trainer import FictitiousPlay
+
+CONFIG_KEY = "config"
+"""The key of ``run.json`` that holds the run as a config."""
+UNAVAILABLE_KEY = "config_unavailable"
+"""The key of ``run.json`` that says why the run has no config, and what to do."""
+# Learner arguments that change nothing the run's results depend on (the fingerprint leaves them out too).
+UNRECORDED_KWARGS = ("verbose", "tensorboard_log")
+
+
+class NotDescribable(ValueError):
+    """A setting of the run that a config cannot hold: the message names it and says what to pass instead."""
+
+
+def describe_run(fp: "FictitiousPlay") -> dict[str, Any]:
+    """``{"config": {...}}`` for ``run.json``, or ``{"config_unavailable": "why, and what to do"}``."""
+    try:
+        return {CONFIG_KEY: run_config(fp)}
+    except NotDescribable as error:
+        return {UNAVAILABLE_KEY: str(error)}
+
+
+def run_config(fp: "FictitiousPlay") -> dict[str, Any]:
+    """
+    The run as a config's keys (``config.yml``'s, with one seed).
+
+    :raises NotDescribable: naming the first setting a config cannot hold
+    """
+    game, env_kwargs = describe_factory(fp.env_fn)
+    for name, value in (("br_timesteps", fp.br_timesteps), ("weighting", fp.weighting), ("policy", fp.policy)):
+        if callable(value) and not isinstance(value, str):
+            raise NotDescribable(f"{name} is a Python object ({value!r}), which a config cannot name: give a {_kind(name)}.")
+    if fp.reference_learner is not None:
+        raise NotDescribable(
+            "reference_learner is set, and a config has no key for it: score the run with `sb3-difffp exploitability` "
+            "or FictitiousPlay.score() instead."
+        )
+    algos = {agent: class_path(cls) for agent, cls in fp.algos.items()}
+    hyperparams = {
+        agent: plain({key: kwargs[key] for key in kwargs if key not in UNRECORDED_KWARGS}, f"algo_kwargs of {agent!r}")
+        for agent, kwargs in fp.algo_kwargs.items()
+    }
+    first, second = fp.agents
+    return {
+        "game": game,
+        "algo": algos[first] if algos[first] == algos[second] else algos,
+        "n_iterations": fp.n_iterations,
+        "br_timesteps": int(fp.br_timesteps),
+        "env_kwargs": env_kwargs,
+        "hyperparams": hyperparams[first] if hyperparams[first] == hyperparams[second] else hyperparams,
+        "weighting": fp.weighting,
+        "update": fp.update,
+        "eval_episodes": fp.eval_episodes,
+        "n_envs": fp.n_envs,
+        "warm_start": bool(fp.warm_start),
+        "keep_replay_buffer": bool(fp.keep_replay_buffer),
+        "deterministic_members": fp.deterministic_members,
+        "opponent_sampling": fp.opponent_sampling,
+        "random_prefill": fp.random_prefill,
+        "evaluation": fp.evaluation,
+        "seeds": [fp.seed],
+        "policy": fp.policy,
+    }
+
+
+def _kind(name: str) -> str:
+    return {"br_timesteps": "number of steps", "weighting": "rule's name", "policy": "policy alias such as 'MlpPolicy'"}[name]
+
+
+def describe_factory(env_fn: Any) -> tuple[str, dict[str, Any]]:
+    """
+    ``env_fn`` as a config's ``game`` and ``env_kwargs``: a function or class defined at the top of a module, or a
+    ``functools.partial`` of one with keyword arguments only.
+
+    :raises NotDescribable: for a lambda, a local function, an object of the script being run (``__main__``), a
+    partial with positional arguments, or keyword arguments a config cannot hold
+    """
+    factory, kwargs = env_fn, {}
+    if isinstance(env_fn, functools.partial):
+        if env_fn.args:
+            raise NotDescribable(
+                f"env_fn is a functools.partial with positional arguments {env_fn.args!r}: give them by keyword "
+                "(functools.partial(make_game, size=3)), so that a config's env_kwargs can hold them."
+            )
+        factory, kwargs = env_fn.func, dict(env_fn.keywords)
+    what = "env_fn, which builds the game,"
+    module, qualname = getattr(factory, "__module__", None), getattr(factory, "__qualname__", None)
+    if not isinstance(module, str) or not isinstance(qualname, str) or "<" in qualname or module == "__main__":
+        if isinstance(qualname, str) and "<" in qualname:
+            found = f"{qualname!r}, a lambda or a function defined inside another"
+        elif module == "__main__":
+            found = f"{qualname!r}, defined in the script being run (__main__)"
+        else:
+            found = f"an object without a module and name ({type(factory).__name__})"
+        raise NotDescribable(
+            f"{what} is {found}, so the analysis commands cannot build the game again: define the game's class or "
+            "factory at the top of a module of its own (my_games.py), and pass that or a functools.partial of it."
+        )
+    path = f"{module}:{qualname}"
+    try:
+        found = import_object(path)
+    except (ImportError, AttributeError):
+        found = None
+    if found is not factory:
+        raise NotDescribable(f"{what} {path!r} does not import back as itself: pass it from the module that defines it.")
+    return path, plain(kwargs, "env_fn's keyword arguments")
+
+
+def plain(value: Any, where: str) -> Any:
+    """
+    ``value`` as YAML data (tuples as lists), the form a config's keys hold.
+
+    :raises NotDescribable: naming what in ``value`` is not plain data
+    """
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise NotDescribable(f"{where} hold {value!r}, which a config cannot hold: give a finite number.")
+        return value
+    if isinstance(value, (list, tuple)):
+        return [plain(item, where) for item in value]
+    if isinstance(value, dict) and all(isinstance(key, str) for key in value):
+        return {key: plain(item, f"{where}, {key!r}") for key, item in value.items()}
+    raise NotDescribable(
+        f"{where} hold {value!r}, which a config cannot hold: give plain values (numbers, strings, lists, dicts) for "
+        "the analysis commands to rebuild the run, or write it as a config of sb3-difffp fp."
+    )
