@@ -16,9 +16,7 @@ from typing import Any
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_difffp.common.imports import TRUSTED_PACKAGES as TRUSTED_PACKAGES
-from sb3_difffp.common.imports import import_named
-from sb3_difffp.common.imports import is_trusted_module as is_trusted_module
+from sb3_difffp.common.imports import import_object
 from sb3_difffp.common.io import quote
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.policies import DiffusionPolicy
@@ -43,6 +41,42 @@ for _name in RECORDED_ALGORITHMS:
 OUR_ALGORITHMS = ("diffusion_ql", "qsm")
 """The learners of this package, which rl-zoo3 does not know until :func:`sb3_difffp.zoo.register`."""
 
+TRUSTED_PACKAGES = ("sb3_difffp", "stable_baselines3", "sb3_contrib")
+"""The packages whose modules a config may name (``algo: "stable_baselines3:SAC"``, ``game:
+"sb3_difffp.envs.one_shot:hide_and_seek"``) without ``trust_code``: importing them runs only the code of these
+installed packages, where any other module name could be a file beside the config."""
+
+
+def is_trusted_module(name: str) -> bool:
+    """Whether the ``"module:QualName"`` ``name`` lies in one of the :data:`TRUSTED_PACKAGES`."""
+    return name.partition(":")[0].split(".")[0] in TRUSTED_PACKAGES
+
+
+def import_named(name: str, what: str, trust_code: bool = False) -> Any:
+    """
+    The object a config names as ``"module:QualName"`` (its ``algo``, its ``game``), imported only from the
+    :data:`TRUSTED_PACKAGES` unless ``trust_code``: a config received with a results folder must not make this machine
+    import a module of its choosing (a file beside it, say).
+
+    :param what: the config key, for the messages (``"algo"``, ``"game"``)
+    :raises ValueError: for an untrusted module, or one that does not import; the message says what to do
+    """
+    if not (trust_code or is_trusted_module(name)):
+        packages = ", ".join(TRUSTED_PACKAGES)
+        noun = {"algo": "learners", "game": "games"}.get(what, "objects")
+        raise ValueError(
+            f"{what} {quote(name)} is outside the packages whose {noun} are imported without trust ({packages}): "
+            f"importing it would run its module's code. If the code and the config are yours, pass --trust-code "
+            "(sb3-difffp) or trust_code=True."
+        )
+    try:
+        return import_object(name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(
+            f"cannot import {what} {quote(name)} ({error}): is its module on the Python path (PYTHONPATH)?"
+        ) from error
+
+
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "zoo_configs"
 """The hyperparameter files, package data (the repository's top-level ``zoo_configs`` links here)."""
 
@@ -52,8 +86,8 @@ def algorithm_class(name: Any, trust_code: bool = False) -> type[OffPolicyAlgori
     The learner class of a short name (a key of :data:`ALGORITHMS`) or of ``"module:Class"``.
 
     A ``"module:Class"`` name is imported, which runs its module's code: without ``trust_code`` only modules of the
-    installed learner packages (:data:`~sb3_difffp.common.imports.TRUSTED_PACKAGES`) are
-    (:func:`~sb3_difffp.common.imports.import_named`, which a config's ``game`` goes through too), so that a config received
+    installed learner packages (:data:`TRUSTED_PACKAGES`) are
+    (:func:`import_named`, which a config's ``game`` goes through too), so that a config received
     with a results folder cannot make this machine import a module of its choosing (a file beside it, say).
 
     :param name: a short name or ``"module:Class"``

@@ -6,8 +6,11 @@ The documentation site builds with warnings as errors, and its examples run as w
   fails it.
 - Every ```python block of a page runs, the page's blocks in order in one namespace (a page builds its example up
   block by block), with the learners' budgets capped as the README's test caps them. A block preceded by a MyST
-  comment line ``% test: skip (why)`` is not run.
-- Every ```yaml block is read as a fictitious-play config.
+  comment line ``% test: skip (why)`` is not run; one preceded by ``% test: file NAME`` is written to the file NAME
+  (a module the page's code imports, a config its commands read), in the folder the page runs in, which is on the
+  Python path; and the ``sb3-difffp`` lines of a shell block preceded by ``% test: run`` are run there, in their
+  place among the page's blocks (``export`` lines are what the reader's shell does; nothing else may be in it).
+- Every ```yaml block is read as a fictitious-play config (a ``file`` block through the page that runs it).
 - Every ``sb3-difffp`` line of a shell block is parsed by the command's own parser, so the docs name no verb or
   option that the command does not have.
 """
@@ -74,16 +77,63 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
 PYTHON_PAGES = [page for page in PAGES if any(language == "python" for language, *_ in blocks(page))]
 
 
-@pytest.mark.parametrize("page", PYTHON_PAGES, ids=[page_id(page) for page in PYTHON_PAGES])
-def test_python_blocks_run(page, capped):
-    namespace = {"__name__": "__docs__"}
-    for language, body, tag, line in blocks(page):
-        if language != "python" or (tag is not None and tag.startswith("skip")):
+def run_shell_block(body: str, where: str) -> None:
+    """The ``sb3-difffp`` lines of a block, each through the command's ``main``, which must return 0."""
+    from sb3_difffp.cli import main
+
+    for text in body.replace("\\\n", " ").splitlines():
+        command = text.split("#")[0].strip()
+        if not command or command.startswith("export "):
             continue
-        exec(compile(body, f"{page_id(page)}:{line}", "exec"), namespace)
+        assert command.startswith("sb3-difffp "), f"{where}: a tested shell block runs sb3-difffp only, not {command!r}"
+        assert main(shlex.split(command)[1:]) == 0, f"{where}: {command!r} failed"
 
 
-YAML = [(page, body, line) for page in PAGES for language, body, _, line in blocks(page) if language == "yaml"]
+@pytest.mark.parametrize("page", PYTHON_PAGES, ids=[page_id(page) for page in PYTHON_PAGES])
+def test_python_blocks_run(page, capped, monkeypatch):
+    namespace = {"__name__": "__docs__"}
+    monkeypatch.syspath_prepend(str(capped))
+    written = []
+    try:
+        for language, body, tag, line in blocks(page):
+            where = f"{page_id(page)}:{line}"
+            if tag is not None and tag.startswith("file "):
+                name = tag.split()[1]
+                (capped / name).write_text(body)
+                written.append(Path(name).stem)
+            elif tag == "run":
+                run_shell_block(body, where)
+            elif language == "python" and not (tag is not None and tag.startswith("skip")):
+                exec(compile(body, where, "exec"), namespace)
+    finally:
+        for module in written:  # the next page may write a module of the same name
+            sys.modules.pop(module, None)
+
+
+TRAINS = re.compile(r"\.learn\(|\.score\(|run_experiment\(")
+
+
+def test_every_example_that_trains_sets_torch_threads():
+    """As the README advises: one torch thread, set in the block (README) or earlier on the page (docs: one namespace)."""
+    unset = []
+    for page in [ROOT / "README.md", *PAGES]:
+        threads_set = False
+        for language, body, _, line in blocks(page):
+            if language != "python":
+                continue
+            here = "set_num_threads" in body or "OMP_NUM_THREADS" in body
+            threads_set = here or (threads_set and page.name != "README.md")
+            if TRAINS.search(body) and not threads_set:
+                unset.append(f"{page.relative_to(ROOT)}:{line}")
+    assert not unset, f"examples that train without torch.set_num_threads: {unset}"
+
+
+YAML = [
+    (page, body, line)
+    for page in PAGES
+    for language, body, tag, line in blocks(page)
+    if language == "yaml" and not (tag or "").startswith("file ")
+]
 
 
 @pytest.mark.parametrize("page, body, line", YAML, ids=[f"{page_id(page)}:{line}" for page, _, line in YAML])

@@ -42,8 +42,7 @@ from typing import Any
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.algorithms import ALGORITHMS
-from sb3_difffp.common.imports import import_named
+from sb3_difffp.algorithms import ALGORITHMS, import_named
 from sb3_difffp.common.io import DamagedFileError, parse_yaml, quote, write_atomically
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.envs.games import GAMES, game_named_by
@@ -118,7 +117,7 @@ def game_factory(name: Any, trust_code: bool = False) -> Callable[..., ParallelE
     """
     What builds a config's game: a name of :data:`~sb3_difffp.envs.games.GAMES`, or ``"module:factory"``, a function
     or class that builds a PettingZoo ``ParallelEnv`` from the config's ``env_kwargs``, imported as a ``"module:Class"``
-    learner is (:func:`~sb3_difffp.common.imports.import_named`: outside the installed packages only with
+    learner is (:func:`~sb3_difffp.algorithms.import_named`: outside the installed packages only with
     ``trust_code``).
 
     :raises ValueError: for an unknown name, an untrusted or missing module, or an object that is not callable
