@@ -46,13 +46,39 @@ OUR_ALGORITHMS = ("diffusion_ql", "qsm")
 """The learners of this package, which rl-zoo3 does not know until :func:`sb3_difffp.zoo.register`."""
 
 TRUSTED_PACKAGES = ("sb3_difffp", "stable_baselines3", "sb3_contrib")
-"""The packages whose modules a config may name (``algo: "stable_baselines3:SAC"``) without ``trust_code``: importing
-them runs only the code of these installed packages, where any other module name could be a file beside the config."""
+"""The packages whose modules a config may name (``algo: "stable_baselines3:SAC"``, ``game:
+"sb3_difffp.envs.one_shot:hide_and_seek"``) without ``trust_code``: importing them runs only the code of these
+installed packages, where any other module name could be a file beside the config."""
 
 
 def is_trusted_module(name: str) -> bool:
     """Whether the ``"module:QualName"`` ``name`` lies in one of the :data:`TRUSTED_PACKAGES`."""
     return name.partition(":")[0].split(".")[0] in TRUSTED_PACKAGES
+
+
+def import_named(name: str, what: str, trust_code: bool = False) -> Any:
+    """
+    The object a config names as ``"module:QualName"`` (its ``algo``, its ``game``), imported only from the
+    :data:`TRUSTED_PACKAGES` unless ``trust_code``: a config received with a results folder must not make this machine
+    import a module of its choosing (a file beside it, say).
+
+    :param what: the config key, for the messages (``"algo"``, ``"game"``)
+    :raises ValueError: for an untrusted module, or one that does not import; the message says what to do
+    """
+    if not (trust_code or is_trusted_module(name)):
+        packages = ", ".join(TRUSTED_PACKAGES)
+        noun = {"algo": "learners", "game": "games"}.get(what, "objects")
+        raise ValueError(
+            f"{what} {quote(name)} is outside the packages whose {noun} are imported without trust ({packages}): "
+            f"importing it would run its module's code. If the code and the config are yours, pass --trust-code "
+            "(sb3-difffp) or trust_code=True."
+        )
+    try:
+        return import_object(name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(
+            f"cannot import {what} {quote(name)} ({error}): is its module on the Python path (PYTHONPATH)?"
+        ) from error
 
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "zoo_configs"
@@ -64,7 +90,8 @@ def algorithm_class(name: Any, trust_code: bool = False) -> type[OffPolicyAlgori
     The learner class of a short name (a key of :data:`ALGORITHMS`) or of ``"module:Class"``.
 
     A ``"module:Class"`` name is imported, which runs its module's code: without ``trust_code`` only modules of the
-    installed learner packages (:data:`TRUSTED_PACKAGES`) are, so that a config received
+    installed learner packages (:data:`TRUSTED_PACKAGES`) are
+    (:func:`import_named`, which a config's ``game`` goes through too), so that a config received
     with a results folder cannot make this machine import a module of its choosing (a file beside it, say).
 
     :param name: a short name or ``"module:Class"``
@@ -79,17 +106,7 @@ def algorithm_class(name: Any, trust_code: bool = False) -> type[OffPolicyAlgori
         return ALGORITHMS[name]
     if ":" not in name:
         raise ValueError(f"unknown algo {quote(name)}: choose one of {choices}, or give 'module:Class'.")
-    if not (trust_code or is_trusted_module(name)):
-        packages = ", ".join(TRUSTED_PACKAGES)
-        raise ValueError(
-            f"algo {quote(name)} is outside the packages whose learners are imported without trust ({packages}): importing "
-            "it would run its module's code. If the class and the config are yours, pass --trust-code (sb3-difffp) or "
-            "trust_code=True."
-        )
-    try:
-        cls = import_object(name)
-    except (ImportError, AttributeError) as error:
-        raise ValueError(f"cannot import algo {quote(name)} ({error}).") from error
+    cls = import_named(name, "algo", trust_code)
     if not (isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)):
         raise ValueError(f"algo {quote(name)} is not an SB3 off-policy algorithm; best responses need one (e.g. SAC).")
     return cls

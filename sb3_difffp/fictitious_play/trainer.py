@@ -26,6 +26,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.io import read_json, write_json_atomically
+from sb3_difffp.common.progress import Heartbeat
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.averages import AverageStrategies
 from sb3_difffp.fictitious_play.best_responses import (
@@ -236,6 +237,7 @@ class FictitiousPlay(AverageStrategies):
         self.payoffs: PayoffTable
         self.pools: dict[str, CheckpointPool] = {}
         self.history: list[dict[str, Any]] = []
+        self.progress = Heartbeat("fictitious play", enabled=False)  # what learn() or score() does now (at(...))
         if _init_run_folder:
             with self.run_dir.lock():
                 self.pools, self.history = open_run(self)
@@ -272,15 +274,14 @@ class FictitiousPlay(AverageStrategies):
 
     @holding_the_lock
     def learn(self, n_iterations: int | None = None) -> "FictitiousPlay":
-        """
-        Run iterations until ``n_iterations`` (default: the constructor's) are complete, resuming from ``save_dir``.
-        """
+        """Run iterations until ``n_iterations`` (default: the constructor's) are complete, resuming from ``save_dir``."""
         target = self.n_iterations if n_iterations is None else int(n_iterations)
         self._reopen()
         with (
             torch_threads(self.torch_threads),
             IterationReport(target, self.iteration, self.progress_bar, self.verbose) as report,
         ):
+            self.progress = report.heartbeat
             while self.iteration < target:
                 report.done(self._run_iteration(self.iteration))
         return self
@@ -353,6 +354,7 @@ class FictitiousPlay(AverageStrategies):
         if path.exists():
             return read_json(path, dict, "a JSON object (the iteration's evaluation)")
         start = time.perf_counter()
+        self.progress.at(f"iteration {k + 1}: evaluation (Eq. 3)")
         record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
         record_payoffs(self, k, best_responses)
         result = history_exploitability(self, k, best_responses)
