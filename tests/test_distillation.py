@@ -98,9 +98,46 @@ def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights):
     actions, _ = policy.predict(np.zeros((4000, 1), dtype=np.float32))
     near = np.abs(np.abs(actions[:, 0]) - 0.6) < 0.2
     assert near.mean() > 0.85  # two sharp modes, not one Gaussian between them
-    # About the weights: a short fit gives the smaller mode a few points less than its weight (measured 0.28 to 0.30
-    # for 1/3 at this budget), as an undertrained diffusion model does.
-    assert np.mean(actions[:, 0] < 0) == pytest.approx(weights[0], abs=0.07)
+    # The pairs hold the weights exactly (member quotas); the sampler does not: ten ancestral steps of the geometric
+    # schedule give the 1/3 mode 0.303 of the mass even with the exact noise estimate (the Gaussian steps undershoot
+    # the smaller mode). Measured here: 0.313 for 1/3, 0.683 for 2/3.
+    assert np.mean(actions[:, 0] < 0) == pytest.approx(weights[0], abs=0.04)
+
+
+def test_the_episodes_are_shared_out_by_the_weights_not_drawn():
+    from sb3_difffp.fictitious_play.distillation import member_quotas
+
+    assert member_quotas(np.array([1 / 3, 2 / 3]), 600).tolist() == [200, 400]
+    assert member_quotas(np.array([0.25, 0.25, 0.5]), 10).tolist() == [3, 2, 5]  # a tie of remainders: the first
+    assert member_quotas(np.array([0.0, 1.0, 3.0]), 7).tolist() == [0, 2, 5]  # 1.75, 5.25: the larger remainder
+    assert member_quotas(np.array([0.1] * 10), 1000).tolist() == [100] * 10
+
+
+def test_a_distilled_policy_plays_the_quotas_of_its_members(monkeypatch):
+    """The pairs of a mixture of two pure members hold each member's action exactly as often as its quota."""
+    from sb3_difffp.common.uniform import UniformRandomPolicy
+    from sb3_difffp.envs.one_shot import hide_and_seek
+    from sb3_difffp.fictitious_play import distillation
+    from sb3_difffp.fictitious_play.mixture import MixturePolicy
+
+    game = hide_and_seek()
+    observation_space, action_space = game.observation_space("player_0"), game.action_space("player_0")
+    settings = distillation.check_distillation(
+        "distilled", "mixture", TINY_FIT, {"player_0": observation_space}, {"player_0": action_space}
+    )
+    profile = {
+        "player_0": MixturePolicy([Constant(-0.6), Constant(0.6)], [0.3, 0.7], seed=0, observation_space=observation_space),
+        "player_1": UniformRandomPolicy(action_space, seed=0),
+    }
+    fitted = {}
+
+    def record(policy, observations, actions, settings, seed):
+        fitted["actions"] = actions
+        return 0.0
+
+    monkeypatch.setattr(distillation, "fit_average", record)
+    distillation.distil_mixture(hide_and_seek, "player_0", profile, (observation_space, action_space), settings, seed=1)
+    assert np.sum(fitted["actions"] < 0) == 12 and np.sum(fitted["actions"] > 0) == 28  # 0.3 and 0.7 of 40 episodes
 
 
 def test_bad_distill_kwargs_name_the_value_and_what_is_allowed():

@@ -16,6 +16,13 @@ from sb3_difffp.fictitious_play.seeding import evaluation_seed
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay
 
+EXACT_DISTILLED_SAMPLES = 50_000
+"""The fewest samples of a distilled policy that its exact NashConv is computed from. Where a mixture of pure members
+is scored exactly (each member a point of its weight), a distilled policy is scored from its samples, and the
+sampling error enters the NashConv: on hide-and-seek a hider's share ``p`` of one end costs ``|2 p - 1|``, whose mean
+from ``n`` samples of the equilibrium is ``0.8 / sqrt(n)``: 0.024 at 1,100 samples (100 per member of an 11-member
+pool), 0.004 at 50,000."""
+
 
 class AverageStrategies:
     """The average strategies of :class:`~sb3_difffp.fictitious_play.FictitiousPlay` (a part of it)."""
@@ -62,7 +69,7 @@ class AverageStrategies:
         :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, such as the one-shot games): each member's
         actions are sampled on the game's constant observation, weighted by the member's weight. With
         ``average="distilled"``, of the distilled profile: as many samples of each distilled policy as its pool has
-        members, times ``samples_per_member``.
+        members, times ``samples_per_member``, and at least :data:`EXACT_DISTILLED_SAMPLES`.
         """
         if self._exact is None:
             raise ValueError("This game has no exact analysis (no nash_conv method): use the learned exploitability.")
@@ -70,7 +77,7 @@ class AverageStrategies:
         if average == "mixture":
             return scorer(self).exact_nash_conv(self._exact, self.observation_spaces, n)
         profile = {agent: MixturePolicy.of(self.average_policy(agent)) for agent in self.agents}
-        samples = n * max(len(pool) for pool in self.pools.values())
+        samples = max(n * max(len(pool) for pool in self.pools.values()), EXACT_DISTILLED_SAMPLES)
         return exact_nash_conv(self._exact, profile, self.observation_spaces, samples, self.seed)
 
     def update_distilled_averages(self: "FictitiousPlay", k: int, best_responses: dict[str, Any]) -> dict[str, float]:

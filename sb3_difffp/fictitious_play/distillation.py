@@ -6,8 +6,10 @@ arXiv 1506.00051 and 2016, arXiv 1603.01121): a :class:`~sb3_difffp.common.polic
 DDPM loss (Ho et al. 2020, Eq. 14) on (observation, action) pairs of the mixture's own play, or, as a control, a squashed
 Gaussian of SAC's actor shape (:class:`~sb3_difffp.common.gaussian.SquashedGaussianPolicy`) by maximum likelihood.
 
-The pairs come from episodes in which the mixture plays as it does everywhere else, one member drawn per episode and
-kept until the episode ends, against the other player's average strategy (its mixture). Their distribution at a
+The pairs come from episodes in which the mixture plays as it does everywhere else, one member per episode, kept until
+the episode ends, against the other player's average strategy (its mixture); the episodes are shared out between the
+members in proportion to their weights (:func:`member_quotas`), not drawn: a draw of 300 episodes gives a member of
+weight 1/2 a share with a standard deviation of 0.029, which becomes the fitted policy's mass. Their distribution at a
 state is then the realisation-weighted average of the members' strategies, each member weighted by its mixture
 weight times the probability that it reaches the state (XFP, Heinrich et al. 2015, Theorem 7): the average
 behaviour strategy that is equivalent to the mixture. Relabelling states by every member in turn would weight the
@@ -37,6 +39,7 @@ from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.common.predict import Observation, check_seed, global_rngs_preserved, seeded_predict
 from sb3_difffp.common.validation import is_int, is_number
 from sb3_difffp.fictitious_play.evaluation import play_games
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.seeding import distillation_seed, draw_seed
 from sb3_difffp.store.distilled import load_distilled, read_distilled_record, save_distilled
 from sb3_difffp.store.policy_files import PolicyArguments, StoredPolicy, encode_value
@@ -224,6 +227,19 @@ class DistilledAverage:
         return f"DistilledAverage({self.stored.arguments.policy_class}, after iteration {self.iteration})"
 
 
+def member_quotas(weights: np.ndarray, episodes: int) -> np.ndarray:
+    """
+    The episodes each member plays: ``episodes`` shared out in proportion to ``weights`` by the largest remainders
+    (Hamilton's apportionment), so that each member's share of the pairs is its weight to within ``1 / episodes``.
+    Ties go to the first member.
+    """
+    exact = np.asarray(weights, dtype=np.float64) / np.sum(weights) * episodes
+    quotas = np.floor(exact).astype(int)
+    remainders = exact - quotas
+    quotas[np.argsort(-remainders, kind="stable")[: episodes - int(quotas.sum())]] += 1
+    return quotas
+
+
 def distil_mixture(
     env_fn: Callable[[], ParallelEnv],
     agent: str,
@@ -236,8 +252,9 @@ def distil_mixture(
 ) -> BasePolicy:
     """
     One policy fitted to ``agent``'s average strategy in ``profile`` (agent -> policy or mixture, both players): the
-    (observation, action) pairs of ``settings["episodes"]`` games of the profile, each mixture drawing one member per
-    episode, then :func:`fit_average`, from ``previous``'s weights where given.
+    (observation, action) pairs of ``settings["episodes"]`` games of the profile, each member of ``agent``'s mixture
+    playing its quota of them (:func:`member_quotas`) against the other player's, which draws one member per episode,
+    then :func:`fit_average`, from ``previous``'s weights where given.
 
     :param player_spaces: the observation and action spaces of ``agent``'s policy
     :param settings: ``distill_kwargs`` with their defaults (:func:`check_distillation`)
@@ -245,9 +262,13 @@ def distil_mixture(
     :param deterministic: the members play their deterministic actions (``deterministic_members``)
     """
     pairs: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {agent: []}
-    for start in range(0, settings["episodes"], _EPISODES_PER_CALL):
-        n = min(_EPISODES_PER_CALL, settings["episodes"] - start)
-        play_games(env_fn, profile, n, seed + start, deterministic, pairs=pairs)
+    mixture = MixturePolicy.of(profile[agent])
+    start = 0
+    for member, quota in zip(mixture.policies, member_quotas(mixture.weights, settings["episodes"])):
+        for offset in range(0, quota, _EPISODES_PER_CALL):
+            n = min(_EPISODES_PER_CALL, quota - offset)
+            play_games(env_fn, {**profile, agent: member}, n, seed + start, deterministic, pairs=pairs)
+            start += n
     observations = np.concatenate([obs for obs, _ in pairs[agent]])
     actions = np.concatenate([act for _, act in pairs[agent]])
     policy = new_policy(settings, *player_spaces, seed)
