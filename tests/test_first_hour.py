@@ -87,3 +87,16 @@ def test_every_code_cell_of_a_notebook_is_committed_with_its_output(path):
     cells = json.loads(path.read_text())["cells"]
     missing = [index for index, cell in enumerate(cells) if cell["cell_type"] == "code" and not cell.get("outputs")]
     assert not missing, f"{path.name}: code cells {missing} have no output; run it with jupyter execute --inplace"
+
+
+def test_the_runs_own_negative_exploitability_is_explained_once(capsys):
+    from sb3_difffp.fictitious_play.exploitability import NEGATIVE_OWN_EXPLOITABILITY_NOTE
+
+    with IterationReport(4, 0, progress_bar=False, verbose=1) as report:
+        report.done({"iteration": 1, "exploitability": 0.3})
+        assert NEGATIVE_OWN_EXPLOITABILITY_NOTE not in capsys.readouterr().out
+        report.done({"iteration": 2, "exploitability": -0.2})
+        report.done({"iteration": 3, "exploitability": -0.1})
+    out = capsys.readouterr().out
+    assert out.count(NEGATIVE_OWN_EXPLOITABILITY_NOTE) == 1 and "br_timesteps" in NEGATIVE_OWN_EXPLOITABILITY_NOTE
+    assert out.index("iteration 2: exploitability -0.2000") < out.index(NEGATIVE_OWN_EXPLOITABILITY_NOTE)

@@ -11,6 +11,7 @@ from types import TracebackType
 from typing import Any
 
 from sb3_difffp.common.progress import Heartbeat
+from sb3_difffp.fictitious_play.exploitability import NEGATIVE_OWN_EXPLOITABILITY_NOTE, negative_note
 
 
 class TensorboardHistory:
@@ -50,6 +51,7 @@ class IterationReport:
 
     def __init__(self, target: int, done: int, progress_bar: bool, verbose: int):
         self.verbose = verbose
+        self._explained = False
         self._bar: Any = None
         if progress_bar:
             from tqdm.auto import tqdm
@@ -69,6 +71,11 @@ class IterationReport:
         if self.verbose:
             exact = f", exact NashConv {record['nash_conv']:.4f}" if "nash_conv" in record else ""
             print(f"iteration {record['iteration']}: exploitability {record['exploitability']:.4f}{exact}")
+            # once per call: the first negative value printed is explained, the next ones are not
+            note = None if self._explained else negative_note(record["exploitability"], NEGATIVE_OWN_EXPLOITABILITY_NOTE)
+            if note is not None:
+                print(note)
+                self._explained = True
 
     def __enter__(self) -> "IterationReport":
         self.heartbeat.__enter__()
