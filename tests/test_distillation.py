@@ -20,26 +20,10 @@ TINY_FIT = {"episodes": 40, "gradient_steps": 30, "batch_size": 16, "policy_kwar
 
 
 def make_run(save_dir: Path, **overrides: Any) -> Any:
-    """Two iterations of tiny SAC best responses on hide and seek, each average distilled into a small diffusion policy."""
-    from stable_baselines3 import SAC
+    """The fault-injection tests' tiny run (two iterations of SAC on hide and seek), each average distilled."""
+    from test_fault_injection import make_run as tiny_run
 
-    from sb3_difffp.envs.one_shot import hide_and_seek
-    from sb3_difffp.fictitious_play import FictitiousPlay
-
-    kwargs: dict[str, Any] = dict(
-        env_fn=hide_and_seek,
-        algo=SAC,
-        algo_kwargs=dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200),
-        n_iterations=2,
-        br_timesteps=40,
-        eval_episodes=4,
-        save_dir=save_dir,
-        seed=0,
-        average="distilled",
-        distill_kwargs=TINY_FIT,
-    )
-    kwargs.update(overrides)
-    return FictitiousPlay(**kwargs)
+    return tiny_run(save_dir, **{"average": "distilled", "distill_kwargs": TINY_FIT, **overrides})
 
 
 def folder_state(save_dir: Path) -> dict[str, Any]:
