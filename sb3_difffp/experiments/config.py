@@ -56,7 +56,7 @@ from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_poli
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
 from sb3_difffp.fictitious_play.distillation import AVERAGES
 from sb3_difffp.fictitious_play.meta_solvers import EVALUATIONS, UPDATES, WEIGHTINGS
-from sb3_difffp.fictitious_play.settings import LearnerArgumentError
+from sb3_difffp.fictitious_play.settings import SETTINGS_ADDED_LATER, LearnerArgumentError
 from sb3_difffp.fictitious_play.sharing import policy_spaces
 from sb3_difffp.fictitious_play.wrapper import OPPONENT_SAMPLINGS
 from sb3_difffp.store.run_directory import ExperimentDirectory
@@ -74,12 +74,7 @@ OPTIONAL_KEYS = {
     "warm_start": False,
     "keep_replay_buffer": False,
     "deterministic_members": False,
-    "opponent_sampling": "episode",
-    "random_prefill": 0,
-    "evaluation": "payoffs",
-    "average": "mixture",
-    "opponent": "mixture",
-    "distill_kwargs": None,
+    **SETTINGS_ADDED_LATER,  # opponent_sampling ... distill_kwargs: FictitiousPlay's defaults, which old runs had
     "seeds": [0],
     "policy": "MlpPolicy",
 }
