@@ -41,7 +41,6 @@ def run_one(args: argparse.Namespace, game: str, policy: str, seed: int) -> Path
         "policy": policy,
         "episodes": args.distill_episodes,
         "gradient_steps": args.distill_steps,
-        "batch_size": 256,
         "policy_kwargs": {"net_arch": {"pi": [64, 64], "qf": [4]} if policy == "diffusion" else [64, 64]},
     }
     fp = FictitiousPlay(

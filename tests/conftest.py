@@ -17,16 +17,17 @@ SMALL = dict(net_arch=[32, 32])
 
 class PointMassOracle(Denoiser):
     """
-    The exact noise predictor of a point mass at ``target``: ``eps = (x_t - sqrt(abar_t) c) / sqrt(1 - abar_t)``.
+    The exact noise predictor of a point mass at ``target``: ``eps = (x_t - sqrt(abar_t) c) / sqrt(1 - abar_t)``, or
+    with ``prediction="v"`` the exact ``v = sqrt(abar_t) eps - sqrt(1 - abar_t) c``.
 
     ``time_table`` holds the step index itself (shape (T, 1)) and ``condition`` is zero, so ``denoise`` recovers
     the step from ``time_part + condition`` whether it is reached through :func:`ddpm_sample` (one row of the table)
     or through ``forward`` (one row per sample).
     """
 
-    def __init__(self, schedule: NoiseSchedule, target: np.ndarray):
+    def __init__(self, schedule: NoiseSchedule, target: np.ndarray, prediction: str = "epsilon"):
         target = np.asarray(target, dtype=np.float64)
-        super().__init__(action_dim=target.shape[-1], features_dim=1, n_steps=schedule.n_steps, net_arch=[4])
+        super().__init__(target.shape[-1], features_dim=1, n_steps=schedule.n_steps, net_arch=[4], prediction=prediction)
         self.target = th.as_tensor(target)
         self.sqrt_abar = th.as_tensor(np.sqrt(schedule.alphas_cumprod))
         self.sqrt_one_minus_abar = th.as_tensor(np.sqrt(1.0 - schedule.alphas_cumprod))
@@ -41,6 +42,9 @@ class PointMassOracle(Denoiser):
         t = (time_part + condition).round().long().squeeze(-1)
         x = x_t.double()
         eps = (x - self.sqrt_abar[t].unsqueeze(-1) * self.target) / self.sqrt_one_minus_abar[t].unsqueeze(-1)
+        if self.prediction == "v":
+            signal, spread = self.sqrt_abar[t].unsqueeze(-1), self.sqrt_one_minus_abar[t].unsqueeze(-1)
+            return (signal * eps - spread * self.target).to(x_t.dtype)
         return eps.to(x_t.dtype)
 
 

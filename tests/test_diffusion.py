@@ -5,6 +5,7 @@ from conftest import PointMassOracle
 
 from sb3_difffp.common.diffusion import (
     BETA_SCHEDULES,
+    PREDICTIONS,
     SAMPLE_CLIPS,
     Denoiser,
     NoiseSchedule,
@@ -12,8 +13,8 @@ from sb3_difffp.common.diffusion import (
     ddpm_loss,
     ddpm_sample,
     make_beta_schedule,
-    observation_noise,
 )
+from sb3_difffp.common.observation_noise import observation_noise
 
 N_STEPS = [1, 2, 3, 5, 10, 20, 100, 1000]
 
@@ -118,28 +119,31 @@ def test_q_sample():
     th.testing.assert_close(schedule.q_sample(x0, t, noise), expected)
 
 
+@pytest.mark.parametrize("prediction", PREDICTIONS)
 @pytest.mark.parametrize("clip", SAMPLE_CLIPS)
 @pytest.mark.parametrize("name", BETA_SCHEDULES)
 @pytest.mark.parametrize("n_steps", [1, 5, 20])
-def test_oracle_denoiser_samples_the_point_mass(clip, name, n_steps):
+def test_oracle_denoiser_samples_the_point_mass(clip, name, n_steps, prediction):
     schedule = NoiseSchedule(name, n_steps)
     target = np.array([0.3, -0.7])
-    oracle = PointMassOracle(schedule, target)
+    oracle = PointMassOracle(schedule, target, prediction)
     generator = th.Generator().manual_seed(0)
     samples = ddpm_sample(oracle, schedule, th.zeros(64, 1), generator=generator, clip=clip)
     assert samples.shape == (64, 2)
     np.testing.assert_allclose(samples.numpy(), np.broadcast_to(target, (64, 2)), atol=1e-4)
 
 
+@pytest.mark.parametrize("prediction", PREDICTIONS)
 @pytest.mark.parametrize("clip", SAMPLE_CLIPS)
 @pytest.mark.parametrize("name", BETA_SCHEDULES)
 @pytest.mark.parametrize("n_steps", [1, 5, 20])
-def test_ddim_chain_maps_any_start_to_the_point_mass(clip, name, n_steps):
+def test_ddim_chain_maps_any_start_to_the_point_mass(clip, name, n_steps, prediction):
     schedule = NoiseSchedule(name, n_steps)
     target = np.array([0.3, -0.7])
     noise = th.zeros(n_steps + 1, 64, 2)
     noise[n_steps] = 3 * th.randn(64, 2, generator=th.Generator().manual_seed(0))
-    samples = ddpm_sample(PointMassOracle(schedule, target), schedule, th.zeros(64, 1), noise=noise, clip=clip, ddim=True)
+    oracle = PointMassOracle(schedule, target, prediction)
+    samples = ddpm_sample(oracle, schedule, th.zeros(64, 1), noise=noise, clip=clip, ddim=True)
     np.testing.assert_allclose(samples.numpy(), np.broadcast_to(target, (64, 2)), atol=1e-4)
 
 
@@ -186,11 +190,12 @@ def test_ddim_chain_uses_only_the_start():
     th.testing.assert_close(first, second)
 
 
+@pytest.mark.parametrize("prediction", PREDICTIONS)
 @pytest.mark.parametrize("name", BETA_SCHEDULES)
-def test_oracle_denoiser_has_zero_loss(name):
+def test_oracle_denoiser_has_zero_loss(name, prediction):
     schedule = NoiseSchedule(name, 5)
     target = np.array([0.3, -0.7])
-    oracle = PointMassOracle(schedule, target)
+    oracle = PointMassOracle(schedule, target, prediction)
     th.manual_seed(0)
     actions = th.as_tensor(target, dtype=th.float32).expand(256, 2)
     assert ddpm_loss(oracle, schedule, actions, th.zeros(256, 1)).item() < 1e-6
@@ -296,3 +301,24 @@ def test_observation_noise_is_standard_normal():
 
     assert stats.kstest(noise.ravel(), "norm").statistic < 0.01
     assert abs(np.corrcoef(noise.T)[0, 1]) < 0.03
+
+
+@pytest.mark.parametrize("name", BETA_SCHEDULES)
+def test_v_is_read_as_the_noise_it_stands_for(name):
+    # v = sqrt(abar_t) eps - sqrt(1 - abar_t) a_0 (Salimans & Ho 2022) gives back eps from a_t, at one step or one per row.
+    schedule = NoiseSchedule(name, 10)
+    generator = th.Generator().manual_seed(0)
+    actions, noise = th.rand(64, 2, generator=generator) * 2 - 1, th.randn(64, 2, generator=generator)
+    t = th.randint(0, 10, (64,), generator=generator)
+    noised = schedule.q_sample(actions, t, noise)
+    signal, spread = schedule.sqrt_alphas_cumprod[t].unsqueeze(-1), schedule.sqrt_one_minus_alphas_cumprod[t].unsqueeze(-1)
+    th.testing.assert_close(schedule.noise_from_output(signal * noise - spread * actions, noised, t, "v"), noise)
+    rows = t == int(t[0])
+    one_step = schedule.noise_from_output((signal * noise - spread * actions)[rows], noised[rows], int(t[0]), "v")
+    th.testing.assert_close(one_step, noise[rows])
+    assert schedule.noise_from_output(noise, noised, t, "epsilon") is noise
+
+
+def test_an_unknown_prediction_is_refused_with_the_choices():
+    with pytest.raises(ValueError, match=r"Unknown prediction 'x0'.*'epsilon', 'v'"):
+        Denoiser(action_dim=1, features_dim=1, n_steps=5, net_arch=[4], prediction="x0")

@@ -58,8 +58,11 @@ class Constant:
         return np.full((len(rows), 1), self.value, dtype=np.float32), state
 
 
-@pytest.mark.parametrize("weights", [(1 / 3, 2 / 3), pytest.param((2 / 3, 1 / 3), marks=pytest.mark.slow)])
-def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights):
+@pytest.mark.parametrize(
+    "weights, tolerance",
+    [((1 / 2, 1 / 2), 0.015), ((1 / 3, 2 / 3), 0.05), pytest.param((2 / 3, 1 / 3), 0.05, marks=pytest.mark.slow)],
+)
+def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights, tolerance):
     from sb3_difffp.common.uniform import UniformRandomPolicy
     from sb3_difffp.envs.one_shot import hide_and_seek
     from sb3_difffp.fictitious_play.distillation import check_distillation, distil_mixture
@@ -67,25 +70,22 @@ def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights):
 
     game = hide_and_seek()
     observation_space, action_space = game.observation_space("player_0"), game.action_space("player_0")
-    fit = {
-        "episodes": 600,
-        "gradient_steps": 2000,
-        "batch_size": 256,
-        "policy_kwargs": {"net_arch": {"pi": [128, 128], "qf": [4]}},
-    }
+    fit = {"episodes": 600, "policy_kwargs": {"net_arch": {"pi": [128, 128], "qf": [4]}}}
     settings = check_distillation("distilled", "mixture", fit, {"player_0": observation_space}, {"player_0": action_space})
     profile = {
         "player_0": MixturePolicy([Constant(-0.6), Constant(0.6)], weights, seed=0, observation_space=observation_space),
         "player_1": UniformRandomPolicy(action_space, seed=0),
     }
     policy = distil_mixture(hide_and_seek, "player_0", profile, (observation_space, action_space), settings, seed=1)
-    actions, _ = policy.predict(np.zeros((4000, 1), dtype=np.float32))
-    near = np.abs(np.abs(actions[:, 0]) - 0.6) < 0.2
-    assert near.mean() > 0.85  # two sharp modes, not one Gaussian between them
-    # The pairs hold the weights exactly (member quotas); the sampler does not: ten ancestral steps of the geometric
-    # schedule give the 1/3 mode 0.303 of the mass even with the exact noise estimate (the Gaussian steps undershoot
-    # the smaller mode). Measured here: 0.313 for 1/3, 0.683 for 2/3.
-    assert np.mean(actions[:, 0] < 0) == pytest.approx(weights[0], abs=0.04)
+    actions, _ = policy.predict(np.zeros((20_000, 1), dtype=np.float32))
+    near = np.abs(np.abs(actions[:, 0]) - 0.6) < 0.05
+    assert near.mean() > 0.9  # two sharp modes, not one Gaussian between them
+    # The pairs hold the weights exactly (member quotas), and the v-prediction fit, averaged over its last steps, puts
+    # the mass of equal modes within 0.01 of 1/2 (the coarsest step decides it: see POLICY_DEFAULTS). The sampler adds a
+    # bias of its own where the modes differ: ten ancestral steps of the geometric schedule give the 1/3 mode 0.303 of
+    # the mass even with the exact noise estimate. Measured here (fit seeds 1, 2, 3): 0.496, 0.504, 0.503 for 1/2; 0.299,
+    # 0.301, 0.305 for 1/3; 0.698, 0.696, 0.700 for 2/3.
+    assert np.mean(actions[:, 0] < 0) == pytest.approx(weights[0], abs=tolerance)
 
 
 def test_the_episodes_are_shared_out_by_the_weights_not_drawn():
@@ -136,6 +136,11 @@ def test_bad_distill_kwargs_name_the_value_and_what_is_allowed():
         check_distillation("distilled", "mixture", {"batchsize": 3}, box, box)
     with pytest.raises(ValueError, match=r"distill_kwargs must be a dict \(keys policy, episodes"):
         check_distillation("distilled", "mixture", [1], box, box)
+    for tau in (0, 1.5, "0.1"):
+        with pytest.raises(ValueError, match=r"distill_kwargs tau must be a number in \(0, 1\]"):
+            check_distillation("distilled", "mixture", {"tau": tau}, box, box)
+    with pytest.raises(ValueError, match="refused by the diffusion policy of 'p': Unknown prediction 'x0'"):
+        check_distillation("distilled", "mixture", {"policy_kwargs": {"prediction": "x0"}}, box, box)
 
 
 # -- a run ------------------------------------------------------------------------------------------------------------
@@ -165,6 +170,8 @@ def test_a_reloaded_distilled_policy_gives_the_same_actions(finished):
     from sb3_difffp.fictitious_play.mixture import MixturePolicy
 
     save_dir, _ = finished
+    stored = json.loads((save_dir / "distilled" / "player_0" / "iteration_0002.json").read_text())
+    assert stored["policy_kwargs"]["prediction"] == "v"  # recorded, as every sampling option, and rebuilt from the file
     observations = np.zeros((64, 1), dtype=np.float32)
     first = make_run(save_dir)
     policy = first.average_policy("player_0", seed=3)

@@ -256,11 +256,12 @@ def test_a_mixture_restarts_its_generator_from_the_evaluation_generator():
     np.testing.assert_array_equal(actions[:, 0], first[:10].astype(np.float32))
 
 
-def diffusion_members(n: int, net_arch=(32, 32), algo=None):
+def diffusion_members(n: int, net_arch=(32, 32), algo=None, **policy_kwargs):
     from sb3_difffp import DiffusionQL
 
     algo = algo or DiffusionQL
-    return [algo("MlpPolicy", "Pendulum-v1", seed=seed, policy_kwargs=dict(net_arch=list(net_arch))) for seed in range(n)]
+    kwargs = dict(net_arch=list(net_arch), **policy_kwargs)
+    return [algo("MlpPolicy", "Pendulum-v1", seed=seed, policy_kwargs=kwargs) for seed in range(n)]
 
 
 @pytest.mark.parametrize("deterministic", [False, True])
@@ -269,8 +270,8 @@ def test_stacked_members_act_as_the_members_themselves(deterministic):
     # under the same seed, for any number of rows per member.
     from sb3_difffp import QSM
 
-    for algo in (None, QSM):
-        mixture = MixturePolicy(diffusion_members(4, algo=algo), [1, 1, 1, 1], seed=0)
+    for algo, kwargs in ((None, {}), (QSM, {}), (None, {"prediction": "v"})):
+        mixture = MixturePolicy(diffusion_members(4, algo=algo, **kwargs), [1, 1, 1, 1], seed=0)
         assert mixture._stack() is not None
         batches = [np.random.default_rng(n).normal(size=(n, 3)).astype(np.float32) for n in (1, 5, 3)]
         ids, seeds = [2, 0, 3], [11, 12, 13]
@@ -281,6 +282,16 @@ def test_stacked_members_act_as_the_members_themselves(deterministic):
             own = mixture.predict_member(member, obs, seed, deterministic)
             assert actions.shape == own.shape
             np.testing.assert_allclose(actions, own, rtol=0, atol=1e-5)
+
+
+def test_members_that_predict_different_things_act_alone():
+    # An epsilon member and a v member cannot share one chain: the chain reads each output as what it stands for.
+    members = diffusion_members(2) + diffusion_members(1, prediction="v")
+    mixture = MixturePolicy(members, [1, 1, 1], seed=0)
+    assert mixture._stack() is None
+    obs = np.random.default_rng(0).normal(size=(3, 3)).astype(np.float32)
+    actions = mixture.predict_members([0, 2], [obs, obs], [1, 2], False)
+    np.testing.assert_array_equal(actions[1], mixture.predict_member(2, obs, 2, False))
 
 
 def test_best_of_n_members_stack_their_samples_and_choose_their_deterministic_actions_alone():

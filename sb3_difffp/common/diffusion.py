@@ -10,7 +10,6 @@ conditioned on the observation's features:
 - :class:`SinusoidalTimeEmbedding` and :class:`Denoiser`: ``eps_theta(a_t, t, s)``;
 - :func:`ddpm_sample`: the ancestral reverse chain. It is the one sampler of the package:
   DiffusionQL, QSM and opponent inference all call it;
-- :func:`observation_noise`: Gaussian noise that is a function of the observation, for deterministic actions.
 
 Several denoisers stacked into one chain (``StackedDenoiser``) are in :mod:`~sb3_difffp.common.stacking`.
 
@@ -34,6 +33,8 @@ from sb3_difffp.common.validation import is_int
 BETA_SCHEDULES = ("vp", "cosine", "linear", "geometric")
 SAMPLE_CLIPS = ("x0", "xt", "none")
 SampleClip = Literal["x0", "xt", "none"]
+PREDICTIONS = ("epsilon", "v")
+Prediction = Literal["epsilon", "v"]
 
 # Diffusion-QL's variance-preserving SDE: beta(t) from VP_BETA_MIN to VP_BETA_MAX, so abar_T = exp(-(b_min + b_max) / 2).
 VP_BETA_MIN, VP_BETA_MAX = 0.1, 10.0
@@ -158,6 +159,18 @@ class NoiseSchedule(nn.Module):
             return list(reversed(range(self.n_steps)))
         return sorted({round(t) for t in np.linspace(self.n_steps - 1, 0, n_steps)}, reverse=True)
 
+    def noise_from_output(self, output: th.Tensor, x_t: th.Tensor, t: "int | th.Tensor", prediction: Prediction) -> th.Tensor:
+        """
+        The noise estimate ``eps`` that a denoiser's output stands for: the output itself (``"epsilon"``), or from
+        ``v = sqrt(abar_t) eps - sqrt(1 - abar_t) a_0`` (``"v"``, Salimans & Ho 2022, arXiv 2202.00512, §4):
+        ``eps = sqrt(abar_t) v + sqrt(1 - abar_t) a_t``. ``t`` is one 0-based step or one per row.
+        """
+        if prediction == "epsilon":
+            return output
+        if isinstance(t, int):
+            return self.sqrt_alphas_cumprod_list[t] * output + self.sqrt_one_minus_alphas_cumprod_list[t] * x_t
+        return self.sqrt_alphas_cumprod[t].unsqueeze(-1) * output + self.sqrt_one_minus_alphas_cumprod[t].unsqueeze(-1) * x_t
+
     def sample_timesteps(self, batch_size: int, device: th.device) -> th.Tensor:
         """Uniform step indices in ``{0, ..., T - 1}``, one per row."""
         return th.randint(0, self.n_steps, (batch_size,), device=device)
@@ -194,6 +207,9 @@ class Denoiser(nn.Module):
     :param net_arch: hidden layer sizes; ``[]``: no hidden layer, a linear noise estimate
     :param activation_fn: activation of the hidden layers and of the time MLP
     :param time_embedding_dim: size of the sinusoidal embedding and of the time MLP's output
+    :param prediction: what the network outputs: ``"epsilon"``, the noise (Ho et al.), or ``"v"``, the velocity
+        ``sqrt(abar_t) eps - sqrt(1 - abar_t) a_0`` (Salimans & Ho 2022); the chain and the loss convert
+        (:meth:`NoiseSchedule.noise_from_output`)
     """
 
     def __init__(
@@ -204,8 +220,12 @@ class Denoiser(nn.Module):
         net_arch: list[int],
         activation_fn: type[nn.Module] = nn.ReLU,
         time_embedding_dim: int = 16,
+        prediction: Prediction = "epsilon",
     ):
         super().__init__()
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"Unknown prediction {prediction!r}: choose one of {', '.join(map(repr, PREDICTIONS))}.")
+        self.prediction: Prediction = prediction
         self.action_dim = action_dim
         self.features_dim = features_dim
         self.n_steps = n_steps
@@ -244,7 +264,7 @@ class Denoiser(nn.Module):
         return self.body(F.linear(x_t, self.input_layer.weight[:, : self.action_dim]) + time_part + condition)
 
     def forward(self, x_t: th.Tensor, t: th.Tensor, features: th.Tensor) -> th.Tensor:
-        """``eps_theta(a_t, t, s)`` for a batch, with one 0-based step index per row."""
+        """The network's output, ``eps_theta(a_t, t, s)`` (or ``v_theta``, ``prediction="v"``), one 0-based step per row."""
         return self.denoise(x_t, self.time_table()[t], self.condition(features))
 
 
@@ -296,7 +316,7 @@ def ddpm_sample(
     x = noise[-1]
     timesteps = schedule.ddim_timesteps(ddim_steps) if ddim else list(reversed(range(n_steps)))
     for t, s in zip(timesteps, [*timesteps[1:], None]):
-        eps = denoiser.denoise(x, time_table[t], condition)
+        eps = schedule.noise_from_output(denoiser.denoise(x, time_table[t], condition), x, t, denoiser.prediction)
         if ddim:
             x0 = schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps
             if clip == "x0":
@@ -321,52 +341,6 @@ def ddpm_sample(
     return x.clamp(-1.0, 1.0)
 
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_ODD = np.uint64(0xD6E8FEB86659FD93)  # an odd 64-bit multiplier (a bijection mod 2**64)
-
-
-def _splitmix64(x: np.ndarray) -> np.ndarray:
-    """The finaliser of SplitMix64 (Steele et al. 2014): a bijection of uint64 that mixes every bit into every other."""
-    x = x + _GOLDEN
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return x ^ (x >> np.uint64(31))
-
-
-def observation_noise(observations: np.ndarray, seed: int, dim: int) -> np.ndarray:
-    """
-    Standard Gaussian noise of shape (batch, dim) that is a function of each row's observation and ``seed``.
-
-    Each row's float32 bytes are hashed (SplitMix64: each 32-bit word mixed with its position, then the row folded
-    pairwise, a binary tree of mixes), and the hash drives a counter-based Box-Muller draw: the same observation gets
-    the same noise in any batch and at any call, two observations get independent-looking noise, and no generator
-    state is touched. ``-0.0`` and ``0.0`` hash alike. The tree takes log2(n) vectorised passes over a row of n words
-    where a sequential fold takes n (an 84x84x3 image: 15, not 21,168).
-
-    :param observations: array of shape (batch, ...), any real dtype
-    :param seed: mixed into every hash, so that two seeds give two noise functions
-    :param dim: the noise's size per row
-    :return: float32 array of shape (batch, dim)
-    """
-    rows = np.ascontiguousarray(np.asarray(observations, dtype=np.float32).reshape(len(observations), -1) + np.float32(0.0))
-    words = rows.view(np.uint32).astype(np.uint64) if rows.shape[1] else np.zeros((len(rows), 1), dtype=np.uint64)
-    with np.errstate(over="ignore"):
-        # The position enters each word's mix, and the pairwise combine is not symmetric (an odd multiplier on the right
-        # half): rows that hold the same values in another order hash apart.
-        state = _splitmix64(words ^ (np.arange(words.shape[1], dtype=np.uint64) * _GOLDEN))
-        while state.shape[1] > 1:
-            if state.shape[1] % 2:
-                state = np.concatenate([state, np.zeros((len(rows), 1), dtype=np.uint64)], axis=1)
-            state = _splitmix64(state[:, 0::2] ^ (state[:, 1::2] * _ODD))
-        state = _splitmix64(state[:, 0] ^ np.uint64(seed % 2**64))
-        counters = state[:, None] + np.arange(1, dim + 1, dtype=np.uint64) * _GOLDEN
-        first, second = _splitmix64(counters), _splitmix64(counters ^ np.uint64(0xD1B54A32D192ED03))
-    # 53 random bits -> uniforms in (0, 1], then Box-Muller.
-    u1 = ((first >> np.uint64(11)).astype(np.float64) + 1.0) / 2.0**53
-    u2 = (second >> np.uint64(11)).astype(np.float64) / 2.0**53
-    return (np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)).astype(np.float32)
-
-
 def ddpm_loss(
     denoiser: Denoiser,
     schedule: NoiseSchedule,
@@ -375,8 +349,16 @@ def ddpm_loss(
 ) -> th.Tensor:
     """
     The DDPM loss ``E || eps - eps_theta(sqrt(abar_t) a + sqrt(1 - abar_t) eps, t, s) ||^2`` (Ho et al. Eq. 14),
-    with t uniform over the steps, averaged over the batch and the action dimensions.
+    with t uniform over the steps, averaged over the batch and the action dimensions. A ``"v"`` denoiser regresses
+    ``v = sqrt(abar_t) eps - sqrt(1 - abar_t) a`` instead: in terms of the noise estimate, the same loss weighted by
+    ``1 / abar_t``, with the skip ``sqrt(1 - abar_t) a_t`` built into the estimate. At the coarsest step, where
+    ``a_0`` is read from ``eps`` with its error multiplied by ``sqrt(1 / abar_T - 1)`` (12.5 for the default
+    schedules), the network then predicts ``a_0`` directly, and the masses of the modes follow the data.
     """
     t = schedule.sample_timesteps(actions.shape[0], actions.device)
     noise = th.randn_like(actions)
-    return F.mse_loss(denoiser(schedule.q_sample(actions, t, noise), t, features), noise)
+    output = denoiser(schedule.q_sample(actions, t, noise), t, features)
+    if denoiser.prediction == "v":
+        signal, spread = schedule.sqrt_alphas_cumprod[t].unsqueeze(-1), schedule.sqrt_one_minus_alphas_cumprod[t].unsqueeze(-1)
+        return F.mse_loss(output, signal * noise - spread * actions)
+    return F.mse_loss(output, noise)

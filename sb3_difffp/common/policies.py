@@ -24,15 +24,16 @@ from sb3_difffp.common.diffusion import (
     SAMPLE_CLIPS,
     Denoiser,
     NoiseSchedule,
+    Prediction,
     SampleClip,
     ddpm_loss,
     ddpm_sample,
-    observation_noise,
 )
+from sb3_difffp.common.observation_noise import observation_noise
 from sb3_difffp.common.validation import is_int
 
 # The constructor options that decide how the policy samples: the schedule, the clipping, the step embedding and the
-# deterministic action (its seeded start and the number of candidates).
+# deterministic action (its seeded start and the number of candidates), and what the denoiser predicts.
 SAMPLING_KEYS = (
     "n_diffusion_steps",
     "beta_schedule",
@@ -40,6 +41,7 @@ SAMPLING_KEYS = (
     "time_embedding_dim",
     "deterministic_seed",
     "deterministic_candidates",
+    "prediction",
 )
 
 
@@ -56,7 +58,7 @@ class DiffusionActor(BasePolicy):
 
     Acting runs the reverse chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`). With
     ``deterministic=True`` the action is the deterministic DDIM chain (no noise added on the way) started
-    from noise that is a function of the observation (:func:`~sb3_difffp.common.diffusion.observation_noise`,
+    from noise that is a function of the observation (:func:`~sb3_difffp.common.observation_noise.observation_noise`,
     keyed by ``deterministic_seed``). The same observation gives the same action at every call and in any
     batch, and the action is a sample of the policy: on a reward with two peaks it ends on one of them as often as
     the policy's samples do, where a chain started from zero, or an ancestral chain run without its noise, ends in
@@ -74,6 +76,8 @@ class DiffusionActor(BasePolicy):
     :param time_embedding_dim: size of the diffusion-step embedding
     :param deterministic_seed: key of the observation-seeded start of deterministic predictions
     :param normalize_images: whether to divide image observations by 255
+    :param prediction: what the denoiser outputs, ``"epsilon"`` (the noise) or ``"v"`` (see
+        :class:`~sb3_difffp.common.diffusion.Denoiser`)
     """
 
     def __init__(
@@ -90,6 +94,7 @@ class DiffusionActor(BasePolicy):
         time_embedding_dim: int = 16,
         deterministic_seed: int = 0,
         normalize_images: bool = True,
+        prediction: Prediction = "epsilon",
     ):
         super().__init__(
             observation_space,
@@ -109,9 +114,11 @@ class DiffusionActor(BasePolicy):
         self.time_embedding_dim = time_embedding_dim
         self.deterministic_seed = deterministic_seed
         self.schedule = NoiseSchedule(beta_schedule, n_diffusion_steps)
+        self.prediction = prediction
         self.denoiser = Denoiser(
-            get_action_dim(self.action_space), features_dim, n_diffusion_steps, net_arch, activation_fn, time_embedding_dim
-        )
+            get_action_dim(self.action_space), features_dim, n_diffusion_steps, net_arch, activation_fn, time_embedding_dim,
+            prediction,
+        )  # fmt: skip
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -125,6 +132,7 @@ class DiffusionActor(BasePolicy):
                 activation_fn=self.activation_fn,
                 time_embedding_dim=self.time_embedding_dim,
                 deterministic_seed=self.deterministic_seed,
+                prediction=self.prediction,
                 features_extractor=self.features_extractor,
             )
         )
@@ -145,7 +153,8 @@ class DiffusionActor(BasePolicy):
     def deterministic_noise(self, obs: PyTorchObs, candidates: int = 1) -> th.Tensor:
         """
         The chain's noise of a deterministic action, shape (T + 1, batch * candidates, action_dim): the start ``a_T`` is
-        :func:`~sb3_difffp.common.diffusion.observation_noise` of each row's observation, every later step's noise is 0.
+        :func:`~sb3_difffp.common.observation_noise.observation_noise` of each row's observation, every later step's
+        noise is 0.
         With several ``candidates`` each row gets that many starts in a row (the first the one of ``candidates=1``).
         A Dict observation is hashed as the row of all its keys' arrays in sorted key order, an image as its pixels
         (before ``normalize_images``): both as float32 values, as a Box observation is.
@@ -173,9 +182,10 @@ class DiffusionActor(BasePolicy):
         return ddpm_loss(self.denoiser, self.schedule, actions, features)
 
     def noise_prediction(self, obs: PyTorchObs, noisy_actions: th.Tensor, t: th.Tensor) -> th.Tensor:
-        """``eps_theta(a_t, t, s)`` for noised actions ``a_t`` at 0-based steps ``t`` (one per row)."""
+        """``eps_theta(a_t, t, s)`` of noised actions ``a_t`` at 0-based steps ``t`` (one per row), whatever the net gives."""
         features = self.extract_features(obs, self.features_extractor)
-        return self.denoiser(noisy_actions, t, features)
+        output = self.denoiser(noisy_actions, t, features)
+        return self.schedule.noise_from_output(output, noisy_actions, t, self.prediction)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         # inference_mode skips autograd's version counters as well as the graph: the chain is T passes per action.
@@ -209,6 +219,10 @@ class DiffusionPolicy(BasePolicy):
     :param optimizer_kwargs: keyword arguments of the optimizer, besides the learning rate
     :param n_critics: number of critic networks
     :param share_features_extractor: whether the critic uses the actor's features extractor
+    :param prediction: what the actor's denoiser outputs: ``"epsilon"``, the noise (the learners' default), or ``"v"``,
+        ``sqrt(abar_t) eps - sqrt(1 - abar_t) a_0``, which reads the clean action at the coarsest step without
+        multiplying the network's error by ``sqrt(1 / abar_T - 1)``: the masses of a multimodal fit follow the data
+        (the distilled average's default)
     """
 
     actor: DiffusionActor
@@ -236,6 +250,7 @@ class DiffusionPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = False,
+        prediction: Prediction = "epsilon",
     ):
         if isinstance(observation_space, spaces.Dict) and issubclass(features_extractor_class, FlattenExtractor):
             # SB3's message for the alias "MlpPolicy" (checked by the algorithm), here for a class or a rebuilt policy too.
@@ -276,6 +291,7 @@ class DiffusionPolicy(BasePolicy):
             "sample_clip": sample_clip,
             "time_embedding_dim": time_embedding_dim,
             "deterministic_seed": deterministic_seed,
+            "prediction": prediction,
         }
         self.critic_kwargs = {
             **common,
@@ -331,6 +347,7 @@ class DiffusionPolicy(BasePolicy):
                 time_embedding_dim=self.actor_kwargs["time_embedding_dim"],
                 deterministic_seed=self.actor_kwargs["deterministic_seed"],
                 deterministic_candidates=self.deterministic_candidates,
+                prediction=self.actor_kwargs["prediction"],
                 n_critics=self.n_critics,
                 lr_schedule=self._dummy_schedule,  # not needed to load the policy alone
                 optimizer_class=self.optimizer_class,

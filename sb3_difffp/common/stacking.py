@@ -24,16 +24,18 @@ class StackedDenoiser:
     :class:`~sb3_difffp.common.diffusion.Denoiser`'s ``condition``, ``time_table`` and ``denoise``, with a leading
     member axis; only for acting (no gradients).
 
-    :param denoisers: the members' denoisers, each with the same layer shapes and activations
-    :raises ValueError: if they differ in architecture
+    :param denoisers: the members' denoisers, each with the same layer shapes, activations and prediction
+    :raises ValueError: if they differ in any of these
     """
 
     def __init__(self, denoisers: list[Denoiser]):
         first = denoisers[0]
         shapes = [[tuple(p.shape) for p in d.parameters()] for d in denoisers]
         kinds = [[type(m) for m in d.body] for d in denoisers]
-        if any(s != shapes[0] for s in shapes) or any(k != kinds[0] for k in kinds):
-            raise ValueError("StackedDenoiser needs denoisers of one architecture (layer shapes and activations).")
+        predictions = {d.prediction for d in denoisers}
+        if any(s != shapes[0] for s in shapes) or any(k != kinds[0] for k in kinds) or len(predictions) > 1:
+            raise ValueError("StackedDenoiser needs denoisers of one architecture (layer shapes, activations, prediction).")
+        self.prediction = first.prediction
         self.action_dim, self.features_dim, self.n_steps = first.action_dim, first.features_dim, first.n_steps
         self._time_slice, self._features_slice = first._time_slice, first._features_slice
         with th.no_grad():
@@ -65,7 +67,7 @@ class StackedDenoiser:
 def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:
     """
     The members' denoisers stacked for :func:`predict_stacked`, or None where they cannot share one chain: other
-    noise schedules or clipping, other action spaces or architectures, or a device other than the CPU. (A
+    noise schedules, clipping or predictions, other action spaces or architectures, or a device other than the CPU. (A
     deterministic action of the best of several candidates needs the critics: :func:`predict_stacked` does not give
     it, see :func:`stacks_deterministic`.)
     """
@@ -82,7 +84,7 @@ def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:
         return None
     try:
         return StackedDenoiser([actor.denoiser for actor in actors])
-    except ValueError:  # another architecture
+    except ValueError:  # another architecture or prediction
         return None
 
 

@@ -60,22 +60,30 @@ DISTILL_DEFAULTS: dict[str, Any] = {
     "policy": "diffusion",
     "episodes": 1000,
     "gradient_steps": 1000,
-    "batch_size": 256,
+    "batch_size": 1024,
     "learning_rate": 1e-3,
+    "tau": 0.01,
     "policy_kwargs": {},
 }
 """``distill_kwargs``: the policy, the episodes of the mixture's play per player and iteration, the fit's gradient
-steps, batch size and Adam learning rate, and the policy's keyword arguments (over :data:`POLICY_DEFAULTS`)."""
+steps, batch size and Adam learning rate, the Polyak coefficient of the weights it keeps (SB3's ``tau``: the fit
+returns the running average ``w <- (1 - tau) w + tau theta`` of its steps' weights; 1 keeps the last step's), and the
+policy's keyword arguments (over :data:`POLICY_DEFAULTS`). The masses of a fitted mixture's modes move with the
+gradient noise of the last steps; the batch of 1,024 and the average over about the last 100 steps hold them to about
+0.005 of the data's (where 256 and the last step's weights left 0.03)."""
 
 POLICY_DEFAULTS: dict[str, dict[str, Any]] = {
     # The geometric schedule's finest noise level is narrower than a sharp mode (common/diffusion.py), so a mixture of
     # pure strategies stays one point per member, where vp's last step spreads each over its neighbourhood.
     # A DiffusionPolicy always carries critics: unused here, they are one small network. Its deterministic action is one
     # observation-keyed DDIM sample, which needs no critic (never used to score: see DistilledAverage).
+    # v-prediction: at the coarsest step an epsilon network's error reaches the clean action multiplied by
+    # sqrt(1 / abar_T - 1) = 12.5, and that step decides how much mass each mode gets (50/50 data fitted to 0.44-0.55).
     "diffusion": {
         "net_arch": {"pi": [256, 256], "qf": [16]},
         "n_diffusion_steps": 10,
         "beta_schedule": "geometric",
+        "prediction": "v",
         "n_critics": 1,
         "deterministic_candidates": 1,
     },
@@ -125,6 +133,10 @@ def check_distillation(
     rate = settings["learning_rate"]
     if not (is_number(rate) and 0 < rate < float("inf")):
         raise ValueError(f"distill_kwargs learning_rate must be a number > 0, got {rate!r}.")
+    tau = settings["tau"]
+    if not (is_number(tau) and 0 < tau <= 1):
+        raise ValueError(f"distill_kwargs tau must be a number in (0, 1] (1: the last step's weights), got {tau!r}.")
+    settings["tau"] = float(tau)
     if not isinstance(settings["policy_kwargs"], dict):
         raise ValueError(f"distill_kwargs policy_kwargs must be a dict, got {settings['policy_kwargs']!r}.")
     settings["learning_rate"] = float(rate)
@@ -164,7 +176,7 @@ def fit_average(
     """
     Fit ``policy`` to the (observation, action) pairs: ``gradient_steps`` Adam steps on batches drawn with replacement,
     of the DDPM loss (a diffusion policy) or the negative log-likelihood (the Gaussian control), seeded by ``seed``
-    (the global random states left as they were).
+    (the global random states left as they were). The policy keeps the Polyak average of the steps' weights (``tau``).
 
     :return: the mean loss of the last tenth of the steps
     """
@@ -180,6 +192,8 @@ def fit_average(
         rng = np.random.default_rng(seed)
         policy.set_training_mode(True)
         steps = settings["gradient_steps"]
+        parameters = list(network.parameters())
+        averaged = [parameter.detach().clone() for parameter in parameters]
         for step in range(steps):
             for group in optimizer.param_groups:  # decayed linearly to 0: the last steps settle the modes' masses
                 group["lr"] = settings["learning_rate"] * (1 - step / steps)
@@ -188,7 +202,13 @@ def fit_average(
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+            with th.no_grad():
+                for mean, parameter in zip(averaged, parameters):
+                    mean.lerp_(parameter, settings["tau"])
             losses.append(float(loss.detach()))
+        with th.no_grad():
+            for parameter, mean in zip(parameters, averaged):
+                parameter.copy_(mean)
         policy.set_training_mode(False)
     return float(np.mean(losses[-max(1, len(losses) // 10) :]))
 
