@@ -13,6 +13,7 @@ from sb3_difffp.common.diffusion import (
     ddpm_loss,
     ddpm_sample,
     make_beta_schedule,
+    x0_variances,
 )
 from sb3_difffp.common.observation_noise import observation_noise
 
@@ -322,3 +323,63 @@ def test_v_is_read_as_the_noise_it_stands_for(name):
 def test_an_unknown_prediction_is_refused_with_the_choices():
     with pytest.raises(ValueError, match=r"Unknown prediction 'x0'.*'epsilon', 'v'"):
         Denoiser(action_dim=1, features_dim=1, n_steps=5, net_arch=[4], prediction="x0")
+
+
+class TwoPointOracle(Denoiser):
+    """The exact noise estimate of two points ``-c`` and ``+c`` at weights ``w`` and ``1 - w``, from the posterior."""
+
+    def __init__(self, schedule: NoiseSchedule, c: float, w: float):
+        super().__init__(action_dim=1, features_dim=1, n_steps=schedule.n_steps, net_arch=[4])
+        self.schedule, self.points = schedule, th.tensor([-c, c], dtype=th.float64)
+        self.log_weights = th.log(th.tensor([w, 1 - w], dtype=th.float64))
+
+    def time_table(self) -> th.Tensor:
+        return th.arange(self.n_steps, dtype=th.float32).unsqueeze(-1)
+
+    def condition(self, features: th.Tensor) -> th.Tensor:
+        return th.zeros(features.shape[0], 1)
+
+    def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
+        t = (time_part + condition).round().long().squeeze(-1)
+        signal = th.as_tensor(self.schedule.sqrt_alphas_cumprod_list, dtype=th.float64)[t].unsqueeze(-1)
+        spread = th.as_tensor(self.schedule.sqrt_one_minus_alphas_cumprod_list, dtype=th.float64)[t].unsqueeze(-1)
+        x = x_t.double()
+        posterior = th.softmax(self.log_weights - (x - signal * self.points) ** 2 / (2 * spread**2), dim=-1)
+        x0 = (posterior * self.points).sum(-1, keepdim=True)
+        return ((x - signal * x0) / spread).to(x_t.dtype)
+
+
+def test_the_fitted_x0_variances_keep_the_masses_of_unequal_modes():
+    # Two points at 1/3 and 2/3 with the exact noise estimate: the posterior's variance alone makes the first steps too
+    # narrow (the 1/3 point gets 0.28 of the mass); widened by the estimate's error, fitted from data, 1/3 again.
+    schedule = NoiseSchedule("geometric", 10)
+    oracle = TwoPointOracle(schedule, c=1.0, w=1 / 3)
+    generator = th.Generator().manual_seed(0)
+    data = th.where(th.rand(100_000, 1, generator=generator) < 1 / 3, -1.0, 1.0)
+    variances = x0_variances(oracle, schedule, data, th.zeros(len(data), 1), generator)
+    assert variances.shape == (10, 1)
+    assert variances[0, 0] < 1e-3 < 0.8 < variances[-1, 0] < 1  # known at the finest step, about 8/9 at the coarsest
+    features = th.zeros(200_000, 1)
+    narrow = ddpm_sample(oracle, schedule, features, generator=th.Generator().manual_seed(1))
+    widened = ddpm_sample(oracle, schedule, features, generator=th.Generator().manual_seed(1), x0_variances=variances)
+    assert (narrow < 0).double().mean().item() == pytest.approx(0.284, abs=0.01)
+    assert (widened < 0).double().mean().item() == pytest.approx(1 / 3, abs=0.015)
+    # zero variances are the posterior's; the DDIM chain ignores them
+    zero = ddpm_sample(oracle, schedule, features[:64], generator=th.Generator().manual_seed(1), x0_variances=th.zeros(10, 1))
+    th.testing.assert_close(zero, ddpm_sample(oracle, schedule, features[:64], generator=th.Generator().manual_seed(1)))
+    start = th.randn(11, 64, 1, generator=th.Generator().manual_seed(2))
+    th.testing.assert_close(
+        ddpm_sample(oracle, schedule, features[:64], noise=start, ddim=True, x0_variances=variances),
+        ddpm_sample(oracle, schedule, features[:64], noise=start, ddim=True),
+    )
+
+
+@pytest.mark.parametrize("bad", [[[0.1]] * 9, [[-0.1]] * 10, [[float("nan")]] * 10, "0.1", [[0.1, 0.2]] * 10])
+def test_bad_x0_variances_are_refused_with_the_shape_they_need(bad):
+    from gymnasium import spaces
+
+    from sb3_difffp.common.policies import DiffusionPolicy
+
+    box = spaces.Box(-1, 1, (1,))
+    with pytest.raises(ValueError, match=r"x0_variances must be None or 10 rows \(one per diffusion step\) of 1 finite"):
+        DiffusionPolicy(box, box, lambda _: 1e-3, n_diffusion_steps=10, x0_variances=bad)

@@ -60,7 +60,7 @@ class Constant:
 
 @pytest.mark.parametrize(
     "weights, tolerance",
-    [((1 / 2, 1 / 2), 0.015), ((1 / 3, 2 / 3), 0.05), pytest.param((2 / 3, 1 / 3), 0.05, marks=pytest.mark.slow)],
+    [((1 / 2, 1 / 2), 0.015), ((1 / 3, 2 / 3), 0.02), pytest.param((2 / 3, 1 / 3), 0.02, marks=pytest.mark.slow)],
 )
 def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights, tolerance):
     from sb3_difffp.common.uniform import UniformRandomPolicy
@@ -80,11 +80,11 @@ def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights, tole
     actions, _ = policy.predict(np.zeros((20_000, 1), dtype=np.float32))
     near = np.abs(np.abs(actions[:, 0]) - 0.6) < 0.05
     assert near.mean() > 0.9  # two sharp modes, not one Gaussian between them
-    # The pairs hold the weights exactly (member quotas), and the v-prediction fit, averaged over its last steps, puts
-    # the mass of equal modes within 0.01 of 1/2 (the coarsest step decides it: see POLICY_DEFAULTS). The sampler adds a
-    # bias of its own where the modes differ: ten ancestral steps of the geometric schedule give the 1/3 mode 0.303 of
-    # the mass even with the exact noise estimate. Measured here (fit seeds 1, 2, 3): 0.496, 0.504, 0.503 for 1/2; 0.299,
-    # 0.301, 0.305 for 1/3; 0.698, 0.696, 0.700 for 2/3.
+    # The pairs hold the weights exactly (member quotas); the v-prediction fit, averaged over its last steps, puts the
+    # mass of equal modes within 0.01 of 1/2 (the coarsest step decides it: see POLICY_DEFAULTS); the ancestral steps
+    # widened by the fitted error of the clean-action estimate keep unequal ones (with the posterior's variance alone,
+    # 0.30 for 1/3). Measured here (fit seeds 1, 2, 3): 0.506, 0.499, 0.496 for 1/2; 0.338, 0.340, 0.331 for 1/3;
+    # 0.659, 0.669, 0.666 for 2/3.
     assert np.mean(actions[:, 0] < 0) == pytest.approx(weights[0], abs=tolerance)
 
 
@@ -172,6 +172,7 @@ def test_a_reloaded_distilled_policy_gives_the_same_actions(finished):
     save_dir, _ = finished
     stored = json.loads((save_dir / "distilled" / "player_0" / "iteration_0002.json").read_text())
     assert stored["policy_kwargs"]["prediction"] == "v"  # recorded, as every sampling option, and rebuilt from the file
+    assert np.shape(stored["policy_kwargs"]["x0_variances"]) == (10, 1)  # fitted with the weights, kept with them
     observations = np.zeros((64, 1), dtype=np.float32)
     first = make_run(save_dir)
     policy = first.average_policy("player_0", seed=3)

@@ -8,8 +8,7 @@ conditioned on the observation's features:
 - :class:`NoiseSchedule`: the schedule's constants, the forward process ``q(a_t | a_0)`` and the
   DDPM loss;
 - :class:`SinusoidalTimeEmbedding` and :class:`Denoiser`: ``eps_theta(a_t, t, s)``;
-- :func:`ddpm_sample`: the ancestral reverse chain. It is the one sampler of the package:
-  DiffusionQL, QSM and opponent inference all call it;
+- :func:`ddpm_sample`: the reverse chain, the one sampler of the package (DiffusionQL, QSM, opponent inference);
 
 Several denoisers stacked into one chain (``StackedDenoiser``) are in :mod:`~sb3_difffp.common.stacking`.
 
@@ -277,6 +276,7 @@ def ddpm_sample(
     clip: SampleClip = "x0",
     ddim: bool = False,
     ddim_steps: int | None = None,
+    x0_variances: th.Tensor | None = None,
 ) -> th.Tensor:
     """
     Ancestral sampling of the reverse chain (Ho et al. Algorithm 2) from ``a_T ~ N(0, I)``, or with ``ddim=True``
@@ -298,6 +298,12 @@ def ddpm_sample(
         ``"xt"`` clamps the iterate itself (QSM); ``"none"`` clamps only the final action.
     :param ddim: the deterministic DDIM chain: only row T of ``noise`` is used
     :param ddim_steps: with ``ddim``, the number of denoiser passes (:meth:`NoiseSchedule.ddim_timesteps`); None: T
+    :param x0_variances: optional, shape (T, action_dim): the mean squared error of the clean-action estimate at each
+        step (:func:`x0_variances`). Each ancestral step's variance is then ``beta~_t + c0_t^2 x0_variances[t]``, the
+        posterior's variance plus what the estimate's uncertainty adds (Bao et al. 2022, Analytic-DPM, arXiv
+        2201.06503), where ``beta~_t`` alone assumes the clean action known. Without it the chain's first steps are too
+        narrow: with the exact noise estimate of two points at 1/3 and 2/3 ten geometric steps give the first 0.28 of
+        the mass, with it 0.34. The DDIM chain ignores it.
     :return: actions in [-1, 1], shape (batch, action_dim)
     """
     if clip not in SAMPLE_CLIPS:
@@ -313,6 +319,12 @@ def ddpm_sample(
         )
     condition = denoiser.condition(features)
     time_table = denoiser.time_table()
+    if x0_variances is None or ddim:
+        step_std: list[float | th.Tensor] = list(schedule.posterior_std)
+    else:
+        coef = th.as_tensor(schedule.posterior_coef_x0, dtype=features.dtype, device=features.device).unsqueeze(-1)
+        variance = th.as_tensor(schedule.posterior_std, dtype=features.dtype, device=features.device).unsqueeze(-1) ** 2
+        step_std = list((variance + coef**2 * x0_variances.to(features)).sqrt())
     x = noise[-1]
     timesteps = schedule.ddim_timesteps(ddim_steps) if ddim else list(reversed(range(n_steps)))
     for t, s in zip(timesteps, [*timesteps[1:], None]):
@@ -335,10 +347,34 @@ def ddpm_sample(
             mean = schedule.posterior_coef_x0[t] * x0 + schedule.posterior_coef_xt[t] * x
         else:
             mean = schedule.recip_sqrt_alpha[t] * (x - schedule.eps_coef[t] * eps)
-        x = mean + schedule.posterior_std[t] * noise[t] if t > 0 else mean
+        x = mean + step_std[t] * noise[t] if t > 0 else mean
         if clip == "xt":
             x = x.clamp(-1.0, 1.0)
     return x.clamp(-1.0, 1.0)
+
+
+def x0_variances(
+    denoiser: Denoiser, schedule: NoiseSchedule, actions: th.Tensor, features: th.Tensor, generator: th.Generator
+) -> th.Tensor:
+    """
+    The mean squared error of the clean-action estimate (clamped to [-1, 1], as the chain clamps it) at every step and
+    action dimension, over the given (action, observation) pairs noised by the forward process: the ``x0_variances``
+    of :func:`ddpm_sample`. Estimated from data, as Analytic-DPM estimates its variances (Bao et al. 2022).
+
+    :return: shape (T, action_dim)
+    """
+    rows = []
+    with th.no_grad():
+        condition = denoiser.condition(features)
+        time_table = denoiser.time_table()
+        for t in range(schedule.n_steps):
+            noise = th.randn(actions.shape, generator=generator, dtype=actions.dtype, device=actions.device)
+            noised = schedule.sqrt_alphas_cumprod_list[t] * actions + schedule.sqrt_one_minus_alphas_cumprod_list[t] * noise
+            output = denoiser.denoise(noised, time_table[t], condition)
+            eps = schedule.noise_from_output(output, noised, t, denoiser.prediction)
+            x0 = (schedule.recip_sqrt_abar[t] * noised - schedule.sqrt_recipm1_abar[t] * eps).clamp(-1.0, 1.0)
+            rows.append(((x0 - actions) ** 2).mean(dim=0))
+    return th.stack(rows)
 
 
 def ddpm_loss(

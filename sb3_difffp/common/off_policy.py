@@ -20,6 +20,7 @@ from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from torch.nn import functional as F
 
+from sb3_difffp.common.actor import DiffusionActor
 from sb3_difffp.common.argument_checks import (
     check_diffusion_arguments,
     check_off_policy_arguments,
@@ -36,7 +37,7 @@ from sb3_difffp.common.buffers import (
     RefinedActionsMixin,
 )
 from sb3_difffp.common.critics import StackedCritic
-from sb3_difffp.common.policies import DiffusionActor, DiffusionPolicy, repeat_rows
+from sb3_difffp.common.policies import DiffusionPolicy, repeat_rows
 from sb3_difffp.common.validation import is_number
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES

@@ -1,4 +1,4 @@
-"""The diffusion actor and the actor-critic policy shared by DiffusionQL and QSM.
+"""The actor-critic policy shared by DiffusionQL and QSM (its actor: :mod:`~sb3_difffp.common.actor`).
 
 The layout follows SB3's TD3 policy, so tools written for SAC/TD3 find what they expect:
 ``policy.actor``, ``policy.actor_target``, ``policy.critic``, ``policy.critic_target``, each with
@@ -14,22 +14,13 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, get_actor_critic_arch
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_difffp.common.actor import DiffusionActor, check_x0_variances
 from sb3_difffp.common.critics import StackedCritic
-from sb3_difffp.common.diffusion import (
-    SAMPLE_CLIPS,
-    Denoiser,
-    NoiseSchedule,
-    Prediction,
-    SampleClip,
-    ddpm_loss,
-    ddpm_sample,
-)
-from sb3_difffp.common.observation_noise import observation_noise
+from sb3_difffp.common.diffusion import Prediction, SampleClip
 from sb3_difffp.common.validation import is_int
 
 # The constructor options that decide how the policy samples: the schedule, the clipping, the step embedding and the
@@ -50,147 +41,6 @@ def repeat_rows(observations: PyTorchObs, repeats: int) -> PyTorchObs:
     if isinstance(observations, dict):
         return {key: value.repeat_interleave(repeats, dim=0) for key, value in observations.items()}
     return observations.repeat_interleave(repeats, dim=0)
-
-
-class DiffusionActor(BasePolicy):
-    """
-    A diffusion policy: a DDPM over actions in [-1, 1] conditioned on the observation.
-
-    Acting runs the reverse chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`). With
-    ``deterministic=True`` the action is the deterministic DDIM chain (no noise added on the way) started
-    from noise that is a function of the observation (:func:`~sb3_difffp.common.observation_noise.observation_noise`,
-    keyed by ``deterministic_seed``). The same observation gives the same action at every call and in any
-    batch, and the action is a sample of the policy: on a reward with two peaks it ends on one of them as often as
-    the policy's samples do, where a chain started from zero, or an ancestral chain run without its noise, ends in
-    the valley between them.
-
-    :param observation_space: observation space
-    :param action_space: action space (a bounded Box)
-    :param net_arch: hidden layers of the denoiser
-    :param features_extractor: network that extracts features from the observation
-    :param features_dim: number of features
-    :param n_diffusion_steps: number of diffusion steps T
-    :param beta_schedule: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"``
-    :param sample_clip: ``"x0"``, ``"xt"`` or ``"none"`` (see :func:`~sb3_difffp.common.diffusion.ddpm_sample`)
-    :param activation_fn: activation of the denoiser
-    :param time_embedding_dim: size of the diffusion-step embedding
-    :param deterministic_seed: key of the observation-seeded start of deterministic predictions
-    :param normalize_images: whether to divide image observations by 255
-    :param prediction: what the denoiser outputs, ``"epsilon"`` (the noise) or ``"v"`` (see
-        :class:`~sb3_difffp.common.diffusion.Denoiser`)
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: nn.Module,
-        features_dim: int,
-        n_diffusion_steps: int = 5,
-        beta_schedule: str = "vp",
-        sample_clip: SampleClip = "x0",
-        activation_fn: type[nn.Module] = nn.ReLU,
-        time_embedding_dim: int = 16,
-        deterministic_seed: int = 0,
-        normalize_images: bool = True,
-        prediction: Prediction = "epsilon",
-    ):
-        super().__init__(
-            observation_space,
-            action_space,
-            features_extractor=features_extractor,
-            normalize_images=normalize_images,
-            squash_output=True,
-        )
-        if sample_clip not in SAMPLE_CLIPS:
-            raise ValueError(f"Unknown sample_clip {sample_clip!r}: choose one of {', '.join(map(repr, SAMPLE_CLIPS))}.")
-        self.net_arch = net_arch
-        self.features_dim = features_dim
-        self.n_diffusion_steps = n_diffusion_steps
-        self.beta_schedule = beta_schedule
-        self.sample_clip = sample_clip
-        self.activation_fn = activation_fn
-        self.time_embedding_dim = time_embedding_dim
-        self.deterministic_seed = deterministic_seed
-        self.schedule = NoiseSchedule(beta_schedule, n_diffusion_steps)
-        self.prediction = prediction
-        self.denoiser = Denoiser(
-            get_action_dim(self.action_space), features_dim, n_diffusion_steps, net_arch, activation_fn, time_embedding_dim,
-            prediction,
-        )  # fmt: skip
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            dict(
-                net_arch=self.net_arch,
-                features_dim=self.features_dim,
-                n_diffusion_steps=self.n_diffusion_steps,
-                beta_schedule=self.beta_schedule,
-                sample_clip=self.sample_clip,
-                activation_fn=self.activation_fn,
-                time_embedding_dim=self.time_embedding_dim,
-                deterministic_seed=self.deterministic_seed,
-                prediction=self.prediction,
-                features_extractor=self.features_extractor,
-            )
-        )
-        return data
-
-    def sample(
-        self, obs: PyTorchObs, noise: th.Tensor | None = None, ddim: bool = False, ddim_steps: int | None = None
-    ) -> th.Tensor:
-        """
-        Actions in [-1, 1] from the reverse chain (the DDIM chain with ``ddim``, of ``ddim_steps`` denoiser passes if
-        given); differentiable when grad mode is on.
-        """
-        features = self.extract_features(obs, self.features_extractor)
-        return ddpm_sample(
-            self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=ddim, ddim_steps=ddim_steps
-        )
-
-    def deterministic_noise(self, obs: PyTorchObs, candidates: int = 1) -> th.Tensor:
-        """
-        The chain's noise of a deterministic action, shape (T + 1, batch * candidates, action_dim): the start ``a_T`` is
-        :func:`~sb3_difffp.common.observation_noise.observation_noise` of each row's observation, every later step's
-        noise is 0.
-        With several ``candidates`` each row gets that many starts in a row (the first the one of ``candidates=1``).
-        A Dict observation is hashed as the row of all its keys' arrays in sorted key order, an image as its pixels
-        (before ``normalize_images``): both as float32 values, as a Box observation is.
-        """
-        if isinstance(obs, dict):
-            # Every key's array, in sorted key order (fixed whatever order the dict was built in), as one row.
-            rows = th.cat([obs[key].reshape(len(obs[key]), -1).to(th.float32) for key in sorted(obs)], dim=1)
-        else:
-            rows = obs
-        action_dim = self.denoiser.action_dim
-        start = observation_noise(rows.detach().cpu().numpy(), self.deterministic_seed, candidates * action_dim)
-        start = start.reshape(len(start) * candidates, action_dim)
-        noise = th.zeros((self.n_diffusion_steps + 1, *start.shape), device=self.device)
-        noise[self.n_diffusion_steps] = th.as_tensor(start, device=self.device)
-        return noise
-
-    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        if not deterministic:
-            return self.sample(obs)
-        return self.sample(obs, noise=self.deterministic_noise(obs), ddim=True)
-
-    def loss(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
-        """The DDPM loss of ``actions`` (in [-1, 1]) given the observations (Ho et al. Eq. 14)."""
-        features = self.extract_features(obs, self.features_extractor)
-        return ddpm_loss(self.denoiser, self.schedule, actions, features)
-
-    def noise_prediction(self, obs: PyTorchObs, noisy_actions: th.Tensor, t: th.Tensor) -> th.Tensor:
-        """``eps_theta(a_t, t, s)`` of noised actions ``a_t`` at 0-based steps ``t`` (one per row), whatever the net gives."""
-        features = self.extract_features(obs, self.features_extractor)
-        output = self.denoiser(noisy_actions, t, features)
-        return self.schedule.noise_from_output(output, noisy_actions, t, self.prediction)
-
-    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        # inference_mode skips autograd's version counters as well as the graph: the chain is T passes per action.
-        with th.inference_mode():
-            return self(observation, deterministic=deterministic)
 
 
 class DiffusionPolicy(BasePolicy):
@@ -223,6 +73,9 @@ class DiffusionPolicy(BasePolicy):
         ``sqrt(abar_t) eps - sqrt(1 - abar_t) a_0``, which reads the clean action at the coarsest step without
         multiplying the network's error by ``sqrt(1 / abar_T - 1)``: the masses of a multimodal fit follow the data
         (the distilled average's default)
+    :param x0_variances: None (the posterior's variances), or per step and action dimension the fitted error of the
+        clean-action estimate, which widens the ancestral steps (set by the distillation's fit:
+        :meth:`set_x0_variances`)
     """
 
     actor: DiffusionActor
@@ -251,6 +104,7 @@ class DiffusionPolicy(BasePolicy):
         n_critics: int = 2,
         share_features_extractor: bool = False,
         prediction: Prediction = "epsilon",
+        x0_variances: list[list[float]] | None = None,
     ):
         if isinstance(observation_space, spaces.Dict) and issubclass(features_extractor_class, FlattenExtractor):
             # SB3's message for the alias "MlpPolicy" (checked by the algorithm), here for a class or a rebuilt policy too.
@@ -292,6 +146,7 @@ class DiffusionPolicy(BasePolicy):
             "time_embedding_dim": time_embedding_dim,
             "deterministic_seed": deterministic_seed,
             "prediction": prediction,
+            "x0_variances": x0_variances,
         }
         self.critic_kwargs = {
             **common,
@@ -348,6 +203,7 @@ class DiffusionPolicy(BasePolicy):
                 deterministic_seed=self.actor_kwargs["deterministic_seed"],
                 deterministic_candidates=self.deterministic_candidates,
                 prediction=self.actor_kwargs["prediction"],
+                x0_variances=self.actor_kwargs["x0_variances"],
                 n_critics=self.n_critics,
                 lr_schedule=self._dummy_schedule,  # not needed to load the policy alone
                 optimizer_class=self.optimizer_class,
@@ -358,6 +214,11 @@ class DiffusionPolicy(BasePolicy):
             )
         )
         return data
+
+    def set_x0_variances(self, values: Any) -> None:
+        """Widen the ancestral steps of the actor (and its target) by ``values`` (``x0_variances``); None: as built."""
+        checked = check_x0_variances(values, self.actor.n_diffusion_steps, self.actor.denoiser.action_dim)
+        self.actor.x0_variances = self.actor_target.x0_variances = self.actor_kwargs["x0_variances"] = checked
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DiffusionActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)

@@ -33,6 +33,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.policies import BasePolicy
 
+from sb3_difffp.common.diffusion import x0_variances
 from sb3_difffp.common.gaussian import SquashedGaussianPolicy
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.policies import DiffusionPolicy
@@ -176,7 +177,8 @@ def fit_average(
     """
     Fit ``policy`` to the (observation, action) pairs: ``gradient_steps`` Adam steps on batches drawn with replacement,
     of the DDPM loss (a diffusion policy) or the negative log-likelihood (the Gaussian control), seeded by ``seed``
-    (the global random states left as they were). The policy keeps the Polyak average of the steps' weights (``tau``).
+    (the global random states left as they were). The policy keeps the Polyak average of the steps' weights (``tau``),
+    and a diffusion policy the error of its clean-action estimate per step over the pairs (its ``x0_variances``).
 
     :return: the mean loss of the last tenth of the steps
     """
@@ -210,6 +212,12 @@ def fit_average(
             for parameter, mean in zip(parameters, averaged):
                 parameter.copy_(mean)
         policy.set_training_mode(False)
+        if diffusion:
+            # The ancestral steps widened by the fitted error of the clean-action estimate: with the posterior's variance
+            # alone the first steps are too narrow and a mode of weight 1/3 gets 0.30 of the mass.
+            features = network.extract_features(obs, network.features_extractor)
+            generator = th.Generator().manual_seed(seed)
+            policy.set_x0_variances(x0_variances(network.denoiser, network.schedule, targets, features, generator).tolist())
     return float(np.mean(losses[-max(1, len(losses) // 10) :]))
 
 
@@ -337,6 +345,8 @@ def distil_average(fp: "FictitiousPlay", agent: str, k: int) -> DistilledAverage
     kwargs = policy_kwargs(settings)
     if callable(getattr(policy, "sampling_kwargs", None)):  # as a pool member records them: defaults included
         kwargs.update(policy.sampling_kwargs())
+    if isinstance(policy, DiffusionPolicy):
+        kwargs["x0_variances"] = policy.actor.x0_variances  # fitted with the weights: the file rebuilds the same sampler
     arguments = PolicyArguments(class_path(type(policy)), policy.observation_space, policy.action_space, kwargs, DISTILLER)
     save_distilled(directory, k + 1, StoredPolicy(policy, arguments), fitted_to)
     fp._distilled.pop((agent, k + 1), None)
