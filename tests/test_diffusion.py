@@ -325,24 +325,17 @@ def test_an_unknown_prediction_is_refused_with_the_choices():
         Denoiser(action_dim=1, features_dim=1, n_steps=5, net_arch=[4], prediction="x0")
 
 
-class TwoPointOracle(Denoiser):
+class TwoPointOracle(PointMassOracle):
     """The exact noise estimate of two points ``-c`` and ``+c`` at weights ``w`` and ``1 - w``, from the posterior."""
 
     def __init__(self, schedule: NoiseSchedule, c: float, w: float):
-        super().__init__(action_dim=1, features_dim=1, n_steps=schedule.n_steps, net_arch=[4])
-        self.schedule, self.points = schedule, th.tensor([-c, c], dtype=th.float64)
+        super().__init__(schedule, np.zeros(1))
+        self.points = th.tensor([-c, c], dtype=th.float64)
         self.log_weights = th.log(th.tensor([w, 1 - w], dtype=th.float64))
-
-    def time_table(self) -> th.Tensor:
-        return th.arange(self.n_steps, dtype=th.float32).unsqueeze(-1)
-
-    def condition(self, features: th.Tensor) -> th.Tensor:
-        return th.zeros(features.shape[0], 1)
 
     def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
         t = (time_part + condition).round().long().squeeze(-1)
-        signal = th.as_tensor(self.schedule.sqrt_alphas_cumprod_list, dtype=th.float64)[t].unsqueeze(-1)
-        spread = th.as_tensor(self.schedule.sqrt_one_minus_alphas_cumprod_list, dtype=th.float64)[t].unsqueeze(-1)
+        signal, spread = self.sqrt_abar[t].unsqueeze(-1), self.sqrt_one_minus_abar[t].unsqueeze(-1)
         x = x_t.double()
         posterior = th.softmax(self.log_weights - (x - signal * self.points) ** 2 / (2 * spread**2), dim=-1)
         x0 = (posterior * self.points).sum(-1, keepdim=True)
