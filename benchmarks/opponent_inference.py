@@ -12,11 +12,14 @@ layers, 5 diffusion steps):
 - ``batched``: ``FPOpponentVecEnv`` with n envs (one forward pass per member drawn, per step; the members of a
   mixture of DiffusionQL models in one stacked chain);
 
-against a one-member opponent and against a mixture of n distinct DiffusionQL models of equal weights. Games:
+against a one-member opponent, against mixtures of distinct DiffusionQL models of equal weights (``--members``: 8 by
+default, the envs' number), and against a distilled average (``average="distilled"``): one diffusion policy of the
+members' denoiser, with the distilled policy's v-prediction and widened steps. Games:
 hide-and-seek (one step per episode, so every step includes a reset) and a 25-step pursuit game, a cheap
 stand-in for a multi-step game such as MPE. Both vectorised envs wrap each copy in SB3's ``Monitor``.
 
     python benchmarks/opponent_inference.py --rounds 5 --seconds 1.0 --out benchmarks/logs/opponent_inference.json
+    python benchmarks/opponent_inference.py --rounds 5 --seconds 1.0 --members 8 32 --distilled
 """
 
 import argparse
@@ -36,9 +39,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_difffp import DiffusionQL
+from sb3_difffp.common.imports import class_path
+from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.envs import hide_and_seek
 from sb3_difffp.fictitious_play import FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
+from sb3_difffp.fictitious_play.distillation import DISTILLER, POLICY_DEFAULTS, DistilledAverage
+from sb3_difffp.store.policy_files import PolicyArguments, StoredPolicy
 
 DEFAULT_OUT = Path(__file__).parent / "logs" / "opponent_inference.json"
 LEARNER, OPPONENT = "player_0", "player_1"
@@ -117,6 +124,24 @@ def diffusion_ql_opponent(make_game: Callable[[], ParallelEnv], seed: int) -> Di
         seed=seed,
         device="cpu",
     )
+
+
+def distilled_opponent(member: DiffusionQL) -> DistilledAverage:
+    """
+    A distilled average of ``member``'s denoiser (layers and steps) with the distilled policy's other defaults:
+    v-prediction and ancestral steps widened by ``x0_variances`` (unfitted weights: the cost is what is measured).
+    """
+    actor = member.policy.actor
+    kwargs = {
+        **POLICY_DEFAULTS["diffusion"],
+        "net_arch": {"pi": list(actor.net_arch), "qf": [16]},
+        "n_diffusion_steps": actor.n_diffusion_steps,
+    }
+    space = member.observation_space, member.action_space
+    policy = DiffusionPolicy(*space, lambda _: 1e-3, **kwargs)
+    policy.set_x0_variances([[0.5] * int(np.prod(member.action_space.shape))] * actor.n_diffusion_steps)
+    arguments = PolicyArguments(class_path(DiffusionPolicy), *space, kwargs, DISTILLER)
+    return DistilledAverage(StoredPolicy(policy, arguments), iteration=1, seed=0)
 
 
 class Runner:
@@ -208,6 +233,8 @@ def main() -> None:
     parser.add_argument("--n-envs", type=int, default=8, help="envs of the vectorised setups, and members of the mixture")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--games", nargs="*", default=list(GAMES), choices=list(GAMES))
+    parser.add_argument("--members", nargs="+", type=int, default=None, help="mixture sizes (default: --n-envs)")
+    parser.add_argument("--distilled", action="store_true", help="also a distilled average of the members' denoiser")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -216,11 +243,13 @@ def main() -> None:
     forwards: dict[tuple[str, str], float] = {}
     for game_name in args.games:
         make_game = GAMES[game_name]
-        models = [diffusion_ql_opponent(make_game, seed) for seed in range(args.n_envs)]
-        opponents = {
-            "1 member": models[0],
-            f"{args.n_envs}-member mixture": MixturePolicy(models, np.ones(len(models))),
-        }
+        sizes = args.members or [args.n_envs]
+        models = [diffusion_ql_opponent(make_game, seed) for seed in range(max(sizes))]
+        opponents: dict[str, Any] = {"1 member": models[0]}
+        for size in sizes:
+            opponents[f"{size}-member mixture"] = MixturePolicy(models[:size], np.ones(size))
+        if args.distilled:
+            opponents["distilled average"] = distilled_opponent(models[0])
         runners[(game_name, "-", "bare env")] = Runner("bare env", make_game, None, args.n_envs)
         for opponent_name, opponent in opponents.items():
             for setup in SETUPS[1:]:

@@ -193,6 +193,34 @@ def test_a_reloaded_distilled_policy_gives_the_same_actions(finished):
         first.average_policy("player_1", n_best_responses=5)
 
 
+def test_score_plays_best_responses_against_the_distilled_profile(tmp_path, finished):
+    # Eq. 3 of the distilled averages, as of the mixtures: fresh best responses trained against the other player's
+    # distilled policy, kept in a folder of their own, read back when asked again; a mixture run has none to score.
+    import shutil
+
+    from stable_baselines3 import SAC
+
+    save_dir = tmp_path / "run"
+    shutil.copytree(finished[0], save_dir)
+    fp = make_run(save_dir)
+    learner = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200)
+    distilled = fp.score(SAC, learner, timesteps=40)  # the run's average: the distilled one
+    assert distilled == fp.score(SAC, learner, timesteps=40, average="distilled")
+    mixture = fp.score(SAC, learner, timesteps=40, average="mixture")
+    assert distilled["n_best_responses"] == mixture["n_best_responses"] == 2
+    assert distilled["player_0/average_return"] != mixture["player_0/average_return"]  # another profile played
+    folders = sorted(path.read_text() for path in (save_dir / "scores").rglob("settings.txt"))
+    assert [folder.strip().endswith("|distilled") for folder in folders] == [False, True]
+    jobs = [json.loads(path.read_text()) for path in (save_dir / "scores").rglob("*.json") if "reference" in path.name]
+    assert jobs, "the scoring's best responses are kept"
+    with pytest.raises(ValueError, match="average must be 'mixture' or, for a run made with average='distilled'"):
+        fp.score(SAC, learner, timesteps=40, average="distiled")
+    plain = tmp_path / "plain"
+    make_run(plain, average="mixture", distill_kwargs=None).learn()
+    with pytest.raises(ValueError, match="this run's average is 'mixture'"):
+        make_run(plain, average="mixture", distill_kwargs=None).score(SAC, learner, timesteps=40, average="distilled")
+
+
 def test_a_changed_distilled_file_is_refused(tmp_path, finished):
     import shutil
 
@@ -310,3 +338,11 @@ def test_tournaments_play_the_distilled_averages_of_runs_made_with_average_disti
     assert [row["games"] for row in rows] == [4, 4]
     assert cli.main(["tournament", str(tmp_path / "distilled"), str(tmp_path / "mixture"), "--average", "distilled"]) == 2
     assert "holds no distilled average" in capsys.readouterr().err
+    # one average per run: a run's distilled average against its own mixture, the run twice by two names
+    same = [f"distilled={tmp_path / 'distilled'}", f"mixture={tmp_path / 'distilled'}"]
+    arguments = ["--games", "4", "--average", "distilled", "mixture", "--out", str(tmp_path / "t")]
+    assert cli.main(["tournament", *same, *arguments]) == 0
+    table = (tmp_path / "t" / "tournament.csv").read_text()
+    assert "distilled" in table and "mixture" in table
+    with pytest.raises(ValueError, match=r"a list of one per run \(2 runs\), got \['distilled'\]"):
+        tournament(runs, n_games=2, average=["distilled"])

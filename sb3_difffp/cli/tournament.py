@@ -32,7 +32,7 @@ def _tournament(args: argparse.Namespace) -> int:
                 deterministic=MEMBER_MODES[args.members],
                 env_kwargs=args.env_kwargs,
                 n_resamples=args.resamples,
-                average=args.average,
+                average=args.average[0] if len(args.average) == 1 else args.average,
             )
     except ValueError as error:  # runs of different games, env_kwargs the policies cannot play, a bad --resamples
         print(f"sb3-difffp tournament: {error}", file=sys.stderr)
@@ -67,10 +67,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     )
     tourney.add_argument(
         "--average",
+        nargs="+",
         choices=["mixture", "distilled"],
-        default="mixture",
+        default=["mixture"],
         help="which average policy each run plays: its pools' mixture (the default), or the policy it was distilled into "
-        "(runs made with average: distilled)",
+        "(runs made with average: distilled); one for all runs, or one per run in order (a run's distilled average "
+        "against its own mixture: distilled=RUN mixture=RUN --average distilled mixture)",
     )
     _add_key_values(tourney, "--env-kwargs", "play a variant of the runs' game, e.g. --env-kwargs track:oval")
     tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")

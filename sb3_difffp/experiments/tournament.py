@@ -14,6 +14,7 @@ import numpy as np
 
 from sb3_difffp.common.validation import is_int, is_number
 from sb3_difffp.experiments.runs import Run, check_distinct_names, game_variant, rows_csv
+from sb3_difffp.fictitious_play.distillation import AVERAGES
 from sb3_difffp.fictitious_play.evaluation import play_games
 
 OUTCOMES = ("win", "loss", "draw")
@@ -32,7 +33,7 @@ def tournament(
     env_kwargs: dict[str, Any] | None = None,
     n_resamples: int = 2000,
     confidence: float = 0.95,
-    average: str = "mixture",
+    average: str | Sequence[str] = "mixture",
 ) -> list[dict[str, Any]]:
     """
     Head-to-head games of the runs' final average policies, every ordered pair of distinct runs, so each run plays
@@ -48,7 +49,8 @@ def tournament(
     :param n_resamples: bootstrap resamples of each win rate's interval (:func:`bootstrap_win_rate`)
     :param confidence: the intervals' coverage
     :param average: which average policy each run plays: its pools' ``"mixture"``, or the ``"distilled"`` policy of a run
-        made with ``average: distilled`` (:meth:`~sb3_difffp.experiments.runs.Run.average_policy`)
+        made with ``average: distilled`` (:meth:`~sb3_difffp.experiments.runs.Run.average_policy`); one for every run,
+        or a list of one per run (a run's distilled average against its own mixture: the run twice, by two names)
     :raises ValueError: for fewer than two runs, two runs of one name, or runs of different games
     :return: one row per pairing: first, second (run names), first_agent, second_agent, games, first_wins,
         second_wins, draws, the interval of each win rate (``first_win_rate_low``/``_high``, the same for second), each
@@ -66,6 +68,12 @@ def tournament(
     if not is_int(n_games, 1):
         raise ValueError(f"n_games must be an integer >= 1, got {n_games!r}.")
     _check_bootstrap(n_resamples, confidence)
+    averages = [average] * len(runs) if isinstance(average, str) else list(average)
+    if len(averages) != len(runs) or any(value not in AVERAGES for value in averages):
+        raise ValueError(
+            f"average must be one of {', '.join(map(repr, AVERAGES))} for every run, or a list of one per run "
+            f"({len(runs)} runs), got {average!r}."
+        )
     env_fn = game_variant(runs[0].config, env_kwargs) if env_kwargs else runs[0].config.env_fn()
     first_agent, second_agent = env_fn().possible_agents
     rows = []
@@ -87,8 +95,8 @@ def tournament(
                 # Each pair of seeds plays its own episodes: the same seeds for both orders of the same two runs.
                 game_seed = seed + 1000 * cell
                 policies = {
-                    first_agent: first.average_policy(first.seed_dirs[a], first_agent, game_seed, average=average),
-                    second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1, average=average),
+                    first_agent: first.average_policy(first.seed_dirs[a], first_agent, game_seed, average=averages[i]),
+                    second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1, average=averages[j]),
                 }
                 returns, outcomes = play_games(env_fn, policies, int(count), seed=game_seed, deterministic=modes)
                 for e in range(count):

@@ -4,7 +4,8 @@ The run folder behind it (pools on disk, policy files, history, resume checks) i
 """
 
 from sb3_difffp.fictitious_play.evaluation import expected_return, play_episodes
-from sb3_difffp.fictitious_play.exploitability import ExactGame, Exploitability, PlayerImprovement
+from sb3_difffp.fictitious_play.exact import ExactGame
+from sb3_difffp.fictitious_play.exploitability import Exploitability, PlayerImprovement
 from sb3_difffp.fictitious_play.matrix_games import matrix_fictitious_play, nash_equilibrium, solve_zero_sum
 from sb3_difffp.fictitious_play.meta_solvers import WEIGHTING_RULES, WEIGHTINGS, fp_weights, mixing_rate, resolve_weighting
 from sb3_difffp.fictitious_play.mixture import MixturePolicy

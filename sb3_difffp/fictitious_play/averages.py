@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 from sb3_difffp.fictitious_play.distillation import distil_average, distilled_policy
 from sb3_difffp.fictitious_play.evaluation import sampled_returns
-from sb3_difffp.fictitious_play.exploitability import exact_nash_conv, exploitability_from_returns
+from sb3_difffp.fictitious_play.exact import exact_nash_conv
+from sb3_difffp.fictitious_play.exploitability import exploitability_from_returns
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.scoring import scorer
 from sb3_difffp.fictitious_play.seeding import evaluation_seed
@@ -66,7 +67,7 @@ class AverageStrategies:
     def exact_nash_conv(self: "FictitiousPlay", samples_per_member: int | None = None, average: str = "mixture") -> float:
         """
         The exact NashConv of the current average profile on a game with an exact analysis (an
-        :class:`~sb3_difffp.fictitious_play.exploitability.ExactGame`, such as the one-shot games): each member's
+        :class:`~sb3_difffp.fictitious_play.exact.ExactGame`, such as the one-shot games): each member's
         actions are sampled on the game's constant observation, weighted by the member's weight. With
         ``average="distilled"``, of the distilled profile: as many samples of each distilled policy as its pool has
         members, times ``samples_per_member``, and at least :data:`EXACT_DISTILLED_SAMPLES`.

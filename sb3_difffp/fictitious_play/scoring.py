@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING, Any
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.progress import Heartbeat
+from sb3_difffp.fictitious_play.distillation import distilled_policy
+from sb3_difffp.fictitious_play.evaluation import expected_returns
 from sb3_difffp.fictitious_play.exploitability import (
     Exploitability,
     ProfileScorer,
@@ -18,6 +20,7 @@ from sb3_difffp.fictitious_play.exploitability import (
     table_exploitability,
 )
 from sb3_difffp.fictitious_play.settings import check_score_arguments
+from sb3_difffp.store.distilled import read_distilled_record
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay
@@ -35,6 +38,7 @@ def score_profile(
     timesteps: int | None,
     n_best_responses: int | None,
     eval_episodes: int | None,
+    average: str | None = None,
 ) -> dict[str, Any]:
     """
     What :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score` returns (its arguments checked here); with the run's
@@ -44,14 +48,24 @@ def score_profile(
     done = min(pool.n_best_responses for pool in fp.pools.values())
     episodes = fp.eval_episodes if eval_episodes is None else eval_episodes
     n = check_score_arguments(learner, done if n_best_responses is None else n_best_responses, done, episodes, timesteps)
+    average = fp.average if average is None else average
+    if average not in ("mixture", "distilled") or (average == "distilled" and fp.average != "distilled"):
+        raise ValueError(
+            f"average must be 'mixture' or, for a run made with average='distilled', 'distilled'; got {average!r} "
+            f"(this run's average is {fp.average!r})."
+        )
     steps = fp._timesteps(n) if timesteps is None else int(timesteps)
     kwargs = dict(learner_kwargs or {})
-    stage = f"scoring the average after {n} iterations with {learner.__name__} best responses of {steps} steps"
+    profile = "distilled average" if average == "distilled" else "average"
+    stage = f"scoring the {profile} after {n} iterations with {learner.__name__} best responses of {steps} steps"
+    distilled = distilled_profile(fp, n) if average == "distilled" and n > 0 else None
+
+    def returns() -> Returns:
+        return distilled_returns(fp, n, episodes, distilled) if distilled else average_returns(fp, n, episodes)
+
     with Heartbeat("fictitious play", enabled=fp.verbose > 0, file=sys.stdout) as heartbeat:
         heartbeat.at(stage)
-        result = scorer(fp).score(
-            fp.run_dir.scores_root, n, learner, kwargs, steps, episodes, lambda: average_returns(fp, n, episodes)
-        )
+        result = scorer(fp).score(fp.run_dir.scores_root, n, learner, kwargs, steps, episodes, returns, distilled)
     if fp.verbose > 0:
         players = ", ".join(f"{agent} {result[f'{agent}/exploitability']:.4f}" for agent in fp.agents)
         print(f"{stage}: exploitability {result['exploitability']:.4f} ± {result['exploitability_se']:.4f} ({players})")
@@ -68,6 +82,25 @@ def average_returns(fp: "FictitiousPlay", k: int, episodes: int) -> Returns:
         if all(f"{agent}/average_return_se" in record for agent in fp.agents):
             return {agent: (record[f"{agent}/average_return"], record[f"{agent}/average_return_se"]) for agent in fp.agents}
     return scorer(fp).average_returns(k, episodes)
+
+
+def distilled_profile(fp: "FictitiousPlay", k: int) -> dict[str, tuple[Any, tuple[Any, int, str]]]:
+    """Each player's distilled average after ``k`` iterations (k >= 1), and the reference a best response's job trains
+    against (``BestResponseJob.opponent_distilled``: its folder, iteration and recorded digest)."""
+    profile = {}
+    for agent in fp.agents:
+        directory = fp.run_dir.distilled(agent)
+        record = read_distilled_record(directory, k)
+        if record is None:
+            raise FileNotFoundError(f"The distilled average after iteration {k} is missing from {directory}.")
+        profile[agent] = (distilled_policy(fp, agent, k, seed=fp.seed), (directory, k, record["param_hash"]))
+    return profile
+
+
+def distilled_returns(fp: "FictitiousPlay", k: int, episodes: int, profile: dict[str, Any]) -> Returns:
+    """``f_i`` of the distilled profile after ``k`` iterations, on the games that score ``pi_k``."""
+    policies = {agent: policy for agent, (policy, _) in profile.items()}
+    return expected_returns(fp.env_fn, policies, episodes, scorer(fp).evaluation_seed(k), fp.deterministic_members)
 
 
 def reference_record(fp: "FictitiousPlay", k: int, average: Returns) -> dict[str, Any]:

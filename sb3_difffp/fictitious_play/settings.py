@@ -19,8 +19,8 @@ from sb3_difffp.common.argument_checks import check_learner_kwargs, check_trains
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.predict import global_rngs_preserved
 from sb3_difffp.common.validation import is_int
+from sb3_difffp.fictitious_play.exact import ExactGame
 from sb3_difffp.fictitious_play.executors import check_executor, is_off_policy_class
-from sb3_difffp.fictitious_play.exploitability import ExactGame
 from sb3_difffp.fictitious_play.meta_solvers import check_update, check_weighting, uses_payoffs
 from sb3_difffp.fictitious_play.sharing import policy_spaces
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env

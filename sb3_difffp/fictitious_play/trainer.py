@@ -373,27 +373,28 @@ class FictitiousPlay(AverageStrategies):
         timesteps: int | None = None,
         n_best_responses: int | None = None,
         eval_episodes: int | None = None,
+        average: str | None = None,
     ) -> dict[str, Any]:
         """
-        Eq. 3 for the average profile ``pi_n`` after ``n = n_best_responses`` iterations (default: all of them, the
-        final average, which the run's own history never scores), with a best response of ``learner`` trained afresh
-        for each player against the other's ``pi_n``: one learner and budget scores every run on the same scale,
-        where each run's own best responses flatter a weak learner (the paper's "apparent" convergence of SAC and
-        TD3).
+        Eq. 3 for the average profile ``pi_n`` after ``n = n_best_responses`` iterations (default: all, the final
+        average, which the run's own history never scores), with a best response of ``learner`` trained afresh for each
+        player against the other's ``pi_n``: one learner and budget scores every run on one scale, where each run's
+        own best responses flatter a weak learner (the paper's "apparent" convergence of SAC and TD3).
 
         It scores as ``reference_learner`` does, with the same seeds and games: a run made with
         ``reference_learner=learner`` records this ``exploitability`` as ``reference/exploitability`` of iteration
-        ``n + 1``. The profile's returns are taken from the history where it played the same games. The scoring's best
-        responses and result are kept in ``save_dir/scores/``: killed, it resumes; asked again, it is read back.
+        ``n + 1``. The mixtures' returns are taken from the history where it played the same games. Best responses and
+        result are kept in ``save_dir/scores/`` (killed, it resumes; asked again, it is read back).
 
         :param learner: an SB3 off-policy algorithm class
         :param learner_kwargs: its keyword arguments (besides policy, env, seed)
         :param timesteps: its training steps (default: ``br_timesteps`` of iteration n)
         :param n_best_responses: which average profile, 0 (the uniform initial members) to the iterations done
         :param eval_episodes: evaluation episodes per pair of members (default: the run's)
+        :param average: the profile scored, ``"mixture"`` or ``"distilled"`` (default: the run's ``average``)
         :return: ``n_best_responses``, per player ``{agent}/best_response_return``, ``{agent}/average_return``,
             ``{agent}/exploitability`` (each with ``_se``), and the total ``exploitability`` with ``exploitability_se``
         """
         self._reopen()
         with torch_threads(self.torch_threads):
-            return score_profile(self, learner, learner_kwargs, timesteps, n_best_responses, eval_episodes)
+            return score_profile(self, learner, learner_kwargs, timesteps, n_best_responses, eval_episodes, average)

@@ -1,0 +1,65 @@
+"""
+The exact NashConv of games that compute it themselves (the one-shot games): a profile of mixtures, each member's
+actions sampled on the game's constant observation and weighted by its member's weight.
+"""
+
+from collections.abc import Mapping
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from gymnasium import spaces
+
+from sb3_difffp.common.predict import seeded_predict
+from sb3_difffp.fictitious_play import seeding
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
+
+
+@runtime_checkable
+class ExactGame(Protocol):
+    """
+    A two-player game that computes the exact NashConv of a profile of sampled actions, as the one-shot games do
+    (:class:`~sb3_difffp.envs.one_shot.OneShotZeroSumGame`, best responses searched over a grid).
+    """
+
+    def nash_conv(
+        self,
+        actions_0: np.ndarray,
+        actions_1: np.ndarray,
+        weights_0: np.ndarray | None = None,
+        weights_1: np.ndarray | None = None,
+    ) -> float:
+        """The NashConv of the profile of the two weighted empirical distributions of actions."""
+        ...
+
+
+def exact_nash_conv(
+    game: ExactGame,
+    average_policies: Mapping[str, MixturePolicy],
+    observation_spaces: Mapping[str, spaces.Box],
+    samples_per_member: int,
+    seed: int,
+    deterministic: bool = False,
+) -> float:
+    """
+    The exact NashConv of a profile of mixtures: each member's actions are sampled ``samples_per_member`` times on
+    the game's constant (zero) observation, each sample weighted by its member's weight over the number of samples
+    (with ``deterministic``, each member's deterministic action, a point mass).
+
+    :param average_policies: agent -> its average strategy, in player order
+    :param observation_spaces: agent -> its observation space (the shape and dtype of the zero observation)
+    :param seed: the run's seed, which the samples' seeds derive from
+    """
+    n = samples_per_member
+    samples = []
+    for index, (agent, mixture) in enumerate(average_policies.items()):
+        space = observation_spaces[agent]
+        observation = np.zeros((n, *space.shape), dtype=space.dtype)
+        actions, action_weights = [], []
+        for position, (member, weight) in enumerate(zip(mixture.policies, mixture.weights)):
+            member_seed = seeding.exact_sample_seed(seed, index, position)
+            member_actions, _ = seeded_predict(member, observation, member_seed, deterministic=deterministic)
+            actions.append(np.asarray(member_actions).reshape(n, -1))
+            action_weights.append(np.full(n, weight / n))
+        samples.append((np.concatenate(actions), np.concatenate(action_weights)))
+    (actions_0, weights_0), (actions_1, weights_1) = samples
+    return float(game.nash_conv(actions_0, actions_1, weights_0, weights_1))
