@@ -101,7 +101,7 @@ class DiffusionActor(BasePolicy):
         self.deterministic_seed = deterministic_seed
         self.schedule = NoiseSchedule(beta_schedule, n_diffusion_steps)
         self.prediction = prediction
-        self.x0_variances = check_x0_variances(x0_variances, n_diffusion_steps, get_action_dim(self.action_space))
+        self.x0_variances = x0_variances
         self.denoiser = Denoiser(
             get_action_dim(self.action_space), features_dim, n_diffusion_steps, net_arch, activation_fn, time_embedding_dim,
             prediction,
@@ -126,6 +126,18 @@ class DiffusionActor(BasePolicy):
         )
         return data
 
+    @property
+    def x0_variances(self) -> list[list[float]] | None:
+        """The fitted error of the clean-action estimate per step and action dimension (None: not widened)."""
+        return self._x0_variances_list
+
+    @x0_variances.setter
+    def x0_variances(self, values: Any) -> None:
+        checked = check_x0_variances(values, self.n_diffusion_steps, get_action_dim(self.action_space))
+        self._x0_variances_list = checked
+        # As a tensor once: the chain runs at every action, and a conversion per call costs as much as a step.
+        self._x0_variances = None if checked is None else th.as_tensor(checked, dtype=th.float32)
+
     def sample(
         self, obs: PyTorchObs, noise: th.Tensor | None = None, ddim: bool = False, ddim_steps: int | None = None
     ) -> th.Tensor:
@@ -134,7 +146,7 @@ class DiffusionActor(BasePolicy):
         given); differentiable when grad mode is on.
         """
         features = self.extract_features(obs, self.features_extractor)
-        variances = None if self.x0_variances is None else th.as_tensor(self.x0_variances, device=features.device)
+        variances = None if self._x0_variances is None else self._x0_variances.to(features.device)
         return ddpm_sample(
             self.denoiser, self.schedule, features, noise=noise, clip=self.sample_clip, ddim=ddim, ddim_steps=ddim_steps,
             x0_variances=variances,

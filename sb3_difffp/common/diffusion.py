@@ -143,6 +143,10 @@ class NoiseSchedule(nn.Module):
         self.sqrt_one_minus_alphas_cumprod_list = np.sqrt(1.0 - alphas_cumprod).tolist()
         posterior_variance = betas * (1.0 - alphas_cumprod_prev) / (1.0 - alphas_cumprod)
         self.posterior_std = np.sqrt(posterior_variance).tolist()
+        # The widened steps' variance beta~_t + c0_t^2 x0_variances[t] (ddpm_sample), as (T, 1) columns.
+        columns = {"posterior_variance": posterior_variance, "posterior_coef_x0_squared": np.square(self.posterior_coef_x0)}
+        for name, values in columns.items():
+            self.register_buffer(name, th.as_tensor(values, dtype=th.float32).unsqueeze(-1), persistent=False)
 
     def q_sample(self, x0: th.Tensor, t: th.Tensor, noise: th.Tensor) -> th.Tensor:
         """Forward process: ``a_t = sqrt(abar_t) a_0 + sqrt(1 - abar_t) eps`` (Ho et al. Eq. 4), ``t`` 0-based."""
@@ -320,11 +324,10 @@ def ddpm_sample(
     condition = denoiser.condition(features)
     time_table = denoiser.time_table()
     if x0_variances is None or ddim:
-        step_std: list[float | th.Tensor] = list(schedule.posterior_std)
+        step_std: list[float] | tuple[th.Tensor, ...] = schedule.posterior_std
     else:
-        coef = th.as_tensor(schedule.posterior_coef_x0, dtype=features.dtype, device=features.device).unsqueeze(-1)
-        variance = th.as_tensor(schedule.posterior_std, dtype=features.dtype, device=features.device).unsqueeze(-1) ** 2
-        step_std = list((variance + coef**2 * x0_variances.to(features)).sqrt())
+        widened = th.addcmul(schedule.posterior_variance, schedule.posterior_coef_x0_squared, x0_variances)
+        step_std = widened.sqrt_().unbind(0)
     x = noise[-1]
     timesteps = schedule.ddim_timesteps(ddim_steps) if ddim else list(reversed(range(n_steps)))
     for t, s in zip(timesteps, [*timesteps[1:], None]):

@@ -18,7 +18,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_difffp.common.actor import DiffusionActor, check_x0_variances
+from sb3_difffp.common.actor import DiffusionActor
 from sb3_difffp.common.critics import StackedCritic
 from sb3_difffp.common.diffusion import Prediction, SampleClip
 from sb3_difffp.common.validation import is_int
@@ -155,6 +155,7 @@ class DiffusionPolicy(BasePolicy):
             "share_features_extractor": share_features_extractor,
         }
         self._build(lr_schedule)
+        self.actor_kwargs["x0_variances"] = self.actor.x0_variances  # as checked: lists of floats
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.actor = self.make_actor()
@@ -217,8 +218,8 @@ class DiffusionPolicy(BasePolicy):
 
     def set_x0_variances(self, values: Any) -> None:
         """Widen the ancestral steps of the actor (and its target) by ``values`` (``x0_variances``); None: as built."""
-        checked = check_x0_variances(values, self.actor.n_diffusion_steps, self.actor.denoiser.action_dim)
-        self.actor.x0_variances = self.actor_target.x0_variances = self.actor_kwargs["x0_variances"] = checked
+        self.actor.x0_variances = self.actor_target.x0_variances = values  # checked there
+        self.actor_kwargs["x0_variances"] = self.actor.x0_variances
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DiffusionActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)

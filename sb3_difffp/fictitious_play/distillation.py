@@ -241,14 +241,25 @@ class DistilledAverage:
         self.reseed(seed)
 
     def reseed(self, seed: int | None) -> None:
-        """Restart the generator from ``seed`` (None: fresh entropy)."""
-        self._rng = np.random.default_rng(check_seed(seed))
+        """
+        Restart from ``seed`` (None: fresh entropy): the next call samples with ``seed`` itself, later ones with seeds
+        drawn from a generator of ``seed``, made when first needed (an opponent is reseeded at every call, and making a
+        generator costs as much as a fifth of the call).
+        """
+        self._seed, self._rng, self._first = check_seed(seed), None, True
 
     def predict(
         self, observation: Observation, state: Any = None, episode_start: np.ndarray | None = None, deterministic: bool = False
     ) -> tuple[np.ndarray, Any]:
         """Sampled actions of the average strategy (``deterministic`` ignored; ``state`` passed through)."""
-        actions, _ = seeded_predict(self.stored, observation, draw_seed(self._rng))
+        if self._first and self._seed is not None:
+            seed = self._seed
+        else:
+            if self._rng is None:
+                self._rng = np.random.default_rng(self._seed)
+            seed = draw_seed(self._rng)
+        self._first = False
+        actions, _ = seeded_predict(self.stored, observation, seed)
         return actions, state
 
     def __repr__(self) -> str:
