@@ -18,6 +18,8 @@ are merged into ``<out>/scores/exploitability.csv`` (``--scores-dir`` names anot
 
 import argparse
 import multiprocessing
+import signal
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -162,6 +164,9 @@ def summary(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
+    # A SIGTERM (kill, a session's end) leaves through the pools' `with` blocks, which terminate their workers: the default
+    # handler ends this process alone and leaves the workers training on. The runs resume from their folders.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
     run_parser = commands.add_parser("run")
