@@ -97,6 +97,34 @@ def test_the_episodes_are_shared_out_by_the_weights_not_drawn():
     assert member_quotas(np.array([0.1] * 10), 1000).tolist() == [100] * 10
 
 
+def test_the_games_of_a_distillation_are_seeded_with_python_integers():
+    # gymnasium's seeding (MPE's reset) refuses numpy integers, which the members' quotas are.
+    from sb3_difffp.common.uniform import UniformRandomPolicy
+    from sb3_difffp.envs.one_shot import hide_and_seek
+    from sb3_difffp.fictitious_play.distillation import check_distillation, distil_mixture
+    from sb3_difffp.fictitious_play.mixture import MixturePolicy
+
+    def strict_game():
+        game = hide_and_seek()
+        reset = game.reset
+
+        def checked_reset(seed=None, options=None):
+            assert seed is None or type(seed) is int, f"seed {seed!r} of type {type(seed).__name__}"
+            return reset(seed=seed, options=options)
+
+        game.reset = checked_reset
+        return game
+
+    game = hide_and_seek()
+    spaces = game.observation_space("player_0"), game.action_space("player_0")
+    settings = check_distillation("distilled", "mixture", TINY_FIT, {"player_0": spaces[0]}, {"player_0": spaces[1]})
+    profile = {
+        "player_0": MixturePolicy([Constant(-0.5), Constant(0.5)], [0.5, 0.5], seed=0, observation_space=spaces[0]),
+        "player_1": UniformRandomPolicy(spaces[1], seed=0),
+    }
+    distil_mixture(strict_game, "player_0", profile, spaces, settings, seed=1)
+
+
 def test_a_distilled_policy_plays_the_quotas_of_its_members(monkeypatch):
     """The pairs of a mixture of two pure members hold each member's action exactly as often as its quota."""
     from sb3_difffp.common.uniform import UniformRandomPolicy

@@ -303,7 +303,7 @@ def distil_mixture(
     pairs: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {agent: []}
     mixture = MixturePolicy.of(profile[agent])
     start = 0
-    for member, quota in zip(mixture.policies, member_quotas(mixture.weights, settings["episodes"])):
+    for member, quota in zip(mixture.policies, member_quotas(mixture.weights, settings["episodes"]).tolist()):
         for offset in range(0, quota, _EPISODES_PER_CALL):
             n = min(_EPISODES_PER_CALL, quota - offset)
             play_games(env_fn, {**profile, agent: member}, n, seed + start, deterministic, pairs=pairs)

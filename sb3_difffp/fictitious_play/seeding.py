@@ -73,8 +73,9 @@ def distillation_seed(seed: int, iteration: int, player: int) -> int:
 
 
 def episode_seed(seed: int, episode: int) -> int:
-    """The seed of evaluation episode ``episode`` of an evaluation seeded with ``seed``."""
-    return seed + episode
+    """The seed of evaluation episode ``episode`` of an evaluation seeded with ``seed``: a Python int whatever integer
+    types it is given, as gymnasium's seeding requires (MPE refuses a numpy integer)."""
+    return int(seed) + int(episode)
 
 
 def draw_seed(rng: np.random.Generator) -> int:
