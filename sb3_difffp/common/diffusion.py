@@ -12,10 +12,9 @@ conditioned on the observation's features:
 
 Several denoisers stacked into one chain (``StackedDenoiser``) are in :mod:`~sb3_difffp.common.stacking`.
 
-Speed: the chain runs the denoiser T times per action and per target action, so the
-denoiser's first layer is split. Its observation part and its time part do not depend on ``a_t``:
-they are computed once per chain (the time part once per call, for the T steps only), and each
-denoising step only adds the small ``W_a a_t`` term before the hidden layers.
+Speed: the chain runs the denoiser T times per action and per target action, so the denoiser's first layer is split:
+its observation and time parts do not depend on ``a_t`` and are computed once per chain (the time part for the T steps
+only); each denoising step adds only the small ``W_a a_t`` term before the hidden layers.
 """
 
 import itertools
@@ -302,12 +301,10 @@ def ddpm_sample(
         ``"xt"`` clamps the iterate itself (QSM); ``"none"`` clamps only the final action.
     :param ddim: the deterministic DDIM chain: only row T of ``noise`` is used
     :param ddim_steps: with ``ddim``, the number of denoiser passes (:meth:`NoiseSchedule.ddim_timesteps`); None: T
-    :param x0_variances: optional, shape (T, action_dim): the mean squared error of the clean-action estimate at each
-        step (:func:`x0_variances`). Each ancestral step's variance is then ``beta~_t + c0_t^2 x0_variances[t]``, the
-        posterior's variance plus what the estimate's uncertainty adds (Bao et al. 2022, Analytic-DPM, arXiv
-        2201.06503), where ``beta~_t`` alone assumes the clean action known. Without it the chain's first steps are too
-        narrow: with the exact noise estimate of two points at 1/3 and 2/3 ten geometric steps give the first 0.28 of
-        the mass, with it 0.34. The DDIM chain ignores it.
+    :param x0_variances: optional (T, action_dim): the clean-action estimate's mean squared error per step
+        (:func:`x0_variances`); each ancestral step's variance is then ``beta~_t + c0_t^2 x0_variances[t]`` (Bao et al.
+        2022, Analytic-DPM), where ``beta~_t`` alone assumes the clean action known and makes the first steps too narrow
+        (two points at 1/3 and 2/3, exact noise estimate: 0.28 of the mass on the first, 0.34 with it). DDIM ignores it.
     :return: actions in [-1, 1], shape (batch, action_dim)
     """
     if clip not in SAMPLE_CLIPS:
