@@ -367,7 +367,7 @@ def test_the_fitted_x0_variances_keep_the_masses_of_unequal_modes():
     )
 
 
-@pytest.mark.parametrize("bad", [[[0.1]] * 9, [[-0.1]] * 10, [[float("nan")]] * 10, "0.1", [[0.1, 0.2]] * 10])
+@pytest.mark.parametrize("bad", [[[0.1]] * 9, [[-0.1]] * 10, [[float("nan")]] * 10, "0.1", [["a"]] * 10, [[0.1, 0.2]] * 10])
 def test_bad_x0_variances_are_refused_with_the_shape_they_need(bad):
     from gymnasium import spaces
 

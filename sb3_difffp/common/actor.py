@@ -26,7 +26,10 @@ def check_x0_variances(values: Any, n_steps: int, action_dim: int) -> list[list[
     """``x0_variances`` as a (T, action_dim) list of finite numbers >= 0, or None; anything else is refused."""
     if values is None:
         return None
-    array = np.asarray(values, dtype=np.float64) if not isinstance(values, str) else np.array([])
+    try:
+        array = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):  # not numbers: refused below with what is allowed
+        array = np.empty(0)
     if array.shape != (n_steps, action_dim) or not np.all(np.isfinite(array)) or np.any(array < 0):
         raise ValueError(
             f"x0_variances must be None or {n_steps} rows (one per diffusion step) of {action_dim} finite numbers >= 0, "

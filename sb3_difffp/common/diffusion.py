@@ -161,12 +161,13 @@ class NoiseSchedule(nn.Module):
             return list(reversed(range(self.n_steps)))
         return sorted({round(t) for t in np.linspace(self.n_steps - 1, 0, n_steps)}, reverse=True)
 
+    def clean_action(self, x_t: th.Tensor, eps: th.Tensor, t: int) -> th.Tensor:
+        """The clean action a noise estimate implies at step ``t``: ``x0 = a_t / sqrt(abar_t) - sqrt(1 / abar_t - 1) eps``."""
+        return self.recip_sqrt_abar[t] * x_t - self.sqrt_recipm1_abar[t] * eps
+
     def noise_from_output(self, output: th.Tensor, x_t: th.Tensor, t: "int | th.Tensor", prediction: Prediction) -> th.Tensor:
-        """
-        The noise estimate ``eps`` that a denoiser's output stands for: the output itself (``"epsilon"``), or from
-        ``v = sqrt(abar_t) eps - sqrt(1 - abar_t) a_0`` (``"v"``, Salimans & Ho 2022, arXiv 2202.00512, §4):
-        ``eps = sqrt(abar_t) v + sqrt(1 - abar_t) a_t``. ``t`` is one 0-based step or one per row.
-        """
+        """The noise estimate a denoiser's output stands for: itself (``"epsilon"``), or from ``v`` (Salimans & Ho 2022,
+        arXiv 2202.00512, §4) ``eps = sqrt(abar_t) v + sqrt(1 - abar_t) a_t``; ``t`` one 0-based step or one per row."""
         if prediction == "epsilon":
             return output
         if isinstance(t, int):
@@ -330,7 +331,7 @@ def ddpm_sample(
     for t, s in zip(timesteps, [*timesteps[1:], None]):
         eps = schedule.noise_from_output(denoiser.denoise(x, time_table[t], condition), x, t, denoiser.prediction)
         if ddim:
-            x0 = schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps
+            x0 = schedule.clean_action(x, eps, t)
             if clip == "x0":
                 x0 = x0.clamp(-1.0, 1.0)
                 # The noise that the clamped x0 implies, so that the step stays on the line from x0 through a_t.
@@ -343,7 +344,7 @@ def ddpm_sample(
                 x = x.clamp(-1.0, 1.0)
             continue
         if clip == "x0":
-            x0 = (schedule.recip_sqrt_abar[t] * x - schedule.sqrt_recipm1_abar[t] * eps).clamp(-1.0, 1.0)
+            x0 = schedule.clean_action(x, eps, t).clamp(-1.0, 1.0)
             mean = schedule.posterior_coef_x0[t] * x0 + schedule.posterior_coef_xt[t] * x
         else:
             mean = schedule.recip_sqrt_alpha[t] * (x - schedule.eps_coef[t] * eps)
@@ -357,11 +358,9 @@ def x0_variances(
     denoiser: Denoiser, schedule: NoiseSchedule, actions: th.Tensor, features: th.Tensor, generator: th.Generator
 ) -> th.Tensor:
     """
-    The mean squared error of the clean-action estimate (clamped to [-1, 1], as the chain clamps it) at every step and
-    action dimension, over the given (action, observation) pairs noised by the forward process: the ``x0_variances``
-    of :func:`ddpm_sample`. Estimated from data, as Analytic-DPM estimates its variances (Bao et al. 2022).
-
-    :return: shape (T, action_dim)
+    The ``x0_variances`` of :func:`ddpm_sample`, shape (T, action_dim), estimated from data as Analytic-DPM's (Bao et al.
+    2022): the mean squared error of the clean-action estimate (clamped as the chain clamps it) at every step and action
+    dimension, over the given (action, observation) pairs noised by the forward process.
     """
     rows = []
     with th.no_grad():
@@ -372,7 +371,7 @@ def x0_variances(
             noised = schedule.sqrt_alphas_cumprod_list[t] * actions + schedule.sqrt_one_minus_alphas_cumprod_list[t] * noise
             output = denoiser.denoise(noised, time_table[t], condition)
             eps = schedule.noise_from_output(output, noised, t, denoiser.prediction)
-            x0 = (schedule.recip_sqrt_abar[t] * noised - schedule.sqrt_recipm1_abar[t] * eps).clamp(-1.0, 1.0)
+            x0 = schedule.clean_action(noised, eps, t).clamp(-1.0, 1.0)
             rows.append(((x0 - actions) ** 2).mean(dim=0))
     return th.stack(rows)
 

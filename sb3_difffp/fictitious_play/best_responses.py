@@ -8,10 +8,10 @@ from typing import TYPE_CHECKING, Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_difffp.fictitious_play.distillation import distilled_reference
 from sb3_difffp.fictitious_play.executors import BestResponseJob, run_jobs, staged_learner_state
 from sb3_difffp.fictitious_play.meta_solvers import uses_payoffs
 from sb3_difffp.fictitious_play.seeding import best_response_seed
-from sb3_difffp.store.distilled import read_distilled_record
 from sb3_difffp.store.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
@@ -66,11 +66,7 @@ def best_response_job(fp: "FictitiousPlay", agent: str, k: int, opponent_best_re
     )
     n_opponent = k if opponent_best_responses is None else opponent_best_responses
     if fp.opponent == "distilled" and n_opponent > 0:  # after 0 iterations the distilled average is the uniform member
-        directory = fp.run_dir.distilled(fp._other(agent))
-        record = read_distilled_record(directory, n_opponent)
-        if record is None:
-            raise FileNotFoundError(f"The distilled average after iteration {n_opponent} is missing from {directory}.")
-        job.opponent_distilled = (directory, n_opponent, record["param_hash"])
+        job.opponent_distilled = distilled_reference(fp, fp._other(agent), n_opponent)
     # The player's best response of the iteration before, whatever the pool holds now: a run stopped after its pools
     # took iteration k's members resumes iteration k, and must start from the same member as the first time.
     previous = fp.pools[agent].members[k]

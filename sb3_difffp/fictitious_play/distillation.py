@@ -25,6 +25,7 @@ weights; a fresh optimizer), its budget is ``distill_kwargs``, and its seed its 
 
 import difflib
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -362,6 +363,18 @@ def distil_average(fp: "FictitiousPlay", agent: str, k: int) -> DistilledAverage
     save_distilled(directory, k + 1, StoredPolicy(policy, arguments), fitted_to)
     fp._distilled.pop((agent, k + 1), None)
     return distilled_policy(fp, agent, k + 1)
+
+
+def distilled_reference(fp: "FictitiousPlay", agent: str, n: int) -> tuple[Path, int, str]:
+    """
+    What a best response's job trains against to face ``agent``'s distilled average after ``n >= 1`` iterations
+    (``BestResponseJob.opponent_distilled``): its folder, the iteration and the digest its record holds.
+    """
+    directory = fp.run_dir.distilled(agent)
+    record = read_distilled_record(directory, n)
+    if record is None:
+        raise FileNotFoundError(f"The distilled average after iteration {n} is missing from {directory}.")
+    return directory, n, record["param_hash"]
 
 
 def distilled_policy(fp: "FictitiousPlay", agent: str, n: int, seed: int | None = None) -> Any:

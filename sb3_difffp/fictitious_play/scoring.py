@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.progress import Heartbeat
-from sb3_difffp.fictitious_play.distillation import distilled_policy
+from sb3_difffp.fictitious_play.distillation import AVERAGES, distilled_policy, distilled_reference
 from sb3_difffp.fictitious_play.evaluation import expected_returns
 from sb3_difffp.fictitious_play.exploitability import (
     Exploitability,
@@ -20,7 +20,6 @@ from sb3_difffp.fictitious_play.exploitability import (
     table_exploitability,
 )
 from sb3_difffp.fictitious_play.settings import check_score_arguments
-from sb3_difffp.store.distilled import read_distilled_record
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay
@@ -49,7 +48,7 @@ def score_profile(
     episodes = fp.eval_episodes if eval_episodes is None else eval_episodes
     n = check_score_arguments(learner, done if n_best_responses is None else n_best_responses, done, episodes, timesteps)
     average = fp.average if average is None else average
-    if average not in ("mixture", "distilled") or (average == "distilled" and fp.average != "distilled"):
+    if average not in AVERAGES or (average == "distilled" and fp.average != "distilled"):
         raise ValueError(
             f"average must be 'mixture' or, for a run made with average='distilled', 'distilled'; got {average!r} "
             f"(this run's average is {fp.average!r})."
@@ -87,14 +86,7 @@ def average_returns(fp: "FictitiousPlay", k: int, episodes: int) -> Returns:
 def distilled_profile(fp: "FictitiousPlay", k: int) -> dict[str, tuple[Any, tuple[Any, int, str]]]:
     """Each player's distilled average after ``k`` iterations (k >= 1), and the reference a best response's job trains
     against (``BestResponseJob.opponent_distilled``: its folder, iteration and recorded digest)."""
-    profile = {}
-    for agent in fp.agents:
-        directory = fp.run_dir.distilled(agent)
-        record = read_distilled_record(directory, k)
-        if record is None:
-            raise FileNotFoundError(f"The distilled average after iteration {k} is missing from {directory}.")
-        profile[agent] = (distilled_policy(fp, agent, k, seed=fp.seed), (directory, k, record["param_hash"]))
-    return profile
+    return {agent: (distilled_policy(fp, agent, k, seed=fp.seed), distilled_reference(fp, agent, k)) for agent in fp.agents}
 
 
 def distilled_returns(fp: "FictitiousPlay", k: int, episodes: int, profile: dict[str, Any]) -> Returns:
