@@ -117,6 +117,9 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL target k=2": (DiffusionQL, {"target_diffusion_steps": 2}),
     "DiffusionQL target k=3": (DiffusionQL, {"target_diffusion_steps": 3}),
     "DiffusionQL full target chain": (DiffusionQL, {"target_diffusion_steps": None}),
+    # TD3's delayed policy updates: the actor's refinement and fit, and the targets, every second critic update.
+    "DiffusionQL policy_delay=2": (DiffusionQL, {"policy_delay": 2}),
+    "DiffusionQL policy_delay=2 target k=2": (DiffusionQL, {"policy_delay": 2, "target_diffusion_steps": 2}),
     "DiffusionQL K=5": (DiffusionQL, {"action_gradient_steps": 5}),
     "DiffusionQL cosine": (DiffusionQL, {"beta_schedule": "cosine"}),
     "DiffusionQL Mish": (DiffusionQL, {"policy_kwargs": {"activation_fn": th.nn.Mish}}),

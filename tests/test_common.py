@@ -419,6 +419,33 @@ def test_bad_max_grad_norm(model_class, value):
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_policy_delay_updates_the_actor_and_targets_every_kth_step(model_class, tmp_path):
+    # TD3's delayed policy updates: of 6 gradient steps with policy_delay=3, the critic moves at each, the actor
+    # and both targets at the first and the fourth only.
+    model = model_class("MlpPolicy", "Pendulum-v1", learning_starts=64, policy_kwargs=SMALL, policy_delay=3, seed=0)
+    model.learn(64)
+    vector = th.nn.utils.parameters_to_vector
+    moved = {"critic": [], "actor": [], "critic_target": [], "actor_target": []}
+    for _ in range(6):
+        before = {name: vector(getattr(model, name).parameters()).clone() for name in moved}
+        model.train(gradient_steps=1, batch_size=32)
+        for name in moved:
+            moved[name].append(not th.equal(vector(getattr(model, name).parameters()), before[name]))
+    assert moved["critic"] == [True] * 6
+    for name in ("actor", "critic_target", "actor_target"):
+        assert moved[name] == [True, False, False, True, False, False], name
+    model.save(tmp_path / "model")
+    assert model_class.load(tmp_path / "model").policy_delay == 3
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("value", [0, -1, 1.5, "2", True])
+def test_bad_policy_delay(model_class, value):
+    with pytest.raises(ValueError, match=r"policy_delay must be an integer >= 1"):
+        model_class("MlpPolicy", "Pendulum-v1", policy_delay=value)
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
 def test_annealing_resumes_after_load(model_class, tmp_path):
     noise = dict(exploration_noise_std=(0.5, 0.1), exploration_decay_steps=40)
     kwargs = dict(learning_starts=50, policy_kwargs=SMALL, seed=0, **noise)

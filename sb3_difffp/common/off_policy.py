@@ -38,7 +38,7 @@ from sb3_difffp.common.buffers import (
 )
 from sb3_difffp.common.critics import StackedCritic
 from sb3_difffp.common.policies import DiffusionPolicy, repeat_rows
-from sb3_difffp.common.validation import is_number
+from sb3_difffp.common.validation import is_count, is_number
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
 # chain samples each (one chain over 128 rows every 250 updates: a small share of the training time).
@@ -95,6 +95,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         exploration_noise_std: float | tuple[float, float],
         exploration_decay_steps: int = 0,
         max_grad_norm: float | None = None,
+        policy_delay: int = 1,
         **kwargs: Any,
     ):
         # Bad arguments fail here, before any environment is built.
@@ -112,6 +113,8 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         exploration_noise_range(exploration_noise_std, exploration_decay_steps)
         if max_grad_norm is not None and not (is_number(max_grad_norm) and max_grad_norm > 0):
             raise ValueError(f"max_grad_norm must be None (no clipping) or a number > 0, got {max_grad_norm!r}.")
+        if not (is_count(policy_delay) and policy_delay >= 1):
+            raise ValueError(f"policy_delay must be an integer >= 1 (1: the actor at every update), got {policy_delay!r}.")
         # SB3 asserts on an unbounded Box only later, with a message that does not say what to do: build the env here
         # and check it first (UnsupportedSpaceError is an AssertionError too, as SB3's supported_action_spaces raises).
         if env is not None:
@@ -140,6 +143,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.exploration_decay_steps = int(exploration_decay_steps)
         self._owns_action_noise = False
         self.max_grad_norm = None if max_grad_norm is None else float(max_grad_norm)
+        self.policy_delay = int(policy_delay)
         self._policy_spread = float("nan")
         for key in SCHEDULE_KEYS:
             if key in self.policy_kwargs and self.policy_kwargs[key] != getattr(self, key):
@@ -272,8 +276,9 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
-        ``gradient_steps`` updates, each: the critics on the actions actually taken, then the actor on the loss
-        of the subclass (:meth:`_actor_loss`), then the Polyak / EMA targets.
+        ``gradient_steps`` updates, each: the critics on the actions actually taken, then (every ``policy_delay``
+        updates, as TD3's delayed policy updates) the actor on the loss of the subclass (:meth:`_actor_loss`) and the
+        Polyak / EMA targets.
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
@@ -283,13 +288,15 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
                 batch_size, env=self._vec_normalize_env
             )
             self._train_critic(replay_data, logs)
-            actor_loss = self._actor_loss(replay_data, logs)
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self._clip_gradients(self.actor.optimizer, logs, "actor_grad_norm")
-            self.actor.optimizer.step()
-            logs["actor_loss"].append(actor_loss.item())
-            self._update_targets()
+            # TD3's delayed policy updates: the actor and the targets every policy_delay critic steps.
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss = self._actor_loss(replay_data, logs)
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self._clip_gradients(self.actor.optimizer, logs, "actor_grad_norm")
+                self.actor.optimizer.step()
+                logs["actor_loss"].append(actor_loss.item())
+                self._update_targets()
             if self._n_updates % SPREAD_EVERY == 0:
                 self._policy_spread = self.policy_spread(_batch_rows(replay_data.observations, SPREAD_STATES))
             self._n_updates += 1

@@ -69,6 +69,8 @@ class QSM(DiffusionOffPolicyAlgorithm):
         ``exploration_noise_std`` goes linearly from its initial to its final value
     :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
         each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
+    :param policy_delay: the actor (and the targets) are updated once every ``policy_delay`` critic updates (TD3's
+        delayed policy updates, Fujimoto et al. 2018); 1, the default, updates them at every gradient step
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments of the policy (``net_arch``, ``activation_fn``, ``sample_clip``, ...)
@@ -111,6 +113,7 @@ class QSM(DiffusionOffPolicyAlgorithm):
         exploration_noise_std: float | tuple[float, float] = 0.1,
         exploration_decay_steps: int = 0,
         max_grad_norm: float | None = None,
+        policy_delay: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -155,6 +158,7 @@ class QSM(DiffusionOffPolicyAlgorithm):
             exploration_noise_std=exploration_noise_std,
             exploration_decay_steps=exploration_decay_steps,
             max_grad_norm=max_grad_norm,
+            policy_delay=policy_delay,
         )
         self.q_score_scale = q_score_scale
         self.q_score_normalization = q_score_normalization
