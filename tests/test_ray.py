@@ -71,6 +71,24 @@ def test_nash_alternating_pure_members_on_ray_give_the_local_pools(tmp_path, loc
     assert (tmp_path / "ray" / "payoffs.json").read_bytes() == (tmp_path / "local" / "payoffs.json").read_bytes()
 
 
+def test_distilled_averages_and_opponents_on_ray_give_the_local_run(tmp_path, local_ray):
+    # The fit runs in the driver, the best responses on Ray read the distilled opponent from its verified files:
+    # the same pools, the same distilled policies (by their parameter hashes) and the same scores as locally.
+    from sb3_difffp.store.distilled import read_distilled_record
+
+    fit = {"episodes": 20, "gradient_steps": 20, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
+    options = dict(average="distilled", opponent="distilled", distill_kwargs=fit, update="alternating")
+    local = make_fp(tmp_path / "local", **options).learn()
+    remote = make_fp(tmp_path / "ray", executor="ray", **options).learn()
+    assert pools(tmp_path / "ray") == pools(tmp_path / "local")
+    for agent in ("player_0", "player_1"):
+        for k in (1, 2):
+            hashes = [read_distilled_record(run.run_dir.distilled(agent), k)["param_hash"] for run in (local, remote)]
+            assert hashes[0] == hashes[1]
+    keys = ("nash_conv", "distilled/nash_conv", "exploitability", "distilled/exploitability")
+    assert [[r[key] for key in keys] for r in remote.history] == [[r[key] for key in keys] for r in local.history]
+
+
 def test_unknown_executor(tmp_path):
     with pytest.raises(ValueError, match="Unknown executor 'dask': choose one of 'local', 'ray'"):
         make_fp(tmp_path, executor="dask")
