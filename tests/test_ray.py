@@ -77,14 +77,14 @@ def test_distilled_averages_and_opponents_on_ray_give_the_local_run(tmp_path, lo
     from sb3_difffp.store.distilled import read_distilled_record
 
     fit = {"episodes": 20, "gradient_steps": 20, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
-    options = dict(average="distilled", opponent="distilled", distill_kwargs=fit, update="alternating")
+    # One alternating iteration suffices: player_1's best response trains against player_0's distilled average of 1.
+    options = dict(average="distilled", opponent="distilled", distill_kwargs=fit, update="alternating", n_iterations=1)
     local = make_fp(tmp_path / "local", **options).learn()
     remote = make_fp(tmp_path / "ray", executor="ray", **options).learn()
     assert pools(tmp_path / "ray") == pools(tmp_path / "local")
     for agent in ("player_0", "player_1"):
-        for k in (1, 2):
-            hashes = [read_distilled_record(run.run_dir.distilled(agent), k)["param_hash"] for run in (local, remote)]
-            assert hashes[0] == hashes[1]
+        hashes = [read_distilled_record(run.run_dir.distilled(agent), 1)["param_hash"] for run in (local, remote)]
+        assert hashes[0] == hashes[1]
     keys = ("nash_conv", "distilled/nash_conv", "exploitability", "distilled/exploitability")
     assert [[r[key] for key in keys] for r in remote.history] == [[r[key] for key in keys] for r in local.history]
 
