@@ -252,15 +252,20 @@ def test_a_shared_team_observes_and_acts_row_by_row_as_the_joint_team_does(actio
     assert shared.observation_space("ego").shape == (3, 14) and shared.action_space("ego").shape == (3, per_agent)
     assert shared.observation_space("adversary") == joint.observation_space("adversary")
     observations = joint.reset(seed=4)[0], shared.reset(seed=4)[0]
+    # Seeded samples: unseeded ones could end the episode (a capture or a goal) before the last step, at random.
+    ego_space, adversary_space = shared.action_space("ego"), joint.action_space("adversary")
+    ego_space.seed(0)
+    adversary_space.seed(1)
     for _ in range(5):
         np.testing.assert_array_equal(observations[1]["ego"], observations[0]["ego"].reshape(3, 14))  # row i: agent_i
-        ego = shared.action_space("ego").sample()
-        adversary = joint.action_space("adversary").sample()
+        ego, adversary = ego_space.sample(), adversary_space.sample()
         steps = [
             env.step({"ego": action, "adversary": adversary}) for env, action in ((joint, ego.reshape(-1)), (shared, ego))
         ]
         observations = steps[0][0], steps[1][0]
-        assert steps[0][1] == steps[1][1]  # the same rewards: the same moves
+        assert steps[0][1:] == steps[1][1:]  # the same rewards, ends and outcomes: the same moves
+        if steps[0][2]["ego"] or steps[0][3]["ego"]:
+            break
 
 
 def test_render_rgb_array():
