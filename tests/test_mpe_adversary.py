@@ -254,8 +254,8 @@ def test_a_shared_team_observes_and_acts_row_by_row_as_the_joint_team_does(actio
     observations = joint.reset(seed=4)[0], shared.reset(seed=4)[0]
     # Seeded samples: unseeded ones could end the episode (a capture or a goal) before the last step, at random.
     ego_space, adversary_space = shared.action_space("ego"), joint.action_space("adversary")
-    ego_space.seed(0)
-    adversary_space.seed(1)
+    ego_space.seed(1)
+    adversary_space.seed(2)
     for _ in range(5):
         np.testing.assert_array_equal(observations[1]["ego"], observations[0]["ego"].reshape(3, 14))  # row i: agent_i
         ego, adversary = ego_space.sample(), adversary_space.sample()
@@ -264,8 +264,7 @@ def test_a_shared_team_observes_and_acts_row_by_row_as_the_joint_team_does(actio
         ]
         observations = steps[0][0], steps[1][0]
         assert steps[0][1:] == steps[1][1:]  # the same rewards, ends and outcomes: the same moves
-        if steps[0][2]["ego"] or steps[0][3]["ego"]:
-            break
+        assert not (steps[0][2]["ego"] or steps[0][3]["ego"])  # these seeds play all five steps in both modes
 
 
 def test_render_rgb_array():
