@@ -121,6 +121,13 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL policy_delay=2": (DiffusionQL, {"policy_delay": 2}),
     "DiffusionQL policy_delay=2 target k=2": (DiffusionQL, {"policy_delay": 2, "target_diffusion_steps": 2}),
     "DiffusionQL K=5": (DiffusionQL, {"action_gradient_steps": 5}),
+    # One refinement step at twice the rate: Adam's first step from a fresh state moves each coordinate by about the
+    # rate times the gradient's sign, so while the sign holds this is the default's two steps for one critic pass.
+    "DiffusionQL K=1 lr=0.06": (DiffusionQL, {"action_gradient_steps": 1, "action_lr": 0.06}),
+    "DiffusionQL K=1 lr=0.06 target k=2": (
+        DiffusionQL,
+        {"action_gradient_steps": 1, "action_lr": 0.06, "target_diffusion_steps": 2},
+    ),
     "DiffusionQL cosine": (DiffusionQL, {"beta_schedule": "cosine"}),
     "DiffusionQL Mish": (DiffusionQL, {"policy_kwargs": {"activation_fn": th.nn.Mish}}),
     # DIPO's published settings (arXiv 2305.13122, its released agent): T 100 cosine, K 20, Mish 3 x 256,
