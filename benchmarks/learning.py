@@ -140,8 +140,14 @@ def mean_ci(values: list[float]) -> str:
 
 def iqm_interval(values: list[float], reps: int = 2000) -> str:
     """The interquartile mean over seeds with rliable's 95% stratified-bootstrap interval."""
-    from rliable import library as rly
-    from rliable import metrics
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+    except (ImportError, TypeError) as error:
+        # rliable imports arch, which fails with a TypeError under pandas 3: the benchmarks extra pins pandas < 3.
+        raise ImportError(
+            f"The summary's IQM intervals need rliable with pandas < 3 ({error}): pip install -e '.[benchmarks]'."
+        ) from error
 
     scores = {"run": np.asarray(values, dtype=float).reshape(-1, 1)}
     point, interval = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
