@@ -6,8 +6,13 @@ then, interleaving the configurations round after round (the machine is shared a
 environment step of ``learn(n)`` (collection, updates and SB3's bookkeeping together, continuing the same model
 round after round). Ratios are to SAC of the same round.
 
+``--flops`` counts instead the floating-point operations of one update and one action per configuration
+(``torch.utils.flop_counter``: matrix products, forward and backward), the machine-independent part of the cost;
+``policy_delay=k`` is averaged over k updates.
+
     python benchmarks/speed.py --rounds 5 --updates 200 --actions 500 --out benchmarks/logs/speed.json
     python benchmarks/speed.py --rounds 5 --updates 0 --actions 0 --learn-steps 300 --configs SAC DiffusionQL
+    python benchmarks/speed.py --flops --configs SAC DiffusionQL "DiffusionQL target k=2"
 """
 
 import argparse
@@ -18,6 +23,7 @@ import time
 import numpy as np
 import torch as th
 from configs import CONFIGS, make_model
+from torch.utils.flop_counter import FlopCounterMode
 
 
 def make(name: str, seed: int = 0):
@@ -50,6 +56,32 @@ def time_learn(model, n: int) -> float:
     return (time.perf_counter() - start) / n
 
 
+def count_flops(model) -> dict[str, float]:
+    """Floating-point operations of one update (averaged over ``policy_delay`` updates) and of one action."""
+    updates = getattr(model, "policy_delay", 1)
+    with FlopCounterMode(display=False) as counter:
+        model.train(gradient_steps=updates, batch_size=256)
+    update = counter.get_total_flops() / updates
+    obs = model.get_env().reset()
+    with FlopCounterMode(display=False) as counter:
+        model.predict(obs, deterministic=False)
+    return {"update_flops": update, "action_flops": counter.get_total_flops()}
+
+
+def print_flops(models: dict) -> dict[str, dict[str, float]]:
+    flops = {name: count_flops(model) for name, model in models.items()}
+    sac = flops["SAC"]
+    print(f"{'configuration':40s} {'update MFLOP':>12s} {'x SAC':>7s} {'action kFLOP':>12s} {'x SAC':>7s}")
+    for name, f in flops.items():
+        f["update_ratio"] = f["update_flops"] / sac["update_flops"]
+        f["action_ratio"] = f["action_flops"] / sac["action_flops"]
+        print(
+            f"{name:40s} {f['update_flops'] / 1e6:12.1f} {f['update_ratio']:7.2f}"
+            f" {f['action_flops'] / 1e3:12.1f} {f['action_ratio']:7.2f}"
+        )
+    return flops
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=5)
@@ -57,11 +89,18 @@ def main() -> None:
     parser.add_argument("--actions", type=int, default=500)
     parser.add_argument("--learn-steps", type=int, default=0, help="also time learn(n) per environment step (0: not)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--flops", action="store_true", help="count floating-point operations instead of timing")
     parser.add_argument("--configs", nargs="*", default=list(CONFIGS))
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     models = {name: make(name) for name in args.configs}
+    if args.flops:
+        flops = print_flops(models)
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump({"args": vars(args), "flops": flops}, f, indent=2)
+        return
     timers = {
         "update": (time_updates, args.updates),
         "action": (time_actions, args.actions),
