@@ -56,11 +56,15 @@ def time_learn(model, n: int) -> float:
     return (time.perf_counter() - start) / n
 
 
-def count_flops(model) -> dict[str, float]:
-    """Floating-point operations of one update (averaged over ``policy_delay`` updates) and of one action."""
+def count_flops(model) -> dict[str, float] | None:
+    """Floating-point operations of one update (averaged over ``policy_delay`` updates) and of one action; None where
+    torch's counter cannot follow the update (it refuses ``autograd.grad`` on a leaf tensor, as QSM's score takes)."""
     updates = getattr(model, "policy_delay", 1)
-    with FlopCounterMode(display=False) as counter:
-        model.train(gradient_steps=updates, batch_size=256)
+    try:
+        with FlopCounterMode(display=False) as counter:
+            model.train(gradient_steps=updates, batch_size=256)
+    except RuntimeError:
+        return None
     update = counter.get_total_flops() / updates
     obs = model.get_env().reset()
     with FlopCounterMode(display=False) as counter:
@@ -68,11 +72,14 @@ def count_flops(model) -> dict[str, float]:
     return {"update_flops": update, "action_flops": counter.get_total_flops()}
 
 
-def print_flops(models: dict) -> dict[str, dict[str, float]]:
+def print_flops(models: dict) -> dict[str, dict[str, float] | None]:
     flops = {name: count_flops(model) for name, model in models.items()}
     sac = flops["SAC"]
     print(f"{'configuration':40s} {'update MFLOP':>12s} {'x SAC':>7s} {'action kFLOP':>12s} {'x SAC':>7s}")
     for name, f in flops.items():
+        if f is None:
+            print(f"{name:40s} not countable by torch's flop counter")
+            continue
         f["update_ratio"] = f["update_flops"] / sac["update_flops"]
         f["action_ratio"] = f["action_flops"] / sac["action_flops"]
         print(
@@ -82,25 +89,8 @@ def print_flops(models: dict) -> dict[str, dict[str, float]]:
     return flops
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--updates", type=int, default=200)
-    parser.add_argument("--actions", type=int, default=500)
-    parser.add_argument("--learn-steps", type=int, default=0, help="also time learn(n) per environment step (0: not)")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--flops", action="store_true", help="count floating-point operations instead of timing")
-    parser.add_argument("--configs", nargs="*", default=list(CONFIGS))
-    parser.add_argument("--out", default=None)
-    args = parser.parse_args()
-    th.set_num_threads(args.threads)
-    models = {name: make(name) for name in args.configs}
-    if args.flops:
-        flops = print_flops(models)
-        if args.out:
-            with open(args.out, "w") as f:
-                json.dump({"args": vars(args), "flops": flops}, f, indent=2)
-        return
+def print_times(models: dict, args: argparse.Namespace) -> dict[str, dict]:
+    """Interleaved timings of every configuration, round after round; medians and medians of the ratio to SAC."""
     timers = {
         "update": (time_updates, args.updates),
         "action": (time_actions, args.actions),
@@ -124,9 +114,26 @@ def main() -> None:
             summary[name][f"{kind}_ratio"] = statistics.median(times / np.array(results["SAC"][f"{kind}_s"]))
         s = summary[name]
         print(f"{name:40s}" + "".join(f" {s[f'{kind}_ms']:10.3f} {s[f'{kind}_ratio']:7.2f}" for kind in timers))
+    return {"summary": summary, "raw": results}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--updates", type=int, default=200)
+    parser.add_argument("--actions", type=int, default=500)
+    parser.add_argument("--learn-steps", type=int, default=0, help="also time learn(n) per environment step (0: not)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--flops", action="store_true", help="count floating-point operations instead of timing")
+    parser.add_argument("--configs", nargs="*", default=list(CONFIGS))
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    models = {name: make(name) for name in args.configs}
+    payload = {"flops": print_flops(models)} if args.flops else print_times(models, args)
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"args": vars(args), "summary": summary, "raw": results}, f, indent=2)
+            json.dump({"args": vars(args), **payload}, f, indent=2)
 
 
 if __name__ == "__main__":
