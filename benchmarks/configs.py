@@ -128,6 +128,13 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
         DiffusionQL,
         {"action_gradient_steps": 1, "action_lr": 0.06, "target_diffusion_steps": 2},
     ),
+    # The critic target's a' from the refined action the buffer holds for s' (no denoiser pass), alone and with the
+    # single refinement step.
+    "DiffusionQL replay target": (DiffusionQL, {"target_action_source": "replay"}),
+    "DiffusionQL K=1 lr=0.06 replay target": (
+        DiffusionQL,
+        {"action_gradient_steps": 1, "action_lr": 0.06, "target_action_source": "replay"},
+    ),
     "DiffusionQL cosine": (DiffusionQL, {"beta_schedule": "cosine"}),
     "DiffusionQL Mish": (DiffusionQL, {"policy_kwargs": {"activation_fn": th.nn.Mish}}),
     # DIPO's published settings (arXiv 2305.13122, its released agent): T 100 cosine, K 20, Mish 3 x 256,

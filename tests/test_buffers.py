@@ -175,3 +175,58 @@ def test_wrap_around_keeps_rows_not_overwritten(buffer_class):
     np.testing.assert_array_equal(buffer.refined_actions[:3], buffer.actions[:3])
     np.testing.assert_array_equal(buffer.refined_actions[3:, 1], np.full((4, 2), 0.25, dtype=np.float32))
     np.testing.assert_array_equal(buffer.refined_actions[3:, [0, 2]], buffer.actions[3:, [0, 2]])
+
+
+def fill_episodes(buffer, n_transitions, seed=0):
+    """
+    Add transitions of continuing episodes (each row observes the previous row's next observation unless an episode
+    ended there: terminated, or truncated with SB3's done flag and ``TimeLimit.truncated``), and return the insertion
+    step of every row, -1 where never written.
+    """
+    rng = np.random.default_rng(seed)
+    written = np.full((buffer.buffer_size, N_ENVS), -1)
+    obs = rng.normal(size=(N_ENVS, 4)).astype(np.float32)
+    for step in range(n_transitions):
+        next_obs = rng.normal(size=(N_ENVS, 4)).astype(np.float32)
+        truncated = rng.random(N_ENVS) < 0.05
+        done = (rng.random(N_ENVS) < 0.1) | truncated
+        infos = [{"TimeLimit.truncated": bool(flag)} for flag in truncated]
+        written[buffer.pos] = step
+        buffer.add(obs, next_obs, rng.uniform(-1, 1, size=(N_ENVS, 2)).astype(np.float32), np.zeros(N_ENVS), done, infos)
+        reset = rng.normal(size=(N_ENVS, 4)).astype(np.float32)
+        obs = np.where(done[:, None], reset, next_obs)
+    return written
+
+
+@pytest.mark.parametrize("buffer_class", BUFFER_LIST)
+@pytest.mark.parametrize("n_transitions", [60, 170])  # the buffer holds 100 rows: 170 wraps it
+def test_next_refined_actions_are_those_of_the_row_that_observed_s_prime(buffer_class, n_transitions):
+    buffer = make_buffer(buffer_class)
+    written = fill_episodes(buffer, n_transitions)
+    buffer.refined_actions[:] = np.random.default_rng(1).uniform(-1, 1, size=buffer.refined_actions.shape)
+    n_steps = getattr(buffer, "n_steps", 1)
+    samples = buffer.sample(512)
+    actions, found = buffer.next_refined_actions(samples)
+    rows, envs = samples.batch_indices, samples.env_indices
+    next_rows = (rows + n_steps) % buffer.buffer_size
+    # Found: the row n steps on was written n steps after the sampled one, within the episode, and observed s'.
+    expected = written[next_rows, envs] == written[rows, envs] + n_steps
+    window = (rows[:, None] + np.arange(n_steps)) % buffer.buffer_size
+    expected &= ~buffer.dones[window, envs[:, None]].astype(bool).any(axis=1)
+    np.testing.assert_array_equal(found, expected)
+    assert 0 < found.mean() < 1
+    np.testing.assert_array_equal(actions[found], buffer.refined_actions[next_rows, envs][found])
+    np.testing.assert_array_equal(buffer.observations[next_rows, envs][found], samples.next_observations.numpy()[found])
+    # Not found: the episode ended within the window, or the row n steps on is not (or no longer) the next one.
+    ended = samples.dones.numpy().ravel().astype(bool)
+    assert not found[ended].any()
+
+
+def test_next_refined_actions_skip_rows_that_may_not_be_written_back():
+    buffer = make_buffer(DiffusionReplayBuffer)
+    fill_episodes(buffer, 60)
+    samples = buffer.sample(64)
+    _, found = buffer.next_refined_actions(samples)
+    writable = np.arange(64) % 2 == 0
+    _, found_writable = buffer.next_refined_actions(samples._replace(writable=writable))
+    np.testing.assert_array_equal(found_writable, found & writable)

@@ -29,6 +29,11 @@ from sb3_difffp.envs import TWO_PEAK_LAYOUTS, TwoPeakBandit
         (dict(refinement_radius="0.25"), r"refinement_radius must be None \(no limit\) or a number > 0"),
         (dict(target_diffusion_steps=0), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
         (dict(target_diffusion_steps=1.5), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
+        (dict(target_action_source="buffer"), r"Unknown target_action_source 'buffer': choose one of 'actor', 'replay'"),
+        (
+            dict(target_action_source="replay", policy_improvement="q_loss"),
+            r"target_action_source='replay' needs policy_improvement='action_gradient'",
+        ),
     ],
 )
 def test_bad_arguments(kwargs, match):
@@ -223,3 +228,40 @@ def test_critic_target_chain(target_diffusion_steps, monkeypatch):
     actions = model._target_actions(th.zeros(4, 3))
     assert actions.shape == (4, 1) and actions.abs().max() <= 1
     assert len(passes) == (model.n_diffusion_steps if target_diffusion_steps is None else target_diffusion_steps)
+
+
+@pytest.mark.parametrize("n_steps", [1, 3])
+def test_replay_target_takes_the_stored_refined_action_of_s_prime(n_steps, monkeypatch):
+    model = collect(True, target_action_source="replay", n_steps=n_steps)
+    buffer = model.replay_buffer
+    buffer.refined_actions[:] = np.random.default_rng(0).uniform(-1, 1, size=buffer.refined_actions.shape)
+    samples = buffer.sample(256)
+    stored, found = buffer.next_refined_actions(samples)
+    assert 0 < found.mean() < 1  # Pendulum's 200-step episodes: the rows whose window reaches an episode's end
+    chain_rows = []
+    target_actions = model._target_actions
+    monkeypatch.setattr(model, "_target_actions", lambda obs: chain_rows.append(len(obs)) or target_actions(obs))
+    with th.no_grad():
+        actions = model._critic_target_actions(samples).numpy()
+    np.testing.assert_array_equal(actions[found], stored[found])
+    # Only the rows without a stored action went through the actor's chain, in one call.
+    assert chain_rows == [int((~found).sum())]
+    assert np.abs(actions[~found]).max() <= 1
+
+
+def test_replay_target_learns_saves_and_loads(tmp_path):
+    def run():
+        model = DiffusionQL(
+            "MlpPolicy", "Pendulum-v1", target_action_source="replay", learning_starts=50, policy_kwargs=SMALL, seed=3
+        )
+        return model.learn(150)
+
+    first, second = run(), run()
+    for a, b in zip(first.policy.parameters(), second.policy.parameters(), strict=True):
+        assert th.equal(a, b)  # same seed, same result
+    first.save(tmp_path / "model.zip")
+    loaded = DiffusionQL.load(tmp_path / "model.zip")
+    assert loaded.target_action_source == "replay"
+    observations = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    expected = first.predict(observations, deterministic=True)[0]
+    np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], expected)

@@ -101,6 +101,34 @@ class RefinedActionsMixin:
         """
         self.refined_actions[batch_indices, env_indices] = actions
 
+    def next_refined_actions(self, samples: DiffusionReplayBufferSamples) -> tuple[np.ndarray, np.ndarray]:
+        """
+        The refined actions stored for the observations the sampled transitions lead to, and where there is one.
+
+        A transition of row ``i`` (env ``j``) leads to ``next_observations``, which row ``i + n`` of the same env
+        observed, ``n`` the buffer's ``n_steps`` (1 but for an n-step buffer): that row's refined action is the action
+        the policy is being fitted to at ``s'``. There is none where the episode ended within the ``n`` rows (a
+        terminal or a truncated ``s'``, never stepped from), where row ``i + n`` is not yet written (or, in a full
+        buffer, already overwritten), or where the sample is a relabelled HER row (its goal is not the one the next row
+        was refined for).
+
+        :return: ``(actions, found)``: the refined actions, of shape (batch, action_dim), and a boolean mask of the rows
+            that have one (``actions`` is arbitrary elsewhere)
+        """
+        n_steps = int(getattr(self, "n_steps", 1))
+        size = self.buffer_size  # type: ignore[attr-defined]
+        batch_indices, env_indices = samples.batch_indices, samples.env_indices
+        # Rows written after row i, oldest first: i + 1, ..., pos - 1 (modulo the size); row pos is the oldest of a full
+        # buffer, or not yet written.
+        newer = (self.pos - batch_indices - 1) % size
+        found = n_steps <= newer
+        steps = (batch_indices[:, None] + np.arange(n_steps)[None, :]) % size
+        found &= ~self.dones[steps, env_indices[:, None]].astype(bool).any(axis=1)  # type: ignore[attr-defined]
+        if samples.writable is not None:
+            found &= samples.writable
+        next_rows = (batch_indices + n_steps) % size
+        return self.refined_actions[next_rows, env_indices], found
+
     def write_back(self, samples: DiffusionReplayBufferSamples, actions: np.ndarray) -> None:
         """Write the refined ``actions`` of a batch back into the store, for the rows ``samples.writable`` allows."""
         if samples.writable is None:

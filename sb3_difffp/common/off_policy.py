@@ -51,11 +51,12 @@ SCHEDULE_KEYS = ("n_diffusion_steps", "beta_schedule")
 """The algorithm's arguments that its policy is built with (the actor's noise schedule)."""
 
 
-def _batch_rows(observations: th.Tensor | dict[str, th.Tensor], count: int) -> th.Tensor | dict[str, th.Tensor]:
-    """The first ``count`` rows of a batch of observations (a tensor, or a dict of tensors)."""
+def _batch_rows(observations: th.Tensor | dict[str, th.Tensor], rows: int | th.Tensor) -> th.Tensor | dict[str, th.Tensor]:
+    """Rows of a batch of observations (a tensor, or a dict of tensors): the first ``rows``, or those an index selects."""
+    index = slice(rows) if isinstance(rows, int) else rows
     if isinstance(observations, dict):
-        return {key: value[:count] for key, value in observations.items()}
-    return observations[:count]
+        return {key: value[index] for key, value in observations.items()}
+    return observations[index]
 
 
 class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
@@ -330,12 +331,16 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         """The actions ``a'`` of the critic target, sampled from the EMA target actor (called without grad)."""
         return self.actor_target.sample(next_observations)
 
+    def _critic_target_actions(self, replay_data: DiffusionReplayBufferSamples) -> th.Tensor:
+        """The actions ``a'`` of the batch's critic target (called without grad): :meth:`_target_actions` of ``s'``."""
+        return self._target_actions(replay_data.next_observations)
+
     def _train_critic(self, replay_data: DiffusionReplayBufferSamples, logs: dict[str, list[float]]) -> None:
         """One step on ``sum_j (Q_j(s, a) - y)^2``, ``y = r + gamma (1 - d) min_j Q'_j(s', a')``, ``a`` the action taken."""
         # n-step buffers give gamma ** (steps actually taken) per row
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
         with th.no_grad():
-            next_actions = self._target_actions(replay_data.next_observations)
+            next_actions = self._critic_target_actions(replay_data)
             next_q = self.critic_target.min_forward(replay_data.next_observations, next_actions)
             target_q = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q
         current_q = self.critic(replay_data.observations, replay_data.actions)

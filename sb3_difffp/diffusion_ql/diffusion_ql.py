@@ -8,13 +8,14 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, _batch_rows
 from sb3_difffp.common.validation import is_count, is_number
 from sb3_difffp.diffusion_ql.policies import CnnPolicy, DiffusionQLPolicy, MlpPolicy, MultiInputPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
 
 POLICY_IMPROVEMENTS = ("action_gradient", "q_loss")
+TARGET_ACTION_SOURCES = ("actor", "replay")
 
 
 class DiffusionQL(DiffusionOffPolicyAlgorithm):
@@ -23,7 +24,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
 
     A DDPM actor over actions in [-1, 1], twin critics with Polyak targets whose target
     ``y = r + gamma (1 - done) min_j Q'_j(s', a')`` uses ``a'`` sampled from the EMA target actor (its full chain, or a
-    short DDIM chain with ``target_diffusion_steps``), and one of two policy improvements:
+    short DDIM chain with ``target_diffusion_steps``; or, with ``target_action_source="replay"``, the refined action the
+    buffer holds for ``s'``), and one of two policy improvements:
 
     - ``"action_gradient"`` (DIPO, Yang et al. 2023, arXiv 2305.13122, the improvement DiffFP uses): the
       batch's refined actions take ``action_gradient_steps`` Adam steps up ``min_j Q_j(s, a)``, with the
@@ -103,6 +105,12 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         arXiv 2010.02502, §4.2; k = 2: the coarsest step, then the finest) from a Gaussian start. The full chain is the
         largest part of an update's cost; k = 2 is faster, but its returns are not yet shown to match
         (benchmarks/studies/1_learners.md, "Speed again")
+    :param target_action_source: where the critic target's ``a'`` comes from: ``"actor"`` (the default), the EMA actor's
+        chain as ``target_diffusion_steps`` says; ``"replay"``, the refined action that the replay buffer holds for
+        ``s'`` (the row that observed it: the action the actor is being fitted to there), which costs no denoiser pass.
+        Rows without one (the last row of an episode, the newest row, HER's relabelled rows) take the actor's chain.
+        Needs ``policy_improvement="action_gradient"``: without refinement the store holds the actions taken, and the
+        target would be the behaviour policy's
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
         number for a constant noise (0 disables it: DIPO's behaviour)
@@ -157,6 +165,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         persistence_starts: int = 1000,
         eta: float = 1.0,
         target_diffusion_steps: int | None = None,
+        target_action_source: str = "actor",
         exploration_noise_std: float | tuple[float, float] = (0.6, 0.1),
         exploration_decay_steps: int = 5000,
         max_grad_norm: float | None = None,
@@ -190,6 +199,14 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         if target_diffusion_steps is not None and not (is_count(target_diffusion_steps) and target_diffusion_steps >= 1):
             raise ValueError(
                 f"target_diffusion_steps must be None (the full chain) or an integer >= 1, got {target_diffusion_steps!r}."
+            )
+        if target_action_source not in TARGET_ACTION_SOURCES:
+            allowed = ", ".join(map(repr, TARGET_ACTION_SOURCES))
+            raise ValueError(f"Unknown target_action_source {target_action_source!r}: choose one of {allowed}.")
+        if target_action_source == "replay" and policy_improvement != "action_gradient":
+            raise ValueError(
+                "target_action_source='replay' needs policy_improvement='action_gradient': with "
+                f"{policy_improvement!r} the buffer's refined store holds the actions taken, not the policy's."
             )
 
         super().__init__(
@@ -231,6 +248,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         self.persistence_starts = int(persistence_starts)
         self.eta = eta
         self.target_diffusion_steps = None if target_diffusion_steps is None else int(target_diffusion_steps)
+        self.target_action_source = target_action_source
 
         if _init_setup_model:
             self._setup_model()
@@ -302,6 +320,18 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         if self.target_diffusion_steps is None:
             return super()._target_actions(next_observations)
         return self.actor_target.sample(next_observations, ddim=True, ddim_steps=self.target_diffusion_steps)
+
+    def _critic_target_actions(self, replay_data: DiffusionReplayBufferSamples) -> th.Tensor:
+        if self.target_action_source == "actor":
+            return super()._critic_target_actions(replay_data)
+        stored, found = self.replay_buffer.next_refined_actions(replay_data)  # type: ignore[union-attr]
+        next_actions = self.replay_buffer.to_torch(stored)  # type: ignore[union-attr]
+        missing = np.flatnonzero(~found)
+        if missing.size:
+            # Only the rows without a stored action pay for the chain (on Pendulum one row in 200).
+            rows = th.as_tensor(missing, device=self.device)
+            next_actions[rows] = self._target_actions(_batch_rows(replay_data.next_observations, rows))
+        return next_actions
 
     def _q_loss(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Diffusion-QL's actor loss: DDPM loss + eta * (-Q_1(s, a_new) / mean|Q_2(s, a_new)|), a_new through the chain."""
