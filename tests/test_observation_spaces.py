@@ -174,6 +174,24 @@ def test_her_virtual_rows_do_not_write_back():
     assert np.array_equal(buffer.refined_actions[untouched], before[untouched])
 
 
+def test_her_replay_target_uses_real_rows_of_the_same_episode_only():
+    from sb3_difffp import DiffusionQL
+
+    model = her_model(DiffusionQL, target_action_source="replay", learning_starts=1000)
+    model.learn(60)
+    buffer = model.replay_buffer
+    samples = buffer.sample(64)
+    actions, found = buffer.next_refined_actions(samples)
+    assert found.any() and not found[~samples.writable].any()  # a relabelled row's goal is not its next row's
+    rows, envs = samples.batch_indices[found], samples.env_indices[found]
+    # The row that follows observed the sample's s' (the unnormalised observation of the real, stored goal).
+    for key in ("observation", "achieved_goal", "desired_goal"):
+        np.testing.assert_array_equal(buffer.observations[key][rows + 1, envs], buffer.next_observations[key][rows, envs])
+    np.testing.assert_array_equal(actions[found], buffer.refined_actions[rows + 1, envs])
+    model.learning_starts = 0
+    model.learn(40, reset_num_timesteps=False)  # and trains with it
+
+
 def test_her_training_writes_back_real_rows_only(monkeypatch):
     from sb3_difffp import DiffusionQL
 
