@@ -51,7 +51,7 @@ SCHEDULE_KEYS = ("n_diffusion_steps", "beta_schedule")
 """The algorithm's arguments that its policy is built with (the actor's noise schedule)."""
 
 
-def _batch_rows(observations: th.Tensor | dict[str, th.Tensor], rows: int | th.Tensor) -> th.Tensor | dict[str, th.Tensor]:
+def batch_rows(observations: th.Tensor | dict[str, th.Tensor], rows: int | th.Tensor) -> th.Tensor | dict[str, th.Tensor]:
     """Rows of a batch of observations (a tensor, or a dict of tensors): the first ``rows``, or those an index selects."""
     index = slice(rows) if isinstance(rows, int) else rows
     if isinstance(observations, dict):
@@ -299,7 +299,7 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
                 logs["actor_loss"].append(actor_loss.item())
                 self._update_targets()
             if self._n_updates % SPREAD_EVERY == 0:
-                self._policy_spread = self.policy_spread(_batch_rows(replay_data.observations, SPREAD_STATES))
+                self._policy_spread = self.policy_spread(batch_rows(replay_data.observations, SPREAD_STATES))
             self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/policy_spread", self._policy_spread)

@@ -8,7 +8,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, _batch_rows
+from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, batch_rows
 from sb3_difffp.common.validation import is_count, is_number
 from sb3_difffp.diffusion_ql.policies import CnnPolicy, DiffusionQLPolicy, MlpPolicy, MultiInputPolicy
 
@@ -330,7 +330,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         if missing.size:
             # Only the rows without a stored action pay for the chain (on Pendulum one row in 200).
             rows = th.as_tensor(missing, device=self.device)
-            next_actions[rows] = self._target_actions(_batch_rows(replay_data.next_observations, rows))
+            next_actions[rows] = self._target_actions(batch_rows(replay_data.next_observations, rows))
         return next_actions
 
     def _q_loss(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
