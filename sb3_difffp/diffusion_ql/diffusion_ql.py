@@ -328,7 +328,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         next_actions = self.replay_buffer.to_torch(stored)  # type: ignore[union-attr]
         missing = np.flatnonzero(~found)
         if missing.size:
-            # Only the rows without a stored action pay for the chain (on Pendulum one row in 200).
+            # Only the rows without a stored action pay for the chain (on Pendulum about one row in 150 of a batch).
             rows = th.as_tensor(missing, device=self.device)
             next_actions[rows] = self._target_actions(batch_rows(replay_data.next_observations, rows))
         return next_actions
