@@ -349,7 +349,9 @@ def test_warm_start_starts_from_the_previous_weights(tmp_path, algo):
 def test_warm_start_with_a_diffusion_learner_warns(tmp_path):
     import warnings
 
-    with pytest.warns(UserWarning, match=r"warm_start=True with DiffusionQL best responses: .*no better than fresh ones"):
+    # The warning names the user guide's section, which an installed package's users can read.
+    expected = r"warm_start=True with DiffusionQL best responses: .*no better than fresh ones.*guide, 'Warm starts'"
+    with pytest.warns(UserWarning, match=expected):
         make_fp(tmp_path / "dql", algo=DiffusionQL, algo_kwargs=tiny_kwargs(), warm_start=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error")

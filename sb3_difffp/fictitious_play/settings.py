@@ -221,8 +221,8 @@ def warn_warm_start(algos: Iterable[type[BaseAlgorithm]], warm_start: bool) -> N
     if warm_start and diffusion:
         warnings.warn(
             f"warm_start=True with {', '.join(diffusion)} best responses: warm-started diffusion best responses "
-            "were measured no better than fresh ones, and unstable: see benchmarks/studies/3_one_shot_games.md, "
-            "'Update orders and warm starts'.",
+            "were measured no better than fresh ones, and unstable (the documentation: the fictitious-play guide, "
+            "'Warm starts', and the one-shot games' study it links).",
             UserWarning,
             stacklevel=3,
         )
