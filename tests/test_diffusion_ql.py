@@ -249,6 +249,30 @@ def test_replay_target_takes_the_stored_refined_action_of_s_prime(n_steps, monke
     assert np.abs(actions[~found]).max() <= 1
 
 
+def test_replay_target_skips_the_chain_for_terminal_rows(monkeypatch):
+    model = collect(True, target_action_source="replay", target_diffusion_steps=1, n_steps=3)
+    buffer = model.replay_buffer
+    samples = buffer.sample(256)
+    stored, found = buffer.next_refined_actions(samples)
+    # Pendulum only truncates (3-step windows: three rows end at its episode's end): mark half of the rows without a
+    # stored action as terminal, whose target is r alone.
+    missing = np.flatnonzero(~found)
+    assert missing.size >= 2
+    dones = samples.dones.clone()
+    dones[th.as_tensor(missing[::2])] = 1.0
+    samples = samples._replace(dones=dones)
+    chain_rows, passes = [], []
+    target_actions = model._target_actions
+    monkeypatch.setattr(model, "_target_actions", lambda obs: chain_rows.append(len(obs)) or target_actions(obs))
+    denoise = model.actor_target.denoiser.denoise
+    monkeypatch.setattr(model.actor_target.denoiser, "denoise", lambda *args: passes.append(1) or denoise(*args))
+    with th.no_grad():
+        actions = model._critic_target_actions(samples).numpy()
+    assert chain_rows == [len(missing[1::2])] and passes == [1]  # the truncated rows only, by a 1-pass chain
+    np.testing.assert_array_equal(actions[missing[::2]], stored[missing[::2]])
+    np.testing.assert_array_equal(actions[found], stored[found])
+
+
 def test_replay_target_learns_saves_and_loads(tmp_path):
     def run():
         model = DiffusionQL(

@@ -108,7 +108,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param target_action_source: where the critic target's ``a'`` comes from: ``"actor"`` (the default), the EMA actor's
         chain as ``target_diffusion_steps`` says; ``"replay"``, the refined action that the replay buffer holds for
         ``s'`` (the row that observed it: the action the actor is being fitted to there), which costs no denoiser pass.
-        Rows without one (the last row of an episode, the newest row, HER's relabelled rows) take the actor's chain.
+        Rows without one (an episode's truncated last row, the newest row, HER's relabelled rows) take the actor's chain
+        (of ``target_diffusion_steps`` passes if set); a terminal row needs none.
         Needs ``policy_improvement="action_gradient"``: without refinement the store holds the actions taken, and the
         target would be the behaviour policy's
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
@@ -326,9 +327,13 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             return super()._critic_target_actions(replay_data)
         stored, found = self.replay_buffer.next_refined_actions(replay_data)  # type: ignore[union-attr]
         next_actions = self.replay_buffer.to_torch(stored)  # type: ignore[union-attr]
-        missing = np.flatnonzero(~found)
+        # A row that ends its episode by termination needs no a' (its target is r), whatever is stored for it; the rows
+        # left without a stored action pay for the chain: an episode's truncated end, the newest row, HER's relabelled
+        # rows (on Pendulum about one row in 150 of a batch). One call however few they are: with small networks a
+        # chain costs about the same on 3 rows as on 256, so `target_diffusion_steps` shortens it for them.
+        terminal = replay_data.dones.flatten().cpu().numpy() > 0
+        missing = np.flatnonzero(~found & ~terminal)
         if missing.size:
-            # Only the rows without a stored action pay for the chain (on Pendulum about one row in 150 of a batch).
             rows = th.as_tensor(missing, device=self.device)
             next_actions[rows] = self._target_actions(batch_rows(replay_data.next_observations, rows))
         return next_actions
