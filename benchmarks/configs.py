@@ -135,6 +135,11 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
         DiffusionQL,
         {"action_gradient_steps": 1, "action_lr": 0.06, "target_action_source": "replay"},
     ),
+    # and the rows the buffer holds no a' for (truncated episode ends, the newest row) through a 1-pass DDIM chain
+    "DiffusionQL K=1 lr=0.06 replay target 1-pass rest": (
+        DiffusionQL,
+        {"action_gradient_steps": 1, "action_lr": 0.06, "target_action_source": "replay", "target_diffusion_steps": 1},
+    ),
     "DiffusionQL cosine": (DiffusionQL, {"beta_schedule": "cosine"}),
     "DiffusionQL Mish": (DiffusionQL, {"policy_kwargs": {"activation_fn": th.nn.Mish}}),
     # DIPO's published settings (arXiv 2305.13122, its released agent): T 100 cosine, K 20, Mish 3 x 256,
