@@ -7,7 +7,7 @@ seconds.
 
     OMP_NUM_THREADS=1 python benchmarks/fp_speed.py --configs zoo_configs/fp/table1/sac.yml \
         zoo_configs/fp/table1/diffusion_ql.yml zoo_configs/fp/table1_fast/diffusion_ql.yml \
-        --iterations 3 --br-timesteps 2500 --rounds 2 --out benchmarks/results/table1_speed.json
+        --iterations 3 --br-timesteps 2500 --rounds 2 --out benchmarks/results/table1_speed/fp_speed.json
 
 The first config is the reference. Shortening keeps an iteration's work per step (the best responses' updates and
 actions, the opponent's inference) but not the share of the payoff table's evaluation games, which grows with the
@@ -15,7 +15,6 @@ number of members: a full seed's ratio can differ a little.
 """
 
 import argparse
-import dataclasses
 import json
 import platform
 import statistics
@@ -24,14 +23,13 @@ import time
 from datetime import date
 from pathlib import Path
 
+from profile_fp import shortened_run
+
 
 def time_seed(config_path: str, iterations: int, br_timesteps: int, seed: int) -> float:
     """Seconds of ``learn`` of one shortened seed of the config, in a fresh temporary run folder."""
-    from sb3_difffp.experiments.config import fictitious_play, load_config
-
-    config = dataclasses.replace(load_config(config_path), n_iterations=iterations, br_timesteps=br_timesteps)
     with tempfile.TemporaryDirectory() as folder:
-        fp = fictitious_play(config, Path(folder) / "run", seed)
+        fp = shortened_run(config_path, iterations, br_timesteps, Path(folder) / "run", seed)
         start = time.perf_counter()
         fp.learn()
         return time.perf_counter() - start

@@ -53,6 +53,14 @@ def breakdown(stats_file: str) -> list[dict]:
     return rows
 
 
+def shortened_run(config_path: str, iterations: int, br_timesteps: int, folder: Path, seed: int):
+    """The config's fictitious play for one seed, shortened to ``iterations`` of ``br_timesteps`` steps, in ``folder``."""
+    from sb3_difffp.experiments.config import fictitious_play, load_config
+
+    config = dataclasses.replace(load_config(config_path), n_iterations=iterations, br_timesteps=br_timesteps)
+    return fictitious_play(config, folder, seed)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("config", nargs="?")
@@ -67,13 +75,10 @@ def main() -> None:
             parser.error("give a config, or --stats FILE")
         import torch
 
-        from sb3_difffp.experiments.config import fictitious_play, load_config
-
         torch.set_num_threads(1)
         out = Path(args.out or tempfile.mkdtemp())
         out.mkdir(parents=True, exist_ok=True)
-        config = dataclasses.replace(load_config(args.config), n_iterations=args.iterations, br_timesteps=args.br_timesteps)
-        fp = fictitious_play(config, out / "run", args.seed)
+        fp = shortened_run(args.config, args.iterations, args.br_timesteps, out / "run", args.seed)
         profiler = cProfile.Profile()
         profiler.runcall(fp.learn)
         args.stats = str(out / "run.prof")

@@ -1,8 +1,9 @@
 # Table 1's DiffusionQL config (zoo_configs/fp/table1/diffusion_ql.yml) with the learner's cheapest step that keeps
 # Pendulum's returns (benchmarks/studies/1_learners.md, "The critic target from the replay buffer"): one refinement
 # step at twice the rate and the critic target's action read from the replay buffer, 0.96x SAC's wall per step on
-# Pendulum. Everything else as Table 1: 8 iterations of 10k steps per best response, nash over pure members,
-# alternating updates, 2 x 64 networks.
+# Pendulum. In a Table 1 seed it saves less, 0.79-0.87 of the default's time (benchmarks/studies/1_learners.md, "A Table 1
+# seed at the cheapest step"). Everything else as Table 1: 8 iterations of 10k steps per best response, nash over pure
+# members, alternating updates, 2 x 64 networks.
 #
 #   OMP_NUM_THREADS=1 python benchmarks/fp_study.py run --configs zoo_configs/fp/table1_fast/diffusion_ql.yml \
 #       --seeds 0 --workers 1 --out benchmarks/logs/table1_fast
