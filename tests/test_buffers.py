@@ -14,23 +14,24 @@ BUFFER_LIST = [DiffusionReplayBuffer, DiffusionNStepReplayBuffer]
 PARENT = {DiffusionReplayBuffer: ReplayBuffer, DiffusionNStepReplayBuffer: NStepReplayBuffer}
 
 
-def make_buffer(buffer_class, buffer_size=100, **kwargs):
-    """A buffer of ``buffer_size`` rows of N_ENVS transitions (SB3 divides its size argument by n_envs)."""
+def make_buffer(buffer_class, buffer_size=100, n_envs=N_ENVS, **kwargs):
+    """A buffer of ``buffer_size`` rows of ``n_envs`` transitions (SB3 divides its size argument by n_envs)."""
     if issubclass(buffer_class, NStepReplayBuffer):
         kwargs = {"n_steps": 3, "gamma": 0.9, **kwargs}
-    return buffer_class(buffer_size * N_ENVS, OBSERVATION_SPACE, ACTION_SPACE, device="cpu", n_envs=N_ENVS, **kwargs)
+    return buffer_class(buffer_size * n_envs, OBSERVATION_SPACE, ACTION_SPACE, device="cpu", n_envs=n_envs, **kwargs)
 
 
 def fill(buffer, n_transitions, seed=0):
     """Add random transitions (with some episode ends) from a private RNG, leaving the global one alone."""
     rng = np.random.default_rng(seed)
+    n_envs = buffer.n_envs
     for _ in range(n_transitions):
-        obs = rng.normal(size=(N_ENVS, 4)).astype(np.float32)
-        next_obs = rng.normal(size=(N_ENVS, 4)).astype(np.float32)
-        action = rng.uniform(-1, 1, size=(N_ENVS, 2)).astype(np.float32)
-        reward = rng.normal(size=N_ENVS).astype(np.float32)
-        done = rng.random(N_ENVS) < 0.2
-        infos = [{"TimeLimit.truncated": bool(rng.random() < 0.1)} for _ in range(N_ENVS)]
+        obs = rng.normal(size=(n_envs, 4)).astype(np.float32)
+        next_obs = rng.normal(size=(n_envs, 4)).astype(np.float32)
+        action = rng.uniform(-1, 1, size=(n_envs, 2)).astype(np.float32)
+        reward = rng.normal(size=n_envs).astype(np.float32)
+        done = rng.random(n_envs) < 0.2
+        infos = [{"TimeLimit.truncated": bool(rng.random() < 0.1)} for _ in range(n_envs)]
         buffer.add(obs, next_obs, action, reward, done, infos)
 
 
@@ -79,9 +80,10 @@ def test_set_refined_actions(buffer_class):
 
 @pytest.mark.parametrize("buffer_class", BUFFER_LIST)
 @pytest.mark.parametrize("buffer_size", [100, 16])
-def test_same_samples_as_sb3(buffer_class, buffer_size):
-    ours = make_buffer(buffer_class, buffer_size)
-    theirs = make_buffer(PARENT[buffer_class], buffer_size)
+@pytest.mark.parametrize("n_envs", [1, N_ENVS])
+def test_same_samples_as_sb3(buffer_class, buffer_size, n_envs):
+    ours = make_buffer(buffer_class, buffer_size, n_envs)
+    theirs = make_buffer(PARENT[buffer_class], buffer_size, n_envs)
     fill(ours, 40)
     fill(theirs, 40)
     for seed in range(3):
@@ -99,6 +101,10 @@ def test_same_samples_as_sb3(buffer_class, buffer_size):
                 assert th.equal(our_value, their_value), field
         # The global RNG is left exactly where SB3's buffer leaves it.
         assert our_next_draw == their_next_draw
+        # The rows carried are the rows sampled (with one env, every row's env index is 0).
+        rows = our_samples.batch_indices, our_samples.env_indices
+        np.testing.assert_array_equal(our_samples.actions.numpy(), ours.actions[rows])
+        assert n_envs > 1 or not our_samples.env_indices.any()
 
 
 def test_same_samples_as_sb3_memory_efficient():

@@ -110,6 +110,36 @@ def test_denoiser_split_first_layer(net_arch):
     th.testing.assert_close(denoiser(x, t, features), naive, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("net_arch", [[], [16], [16, 8]])
+def test_chain_functions_compute_what_the_modules_compute_to_the_bit(net_arch):
+    # The chain looks its weights up once and calls the layers as functions: the same numbers as the modules, and the
+    # same gradients.
+    th.manual_seed(0)
+    n_steps, action_dim = 7, 2
+    denoiser = Denoiser(action_dim=action_dim, features_dim=3, n_steps=n_steps, net_arch=net_arch, activation_fn=th.nn.Mish)
+    weight = denoiser.input_layer.weight
+    x, features = th.randn(11, action_dim, requires_grad=True), th.randn(11, 3)
+    table = th.nn.functional.linear(denoiser.time_mlp(th.arange(n_steps)), weight[:, action_dim : action_dim + 16])
+    assert th.equal(denoiser.time_table(), table)
+    condition = denoiser.condition(features)
+    expected = denoiser.body(th.nn.functional.linear(x, weight[:, :action_dim]) + table[3] + condition)
+    output = denoiser.denoise_function()(x, denoiser.time_table()[3], condition)
+    assert th.equal(output, expected) and th.equal(denoiser.denoise(x, table[3], condition), expected)
+    grads = th.autograd.grad(output.square().sum(), [x, *denoiser.parameters()], allow_unused=True, retain_graph=True)
+    expected_grads = th.autograd.grad(expected.square().sum(), [x, *denoiser.parameters()], allow_unused=True)
+    for grad, expected_grad in zip(grads, expected_grads, strict=True):
+        assert (grad is None and expected_grad is None) or th.equal(grad, expected_grad)
+
+
+def test_chain_runs_a_replaced_denoise():
+    # A subclass's or an instance's own denoise is what a chain calls (the oracle denoisers of these tests are such).
+    denoiser = Denoiser(action_dim=2, features_dim=3, n_steps=5, net_arch=[16])
+    calls = []
+    denoiser.denoise = lambda x_t, time_part, condition: calls.append(len(x_t)) or th.zeros_like(x_t)
+    ddpm_sample(denoiser, NoiseSchedule("vp", 5), th.zeros(4, 3))
+    assert calls == [4] * 5
+
+
 def test_q_sample():
     schedule = NoiseSchedule("cosine", 10)
     x0 = th.randn(6, 2)

@@ -67,6 +67,11 @@ class RefinedActionsMixin:
         # SB3 draws the env index of each row inside _get_samples, from the global NumPy RNG, as its first draw.
         # Replaying that draw from the saved state recovers exactly the indices it used, without copying its
         # (n-step) sampling code, and leaves the RNG where the parent left it: batches match SAC's for a seed.
+        # With one env every index is 0, and the replay is skipped: its four copies of the RNG's state take about
+        # 0.2 ms, 3 % of an update of 2 x 64 networks.
+        if self.n_envs == 1:
+            samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
+            return self._with_refined(samples, batch_inds, np.zeros(len(batch_inds), dtype=np.int64))
         rng_state = np.random.get_state()
         samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
         rng_after = np.random.get_state()

@@ -7,12 +7,14 @@
   their separate ``predict`` calls give.
 """
 
+from collections.abc import Callable
+
 import numpy as np
 import torch as th
 from torch import nn
 
 from sb3_difffp.common.critics import StackedLinear
-from sb3_difffp.common.diffusion import Denoiser, ddpm_sample
+from sb3_difffp.common.diffusion import Denoiser, ddpm_sample, layer_functions
 from sb3_difffp.common.policies import DiffusionPolicy
 
 
@@ -58,10 +60,22 @@ class StackedDenoiser:
         """``W_e emb(t)`` per step and member, shape (T, k, 1, hidden): row t broadcasts over a member's rows."""
         return self.times.transpose(0, 1).unsqueeze(2)
 
+    def denoise_function(self) -> Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]:
+        """:meth:`denoise` with the weights looked up once, for the T calls of one chain (as the Denoiser's)."""
+        action_weight = self.weight[:, :, : self.action_dim].transpose(1, 2)
+        layers = layer_functions(self.body)
+
+        def denoise(x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
+            hidden = th.bmm(x_t, action_weight) + time_part + condition
+            for layer in layers:
+                hidden = layer(hidden)
+            return hidden
+
+        return denoise
+
     def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
         """Each member's noise estimate of its rows: x_t (k, rows, a) -> (k, rows, a)."""
-        h = th.bmm(x_t, self.weight[:, :, : self.action_dim].transpose(1, 2)) + time_part + condition
-        return self.body(h)
+        return self.denoise_function()(x_t, time_part, condition)
 
 
 def stack_denoisers(policies: list[DiffusionPolicy]) -> StackedDenoiser | None:
