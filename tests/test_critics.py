@@ -41,3 +41,17 @@ def test_stacked_critic_trains_each_network_on_its_own_loss():
     q_first.sum().backward()
     last = stacked.q_net[-1]
     assert last.weight.grad[0].abs().sum() > 0 and last.weight.grad[1].abs().sum() == 0
+
+
+@pytest.mark.parametrize("net_arch", [(), (32, 16)])
+def test_stacked_critic_computes_what_its_modules_compute_to_the_bit(net_arch):
+    # Its layers run as functions (no module call per layer): the numbers and gradients of calling q_net.
+    stacked = make(StackedCritic, 2, net_arch)
+    obs, actions = th.randn(7, 3), th.randn(7, 2, requires_grad=True)
+    found = stacked.stacked_forward(obs, actions)
+    expected = stacked.q_net(th.cat([stacked.extract_features(obs, stacked.features_extractor), actions], dim=1))
+    assert th.equal(found, expected)
+    inputs = [actions, *stacked.parameters()]
+    grads = th.autograd.grad(found.square().sum(), inputs, retain_graph=True)
+    for grad, expected_grad in zip(grads, th.autograd.grad(expected.square().sum(), inputs), strict=True):
+        assert th.equal(grad, expected_grad)

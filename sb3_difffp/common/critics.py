@@ -14,6 +14,8 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from torch import nn
 
+from sb3_difffp.common.layers import layer_functions
+
 
 class StackedLinear(nn.Module):
     """
@@ -89,7 +91,14 @@ class StackedCritic(BaseModel):
         """Every network's ``Q_j(s, a)``, shape (n_critics, batch, 1)."""
         with th.set_grad_enabled(not self.share_features_extractor and th.is_grad_enabled()):
             features = self.extract_features(obs, self.features_extractor)
-        return self.q_net(th.cat([features, actions], dim=1))
+        return self._q_values(th.cat([features, actions], dim=1))
+
+    def _q_values(self, inputs: th.Tensor) -> th.Tensor:
+        # The layers as functions: the same numbers as calling q_net, without a module call per layer (several critic
+        # passes an update, each of a few small layers).
+        for layer in layer_functions(self.q_net):
+            inputs = layer(inputs)
+        return inputs
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         """One (batch, 1) tensor per network, as SB3's ``ContinuousCritic`` returns them."""
@@ -103,4 +112,4 @@ class StackedCritic(BaseModel):
         """The first network's ``Q_1(s, a)``, taken from the one stacked pass of all networks."""
         with th.no_grad():
             features = self.extract_features(obs, self.features_extractor)
-        return self.q_net(th.cat([features, actions], dim=1))[0]
+        return self._q_values(th.cat([features, actions], dim=1))[0]

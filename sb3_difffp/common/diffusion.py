@@ -20,10 +20,9 @@ once and runs the layers as functions (:meth:`Denoiser.denoise_function`, :func:
 numbers to the bit.
 """
 
-import functools
 import itertools
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -31,6 +30,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_difffp.common.layers import layer_functions
 from sb3_difffp.common.validation import is_int
 
 BETA_SCHEDULES = ("vp", "cosine", "linear", "geometric")
@@ -182,25 +182,6 @@ class NoiseSchedule(nn.Module):
     def sample_timesteps(self, batch_size: int, device: th.device) -> th.Tensor:
         """Uniform step indices in ``{0, ..., T - 1}``, one per row."""
         return th.randint(0, self.n_steps, (batch_size,), device=device)
-
-
-def layer_functions(modules: Iterable[nn.Module]) -> list[Callable[[th.Tensor], th.Tensor]]:
-    """
-    Each layer's computation as a function: ``F.linear`` with a linear layer's weights, the module's own ``forward``
-    otherwise. The same numbers as calling the modules, without the per-call work of ``nn.Module.__call__`` (hooks are
-    not run), which at a chain's small batches costs as much as the layers.
-    """
-    functions: list[Callable[[th.Tensor], th.Tensor]] = []
-    for module in modules:
-        if type(module) is nn.Linear:
-            functions.append(functools.partial(_linear, weight=module.weight, bias=module.bias))
-        else:
-            functions.append(module.forward)
-    return functions
-
-
-def _linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
-    return F.linear(x, weight, bias)
 
 
 class SinusoidalTimeEmbedding(nn.Module):

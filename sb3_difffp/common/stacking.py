@@ -14,7 +14,8 @@ import torch as th
 from torch import nn
 
 from sb3_difffp.common.critics import StackedLinear
-from sb3_difffp.common.diffusion import Denoiser, ddpm_sample, layer_functions
+from sb3_difffp.common.diffusion import Denoiser, ddpm_sample
+from sb3_difffp.common.layers import layer_functions
 from sb3_difffp.common.policies import DiffusionPolicy
 
 
