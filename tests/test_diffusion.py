@@ -3,13 +3,11 @@ import pytest
 import torch as th
 from conftest import PointMassOracle
 
+from sb3_difffp.common.denoiser import PREDICTIONS, Denoiser, SinusoidalTimeEmbedding
 from sb3_difffp.common.diffusion import (
     BETA_SCHEDULES,
-    PREDICTIONS,
     SAMPLE_CLIPS,
-    Denoiser,
     NoiseSchedule,
-    SinusoidalTimeEmbedding,
     ddpm_loss,
     ddpm_sample,
     make_beta_schedule,

@@ -10,15 +10,8 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
-from sb3_difffp.common.diffusion import (
-    SAMPLE_CLIPS,
-    Denoiser,
-    NoiseSchedule,
-    Prediction,
-    SampleClip,
-    ddpm_loss,
-    ddpm_sample,
-)
+from sb3_difffp.common.denoiser import Denoiser, Prediction
+from sb3_difffp.common.diffusion import SAMPLE_CLIPS, NoiseSchedule, SampleClip, ddpm_loss, ddpm_sample
 from sb3_difffp.common.observation_noise import observation_noise
 
 
@@ -63,7 +56,7 @@ class DiffusionActor(BasePolicy):
     :param deterministic_seed: key of the observation-seeded start of deterministic predictions
     :param normalize_images: whether to divide image observations by 255
     :param prediction: what the denoiser outputs, ``"epsilon"`` (the noise) or ``"v"`` (see
-        :class:`~sb3_difffp.common.diffusion.Denoiser`)
+        :class:`~sb3_difffp.common.denoiser.Denoiser`)
     :param x0_variances: None, or per step and action dimension the fitted error of the clean-action estimate, which
         widens the ancestral steps (see :func:`~sb3_difffp.common.diffusion.ddpm_sample`)
     """

@@ -20,7 +20,8 @@ from torch import nn
 
 from sb3_difffp.common.actor import DiffusionActor
 from sb3_difffp.common.critics import StackedCritic
-from sb3_difffp.common.diffusion import Prediction, SampleClip
+from sb3_difffp.common.denoiser import Prediction
+from sb3_difffp.common.diffusion import SampleClip
 from sb3_difffp.common.validation import is_int
 
 # The constructor options that decide how the policy samples: the schedule, the clipping, the step embedding and the

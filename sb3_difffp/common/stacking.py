@@ -1,6 +1,6 @@
 """Several diffusion members acting in one chain: their denoisers stacked, and their predictions run together.
 
-- :class:`StackedDenoiser`: several :class:`~sb3_difffp.common.diffusion.Denoiser` of one architecture as stacked
+- :class:`StackedDenoiser`: several :class:`~sb3_difffp.common.denoiser.Denoiser` of one architecture as stacked
   weights, which :func:`~sb3_difffp.common.diffusion.ddpm_sample` runs as it runs one denoiser;
 - :func:`stack_denoisers`, :func:`stacks_deterministic` and :func:`predict_stacked`: the members of an average
   strategy (:class:`~sb3_difffp.common.policies.DiffusionPolicy`) acting through one such chain, with the actions
@@ -14,7 +14,8 @@ import torch as th
 from torch import nn
 
 from sb3_difffp.common.critics import StackedLinear
-from sb3_difffp.common.diffusion import Denoiser, ddpm_sample
+from sb3_difffp.common.denoiser import Denoiser, bound_denoise
+from sb3_difffp.common.diffusion import ddpm_sample
 from sb3_difffp.common.layers import layer_functions
 from sb3_difffp.common.policies import DiffusionPolicy
 
@@ -24,7 +25,7 @@ class StackedDenoiser:
     Several denoisers of one architecture as stacked weights, for :func:`~sb3_difffp.common.diffusion.ddpm_sample`: a
     batch of shape (k, rows, .) is denoised member by member in one batched product per layer (``torch.bmm``), where k
     separate calls cost k times the per-call overhead that dominates these small networks. It has a
-    :class:`~sb3_difffp.common.diffusion.Denoiser`'s ``condition``, ``time_table`` and ``denoise``, with a leading
+    :class:`~sb3_difffp.common.denoiser.Denoiser`'s ``condition``, ``time_table`` and ``denoise``, with a leading
     member axis; only for acting (no gradients).
 
     :param denoisers: the members' denoisers, each with the same layer shapes, activations and prediction
@@ -64,15 +65,7 @@ class StackedDenoiser:
     def denoise_function(self) -> Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]:
         """:meth:`denoise` with the weights looked up once, for the T calls of one chain (as the Denoiser's)."""
         action_weight = self.weight[:, :, : self.action_dim].transpose(1, 2)
-        layers = layer_functions(self.body)
-
-        def denoise(x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
-            hidden = th.bmm(x_t, action_weight) + time_part + condition
-            for layer in layers:
-                hidden = layer(hidden)
-            return hidden
-
-        return denoise
+        return bound_denoise(lambda x_t: th.bmm(x_t, action_weight), layer_functions(self.body))
 
     def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
         """Each member's noise estimate of its rows: x_t (k, rows, a) -> (k, rows, a)."""
