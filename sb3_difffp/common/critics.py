@@ -14,7 +14,7 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from torch import nn
 
-from sb3_difffp.common.layers import layer_functions
+from sb3_difffp.common.layers import sequential_function
 
 
 class StackedLinear(nn.Module):
@@ -96,9 +96,7 @@ class StackedCritic(BaseModel):
     def _q_values(self, inputs: th.Tensor) -> th.Tensor:
         # The layers as functions: the same numbers as calling q_net, without a module call per layer (several critic
         # passes an update, each of a few small layers).
-        for layer in layer_functions(self.q_net):
-            inputs = layer(inputs)
-        return inputs
+        return sequential_function(self.q_net)(inputs)
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         """One (batch, 1) tensor per network, as SB3's ``ContinuousCritic`` returns them."""

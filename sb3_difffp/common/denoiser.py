@@ -9,7 +9,7 @@ Speed: the chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`) runs the den
 action, so the first layer is split: its observation and time parts do not depend on ``a_t`` and are computed once per
 chain (the time part for the T steps only); each denoising step adds only the small ``W_a a_t`` term before the hidden
 layers. The chain also looks the weights up once and calls the layers as functions (:meth:`Denoiser.denoise_function`,
-:func:`~sb3_difffp.common.layers.layer_functions`): at one row and 2 x 64 layers module calls cost more than the
+:func:`~sb3_difffp.common.layers.sequential_function`): at one row and 2 x 64 layers module calls cost more than the
 products, and a chain takes about 0.6x the time it took through them, with the same numbers to the bit.
 """
 
@@ -22,26 +22,23 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_difffp.common.layers import layer_functions
+from sb3_difffp.common.layers import sequential_function
 
 PREDICTIONS = ("epsilon", "v")
 Prediction = Literal["epsilon", "v"]
 
 
 def bound_denoise(
-    action_part: Callable[[th.Tensor], th.Tensor], layers: list[Callable[[th.Tensor], th.Tensor]]
+    action_part: Callable[[th.Tensor], th.Tensor], body: Callable[[th.Tensor], th.Tensor]
 ) -> Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]:
     """
-    A denoising pass from the first layer's precomputed parts, ``layers(action_part(a_t) + time_part + condition)``,
-    with the weights already bound (``action_part`` the first layer's ``W_a a_t``; ``layers`` from
-    :func:`~sb3_difffp.common.layers.layer_functions`): :class:`Denoiser`'s and the stacked denoisers' pass.
+    A denoising pass from the first layer's precomputed parts, ``body(action_part(a_t) + time_part + condition)``,
+    with the weights already bound (``action_part`` the first layer's ``W_a a_t``; ``body`` the hidden layers, from
+    :func:`~sb3_difffp.common.layers.sequential_function`): :class:`Denoiser`'s and the stacked denoisers' pass.
     """
 
     def denoise(x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
-        hidden = action_part(x_t) + time_part + condition
-        for layer in layers:
-            hidden = layer(hidden)
-        return hidden
+        return body(action_part(x_t) + time_part + condition)
 
     return denoise
 
@@ -128,9 +125,7 @@ class Denoiser(nn.Module):
 
     def time_table(self) -> th.Tensor:
         """The first layer's time part ``W_e emb(t)`` for every step t, shape (T, hidden): T rows, not one per sample."""
-        embedding = self.step_embedding
-        for layer in layer_functions(list(self.time_mlp)[1:]):
-            embedding = layer(embedding)
+        embedding = sequential_function(list(self.time_mlp)[1:])(self.step_embedding)
         return F.linear(embedding, self.input_layer.weight[:, self._time_slice])
 
     def denoise_function(self) -> Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]:
@@ -145,7 +140,7 @@ class Denoiser(nn.Module):
 
     def _bound_denoise(self) -> Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]:
         action_weight = self.input_layer.weight[:, : self.action_dim]
-        return bound_denoise(lambda x_t: F.linear(x_t, action_weight), layer_functions(self.body))
+        return bound_denoise(lambda x_t: F.linear(x_t, action_weight), sequential_function(self.body))
 
     def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
         """Noise estimate from the precomputed parts: ``body(W_a a_t + time_part + condition)``."""

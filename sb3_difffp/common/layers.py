@@ -12,19 +12,23 @@ from torch import nn
 from torch.nn import functional as F
 
 
-def layer_functions(modules: Iterable[nn.Module]) -> list[Callable[[th.Tensor], th.Tensor]]:
+def sequential_function(modules: Iterable[nn.Module]) -> Callable[[th.Tensor], th.Tensor]:
     """
-    Each layer's computation as a function: ``F.linear`` with a linear layer's weights, the module's own ``forward``
-    otherwise. The same numbers as calling the modules, without the per-call work of ``nn.Module.__call__`` (hooks are
-    not run), which at a chain's small batches costs as much as the layers.
+    The modules applied in order, as one function: ``F.linear`` with a linear layer's weights, the module's own
+    ``forward`` otherwise. The same numbers as calling the modules, without the per-call work of ``nn.Module.__call__``
+    (hooks are not run), which at a chain's small batches costs as much as the layers. The weights are looked up once,
+    when the function is made.
     """
-    functions: list[Callable[[th.Tensor], th.Tensor]] = []
-    for module in modules:
-        if type(module) is nn.Linear:
-            functions.append(_bound_linear(module.weight, module.bias))
-        else:
-            functions.append(module.forward)
-    return functions
+    functions = [
+        _bound_linear(module.weight, module.bias) if type(module) is nn.Linear else module.forward for module in modules
+    ]
+
+    def forward(x: th.Tensor) -> th.Tensor:
+        for function in functions:
+            x = function(x)
+        return x
+
+    return forward
 
 
 def _bound_linear(weight: th.Tensor, bias: th.Tensor | None) -> Callable[[th.Tensor], th.Tensor]:

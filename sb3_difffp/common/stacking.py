@@ -16,7 +16,7 @@ from torch import nn
 from sb3_difffp.common.critics import StackedLinear
 from sb3_difffp.common.denoiser import Denoiser, bound_denoise
 from sb3_difffp.common.diffusion import ddpm_sample
-from sb3_difffp.common.layers import layer_functions
+from sb3_difffp.common.layers import sequential_function
 from sb3_difffp.common.policies import DiffusionPolicy
 
 
@@ -65,7 +65,7 @@ class StackedDenoiser:
     def denoise_function(self) -> Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]:
         """:meth:`denoise` with the weights looked up once, for the T calls of one chain (as the Denoiser's)."""
         action_weight = self.weight[:, :, : self.action_dim].transpose(1, 2)
-        return bound_denoise(lambda x_t: th.bmm(x_t, action_weight), layer_functions(self.body))
+        return bound_denoise(lambda x_t: th.bmm(x_t, action_weight), sequential_function(self.body))
 
     def denoise(self, x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
         """Each member's noise estimate of its rows: x_t (k, rows, a) -> (k, rows, a)."""
