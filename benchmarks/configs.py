@@ -135,6 +135,12 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
         DiffusionQL,
         {"action_gradient_steps": 1, "action_lr": 0.06, "target_action_source": "replay"},
     ),
+    # and TD3's target policy smoothing (noise 0.2 clipped at 0.5) on a': a refined action chased the critics' errors
+    "DiffusionQL replay target smoothed": (DiffusionQL, {"target_action_source": "replay", "target_policy_noise": 0.2}),
+    "DiffusionQL K=1 lr=0.06 replay target smoothed": (
+        DiffusionQL,
+        {"action_gradient_steps": 1, "action_lr": 0.06, "target_action_source": "replay", "target_policy_noise": 0.2},
+    ),
     # and the rows the buffer holds no a' for (truncated episode ends, the newest row) through a 1-pass DDIM chain
     "DiffusionQL K=1 lr=0.06 replay target 1-pass rest": (
         DiffusionQL,

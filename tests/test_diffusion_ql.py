@@ -29,6 +29,8 @@ from sb3_difffp.envs import TWO_PEAK_LAYOUTS, TwoPeakBandit
         (dict(refinement_radius="0.25"), r"refinement_radius must be None \(no limit\) or a number > 0"),
         (dict(target_diffusion_steps=0), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
         (dict(target_diffusion_steps=1.5), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
+        (dict(target_policy_noise=-0.1), r"target_policy_noise must be a number >= 0 \(0: none\), got -0.1"),
+        (dict(target_noise_clip=0.0), r"target_noise_clip must be a number > 0, got 0.0"),
         (dict(target_action_source="buffer"), r"Unknown target_action_source 'buffer': choose one of 'actor', 'replay'"),
         (
             dict(target_action_source="replay", policy_improvement="q_loss"),
@@ -247,6 +249,25 @@ def test_replay_target_takes_the_stored_refined_action_of_s_prime(n_steps, monke
     # Only the rows without a stored action went through the actor's chain, in one call.
     assert chain_rows == [int((~found).sum())]
     assert np.abs(actions[~found]).max() <= 1
+
+
+@pytest.mark.parametrize("target_action_source", ["actor", "replay"])
+def test_target_policy_smoothing_adds_clipped_noise_to_a_prime(target_action_source):
+    # TD3's target policy smoothing: a' + clip(N(0, sigma), -c, c), kept in [-1, 1]; the same a' underneath.
+    noisy = collect(True, target_action_source=target_action_source, target_policy_noise=0.3, target_noise_clip=0.2)
+    plain = collect(True, target_action_source=target_action_source)
+    samples = noisy.replay_buffer.sample(256)
+    th.manual_seed(5)
+    with th.no_grad():
+        clean = plain._critic_target_actions(samples)
+    th.manual_seed(5)
+    with th.no_grad():
+        smoothed = noisy._critic_target_actions(samples)
+    moved = smoothed - clean
+    assert moved.abs().max() <= 0.2 + 1e-6 and smoothed.abs().max() <= 1
+    inside = (clean.abs() < 0.8).flatten()  # rows the clamp to [-1, 1] cannot have touched
+    assert (moved.flatten()[inside].abs() > 0).all()
+    assert 0.1 < (moved.flatten()[inside].abs() >= 0.2 - 1e-6).float().mean() < 0.8  # sigma 0.3 > c: clipped often
 
 
 def test_replay_target_skips_the_chain_for_terminal_rows(monkeypatch):

@@ -112,6 +112,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         (of ``target_diffusion_steps`` passes if set); a terminal row needs none.
         Needs ``policy_improvement="action_gradient"``: without refinement the store holds the actions taken, and the
         target would be the behaviour policy's
+    :param target_policy_noise: standard deviation of the Gaussian noise added to the critic target's ``a'`` (TD3's target
+        policy smoothing, Fujimoto et al. 2018, in the [-1, 1] scale; 0, the default: none). A stored refined action was
+        pushed up the critics, their errors included: the noise makes the target average ``Q'`` around it
+    :param target_noise_clip: the noise of ``target_policy_noise`` is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
         number for a constant noise (0 disables it: DIPO's behaviour)
@@ -167,6 +171,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         eta: float = 1.0,
         target_diffusion_steps: int | None = None,
         target_action_source: str = "actor",
+        target_policy_noise: float = 0.0,
+        target_noise_clip: float = 0.5,
         exploration_noise_std: float | tuple[float, float] = (0.6, 0.1),
         exploration_decay_steps: int = 5000,
         max_grad_norm: float | None = None,
@@ -204,6 +210,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         if target_action_source not in TARGET_ACTION_SOURCES:
             allowed = ", ".join(map(repr, TARGET_ACTION_SOURCES))
             raise ValueError(f"Unknown target_action_source {target_action_source!r}: choose one of {allowed}.")
+        if not (is_number(target_policy_noise) and target_policy_noise >= 0):
+            raise ValueError(f"target_policy_noise must be a number >= 0 (0: none), got {target_policy_noise!r}.")
+        if not (is_number(target_noise_clip) and target_noise_clip > 0):
+            raise ValueError(f"target_noise_clip must be a number > 0, got {target_noise_clip!r}.")
         if target_action_source == "replay" and policy_improvement != "action_gradient":
             raise ValueError(
                 "target_action_source='replay' needs policy_improvement='action_gradient': with "
@@ -250,6 +260,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         self.eta = eta
         self.target_diffusion_steps = None if target_diffusion_steps is None else int(target_diffusion_steps)
         self.target_action_source = target_action_source
+        self.target_policy_noise = float(target_policy_noise)
+        self.target_noise_clip = float(target_noise_clip)
 
         if _init_setup_model:
             self._setup_model()
@@ -323,6 +335,17 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         return self.actor_target.sample(next_observations, ddim=True, ddim_steps=self.target_diffusion_steps)
 
     def _critic_target_actions(self, replay_data: DiffusionReplayBufferSamples) -> th.Tensor:
+        next_actions = self._source_target_actions(replay_data)
+        if self.target_policy_noise > 0:
+            # TD3's target policy smoothing: a stored refined action was pushed up the online critics, errors included,
+            # and clipped Gaussian noise makes the target average Q' over its neighbourhood instead of its peak.
+            noise = (th.randn_like(next_actions) * self.target_policy_noise).clamp(
+                -self.target_noise_clip, self.target_noise_clip
+            )
+            next_actions = (next_actions + noise).clamp(-1.0, 1.0)
+        return next_actions
+
+    def _source_target_actions(self, replay_data: DiffusionReplayBufferSamples) -> th.Tensor:
         if self.target_action_source == "actor":
             return super()._critic_target_actions(replay_data)
         stored, found = self.replay_buffer.next_refined_actions(replay_data)  # type: ignore[union-attr]
