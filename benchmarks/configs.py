@@ -124,6 +124,10 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     # One refinement step at twice the rate: Adam's first step from a fresh state moves each coordinate by about the
     # rate times the gradient's sign, so while the sign holds this is the default's two steps for one critic pass.
     "DiffusionQL K=1 lr=0.06": (DiffusionQL, {"action_gradient_steps": 1, "action_lr": 0.06}),
+    "DiffusionQL K=1 lr=0.06 target k=1": (
+        DiffusionQL,
+        {"action_gradient_steps": 1, "action_lr": 0.06, "target_diffusion_steps": 1},
+    ),
     "DiffusionQL K=1 lr=0.06 target k=2": (
         DiffusionQL,
         {"action_gradient_steps": 1, "action_lr": 0.06, "target_diffusion_steps": 2},

@@ -114,7 +114,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         target would be the behaviour policy's
     :param target_policy_noise: standard deviation of the Gaussian noise added to the critic target's ``a'`` (TD3's target
         policy smoothing, Fujimoto et al. 2018, in the [-1, 1] scale; 0, the default: none). A stored refined action was
-        pushed up the critics, their errors included: the noise makes the target average ``Q'`` around it
+        pushed up the critics, their errors included: the noise makes the target average ``Q'`` around it (with the
+        replay target on HalfCheetah it did not bring the default's returns back: benchmarks/studies/1_learners.md)
     :param target_noise_clip: the noise of ``target_policy_noise`` is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
