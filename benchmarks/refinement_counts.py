@@ -28,7 +28,9 @@ def refinement_counts(
     persist = min(persistence_starts, (timesteps - learning_starts) // 3)
     for step in range(learning_starts, timesteps):
         rows = rng.integers(0, step, size=batch_size)
-        next_rows = np.minimum(rows + 1, step - 1)  # the newest row has no next row: it takes the chain, counted as 0
+        # The newest row has no next row (the learner gives it the chain's a'): it is counted with its own count, near 0.
+        # Episode ends are left out: their rows use no stored a' (a terminal row needs none, a truncated one takes the chain).
+        next_rows = np.minimum(rows + 1, step - 1)
         if step - learning_starts >= persist:
             for k in below:
                 shares[k].append(float(np.mean(counts[next_rows] < k)))
