@@ -1,14 +1,60 @@
-"""The configurations the benchmarks compare: same network sizes (2 x 256) and budgets for every algorithm."""
+"""
+The configurations the benchmarks compare. The baselines (SAC, TD3, TQC, CrossQ) take rl-zoo3's hyperparameters of
+each task (:func:`zoo_entry`); the package's learners take 2 x 256 networks and the budgets of :data:`ENV_KWARGS`.
+"""
 
+import re
+from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch as th
+import yaml
+from sb3_contrib import TQC, CrossQ
 from stable_baselines3 import SAC, TD3
 
 from sb3_difffp import QSM, DiffusionQL
+from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, parse_policy_kwargs
 
 NET_ARCH = [256, 256]
+# Keys of an rl-zoo3 entry that the harness sets itself (the budget, the policy) or that no entry used here has.
+ZOO_DROPPED = ("n_timesteps", "policy")
+
+
+def zoo_entry_name(env_id: str) -> str:
+    """The id whose rl-zoo3 entry a task takes: rl-zoo3 2.9's MuJoCo entries name the -v4 tasks, run here as -v5."""
+    return re.sub(r"-v5$", "-v4", env_id)
+
+
+def zoo_entry(algo: str, env_id: str) -> tuple[str, dict[str, Any]]:
+    """
+    rl-zoo3's hyperparameters of ``algo`` (its file name: sac, td3, tqc, crossq) on ``env_id``, as keyword arguments:
+    the installed ``rl_zoo3/hyperparams/<algo>.yml`` read with ``yaml.safe_load``, its ``policy_kwargs`` string parsed
+    (never evaluated), ``noise_type``/``noise_std`` kept as an :class:`ActionNoiseSpec` (built once the action size is
+    known). ``n_timesteps`` and ``policy`` are dropped: the harness sets the budget.
+
+    :return: ``"<algo>.yml <entry id>"`` and the keyword arguments
+    :raises KeyError: when the file has no entry for the task
+    """
+    import rl_zoo3
+
+    path = Path(rl_zoo3.__file__).parent / "hyperparams" / f"{algo}.yml"
+    entries = yaml.safe_load(path.read_text())
+    name = zoo_entry_name(env_id)
+    if name not in entries:
+        raise KeyError(f"{path} has no entry {name!r} (for {env_id}).")
+    kwargs = {key: value for key, value in entries[name].items() if key not in ZOO_DROPPED}
+    unknown = sorted(set(kwargs) & {"normalize", "env_wrapper", "callback", "frame_stack", "n_envs"})
+    if unknown or any(isinstance(value, str) and value.startswith("lin_") for value in kwargs.values()):
+        raise ValueError(f"{path} entry {name!r} uses {unknown or 'a schedule'}, which this harness does not apply.")
+    if isinstance(kwargs.get("policy_kwargs"), str):
+        kwargs["policy_kwargs"] = parse_policy_kwargs(kwargs["policy_kwargs"], f"{path} {name}")
+    where = f"rl_zoo3 {rl_zoo3.__version__} {algo}.yml {name}"
+    noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
+    if noise_type is not None:
+        kwargs["action_noise"] = ActionNoiseSpec(noise_type, float(noise_std or 0.1), where)
+    return where, kwargs
 
 
 class OnlineTargetDiffusionQL(DiffusionQL):
@@ -57,17 +103,24 @@ class JitteredDiffusionQL(DiffusionQL):
         return self.actor.loss(replay_data.observations, jittered)
 
 
-# Per task, what every configuration gets: rl-zoo3's SAC hyperparameters of the task (its files name the -v4 ids),
-# applied to every learner where they apply. Pendulum-v1 takes each algorithm's defaults.
+# Per task, what the package's learners get: rl-zoo3's SAC hyperparameters of the task (learning_starts 10000 on
+# MuJoCo). Pendulum-v1 takes each algorithm's defaults. The baselines take their own rl-zoo3 entries instead.
 ENV_KWARGS: dict[str, dict[str, Any]] = {
-    "HalfCheetah-v5": {"learning_starts": 10_000},
-    "Hopper-v5": {"learning_starts": 10_000},
+    env_id: {"learning_starts": 10_000} for env_id in ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5")
 }
 
-# name -> (algorithm class, keyword arguments). Everything not named takes the algorithm's default.
+# name -> (algorithm class, keyword arguments). Everything not named takes the algorithm's default. {"zoo": FILE}
+# takes rl-zoo3's entry of the task from rl_zoo3/hyperparams/FILE.yml, under the other keys given.
 CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
-    "SAC": (SAC, {}),
-    "TD3": (TD3, {}),
+    "SAC": (SAC, {"zoo": "sac"}),
+    "TD3": (TD3, {"zoo": "td3"}),
+    "TQC": (TQC, {"zoo": "tqc"}),
+    # rl-zoo3's entries, their 2048-wide MuJoCo critics at sb3-contrib's default width of 1024 (2048 costs about four
+    # times as much); Pendulum's entry stays 256.
+    "CrossQ": (CrossQ, {"zoo": "crossq", "zoo_edit": lambda kwargs: narrower_critic(kwargs, 1024)}),
+    # SB3's defaults, as the speed benchmarks have always measured them.
+    "SAC defaults": (SAC, {}),
+    "TD3 defaults": (TD3, {}),
     "DiffusionQL": (DiffusionQL, {}),
     "DiffusionQL noise=0": (DiffusionQL, {"exploration_noise_std": 0.0}),
     # The default of the previous release: a constant noise of 0.1.
@@ -167,9 +220,88 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
 }
 
 
-def make_model(name: str, env: Any, seed: int, **overrides: Any) -> Any:
-    """A fresh model of configuration ``name``; 2 x 256 networks unless the configuration says otherwise."""
+def narrower_critic(kwargs: dict[str, Any], width: int) -> dict[str, Any]:
+    """``kwargs`` with each critic layer of ``policy_kwargs["net_arch"]["qf"]`` at most ``width`` wide."""
+    net_arch = kwargs.get("policy_kwargs", {}).get("net_arch")
+    if not isinstance(net_arch, dict):
+        return kwargs
+    net_arch = {**net_arch, "qf": [min(units, width) for units in net_arch["qf"]]}
+    return {**kwargs, "policy_kwargs": {**kwargs["policy_kwargs"], "net_arch": net_arch}}
+
+
+def resolve_config(name: str, env_id: str) -> tuple[type, dict[str, Any], str | None]:
+    """
+    The class and keyword arguments of configuration ``name`` on ``env_id``: rl-zoo3's entry for a ``zoo``
+    configuration (under the configuration's own keys), else the configuration's keys over :data:`ENV_KWARGS` and
+    2 x 256 networks. The third value names the rl-zoo3 entry taken, or is None.
+    """
+    if name not in CONFIGS:
+        raise KeyError(f"unknown configuration {name!r}: benchmarks/configs.py has {', '.join(CONFIGS)}.")
     cls, kwargs = CONFIGS[name]
+    kwargs = dict(kwargs)
+    entry = None
+    if "zoo" in kwargs:
+        entry, zoo_kwargs = zoo_entry(kwargs.pop("zoo"), env_id)
+        edit = kwargs.pop("zoo_edit", lambda entry_kwargs: entry_kwargs)
+        kwargs = {**edit(zoo_kwargs), **kwargs}
+        policy_kwargs = dict(kwargs.get("policy_kwargs", {}))
+    else:
+        kwargs = {**ENV_KWARGS.get(env_id, {}), **kwargs}
+        policy_kwargs = {"net_arch": NET_ARCH, **kwargs.get("policy_kwargs", {})}
     # SB3 writes into policy_kwargs (SAC adds use_sde): each model gets its own copy.
-    policy_kwargs = {"net_arch": NET_ARCH, **kwargs.get("policy_kwargs", {})}
-    return cls("MlpPolicy", env, seed=seed, **{**kwargs, **overrides, "policy_kwargs": policy_kwargs})
+    return cls, {**kwargs, "policy_kwargs": policy_kwargs}, entry
+
+
+def make_model(name: str, env: Any, seed: int, **overrides: Any) -> Any:
+    """A fresh model of configuration ``name`` (:func:`resolve_config`) on ``env`` (an id or an env), ``overrides`` on top."""
+    env_id = env if isinstance(env, str) else env.unwrapped.spec.id
+    cls, kwargs, _ = resolve_config(name, env_id)
+    kwargs = {**kwargs, **overrides}
+    if isinstance(kwargs.get("action_noise"), ActionNoiseSpec):
+        space = gym.spaces.flatdim(gym.make(env_id).action_space) if isinstance(env, str) else env.action_space.shape[0]
+        kwargs["action_noise"] = kwargs["action_noise"].build(space)
+    return cls("MlpPolicy", env, seed=seed, **kwargs)
+
+
+def jsonable(value: Any) -> Any:
+    """A configuration's value as JSON: classes by qualified name, arrays as lists, other objects by class and fields."""
+    if isinstance(value, (str, int, float, bool, type(None))):
+        return value
+    if isinstance(value, dict):
+        return {str(key): jsonable(item) for key, item in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, type) or (callable(value) and hasattr(value, "__qualname__")):
+        return f"{value.__module__}.{value.__qualname__}"
+    fields = {key: item for key, item in vars(value).items() if not key.startswith("__")} if hasattr(value, "__dict__") else {}
+    return {"class": f"{type(value).__module__}.{type(value).__qualname__}", **jsonable(fields)}
+
+
+def defaults(function: Any, skipped: set[str]) -> dict[str, Any]:
+    import inspect
+
+    parameters = inspect.signature(function).parameters.values()
+    return {p.name: p.default for p in parameters if p.name not in skipped and p.default is not inspect.Parameter.empty}
+
+
+def full_settings(cls: type, kwargs: dict[str, Any]) -> dict[str, Any]:
+    """
+    Every constructor argument of ``cls`` as the configuration sets it or as its default leaves it, and every
+    argument of its ``MlpPolicy`` likewise (``policy_kwargs`` over the policy's defaults).
+    """
+    skipped = {"self", "policy", "env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model"}
+    policy = cls.policy_aliases["MlpPolicy"]
+    policy_skipped = {"self", "observation_space", "action_space", "lr_schedule"}
+    policy_kwargs = {**defaults(policy.__init__, policy_skipped), **kwargs.get("policy_kwargs", {})}
+    arguments = {**defaults(cls.__init__, skipped), **kwargs, "policy_kwargs": policy_kwargs}
+    return jsonable({"class": cls, "policy": policy, "arguments": arguments})
+
+
+def full_settings_of(name: str, env_id: str) -> tuple[dict[str, Any], str | None]:
+    """:func:`full_settings` of configuration ``name`` on ``env_id``, and the rl-zoo3 entry it takes (or None)."""
+    cls, kwargs, entry = resolve_config(name, env_id)
+    return full_settings(cls, kwargs), entry

@@ -1,30 +1,65 @@
-"""Learning curves and wall time per environment step: DiffusionQL against SB3's SAC and TD3 (Pendulum-v1, MuJoCo).
+"""Learning curves and wall time per environment step: the package's learners against SB3's and sb3-contrib's.
 
-Every (configuration, seed) is one job, run in a pool of worker processes with one torch thread each,
-seed-major so that the configurations of a seed run side by side, under the same load. A job trains to
-each checkpoint, evaluates there (deterministic and stochastic actions, ``--eval-episodes`` episodes each on
-an evaluation env seeded identically for every configuration), and writes ``<out>/<config>__seed<k>.json``. Finished
-jobs are skipped, so an interrupted study resumes where it stopped.
+Every (configuration, task, seed) is one job, run in a pool of worker processes with one torch thread each,
+seed-major so that the configurations of a seed run side by side, under the same load. A job trains to each
+checkpoint, evaluates there (deterministic and stochastic actions, ``--eval-episodes`` episodes each, on an evaluation
+env seeded ``10000 + seed``, apart from training and the same for every configuration) and writes
+``<out>/<config>__seed<k>.json``.
 
-    python benchmarks/learning.py run --seeds 0 1 2 3 4 --timesteps 20000 --workers 2
-    python benchmarks/learning.py summary            # markdown tables for RESULTS.md (rliable IQM intervals)
+A job resumes where it was killed, to the bit: at every checkpoint it keeps its whole training state (the policy's
+weights, the optimizers, the replay buffer, the counters) as inert files beside its record, and every stretch of
+training starts from a boundary that a resumed job reproduces exactly (the training env reset and every generator
+reseeded from the seed and the step: :func:`start_stretch`). The price is one episode cut short per checkpoint, as a
+time limit would (its last transition still bootstraps).
+
+    python benchmarks/learning.py suite --algorithms SAC TD3 TQC --workers 2    # the suite "mujoco" (see SUITES)
+    python benchmarks/learning.py csv                                            # its tracked summary file
+    python benchmarks/learning.py report                                         # normalised scores, IQM, figures
+    python benchmarks/learning.py compare "DiffusionQL noise=0.1" DiffusionQL    # the rule for changing a default
+    python benchmarks/learning.py run --configs SAC DiffusionQL --env Hopper-v5 --timesteps 30000 --seeds 0 1 2
+    python benchmarks/learning.py summary --env Hopper-v5                        # markdown tables of a run folder
 """
 
 import argparse
 import json
 import multiprocessing
-import os
+import platform
+import subprocess
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-# Two-sided 95% Student t quantiles by degrees of freedom (confidence intervals of a mean over a few seeds).
-T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
+REPOSITORY = Path(__file__).resolve().parent.parent
 LOGS = Path(__file__).parent / "logs"
 # The learners at their defaults; the named variants of benchmarks/configs.py are asked for with --configs.
 DEFAULT_CONFIGS = ["SAC", "TD3", "DiffusionQL", "QSM"]
+EVAL_SEED_OFFSET = 10_000
+RECORD_FORMAT = 2  # 2: the training state kept at each checkpoint, the commit and versions recorded
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A set of tasks, each with its budget, evaluated every ``eval_every`` steps over ``eval_episodes`` episodes."""
+
+    tasks: dict[str, int]
+    eval_every: int = 5_000
+    eval_episodes: int = 10
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+
+    def checkpoints(self, env_id: str) -> list[int]:
+        return list(range(self.eval_every, self.tasks[env_id] + 1, self.eval_every))
+
+
+SUITES = {
+    "mujoco": Suite(
+        {"HalfCheetah-v5": 50_000, "Hopper-v5": 50_000, "Walker2d-v5": 50_000, "Ant-v5": 50_000, "Pendulum-v1": 20_000}
+    ),
+}
+# CrossQ at sb3-contrib's critic width costs about eight times SAC's step: three seeds (the suite's rows say so).
+SEEDS_BY_ALGORITHM = {"CrossQ": (0, 1, 2)}
 
 
 def default_out(env_id: str) -> Path:
@@ -32,173 +67,346 @@ def default_out(env_id: str) -> Path:
     return LOGS / ("pendulum" if env_id == "Pendulum-v1" else env_id.lower())
 
 
+def suite_out(suite: str, env_id: str) -> Path:
+    return LOGS / "suite" / suite / env_id.lower()
+
+
 def job_path(out: Path, config: str, seed: int) -> Path:
     return out / f"{config.replace(' ', '_').replace('=', '').replace('/', '-')}__seed{seed}.json"
 
 
+def read_record(path: Path) -> dict | None:
+    """The job's record, or None before its first checkpoint."""
+    from sb3_difffp.common.io import read_json
+
+    return read_json(path, dict, "a job record") if path.exists() else None
+
+
 def is_finished(path: Path, checkpoints: list[int] | None = None) -> bool:
     """Whether the job of ``path`` has finished, or (given ``checkpoints``) has been evaluated at every one of them."""
-    if not path.exists():
+    record = read_record(path)
+    if record is None:
         return False
-    record = json.loads(path.read_text())
     if checkpoints is not None and all(str(c) in record["evals"] for c in checkpoints):
         return True
     return "finished" in record
 
 
-def write_record(path: Path, record: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=2))
-    os.replace(tmp, path)  # a killed job leaves no half-written result
+# -- what a record says of where it was made ------------------------------------------------------------------------
+
+
+def package_commit() -> str:
+    """The checkout's commit, with ``+dirty`` when the package or the benchmarks differ from it."""
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=REPOSITORY, capture_output=True, text=True, check=False).stdout.strip()
+
+    commit = git("rev-parse", "--short=12", "HEAD") or "unknown"
+    return commit + ("+dirty" if git("status", "--porcelain", "--", "sb3_difffp", "benchmarks/configs.py") else "")
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = {"python": platform.python_version()}
+    for name in ("sb3-difffp", "torch", "stable_baselines3", "sb3_contrib", "rl_zoo3", "gymnasium", "mujoco", "numpy"):
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = "absent"
+    return found
+
+
+def settings_hash(settings: dict[str, Any]) -> str:
+    import hashlib
+
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+
+
+# -- a job: training stretches between checkpoints, each resumable ---------------------------------------------------
+
+
+def stretch_seed(seed: int, step: int) -> int:
+    """The seed of the training stretch that starts at ``step``: every generator is reseeded from it."""
+    return seed * 1_000_003 + step
+
+
+def start_stretch(model: Any, seed: int, step: int) -> None:
+    """
+    Put ``model`` at the start of a training stretch as a resumed job would find it: Python's, NumPy's and torch's
+    generators, the action space's and the training env's reseeded from :func:`stretch_seed`, and the env reset at the
+    next ``learn`` (its open episode ends there, as at a time limit: its last transition was stored as not done).
+    """
+    model.set_random_seed(stretch_seed(seed, step))
+    model._last_obs = None
+
+
+def save_state(model: Any, directory: Path, step: int) -> dict[str, Any]:
+    """The training state at ``step``: the policy's tensors, then the optimizers, variables and buffer, inert files."""
+    from safetensors.torch import save
+
+    from sb3_difffp.common.io import write_atomically
+    from sb3_difffp.store.inert import file_digest
+    from sb3_difffp.store.learner_state import save_learner_state
+
+    stem = f"step{step}"
+    weights = save({key: value.detach().contiguous() for key, value in model.policy.state_dict().items()})
+    directory.mkdir(parents=True, exist_ok=True)
+    write_atomically(directory / f"{stem}.policy.safetensors", weights)
+    files = save_learner_state(model, directory, stem, replay_buffer=True)
+    return {
+        "step": step,
+        "policy": f"{stem}.policy.safetensors",
+        "policy_sha256": file_digest(weights),
+        **files,
+        "counters": {"num_timesteps": model.num_timesteps, "_n_updates": model._n_updates, "_episode_num": model._episode_num},
+    }
+
+
+def load_state(model: Any, directory: Path, state: dict[str, Any], where: str) -> None:
+    """Give ``model`` the training state that ``state`` (a record's) lists, every file checked against its digest."""
+    from safetensors.torch import load
+
+    from sb3_difffp.store.inert import read_verified
+    from sb3_difffp.store.learner_state import load_learner_state
+
+    weights = load(read_verified(directory / state["policy"], state["policy_sha256"], where))
+    model.policy.load_state_dict(weights, strict=True)
+    load_learner_state(model, directory, state, where)
+    counters = state["counters"]
+    if sorted(counters) != ["_episode_num", "_n_updates", "num_timesteps"] or not all(
+        isinstance(value, int) for value in counters.values()
+    ):
+        raise ValueError(f"{where}: the training state's counters {counters} are not the three integers it keeps.")
+    for name, value in counters.items():
+        setattr(model, name, value)
+
+
+def drop_older_states(directory: Path, keep: int) -> None:
+    for path in directory.glob("step*.*"):
+        step = path.name.split(".")[0][4:]
+        if step.isdigit() and int(step) != keep:
+            path.unlink()
+
+
+def evaluate(model: Any, env_id: str, seed: int, step: int, episodes: int) -> dict[str, float]:
+    """Mean returns of ``episodes`` episodes with deterministic and with stochastic actions, from the same start states."""
+    import gymnasium as gym
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.utils import set_random_seed
+
+    returns = {}
+    for mode in ("deterministic", "stochastic"):
+        set_random_seed(stretch_seed(seed, step) + 1)  # a stochastic policy's draws: the same on a resumed job
+        eval_env = Monitor(gym.make(env_id))
+        eval_env.reset(seed=EVAL_SEED_OFFSET + seed)
+        eval_env.action_space.seed(EVAL_SEED_OFFSET + seed)
+        mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=episodes, deterministic=mode == "deterministic")
+        eval_env.close()
+        returns[mode] = float(mean_return)
+    return returns
 
 
 def run_job(
-    config: str,
-    seed: int,
-    timesteps: int,
-    checkpoints: list[int],
-    eval_episodes: int,
-    out: str,
-    save_models: bool,
-    env_id: str = "Pendulum-v1",
+    config: str, seed: int, checkpoints: list[int], eval_episodes: int, out: str, env_id: str, save_model: bool = False
 ) -> str:
+    """
+    Train configuration ``config`` on ``env_id`` with ``seed`` to each of ``checkpoints``, evaluating at each, into
+    ``<out>/<job>.json`` and its folder of training states, continuing from the last checkpoint a record holds.
+    """
     import torch as th
-    from configs import ENV_KWARGS, make_model
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.monitor import Monitor
+    from configs import full_settings_of, make_model
 
     th.set_num_threads(1)
     path = job_path(Path(out), config, seed)
-    if is_finished(path, [c for c in checkpoints if c <= timesteps]):  # finished by another run meanwhile
-        return str(path)
-    model = make_model(config, env_id, seed, **ENV_KWARGS.get(env_id, {}))
-    record: dict = {"config": config, "env": env_id, "seed": seed, "timesteps": timesteps, "evals": {}, "train_seconds": {}}
-    train_seconds = 0.0
-    for checkpoint in sorted(c for c in checkpoints if c <= timesteps):
+    states = path.with_suffix(".state")
+    checkpoints = sorted(checkpoints)
+    record = read_record(path)
+    if record is not None and record.get("format") != RECORD_FORMAT:
+        raise ValueError(f"{path} is a record of another harness (format {record.get('format')}): move it away to rerun.")
+    model = make_model(config, env_id, seed)
+    settings, entry = full_settings_of(config, env_id)
+    if record is None:
+        record = {
+            "format": RECORD_FORMAT,
+            "config": config,
+            "env": env_id,
+            "seed": seed,
+            "timesteps": checkpoints[-1],
+            "config_hash": settings_hash(settings),
+            "settings": settings,
+            "zoo_entry": entry,
+            "commit": package_commit(),
+            "versions": versions(),
+            "evals": {},
+            "evals_stochastic": {},
+            "train_seconds": {},
+        }
+    elif record["config_hash"] != settings_hash(settings):
+        raise ValueError(f"{path} was made with other settings of {config!r} than benchmarks/configs.py's now: move it away.")
+    train_seconds = max(record["train_seconds"].values(), default=0.0)
+    if "state" in record:
+        load_state(model, states, record["state"], str(path))
+    for checkpoint in checkpoints:
+        if checkpoint <= model.num_timesteps:
+            continue
+        start_stretch(model, seed, model.num_timesteps)
         start = time.perf_counter()
         model.learn(checkpoint - model.num_timesteps, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - start
-        returns = {}
-        candidates = getattr(model.policy, "deterministic_candidates", 1)
-        # A best-of-N deterministic action is also scored as one sample (N = 1): the same training, both actions. Neither
-        # draws from torch's generator, so the training after the checkpoint is the same.
-        modes = ("deterministic", "stochastic", "one_sample") if candidates > 1 else ("deterministic", "stochastic")
-        for mode in modes:
-            eval_env = Monitor(gym.make(env_id))
-            eval_env.reset(seed=10_000 + seed)
-            eval_env.action_space.seed(10_000 + seed)
-            if candidates > 1:  # a diffusion policy's deterministic action; SAC and TD3 have no such attribute
-                model.policy.deterministic_candidates = 1 if mode == "one_sample" else candidates
-            deterministic = mode != "stochastic"
-            mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=deterministic)
-            returns[mode] = float(mean_return)
-        if candidates > 1:
-            model.policy.deterministic_candidates = candidates
-            record.setdefault("evals_one_sample", {})[str(checkpoint)] = returns["one_sample"]
+        state = save_state(model, states, checkpoint)  # before the record: a kill in between redoes this stretch
+        returns = evaluate(model, env_id, seed, checkpoint, eval_episodes)
         record["evals"][str(checkpoint)] = returns["deterministic"]
-        record.setdefault("evals_stochastic", {})[str(checkpoint)] = returns["stochastic"]
+        record["evals_stochastic"][str(checkpoint)] = returns["stochastic"]
         record["train_seconds"][str(checkpoint)] = train_seconds
         if hasattr(model, "policy_spread"):
             record.setdefault("policy_spread", {})[str(checkpoint)] = model.logger.name_to_value.get("train/policy_spread")
+        record["state"] = state
+        record.setdefault("commits", {})[str(checkpoint)] = package_commit()
+        write_record(path, record)
+        drop_older_states(states, checkpoint)
         print(
-            f"{config} seed {seed}: {checkpoint} steps, return {returns['deterministic']:.1f} (deterministic), "
+            f"{env_id} {config} seed {seed}: {checkpoint} steps, return {returns['deterministic']:.1f} (deterministic), "
             f"{returns['stochastic']:.1f} (stochastic), {train_seconds:.0f} s",
             flush=True,
         )
-        write_record(path, record)
-    if save_models:
+    if save_model:
         (Path(out) / "models").mkdir(exist_ok=True)
         model.save(Path(out) / "models" / path.stem)
     record["seconds_per_step"] = train_seconds / model.num_timesteps
-    record["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
+    record.setdefault("finished", time.strftime("%Y-%m-%d %H:%M:%S"))
     write_record(path, record)
     return str(path)
+
+
+def write_record(path: Path, record: dict) -> None:
+    from sb3_difffp.common.io import write_json_atomically
+
+    write_json_atomically(path, record)  # a killed job leaves no half-written result
+
+
+def run_pool(jobs: list[tuple], workers: int) -> None:
+    print(f"{len(jobs)} jobs to run", flush=True)
+    with multiprocessing.get_context("spawn").Pool(workers, maxtasksperchild=1) as pool:
+        for result in pool.starmap(run_job, jobs, chunksize=1):
+            print("wrote", result, flush=True)
 
 
 def run(args: argparse.Namespace) -> None:
     out = Path(args.out or default_out(args.env))
     out.mkdir(parents=True, exist_ok=True)
+    checkpoints = [c for c in args.checkpoints if c <= args.timesteps] + [args.timesteps]
+    checkpoints = sorted(set(checkpoints))
     jobs = [
-        (config, seed, args.timesteps, args.checkpoints, args.eval_episodes, str(out), args.save_models, args.env)
+        (config, seed, checkpoints, args.eval_episodes, str(out), args.env, args.save_models)
         for seed in args.seeds
         for config in args.configs
-        if not is_finished(job_path(out, config, seed), [c for c in args.checkpoints if c <= args.timesteps])
+        if not is_finished(job_path(out, config, seed), checkpoints)
     ]
-    print(f"{len(jobs)} jobs to run", flush=True)
-    with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
-        for result in pool.starmap(run_job, jobs, chunksize=1):
-            print("wrote", result, flush=True)
+    run_pool(jobs, args.workers)
 
 
-def mean_ci(values: list[float]) -> str:
-    values = np.asarray(values, dtype=float)
-    if len(values) < 2:
-        return f"{values.mean():.0f} (n=1)"
-    half = T_975.get(len(values) - 1, 1.96) * values.std(ddof=1) / np.sqrt(len(values))
-    return f"{values.mean():.0f} ± {half:.0f}"
+def suite_jobs(suite_name: str, algorithms: list[str], envs: list[str] | None, seeds: list[int] | None) -> list[tuple]:
+    """The jobs of ``algorithms`` on the suite not yet finished: seed by seed, each task's algorithms side by side."""
+    suite = SUITES[suite_name]
+    jobs = []
+    for seed in seeds if seeds is not None else suite.seeds:
+        for env_id in envs or suite.tasks:
+            for config in algorithms:
+                if seeds is None and seed not in SEEDS_BY_ALGORITHM.get(config, suite.seeds):
+                    continue
+                out = suite_out(suite_name, env_id)
+                checkpoints = suite.checkpoints(env_id)
+                if not is_finished(job_path(out, config, seed), checkpoints):
+                    jobs.append((config, seed, checkpoints, suite.eval_episodes, str(out), env_id))
+    return jobs
 
 
-def iqm_interval(values: list[float], reps: int = 2000) -> str:
-    """The interquartile mean over seeds with rliable's 95% stratified-bootstrap interval."""
-    try:
-        from rliable import library as rly
-        from rliable import metrics
-    except (ImportError, TypeError) as error:
-        # rliable imports arch, which fails with a TypeError under pandas 3: the benchmarks extra pins pandas < 3.
-        raise ImportError(
-            f"The summary's IQM intervals need rliable with pandas < 3 ({error}): pip install -e '.[benchmarks]'."
-        ) from error
+def suite(args: argparse.Namespace) -> None:
+    for env_id in args.envs or SUITES[args.suite].tasks:
+        suite_out(args.suite, env_id).mkdir(parents=True, exist_ok=True)
+    random_returns(args.suite)
+    run_pool(suite_jobs(args.suite, args.algorithms, args.envs, args.seeds), args.workers)
 
-    scores = {"run": np.asarray(values, dtype=float).reshape(-1, 1)}
-    point, interval = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
-    low, high = interval["run"][:, 0]
-    return f"{point['run'][0]:.0f} [{low:.0f}, {high:.0f}]"
+
+def random_returns(suite_name: str) -> Path:
+    """The uniform-random policy's mean return on each task and seed's evaluation episodes (the score's zero)."""
+    import gymnasium as gym
+
+    from sb3_difffp.common.io import write_json_atomically
+
+    suite = SUITES[suite_name]
+    path = LOGS / "suite" / suite_name / "random.json"
+    found = read_record(path) or {"commit": package_commit(), "versions": versions(), "returns": {}}
+    for env_id in suite.tasks:
+        for seed in suite.seeds:
+            key = f"{env_id} {seed}"
+            if key in found["returns"]:
+                continue
+            env = gym.make(env_id)
+            env.reset(seed=EVAL_SEED_OFFSET + seed)
+            env.action_space.seed(EVAL_SEED_OFFSET + seed)
+            totals = []
+            for _ in range(suite.eval_episodes):
+                done, total = False, 0.0
+                env.reset()
+                while not done:
+                    _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+                    total += float(reward)
+                    done = terminated or truncated
+                totals.append(total)
+            found["returns"][key] = float(np.mean(totals))
+            write_json_atomically(path, found)
+    return path
+
+
+# -- summaries ------------------------------------------------------------------------------------------------------
 
 
 def summary(args: argparse.Namespace) -> None:
-    records = [json.loads(p.read_text()) for p in sorted(Path(args.out or default_out(args.env)).glob("*.json"))]
-    unfinished = [f"{r['config']} seed {r['seed']}" for r in records if "finished" not in r]
-    if unfinished:
-        print("still running (checkpoints so far included):", ", ".join(unfinished))
-    by_config: dict[str, list[dict]] = {}
-    for record in records:
-        by_config.setdefault(record["config"], []).append(record)
-    checkpoints = sorted({int(c) for r in records for c in r["evals"]})
-    if args.checkpoints:
-        checkpoints = [c for c in checkpoints if c in args.checkpoints]
-    tables = [("deterministic", "evals"), ("stochastic", "evals_stochastic")]
-    if any("evals_one_sample" in r for r in records):
-        tables.append(("deterministic, one sample (best-of-N configurations)", "evals_one_sample"))
-    for title, key in tables:
-        print(f"\n{title} evaluation: mean ± 95% t-interval over seeds; IQM [95% bootstrap interval]\n")
-        header = "| configuration | seeds | " + " | ".join(f"{c // 1000}k mean | {c // 1000}k IQM" for c in checkpoints)
-        print(header + " |")
-        print("|---" * (2 * len(checkpoints) + 2) + "|")
-        for config, rows in by_config.items():
-            cells = []
-            for c in checkpoints:
-                values = [r[key][str(c)] for r in rows if str(c) in r.get(key, {})]
-                cells += [mean_ci(values), iqm_interval(values)] if values else ["", ""]
-            print(f"| {config} | {len(rows)} | " + " | ".join(cells) + " |")
-    print("\nper seed, deterministic evaluation at " + " / ".join(f"{c // 1000}k" for c in checkpoints) + "\n")
-    seeds = sorted({r["seed"] for r in records})
-    print("| configuration | " + " | ".join(f"seed {s}" for s in seeds) + " |")
-    print("|---" * (len(seeds) + 1) + "|")
-    for config, rows in by_config.items():
-        by_seed = {r["seed"]: r for r in rows}
-        cells = [
-            " / ".join(f"{by_seed[s]['evals'][str(c)]:.0f}" if str(c) in by_seed[s]["evals"] else "-" for c in checkpoints)
-            if s in by_seed
-            else ""
-            for s in seeds
-        ]
-        print(f"| {config} | " + " | ".join(cells) + " |")
+    from suite_results import markdown_summary
+
+    records = [r for p in sorted(Path(args.out or default_out(args.env)).glob("*.json")) if (r := read_record(p))]
+    print(markdown_summary(records, args.checkpoints))
+
+
+def csv(args: argparse.Namespace) -> None:
+    from suite_results import write_suite_csv
+
+    records = [
+        r
+        for env_id in SUITES[args.suite].tasks
+        for p in sorted(suite_out(args.suite, env_id).glob("*.json"))
+        if (r := read_record(p))
+    ]
+    random = read_record(LOGS / "suite" / args.suite / "random.json")
+    path = write_suite_csv(records, random["returns"] if random else {}, Path(args.csv or default_csv(args.suite)))
+    print(f"wrote {path} ({len(records)} jobs)")
+
+
+def default_csv(suite_name: str) -> Path:
+    return Path(__file__).parent / "results" / "learning_suite" / f"{suite_name}.csv"
+
+
+def report(args: argparse.Namespace) -> None:
+    from suite_results import read_suite_csv, suite_report
+
+    rows = read_suite_csv(Path(args.csv or default_csv(args.suite)))
+    print(suite_report(rows, SUITES[args.suite], args.figures))
+
+
+def compare(args: argparse.Namespace) -> None:
+    from suite_results import compare_configurations, read_suite_csv
+
+    rows = read_suite_csv(Path(args.csv or default_csv(args.suite)))
+    print(compare_configurations(rows, args.candidate, args.baseline, SUITES[args.suite], mode=args.mode))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
-    run_parser = commands.add_parser("run")
+    run_parser = commands.add_parser("run", help="configurations on one task (screening)")
     run_parser.add_argument("--configs", nargs="*", default=DEFAULT_CONFIGS)
     run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
     run_parser.add_argument("--timesteps", type=int, default=20_000)
@@ -209,11 +417,33 @@ def main() -> None:
     run_parser.add_argument("--out", default=None, help="results folder (default: logs/pendulum or logs/<env id>)")
     run_parser.add_argument("--save-models", action="store_true", help="keep each final model in <out>/models")
     run_parser.set_defaults(handler=run)
-    summary_parser = commands.add_parser("summary")
+    suite_parser = commands.add_parser("suite", help="algorithms on every task of a suite, into logs/suite/<suite>/")
+    suite_parser.add_argument("--suite", default="mujoco", choices=sorted(SUITES))
+    suite_parser.add_argument("--algorithms", nargs="+", required=True, help="configurations of benchmarks/configs.py")
+    suite_parser.add_argument("--envs", nargs="*", default=None, help="a part of the suite's tasks (default: all)")
+    suite_parser.add_argument("--seeds", nargs="*", type=int, default=None, help="default: the suite's (CrossQ 0-2)")
+    suite_parser.add_argument("--workers", type=int, default=2)
+    suite_parser.set_defaults(handler=suite)
+    summary_parser = commands.add_parser("summary", help="markdown tables of a run folder")
     summary_parser.add_argument("--env", default="Pendulum-v1")
     summary_parser.add_argument("--out", default=None)
     summary_parser.add_argument("--checkpoints", nargs="*", type=int, default=None, help="only these (default: all)")
     summary_parser.set_defaults(handler=summary)
+    for name, handler, text in (
+        ("csv", csv, "the suite's records as its tracked CSV"),
+        ("report", report, "normalised scores, IQM and optimality gap with intervals, figures"),
+        ("compare", compare, "a candidate configuration against a baseline, by the rule for changing a default"),
+    ):
+        sub = commands.add_parser(name, help=text)
+        sub.add_argument("--suite", default="mujoco", choices=sorted(SUITES))
+        sub.add_argument("--csv", default=None, help="default: benchmarks/results/learning_suite/<suite>.csv")
+        sub.set_defaults(handler=handler)
+        if name == "report":
+            sub.add_argument("--figures", default=None, help="a folder for the figures (default: none)")
+        if name == "compare":
+            sub.add_argument("candidate", help="ALGORITHM or ALGORITHM@COMMIT")
+            sub.add_argument("baseline", help="ALGORITHM or ALGORITHM@COMMIT")
+            sub.add_argument("--mode", default="both", choices=("deterministic", "stochastic", "both"))
     args = parser.parse_args()
     args.handler(args)
 
