@@ -165,21 +165,22 @@ def test_zoo_entries_are_rl_zoo3s_for_the_v4_task():
         configs.zoo_entry("sac", "Nowhere-v5")
 
 
-def test_a_resumed_job_gives_the_uninterrupted_one_to_the_bit(tmp_path):
+@pytest.mark.parametrize("config", ["SAC", "CrossQ"])  # CrossQ: its batch renormalisation's statistics too
+def test_a_resumed_job_gives_the_uninterrupted_one_to_the_bit(tmp_path, config):
     checkpoints = [150, 300]
-    learning.run_job("SAC", 0, checkpoints, 1, str(tmp_path / "whole"), "Pendulum-v1")
-    learning.run_job("SAC", 0, checkpoints[:1], 1, str(tmp_path / "parts"), "Pendulum-v1")  # as if killed after 150
-    learning.run_job("SAC", 0, checkpoints, 1, str(tmp_path / "parts"), "Pendulum-v1")
-    whole, parts = (json.loads(learning.job_path(tmp_path / name, "SAC", 0).read_text()) for name in ("whole", "parts"))
+    learning.run_job(config, 0, checkpoints, 1, str(tmp_path / "whole"), "Pendulum-v1")
+    learning.run_job(config, 0, checkpoints[:1], 1, str(tmp_path / "parts"), "Pendulum-v1")  # as if killed after 150
+    learning.run_job(config, 0, checkpoints, 1, str(tmp_path / "parts"), "Pendulum-v1")
+    whole, parts = (json.loads(learning.job_path(tmp_path / name, config, 0).read_text()) for name in ("whole", "parts"))
     assert whole["evals"] == parts["evals"] and whole["evals_stochastic"] == parts["evals_stochastic"]
     assert whole["state"]["policy_sha256"] == parts["state"]["policy_sha256"]
     assert whole["state"]["state_sha256"] == parts["state"]["state_sha256"]  # optimizers, log_ent_coef, buffer
-    assert sorted(p.name for p in learning.job_path(tmp_path / "parts", "SAC", 0).with_suffix(".state").iterdir()) == [
+    assert sorted(p.name for p in learning.job_path(tmp_path / "parts", config, 0).with_suffix(".state").iterdir()) == [
         "step300.policy.safetensors",
         "step300.state.json",
         "step300.state.safetensors",
     ]
-    assert whole["zoo_entry"].endswith("sac.yml Pendulum-v1") and whole["versions"]["stable_baselines3"]
+    assert whole["zoo_entry"].endswith(f"{config.lower()}.yml Pendulum-v1") and whole["versions"]["stable_baselines3"]
 
 
 def test_a_tampered_training_state_is_refused_naming_the_file(tmp_path):
