@@ -307,9 +307,36 @@ def run(args: argparse.Namespace) -> None:
     run_pool(jobs, args.workers)
 
 
+def tracked_jobs(suite_name: str) -> set[tuple[str, str, int, str, int]]:
+    """
+    The jobs whose rows the tracked CSV holds at some checkpoint, as ``(algorithm, env, seed, config hash, step)``: the
+    run folders stay on the machine that ran them, so a fresh checkout knows a finished job only from these rows.
+    """
+    from suite_results import MODES, read_suite_csv
+
+    path = default_csv(suite_name)
+    if not path.exists():
+        return set()
+    modes: dict[tuple, set[str]] = {}
+    for row in read_suite_csv(path):
+        modes.setdefault((row["algorithm"], row["env"], row["seed"], row["config"], row["step"]), set()).add(row["mode"])
+    return {key for key, found in modes.items() if found == set(MODES)}
+
+
 def suite_jobs(suite_name: str, algorithms: list[str], envs: list[str] | None, seeds: list[int] | None) -> list[tuple]:
-    """The jobs of ``algorithms`` on the suite not yet finished: seed by seed, each task's algorithms side by side."""
+    """
+    The jobs of ``algorithms`` on the suite not yet finished, here or in the tracked CSV (a job with rows at every
+    checkpoint, at the configuration's settings of now): seed by seed, each task's algorithms side by side.
+    """
+    from configs import full_settings_of
+
     suite = SUITES[suite_name]
+    tracked = tracked_jobs(suite_name)
+    hashes = {
+        (config, env_id): settings_hash(full_settings_of(config, env_id)[0])
+        for config in algorithms
+        for env_id in envs or suite.tasks
+    }
     jobs = []
     for seed in seeds if seeds is not None else suite.seeds:
         for env_id in envs or suite.tasks:
@@ -318,7 +345,8 @@ def suite_jobs(suite_name: str, algorithms: list[str], envs: list[str] | None, s
                     continue
                 out = suite_out(suite_name, env_id)
                 checkpoints = suite.checkpoints(env_id)
-                if not is_finished(job_path(out, config, seed), checkpoints):
+                in_csv = all((config, env_id, seed, hashes[config, env_id], c) in tracked for c in checkpoints)
+                if not in_csv and not is_finished(job_path(out, config, seed), checkpoints):
                     jobs.append((config, seed, checkpoints, suite.eval_episodes, str(out), env_id))
     return jobs
 
