@@ -409,7 +409,7 @@ def csv(args: argparse.Namespace) -> None:
         if (r := read_record(p))
     ]
     random = read_record(LOGS / "suite" / args.suite / "random.json")
-    path = write_suite_csv(records, random["returns"] if random else {}, Path(args.csv or default_csv(args.suite)))
+    path = write_suite_csv(records, random, Path(args.csv or default_csv(args.suite)))
     print(f"wrote {path} ({len(records)} jobs)")
 
 

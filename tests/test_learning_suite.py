@@ -3,6 +3,7 @@ entries, the CSV's columns, the normalised scores and the rule for changing a de
 
 import csv
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -68,6 +69,30 @@ def test_csv_has_the_suite_columns_and_keeps_other_configurations(tmp_path):
     rows = suite_results.read_suite_csv(path)
     assert len(rows) == 9
     assert {r["return"] for r in rows if r["config"] == "aaa" and r["mode"] == "deterministic"} == {12.0, 22.0}
+
+
+def test_the_csv_command_writes_the_run_folders_rows_and_a_fresh_checkout_skips_them(tmp_path, monkeypatch):
+    # The run folders stay on the machine that ran them: a checkout without them must take the tracked rows as done.
+    monkeypatch.setattr(learning, "LOGS", tmp_path / "logs")
+    monkeypatch.setattr(learning, "SUITES", {"toy": SUITE})
+    monkeypatch.setattr(learning, "default_csv", lambda suite: tmp_path / "results" / f"{suite}.csv")
+    monkeypatch.setattr(configs, "full_settings_of", lambda config, env_id: ({"config": config}, None))
+    settings_hash = learning.settings_hash({"config": "SAC"})
+    done = job_record("SAC", "Easy-v0", 0, {5_000: 10.0, 10_000: 20.0}, config_hash=settings_hash)
+    half = job_record("SAC", "Hard-v0", 0, {5_000: 1.0}, config_hash=settings_hash)
+    for record in (done, half):
+        out = learning.suite_out("toy", record["env"])
+        out.mkdir(parents=True)
+        (out / "SAC__seed0.json").write_text(json.dumps(record))
+    random = {"commit": "c0ffee000000", "returns": {"Easy-v0 0": -3.5, "Hard-v0 0": -1.0}}
+    (tmp_path / "logs" / "suite" / "toy" / "random.json").write_text(json.dumps(random))
+    learning.csv(type("Args", (), {"suite": "toy", "csv": None})())
+    rows = suite_results.read_suite_csv(tmp_path / "results" / "toy.csv")
+    assert len(rows) == 4 + 2 + 2  # Easy's two steps and Hard's one, in two modes; the uniform policy's two rows
+    assert {r["return"] for r in rows if r["algorithm"] == "random"} == {-3.5, -1.0}
+    shutil.rmtree(tmp_path / "logs")
+    jobs = learning.suite_jobs("toy", ["SAC"], None, [0])
+    assert [(job[0], job[5]) for job in jobs] == [("SAC", "Hard-v0")]  # Easy's rows are all there, Hard's are not
 
 
 def test_csv_with_other_columns_is_refused_naming_the_file(tmp_path):
