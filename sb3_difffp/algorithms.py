@@ -6,7 +6,9 @@ hyperparameter files.
   ``algo``, ``sb3-difffp train --algo`` and rl-zoo3's ``--algo`` take;
 - :data:`OUR_ALGORITHMS`: the ones this package adds to rl-zoo3;
 - :func:`algorithm_class`: a short name or ``"module:Class"`` to an SB3 off-policy class (every best response of
-  fictitious play is off-policy: it learns from a replay buffer while the opponent pool changes);
+  fictitious play is off-policy: it learns from a replay buffer while the opponent pool changes): without
+  ``trust_code`` only a registered learner (:func:`registered_learners`: the table's classes, the learners registered
+  with the policy files, and those installed packages declare as ``sb3_difffp.learners`` entry points);
 - :func:`hyperparams_path`: ``zoo_configs/<name>.yml``, the rl-zoo3-style file of each learner.
 """
 
@@ -17,13 +19,13 @@ from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_difffp.common.gaussian import SquashedGaussianPolicy
-from sb3_difffp.common.imports import import_object
+from sb3_difffp.common.imports import class_path, import_object, import_registered, registered_as, registered_entry_points
 from sb3_difffp.common.io import quote
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.qsm import QSM
-from sb3_difffp.store.policy_files import register_learner
+from sb3_difffp.store.policy_files import register_learner, registered_classes
 
 ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"diffusion_ql": DiffusionQL, "qsm": QSM, "sac": SAC, "td3": TD3}
 """Every learner by its short name (rl-zoo3's names for SAC and TD3)."""
@@ -40,39 +42,86 @@ for _name in RECORDED_ALGORITHMS:
     register_learner(_name)
 # Fictitious play's distilled averages (sb3_difffp.fictitious_play.distillation): a diffusion policy, registered above,
 # or the Gaussian control, fitted by the distiller that their files name.
-register_learner("sb3_difffp.fictitious_play.distillation:fit_average", [SquashedGaussianPolicy])
+_DISTILLER = "sb3_difffp.fictitious_play.distillation:fit_average"
+register_learner(_DISTILLER, [SquashedGaussianPolicy])
 
 OUR_ALGORITHMS = ("diffusion_ql", "qsm")
 """The learners of this package, which rl-zoo3 does not know until :func:`sb3_difffp.zoo.register`."""
 
-TRUSTED_PACKAGES = ("sb3_difffp", "stable_baselines3", "sb3_contrib")
-"""The packages whose modules a config may name (``algo: "stable_baselines3:SAC"``, ``game:
-"sb3_difffp.envs.one_shot:hide_and_seek"``) without ``trust_code``: importing them runs only the code of these
-installed packages, where any other module name could be a file beside the config."""
+LEARNER_ENTRY_POINTS = "sb3_difffp.learners"
+"""The entry-point group through which an installed package registers its learners: ``name = "module:Class"``."""
+
+# A policy file's distiller is registered as the algorithm of the distilled averages' files, but it is no learner.
+_NOT_LEARNERS = frozenset({_DISTILLER})
 
 
-def is_trusted_module(name: str) -> bool:
-    """Whether the ``"module:QualName"`` ``name`` lies in one of the :data:`TRUSTED_PACKAGES`."""
-    return name.partition(":")[0].split(".")[0] in TRUSTED_PACKAGES
-
-
-def import_named(name: str, what: str, trust_code: bool = False) -> Any:
+def _spellings(path: str) -> list[str]:
     """
-    The object a config names as ``"module:QualName"`` (its ``algo``, its ``game``), imported only from the
-    :data:`TRUSTED_PACKAGES` unless ``trust_code``: a config received with a results folder must not make this machine
-    import a module of its choosing (a file beside it, say).
+    ``"module:QualName"`` and the same name in each package above the module, where users import it from:
+    ``stable_baselines3.sac.sac:SAC`` also as ``stable_baselines3.sac:SAC`` and ``stable_baselines3:SAC``.
+    """
+    module, _, qualname = path.partition(":")
+    parts = module.split(".")
+    return [path] + (
+        [f"{'.'.join(parts[:n])}:{qualname}" for n in range(len(parts) - 1, 0, -1)] if "." not in qualname else []
+    )
+
+
+def registered_learners(installed: bool = True) -> dict[str, type | str]:
+    """
+    Every name a config's ``algo`` may give without ``trust_code`` besides the short names of :data:`ALGORITHMS`,
+    mapped to the learner class (a class of the table) or to the exact ``"module:QualName"`` to import (a learner
+    registered by name, with :func:`~sb3_difffp.store.policy_files.register_learner` or an entry point of the group
+    :data:`LEARNER_ENTRY_POINTS`). A learner's spelling in a package above its module reads as the same learner; a
+    spelling two learners would share is neither. Built from the registries only: nothing is imported.
+
+    :param installed: include the entry points of installed packages (read from their metadata)
+    """
+    table: dict[str, type | str] = {}
+    aliases: dict[str, set[type | str]] = {}
+
+    def add(path: str, target: type | str) -> None:
+        table[path] = target
+        for alias in _spellings(path)[1:]:
+            aliases.setdefault(alias, set()).add(target)
+
+    for cls in ALGORITHMS.values():
+        add(class_path(cls), cls)
+    for path in sorted(registered_classes()[1] - _NOT_LEARNERS):
+        if path not in table:
+            add(path, path)
+    for name, path in (registered_entry_points(LEARNER_ENTRY_POINTS) if installed else {}).items():
+        if path not in table:
+            add(path, path)
+        if name not in ALGORITHMS:
+            aliases.setdefault(name, set()).add(table[path])
+    for alias, targets in aliases.items():
+        if alias not in table and len(targets) == 1:
+            table[alias] = next(iter(targets))
+    return table
+
+
+def refusal(what: str, name: Any, registered: str) -> ValueError:
+    """
+    The one-line refusal of a ``"module:QualName"`` that no registry holds, read without ``trust_code``.
+
+    :param what: the config key (``"algo"``, ``"game"``)
+    :param registered: what may be named instead
+    """
+    return ValueError(
+        f"{what} {quote(name)} is not a registered {'learner' if what == 'algo' else what} ({registered}), and without "
+        "trust a config names nothing else (a name outside the registries could run any code). If the code and the "
+        "config are yours, pass --trust-code (sb3-difffp) or trust_code=True."
+    )
+
+
+def import_trusted(name: str, what: str) -> Any:
+    """
+    The object of ``"module:QualName"`` (its attribute path walked) that the user trusts (``trust_code``).
 
     :param what: the config key, for the messages (``"algo"``, ``"game"``)
-    :raises ValueError: for an untrusted module, or one that does not import; the message says what to do
+    :raises ValueError: if it does not import, saying what to check
     """
-    if not (trust_code or is_trusted_module(name)):
-        packages = ", ".join(TRUSTED_PACKAGES)
-        noun = {"algo": "learners", "game": "games"}.get(what, "objects")
-        raise ValueError(
-            f"{what} {quote(name)} is outside the packages whose {noun} are imported without trust ({packages}): "
-            f"importing it would run its module's code. If the code and the config are yours, pass --trust-code "
-            "(sb3-difffp) or trust_code=True."
-        )
     try:
         return import_object(name)
     except (ImportError, AttributeError) as error:
@@ -89,26 +138,48 @@ def algorithm_class(name: Any, trust_code: bool = False) -> type[OffPolicyAlgori
     """
     The learner class of a short name (a key of :data:`ALGORITHMS`) or of ``"module:Class"``.
 
-    A ``"module:Class"`` name is imported, which runs its module's code: without ``trust_code`` only modules of the
-    installed learner packages (:data:`TRUSTED_PACKAGES`) are
-    (:func:`import_named`, which a config's ``game`` goes through too), so that a config received
-    with a results folder cannot make this machine import a module of its choosing (a file beside it, say).
+    Without ``trust_code`` only a registered learner is resolved (:func:`registered_learners`): the name is compared
+    with the registries before anything is imported, so that a config received with a results folder cannot make this
+    machine import a module of its choosing (a file beside it) or reach an object through a module (``os.system``).
 
-    :param name: a short name or ``"module:Class"``
+    :param name: a short name, a registered learner's ``"module:Class"`` (or its entry point's name), or, with
+        ``trust_code``, any ``"module:Class"``
     :param trust_code: import any ``"module:Class"`` (your own learner class, in a config you wrote)
-    :raises ValueError: for an unknown name, an untrusted path, a path that does not import, or a class that is not an
-        SB3 off-policy algorithm; the message says what is allowed
+    :raises ValueError: for an unknown name, an unregistered name without ``trust_code``, a name that does not
+        import, or a class that is not an SB3 off-policy algorithm; the message says what is allowed
     """
     choices = ", ".join(ALGORITHMS)
     if not isinstance(name, str):
         raise ValueError(f"an algorithm is a name ({choices}) or 'module:Class', got {quote(name)}.")
     if name in ALGORITHMS:
         return ALGORITHMS[name]
-    if ":" not in name:
+    # The package's own registries first: the installed packages' metadata is read only for a name they lack.
+    target = registered_learners(installed=False).get(name) or registered_learners().get(name)
+    if target is None:  # an installed learner by its class's own name, as a run made from Python records it
+        target = registered_as(name, registered_entry_points(LEARNER_ENTRY_POINTS).values())
+    if isinstance(target, str):  # registered by name: its own module imported, its one attribute read
+        try:
+            cls = import_registered(target, {target})
+        except (ImportError, AttributeError) as error:
+            raise ValueError(
+                f"algo {quote(name)} is registered as {target!r}, which does not import ({error}): is its package installed?"
+            ) from error
+    elif target is not None:
+        cls = target
+    elif ":" not in name:
         raise ValueError(f"unknown algo {quote(name)}: choose one of {choices}, or give 'module:Class'.")
-    cls = import_named(name, "algo", trust_code)
+    elif not trust_code:
+        raise refusal(
+            "algo",
+            name,
+            f"{choices}, their classes as 'module:Class', or a '{LEARNER_ENTRY_POINTS}' entry point of an installed package",
+        )
+    else:
+        cls = import_trusted(name, "algo")
     if not (isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)):
         raise ValueError(f"algo {quote(name)} is not an SB3 off-policy algorithm; best responses need one (e.g. SAC).")
+    if isinstance(target, str):  # an installed learner's policies, which its runs' pools name, are then readable too
+        register_learner(cls, cls.policy_aliases.values())
     return cls
 
 

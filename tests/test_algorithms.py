@@ -32,17 +32,30 @@ def test_every_layer_offers_the_same_learners():
     "name, match",
     [
         ("ppo", r"unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3, or give 'module:Class'"),
-        ("no_such_module:SAC", r"'no_such_module:SAC' is outside the packages.*--trust-code"),
-        ("os:system", r"'os:system' is outside the packages whose learners are imported without trust"),
-        ("stable_baselines3:NoSuchClass", r"cannot import algo 'stable_baselines3:NoSuchClass'"),
-        ("stable_baselines3:PPO", r"is not an SB3 off-policy algorithm"),
-        ("sb3_difffp.algorithms:algorithm_class", r"is not an SB3 off-policy algorithm"),
+        ("no_such_module:SAC", r"algo 'no_such_module:SAC' is not a registered learner.*--trust-code"),
+        ("os:system", r"algo 'os:system' is not a registered learner \(diffusion_ql, qsm, sac, td3"),
+        ("stable_baselines3:NoSuchClass", r"algo 'stable_baselines3:NoSuchClass' is not a registered learner"),
+        ("stable_baselines3:PPO", r"algo 'stable_baselines3:PPO' is not a registered learner"),
+        ("sb3_difffp.algorithms:algorithm_class", r"is not a registered learner"),
         (3, r"an algorithm is a name \(diffusion_ql, qsm, sac, td3\) or 'module:Class', got 3"),
     ],
 )
 def test_bad_names(name, match):
     with pytest.raises(ValueError, match=match):
         algorithm_class(name)
+
+
+@pytest.mark.parametrize(
+    "name, match",
+    [
+        ("stable_baselines3:NoSuchClass", r"cannot import algo 'stable_baselines3:NoSuchClass'"),
+        ("stable_baselines3:PPO", r"is not an SB3 off-policy algorithm"),
+        ("sb3_difffp.algorithms:algorithm_class", r"is not an SB3 off-policy algorithm"),
+    ],
+)
+def test_bad_trusted_names(name, match):
+    with pytest.raises(ValueError, match=match):
+        algorithm_class(name, trust_code=True)
 
 
 def test_trust_code_imports_another_module(tmp_path, monkeypatch):

@@ -273,7 +273,7 @@ def test_a_config_with_yaml_aliases_is_refused_at_once(run_copy, tmp_path, capsy
 
 def test_a_refused_value_is_quoted_short(tmp_path, capsys):
     config = write_config(
-        tmp_path / "long.yml", dict(TINY, hyperparams={"policy_kwargs": "dict(net_arch=[" + "1, " * 50_000 + "])" + " + x"})
+        tmp_path / "long.yml", dict(TINY, hyperparams={"policy_kwargs": "dict(net_arch=[" + "1, " * 15_000 + "])" + " + x"})
     )
     assert main(["fp", str(config), "--out", str(tmp_path / "out")]) == 2
     line = one_line(capsys, "fp")

@@ -56,6 +56,7 @@ def test_dict_observations_need_multi_input_policy(model_class, by_class):
         (dict(beta_schedule="quadratic"), r"beta_schedule.*'vp', 'cosine', 'linear'"),
         (dict(n_diffusion_steps=0), "n_diffusion_steps must be an integer >= 1"),
         (dict(n_diffusion_steps=2.5), "n_diffusion_steps must be an integer >= 1"),
+        (dict(n_diffusion_steps=10**9), "n_diffusion_steps must be an integer >= 1 and <= 1000, got 1000000000"),
         (dict(learning_rate=0), "learning_rate must be a positive number"),
         (dict(learning_rate=-1), "learning_rate must be a positive number"),
         (dict(learning_rate=lambda _: 0.0), "learning_rate must be a positive number"),

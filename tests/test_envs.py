@@ -40,9 +40,10 @@ def imported_modules(path: Path) -> set[str]:
 def test_envs_import_nothing_above_them(path):
     # The environments are the bottom layer: fictitious play, the experiments, the zoo and the CLI are built on them,
     # never the other way round. Within the package, only sb3_difffp.envs itself may be imported, and the argument
-    # checks that every layer shares (a leaf module that imports nothing of the package).
+    # checks, the file readers and the registered-name imports that every layer shares (leaf modules that import
+    # nothing of the package).
     own = {name for name in imported_modules(path) if name == "sb3_difffp" or name.startswith("sb3_difffp.")}
-    shared = ("sb3_difffp.common.validation",)
+    shared = ("sb3_difffp.common.validation", "sb3_difffp.common.imports", "sb3_difffp.common.io")
     above = sorted(name for name in own if not name.startswith("sb3_difffp.envs") and not name.startswith(shared))
     assert not above, f"{path.relative_to(REPO)} imports {above}"
 

@@ -120,7 +120,7 @@ def test_rl_zoo_style_hyperparams():
         ({"gamee": "x"}, r"unknown key\(s\) \['gamee'\]: allowed keys are"),
         ({"game": "chess"}, "'game' is 'chess': choose one of hide_and_seek, saddle, sum_game_2d, mpe_adversary, racing"),
         ({"algo": "ppo"}, "unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3"),
-        ({"algo": "stable_baselines3:PPO"}, "not an SB3 off-policy algorithm"),
+        ({"algo": "stable_baselines3:PPO"}, "algo 'stable_baselines3:PPO' is not a registered learner"),
         ({"algo": {"player_0": "sac"}}, r"per player must name exactly the game's players \['player_0', 'player_1'\]"),
         ({"weighting": "uniform"}, "'weighting' is 'uniform': choose one of fictitious, linear, self_play, nash"),
         ({"update": "both"}, "'update' is 'both': choose one of simultaneous, alternating"),
@@ -508,7 +508,7 @@ def test_learner_outside_the_installed_packages_needs_trust_code(tmp_path, capsy
     )
     monkeypatch.syspath_prepend(str(tmp_path))
     config = write(tmp_path / "theirs.yml", dict(TINY, algo="their_learners:TheirSAC", n_iterations=1, br_timesteps=50))
-    with pytest.raises(ConfigError, match=r"'their_learners:TheirSAC' is outside the packages .*--trust-code"):
+    with pytest.raises(ConfigError, match=r"'their_learners:TheirSAC' is not a registered learner .*--trust-code"):
         load_config(config)
     assert main(["fp", str(config), "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err

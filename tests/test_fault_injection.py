@@ -10,6 +10,7 @@ the folder must hold what an uninterrupted run's does: the histories without the
 """
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -29,7 +30,7 @@ AGENTS = ["player_0", "player_1"]
 
 
 def make_run(save_dir: Path, **overrides: Any) -> Any:
-    """Two iterations of tiny SAC best responses on hide and seek."""
+    """Two iterations of tiny SAC best responses on hide and seek (``reference_learner="sac"``: a tiny SAC too)."""
     from stable_baselines3 import SAC
 
     from sb3_difffp.envs.one_shot import hide_and_seek
@@ -38,7 +39,7 @@ def make_run(save_dir: Path, **overrides: Any) -> Any:
     kwargs: dict[str, Any] = dict(
         env_fn=hide_and_seek,
         algo=SAC,
-        algo_kwargs=dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200),
+        algo_kwargs=dict(TINY_SAC),
         n_iterations=2,
         br_timesteps=40,
         eval_episodes=4,
@@ -46,17 +47,30 @@ def make_run(save_dir: Path, **overrides: Any) -> Any:
         seed=0,
     )
     kwargs.update(overrides)
+    if kwargs.get("reference_learner") == "sac":  # by name: the options travel to the child process as JSON
+        kwargs.update(reference_learner=SAC, reference_kwargs=dict(TINY_SAC), reference_timesteps=40)
     return FictitiousPlay(**kwargs)
+
+
+TINY_SAC = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200)
+TINY_FIT = {"episodes": 40, "gradient_steps": 30, "batch_size": 16, "policy_kwargs": {"net_arch": {"pi": [16], "qf": [4]}}}
+# The options that write beside the pools, in two runs: the learners' kept state (with its replay buffer) and the
+# distilled averages; and a warm start without a buffer, with alternating updates, the profile scored by games
+# (evaluation="episodes") and by a reference learner, whose best responses are staged as well.
+WARM_DISTILLED = dict(warm_start=True, keep_replay_buffer=True, average="distilled", distill_kwargs=TINY_FIT)
+WARM_EPISODES = dict(warm_start=True, evaluation="episodes", update="alternating", reference_learner="sac")
 
 
 # -- the child process ----------------------------------------------------------------------------------------------
 
 
-def kill_self() -> None:
+def kill_self(where: str = "") -> None:
+    if where:
+        os.write(2, f"killed {where}\n".encode())
     os.kill(os.getpid(), signal.SIGKILL)
 
 
-def install_kill(stage: str, n: int, name: str = "") -> None:
+def install_kill(stage: str, n: int, name: str = "", save_dir: Path | None = None) -> None:
     """Make this process SIGKILL itself at the ``n``-th call of the stage's function (before or after it)."""
     from sb3_difffp.fictitious_play import executors, pool
     from sb3_difffp.store import run_directory
@@ -72,13 +86,17 @@ def install_kill(stage: str, n: int, name: str = "") -> None:
                 calls[0] += 1
                 hit = calls[0] == n
             if hit and not after:
-                kill_self()
+                kill_self(f"before {attribute}{args!r}")
             result = original(*args, **kwargs)
             if hit and after:
-                kill_self()
+                kill_self(f"after {attribute}{args!r}")
             return result
 
         setattr(owner, attribute, wrapper)
+
+    def in_run(path: Any, dir_fd: int | None = None) -> bool:
+        # The clean-ups remove files through a descriptor of their folder, and only in the run folder.
+        return dir_fd is not None or (save_dir is not None and Path(path).is_relative_to(save_dir))
 
     if stage == "staged":  # after the n-th best response's files and record are staged
         wrap(executors.BestResponseJob, "save_trained", after=True)
@@ -89,7 +107,10 @@ def install_kill(stage: str, n: int, name: str = "") -> None:
     elif stage == "rename":  # inside the n-th atomic rename onto a file called `name`: written, not renamed
         wrap(os, "replace", after=False, counts=lambda source, destination: Path(destination).name == name)
     elif stage == "unlink":  # before the n-th removal of a staged file
-        wrap(Path, "unlink", after=False, counts=lambda path, *args, **kwargs: path.parent.name == "staging")
+        wrap(os, "unlink", after=False, counts=lambda path, dir_fd=None: dir_fd is not None and path.startswith("iteration_"))
+    elif stage == "write":  # before the n-th rename or removal in the run folder: every write, one at a time
+        wrap(os, "replace", after=False, counts=lambda source, destination: in_run(destination))
+        wrap(os, "unlink", after=False, counts=lambda path, dir_fd=None: in_run(path, dir_fd))
     else:
         raise ValueError(stage)
 
@@ -99,9 +120,9 @@ def child(argv: list[str]) -> None:
 
     th.set_num_threads(1)
     save_dir, stage, n, name = Path(argv[0]), argv[1], int(argv[2]), argv[3] if len(argv) > 3 else ""
-    weighting = argv[4] if len(argv) > 4 else "fictitious"
-    install_kill(stage, n, name)
-    make_run(save_dir, weighting=weighting).learn()
+    options = json.loads(argv[4]) if len(argv) > 4 else {}
+    install_kill(stage, n, name, save_dir)
+    make_run(save_dir, **options).learn()
 
 
 def run_child(*args: Any, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -111,11 +132,34 @@ def run_child(*args: Any, timeout: float = 120) -> subprocess.CompletedProcess:
     )
 
 
+def run_forked(save_dir: Path, stage: str, n: int, name: str = "", **options: Any) -> tuple[int, str]:
+    """
+    :func:`child` in a forked copy of this process, which has imported everything already (a fresh interpreter
+    spends seconds on imports): its exit status as ``subprocess`` gives it (``-9``: killed), and what it said.
+    Nothing of the run is shared: the child builds its own FictitiousPlay, as a separate process would.
+    """
+    said = save_dir.with_name(save_dir.name + ".said")
+    pid = os.fork()
+    if pid == 0:  # the child: never back into pytest
+        status = 1
+        try:
+            fd = os.open(said, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+            os.dup2(fd, 2)
+            os.dup2(fd, 1)
+            install_kill(stage, n, name, save_dir)
+            make_run(save_dir, **options).learn()
+            status = 0
+        finally:
+            os._exit(status)
+    _, status = os.waitpid(pid, 0)
+    return -os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status), said.read_text()
+
+
 # -- what a run folder holds ------------------------------------------------------------------------------------------
 
 
 def folder_state(save_dir: Path) -> dict[str, Any]:
-    """What must not depend on where a run was killed (wall-clock seconds left out)."""
+    """What must not depend on where a run was killed (wall-clock seconds left out): every other byte of its files."""
     history = json.loads((save_dir / "history.json").read_text())
     progress = list(csv.DictReader(io.StringIO((save_dir / "progress.csv").read_text())))
     return {
@@ -127,14 +171,32 @@ def folder_state(save_dir: Path) -> dict[str, Any]:
         "files": sorted(
             str(path.relative_to(save_dir)) for path in save_dir.rglob("*") if path.is_file() and path.name != "run.lock"
         ),
+        "bytes": {
+            str(path.relative_to(save_dir)): hashlib.sha256(path.read_bytes()).hexdigest()
+            for path in sorted(save_dir.rglob("*"))
+            # run.json as a value: its config's keys keep the order the config was given in
+            if path.is_file() and path.name not in ("run.lock", "history.json", "progress.csv", "run.json")
+        },
+        "staging": sorted(path.name for path in (save_dir / "staging").iterdir()),
     }
+
+
+UNINTERRUPTED: dict[str, dict[str, Any]] = {}
+
+
+def uninterrupted_state(tmp_path_factory: Any, **options: Any) -> dict[str, Any]:
+    """The folder of an uninterrupted run of these options, made once per test session."""
+    key = json.dumps(options, sort_keys=True)
+    if key not in UNINTERRUPTED:
+        save_dir = tmp_path_factory.mktemp("uninterrupted")
+        make_run(save_dir, **options).learn()
+        UNINTERRUPTED[key] = folder_state(save_dir)
+    return UNINTERRUPTED[key]
 
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory) -> dict[str, Any]:
-    save_dir = tmp_path_factory.mktemp("uninterrupted")
-    make_run(save_dir).learn()
-    state = folder_state(save_dir)
+    state = uninterrupted_state(tmp_path_factory)
     assert state["files"] == sorted(
         ["history.json", "payoffs.json", "progress.csv", "run.json"]
         + [f"pools/{agent}/manifest.json" for agent in AGENTS]
@@ -143,14 +205,12 @@ def uninterrupted(tmp_path_factory) -> dict[str, Any]:
     return state
 
 
-def kill_and_resume(
-    save_dir: Path, uninterrupted: dict[str, Any], stage: str, n: int, name: str = "", weighting: str = "fictitious"
-) -> None:
-    killed = run_child(save_dir, stage, n, name, weighting)
+def kill_and_resume(save_dir: Path, uninterrupted: dict[str, Any], stage: str, n: int, name: str = "", **options: Any) -> None:
+    killed = run_child(save_dir, stage, n, name, json.dumps(options))
     assert killed.returncode == -signal.SIGKILL, killed.stderr
     owner = json.loads((save_dir / "run.lock.owner").read_text())  # the dead holder's sidecar is left behind
     assert owner["pid"] != os.getpid()
-    resumed = make_run(save_dir, weighting=weighting).learn()  # the lock of the killed process was released by its death
+    resumed = make_run(save_dir, **options).learn()  # the lock of the killed process was released by its death
     assert resumed.iteration == 2
     assert not (save_dir / "run.lock.owner").exists()
     assert folder_state(save_dir) == uninterrupted
@@ -187,9 +247,7 @@ def test_a_run_killed_at_any_stage_resumes_as_an_uninterrupted_run(tmp_path, uni
 
 @pytest.fixture(scope="module")
 def uninterrupted_nash(tmp_path_factory) -> dict[str, Any]:
-    save_dir = tmp_path_factory.mktemp("uninterrupted_nash")
-    make_run(save_dir, weighting="nash").learn()
-    return folder_state(save_dir)
+    return uninterrupted_state(tmp_path_factory, weighting="nash")
 
 
 @pytest.mark.parametrize(
@@ -201,6 +259,68 @@ def uninterrupted_nash(tmp_path_factory) -> dict[str, Any]:
 )
 def test_a_nash_run_killed_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted_nash, stage, n, name):
     kill_and_resume(tmp_path, uninterrupted_nash, stage, n, name, weighting="nash")
+
+
+# -- every write, warm starts included ------------------------------------------------------------------------------
+
+
+def kill_forked_and_resume(
+    save_dir: Path, uninterrupted: dict[str, Any], stage: str, n: int, name: str = "", **options: Any
+) -> bool:
+    """
+    :func:`kill_and_resume` with the killed run forked from this process; False if the run ended before the kill
+    (fewer than ``n`` such calls), after checking that it ended as the uninterrupted run.
+    """
+    status, said = run_forked(save_dir, stage, n, name, **options)
+    if status == 0:
+        assert folder_state(save_dir) == uninterrupted
+        return False
+    assert status == -signal.SIGKILL, said
+    resumed = make_run(save_dir, **options).learn()
+    assert resumed.iteration == 2, said
+    state = folder_state(save_dir)
+    assert state == uninterrupted, f"{said}: {differences(state, uninterrupted)}"
+    return True
+
+
+def differences(state: dict[str, Any], expected: dict[str, Any]) -> list[str]:
+    """The keys of a folder state (and the files) in which it differs from the expected one, for a message."""
+    keys = [key for key in expected if state.get(key) != expected[key]]
+    files = sorted(set(state["bytes"]) ^ set(expected["bytes"]))
+    files += [path for path in expected["bytes"] if path in state["bytes"] and state["bytes"][path] != expected["bytes"][path]]
+    return keys + files
+
+
+# Around the history record of iteration 2, where the learners' kept states change: the history renamed (the
+# states the iteration started from still kept), then player_0's state and player_1's record kept after it, and the
+# first removal of a staged file.
+FAST_WRITES = [
+    ("rename", 2, "history.json", WARM_DISTILLED),
+    ("rename", 3, "state.safetensors", WARM_DISTILLED),
+    ("rename", 4, "state.record.json", WARM_DISTILLED),
+    ("unlink", 18, "", WARM_EPISODES),  # the first of iteration 2 (17 staged files each)
+]
+
+
+@pytest.mark.parametrize(
+    "stage, n, name, options", FAST_WRITES, ids=[f"{stage}-{n}-{name}" for stage, n, name, _ in FAST_WRITES]
+)
+def test_a_warm_started_run_killed_around_its_history_resumes_as_an_uninterrupted_run(
+    tmp_path, tmp_path_factory, stage, n, name, options
+):
+    expected = uninterrupted_state(tmp_path_factory, **options)
+    assert kill_forked_and_resume(tmp_path / "run", expected, stage, n, name, **options)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("options", [{}, WARM_DISTILLED, WARM_EPISODES], ids=["plain", "warm-distilled", "warm-episodes"])
+def test_a_run_killed_at_every_write_resumes_as_an_uninterrupted_run(tmp_path, tmp_path_factory, options):
+    # Every rename and removal in the run folder, one kill each, until the run ends before the kill.
+    expected = uninterrupted_state(tmp_path_factory, **options)
+    n = 1
+    while kill_forked_and_resume(tmp_path / f"write_{n:03d}", expected, "write", n, **options):
+        n += 1
+    assert n > 40  # every write of both iterations was a kill point
 
 
 # -- two writers ----------------------------------------------------------------------------------------------------
@@ -269,7 +389,9 @@ def test_a_second_writer_is_refused_at_once_and_the_first_ends_as_alone(tmp_path
     assert first.returncode == 0, stderr
     alone = tmp_path / "alone"
     run_experiment(CONFIG, alone)
-    assert folder_state(out / "seed0") == folder_state(alone / "seed0")
+    assert folder_state(out / "seed0") == folder_state(alone / "seed0"), differences(
+        folder_state(out / "seed0"), folder_state(alone / "seed0")
+    )
 
 
 def test_a_killed_holder_leaves_the_folder_usable(tmp_path):

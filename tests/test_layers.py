@@ -25,7 +25,8 @@ ALLOWED: dict[str, set[str]] = {
     "fictitious_play": {"common", "store"},
     "registration": {"common", "envs", "fictitious_play"},
     "experiments": {"algorithms", "common", "envs", "fictitious_play", "registration", "store"},
-    "zoo": {"algorithms", "common", "registration"},
+    # The zoo reads a hyperparameter file's strings with the experiments' parser (as data), never the other way round.
+    "zoo": {"algorithms", "common", "experiments", "registration"},
     "cli": {"algorithms", "common", "experiments", "fictitious_play", "store"},
 }
 

@@ -61,7 +61,7 @@ def api_run(save_dir, env_fn=hide_and_seek, algo_kwargs=TD3_KWARGS, **overrides)
 
 def test_a_config_game_of_module_factory_is_imported_only_with_trust_code(my_games, capsys):
     config = dict(TINY, game="my_games:make_game", env_kwargs={"scale": 2.0})
-    with pytest.raises(ConfigError, match=r"game 'my_games:make_game' is outside the packages whose games are imported"):
+    with pytest.raises(ConfigError, match=r"game 'my_games:make_game' is not a registered game"):
         load_config(config)
     path = my_games / "mine.yml"
     path.write_text(yaml.safe_dump(config))
@@ -102,7 +102,9 @@ def test_runs_made_from_python_open_in_the_analysis_commands(my_games, capsys):
     assert recorded["game"] == "my_games:make_game" and recorded["env_kwargs"] == {"scale": 2.0}
     assert recorded["algo"] == "stable_baselines3.td3.td3:TD3" and recorded["hyperparams"] == TD3_KWARGS
     assert (recorded["weighting"], recorded["seeds"], recorded["br_timesteps"]) == ("nash", [0], 40)
-    with pytest.raises(ConfigError, match=r"td3_a/run\.json \(its 'config'\): game 'my_games:make_game' is outside"):
+    with pytest.raises(
+        ConfigError, match=r"td3_a/run\.json \(its 'config'\): game 'my_games:make_game' is not a registered game"
+    ):
         load_run(my_games / "td3_a")
     assert load_run(my_games / "td3_a", trust_code=True).config.env_kwargs == {"scale": 2.0}
     capsys.readouterr()

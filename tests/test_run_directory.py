@@ -3,6 +3,7 @@
 import errno
 import json
 import os
+import re
 import tempfile
 
 import pytest
@@ -145,6 +146,7 @@ def test_temporaries_are_the_names_of_atomic_writes(tmp_path):
 def test_leftover_temporaries_removed_when_a_run_starts(tmp_path):
     """Writes killed between write and rename leave temporaries: the next start removes those, and nothing else."""
     run = RunDirectory(tmp_path / "seed0").create()
+    run.write_run({"fingerprint": {}})
     pool = run.pool("ego")
     pool.mkdir(parents=True)
     (run.path / "scores" / "sac_40steps").mkdir(parents=True)
@@ -173,11 +175,12 @@ def test_leftover_temporaries_removed_when_a_run_starts(tmp_path):
     assert not any(path.exists() for path in leftovers)
     assert all(path.read_bytes() == b"x" for path in kept)
     assert outside.exists()
-    assert remove_temporaries(run.path) == []
+    assert run.remove_temporaries() == []
 
 
 def test_a_run_folder_with_links_is_refused_before_anything_is_removed(tmp_path):
     run = RunDirectory(tmp_path / "seed0").create()
+    run.write_run({"fingerprint": {}})
     folder = tmp_path / "elsewhere"
     folder.mkdir()
     (folder / ".manifest.json.a1b2c3d4.tmp").write_bytes(b"x")
@@ -186,7 +189,8 @@ def test_a_run_folder_with_links_is_refused_before_anything_is_removed(tmp_path)
     with pytest.raises(RunFolderLinkError, match=r"seed0 holds symbolic links \(.*seed0/link(ed)?, .*seed0/link(ed)?\)"):
         RunDirectory(run.path).create()
     assert (folder / ".manifest.json.a1b2c3d4.tmp").exists()  # links are not followed, nothing is removed through them
-    assert remove_temporaries(run.path) == []  # nor by the sweep of temporaries, which follows no link either
+    assert run.remove_temporaries() == []  # nor by the sweep of temporaries, which follows no link either
+    assert remove_temporaries(run.path, re.compile(r".+")) == []  # it looks into one folder, and not through a link
 
 
 def test_reading_a_run_removes_nothing(tmp_path):

@@ -542,7 +542,8 @@ def test_a_run_stopped_while_it_keeps_the_learner_states_resumes_as_uninterrupte
     monkeypatch.setattr(best_responses, "keep_learner_state", stop_at_player_1)
     with pytest.raises(KeyboardInterrupt):
         make_fp(tmp_path / "stopped", **options).learn()
-    assert not (tmp_path / "stopped" / "history.json").exists()
+    # The history records the iteration first; the states are kept after it, from staging, and finished on reopening.
+    assert len(json.loads((tmp_path / "stopped" / "history.json").read_text())) == 1
     monkeypatch.setattr(best_responses, "keep_learner_state", keep)
     make_fp(tmp_path / "stopped", **options).learn()
     assert on_disk(tmp_path / "stopped") == on_disk(tmp_path / "whole")
@@ -700,6 +701,7 @@ def test_fictitious_play_converges_on_hide_and_seek(tmp_path):
         (dict(algo=dict(player_0=SAC, player_1=PPO)), "learner of 'player_1' must be"),
         (dict(n_iterations=-1), "n_iterations must be an integer >= 0, got -1"),
         (dict(n_iterations=1.5), "n_iterations must be an integer >= 0"),
+        (dict(n_iterations=10**9), "n_iterations must be an integer >= 0 and <= 10000, got 1000000000"),
         (dict(eval_episodes=0), "eval_episodes must be an integer >= 1, got 0"),
         (dict(n_envs=0), "n_envs must be an integer >= 1, got 0"),
         (dict(n_envs=True), "n_envs must be an integer >= 1"),
@@ -718,6 +720,11 @@ def test_bad_arguments(tmp_path, overrides, match):
     with pytest.raises(ValueError, match=match):
         make_fp(tmp_path / "run", **overrides)
     assert not (tmp_path / "run").exists()
+
+
+def test_learn_refuses_more_iterations_than_a_run_may_hold(tmp_path):
+    with pytest.raises(ValueError, match="n_iterations must be an integer >= 0 and <= 10000, got 20000"):
+        make_fp(tmp_path / "run", n_iterations=1).learn(20_000)
 
 
 def test_reference_learner_scores_every_profile(tmp_path):

@@ -10,12 +10,22 @@
 - ``sb3-difffp plot RUN...`` draws exploitability and normalised returns per iteration.
 - ``sb3-difffp train`` trains one algorithm on one Gymnasium environment, with its progress, and prints its evaluation
   return.
+
+Ctrl-C (SIGINT) and SIGTERM stop a verb with one line on stderr that says how to resume it (the same command), exit
+status 130 and 143.
 """
 
 import argparse
+import contextlib
 import json
+import re
+import shlex
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+import traceback
+from collections.abc import Iterator, Sequence
+from types import FrameType
 from typing import NoReturn
 
 from sb3_difffp.cli import exploitability, fp, plot, tournament, train
@@ -26,7 +36,59 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse's parser whose errors are one line on stderr (the error and where the help is), exit status 2."""
 
     def error(self, message: str) -> NoReturn:
+        # A range refused by an option's type (cli.arguments.bounded_int) reads "--threads must be >= 1 ...", not
+        # argparse's "argument --threads: must be >= 1 ...".
+        message = re.sub(r"^argument (\S+): (must be )", r"\1 \2", message)
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+class Terminated(KeyboardInterrupt):
+    """
+    SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt: a run unwinds the same way (its locks
+    released, its temporary files removed by the writes they belong to), and whatever handles Ctrl-C handles it.
+    """
+
+
+# Verbs that, stopped and started again with the same command, go on where they stopped (their folders keep every
+# finished step); the others start over.
+RESUMING_VERBS = ("fp", "sweep", "exploitability")
+# The exit statuses of a process stopped by a signal, as a shell reports them: 128 + the signal's number.
+EXIT_STATUS = {"SIGINT": 128 + signal.SIGINT, "SIGTERM": 128 + signal.SIGTERM}
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """
+    Within the block, SIGTERM raises :class:`Terminated` in the main thread (and writes nothing); the previous handler
+    is put back on exit. Off the main thread, where Python cannot install handlers, it changes nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def stopped_line(command: str, argv: Sequence[str], interrupt: KeyboardInterrupt) -> tuple[str, int]:
+    """
+    The line a verb stopped by a signal prints, and its exit status.
+
+    :param command: the verb
+    :param argv: the command's arguments, to be given again
+    :param interrupt: the KeyboardInterrupt (SIGINT) or :class:`Terminated` (SIGTERM) that stopped it
+    :return: the line (without the newline) and the exit status, 130 or 143
+    """
+    name = "SIGTERM" if isinstance(interrupt, Terminated) else "SIGINT"
+    again = "resume it" if command in RESUMING_VERBS else "start it again"
+    line = f"sb3-difffp {command}: stopped by {name}; to {again}, run the same command: {shlex.join(['sb3-difffp', *argv])}"
+    return line, EXIT_STATUS[name]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,17 +120,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="on an error, its full traceback, not one line (give it first: sb3-difffp --debug fp ...)",
     )
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 2
-    verbs = next(action for action in parser._actions if isinstance(action, argparse._SubParsersAction))
-    for name in ("timesteps", "threads", "games", "eval_episodes"):
-        value = getattr(args, name, None)
-        if value is not None and value < 1:
-            verbs.choices[args.command].error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     try:
-        return args.handler(args)
+        with sigterm_raises():
+            return args.handler(args)
+    # Ctrl-C or SIGTERM: the run has unwound (locks released, no write left half done); one line says how to go on.
+    except KeyboardInterrupt as interrupt:
+        if args.debug:
+            traceback.print_exc()
+        line, status = stopped_line(args.command, argv, interrupt)
+        print(line, file=sys.stderr)
+        return status
     # Bad input (ValueError: ConfigError, ManifestError, CheckpointIntegrityError, invalid JSON ...), files that
     # cannot be read or written, an optional dependency missing, a run folder another process writes: one line, exit
     # status 2; --debug re-raises.

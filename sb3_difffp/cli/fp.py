@@ -5,7 +5,7 @@ from pathlib import Path
 
 import torch as th
 
-from sb3_difffp.cli.arguments import _add_trust_code
+from sb3_difffp.cli.arguments import MAX_THREADS, MAX_VERBOSE, SEED, THREADS, VERBOSE, _add_trust_code
 from sb3_difffp.cli.progress import Heartbeat
 from sb3_difffp.fictitious_play.meta_solvers import WEIGHTINGS
 from sb3_difffp.store.run_directory import RunDirectory
@@ -64,7 +64,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     fp = commands.add_parser("fp", help="run or resume a fictitious-play experiment from a YAML config")
     fp.add_argument("config", nargs="?", default=None, help="the config (zoo_configs/fp/*.yml); none: a small default")
     fp.add_argument("--out", default=None, help="results folder (default: runs/<config name>)")
-    fp.add_argument("--seeds", type=int, nargs="+", default=None, help="run only these of the config's seeds")
+    fp.add_argument("--seeds", type=SEED, nargs="+", default=None, help="run only these of the config's seeds")
     fp.add_argument(
         "--update",
         choices=["simultaneous", "alternating"],
@@ -77,10 +77,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         default=None,
         help="the averaging rule, in place of the config's weighting; nash: the meta-game's equilibrium (zero-sum games)",
     )
-    fp.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    fp.add_argument("--threads", type=THREADS, default=1, help=f"torch CPU threads, 1 to {MAX_THREADS} (default: 1)")
     fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")
     fp.add_argument(
-        "--verbose", type=int, default=1, help="0 silent, 1 one line per iteration and one every 10 s meanwhile (default: 1)"
+        "--verbose",
+        type=VERBOSE,
+        default=1,
+        help=f"0 silent, 1 (or {MAX_VERBOSE}, as SB3's levels go) one line per iteration and one every 10 s meanwhile "
+        "(default: 1)",
     )
     _add_trust_code(fp)
     fp.set_defaults(handler=_fp)
@@ -90,6 +94,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     sweep.add_argument("--out", default=None, help="results folder (default: runs/<config name>), one folder per config")
     sweep.add_argument("--executor", choices=["ray", "local"], default="ray", help="ray (default) or local")
     sweep.add_argument("--ray-address", default=None, help="a Ray cluster (default: RAY_ADDRESS, else a local Ray)")
-    sweep.add_argument("--threads", type=int, default=1, help="torch CPU threads per task (default: 1)")
+    sweep.add_argument(
+        "--threads", type=THREADS, default=1, help=f"torch CPU threads per task, 1 to {MAX_THREADS} (default: 1)"
+    )
     _add_trust_code(sweep)
     sweep.set_defaults(handler=_sweep)

@@ -3,7 +3,7 @@
 import argparse
 from pathlib import Path
 
-from sb3_difffp.cli.arguments import _add_trust_code
+from sb3_difffp.cli.arguments import ITERATION, SEED, _add_trust_code
 
 
 def _plot(args: argparse.Namespace) -> int:
@@ -30,8 +30,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     plot.add_argument("runs", nargs="+", help="results folders of `sb3-difffp fp`; NAME=PATH names one")
     plot.add_argument("--out", default=None, help="folder for the PNGs (default: the first run's folder)")
     plot.add_argument(
-        "--trajectories", type=int, nargs="+", default=None, help="racing: also draw one race of these iterations (e.g. 1 8)"
+        "--trajectories",
+        type=ITERATION,
+        nargs="+",
+        default=None,
+        help="racing: also draw one race of these iterations (e.g. 1 8)",
     )
-    plot.add_argument("--seed", type=int, default=0, help="seed of the drawn races (default: 0)")
+    plot.add_argument("--seed", type=SEED, default=0, help="seed of the drawn races (default: 0)")
     _add_trust_code(plot)
     plot.set_defaults(handler=_plot)

@@ -6,7 +6,16 @@ from pathlib import Path
 
 import torch as th
 
-from sb3_difffp.cli.arguments import _add_key_values, _add_trust_code
+from sb3_difffp.cli.arguments import (
+    GAMES,
+    MAX_GAMES,
+    MAX_THREADS,
+    RESAMPLES,
+    SEED,
+    THREADS,
+    _add_key_values,
+    _add_trust_code,
+)
 from sb3_difffp.cli.progress import Heartbeat
 from sb3_difffp.cli.tables import _print_table
 from sb3_difffp.common.io import write_atomically
@@ -50,10 +59,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     tourney.add_argument(
         "runs", nargs="+", help="results folders (or seed folders) of `sb3-difffp fp`, two or more; NAME=PATH names one"
     )
-    tourney.add_argument("--games", type=int, default=100, help="games per pairing and role (default: 100)")
-    tourney.add_argument("--seed", type=int, default=0, help="seed of the games (default: 0)")
     tourney.add_argument(
-        "--resamples", type=int, default=2000, help="bootstrap resamples of each 95%% interval (default: 2000)"
+        "--games", type=GAMES, default=100, help=f"games per pairing and role, 1 to {MAX_GAMES} (default: 100)"
+    )
+    tourney.add_argument("--seed", type=SEED, default=0, help="seed of the games (default: 0)")
+    tourney.add_argument(
+        "--resamples", type=RESAMPLES, default=2000, help="bootstrap resamples of each 95%% interval (default: 2000)"
     )
     tourney.add_argument(
         "--out", default=None, help="also write tournament.md, tournament.csv and games.csv (every game) into this folder"
@@ -75,6 +86,6 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "against its own mixture: distilled=RUN mixture=RUN --average distilled mixture)",
     )
     _add_key_values(tourney, "--env-kwargs", "play a variant of the runs' game, e.g. --env-kwargs track:oval")
-    tourney.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    tourney.add_argument("--threads", type=THREADS, default=1, help=f"torch CPU threads, 1 to {MAX_THREADS} (default: 1)")
     _add_trust_code(tourney)
     tourney.set_defaults(handler=_tournament)

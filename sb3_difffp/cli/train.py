@@ -10,6 +10,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_difffp.algorithms import ALGORITHMS
 from sb3_difffp.cli import progress
+from sb3_difffp.cli.arguments import EPISODES, MAX_THREADS, MAX_TIMESTEPS, SEED, THREADS, TIMESTEPS, VERBOSE
 from sb3_difffp.common.argument_checks import check_device
 
 
@@ -50,12 +51,17 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     train = commands.add_parser("train", help="train one algorithm on a Gymnasium environment and evaluate it")
     train.add_argument("--algo", choices=sorted(ALGORITHMS), default="diffusion_ql", help="algorithm (default: diffusion_ql)")
     train.add_argument("--env", default="Pendulum-v1", help="Gymnasium environment id (default: Pendulum-v1)")
-    train.add_argument("--timesteps", type=int, default=3000, help="training budget in environment steps (default: 3000)")
-    train.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes (default: 5)")
-    train.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    train.add_argument(
+        "--timesteps",
+        type=TIMESTEPS,
+        default=3000,
+        help=f"training budget in environment steps, 1 to {MAX_TIMESTEPS} (default: 3000)",
+    )
+    train.add_argument("--eval-episodes", type=EPISODES, default=5, help="evaluation episodes (default: 5)")
+    train.add_argument("--seed", type=SEED, default=0, help="random seed (default: 0)")
     train.add_argument("--device", default="auto", help="torch device: auto, cpu or cuda (default: auto)")
     # One thread: these networks are small, and torch's threads spin against any other load on the cores.
-    train.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    train.add_argument("--threads", type=THREADS, default=1, help=f"torch CPU threads, 1 to {MAX_THREADS} (default: 1)")
     train.add_argument("--save", default=None, help="save the trained model to this path")
     train.add_argument(
         "--no-progress-bar",
@@ -64,5 +70,5 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="hide the progress (a progress bar, or a line every 5 s where rich is not installed)",
     )
     train.add_argument("--progress-bar", dest="progress_bar", action="store_true", help=argparse.SUPPRESS)  # the default
-    train.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
+    train.add_argument("--verbose", type=VERBOSE, default=0, help="SB3 verbosity: 0 none, 1 info, 2 debug (default: 0)")
     train.set_defaults(handler=_train)

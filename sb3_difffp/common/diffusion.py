@@ -40,6 +40,9 @@ GEOMETRIC_SIGMA_MAX = math.sqrt(1.0 - math.exp(-(VP_BETA_MIN + VP_BETA_MAX) / 2)
 
 # Largest single-step beta: keeps every posterior coefficient finite while letting short schedules reach abar_T ~ 0.
 MAX_BETA = 0.999
+MAX_DIFFUSION_STEPS = 1_000
+"""The most diffusion steps a schedule has (DDPM's own T; DIPO uses 100): each step is a denoiser pass per action, and
+the schedule's arrays and a policy file's chain are sized by it."""
 
 
 def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
@@ -65,8 +68,8 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
     :param n_steps: the number of diffusion steps T (at least 1)
     :return: array of shape (T,)
     """
-    if not is_int(n_steps, 1):
-        raise ValueError(f"n_diffusion_steps must be an integer >= 1, got {n_steps!r}.")
+    if not is_int(n_steps, 1) or n_steps > MAX_DIFFUSION_STEPS:
+        raise ValueError(f"n_diffusion_steps must be an integer >= 1 and <= {MAX_DIFFUSION_STEPS}, got {n_steps!r}.")
     t_count = int(n_steps)
     if name == "vp":
         b_min, b_max = VP_BETA_MIN, VP_BETA_MAX

@@ -1,16 +1,22 @@
 """
 Writes that a killed process cannot leave half done: every file of a run folder is written to a temporary name
 beside its destination, flushed to disk, then renamed onto it (a rename within a folder is atomic). And reads that a
-hostile file cannot turn into a hang or a traceback: every JSON and YAML document the package reads is bounded in
-size and depth, YAML aliases are refused, and an error quotes at most :data:`QUOTE_LIMIT` characters of a value.
+hostile file cannot turn into a hang or a traceback: every file is read through :func:`read_bounded` (a regular file
+only, its size checked before a byte is read, the read stopped at the limit), every JSON and YAML document is bounded
+in size and depth by checks linear in its size, YAML aliases and repeated keys are refused, and an error is one line
+naming the file that quotes at most :data:`QUOTE_LIMIT` characters of a value.
 """
 
 import contextlib
+import functools
+import gc
 import io
 import json
 import os
 import re
+import stat
 import tempfile
+from collections.abc import Hashable
 from pathlib import Path
 from typing import Any
 
@@ -21,30 +27,44 @@ TEMPORARY_SUFFIX = ".tmp"
 
 
 # What tempfile.mkstemp names a temporary of write_atomically: ".<name>." + 8 random characters + ".tmp".
-_TEMPORARY_NAME = re.compile(r"\..+\.[a-z0-9_]{8}" + re.escape(TEMPORARY_SUFFIX))
+_TEMPORARY_NAME = re.compile(r"\.(.+)\.[a-z0-9_]{8}" + re.escape(TEMPORARY_SUFFIX))
 
 
-def is_temporary(path: Path) -> bool:
-    """Whether ``path`` is named as a temporary file of :func:`write_atomically` (``.<name>.<random>.tmp``)."""
-    return _TEMPORARY_NAME.fullmatch(Path(path).name) is not None
-
-
-def remove_temporaries(folder: Path) -> list[Path]:
+def is_temporary(path: str | Path, names: re.Pattern[str] | None = None) -> bool:
     """
-    Remove the temporary files that interrupted writes left under ``folder``, in every subfolder: only plain files
-    named as :func:`write_atomically` names them (dotfiles ``.<name>.<random>.tmp``); nothing else is touched, and
-    links are not followed. Call it only where no other process is writing (when a run starts).
-
-    :return: the files removed
+    Whether ``path`` is named as a temporary file of :func:`write_atomically` (``.<name>.<random>.tmp``); with
+    ``names``, as the temporary of a file whose name ``names`` matches whole.
     """
+    match = _TEMPORARY_NAME.fullmatch(Path(path).name)
+    return match is not None and (names is None or names.fullmatch(match.group(1)) is not None)
+
+
+def remove_temporaries(folder: str | Path, names: re.Pattern[str], dir_fd: int | None = None) -> list[str]:
+    """
+    Remove the temporary files that interrupted writes left in ``folder`` (not in its subfolders): only plain files
+    named as :func:`write_atomically` names the temporary of a file whose name ``names`` matches whole; nothing else
+    is touched. The folder is opened without following a link (relative to the open folder ``dir_fd`` if given) and
+    each file is removed through that descriptor, so a link put in the folder's place, or in a file's, is never
+    followed. Call it only where no other process is writing (when a run starts).
+
+    :return: the names of the files removed (none for a missing folder)
+    :raises OSError: if ``folder`` is a link (``ELOOP``) or not a folder (``ENOTDIR``)
+    """
+    try:
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW, dir_fd=dir_fd)
+    except FileNotFoundError:
+        return []
     removed = []
-    for directory, _, files in os.walk(folder):
-        for name in files:
-            path = Path(directory) / name
-            if is_temporary(path) and path.is_file() and not path.is_symlink():
-                with contextlib.suppress(FileNotFoundError):
-                    path.unlink()
-                    removed.append(path)
+    try:
+        with os.scandir(fd) as entries:
+            candidates = [entry.name for entry in entries if is_temporary(entry.name, names)]
+        for name in candidates:
+            with contextlib.suppress(FileNotFoundError):
+                if stat.S_ISREG(os.stat(name, dir_fd=fd, follow_symlinks=False).st_mode):
+                    os.unlink(name, dir_fd=fd)
+                    removed.append(name)
+    finally:
+        os.close(fd)
     return sorted(removed)
 
 
@@ -86,15 +106,16 @@ class DamagedFileError(ValueError):
 
 MAX_DEPTH = 64
 """How deeply a JSON or YAML document may nest: the package's own files nest a few levels; far deeper is hostile."""
-MAX_JSON_BYTES = 64 * 2**20
-"""The largest JSON file read (a payoff table of 100 iterations is about 1 MB)."""
-MAX_YAML_BYTES = 2**20
-"""The largest YAML document read (configs and hyperparameter files are a few kB)."""
+MAX_JSON_BYTES = 16 * 2**20
+"""
+The largest JSON file read (a history or a manifest of 1000 iterations is about 1 MB): parsed in under a second.
+The payoff table, which grows as the square of the iterations, has its own limit
+(:data:`~sb3_difffp.store.payoff_file.MAX_PAYOFFS_BYTES`).
+"""
+MAX_YAML_BYTES = 64 * 2**10
+"""The largest YAML document read (configs are under 1 kB): parsed in well under a second."""
 QUOTE_LIMIT = 200
 """The most characters of a value that an error message quotes."""
-
-# A JSON string, with its escapes: its brackets do not nest.
-_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
 
 
 def quote(value: Any, limit: int = QUOTE_LIMIT) -> str:
@@ -103,76 +124,308 @@ def quote(value: Any, limit: int = QUOTE_LIMIT) -> str:
     return text if len(text) <= limit else f"{text[: limit - 3]}... ({len(text)} characters)"
 
 
+def one_line(text: Any) -> str:
+    """``str(text)`` with its line breaks and runs of spaces made single spaces: a library's message as one line."""
+    return " ".join(str(text).split())
+
+
+# What a file that is not a regular file is, for messages.
+_FILE_KINDS = (
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+)
+
+
+def _refuse_unless_regular(path: Path, mode: int) -> None:
+    if not stat.S_ISREG(mode):
+        kind = next((name for test, name in _FILE_KINDS if test(mode)), "a special file")
+        raise DamagedFileError(f"{path} is {kind}, not a regular file: only regular files are read here.")
+
+
+def read_bounded(path: str | os.PathLike, limit: int, what: str = "a file") -> bytes:
+    """
+    The bytes of ``path``, read only if it is a regular file of at most ``limit`` bytes: a FIFO, a device or a socket
+    is refused without waiting on it (it is opened without blocking and checked on the open descriptor), and the size
+    is taken from that descriptor before a byte is read, so a sparse file of any size costs nothing. The read stops at
+    ``limit + 1`` bytes, for a file that grows while it is read. Allocates at most the file's size, plus one byte.
+
+    :param limit: the most bytes the file may hold
+    :param what: what the file is, for the message (``"a JSON file"``)
+    :raises FileNotFoundError: if ``path`` does not exist
+    :raises DamagedFileError: naming ``path`` if it is not a regular file, holds more than ``limit`` bytes, or is no
+        file name (a NUL byte in it)
+    :raises OSError: naming ``path``, if it cannot be opened or read (permissions, a name too long)
+    """
+    path = Path(path)
+    try:
+        # A socket cannot be opened, and a FIFO or device is best refused before it is: its kind from stat first.
+        _refuse_unless_regular(path, os.stat(path).st_mode)
+        flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise
+    except OSError as error:
+        raise _naming(error, path) from error
+    except ValueError:  # os.stat's refusal of a name with a NUL byte, which a record may list
+        raise DamagedFileError(f"{quote(str(path))} is not a file name: it holds a NUL byte.") from None
+    with os.fdopen(fd, "rb") as file:
+        status = os.fstat(file.fileno())  # of what was opened: a file swapped in since the stat is refused as well
+        _refuse_unless_regular(path, status.st_mode)
+        if status.st_size > limit:
+            raise DamagedFileError(f"{path} holds {status.st_size} bytes, more than the {limit} {what} may hold here.")
+        try:
+            data = file.read(status.st_size + 1)
+            if len(data) > status.st_size:  # it grew since the fstat: read on, to the limit
+                data += file.read(limit + 1 - len(data))
+        except OSError as error:
+            raise _naming(error, path) from error
+    if len(data) > limit:
+        raise DamagedFileError(f"{path} holds more than the {limit} bytes {what} may hold here (it grew as it was read).")
+    return data
+
+
+def decode_text(data: bytes, where: Any, what: str = "a text file") -> str:
+    """
+    ``data`` decoded as UTF-8, read from ``where`` (for messages).
+
+    :raises DamagedFileError: naming ``where`` and the first byte that is not UTF-8
+    """
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise DamagedFileError(
+            f"{where} is not UTF-8 text ({error.reason} at byte {error.start}): {what} is read as UTF-8."
+        ) from None
+
+
+_DEPTH_CHUNK = 2**20
+"""Bytes of a JSON document scanned at once by :func:`json_depth` (its working arrays are a few times this)."""
+_QUOTE, _BACKSLASH = ord('"'), ord("\\")
+_BRACKET_STEP = np.zeros(256, dtype=np.int8)
+_BRACKET_STEP[[ord("["), ord("{")]] = 1
+_BRACKET_STEP[[ord("]"), ord("}")]] = -1
+
+
 def json_depth(data: bytes) -> int:
-    """How deeply the JSON document ``data`` nests its arrays and objects (0 for a scalar), without parsing it."""
-    brackets = np.frombuffer(_JSON_STRING.sub(b'""', data), dtype=np.uint8)
-    steps = np.isin(brackets, (ord("["), ord("{"))).astype(np.int64) - np.isin(brackets, (ord("]"), ord("}")))
-    return int(np.cumsum(steps).max(initial=0))
-
-
-def parse_json(data: bytes, where: Any) -> Any:
     """
-    The JSON value of ``data``, read from ``where`` (a path, for messages), once its size and depth are checked.
+    How deeply the JSON document ``data`` nests its arrays and objects (0 for a scalar), without parsing it: one pass
+    over the bytes, in chunks of :data:`_DEPTH_CHUNK`, whatever the bytes are (a fixed few operations per byte, and
+    working arrays of a few megabytes, whatever the size).
 
-    :raises DamagedFileError: naming ``where`` if it is too large, nested too deeply, not UTF-8 or not JSON
+    The pass is a state machine run with array operations: a quote opens or closes a string unless an odd run of
+    backslashes precedes it, and brackets count only outside strings. On a valid document it is the exact depth; on
+    another it is at least the depth that a parser reaches before it finds the first error (the bytes before that
+    error are a valid start of a document), so the check bounds the parser either way.
     """
-    if len(data) > MAX_JSON_BYTES:
-        raise DamagedFileError(f"{where} holds {len(data)} bytes, more than the {MAX_JSON_BYTES} a JSON file may hold here.")
+    view = np.frombuffer(data, dtype=np.uint8)
+    in_string = 0  # whether the chunk starts inside a string
+    odd_run = False  # whether the bytes before the chunk end in an odd run of backslashes (the next byte is escaped)
+    depth = deepest = 0
+    for start in range(0, len(view), _DEPTH_CHUNK):
+        chunk = view[start : start + _DEPTH_CHUNK]
+        quotes = chunk == _QUOTE
+        backslashes = chunk == _BACKSLASH
+        if odd_run or backslashes.any():
+            positions = np.arange(len(chunk), dtype=np.int32)
+            # The last byte at or before each position that is not a backslash (before the chunk: -1, or -2 after an
+            # odd run), so that position - last is the length, or its parity, of the run of backslashes ending there.
+            last = np.maximum.accumulate(np.where(backslashes, np.int32(-2 if odd_run else -1), positions))
+            ends_odd_run = backslashes & ((positions - last) & 1).astype(bool)
+            quotes[0] &= not odd_run
+            quotes[1:] &= ~ends_odd_run[:-1]
+            odd_run = bool(ends_odd_run[-1])
+        inside = ((np.cumsum(quotes, dtype=np.int32) + in_string) & 1).astype(bool)
+        in_string = int(inside[-1])
+        steps = _BRACKET_STEP[chunk]
+        steps[inside] = 0
+        levels = np.cumsum(steps, dtype=np.int32)
+        deepest = max(deepest, depth + int(levels.max()))
+        depth += int(levels[-1])
+    return deepest
+
+
+def parse_json(data: bytes, where: Any, limit: int = MAX_JSON_BYTES) -> Any:
+    """
+    The JSON value of ``data``, read from ``where`` (a path, for messages), once its size (at most ``limit`` bytes)
+    and depth (:func:`json_depth`) are checked. The values Python makes of a document take at most about 40 times its
+    size (a list of empty lists, ``[[],[],...]``, is the worst case), besides the document decoded as text (once to
+    four times its size).
+
+    :raises DamagedFileError: naming ``where`` if it is too large, nested too deeply, not UTF-8 or not JSON, or holds
+        a value Python cannot make (an integer of more than 4300 digits) or memory cannot hold
+    """
+    if len(data) > limit:
+        raise DamagedFileError(f"{where} holds {len(data)} bytes, more than the {limit} a JSON file may hold here.")
     depth = json_depth(data)
     if depth > MAX_DEPTH:
         raise DamagedFileError(f"{where} nests {depth} levels deep, more than the {MAX_DEPTH} a JSON file may here.")
+    collecting = gc.isenabled()
+    gc.disable()  # the values made are all new and hold no cycle: collecting as they are made only costs time
     try:
-        return json.loads(data.decode("utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise DamagedFileError(f"{where} is not valid JSON ({error}): the file is damaged (cut short?).") from error
+        return json.loads(bytes(data).decode("utf-8"))
+    except ValueError as error:  # JSONDecodeError, UnicodeDecodeError, and int()'s refusal of more than 4300 digits
+        raise DamagedFileError(f"{where} is not valid JSON ({one_line(error)}): the file is damaged (cut short?).") from error
+    except MemoryError:
+        raise DamagedFileError(f"{where} holds more values than memory holds: it is not a file this package wrote.") from None
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _alias_refused(where: Any, mark: Any) -> DamagedFileError:
+    return DamagedFileError(f"{where} uses a YAML alias (line {mark.line + 1}): aliases are not accepted here.")
+
+
+def _too_deep(where: Any) -> DamagedFileError:
+    return DamagedFileError(f"{where} nests more than {MAX_DEPTH} levels deep, more than a YAML file may here.")
+
+
+@functools.cache
+def _yaml_loaders() -> tuple[Any, Any]:
+    """
+    The loaders of :func:`parse_yaml`: the one that composes the document (libyaml's where PyYAML has it, else
+    PyYAML's own, which checks aliases and depth as it composes), and libyaml's event parser for the checks before
+    libyaml composes (None without libyaml).
+    """
+    import yaml
+
+    class UniqueKeys:
+        """A constructor that refuses a key given twice in one mapping (PyYAML keeps the last, silently)."""
+
+        where: Any = None
+
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            if isinstance(node, yaml.MappingNode):
+                seen: set[Any] = set()
+                for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge":  # "<<": merged keys may be overridden
+                        continue
+                    key = self.construct_object(key_node, deep=deep)  # type: ignore[attr-defined]
+                    if isinstance(key, Hashable):  # else PyYAML refuses it below
+                        if key in seen:
+                            raise DamagedFileError(
+                                f"{self.where} repeats the key {quote(key)} (line {key_node.start_mark.line + 1}): a key "
+                                "may appear once in a mapping."
+                            )
+                        seen.add(key)
+            return super().construct_mapping(node, deep)  # type: ignore[misc]
+
+    class PythonLoader(UniqueKeys, yaml.SafeLoader):
+        depth = 0
+
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            if self.check_event(yaml.AliasEvent):
+                raise _alias_refused(self.where, self.peek_event().start_mark)
+            self.depth += 1
+            try:
+                if self.depth > MAX_DEPTH:
+                    raise _too_deep(self.where)
+                return super().compose_node(parent, index)
+            finally:
+                self.depth -= 1
+
+    if not getattr(yaml, "__with_libyaml__", False):
+        return PythonLoader, None
+
+    class CLoader(UniqueKeys, yaml.CSafeLoader):  # type: ignore[misc, name-defined]
+        pass
+
+    return CLoader, yaml.CSafeLoader  # type: ignore[attr-defined]
+
+
+def _check_yaml_events(events: Any, text: str, where: Any) -> None:
+    """Refuse an alias, or nesting deeper than :data:`MAX_DEPTH`, in one pass over libyaml's events."""
+    import yaml
+
+    parser = events(text)
+    depth = 0  # of the open collections; a scalar lies one deeper, as the composer counts nodes
+    try:
+        while parser.check_event():
+            event = parser.get_event()
+            if isinstance(event, yaml.AliasEvent):
+                raise _alias_refused(where, event.start_mark)
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise _too_deep(where)
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
+            elif isinstance(event, yaml.ScalarEvent) and depth >= MAX_DEPTH:
+                raise _too_deep(where)
+    finally:
+        parser.dispose()
 
 
 def parse_yaml(text: str, where: Any) -> Any:
     """
     The YAML document ``text``, read from ``where`` (for messages), as PyYAML's ``safe_load`` gives it, but bounded:
-    at most :data:`MAX_YAML_BYTES` and :data:`MAX_DEPTH` levels, and no aliases (``*name``), whose expansion turns a
-    small file into an unbounded value.
+    at most :data:`MAX_YAML_BYTES` and :data:`MAX_DEPTH` levels, no aliases (``*name``), whose expansion turns a small
+    file into an unbounded value, and no key given twice in a mapping. With libyaml (PyYAML's wheels bundle it) the
+    checks are one pass over its events before it composes the document, and reading takes well under a second at
+    the limit; PyYAML's own parser checks as it composes (a few times slower). Its nodes, with their positions in the
+    text, and the values made take at most about 300 times the text's size (20 MB at the limit).
 
-    :raises DamagedFileError: naming ``where`` if it is too large, nested too deeply or uses an alias
+    :raises DamagedFileError: naming ``where`` if it is too large, not UTF-8 (a lone surrogate), nested too deeply,
+        uses an alias, repeats a key, or holds a value Python cannot make (an integer of more than 4300 digits, a date
+        that does not exist)
     :raises yaml.YAMLError: if it is not YAML
     """
-    import yaml
-
     if len(text) > MAX_YAML_BYTES:
         raise DamagedFileError(f"{where} holds {len(text)} characters, more than the {MAX_YAML_BYTES} a YAML file may here.")
-
-    class BoundedLoader(yaml.SafeLoader):
-        depth = 0
-
-        def compose_node(self, parent: Any, index: Any) -> Any:
-            if self.check_event(yaml.AliasEvent):
-                mark = self.peek_event().start_mark
-                raise DamagedFileError(f"{where} uses a YAML alias (line {mark.line + 1}): aliases are not accepted here.")
-            self.depth += 1
-            try:
-                if self.depth > MAX_DEPTH:
-                    raise DamagedFileError(f"{where} nests more than {MAX_DEPTH} levels deep, more than a YAML file may here.")
-                return super().compose_node(parent, index)
-            finally:
-                self.depth -= 1
-
-    loader = BoundedLoader(text)
+    try:  # a lone surrogate (a command line's undecodable byte, as Python passes it on) is no character of a text
+        text.encode("utf-8")
+    except UnicodeEncodeError as error:
+        raise DamagedFileError(
+            f"{where} is not UTF-8 text (a byte that is no character, at character {error.start}): YAML is read as UTF-8."
+        ) from None
+    loader_class, events = _yaml_loaders()
+    if events is not None:
+        _check_yaml_events(events, text, where)
+    loader = loader_class(text)
+    loader.where = where
     try:
         return loader.get_single_data()
+    except DamagedFileError:
+        raise
+    # PyYAML's int(), float() and date() of a scalar, and its constructors of a tag on a scalar they do not match
+    # (!!timestamp on a word: an AttributeError).
+    except (ValueError, TypeError, OverflowError, AttributeError, IndexError, KeyError) as error:
+        raise DamagedFileError(f"{where} holds a value that cannot be read ({quote(one_line(error))}).") from error
+    except MemoryError:
+        raise DamagedFileError(f"{where} holds more values than memory holds.") from None
     finally:
         loader.dispose()
 
 
-def read_json(path: Path, kind: type | None = None, what: str = "") -> Any:
+def read_yaml(path: str | os.PathLike, where: Any = None) -> Any:
     """
-    The JSON value in ``path``, a ``kind`` if given (``what`` says which, for the message), bounded as
-    :func:`parse_json` says.
+    The YAML document in ``path`` (:func:`read_bounded`, at most :data:`MAX_YAML_BYTES`), decoded as UTF-8 and parsed
+    by :func:`parse_yaml`; ``where`` names it in messages (``path`` by default).
 
-    :raises DamagedFileError: naming ``path`` if it is not UTF-8 JSON, is too large or too deep, or holds another kind
-        of value
+    :raises FileNotFoundError: if ``path`` does not exist
+    :raises DamagedFileError: naming the file if it is not a regular file, too large, not UTF-8, or refused by
+        :func:`parse_yaml`
+    :raises yaml.YAMLError: if it is not YAML
+    """
+    where = path if where is None else where
+    text = decode_text(read_bounded(path, MAX_YAML_BYTES, "a YAML file"), where, "a YAML file")
+    return parse_yaml(text, where)
+
+
+def read_json(path: Path, kind: type | None = None, what: str = "", limit: int = MAX_JSON_BYTES) -> Any:
+    """
+    The JSON value in ``path``, a ``kind`` if given (``what`` says which, for the message), read through
+    :func:`read_bounded` (at most ``limit`` bytes) and bounded as :func:`parse_json` says.
+
+    :raises FileNotFoundError: if ``path`` does not exist
+    :raises DamagedFileError: naming ``path`` if it is not a regular file, is not UTF-8 JSON, is too large or too
+        deep, or holds another kind of value
     """
     path = Path(path)
-    value = parse_json(path.read_bytes(), path)
+    value = parse_json(read_bounded(path, limit, "a JSON file"), path, limit)
     if kind is not None and not isinstance(value, kind):
         raise DamagedFileError(f"{path} must hold {what or kind.__name__}, got {type(value).__name__}.")
     return value

@@ -12,6 +12,12 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+MAX_ITERATIONS = 10_000
+"""
+The most fictitious-play iterations of a run: far beyond any run's (each iteration trains a best response per player
+and plays every new pair of members), so that a typo of many digits is refused rather than taken as a run of years.
+"""
+
 
 def is_number(value: Any) -> bool:
     """A real number (Python or NumPy), not a bool: what the numeric arguments accept."""
@@ -19,8 +25,17 @@ def is_number(value: Any) -> bool:
 
 
 def is_finite_number(value: Any) -> bool:
-    """A finite real number (Python or NumPy), not a bool: what the games' numeric arguments accept."""
-    return is_number(value) and math.isfinite(value)
+    """
+    A finite real number (Python or NumPy), not a bool, within a float's range: what the games' numeric arguments
+    accept. An integer beyond that range (``10**400``, which JSON and YAML read as an int) is not one: no float
+    arithmetic can take it.
+    """
+    if not is_number(value):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # math.isfinite converts an int to a float first
+        return False
 
 
 def is_int(value: Any, minimum: int | None = None) -> bool:

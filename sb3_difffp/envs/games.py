@@ -4,12 +4,19 @@ The table of the two-player games, by name: how to build each, whether it render
 The layers above (experiment configs, the single-agent Gymnasium ids) name a game by its key here. Each factory
 imports its game's module when called, so that reading the table needs none of the games' optional dependencies
 (the ``games`` extra).
+
+A config names, without ``trust_code``, only a registered game (:func:`registered_factory`): a key of :data:`GAMES`,
+one of their factories' ``"module:function"`` spellings, or a game an installed package declares as an entry point
+of the group :data:`GAME_ENTRY_POINTS`.
 """
 
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from pettingzoo import ParallelEnv
+
+from sb3_difffp.common.imports import import_registered, registered_as, registered_entry_points
+from sb3_difffp.common.io import quote
 
 
 def _hide_and_seek(**kwargs: Any) -> ParallelEnv:
@@ -86,3 +93,43 @@ def game_named_by(path: str) -> str | None:
         if path in (*game.factories, f"{game.make.__module__}:{game.make.__qualname__}"):
             return name
     return None
+
+
+GAME_ENTRY_POINTS = "sb3_difffp.games"
+"""The entry-point group through which an installed package registers its games: ``name = "module:factory"``."""
+
+
+def entry_point_games() -> dict[str, str]:
+    """
+    The games installed packages register, name -> ``"module:factory"`` (read from their metadata, importing nothing);
+    a name of :data:`GAMES` stays the shipped game's.
+    """
+    return {name: path for name, path in registered_entry_points(GAME_ENTRY_POINTS).items() if name not in GAMES}
+
+
+def registered_factory(name: str) -> Callable[..., ParallelEnv] | None:
+    """
+    The factory of a registered game: a key of :data:`GAMES` or a spelling :func:`game_named_by` knows, or an entry
+    point's name, its exact ``"module:factory"`` or the factory's own name, which a run made from Python records
+    (:func:`~sb3_difffp.common.imports.registered_as`). The name is compared with the registries before anything is
+    imported; for an entry point only its module is imported, and only its factory read. None for any other name.
+
+    :raises ValueError: if a registered entry point does not import
+    """
+    shipped = name if name in GAMES else game_named_by(name)
+    if shipped is not None:
+        return GAMES[shipped].make
+    installed = entry_point_games()
+    path = installed.get(name, name if name in installed.values() else None) or registered_as(name, installed.values())
+    if path is None:
+        return None
+    try:
+        factory = import_registered(path, {path})
+    except (ImportError, AttributeError) as error:
+        raise ValueError(
+            f"game {quote(name)} is registered as {path!r} by an installed package ({GAME_ENTRY_POINTS} entry points), "
+            f"which does not import ({error}): reinstall that package."
+        ) from error
+    if not callable(factory):
+        raise ValueError(f"game {quote(name)} is registered as {path!r}, which is not callable: it must build a ParallelEnv.")
+    return factory

@@ -4,7 +4,7 @@ its hyperparameters, and the FP schedule; :func:`run_experiment` runs it for eve
 
 A config (``zoo_configs/fp/*.yml``)::
 
-    game: hide_and_seek            # see GAMES, or "module:factory" (your own game; with trust_code)
+    game: hide_and_seek            # see GAMES, an installed game's entry point, or "module:factory" (with trust_code)
     env_kwargs: {}                 # passed to the game's factory
     algo: diffusion_ql             # diffusion_ql, qsm, sac, td3, "module:Class", or one per player: {ego: ..., adversary: ...}
     hyperparams:                   # the learner's keyword arguments, rl-zoo3 style (policy_kwargs may be a string)
@@ -45,10 +45,10 @@ from typing import Any
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.algorithms import ALGORITHMS, import_named
-from sb3_difffp.common.io import DamagedFileError, parse_yaml, quote, write_atomically
-from sb3_difffp.common.validation import is_int
-from sb3_difffp.envs.games import GAMES, game_named_by
+from sb3_difffp.algorithms import ALGORITHMS, import_trusted, refusal
+from sb3_difffp.common.io import DamagedFileError, one_line, quote, read_yaml, write_atomically
+from sb3_difffp.common.validation import MAX_ITERATIONS, is_int
+from sb3_difffp.envs.games import GAME_ENTRY_POINTS, GAMES, game_named_by, registered_factory
 
 # The hyperparameters' reading and checks live in hyperparams.py; these names were imported from here before.
 from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
@@ -120,20 +120,30 @@ class ExperimentConfig:
 
 def game_factory(name: Any, trust_code: bool = False) -> Callable[..., ParallelEnv]:
     """
-    What builds a config's game: a name of :data:`~sb3_difffp.envs.games.GAMES`, or ``"module:factory"``, a function
-    or class that builds a PettingZoo ``ParallelEnv`` from the config's ``env_kwargs``, imported as a ``"module:Class"``
-    learner is (:func:`~sb3_difffp.algorithms.import_named`: outside the installed packages only with
-    ``trust_code``).
+    What builds a config's game: a registered game (:func:`~sb3_difffp.envs.games.registered_factory`: a name of
+    :data:`~sb3_difffp.envs.games.GAMES`, a shipped game's ``"module:function"``, or an installed package's entry
+    point), compared with the registries before anything is imported; or, only with ``trust_code``, any
+    ``"module:factory"``, a function or class that builds a PettingZoo ``ParallelEnv`` from the config's
+    ``env_kwargs``. Nothing is called here: the config's ``env_kwargs`` reach only a factory found this way.
 
-    :raises ValueError: for an unknown name, an untrusted or missing module, or an object that is not callable
+    :raises ValueError: for an unknown name, an unregistered name without ``trust_code``, a missing module, or an
+        object that is not callable
     """
-    if isinstance(name, str) and name in GAMES:
-        return GAMES[name].make
+    factory = registered_factory(name) if isinstance(name, str) else None
+    if factory is not None:
+        return factory
     if not isinstance(name, str) or ":" not in name:
         raise ValueError(
             f"'game' is {quote(name)}: choose one of {', '.join(GAMES)}, or give 'module:factory' (your own game)."
         )
-    factory = import_named(name, "game", trust_code)
+    if not trust_code:
+        raise refusal(
+            "game",
+            name,
+            f"{', '.join(GAMES)}, their factories as 'module:function', or a '{GAME_ENTRY_POINTS}' entry point of an "
+            "installed package",
+        )
+    factory = import_trusted(name, "game")
     if not callable(factory):
         raise ValueError(f"game {quote(name)} is not callable: name a function or class that builds a PettingZoo ParallelEnv.")
     return factory
@@ -161,8 +171,8 @@ def read_mapping(
     else:
         where = str(source)
         try:
-            # Bounded, and without aliases: a config may come with a results folder from someone else.
-            data = parse_yaml(Path(source).read_text(), where)
+            # A regular file, bounded, UTF-8, without aliases or repeated keys: a config may come from someone else.
+            data = read_yaml(source, where)
         except FileNotFoundError as error:
             raise ConfigError(f"No {what} file at {where}.") from error
         except DamagedFileError as error:
@@ -181,11 +191,12 @@ def load_config(
 ) -> ExperimentConfig:
     """
     Read and check a config, from a YAML file or a dict: every error names the key and what is allowed, before any
-    environment or learner is built. Nothing in it is evaluated, and an ``algo`` of ``"module:Class"`` or a ``game``
-    of ``"module:factory"`` is imported only from the installed packages, or with ``trust_code``.
+    learner is built. Nothing in it is evaluated. Without ``trust_code`` its ``game`` and ``algo`` resolve only to
+    registered games and learners, compared by name before anything is imported; the game's factory is called with the
+    config's ``env_kwargs`` (to learn its players) only once it is found so.
 
     :param trust_code: import any ``"module:Class"`` learner and ``"module:factory"`` game the config names (only for
-        a config you trust)
+        a config you trust: importing runs the module's code)
     :param where: for a dict, where it was read from (the messages name it)
     :raises ConfigError: on a missing or unknown key, a bad value, an unknown game, learner or weighting
     """
@@ -214,6 +225,8 @@ def load_config(
     for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
         if not is_int(values[key]) or values[key] < 1:
             raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
+    if values["n_iterations"] > MAX_ITERATIONS:
+        raise fail("n_iterations", f"must be <= {MAX_ITERATIONS}, got {quote(values['n_iterations'])}.")
     if values["evaluation"] not in EVALUATIONS:
         raise fail("evaluation", f"is {values['evaluation']!r}: choose one of {', '.join(EVALUATIONS)}.")
     if not is_int(values["random_prefill"], 0):
@@ -246,19 +259,23 @@ def load_config(
         raise fail("seeds", f"must be a list of distinct integers >= 0, got {values['seeds']!r}.")
     values["seeds"] = [int(s) for s in seeds]
 
+    # Every name the config gives is resolved through the registries (or trusted) before anything it names is called.
+    algo = values["algo"]
+    per_player_algo = isinstance(algo, dict)
+    for name in algo.values() if per_player_algo else [algo]:
+        resolve_algo(name, where, trust_code)
     try:
         players = list(make_game(**values["env_kwargs"]).possible_agents)
     except ImportError as error:
         raise ConfigError(f"{where}: game {values['game']!r} needs an optional dependency: {error}") from error
     except (TypeError, ValueError) as error:
-        raise fail("env_kwargs", f"are not accepted by game {values['game']!r}: {error}") from error
+        raise fail("env_kwargs", f"are not accepted by game {values['game']!r}: {one_line(error)}") from error
+    except Exception as error:  # the game's own checks, on values of any kind a config may give (10**100 steps)
+        reason = f"{type(error).__name__}: {one_line(error)}"
+        raise fail("env_kwargs", f"are not accepted by game {values['game']!r}: {quote(reason)}") from error
 
-    algo = values["algo"]
-    per_player_algo = isinstance(algo, dict)
     if per_player_algo and set(algo) != set(players):
         raise fail("algo", f"per player must name exactly the game's players {players}, got {sorted(algo)}.")
-    for name in algo.values() if per_player_algo else [algo]:
-        resolve_algo(name, where, trust_code)
     hyperparams = values["hyperparams"]
     if not isinstance(hyperparams, dict):
         raise fail("hyperparams", f"must be a mapping (the learner's keyword arguments), got {hyperparams!r}.")

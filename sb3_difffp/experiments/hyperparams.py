@@ -35,8 +35,8 @@ POLICY_KWARGS_OPTIMIZERS = ("Adam", "AdamW", "SGD", "RMSprop")
 
 def resolve_algo(name: Any, where: str = "<config>", trust_code: bool = False) -> type[BaseAlgorithm]:
     """
-    A learner class from its short name (diffusion_ql, qsm, sac, td3) or ``"module:Class"`` (outside the installed
-    learners only with ``trust_code``: see :func:`~sb3_difffp.algorithms.algorithm_class`).
+    A learner class from its short name (diffusion_ql, qsm, sac, td3) or ``"module:Class"``: a registered learner's,
+    or any with ``trust_code`` (see :func:`~sb3_difffp.algorithms.algorithm_class`).
     """
     try:
         return algorithm_class(name, trust_code)
@@ -57,6 +57,8 @@ def preprocess_hyperparams(hyperparams: dict[str, Any], algo: str, where: str, t
     if "zoo" in kwargs:
         if len(kwargs) != 1:
             raise ConfigError(f"{where}: {{zoo: ENV_ID}} takes the whole zoo entry; give no other key beside it.")
+        if not isinstance(kwargs["zoo"], str):
+            raise ConfigError(f"{where}: zoo is {quote(kwargs['zoo'])}: give an environment id of the zoo file (a string).")
         kwargs = zoo_hyperparams(algo, kwargs["zoo"], where)
     unsupported = sorted(set(kwargs) & set(UNSUPPORTED_HYPERPARAMS))
     if unsupported:

@@ -11,9 +11,11 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.common.io import write_atomically
+from sb3_difffp.common.io import DamagedFileError, quote, write_atomically
+from sb3_difffp.common.validation import is_finite_number
 from sb3_difffp.experiments.runs import Run
 from sb3_difffp.experiments.scoring import mean_and_standard_error
+from sb3_difffp.store.run_directory import RunDirectory
 
 
 def _figure(n_panels: int, panel_size: tuple[float, float]) -> tuple[Any, Any]:
@@ -37,6 +39,47 @@ def _iteration_axis(axis: Any) -> None:
     axis.xaxis.set_major_locator(MaxNLocator(integer=True))
 
 
+# The values a plot draws: these keys, and each player's returns.
+DRAWN_KEYS = ("exploitability", "nash_conv")
+DRAWN_PLAYER_KEYS = ("/average_return", "/best_response_return")
+
+
+def check_drawable(history: list[dict[str, Any]], where: str) -> None:
+    """
+    Refuse a history that a plot cannot draw as it stands: the k-th record must be iteration k (an integer: the x
+    axis), and every value drawn (:data:`DRAWN_KEYS`, each player's returns) that the first record holds, every record
+    must hold as a finite number (NaN or an infinity would be drawn as a gap, or stretch the axis and the normalisation
+    to nothing). A run writes its history with finite numbers only: anything else is a damaged or edited file.
+
+    :param history: the records of one seed
+    :param where: its file, for the message
+    :raises DamagedFileError: naming the file, the record and the entry
+    """
+    drawn = [key for key in history[0] if key in DRAWN_KEYS or key.endswith(DRAWN_PLAYER_KEYS)] if history else []
+    for position, record in enumerate(history, start=1):
+        iteration = record.get("iteration")
+        if type(iteration) is not int or iteration != position:  # JSON's integers are ints; 1.0, true or "1" are not
+            raise DamagedFileError(
+                f"{where}: record {position} has iteration {quote(iteration)}: the records are iterations 1, 2, ... in "
+                "order, one integer each."
+            )
+        for key in drawn:
+            value = record.get(key)
+            if not is_finite_number(value):
+                what = "no entry" if key not in record else f"the entry {quote(value)}"
+                raise DamagedFileError(
+                    f"{where}: record {position} (iteration {iteration}) has {what} for {key!r}: a finite number is drawn."
+                )
+
+
+def _histories(run: Run) -> list[tuple[str, list[dict[str, Any]]]]:
+    """Every seed's history with the file it was read from (a run given by its histories alone: its name and seed)."""
+    seed_dirs = getattr(run, "seed_dirs", None)
+    if seed_dirs is None:
+        return [(f"{run.name} (seed {i})", history) for i, history in enumerate(run.histories())]
+    return [(str(RunDirectory(seed_dir).history_file), RunDirectory(seed_dir).read_history()) for seed_dir in seed_dirs]
+
+
 def curves(run: Run, key: str) -> np.ndarray:
     """``key`` per iteration for every seed, shape (seeds, iterations), cut to the shortest history."""
     histories = [h for h in run.histories() if key in h[0]]
@@ -48,11 +91,17 @@ def curves(run: Run, key: str) -> np.ndarray:
 
 def check_finished(runs: list[Run]) -> None:
     """
-    Refuse runs of which none has finished an iteration: there is nothing to plot.
+    Refuse runs of which none has finished an iteration (there is nothing to plot), and a history a plot cannot draw
+    (:func:`check_drawable`), before anything is drawn.
 
-    :raises ValueError: naming the runs
+    :raises ValueError: naming the runs, or the file
     """
-    if not any(run.histories() for run in runs):
+    finished = False
+    for run in runs:
+        for where, history in _histories(run):
+            check_drawable(history, where)
+            finished = finished or bool(history)
+    if not finished:
         names = ", ".join(run.name for run in runs)
         raise ValueError(
             f"{names}: no finished iteration yet, nothing to plot (an iteration is recorded in history.json once it "

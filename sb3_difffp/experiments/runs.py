@@ -71,9 +71,9 @@ def load_run(path: str | os.PathLike, name: str | None = None, trust_code: bool 
     """
     A run from its results folder or one seed folder of it, or from the ``save_dir`` of a run made from Python. Its
     ``config.yml`` (or the config its ``run.json`` records) is read as :func:`~sb3_difffp.experiments.config.load_config`
-    reads a config: a learner named ``"module:Class"`` or a game ``"module:factory"`` outside the installed packages is
-    refused unless ``trust_code`` (a results folder from someone else must not choose what to import), and with
-    ``trust_code`` its pools may name any class (:attr:`Run.trusted`).
+    reads a config, before anything the folder names is imported or called: a ``game`` or ``algo`` that is not a
+    registered game or learner is refused unless ``trust_code`` (a results folder from someone else must not choose
+    what to import or call), and with ``trust_code`` its pools may name any class (:attr:`Run.trusted`).
 
     :raises FileNotFoundError: if neither the folder nor its parent holds a ``config.yml`` and it is no run folder, or
         no seed has a pool

@@ -32,7 +32,7 @@ def score_runs(
     :param timesteps: its training steps (default: each run's ``br_timesteps``)
     :param n_best_responses: the profiles to score, by iterations done (default: each seed's final average)
     :param eval_episodes: evaluation episodes per pair of members (default: each run's)
-    :param trust_code: import a ``"module:Class"`` scoring learner outside the installed ones
+    :param trust_code: import a ``"module:Class"`` scoring learner that no package registered
     :return: one row per run, seed and profile: run, seed and the keys of ``FictitiousPlay.score``
     :raises ValueError: for two runs of one name (their rows could not be told apart)
     """

@@ -11,10 +11,13 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_difffp.fictitious_play.distillation import distilled_reference
 from sb3_difffp.fictitious_play.executors import BestResponseJob, run_jobs, staged_learner_state
 from sb3_difffp.fictitious_play.meta_solvers import uses_payoffs
+from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.seeding import best_response_seed
+from sb3_difffp.store.inert import CheckpointIntegrityError
 from sb3_difffp.store.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
+from sb3_difffp.store.run_directory import RECORD_SUFFIX
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay
@@ -78,11 +81,38 @@ def best_response_job(fp: "FictitiousPlay", agent: str, k: int, opponent_best_re
 
 
 def keep_learner_states(fp: "FictitiousPlay", k: int) -> None:
-    """With warm starts: each player's learner state of iteration ``k``, from staging to ``learners/<player>/``."""
+    """
+    With warm starts: each player's learner state of iteration ``k``, from staging to ``learners/<player>/``, once
+    the history records the iteration. Until then ``learners/<player>/`` holds the state that the iteration's best
+    responses started from, which a run killed before the record needs to redo the iteration.
+    """
     for agent in fp.agents:
         path = fp.run_dir.staged(k, agent, "")
         files, param_hash = staged_learner_state(path)
         keep_learner_state(path.parent, files, fp.run_dir.learner_state(agent), k + 1, param_hash)
+
+
+def finish_keeping_learner_states(fp: "FictitiousPlay", pools: dict[str, CheckpointPool], k: int) -> None:
+    """
+    With warm starts, on opening a run whose history records iteration ``k`` last: keep each player's learner state
+    of that iteration that a run killed after the record (and before it had kept them all) left in staging, where it
+    stays until it is kept. A player whose kept state is already that of its pool member ``k + 1`` is left as it is;
+    one whose staged files are gone keeps what it has, for the next best response's check to refuse.
+    """
+    for agent in fp.agents:
+        member = pools[agent].members[k + 1]
+        directory = fp.run_dir.learner_state(agent)
+        try:
+            kept_learner_state(directory, k + 1, str(member.param_hash))
+            continue
+        except CheckpointIntegrityError:
+            pass
+        path = fp.run_dir.staged(k, agent, "")
+        if not path.with_name(path.name + RECORD_SUFFIX).is_file():
+            continue
+        files, param_hash = staged_learner_state(path)
+        if param_hash == member.param_hash:
+            keep_learner_state(path.parent, files, directory, k + 1, param_hash)
 
 
 def record_payoffs(fp: "FictitiousPlay", k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:

@@ -116,7 +116,7 @@ def describe_factory(env_fn: Any) -> tuple[str, dict[str, Any]]:
             "factory at the top of a module of its own (my_games.py), and pass that or a functools.partial of it."
         )
     path = f"{module}:{qualname}"
-    try:
+    try:  # the name of the caller's own object, not one read from a file: it is already imported
         found = import_object(path)
     except (ImportError, AttributeError):
         found = None

@@ -28,7 +28,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_difffp.common.imports import class_path
-from sb3_difffp.common.io import DamagedFileError, parse_json, write_json_atomically
+from sb3_difffp.common.io import DamagedFileError, read_json, write_json_atomically
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.fictitious_play.distillation import DistilledAverage
 from sb3_difffp.fictitious_play.pool import CheckpointPool
@@ -193,7 +193,7 @@ class BestResponseJob:
         """
         where = str(self.record_path)
         try:
-            record = parse_json(self.record_path.read_bytes(), self.record_path)
+            record = read_json(self.record_path)
             valid = isinstance(record, dict) and record.get("format") == STAGED_FORMAT
             valid = valid and record.get("version") == STAGED_VERSION and is_digest(record.get("param_hash"))
         except DamagedFileError as error:
@@ -229,7 +229,7 @@ def staged_learner_state(path: Path) -> tuple[dict[str, str], str]:
     """
     record_path = path.with_name(path.name + RECORD_SUFFIX)
     try:
-        record = parse_json(record_path.read_bytes(), record_path)
+        record = read_json(record_path)
     except (OSError, DamagedFileError) as error:
         raise CheckpointIntegrityError(f"The staged record {record_path} cannot be read ({error}).") from error
     files = {key: record.get(key) for key in STATE_KEYS}

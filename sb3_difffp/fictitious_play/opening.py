@@ -5,6 +5,7 @@ and the payoff table made or reopened, and what a killed run left tidied (docs/d
 
 from typing import TYPE_CHECKING, Any
 
+from sb3_difffp.fictitious_play.best_responses import finish_keeping_learner_states
 from sb3_difffp.fictitious_play.description import CONFIG_KEY, UNAVAILABLE_KEY, describe_run
 from sb3_difffp.fictitious_play.meta_solvers import meta_solver, uses_payoffs
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
@@ -20,7 +21,8 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
     """
     Open ``fp``'s run folder (the lock held): check ``run.json``, the pools and the history against each other and
     against this run's settings, create what a new run lacks, and tidy what a killed run left (temporary files,
-    the staged files of completed iterations, a stale ``progress.csv``).
+    the learner states of the last completed iteration not yet kept, the staged files of completed iterations, a
+    stale ``progress.csv``).
 
     :raises ValueError: for other settings, naming each one, or files that disagree, naming the file
     """
@@ -63,9 +65,10 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
         fp.payoffs.save()
     if uses_payoffs(fp.weighting):  # the pools' weights need their pairs: a lost table is played again
         fp.payoffs.play(fp.env_fn, lambda agent, position: pools[agent].policy(position))
+    if fp.warm_start and history:  # a run killed after its last history record, before it kept the learner states
+        finish_keeping_learner_states(fp, pools, len(history) - 1)
     for k in range(len(history)):  # a run killed while it removed a completed iteration's staged files
-        for path in fp.run_dir.staged_files(k):
-            path.unlink()
+        fp.run_dir.remove_staged(k)
     fp.run_dir.write_progress(history, only_if_stale=True)
     return pools, history
 

@@ -18,7 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.imports import import_object
+from sb3_difffp.common.imports import import_object, import_registered
 from sb3_difffp.common.io import quote
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver, MixingRate, check_weighting, meta_solver, weighting_name
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
@@ -149,11 +149,15 @@ class CheckpointPool(StoredPool):
                 raise ManifestError(f"Pool manifest {self.manifest_path} is invalid: {error}") from error
             return self.rule
         name = self.rule["callable"]
-        # Importing the name runs its module, so a name read from a file is imported only if trusted.
-        if self._trusted is True or (self._trusted is not False and name in self._trusted):
-            with contextlib.suppress(Exception):
-                obj = import_object(name)
-                return obj if callable(obj) else None
+        # Importing the name runs its module, so a name read from a file is imported only if the reader trusts the
+        # whole folder or listed that exact name; the rule is called with iteration numbers, so a class (a trusted
+        # learner or policy, say) is not taken for one.
+        trusts_all = self._trusted is True
+        if not (trusts_all or (self._trusted is not False and name in self._trusted)):
+            return None
+        with contextlib.suppress(Exception):
+            obj = import_object(name) if trusts_all else import_registered(name, self._trusted)  # type: ignore[arg-type]
+            return obj if callable(obj) and not isinstance(obj, type) else None
         return None
 
     def _run_payoffs(self) -> PayoffTable:

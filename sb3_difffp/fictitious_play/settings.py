@@ -18,7 +18,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_difffp.common.argument_checks import check_learner_kwargs, check_trains
 from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.predict import global_rngs_preserved
-from sb3_difffp.common.validation import is_int
+from sb3_difffp.common.validation import MAX_ITERATIONS, is_int
 from sb3_difffp.fictitious_play.exact import ExactGame
 from sb3_difffp.fictitious_play.executors import check_executor, is_off_policy_class
 from sb3_difffp.fictitious_play.meta_solvers import check_update, check_weighting, uses_payoffs
@@ -176,6 +176,13 @@ def budget(reference_timesteps: Any, br_timesteps: Any, iteration: int) -> int:
     return int(steps)
 
 
+def check_iterations(n_iterations: Any, name: str = "n_iterations") -> int:
+    """``n_iterations`` as an int, refused outside 0 .. :data:`~sb3_difffp.common.validation.MAX_ITERATIONS`."""
+    if not is_int(n_iterations, 0) or n_iterations > MAX_ITERATIONS:
+        raise ValueError(f"{name} must be an integer >= 0 and <= {MAX_ITERATIONS}, got {n_iterations!r}.")
+    return int(n_iterations)
+
+
 def check_arguments(
     seed: Any,
     n_iterations: Any,
@@ -200,6 +207,7 @@ def check_arguments(
     ):
         if not is_int(value, minimum):
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
+    check_iterations(n_iterations)
     if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
         raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
     check_update(update)

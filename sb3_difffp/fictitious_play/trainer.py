@@ -47,6 +47,7 @@ from sb3_difffp.fictitious_play.scoring import history_exploitability, reference
 from sb3_difffp.fictitious_play.settings import (
     budget,
     check_arguments,
+    check_iterations,
     check_learners,
     fingerprint,
     inspect_game,
@@ -275,7 +276,7 @@ class FictitiousPlay(AverageStrategies):
     @holding_the_lock
     def learn(self, n_iterations: int | None = None) -> "FictitiousPlay":
         """Run iterations until ``n_iterations`` (default: the constructor's) are complete, resuming from ``save_dir``."""
-        target = self.n_iterations if n_iterations is None else int(n_iterations)
+        target = self.n_iterations if n_iterations is None else check_iterations(n_iterations)
         self._reopen()
         with (
             torch_threads(self.torch_threads),
@@ -296,16 +297,18 @@ class FictitiousPlay(AverageStrategies):
         self.update_average_policies(k, best_responses)
         if self.average == "distilled":
             record.update(self.update_distilled_averages(k, best_responses))
-        if self.warm_start:  # before the history: a run killed in between redoes it from the staged files
-            keep_learner_states(self, k)
         if self._exact is not None:
             record["nash_conv"] = self.exact_nash_conv()
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
         self.history.append(record)
         self.run_dir.write_history(self.history)
+        if self.warm_start:
+            # After the history, from the staged files: the iteration's learner states replace the ones it started
+            # from only once it is recorded (a run killed before then redoes it from those), and a run killed before
+            # they are all kept keeps them when it is opened again (open_run).
+            keep_learner_states(self, k)
         self._tensorboard.write(record)
-        for path in self.run_dir.staged_files(k):
-            path.unlink()
+        self.run_dir.remove_staged(k)
         return record
 
     @holding_the_lock

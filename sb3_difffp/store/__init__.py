@@ -9,11 +9,18 @@ from sb3_difffp.store.manifest import ManifestError, PoolMember, parameter_hash
 from sb3_difffp.store.payoff_file import PayoffTableError, StoredPayoffs
 from sb3_difffp.store.policy_files import StoredPolicy, UntrustedClassError
 from sb3_difffp.store.pool import StoredPool
-from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderInUseError, RunFolderLinkError
+from sb3_difffp.store.run_directory import (
+    ExperimentDirectory,
+    ForeignFolderError,
+    RunDirectory,
+    RunFolderInUseError,
+    RunFolderLinkError,
+)
 
 __all__ = [
     "CheckpointIntegrityError",
     "ExperimentDirectory",
+    "ForeignFolderError",
     "ManifestError",
     "PayoffTableError",
     "PoolMember",

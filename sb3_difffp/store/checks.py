@@ -20,7 +20,7 @@ def check_settings(run_dir: RunDirectory, stored: dict[str, Any], settings: dict
     for key, value in settings.items():
         if key != "fingerprint" and stored.get(key) != value:
             raise ValueError(
-                f"{run_dir.run_file} was written by a run with {key}={stored.get(key)!r}, this one has "
+                f"{run_dir.run_file} was written by a run with {key}={quote(stored.get(key))}, this one has "
                 f"{key}={value!r}: resume with the same settings or choose another save_dir."
             )
     fingerprint = stored.get("fingerprint")
@@ -76,25 +76,25 @@ def check_progress(
     for position, record in enumerate(history):
         if record.get("iteration") != position + 1:
             raise ValueError(
-                f"{run_dir.history_file} holds iteration {record.get('iteration')!r} as record {position + 1}: "
+                f"{run_dir.history_file} holds iteration {quote(record.get('iteration'))} as record {position + 1}: "
                 "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
             )
         for key, value in record.items():
             if not (is_finite_number(value) and isinstance(key, str)):
                 raise ValueError(
-                    f"{run_dir.history_file} holds {key!r}: {quote(value)} in iteration {position + 1}: every value of a "
+                    f"{run_dir.history_file} holds {quote(key)}: {quote(value)} in iteration {position + 1}: every value of a "
                     "record is a finite number. The file was changed after the run wrote it."
                 )
     for pool in pools.values():
         if rule is not None and pool.rule != rule:
             raise ValueError(
-                f"The pool manifest {pool.manifest_path} has the weighting {pool.rule!r}, this run {rule!r}: resume "
+                f"The pool manifest {pool.manifest_path} has the weighting {quote(pool.rule)}, this run {rule!r}: resume "
                 "with the same settings or choose another save_dir."
             )
         iterations = pool.iterations
         if iterations != list(range(len(iterations))):
             raise ValueError(
-                f"The pool manifest {pool.manifest_path} lists the iterations {iterations}, not 0, 1, 2, ...: a member "
+                f"The pool manifest {pool.manifest_path} lists the iterations {quote(iterations)}, not 0, 1, 2, ...: a member "
                 "was removed or renumbered after the run wrote it."
             )
         if pool.n_best_responses not in (h, h + 1):

@@ -17,7 +17,7 @@ record, each file's digest checked before it is decoded, the parameters checked 
 from pathlib import Path
 from typing import Any
 
-from sb3_difffp.common.io import DamagedFileError, parse_json, write_json_atomically
+from sb3_difffp.common.io import DamagedFileError, read_json, write_json_atomically
 from sb3_difffp.store.inert import CheckpointIntegrityError, is_digest
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
@@ -68,10 +68,10 @@ def read_distilled_record(directory: Path, iteration: int) -> dict[str, Any] | N
     :raises CheckpointIntegrityError: if the record is not a record of this format and iteration
     """
     path = distilled_record_path(directory, iteration)
-    if not path.is_file():
-        return None
     try:
-        record = parse_json(path.read_bytes(), path)
+        record = read_json(path)  # a FIFO or a folder in its place is refused, not taken for a missing record
+    except FileNotFoundError:
+        return None
     except DamagedFileError as error:
         raise CheckpointIntegrityError(f"The distilled record {error}") from error
     stem = distilled_stem(iteration)
@@ -108,7 +108,8 @@ def load_distilled(
         raise CheckpointIntegrityError(f"{path} was fitted to other pools or settings than this run's.")
     policy = StoredPolicy.load(Path(directory), {key: record[key] for key in _FILE_KEYS}, str(path), trusted)
     if parameter_hash(policy) != record["param_hash"]:
-        raise CheckpointIntegrityError(f"The distilled average of {path} does not hold the recorded parameters.")
+        weights = Path(directory) / record["weights"]
+        raise CheckpointIntegrityError(f"The distilled average of {path}, {weights}, does not hold the recorded parameters.")
     return policy
 
 

@@ -10,6 +10,13 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_difffp.common.io import DamagedFileError, quote, read_bounded
+
+MAX_POLICY_BYTES = 2**30
+"""The largest policy weights file read (a policy of 250 million float32 parameters; the learners' are a few MB)."""
+MAX_STATE_BYTES = 8 * 2**30
+"""The largest learner-state file read (optimizers and a replay buffer: a million transitions of 500 numbers)."""
+
 
 class CheckpointIntegrityError(ValueError):
     """A checkpoint that cannot be loaded, or whose bytes or parameters are not the ones its record holds."""
@@ -24,18 +31,28 @@ def is_digest(value: Any) -> bool:
     return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value)
 
 
-def read_verified(path: Path, digest: str, record: str) -> bytes:
+def read_verified(path: Path, digest: str, record: str, limit: int = MAX_POLICY_BYTES) -> bytes:
     """
-    The bytes of ``path``, after checking that their sha256 is ``digest``.
+    The bytes of ``path``, a regular file of at most ``limit`` bytes (:func:`~sb3_difffp.common.io.read_bounded`),
+    after checking that their sha256 is ``digest``. Allocates the file's size once; takes the time of hashing it.
 
     :param record: the file that recorded the digest, for messages
+    :param limit: the most bytes the file may hold
     :raises FileNotFoundError: if the file is missing
-    :raises CheckpointIntegrityError: naming the file, if its bytes are not the recorded ones
+    :raises CheckpointIntegrityError: naming the file and ``record``, if it is not a regular file, cannot be read
+        (permissions, a name too long), is larger than ``limit`` or its bytes are not the recorded ones
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} is missing (listed in {record}).")
-    data = path.read_bytes()
+    try:
+        data = read_bounded(path, limit, "a checkpoint file")
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path} is missing (listed in {record}).") from None
+    except DamagedFileError as error:
+        raise CheckpointIntegrityError(f"{error} It is listed in {record}; it was not read.") from None
+    except OSError as error:  # a name too long for the system, a folder in its place, no permission: named by the record
+        raise CheckpointIntegrityError(
+            f"{path} cannot be read ({error.strerror or error}): it is listed in {record}; it was not read."
+        ) from None
     actual = file_digest(data)
     if actual != digest:
         raise CheckpointIntegrityError(
@@ -55,7 +72,12 @@ def box_to_json(space: spaces.Box) -> dict[str, Any]:
 
 def box_from_json(data: dict[str, Any]) -> spaces.Box:
     """The Box of :func:`box_to_json`, its bounds checked against its shape."""
+    if not isinstance(data["dtype"], str):
+        raise ValueError(f"a Box's dtype is the name of a numeric dtype, got {quote(data['dtype'])}")
     dtype = np.dtype(data["dtype"])
+    # A string or void dtype's item may be of any size: "S2000000000" would make 2 GB of one bound.
+    if dtype.kind not in "biuf":
+        raise ValueError(f"a Box's dtype is a numeric dtype (bool, integer or float), got {dtype.name!r}")
     low = np.asarray(data["low"], dtype=dtype)
     high = np.asarray(data["high"], dtype=dtype)
     shape = tuple(data["shape"])

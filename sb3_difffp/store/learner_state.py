@@ -28,8 +28,16 @@ from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_difffp.common.imports import class_path
-from sb3_difffp.common.io import DamagedFileError, parse_json, write_atomically
-from sb3_difffp.store.inert import CheckpointIntegrityError, file_digest, read_verified
+from sb3_difffp.common.io import (
+    MAX_JSON_BYTES,
+    DamagedFileError,
+    one_line,
+    parse_json,
+    quote,
+    read_json,
+    write_atomically,
+)
+from sb3_difffp.store.inert import MAX_STATE_BYTES, CheckpointIntegrityError, file_digest, read_verified
 
 STATE_FORMAT = "sb3_difffp.LearnerState"
 STATE_VERSION = 1
@@ -124,11 +132,20 @@ def save_learner_state(model: BaseAlgorithm, directory: Path, stem: str, replay_
     }
 
 
-def _read_verified(directory: Path, name: Any, digest: Any, where: str) -> bytes:
-    """:func:`~sb3_difffp.store.policy_files.read_verified` of a file that a record names in ``directory``."""
+def _read_verified(directory: Path, name: Any, digest: Any, where: str, limit: int) -> bytes:
+    """:func:`~sb3_difffp.store.inert.read_verified` of a file that a record names in ``directory``."""
     if not isinstance(name, str) or Path(name).name != name:
-        raise CheckpointIntegrityError(f"{where} lists the learner-state file {name!r}, not a file name.")
-    return read_verified(directory / name, digest, where)
+        raise CheckpointIntegrityError(f"{where} lists the learner-state file {quote(name)}, not a file name.")
+    return read_verified(directory / name, digest, where, limit)
+
+
+def _read_state(directory: Path, files: dict[str, Any], where: str) -> tuple[bytes, bytes]:
+    """The verified bytes of a learner state's two files (its tensors, at most :data:`MAX_STATE_BYTES`, and its JSON)."""
+    weights = _read_verified(directory, files.get("state"), files.get("state_sha256"), where, MAX_STATE_BYTES)
+    document = _read_verified(
+        directory, files.get("state_arguments"), files.get("state_arguments_sha256"), where, MAX_JSON_BYTES
+    )
+    return weights, document
 
 
 def _fitting(array: np.ndarray, like: np.ndarray, what: str, where: str) -> np.ndarray:
@@ -146,16 +163,20 @@ def load_learner_state(model: BaseAlgorithm, directory: Path, files: dict[str, s
     :func:`save_learner_state` returned them), after checking each file's digest, then each value against what
     ``model`` has: the same algorithm class, optimizers with the same parameters, arrays of the same shapes and dtypes.
 
+    Allocates about twice the tensors file's size (its bytes, then its arrays), besides the learner's own arrays.
+
     :param where: the record that lists the files, for messages
-    :raises CheckpointIntegrityError: for a file that is missing or not the recorded bytes, or a state that does not fit
+    :raises CheckpointIntegrityError: for a file that is missing, too large or not the recorded bytes, or a state that
+        does not fit
     """
-    weights = _read_verified(directory, files.get("state"), files.get("state_sha256"), where)
-    document = _read_verified(directory, files.get("state_arguments"), files.get("state_arguments_sha256"), where)
+    weights, document = _read_state(directory, files, where)
     try:
         arguments = parse_json(document, where)
         tensors = load_arrays(weights)
     except Exception as error:  # JSON's errors and safetensors' own: the bytes are not a state this code wrote
-        raise CheckpointIntegrityError(f"The learner state of {where} cannot be decoded ({error}).") from error
+        raise CheckpointIntegrityError(
+            f"The learner state of {where} cannot be decoded ({quote(one_line(error))})."
+        ) from error
     if not isinstance(arguments, dict) or arguments.get("format") != STATE_FORMAT or arguments.get("version") != STATE_VERSION:
         raise CheckpointIntegrityError(f"The learner state of {where} is not a {STATE_FORMAT} of version {STATE_VERSION}.")
     if arguments.get("algorithm") != class_path(type(model)):
@@ -174,10 +195,11 @@ def load_learner_state(model: BaseAlgorithm, directory: Path, files: dict[str, s
                 variable.copy_(th.as_tensor(value))
         if arguments["replay_buffer"] is not None:
             _load_buffer(model.replay_buffer, arguments["replay_buffer"], tensors, where)  # type: ignore[arg-type]
-    except (KeyError, TypeError, ValueError) as error:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, MemoryError) as error:
         if isinstance(error, CheckpointIntegrityError):
             raise
-        raise CheckpointIntegrityError(f"The learner state of {where} is incomplete or invalid ({error!r}).") from error
+        what = quote(one_line(repr(error)))
+        raise CheckpointIntegrityError(f"The learner state of {where} is incomplete or invalid ({what}).") from error
 
 
 def _load_optimizers(
@@ -246,8 +268,7 @@ def keep_learner_state(source: Path, files: dict[str, str], target: Path, iterat
     :raises CheckpointIntegrityError: if a staged file is not the bytes ``files`` records
     """
     where = f"the staged record of iteration {iteration}"
-    weights = _read_verified(source, files["state"], files["state_sha256"], where)
-    document = _read_verified(source, files["state_arguments"], files["state_arguments_sha256"], where)
+    weights, document = _read_state(source, files, where)
     target.mkdir(parents=True, exist_ok=True)
     write_atomically(target / "state.safetensors", weights)
     write_atomically(target / "state.json", document)
@@ -273,7 +294,7 @@ def kept_learner_state(target: Path, iteration: int, param_hash: str) -> dict[st
     """
     path = target / KEPT_STATE_RECORD
     try:
-        record = parse_json(path.read_bytes(), path)
+        record = read_json(path)
     except FileNotFoundError:
         raise CheckpointIntegrityError(
             f"{path} is missing: a warm start continues the learner state of the previous best response (iteration "

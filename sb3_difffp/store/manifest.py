@@ -168,12 +168,12 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
     the known names nor imported: that is the meta-solvers' (:mod:`~sb3_difffp.fictitious_play.meta_solvers`).
 
     :param manifest_path: where the document was read, for messages
-    :raises KeyError, TypeError, ValueError, AttributeError: for a missing or invalid entry
+    :raises KeyError, TypeError, ValueError, AttributeError, OverflowError: for a missing or invalid entry
     """
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         raise ValueError(f"it is not a {MANIFEST_FORMAT} manifest (no 'format': {MANIFEST_FORMAT!r} entry)")
     if data["version"] != MANIFEST_VERSION:
-        raise ValueError(f"version {data['version']!r} is not supported (this code reads version {MANIFEST_VERSION})")
+        raise ValueError(f"version {quote(data['version'])} is not supported (this code reads version {MANIFEST_VERSION})")
     agent = data["agent"]
     if not isinstance(agent, str) or not agent:
         raise ValueError(f"'agent' must be the player's name, a non-empty string, got {quote(agent)}")
@@ -181,7 +181,7 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
     rule = data["weighting"]
     named_callable = isinstance(rule, dict) and set(rule) == {"callable"} and isinstance(rule["callable"], str)
     if not (isinstance(rule, str) or named_callable):
-        raise ValueError(f"'weighting' must be a rule name or {{'callable': 'module:QualName'}}, got {rule!r}")
+        raise ValueError(f"'weighting' must be a rule name or {{'callable': 'module:QualName'}}, got {quote(rule)}")
 
     observation_space = data.get("observation_space")
     observation_box = None if observation_space is None else box_from_json(observation_space)
@@ -195,19 +195,19 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
         kind = record["kind"]
         iteration = record["iteration"]
         if not is_int(iteration):
-            raise ValueError(f"member {position} has iteration {iteration!r}, not an integer")
+            raise ValueError(f"member {position} has iteration {quote(iteration)}, not an integer")
         weight = float(record["weight"])
         if position == 0:
             if kind != "uniform":
-                raise ValueError(f"member 0 must be the uniform initial member, got kind {kind!r}")
+                raise ValueError(f"member 0 must be the uniform initial member, got kind {quote(kind)}")
             seed = record["seed"]
             if not is_int(seed, 0):
-                raise ValueError(f"the uniform member's seed must be a non-negative integer, got {seed!r}")
+                raise ValueError(f"the uniform member's seed must be a non-negative integer, got {quote(seed)}")
             action_space = check_box(box_from_json(record["action_space"]), "the uniform member")
             members.append(PoolMember(kind="uniform", iteration=iteration, weight=weight, seed=seed))
             continue
         if kind != "checkpoint":
-            raise ValueError(f"member {position} has kind {kind!r}: members after the first are 'checkpoint'")
+            raise ValueError(f"member {position} has kind {quote(kind)}: members after the first are 'checkpoint'")
         if iteration <= members[-1].iteration:
             previous = members[-1].iteration
             raise ValueError(f"member iterations must increase, but member {position} has {iteration} after {previous}")
@@ -215,14 +215,14 @@ def decode_manifest(data: Any, manifest_path: Path) -> Manifest:
         for key in ("weights", "arguments"):
             path = record[key]
             if not isinstance(path, str) or "/" in path or "\\" in path or path in ("", ".", ".."):
-                raise ValueError(f"member {position} has {key} {path!r}: checkpoint files are names in the pool directory")
+                raise ValueError(f"member {position} has {key} {quote(path)}: checkpoint files are names in the pool folder")
             files[key] = path
         algorithm = record["algorithm"]
         if not isinstance(algorithm, str) or ":" not in algorithm:
-            raise ValueError(f"member {position} has algorithm {algorithm!r}, not a 'module:QualName' string")
+            raise ValueError(f"member {position} has algorithm {quote(algorithm)}, not a 'module:QualName' string")
         for key in ("param_hash", "weights_sha256", "arguments_sha256"):
             if not is_digest(record[key]):
-                raise ValueError(f"member {position} has {key} {record[key]!r}, not a sha256 hex digest")
+                raise ValueError(f"member {position} has {key} {quote(record[key])}, not a sha256 hex digest")
         members.append(
             PoolMember(
                 "checkpoint",

@@ -29,10 +29,16 @@ from typing import Any
 
 import numpy as np
 
-from sb3_difffp.common.io import DamagedFileError, read_json, write_atomically
+from sb3_difffp.common.io import DamagedFileError, quote, read_json, write_atomically
 
 PAYOFFS_FORMAT = "sb3_difffp.PayoffTable"
 PAYOFFS_VERSION = 1
+MAX_PAYOFFS_BYTES = 64 * 2**20
+"""
+The largest payoff table read: it grows as the square of the iterations, about 100 bytes a pair, so it holds some
+800 iterations (the other JSON files have :data:`~sb3_difffp.common.io.MAX_JSON_BYTES`). At this limit it is the one
+file whose parse takes a few seconds, and its values up to about 40 times its size.
+"""
 
 
 class PayoffTableError(ValueError):
@@ -88,20 +94,20 @@ class StoredPayoffs:
         Read a table, checking every entry.
 
         :raises FileNotFoundError: if there is no file
-        :raises PayoffTableError: naming the file, if it is not a valid table
+        :raises PayoffTableError: naming the file, if it is not a regular file or not a valid table
         """
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"No payoff table at {path}.")
         try:
-            data = read_json(path)
+            data = read_json(path, limit=MAX_PAYOFFS_BYTES)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"No payoff table at {path}.") from None
         except DamagedFileError as error:
             raise PayoffTableError(f"The payoff table {error}") from error
         try:
             return cls._decode(path, data)
         except PayoffTableError:
             raise
-        except (KeyError, TypeError, ValueError) as error:
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError, MemoryError) as error:
             what = f"missing entry {error}" if isinstance(error, KeyError) else str(error)
             raise PayoffTableError(f"The payoff table {path} is invalid: {what}.") from error
 
@@ -111,7 +117,7 @@ class StoredPayoffs:
             raise PayoffTableError(f"{path} is not a payoff table (its format is not {PAYOFFS_FORMAT!r}).")
         if data.get("version") != PAYOFFS_VERSION:
             raise PayoffTableError(
-                f"The payoff table {path} has version {data.get('version')!r}; this release reads {PAYOFFS_VERSION}."
+                f"The payoff table {path} has version {quote(data.get('version'))}; this release reads {PAYOFFS_VERSION}."
             )
         agents = data["agents"]
         episodes, seed = data["episodes"], data["seed"]
@@ -129,20 +135,20 @@ class StoredPayoffs:
         for agent in agents:
             ids = members[agent]
             if not (isinstance(ids, list) and all(isinstance(i, str) and i for i in ids)):
-                raise ValueError(f"members of {agent!r} must be a list of names")
+                raise ValueError(f"members of {quote(agent)} must be a list of names")
             table.members[agent] = list(ids)
         sizes = [len(table.members[agent]) for agent in agents]
         for pair in data["pairs"]:
             if not (isinstance(pair, list) and len(pair) == 6):
-                raise ValueError(f"a pair must be [i, j, mean_0, mean_1, variance_0, variance_1], got {pair!r}")
+                raise ValueError(f"a pair must be [i, j, mean_0, mean_1, variance_0, variance_1], got {quote(pair)}")
             i, j, *values = pair
             valid_index = all(isinstance(v, int) and not isinstance(v, bool) for v in (i, j))
             if not valid_index or not (0 <= i < sizes[0] and 0 <= j < sizes[1]):
-                raise ValueError(f"the pair {pair!r} names no pair of listed members")
+                raise ValueError(f"the pair {quote(pair)} names no pair of listed members")
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
-                raise ValueError(f"the pair {pair!r} holds a value that is not a finite number")
+                raise ValueError(f"the pair {quote(pair)} holds a value that is not a finite number")
             if values[2] < 0 or values[3] < 0:
-                raise ValueError(f"the pair {pair!r} holds a negative variance")
+                raise ValueError(f"the pair {quote(pair)} holds a negative variance")
             table._pairs[(i, j)] = tuple(float(v) for v in values)  # type: ignore[assignment]
         return table
 

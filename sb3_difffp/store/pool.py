@@ -22,7 +22,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.io import DamagedFileError, parse_json, write_atomically
+from sb3_difffp.common.io import DamagedFileError, one_line, read_json, write_atomically
 from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.common.validation import check_box, is_int, validate_weights
@@ -128,24 +128,27 @@ class StoredPool:
             the allowlists of :mod:`~sb3_difffp.store.policy_files` (importing a class runs its module)
         :param trusted: accept any class the files name: only for a pool you trust
         :raises FileNotFoundError: if there is no manifest
-        :raises ManifestError: if the manifest is not valid JSON or not a valid pool
+        :raises ManifestError: if the manifest is not a regular file, not valid JSON (or too large, or too deep) or not
+            a valid pool
         """
         directory = Path(directory)
         manifest_path = directory / MANIFEST_NAME
-        if not manifest_path.is_file():
-            raise FileNotFoundError(f"No pool manifest at {manifest_path}: is {str(directory)!r} a CheckpointPool directory?")
         try:
-            data = parse_json(manifest_path.read_bytes(), f"Pool manifest {manifest_path}")
+            data = read_json(manifest_path)
+        except FileNotFoundError:
+            raise FileNotFoundError(
+                f"No pool manifest at {manifest_path}: is {str(directory)!r} a CheckpointPool directory?"
+            ) from None
         except DamagedFileError as error:
-            raise ManifestError(str(error)) from error
+            raise ManifestError(f"Pool manifest {error}") from error
         pool = cls.__new__(cls)
         pool.directory = directory
         pool.manifest_path = manifest_path
         pool._trusted = trusted_names(trust_classes, trusted)
         try:
             manifest = decode_manifest(data, manifest_path)
-        except (KeyError, TypeError, ValueError, AttributeError) as error:
-            what = f"missing entry {error}" if isinstance(error, KeyError) else str(error)
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError, MemoryError) as error:
+            what = f"missing entry {error}" if isinstance(error, KeyError) else one_line(error)
             raise ManifestError(f"Pool manifest {manifest_path} is invalid: {what}.") from error
         pool.agent = manifest.agent
         pool.rule = manifest.rule

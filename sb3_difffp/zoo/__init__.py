@@ -13,6 +13,10 @@ own train script, and ``python -m sb3_difffp.zoo enjoy ...`` its enjoy script, a
 Without ``--conf-file`` the hyperparameters come from this package's ``zoo_configs/<algo>.yml``
 (:func:`config_path`); for SAC and TD3 only on the ids listed there, other ids keep rl-zoo3's own tuned files.
 
+rl-zoo3 evaluates as Python the strings of a hyperparameter file's ``policy_kwargs``, ``replay_buffer_class``,
+``replay_buffer_kwargs``, ``monitor_kwargs`` and ``normalize``; ``train`` reads them as data (:func:`read_as_data`), as
+a fictitious-play config's ``policy_kwargs`` are, except in the files rl-zoo3 itself ships, which are part of its code.
+
 rl-zoo3 is an optional dependency: ``pip install 'sb3-difffp[zoo]'``. Neither ``import sb3_difffp`` nor this module
 imports it: :func:`config_path` and :func:`default_config` work without it, the rest imports it when first used.
 """
@@ -20,6 +24,7 @@ imports it: :func:`config_path` and :func:`default_config` work without it, the 
 import functools
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import yaml
@@ -63,6 +68,61 @@ def default_config(algo: str, env_id: str) -> str | None:
     return None
 
 
+# The keys whose strings rl-zoo3 evaluates as Python expressions of dicts, read as data here instead.
+DATA_KEYS = ("policy_kwargs", "replay_buffer_kwargs", "monitor_kwargs", "normalize")
+# The replay buffers a ``replay_buffer_class`` string may name (rl-zoo3's files name HerReplayBuffer).
+REPLAY_BUFFER_CLASSES = ("ReplayBuffer", "DictReplayBuffer", "HerReplayBuffer")
+
+
+def read_as_data(hyperparams: dict[str, Any], where: str) -> dict[str, Any]:
+    """
+    ``hyperparams`` with the strings rl-zoo3 would evaluate read as data: those of :data:`DATA_KEYS` by
+    :func:`~sb3_difffp.experiments.hyperparams.parse_policy_kwargs` (literals, ``dict(...)``, torch activations and
+    optimizers; never evaluated), a ``replay_buffer_class`` by its name among :data:`REPLAY_BUFFER_CLASSES`. Other
+    values are kept as they are.
+
+    :param hyperparams: one entry of a hyperparameter file, as rl-zoo3 has read it (with ``-params`` and a stored
+        trial's parameters merged in)
+    :param where: the file and entry, for the error message
+    :return: a new dict
+    :raises ConfigError: naming ``where``, the key and what is allowed, for a string that is not such data
+    """
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+
+    from sb3_difffp.experiments.hyperparams import ConfigError, parse_policy_kwargs
+
+    buffers = {"ReplayBuffer": ReplayBuffer, "DictReplayBuffer": DictReplayBuffer, "HerReplayBuffer": HerReplayBuffer}
+
+    data = dict(hyperparams)
+    for key in DATA_KEYS:
+        text = data.get(key)
+        if not isinstance(text, str):
+            continue
+        try:
+            data[key] = parse_policy_kwargs(text, where)
+        except ConfigError as error:
+            if key == "policy_kwargs":
+                raise
+            # parse_policy_kwargs names the key policy_kwargs; the same rules hold for the others.
+            raise ConfigError(str(error).replace(f"{where}: policy_kwargs ", f"{where}: {key} ", 1)) from error
+    name = data.get("replay_buffer_class")
+    if isinstance(name, str):
+        if name not in REPLAY_BUFFER_CLASSES:
+            raise ConfigError(
+                f"{where}: replay_buffer_class {name!r} is not allowed; it may name {', '.join(REPLAY_BUFFER_CLASSES)}."
+            )
+        data["replay_buffer_class"] = buffers[name]
+    return data
+
+
+def shipped_with_rl_zoo3(config: str) -> bool:
+    """Whether the hyperparameter file ``config`` is one of rl-zoo3's own (inside the installed rl_zoo3 package)."""
+    import rl_zoo3
+
+    return Path(config).resolve().is_relative_to(Path(rl_zoo3.__file__).resolve().parent)
+
+
 def _require_rl_zoo3() -> None:
     """Import the parts of rl-zoo3 used here, or say which extra brings it."""
     try:
@@ -86,6 +146,12 @@ def _zoo_experiment_manager() -> type:
 
         def __init__(self, args: Any, algo: str, env_id: str, *positional: Any, config: str | None = None, **kwargs: Any):
             super().__init__(args, algo, env_id, *positional, config=config or default_config(algo, env_id), **kwargs)
+
+        def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+            # Before rl-zoo3 evaluates the strings (and before it creates the log folder): read them as data.
+            if not shipped_with_rl_zoo3(self.config):
+                hyperparams = read_as_data(hyperparams, f"{self.config} ({self.env_name.gym_id})")
+            return super()._preprocess_hyperparams(hyperparams)
 
     ZooExperimentManager.__module__, ZooExperimentManager.__qualname__ = __name__, "ZooExperimentManager"
     return ZooExperimentManager
@@ -236,6 +302,7 @@ __all__ = [
     "config_path",
     "default_config",
     "enjoy",
+    "read_as_data",
     "register",
     "sample_diffusion_ql_params",
     "sample_qsm_params",

@@ -26,7 +26,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     Run the command named by the first argument on the others.
 
     :param argv: the arguments (default: the command line's)
-    :return: the exit status: 0, or 2 for a missing or unknown command
+    :return: the exit status: 0, or 2 for a missing or unknown command or a hyperparameter file refused (one line)
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("-h", "--help"):
@@ -36,8 +36,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         problem = "no command given" if not argv else f"unknown command {argv[0]!r}"
         print(f"{USAGE}\n\nerror: {problem}: choose one of 'train', 'enjoy'.", file=sys.stderr)
         return 2
+    from sb3_difffp.experiments.hyperparams import ConfigError
+
     command = {"train": zoo.train, "enjoy": zoo.enjoy}[argv[0]]
-    command(argv[1:])
+    try:
+        command(argv[1:])
+    except ConfigError as error:  # a string that is not data: nothing has been written yet
+        print(f"python -m sb3_difffp.zoo {argv[0]}: {' '.join(str(error).split())}", file=sys.stderr)
+        return 2
     return 0
 
 
