@@ -21,7 +21,7 @@ import numpy as np
 import torch as th
 
 from sb3_difffp import DiffusionQL
-from sb3_difffp.common.diffusion import ddpm_sample
+from sb3_difffp.diffusion.ddpm import ddpm_sample
 
 
 def acting(model: DiffusionQL, mode: str):

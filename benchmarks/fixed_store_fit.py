@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-import sb3_difffp.common.diffusion as diffusion
+import sb3_difffp.diffusion.ddpm as diffusion
 from sb3_difffp import DiffusionQL
 from sb3_difffp.envs import TWO_PEAK_LAYOUTS, TwoPeakBandit
 

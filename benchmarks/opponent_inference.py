@@ -40,8 +40,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_difffp import DiffusionQL
 from sb3_difffp.common.imports import class_path
-from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.common.uniform import UniformRandomPolicy
+from sb3_difffp.diffusion.policies import DiffusionPolicy
 from sb3_difffp.envs import hide_and_seek
 from sb3_difffp.fictitious_play import FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
 from sb3_difffp.fictitious_play.distillation import DISTILLER, POLICY_DEFAULTS, DistilledAverage

@@ -24,9 +24,9 @@ from pathlib import Path
 PARTS = [
     ("whole run", "fictitious_play/trainer.py", "learn"),
     ("best responses (learn)", "diffusion_ql/diffusion_ql.py", "learn"),
-    ("  updates (train)", "common/off_policy.py", "train"),
-    ("    critic update", "common/off_policy.py", "_train_critic"),
-    ("      target actions (EMA actor's chain)", "common/off_policy.py", "_target_actions"),
+    ("  updates (train)", "diffusion/off_policy.py", "train"),
+    ("    critic update", "diffusion/off_policy.py", "_train_critic"),
+    ("      target actions (EMA actor's chain)", "diffusion/off_policy.py", "_target_actions"),
     ("    actor loss", "diffusion_ql/diffusion_ql.py", "_actor_loss"),
     ("      refinement steps", "diffusion_ql/diffusion_ql.py", "_refine_actions"),
     ("  collection (collect_rollouts)", "stable_baselines3/common/off_policy_algorithm.py", "collect_rollouts"),

@@ -4,7 +4,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 # The learner table: importing it registers the classes a run folder may name (sb3_difffp.store.policy_files).
 from sb3_difffp.algorithms import ALGORITHMS
-from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
+from sb3_difffp.diffusion.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.fictitious_play import CheckpointPool, FictitiousPlay, FPOpponentVecEnv, FPOpponentWrapper, MixturePolicy
 from sb3_difffp.qsm import QSM

@@ -21,8 +21,8 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from sb3_difffp.common.gaussian import SquashedGaussianPolicy
 from sb3_difffp.common.imports import class_path, import_object, import_registered, registered_as, registered_entry_points
 from sb3_difffp.common.io import quote
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
-from sb3_difffp.common.policies import DiffusionPolicy
+from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
+from sb3_difffp.diffusion.policies import DiffusionPolicy
 from sb3_difffp.diffusion_ql import DiffusionQL
 from sb3_difffp.qsm import QSM
 from sb3_difffp.store.policy_files import register_learner, registered_classes

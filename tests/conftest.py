@@ -7,8 +7,8 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp import QSM, DiffusionQL
-from sb3_difffp.common.denoiser import Denoiser
-from sb3_difffp.common.diffusion import NoiseSchedule
+from sb3_difffp.diffusion.ddpm import NoiseSchedule
+from sb3_difffp.diffusion.denoiser import Denoiser
 from sb3_difffp.fictitious_play.settings import SpacesEnv as SpacesEnv  # the tests' one-step env of given spaces
 
 # The algorithms that share the diffusion actor-critic base class: generic tests run for each of them.

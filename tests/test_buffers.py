@@ -5,7 +5,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
-from sb3_difffp.common.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
+from sb3_difffp.diffusion.buffers import DiffusionNStepReplayBuffer, DiffusionReplayBuffer
 
 N_ENVS = 3
 OBSERVATION_SPACE = spaces.Box(-5.0, 5.0, shape=(4,), dtype=np.float32)

@@ -7,7 +7,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
-from sb3_difffp.common.critics import StackedCritic
+from sb3_difffp.diffusion.critics import StackedCritic
 
 OBS = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 ACTIONS = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

@@ -3,8 +3,7 @@ import pytest
 import torch as th
 from conftest import PointMassOracle
 
-from sb3_difffp.common.denoiser import PREDICTIONS, Denoiser, SinusoidalTimeEmbedding
-from sb3_difffp.common.diffusion import (
+from sb3_difffp.diffusion.ddpm import (
     BETA_SCHEDULES,
     SAMPLE_CLIPS,
     NoiseSchedule,
@@ -13,7 +12,8 @@ from sb3_difffp.common.diffusion import (
     make_beta_schedule,
     x0_variances,
 )
-from sb3_difffp.common.observation_noise import observation_noise
+from sb3_difffp.diffusion.denoiser import PREDICTIONS, Denoiser, SinusoidalTimeEmbedding
+from sb3_difffp.diffusion.observation_noise import observation_noise
 
 N_STEPS = [1, 2, 3, 5, 10, 20, 100, 1000]
 
@@ -399,7 +399,7 @@ def test_the_fitted_x0_variances_keep_the_masses_of_unequal_modes():
 def test_bad_x0_variances_are_refused_with_the_shape_they_need(bad):
     from gymnasium import spaces
 
-    from sb3_difffp.common.policies import DiffusionPolicy
+    from sb3_difffp.diffusion.policies import DiffusionPolicy
 
     box = spaces.Box(-1, 1, (1,))
     with pytest.raises(ValueError, match=r"x0_variances must be None or 10 rows \(one per diffusion step\) of 1 finite"):

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch as th
 
-from sb3_difffp.common.entropy import (
+from sb3_difffp.diffusion.entropy import (
     LOG_2PI_E,
     EntropyTemperature,
     fit_gaussian_mixture,

@@ -139,7 +139,7 @@ def test_every_learner_of_the_table_is_registered_with_its_policies():
     for learner in LEARNERS.values():
         assert class_path(learner) in algorithms
         assert {class_path(policy) for policy in learner.policy_aliases.values()} <= policies
-    assert "sb3_difffp.common.policies:DiffusionPolicy" in policies  # the diffusion learners' common base
+    assert "sb3_difffp.diffusion.policies:DiffusionPolicy" in policies  # the diffusion learners' common base
     assert "sb3_contrib.tqc.tqc:TQC" in algorithms  # named in records without being imported
     assert class_path(OwnSACPolicy) not in policies
 

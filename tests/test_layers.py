@@ -17,12 +17,14 @@ PARTS = {part for part in PARTS if (PACKAGE / part / "__init__.py").is_file() or
 # the top. The run folder (store) sits just above common: it knows no learner, no game and no weighting rule.
 ALLOWED: dict[str, set[str]] = {
     "common": set(),
-    "diffusion_ql": {"common"},
-    "qsm": {"common"},
-    "algorithms": {"common", "diffusion_ql", "qsm", "store"},
+    # The diffusion policy's own room: the learners and the distilled average build on it.
+    "diffusion": {"common"},
+    "diffusion_ql": {"common", "diffusion"},
+    "qsm": {"common", "diffusion"},
+    "algorithms": {"common", "diffusion", "diffusion_ql", "qsm", "store"},
     "envs": {"common"},
     "store": {"common"},
-    "fictitious_play": {"common", "store"},
+    "fictitious_play": {"common", "diffusion", "store"},
     "registration": {"common", "envs", "fictitious_play"},
     "experiments": {"algorithms", "common", "envs", "fictitious_play", "registration", "store"},
     # The zoo reads a hyperparameter file's strings with the experiments' parser (as data), never the other way round.

@@ -10,7 +10,7 @@ from stable_baselines3.common.torch_layers import CombinedExtractor, NatureCNN
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_difffp.common.argument_checks import UnsupportedSpaceError
-from sb3_difffp.common.buffers import (
+from sb3_difffp.diffusion.buffers import (
     DiffusionDictReplayBuffer,
     DiffusionHerReplayBuffer,
     DiffusionReplayBuffer,

@@ -15,7 +15,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from sb3_difffp import QSM, DiffusionNStepReplayBuffer, DiffusionQL, DiffusionReplayBuffer
-from sb3_difffp.common.critics import StackedLinear
+from sb3_difffp.diffusion.critics import StackedLinear
 
 # What each algorithm logs under train/ besides what every one of them logs.
 COMMON_TRAIN_KEYS = (

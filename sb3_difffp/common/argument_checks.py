@@ -13,9 +13,16 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
-from sb3_difffp.common.diffusion import BETA_SCHEDULES, make_beta_schedule
 from sb3_difffp.common.io import quote
-from sb3_difffp.common.validation import is_bounded, is_count, is_int, is_number
+from sb3_difffp.common.validation import (
+    MAX_BATCH_SIZE,
+    MAX_BUFFER_SIZE,
+    MAX_TIMESTEPS,
+    is_bounded,
+    is_count,
+    is_int,
+    is_number,
+)
 
 
 def check_positive_learning_rate(learning_rate: Any) -> None:
@@ -53,9 +60,18 @@ def check_off_policy_arguments(**arguments: Any) -> None:
         # 0 collects without training, as in SB3.
         "gradient_steps": (lambda v: is_int(v, 0) or (is_int(v) and v == -1), "an integer >= 0, or -1 (as many as steps)"),
     }
+    # What SB3 allocates at once (the buffer when it builds the learner, a batch at each step): a typo of many digits
+    # fails there as a MemoryError, or numpy's "Maximum allowed dimension exceeded", once the run has started.
+    limits = {
+        "buffer_size": (MAX_BUFFER_SIZE, "transitions, allocated when the learner is built"),
+        "batch_size": (MAX_BATCH_SIZE, "transitions per gradient step"),
+        "learning_starts": (MAX_TIMESTEPS, "environment steps"),
+    }
     for name, value in arguments.items():
         if name in checks and not checks[name][0](value):
-            raise ValueError(f"{name} must be {checks[name][1]}, got {value!r}.")
+            raise ValueError(f"{name} must be {checks[name][1]}, got {quote(value)}.")
+        if name in limits and value > limits[name][0]:
+            raise ValueError(f"{name} must be at most {limits[name][0]} ({limits[name][1]}), got {quote(value)}.")
 
 
 def _is_train_freq(value: Any) -> bool:
@@ -117,13 +133,6 @@ def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tup
     return stds
 
 
-def check_diffusion_arguments(n_diffusion_steps: Any, beta_schedule: Any) -> None:
-    """Refuse an unknown noise schedule or a number of diffusion steps below 1, before any environment is built."""
-    if beta_schedule not in BETA_SCHEDULES:
-        raise ValueError(f"Unknown beta_schedule {beta_schedule!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
-    make_beta_schedule(beta_schedule, n_diffusion_steps)  # raises on n_diffusion_steps < 1 or a non-integer
-
-
 def learner_parameters(algo_class: type) -> set[str] | None:
     """
     The keyword arguments a learner class takes, from the signatures of its constructors (following ``**kwargs`` up
@@ -145,8 +154,9 @@ def check_net_arch(net_arch: Any) -> None:
     """Refuse a ``net_arch`` with a layer that is not a positive integer (a list, or a dict of lists as SB3 takes)."""
     if net_arch is None:
         return
-    layers = [layer for part in net_arch.values() for layer in part] if isinstance(net_arch, dict) else net_arch
-    if not isinstance(layers, (list, tuple)) or not all(is_int(n, 1) for n in layers):
+    parts = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]
+    layers = [layer for part in parts if isinstance(part, (list, tuple)) for layer in part]
+    if not all(isinstance(part, (list, tuple)) for part in parts) or not all(is_int(n, 1) for n in layers):
         raise ValueError(f"policy_kwargs net_arch {quote(net_arch)} must list layer widths, integers >= 1 (e.g. [64, 64]).")
 
 

@@ -7,9 +7,9 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm, batch_rows
 from sb3_difffp.common.validation import is_count, is_number
+from sb3_difffp.diffusion.buffers import DiffusionReplayBufferSamples
+from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm, batch_rows
 from sb3_difffp.diffusion_ql.policies import CnnPolicy, DiffusionQLPolicy, MlpPolicy, MultiInputPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
@@ -70,7 +70,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param gradient_steps: gradient steps after each rollout (-1: as many as environment steps)
     :param action_noise: exploration noise added to the sampled action; replaces the default Gaussian noise of
         ``exploration_noise_std``
-    :param replay_buffer_class: a subclass of :class:`~sb3_difffp.common.buffers.RefinedActionsMixin`
+    :param replay_buffer_class: a subclass of :class:`~sb3_difffp.diffusion.buffers.RefinedActionsMixin`
         (default: DiffusionReplayBuffer, or DiffusionNStepReplayBuffer when ``n_steps > 1``)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient replay buffer (needs ``handle_timeout_termination=False``)
@@ -81,7 +81,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param beta_schedule: noise schedule: ``"geometric"`` (the default: noise levels from 0.05 up, each step
         the same factor apart, so the chain's last step does not average nearby modes), ``"vp"`` (Diffusion-QL,
         whose finest noise level is 0.24 at T = 10), ``"cosine"`` (DIPO) or ``"linear"``; see
-        :func:`~sb3_difffp.common.diffusion.make_beta_schedule`
+        :func:`~sb3_difffp.diffusion.ddpm.make_beta_schedule`
     :param action_gradient_steps: Adam steps K on the refined actions per gradient step (DIPO: 20)
     :param action_lr: learning rate of those Adam steps (DIPO: 0.03)
     :param action_grad_norm: maximum norm of the batch's action gradient, or ``"auto"`` for

@@ -2,14 +2,14 @@ from typing import Any
 
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
 
-from sb3_difffp.common.policies import DiffusionPolicy
+from sb3_difffp.diffusion.policies import DiffusionPolicy
 
 
 class DiffusionQLPolicy(DiffusionPolicy):
     """
     Policy of :class:`~sb3_difffp.DiffusionQL`: a diffusion actor (DDPM over actions in [-1, 1]) with its EMA
     target, and twin critics with Polyak targets. The arguments are those of
-    :class:`~sb3_difffp.common.policies.DiffusionPolicy`; ``n_diffusion_steps`` and ``beta_schedule`` are set by
+    :class:`~sb3_difffp.diffusion.policies.DiffusionPolicy`; ``n_diffusion_steps`` and ``beta_schedule`` are set by
     the algorithm.
     """
 

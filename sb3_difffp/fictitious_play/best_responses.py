@@ -14,10 +14,10 @@ from sb3_difffp.fictitious_play.meta_solvers import uses_payoffs
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.store.inert import CheckpointIntegrityError
+from sb3_difffp.store.layout import RECORD_SUFFIX
 from sb3_difffp.store.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
-from sb3_difffp.store.run_directory import RECORD_SUFFIX
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay

@@ -2,7 +2,7 @@
 
 With ``average="distilled"``, after each iteration's update (Algorithm 1, line 5) each player's average strategy
 ``pi^i_{k+1}``, the mixture of its pool, is also fitted into ONE policy, as FSP and NFSP do (Heinrich et al. 2015,
-arXiv 1506.00051 and 2016, arXiv 1603.01121): a :class:`~sb3_difffp.common.policies.DiffusionPolicy` trained by the
+arXiv 1506.00051 and 2016, arXiv 1603.01121): a :class:`~sb3_difffp.diffusion.policies.DiffusionPolicy` trained by the
 DDPM loss (Ho et al. 2020, Eq. 14) on (observation, action) pairs of the mixture's own play, or, as a control, a squashed
 Gaussian of SAC's actor shape (:class:`~sb3_difffp.common.gaussian.SquashedGaussianPolicy`) by maximum likelihood.
 
@@ -34,12 +34,12 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_difffp.common.diffusion import x0_variances
 from sb3_difffp.common.gaussian import SquashedGaussianPolicy
 from sb3_difffp.common.imports import class_path
-from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.common.predict import Observation, check_seed, global_rngs_preserved, seeded_predict
 from sb3_difffp.common.validation import is_int, is_number
+from sb3_difffp.diffusion.ddpm import x0_variances
+from sb3_difffp.diffusion.policies import DiffusionPolicy
 from sb3_difffp.fictitious_play.evaluation import play_games
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.seeding import distillation_seed, draw_seed
@@ -75,7 +75,7 @@ gradient noise of the last steps; the batch of 1,024 and the average over about 
 0.005 of the data's (where 256 and the last step's weights left 0.03)."""
 
 POLICY_DEFAULTS: dict[str, dict[str, Any]] = {
-    # The geometric schedule's finest noise level is narrower than a sharp mode (common/diffusion.py), so a mixture of
+    # The geometric schedule's finest noise level is narrower than a sharp mode (diffusion/ddpm.py), so a mixture of
     # pure strategies stays one point per member, where vp's last step spreads each over its neighbourhood.
     # A DiffusionPolicy always carries critics: unused here, they are one small network. Its deterministic action is one
     # observation-keyed DDIM sample, which needs no critic (never used to score: see DistilledAverage).

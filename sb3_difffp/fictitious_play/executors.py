@@ -36,10 +36,10 @@ from sb3_difffp.fictitious_play.sharing import SharedPolicyVecEnv, shared_slots
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv
 from sb3_difffp.store.distilled import load_distilled
 from sb3_difffp.store.inert import CheckpointIntegrityError, is_digest
+from sb3_difffp.store.layout import RECORD_SUFFIX
 from sb3_difffp.store.learner_state import KEPT_STATE_RECORD, STATE_KEYS, load_learner_state, save_learner_state
 from sb3_difffp.store.manifest import MANIFEST_NAME, parameter_hash
 from sb3_difffp.store.policy_files import ARGUMENTS_SUFFIX, WEIGHTS_SUFFIX, StoredPolicy
-from sb3_difffp.store.run_directory import RECORD_SUFFIX
 
 EXECUTORS = ("local", "ray")
 STAGED_FORMAT = "sb3_difffp.StagedBestResponse"

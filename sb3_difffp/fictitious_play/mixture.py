@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_difffp.common.policies import DiffusionPolicy
 from sb3_difffp.common.predict import (
     Observation,
     SupportsPredict,
@@ -31,8 +30,9 @@ from sb3_difffp.common.predict import (
     seeded_predict,
     take_rows,
 )
-from sb3_difffp.common.stacking import StackedDenoiser, predict_stacked, stack_denoisers, stacks_deterministic
 from sb3_difffp.common.validation import validate_weights
+from sb3_difffp.diffusion.policies import DiffusionPolicy
+from sb3_difffp.diffusion.stacking import StackedDenoiser, predict_stacked, stack_denoisers, stacks_deterministic
 from sb3_difffp.fictitious_play.seeding import draw_seed
 
 
@@ -156,7 +156,7 @@ class MixturePolicy:
         """
         :meth:`predict_member` of ``member_ids[i]`` on ``observations[i]`` under ``seeds[i]``, for every i. Where the
         members are diffusion policies of one architecture, all the calls run as one chain of stacked denoisers
-        (:func:`~sb3_difffp.common.stacking.predict_stacked`): the same actions, to float precision, for about the
+        (:func:`~sb3_difffp.diffusion.stacking.predict_stacked`): the same actions, to float precision, for about the
         cost of one call, where k calls of these small networks cost k times their overhead.
         """
         positions = [self._position[int(member_id)] for member_id in member_ids]

@@ -23,11 +23,11 @@ from sb3_difffp.common.io import quote
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver, MixingRate, check_weighting, meta_solver, weighting_name
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
+from sb3_difffp.store.layout import payoffs_file_of
 from sb3_difffp.store.manifest import ManifestError, PoolMember
 from sb3_difffp.store.payoff_file import PayoffTableError
 from sb3_difffp.store.policy_files import StoredPolicy
 from sb3_difffp.store.pool import StoredPool, uniform_id
-from sb3_difffp.store.run_directory import payoffs_file_of
 
 
 class CheckpointPool(StoredPool):

@@ -16,9 +16,9 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.argument_checks import check_learner_kwargs, check_trains
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.predict import global_rngs_preserved
 from sb3_difffp.common.validation import MAX_ITERATIONS, is_int
+from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.fictitious_play.exact import ExactGame
 from sb3_difffp.fictitious_play.executors import check_executor, is_off_policy_class
 from sb3_difffp.fictitious_play.meta_solvers import check_update, check_weighting, uses_payoffs

@@ -231,8 +231,7 @@ class FictitiousPlay(AverageStrategies):
         self.reference_timesteps = reference_timesteps
         self.tensorboard_log = tensorboard_log
         self._tensorboard = TensorboardHistory(tensorboard_log)
-        self.executor = executor
-        self.ray_address = ray_address
+        self.executor, self.ray_address = executor, ray_address
 
         self.run_dir = RunDirectory(self.save_dir)
         self.payoffs: PayoffTable
@@ -313,10 +312,7 @@ class FictitiousPlay(AverageStrategies):
 
     @holding_the_lock
     def compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm | StoredPolicy]:
-        """
-        Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now).
-        Both train at once with ``executor="ray"``; one after the other with ``"local"``.
-        """
+        """Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now)."""
         if self.update == "alternating":
             first, second = self.agents
             models = train_or_load(self, [best_response_job(self, first, k)])
@@ -381,8 +377,7 @@ class FictitiousPlay(AverageStrategies):
         """
         Eq. 3 for the average profile ``pi_n`` after ``n = n_best_responses`` iterations (default: all, the final
         average, which the run's own history never scores), with a best response of ``learner`` trained afresh for each
-        player against the other's ``pi_n``: one learner and budget scores every run on one scale, where each run's
-        own best responses flatter a weak learner (the paper's "apparent" convergence of SAC and TD3).
+        player against the other's ``pi_n``: one learner and budget score every run on one scale.
 
         It scores as ``reference_learner`` does, with the same seeds and games: a run made with
         ``reference_learner=learner`` records this ``exploitability`` as ``reference/exploitability`` of iteration

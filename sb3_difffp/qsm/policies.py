@@ -2,13 +2,13 @@ from typing import Any
 
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
 
-from sb3_difffp.common.policies import DiffusionPolicy
+from sb3_difffp.diffusion.policies import DiffusionPolicy
 
 
 class QSMPolicy(DiffusionPolicy):
     """
     Policy of :class:`~sb3_difffp.QSM`: the diffusion actor and critics of
-    :class:`~sb3_difffp.common.policies.DiffusionPolicy`, with QSM's sampler, which clips the iterate
+    :class:`~sb3_difffp.diffusion.policies.DiffusionPolicy`, with QSM's sampler, which clips the iterate
     ``a_t`` to [-1, 1] at each step (``sample_clip="xt"``, the official code's ``clip_sampler``).
     """
 

@@ -7,9 +7,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from torch.nn import functional as F
 
-from sb3_difffp.common.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.common.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.common.validation import is_number
+from sb3_difffp.diffusion.buffers import DiffusionReplayBufferSamples
+from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.qsm.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, QSMPolicy
 
 SelfQSM = TypeVar("SelfQSM", bound="QSM")
@@ -51,7 +51,7 @@ class QSM(DiffusionOffPolicyAlgorithm):
     :param gradient_steps: gradient steps after each rollout (-1: as many as environment steps)
     :param action_noise: exploration noise added to the sampled action; default
         N(0, ``exploration_noise_std``) on every action dimension
-    :param replay_buffer_class: a subclass of :class:`~sb3_difffp.common.buffers.RefinedActionsMixin`
+    :param replay_buffer_class: a subclass of :class:`~sb3_difffp.diffusion.buffers.RefinedActionsMixin`
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient replay buffer
     :param n_steps: n-step returns for the critic target

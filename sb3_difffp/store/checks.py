@@ -10,9 +10,10 @@ from typing import Any
 from sb3_difffp.common.io import quote
 from sb3_difffp.common.validation import is_finite_number
 from sb3_difffp.store.fingerprint import differences
+from sb3_difffp.store.layout import RECORD_SUFFIX
 from sb3_difffp.store.manifest import MANIFEST_NAME
 from sb3_difffp.store.pool import StoredPool
-from sb3_difffp.store.run_directory import RECORD_SUFFIX, RunDirectory
+from sb3_difffp.store.run_directory import RunDirectory
 
 
 def check_settings(run_dir: RunDirectory, stored: dict[str, Any], settings: dict[str, Any]) -> None:

@@ -19,9 +19,9 @@ from typing import Any
 
 from sb3_difffp.common.io import DamagedFileError, read_json, write_json_atomically
 from sb3_difffp.store.inert import CheckpointIntegrityError, is_digest
+from sb3_difffp.store.layout import RECORD_SUFFIX
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
-from sb3_difffp.store.run_directory import RECORD_SUFFIX
 
 DISTILLED_FORMAT = "sb3_difffp.DistilledAverage"
 DISTILLED_VERSION = 1

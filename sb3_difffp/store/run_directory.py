@@ -19,98 +19,45 @@ A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fic
 An experiment folder (:class:`ExperimentDirectory`, the ``--out`` of ``sb3-difffp fp``) holds ``config.yml`` and
 one run folder per seed, ``seed<k>/``; ``config.lock`` is held while ``config.yml`` is compared and written.
 
-A run writes only into a folder that is new, empty, or a run folder (:meth:`RunDirectory.refuse_foreign`), checked
-before anything in it is made or removed; it removes only its own temporaries, in its own folders, and its clean-ups
-work through folders opened without following links.
+A run writes only into a folder that is new, empty, or a run folder, checked before anything in it is made or removed,
+and removes only its own files, through folders opened without following links (:mod:`~sb3_difffp.store.folder_guard`).
 """
 
 import contextlib
 import datetime
-import errno
 import functools
 import os
 import re
 import socket
-import stat
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import filelock
 
-from sb3_difffp.common.io import (
-    DamagedFileError,
-    is_temporary,
-    read_bounded,
-    read_json,
-    remove_temporaries,
-    write_atomically,
-    write_json_atomically,
+from sb3_difffp.common.io import DamagedFileError, read_bounded, read_json, write_atomically, write_json_atomically
+from sb3_difffp.store import folder_guard
+from sb3_difffp.store.folder_guard import ForeignFolderError as ForeignFolderError
+from sb3_difffp.store.folder_guard import RunFolderLinkError as RunFolderLinkError
+from sb3_difffp.store.layout import (
+    CONFIG_FILE,
+    CONFIG_LOCK_FILE,
+    HISTORY_FILE,
+    LOCK_FILE,
+    MANIFEST_FILE,
+    OWNER_FILE,
+    PAYOFFS_FILE,
+    PROGRESS_FILE,
+    RUN_FILE,
 )
 
-RUN_FILE = "run.json"
-LOCK_FILE = "run.lock"
-OWNER_FILE = "run.lock.owner"
-HISTORY_FILE = "history.json"
-PROGRESS_FILE = "progress.csv"
-CONFIG_FILE = "config.yml"
-CONFIG_LOCK_FILE = "config.lock"
 CONFIG_LOCK_TIMEOUT = 30.0
 """Seconds a start waits for another start's comparison and write of ``config.yml`` (which take milliseconds)."""
-MANIFEST_FILE = "manifest.json"
-PAYOFFS_FILE = "payoffs.json"
-RECORD_SUFFIX = ".record.json"
-"""The suffix of a staged best response's record of its files and digests, beside them in ``staging/``."""
-RUN_ENTRIES = frozenset(
-    {RUN_FILE, LOCK_FILE, OWNER_FILE, HISTORY_FILE, PROGRESS_FILE, PAYOFFS_FILE}
-    | {"pools", "learners", "distilled", "staging", "scores"}
-)
-"""What a run folder holds at its top (besides the temporaries of its files): what a new run may find there."""
-# The files the package writes in each folder of a run ("*": each subfolder of the one before), whose temporaries a
-# start removes: a name outside these, in a folder outside these, is never the package's.
-_OWN_FILES: dict[tuple[str, ...], re.Pattern[str]] = {
-    (): re.compile(r"run\.json|run\.lock\.owner|history\.json|progress\.csv|payoffs\.json"),
-    ("staging",): re.compile(r"iteration_\d{4}_.+"),
-    ("pools", "*"): re.compile(r"manifest\.json|iteration_\d{4}\..+"),
-    ("learners", "*"): re.compile(r"state\.safetensors|state\.json|state\.record\.json"),
-    ("distilled", "*"): re.compile(r"iteration_\d{4}\..+"),
-    ("scores", "*"): re.compile(r"settings\.txt|after_\d{4}\.json|iteration_\d{4}_.+"),
-}
 _SEED_FOLDER = re.compile(r"seed\d+")
-
-
-def run_folder_of(pool_directory: Path) -> Path:
-    """The run folder a pool directory belongs to (``<run>/pools/<player>``), or the directory itself."""
-    pool_directory = Path(pool_directory)
-    return pool_directory.parent.parent if pool_directory.parent.name == "pools" else pool_directory
-
-
-def scoring_result(scoring: Path, n_best_responses: int) -> Path:
-    """The result of a reference scoring of the profile after ``n_best_responses`` iterations, in its folder."""
-    return Path(scoring) / f"after_{n_best_responses:04d}.json"
-
-
-def payoffs_file_of(pool_directory: Path) -> Path:
-    """The payoff table of the run a pool directory belongs to."""
-    return run_folder_of(pool_directory) / PAYOFFS_FILE
-
-
-class RunFolderLinkError(ValueError):
-    """A run folder that holds a symbolic link: the message names the links."""
-
-
-class ForeignFolderError(ValueError):
-    """A folder that is neither new, nor empty, nor a run folder: a run writes nothing there (the message names it)."""
 
 
 class RunFolderInUseError(RuntimeError):
     """Another process holds the lock of a run folder (it writes there): the message names the folder and the holder."""
-
-
-def _subfolders(fd: int) -> list[str]:
-    """The names of the folders in the open folder ``fd``, links left out."""
-    with os.scandir(fd) as entries:
-        return sorted(entry.name for entry in entries if entry.is_dir(follow_symlinks=False))
 
 
 def holding_the_lock(method: Callable[..., Any]) -> Callable[..., Any]:
@@ -160,139 +107,20 @@ class RunDirectory:
         return self
 
     def refuse_foreign(self) -> None:
-        """
-        Refuse a folder that a run must not write: one that exists and is not a folder, or whose entries are not all
-        what a run folder holds (:data:`RUN_ENTRIES` and their temporaries, as a new run or one killed at its first
-        start leaves them) unless it holds the ``run.json`` of a run (a JSON object with a fingerprint), beside
-        which other files may lie. A new or empty folder passes. It reads, and writes nothing: whatever is not a run
-        folder is left as it was.
-
-        :raises ForeignFolderError: naming the folder and the entries that are not a run folder's (the first few)
-        :raises RunFolderLinkError: if the folder is a symbolic link
-        """
-        if self.path.is_symlink():
-            self.refuse_links()
-        try:
-            entries = sorted(os.listdir(self.path))
-        except FileNotFoundError:
-            return
-        except NotADirectoryError:
-            raise ForeignFolderError(
-                f"{self.path} is a file, not a folder: a run writes its files in a folder of its own. Choose another."
-            ) from None
-        foreign = [name for name in entries if name not in RUN_ENTRIES and not is_temporary(name, _OWN_FILES[()])]
-        if not foreign or self._holds_run_file():
-            return
-        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
-        raise ForeignFolderError(
-            f"{self.path} is not a run folder: it holds {shown}, and no {RUN_FILE} of a run. A run starts only in a "
-            "new or empty folder, or resumes in its own; nothing was written or removed there. Choose another folder."
-        )
-
-    def _holds_run_file(self) -> bool:
-        """Whether ``run.json`` is a plain file that holds a run's settings (a JSON object with a fingerprint)."""
-        with contextlib.suppress(OSError, ValueError):
-            if stat.S_ISREG(os.lstat(self.run_file).st_mode):  # a link is no run's file
-                settings = read_json(self.run_file)
-                return isinstance(settings, dict) and isinstance(settings.get("fingerprint"), dict)
-        return False
+        """Refuse a folder that a run must not write (:func:`~sb3_difffp.store.folder_guard.refuse_foreign`)."""
+        folder_guard.refuse_foreign(self.path)
 
     def remove_temporaries(self) -> list[Path]:
-        """
-        Remove the temporary files that writes interrupted by a crash left in the run's own folders: the folder
-        itself, ``staging/``, and each subfolder of ``pools/``, ``learners/``, ``distilled/`` and ``scores/``, and
-        only the temporaries of the files the package writes there (:func:`~sb3_difffp.common.io.
-        remove_temporaries`). Every folder is opened from the one above it without following a link, so a link put
-        in place of a folder is never followed. Call it only with the lock held.
-
-        :return: the files removed
-        :raises RunFolderLinkError: if one of those folders has become a link
-        """
-        removed: list[Path] = []
-        for parts, names in _OWN_FILES.items():
-            each = parts[-1:] == ("*",)
-            parent = parts[:-1] if each else parts
-            with self._opened(*parent) as fd:
-                if fd is None:
-                    continue
-                for folder in _subfolders(fd) if each else ["."]:
-                    found = remove_temporaries(folder, names, dir_fd=fd)
-                    removed += [self.path.joinpath(*parent, folder, name) for name in found]
-        return sorted(removed)
+        """Remove the temporaries in the run's own folders (:func:`~sb3_difffp.store.folder_guard.remove_temporaries`)."""
+        return folder_guard.remove_temporaries(self.path)
 
     def remove_staged(self, iteration: int) -> list[Path]:
-        """
-        Remove the staged files of iteration ``iteration`` (0-based; see :meth:`staged_files`), through ``staging/``
-        opened without following a link: a link put in its place since the folder was opened is refused, not
-        followed, and a link among the staged files is removed itself, never what it points to.
-
-        :return: the files removed
-        :raises RunFolderLinkError: if the run folder or ``staging/`` has become a link
-        """
-        prefix = f"iteration_{iteration + 1:04d}_"
-        removed = []
-        with self._opened(self.staging.name) as fd:
-            if fd is None:
-                return []
-            with os.scandir(fd) as entries:
-                names = sorted(entry.name for entry in entries if entry.name.startswith(prefix))
-            for name in names:
-                with contextlib.suppress(FileNotFoundError):
-                    if not stat.S_ISDIR(os.stat(name, dir_fd=fd, follow_symlinks=False).st_mode):
-                        os.unlink(name, dir_fd=fd)
-                        removed.append(self.staging / name)
-        return removed
-
-    @contextlib.contextmanager
-    def _opened(self, *parts: str) -> Iterator[int | None]:
-        """
-        A descriptor of the folder ``parts`` of the run folder (None if it is missing), each folder opened from the one
-        above it without following a link: what is done through it stays inside the run folder.
-
-        :raises RunFolderLinkError: if the run folder or one of ``parts`` is a link (or not a folder)
-        """
-        fd: int | None = None
-        try:
-            for depth, part in enumerate((str(self.path), *parts)):
-                try:
-                    opened = os.open(part, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW, dir_fd=fd)
-                except FileNotFoundError:
-                    yield None
-                    return
-                except OSError as error:
-                    if error.errno not in (errno.ELOOP, errno.ENOTDIR):
-                        raise
-                    where = self.path.joinpath(*parts[:depth])
-                    raise RunFolderLinkError(
-                        f"{where} is a symbolic link (or not a folder): a run folder is read and written only inside "
-                        "itself. Replace the link by the folder it points to, or start the run in another folder."
-                    ) from None
-                if fd is not None:
-                    os.close(fd)
-                fd = opened
-            yield fd
-        finally:
-            if fd is not None:
-                os.close(fd)
+        """Remove the staged files of iteration ``iteration`` (:func:`~sb3_difffp.store.folder_guard.remove_staged`)."""
+        return folder_guard.remove_staged(self.path, iteration)
 
     def refuse_links(self) -> None:
-        """
-        Refuse a run folder that holds a symbolic link (to a file or a folder), or is one: a run folder is read and
-        written only inside itself, and a link (say ``staging/`` to another folder, in a folder shared as an archive)
-        would have its writes, and the removal of its staged files, happen elsewhere. Links are not followed.
-
-        :raises RunFolderLinkError: naming the links (the first few)
-        """
-        links = [self.path] if self.path.is_symlink() else []
-        if not links and self.path.is_dir():
-            for directory, folders, files in os.walk(self.path):
-                links += [Path(directory) / name for name in (*folders, *files) if (Path(directory) / name).is_symlink()]
-        if links:
-            shown = ", ".join(str(link) for link in links[:3]) + (f" and {len(links) - 3} more" if len(links) > 3 else "")
-            raise RunFolderLinkError(
-                f"{self.path} holds symbolic links ({shown}): a run folder is read and written only inside itself. "
-                "Replace each link by the file or folder it points to, or start the run in another folder."
-            )
+        """Refuse a run folder that holds a symbolic link, or is one (:func:`~sb3_difffp.store.folder_guard.refuse_links`)."""
+        folder_guard.refuse_links(self.path)
 
     @contextlib.contextmanager
     def lock(self) -> Iterator["RunDirectory"]:

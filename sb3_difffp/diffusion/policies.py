@@ -1,4 +1,4 @@
-"""The actor-critic policy shared by DiffusionQL and QSM (its actor: :mod:`~sb3_difffp.common.actor`).
+"""The actor-critic policy shared by DiffusionQL and QSM (its actor: :mod:`~sb3_difffp.diffusion.actor`).
 
 The layout follows SB3's TD3 policy, so tools written for SAC/TD3 find what they expect:
 ``policy.actor``, ``policy.actor_target``, ``policy.critic``, ``policy.critic_target``, each with
@@ -6,7 +6,7 @@ its own features extractor unless ``share_features_extractor``; ``net_arch`` as 
 ``dict(pi=..., qf=...)``; ``n_critics``.
 
 Several such policies acting through one chain of stacked denoisers (``predict_stacked``) are in
-:mod:`~sb3_difffp.common.stacking`.
+:mod:`~sb3_difffp.diffusion.stacking`.
 """
 
 from typing import Any
@@ -18,11 +18,11 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_difffp.common.actor import DiffusionActor
-from sb3_difffp.common.critics import StackedCritic
-from sb3_difffp.common.denoiser import Prediction
-from sb3_difffp.common.diffusion import SampleClip
 from sb3_difffp.common.validation import is_int
+from sb3_difffp.diffusion.actor import DiffusionActor
+from sb3_difffp.diffusion.critics import StackedCritic
+from sb3_difffp.diffusion.ddpm import SampleClip
+from sb3_difffp.diffusion.denoiser import Prediction
 
 # The constructor options that decide how the policy samples: the schedule, the clipping, the step embedding and the
 # deterministic action (its seeded start and the number of candidates), and what the denoiser predicts.
@@ -47,7 +47,7 @@ def repeat_rows(observations: PyTorchObs, repeats: int) -> PyTorchObs:
 class DiffusionPolicy(BasePolicy):
     """
     Diffusion actor, its target (EMA) copy, and twin critics with their Polyak targets, each pair of critics one
-    :class:`~sb3_difffp.common.critics.StackedCritic` (SB3's ``ContinuousCritic`` interface, evaluated in one pass).
+    :class:`~sb3_difffp.diffusion.critics.StackedCritic` (SB3's ``ContinuousCritic`` interface, evaluated in one pass).
 
     :param observation_space: observation space
     :param action_space: action space

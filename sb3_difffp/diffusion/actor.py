@@ -10,9 +10,9 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
-from sb3_difffp.common.denoiser import Denoiser, Prediction
-from sb3_difffp.common.diffusion import SAMPLE_CLIPS, NoiseSchedule, SampleClip, ddpm_loss, ddpm_sample
-from sb3_difffp.common.observation_noise import observation_noise
+from sb3_difffp.diffusion.ddpm import SAMPLE_CLIPS, NoiseSchedule, SampleClip, ddpm_loss, ddpm_sample
+from sb3_difffp.diffusion.denoiser import Denoiser, Prediction
+from sb3_difffp.diffusion.observation_noise import observation_noise
 
 
 def check_x0_variances(values: Any, n_steps: int, action_dim: int) -> list[list[float]] | None:
@@ -35,9 +35,9 @@ class DiffusionActor(BasePolicy):
     """
     A diffusion policy: a DDPM over actions in [-1, 1] conditioned on the observation.
 
-    Acting runs the reverse chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`). With
+    Acting runs the reverse chain (:func:`~sb3_difffp.diffusion.ddpm.ddpm_sample`). With
     ``deterministic=True`` the action is the deterministic DDIM chain (no noise added on the way) started
-    from noise that is a function of the observation (:func:`~sb3_difffp.common.observation_noise.observation_noise`,
+    from noise that is a function of the observation (:func:`~sb3_difffp.diffusion.observation_noise.observation_noise`,
     keyed by ``deterministic_seed``). The same observation gives the same action at every call and in any
     batch, and the action is a sample of the policy: on a reward with two peaks it ends on one of them as often as
     the policy's samples do, where a chain started from zero, or an ancestral chain run without its noise, ends in
@@ -50,15 +50,15 @@ class DiffusionActor(BasePolicy):
     :param features_dim: number of features
     :param n_diffusion_steps: number of diffusion steps T
     :param beta_schedule: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"``
-    :param sample_clip: ``"x0"``, ``"xt"`` or ``"none"`` (see :func:`~sb3_difffp.common.diffusion.ddpm_sample`)
+    :param sample_clip: ``"x0"``, ``"xt"`` or ``"none"`` (see :func:`~sb3_difffp.diffusion.ddpm.ddpm_sample`)
     :param activation_fn: activation of the denoiser
     :param time_embedding_dim: size of the diffusion-step embedding
     :param deterministic_seed: key of the observation-seeded start of deterministic predictions
     :param normalize_images: whether to divide image observations by 255
     :param prediction: what the denoiser outputs, ``"epsilon"`` (the noise) or ``"v"`` (see
-        :class:`~sb3_difffp.common.denoiser.Denoiser`)
+        :class:`~sb3_difffp.diffusion.denoiser.Denoiser`)
     :param x0_variances: None, or per step and action dimension the fitted error of the clean-action estimate, which
-        widens the ancestral steps (see :func:`~sb3_difffp.common.diffusion.ddpm_sample`)
+        widens the ancestral steps (see :func:`~sb3_difffp.diffusion.ddpm.ddpm_sample`)
     """
 
     def __init__(
@@ -151,7 +151,7 @@ class DiffusionActor(BasePolicy):
     def deterministic_noise(self, obs: PyTorchObs, candidates: int = 1) -> th.Tensor:
         """
         The chain's noise of a deterministic action, shape (T + 1, batch * candidates, action_dim): the start ``a_T`` is
-        :func:`~sb3_difffp.common.observation_noise.observation_noise` of each row's observation, every later step's
+        :func:`~sb3_difffp.diffusion.observation_noise.observation_noise` of each row's observation, every later step's
         noise is 0.
         With several ``candidates`` each row gets that many starts in a row (the first the one of ``candidates=1``).
         A Dict observation is hashed as the row of all its keys' arrays in sorted key order, an image as its pixels

@@ -8,25 +8,25 @@ conditioned on the observation's features:
 - :class:`NoiseSchedule`: the schedule's constants, the forward process ``q(a_t | a_0)`` and the
   DDPM loss;
 - :func:`ddpm_sample`: the reverse chain, the one sampler of the package (DiffusionQL, QSM, opponent inference), of
-  a :class:`~sb3_difffp.common.denoiser.Denoiser` ``eps_theta(a_t, t, s)``;
+  a :class:`~sb3_difffp.diffusion.denoiser.Denoiser` ``eps_theta(a_t, t, s)``;
 - :func:`x0_variances` and :func:`ddpm_loss`: the clean-action estimate's error and the training loss.
 
-Several denoisers stacked into one chain (``StackedDenoiser``) are in :mod:`~sb3_difffp.common.stacking`.
+Several denoisers stacked into one chain (``StackedDenoiser``) are in :mod:`~sb3_difffp.diffusion.stacking`.
 
 Speed: the chain runs the denoiser T times per action and per target action, so it computes the first layer's
-observation and time parts once per chain and looks the weights up once (see :mod:`~sb3_difffp.common.denoiser`).
+observation and time parts once per chain and looks the weights up once (see :mod:`~sb3_difffp.diffusion.denoiser`).
 """
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_difffp.common.denoiser import Denoiser, Prediction
 from sb3_difffp.common.validation import is_int
+from sb3_difffp.diffusion.denoiser import Denoiser, Prediction
 
 BETA_SCHEDULES = ("vp", "cosine", "linear", "geometric")
 SAMPLE_CLIPS = ("x0", "xt", "none")
@@ -97,6 +97,13 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
     else:
         raise ValueError(f"Unknown beta_schedule {name!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
     return np.clip(betas, 1e-8, MAX_BETA)
+
+
+def check_diffusion_arguments(n_diffusion_steps: Any, beta_schedule: Any) -> None:
+    """Refuse an unknown noise schedule or a number of diffusion steps below 1, before any environment is built."""
+    if beta_schedule not in BETA_SCHEDULES:
+        raise ValueError(f"Unknown beta_schedule {beta_schedule!r}: choose one of {', '.join(map(repr, BETA_SCHEDULES))}.")
+    make_beta_schedule(beta_schedule, n_diffusion_steps)  # raises on n_diffusion_steps < 1 or a non-integer
 
 
 class NoiseSchedule(nn.Module):

@@ -3,13 +3,13 @@
 - :class:`SinusoidalTimeEmbedding`: the embedding of the diffusion step;
 - :class:`Denoiser`: the network;
 - :func:`bound_denoise`: one denoising pass with the weights bound, shared with the stacked denoisers of
-  :mod:`~sb3_difffp.common.stacking`.
+  :mod:`~sb3_difffp.diffusion.stacking`.
 
-Speed: the chain (:func:`~sb3_difffp.common.diffusion.ddpm_sample`) runs the denoiser T times per action and per target
+Speed: the chain (:func:`~sb3_difffp.diffusion.ddpm.ddpm_sample`) runs the denoiser T times per action and per target
 action, so the first layer is split: its observation and time parts do not depend on ``a_t`` and are computed once per
 chain (the time part for the T steps only); each denoising step adds only the small ``W_a a_t`` term before the hidden
 layers. The chain also looks the weights up once and calls the layers as functions (:meth:`Denoiser.denoise_function`,
-:func:`~sb3_difffp.common.layers.sequential_function`): at one row and 2 x 64 layers module calls cost more than the
+:func:`~sb3_difffp.diffusion.layers.sequential_function`): at one row and 2 x 64 layers module calls cost more than the
 products, and a chain takes about 0.6x the time it took through them, with the same numbers to the bit.
 """
 
@@ -22,7 +22,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_difffp.common.layers import sequential_function
+from sb3_difffp.diffusion.layers import sequential_function
 
 PREDICTIONS = ("epsilon", "v")
 Prediction = Literal["epsilon", "v"]
@@ -34,7 +34,7 @@ def bound_denoise(
     """
     A denoising pass from the first layer's precomputed parts, ``body(action_part(a_t) + time_part + condition)``,
     with the weights already bound (``action_part`` the first layer's ``W_a a_t``; ``body`` the hidden layers, from
-    :func:`~sb3_difffp.common.layers.sequential_function`): :class:`Denoiser`'s and the stacked denoisers' pass.
+    :func:`~sb3_difffp.diffusion.layers.sequential_function`): :class:`Denoiser`'s and the stacked denoisers' pass.
     """
 
     def denoise(x_t: th.Tensor, time_part: th.Tensor, condition: th.Tensor) -> th.Tensor:
@@ -76,7 +76,7 @@ class Denoiser(nn.Module):
     :param time_embedding_dim: size of the sinusoidal embedding and of the time MLP's output
     :param prediction: what the network outputs: ``"epsilon"``, the noise (Ho et al.), or ``"v"``, the velocity
         ``sqrt(abar_t) eps - sqrt(1 - abar_t) a_0`` (Salimans & Ho 2022); the chain and the loss convert
-        (:meth:`~sb3_difffp.common.diffusion.NoiseSchedule.noise_from_output`)
+        (:meth:`~sb3_difffp.diffusion.ddpm.NoiseSchedule.noise_from_output`)
     """
 
     def __init__(

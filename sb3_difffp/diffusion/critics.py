@@ -14,13 +14,13 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from torch import nn
 
-from sb3_difffp.common.layers import sequential_function
+from sb3_difffp.diffusion.layers import sequential_function
 
 
 class StackedLinear(nn.Module):
     """
     ``n`` linear layers of one shape applied to ``n`` inputs at once: ``y_j = x_j W_j^T + b_j`` (the stacked critics'
-    layers, and the hidden layers of :class:`~sb3_difffp.common.stacking.StackedDenoiser`).
+    layers, and the hidden layers of :class:`~sb3_difffp.diffusion.stacking.StackedDenoiser`).
 
     The weights keep ``nn.Linear``'s layout per network (``weight[j]`` is network j's ``(out, in)`` matrix).
 

@@ -1,9 +1,9 @@
 """Several diffusion members acting in one chain: their denoisers stacked, and their predictions run together.
 
-- :class:`StackedDenoiser`: several :class:`~sb3_difffp.common.denoiser.Denoiser` of one architecture as stacked
-  weights, which :func:`~sb3_difffp.common.diffusion.ddpm_sample` runs as it runs one denoiser;
+- :class:`StackedDenoiser`: several :class:`~sb3_difffp.diffusion.denoiser.Denoiser` of one architecture as stacked
+  weights, which :func:`~sb3_difffp.diffusion.ddpm.ddpm_sample` runs as it runs one denoiser;
 - :func:`stack_denoisers`, :func:`stacks_deterministic` and :func:`predict_stacked`: the members of an average
-  strategy (:class:`~sb3_difffp.common.policies.DiffusionPolicy`) acting through one such chain, with the actions
+  strategy (:class:`~sb3_difffp.diffusion.policies.DiffusionPolicy`) acting through one such chain, with the actions
   their separate ``predict`` calls give.
 """
 
@@ -13,19 +13,19 @@ import numpy as np
 import torch as th
 from torch import nn
 
-from sb3_difffp.common.critics import StackedLinear
-from sb3_difffp.common.denoiser import Denoiser, bound_denoise
-from sb3_difffp.common.diffusion import ddpm_sample
-from sb3_difffp.common.layers import sequential_function
-from sb3_difffp.common.policies import DiffusionPolicy
+from sb3_difffp.diffusion.critics import StackedLinear
+from sb3_difffp.diffusion.ddpm import ddpm_sample
+from sb3_difffp.diffusion.denoiser import Denoiser, bound_denoise
+from sb3_difffp.diffusion.layers import sequential_function
+from sb3_difffp.diffusion.policies import DiffusionPolicy
 
 
 class StackedDenoiser:
     """
-    Several denoisers of one architecture as stacked weights, for :func:`~sb3_difffp.common.diffusion.ddpm_sample`: a
+    Several denoisers of one architecture as stacked weights, for :func:`~sb3_difffp.diffusion.ddpm.ddpm_sample`: a
     batch of shape (k, rows, .) is denoised member by member in one batched product per layer (``torch.bmm``), where k
     separate calls cost k times the per-call overhead that dominates these small networks. It has a
-    :class:`~sb3_difffp.common.denoiser.Denoiser`'s ``condition``, ``time_table`` and ``denoise``, with a leading
+    :class:`~sb3_difffp.diffusion.denoiser.Denoiser`'s ``condition``, ``time_table`` and ``denoise``, with a leading
     member axis; only for acting (no gradients).
 
     :param denoisers: the members' denoisers, each with the same layer shapes, activations and prediction

@@ -20,15 +20,15 @@ from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from torch.nn import functional as F
 
-from sb3_difffp.common.actor import DiffusionActor
 from sb3_difffp.common.argument_checks import (
-    check_diffusion_arguments,
     check_off_policy_arguments,
     check_positive_learning_rate,
     check_spaces,
     exploration_noise_range,
 )
-from sb3_difffp.common.buffers import (
+from sb3_difffp.common.validation import is_count, is_number
+from sb3_difffp.diffusion.actor import DiffusionActor
+from sb3_difffp.diffusion.buffers import (
     DiffusionDictReplayBuffer,
     DiffusionHerReplayBuffer,
     DiffusionNStepReplayBuffer,
@@ -36,9 +36,9 @@ from sb3_difffp.common.buffers import (
     DiffusionReplayBufferSamples,
     RefinedActionsMixin,
 )
-from sb3_difffp.common.critics import StackedCritic
-from sb3_difffp.common.policies import DiffusionPolicy, repeat_rows
-from sb3_difffp.common.validation import is_count, is_number
+from sb3_difffp.diffusion.critics import StackedCritic
+from sb3_difffp.diffusion.ddpm import check_diffusion_arguments
+from sb3_difffp.diffusion.policies import DiffusionPolicy, repeat_rows
 
 # train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
 # chain samples each (one chain over 128 rows every 250 updates: a small share of the training time).
@@ -64,10 +64,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
     Base of the diffusion actor-critic algorithms (DiffusionQL, QSM).
 
     Subclasses implement ``train()``. This class checks the action space (a bounded Box: the DDPM
-    works in SB3's [-1, 1] scale), picks the replay buffer (:class:`~sb3_difffp.common.buffers.DiffusionReplayBuffer`,
+    works in SB3's [-1, 1] scale), picks the replay buffer (:class:`~sb3_difffp.diffusion.buffers.DiffusionReplayBuffer`,
     its n-step variant when ``n_steps > 1``, which SB3 would not do for a custom buffer class, or
-    :class:`~sb3_difffp.common.buffers.DiffusionDictReplayBuffer` for Dict observations), replaces SB3's
-    ``HerReplayBuffer`` by :class:`~sb3_difffp.common.buffers.DiffusionHerReplayBuffer`, and saves every network and
+    :class:`~sb3_difffp.diffusion.buffers.DiffusionDictReplayBuffer` for Dict observations), replaces SB3's
+    ``HerReplayBuffer`` by :class:`~sb3_difffp.diffusion.buffers.DiffusionHerReplayBuffer`, and saves every network and
     optimizer.
     """
 
