@@ -54,6 +54,13 @@ def run_config(fp: "FictitiousPlay") -> dict[str, Any]:
             "reference_learner is set, and a config has no key for it: score the run with `sb3-difffp exploitability` "
             "or FictitiousPlay.score() instead."
         )
+    # Both are in the fingerprint, so a config without them would not open the run, though alone they score nothing.
+    for name, value in (("reference_kwargs", fp.reference_kwargs or None), ("reference_timesteps", fp.reference_timesteps)):
+        if value is not None:
+            raise NotDescribable(
+                f"{name} is set without a reference_learner, where it changes nothing, and a config has no key for it: "
+                "leave it out."
+            )
     algos = {agent: class_path(cls) for agent, cls in fp.algos.items()}
     hyperparams = {
         agent: plain({key: kwargs[key] for key in kwargs if key not in UNRECORDED_KWARGS}, f"algo_kwargs of {agent!r}")
@@ -77,6 +84,10 @@ def run_config(fp: "FictitiousPlay") -> dict[str, Any]:
         "opponent_sampling": fp.opponent_sampling,
         "random_prefill": fp.random_prefill,
         "evaluation": fp.evaluation,
+        "average": fp.average,
+        "opponent": fp.opponent,
+        # With every default filled in, as the fingerprint holds it: the config gives the same fit back.
+        "distill_kwargs": plain(fp.distill_kwargs, "distill_kwargs"),
         "seeds": [fp.seed],
         "policy": fp.policy,
     }
