@@ -55,7 +55,8 @@ def breakdown(stats_file: str) -> list[dict]:
 
 def shortened_run(config_path: str, iterations: int, br_timesteps: int, folder: Path, seed: int):
     """The config's fictitious play for one seed, shortened to ``iterations`` of ``br_timesteps`` steps, in ``folder``."""
-    from sb3_difffp.experiments.config import fictitious_play, load_config
+    from sb3_difffp.experiments.config import load_config
+    from sb3_difffp.experiments.running import fictitious_play
 
     config = dataclasses.replace(load_config(config_path), n_iterations=iterations, br_timesteps=br_timesteps)
     return fictitious_play(config, folder, seed)

@@ -20,16 +20,17 @@ from test_cli import TINY  # a config that runs in about a second
 
 from sb3_difffp.cli import main
 from sb3_difffp.common import io
-from sb3_difffp.common.io import DamagedFileError, json_depth, parse_json, parse_yaml, read_bounded, read_json
+from sb3_difffp.common.io import DamagedFileError, json_depth, parse_json, read_bounded, read_json
+from sb3_difffp.common.yaml_files import parse_yaml
 from sb3_difffp.experiments import load_config
 from sb3_difffp.experiments.hyperparams import ConfigError
 from sb3_difffp.fictitious_play import CheckpointPool
 from sb3_difffp.store import CheckpointIntegrityError, ManifestError, PayoffTableError, RunDirectory, StoredPool
+from sb3_difffp.store.architecture import ArchitectureError
 from sb3_difffp.store.distilled import read_distilled_record
 from sb3_difffp.store.inert import file_digest
 from sb3_difffp.store.learner_state import keep_learner_state, kept_learner_state
 from sb3_difffp.store.payoff_file import StoredPayoffs
-from sb3_difffp.store.policy_files import ArchitectureError
 
 SPARSE_SIZE = 16 * 2**30  # a sparse file of this size costs no disk
 
@@ -343,6 +344,7 @@ print(json.dumps({"message": message, "grown_kib": grown}))
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads its memory size from /proc")
 def test_a_member_asking_for_14_gb_is_refused_before_allocating(pool_dir):
     _set_net_arch(pool_dir, [60000, 60000])

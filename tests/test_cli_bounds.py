@@ -80,6 +80,7 @@ def run_until(command: list[str], cwd: Path, stderr: Path, signum: int | None, a
     return process.returncode
 
 
+@pytest.mark.slow
 def test_ctrl_c_and_sigterm_stop_fp_in_one_line_and_it_resumes(tmp_path):
     config = write_config(tmp_path / "tiny.yml", dict(TINY, n_iterations=3, br_timesteps=300))
     out = tmp_path / "out"

@@ -126,6 +126,7 @@ def test_n_step_buffer_class_given(model_class):
     assert model.replay_buffer.gamma == 0.9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "model_class, kwargs",
     [

@@ -174,6 +174,7 @@ def test_bad_distill_kwargs_name_the_value_and_what_is_allowed():
 # -- a run ------------------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_the_distilled_averages_are_kept_scored_and_listed_in_the_fingerprint(finished):
     save_dir, state = finished
     for agent in AGENTS:
@@ -188,6 +189,7 @@ def test_the_distilled_averages_are_kept_scored_and_listed_in_the_fingerprint(fi
     assert fingerprint["distill_kwargs"]["episodes"] == 40 and fingerprint["distill_kwargs"]["learning_rate"] == 1e-3
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_run(tmp_path, finished):
     make_run(tmp_path).learn()
     assert folder_state(tmp_path) == finished[1]
@@ -221,6 +223,7 @@ def test_a_reloaded_distilled_policy_gives_the_same_actions(finished):
         first.average_policy("player_1", n_best_responses=5)
 
 
+@pytest.mark.slow
 def test_score_plays_best_responses_against_the_distilled_profile(tmp_path, finished):
     # Eq. 3 of the distilled averages, as of the mixtures: fresh best responses trained against the other player's
     # distilled policy, kept in a folder of their own, read back when asked again; a mixture run has none to score.
@@ -278,6 +281,7 @@ def test_a_mixture_run_made_before_distillation_resumes_at_its_defaults(tmp_path
         make_run(tmp_path)
 
 
+@pytest.mark.slow
 def test_best_responses_train_against_the_distilled_opponent(tmp_path):
     from sb3_difffp.fictitious_play.best_responses import best_response_job
     from sb3_difffp.store.distilled import read_distilled_record
@@ -345,6 +349,7 @@ if __name__ == "__main__":
 # -- experiments: a config's keys and tournaments of the distilled averages -------------------------------------------
 
 
+@pytest.mark.slow
 def test_tournaments_play_the_distilled_averages_of_runs_made_with_average_distilled(tmp_path, capsys):
     import test_tournament
 

@@ -57,6 +57,7 @@ def test_pages_found():
     assert {"index.md", "guide/games.md", "modules/diffusion_ql.md"} <= {page_id(page) for page in PAGES}
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not all(importlib.util.find_spec(name) for name in ("sphinx", "myst_parser", "sphinx_rtd_theme")),
     reason="the docs extra is not installed (pip install -e '.[docs]')",
@@ -89,6 +90,7 @@ def run_shell_block(body: str, where: str) -> None:
         assert main(shlex.split(command)[1:]) == 0, f"{where}: {command!r} failed"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", PYTHON_PAGES, ids=[page_id(page) for page in PYTHON_PAGES])
 def test_python_blocks_run(page, capped, monkeypatch):
     namespace = {"__name__": "__docs__"}

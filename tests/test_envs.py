@@ -82,6 +82,7 @@ def test_registration_points_its_string_entry_point_at_the_single_agent_builder(
         registration.nothing  # noqa: B018
 
 
+@pytest.mark.slow
 def test_rl_zoo3_gym_package_registers_the_ids_in_a_fresh_interpreter():
     code = (
         "import importlib, gymnasium\n"
@@ -93,6 +94,7 @@ def test_rl_zoo3_gym_package_registers_the_ids_in_a_fresh_interpreter():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
 
 
+@pytest.mark.slow
 def test_importing_the_environments_needs_none_of_their_optional_dependencies():
     # highway-env and mpe2 (the games extra) are imported when a race or an MPE game is built, not before.
     code = (

@@ -22,7 +22,8 @@ from sb3_difffp.experiments import (
     tournament,
     tournament_markdown,
 )
-from sb3_difffp.experiments.config import learner_kwargs, preprocess_hyperparams
+from sb3_difffp.experiments.config import preprocess_hyperparams
+from sb3_difffp.experiments.running import learner_kwargs
 from sb3_difffp.experiments.runs import split_run_spec
 
 TINY = {
@@ -158,6 +159,7 @@ def test_bad_config_files(tmp_path):
         load_config(tmp_path / "short.yml")
 
 
+@pytest.mark.slow
 def test_tournament_counts_add_up_in_both_roles(mpe_runs, tmp_path, capsys):
     runs = [load_run(path) for path in mpe_runs]
     rows = tournament(runs, n_games=6, seed=1)
@@ -251,6 +253,7 @@ def test_runs_of_one_name_are_refused_unless_named(mpe_runs, tmp_path, capsys):
     assert split_run_spec("=folder") == (None, "=folder")
 
 
+@pytest.mark.slow
 def test_exploitability_of_runs_on_one_scale(mpe_runs, tmp_path, capsys):
     runs = [load_run(path) for path in mpe_runs]
     hyperparams = {"learning_starts": 10, "batch_size": 16, "policy_kwargs": "dict(net_arch=[16])"}
@@ -290,6 +293,7 @@ def test_plot_writes_pngs(mpe_runs, tmp_path):
         assert data.startswith(b"\x89PNG") and len(data) > 5000
 
 
+@pytest.mark.slow
 def test_racing_trajectories(tmp_path, monkeypatch):
     config = dict(TINY, game="racing", env_kwargs={"max_steps": 15}, n_iterations=2, br_timesteps=30, eval_episodes=2)
     run_experiment(config, tmp_path / "race")
@@ -332,7 +336,7 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "zoo_configs" / "fp"
 
 @pytest.mark.parametrize("path", sorted(CONFIG_DIR.rglob("*.yml")), ids=lambda p: str(p.relative_to(CONFIG_DIR)))
 def test_shipped_configs_load_and_build_their_learners(path, tmp_path):
-    from sb3_difffp.experiments.config import fictitious_play
+    from sb3_difffp.experiments.running import fictitious_play
 
     config = load_config(path)
     # Every check of a start, each learner built once on its policy's spaces, and nothing written.
@@ -556,7 +560,7 @@ def test_check_of_the_learners_leaves_the_random_streams_alone(tmp_path):
 
     import torch as th
 
-    from sb3_difffp.experiments.config import fictitious_play
+    from sb3_difffp.experiments.running import fictitious_play
 
     config = load_config(dict(TINY, algo="diffusion_ql"))
     random.seed(1), np.random.seed(1), th.manual_seed(1)

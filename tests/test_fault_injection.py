@@ -234,6 +234,7 @@ SLOW_STAGES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stage, n, name", FAST_STAGES)
 def test_a_run_killed_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted, stage, n, name):
     kill_and_resume(tmp_path, uninterrupted, stage, n, name)
@@ -250,6 +251,7 @@ def uninterrupted_nash(tmp_path_factory) -> dict[str, Any]:
     return uninterrupted_state(tmp_path_factory, weighting="nash")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "stage, n, name",
     [
@@ -302,6 +304,7 @@ FAST_WRITES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "stage, n, name, options", FAST_WRITES, ids=[f"{stage}-{n}-{name}" for stage, n, name, _ in FAST_WRITES]
 )
@@ -356,6 +359,7 @@ sys.exit(cli.main(["fp", sys.argv[1], "--out", sys.argv[2]]))
 """
 
 
+@pytest.mark.slow
 def test_a_second_writer_is_refused_at_once_and_the_first_ends_as_alone(tmp_path, capsys):
     from sb3_difffp import cli
     from sb3_difffp.experiments import run_experiment
@@ -394,6 +398,7 @@ def test_a_second_writer_is_refused_at_once_and_the_first_ends_as_alone(tmp_path
     )
 
 
+@pytest.mark.slow
 def test_a_killed_holder_leaves_the_folder_usable(tmp_path):
     from sb3_difffp.store.run_directory import RunDirectory
 
@@ -520,6 +525,7 @@ def test_a_run_file_without_its_fingerprint_is_refused_naming_it(finished):
         make_run(finished)
 
 
+@pytest.mark.slow
 def test_readers_take_the_last_completed_iteration_and_never_staging(tmp_path, uninterrupted):
     from sb3_difffp.experiments.runs import Run
 

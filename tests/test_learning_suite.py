@@ -190,6 +190,7 @@ def test_zoo_entries_are_rl_zoo3s_for_the_v4_task():
         configs.zoo_entry("sac", "Nowhere-v5")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("config", ["SAC", "CrossQ"])  # CrossQ: its batch renormalisation's statistics too
 def test_a_resumed_job_gives_the_uninterrupted_one_to_the_bit(tmp_path, config):
     checkpoints = [150, 300]

@@ -45,6 +45,7 @@ def same_actions(first, second):
     return all(np.array_equal(a, b) for a, b in zip(first, second))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 @pytest.mark.parametrize("case", CASES, ids=list(CASES))
 def test_learn_predict_save_load(model_class, case, tmp_path):

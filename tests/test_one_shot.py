@@ -132,6 +132,7 @@ def test_grid_and_payoff_matrix(games):
     assert matrix[i, j] == pytest.approx(two_d.payoff(two_d.grid()[[i]], two_d.grid()[[j]])[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", IDS)
 def test_game_value(solutions, name):
     value, tolerance = VALUES[name]

@@ -93,6 +93,7 @@ def test_a_shipped_games_factory_reads_as_its_name():
     assert load_config(dict(TINY, game="sb3_difffp.envs.games:_saddle")).game == "saddle"
 
 
+@pytest.mark.slow
 def test_runs_made_from_python_open_in_the_analysis_commands(my_games, capsys):
     from my_games import make_game
 

@@ -256,6 +256,7 @@ def test_nash_weights_are_not_read_from_the_manifest(tmp_path):
         CheckpointPool.load(tmp_path / "run" / "pools" / "player_0")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("update", ["simultaneous", "alternating"])
 def test_a_nash_run_resumes_to_the_identical_pools(tmp_path, update):
     make_nash_fp(tmp_path / "whole", update=update).learn()

@@ -306,6 +306,7 @@ def test_bad_arguments(kwargs, match):
         QSM("MlpPolicy", "Pendulum-v1", **kwargs)
 
 
+@pytest.mark.slow
 def test_sb3_continuous_identity():
     # Stable-Baselines3's tests/test_identity.py::test_continuous, with the settings it gives TD3.
     from stable_baselines3.common.envs import IdentityEnvBox

@@ -48,6 +48,7 @@ def local_run(tmp_path_factory):
     return make_fp(tmp_path_factory.mktemp("local")).learn()
 
 
+@pytest.mark.slow
 def test_ray_executor_gives_the_local_pools(tmp_path, local_ray, local_run):
     remote = make_fp(tmp_path / "ray", executor="ray").learn()
     assert pools(tmp_path / "ray") == pools(local_run.save_dir)
@@ -55,12 +56,14 @@ def test_ray_executor_gives_the_local_pools(tmp_path, local_ray, local_run):
     assert [r["nash_conv"] for r in remote.history] == [r["nash_conv"] for r in local_run.history]
 
 
+@pytest.mark.slow
 def test_a_ray_run_resumes_locally(tmp_path, local_ray, local_run):
     make_fp(tmp_path / "mixed", executor="ray", n_iterations=1).learn()
     make_fp(tmp_path / "mixed", n_iterations=2).learn()
     assert pools(tmp_path / "mixed") == pools(local_run.save_dir)
 
 
+@pytest.mark.slow
 def test_nash_alternating_pure_members_on_ray_give_the_local_pools(tmp_path, local_ray):
     # The rules compose with the executor: the meta-solver, the Gauss-Seidel order and pure members on Ray, as locally.
     options = dict(weighting="nash", update="alternating", deterministic_members=True)
@@ -71,6 +74,7 @@ def test_nash_alternating_pure_members_on_ray_give_the_local_pools(tmp_path, loc
     assert (tmp_path / "ray" / "payoffs.json").read_bytes() == (tmp_path / "local" / "payoffs.json").read_bytes()
 
 
+@pytest.mark.slow
 def test_distilled_averages_and_opponents_on_ray_give_the_local_run(tmp_path, local_ray):
     # The fit runs in the driver, the best responses on Ray read the distilled opponent from its verified files:
     # the same pools, the same distilled policies (by their parameter hashes) and the same scores as locally.
@@ -124,6 +128,7 @@ def test_sweep_expands_games_and_algorithms():
         expand_sweep(dict(SWEEP, algo=[]))
 
 
+@pytest.mark.slow
 def test_sweep_on_ray_writes_the_folders_of_fp(tmp_path, local_ray):
     from sb3_difffp.experiments import load_run, run_experiment
     from sb3_difffp.experiments.sweep import expand_sweep, run_sweep

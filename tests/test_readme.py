@@ -93,6 +93,7 @@ def test_tagged_commands_are_the_blocks_own():
 PYTHON = [(body, tag, line) for language, body, tag, line in BLOCKS if language == "python"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("body, tag, line", PYTHON, ids=[f"python-line{line}" for _, _, line in PYTHON])
 def test_python_block(body, tag, line, capped):
     if tag is not None and tag.startswith("skip"):
@@ -130,6 +131,7 @@ def run_command(command: str) -> int:
     raise AssertionError(f"the README test runs sb3-difffp and python -m sb3_difffp.zoo, not {command!r}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("body, tag, line", SHELL, ids=[f"shell-line{line}" for _, _, line in SHELL])
 def test_shell_block(body, tag, line, capped):
     for command in tag.split(";"):

@@ -25,9 +25,10 @@ from sb3_difffp.cli import main
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.envs.games import game_named_by
 from sb3_difffp.envs.one_shot import hide_and_seek
-from sb3_difffp.experiments import config as config_module
+from sb3_difffp.experiments import running as running_module
 from sb3_difffp.experiments import runs as runs_module
-from sb3_difffp.experiments.config import OPTIONAL_KEYS, REQUIRED_KEYS, ExperimentConfig, learner_kwargs
+from sb3_difffp.experiments.config import OPTIONAL_KEYS, REQUIRED_KEYS, ExperimentConfig
+from sb3_difffp.experiments.running import learner_kwargs
 from sb3_difffp.fictitious_play import FictitiousPlay
 
 TINY_SAC = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200)
@@ -174,7 +175,7 @@ def check_every_verb(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: An
     shutil.copytree(save_dir, out / f"seed{fp.seed}")
     config_file = tmp_path / "recorded.yml"
     config_file.write_text(yaml.safe_dump({**recorded["config"], "n_iterations": fp.n_iterations + 1}))
-    opened = {"fp": spy(monkeypatch, config_module, "fictitious_play", lambda args, result: args[0])}
+    opened = {"fp": spy(monkeypatch, running_module, "fictitious_play", lambda args, result: args[0])}
     assert main(["fp", str(config_file), "--out", str(out), "--no-progress-bar", "--verbose", "0"]) == 0, capsys.readouterr()
     assert len(runs_module.RunDirectory(out / f"seed{fp.seed}").read_history()) == fp.n_iterations + 1
 

@@ -158,6 +158,7 @@ def test_budgets_count_game_steps_for_a_shared_team_too(tmp_path, monkeypatch):
     assert BudgetSAC.calls == [("team", 12 * SLOTS), ("team", 30 * SLOTS), ("solo", 12), ("solo", 30)]
 
 
+@pytest.mark.slow
 def test_a_shared_team_run_with_the_authors_loop_resumes_as_an_uninterrupted_one(tmp_path):
     # Round trip: members saved and read back, step-drawn opponents, a prefilled kept buffer; same seed, same run.
     from test_trainer import on_disk

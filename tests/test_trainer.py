@@ -229,6 +229,7 @@ def test_best_response_seed():
     assert best_response_seed(7, 2, 1) == best_response_seed(7, 2, 1) != best_response_seed(8, 2, 1)
 
 
+@pytest.mark.slow
 def test_same_seed_same_run(tmp_path, reference):
     make_fp(tmp_path / "again").learn()
     assert on_disk(tmp_path / "again") == on_disk(reference.save_dir)
@@ -249,6 +250,7 @@ def count_learn_calls(monkeypatch) -> list[int]:
     return calls
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash_between_best_responses(tmp_path, reference, monkeypatch):
     fp = make_fp(tmp_path)
     train = executors.train_best_response
@@ -274,6 +276,7 @@ def test_resume_after_a_crash_between_best_responses(tmp_path, reference, monkey
     assert list((tmp_path / "staging").iterdir()) == []
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash_between_the_pools_updates(tmp_path, reference, monkeypatch):
     fp = make_fp(tmp_path)
     add = fp.pools["player_1"].add
@@ -296,6 +299,7 @@ def test_resume_after_a_crash_between_the_pools_updates(tmp_path, reference, mon
     assert on_disk(tmp_path) == on_disk(reference.save_dir)
 
 
+@pytest.mark.slow
 def test_more_iterations_continue_the_run(tmp_path, reference, capsys, monkeypatch):
     first = make_fp(tmp_path, n_iterations=1).learn()
     assert first.iteration == 1
@@ -333,6 +337,7 @@ def test_a_different_run_is_refused(tmp_path, change, match):
 # -- options ---------------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:warm_start=True with DiffusionQL")  # the warning has a test of its own
 @pytest.mark.parametrize("algo", [SAC, DiffusionQL])
 def test_warm_start_starts_from_the_previous_weights(tmp_path, algo):
@@ -418,6 +423,7 @@ def test_opponent_sampling_reaches_the_best_responses_environments(tmp_path):
     assert default.fp_envs[0].opponent_sampling == "episode"
 
 
+@pytest.mark.slow
 def test_an_evaluation_by_episodes_estimates_the_payoff_tables_eq_3_at_a_constant_cost(tmp_path, monkeypatch):
     from sb3_difffp.fictitious_play import evaluation
 
@@ -463,6 +469,7 @@ class RecordingSAC(SAC):
         return super().learn(*args, **kwargs)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("keep_replay_buffer", [True, False])
 def test_warm_start_continues_the_optimizers_and_the_buffer(tmp_path, keep_replay_buffer, monkeypatch):
     monkeypatch.setattr(RecordingSAC, "starts", [])
@@ -510,6 +517,7 @@ def test_prefill_replay_buffer_takes_uniform_random_steps_and_no_gradient_step()
     assert model.replay_buffer.size() == 310 and model._n_updates > 0 and model.num_timesteps == 10
 
 
+@pytest.mark.slow
 def test_warm_start_state_is_verified_and_survives_a_restart(tmp_path, monkeypatch):
     # Resumed after one iteration, a warm-started run ends as an uninterrupted one; a changed state file is refused.
     monkeypatch.setattr(RecordingSAC, "starts", [])
@@ -527,6 +535,7 @@ def test_warm_start_state_is_verified_and_survives_a_restart(tmp_path, monkeypat
         make_fp(tmp_path / "resumed", **options).learn(3)
 
 
+@pytest.mark.slow
 def test_a_run_stopped_while_it_keeps_the_learner_states_resumes_as_uninterrupted(tmp_path, monkeypatch):
     # Stopped after player_0's state of iteration 1 was kept and before player_1's: the staged files are still there,
     # and the resumed run keeps both again, then ends as a run never stopped.
@@ -741,6 +750,7 @@ def test_reference_learner_scores_every_profile(tmp_path):
     assert not list((tmp_path / "staging").iterdir())
 
 
+@pytest.mark.slow
 def test_score_afterwards_equals_the_reference_learner(tmp_path):
     # A run scored by TD3 as it went, and the same run scored afterwards: the same numbers, profile by profile.
     reference = dict(reference_learner=TD3, reference_kwargs=tiny_kwargs(), reference_timesteps=80)

@@ -148,6 +148,7 @@ def test_register_is_idempotent():
     assert all(gym.registry[env_id] is spec for env_id, spec in registry.items())
 
 
+@pytest.mark.slow
 def test_importing_sb3_difffp_does_not_import_rl_zoo3_and_registration_registers():
     code = (
         "import sys, gymnasium, sb3_difffp, sb3_difffp.envs.registration, sb3_difffp.zoo\n"
@@ -167,6 +168,7 @@ def test_missing_rl_zoo3_names_the_extra(use, monkeypatch):
         use()
 
 
+@pytest.mark.slow
 def test_enjoy_without_requests_says_what_to_install():
     # In a fresh interpreter: in this one, modules imported by other tests (Ray's) can hold on to requests.
     code = "import sys; sys.modules['requests'] = None\nfrom sb3_difffp import zoo\nzoo.enjoy(['--algo', 'diffusion_ql'])\n"
@@ -298,6 +300,7 @@ def trained_folder(tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 def test_train_saves_a_loadable_model(trained_folder):
     run = trained_folder / "diffusion_ql" / "Pendulum-v1_1"
     model = DiffusionQL.load(run / "Pendulum-v1.zip")
@@ -318,6 +321,7 @@ def test_enjoy_runs_the_trained_model(trained_folder, capsys):
     assert f"Loading {trained_folder / 'diffusion_ql' / 'Pendulum-v1_1' / 'Pendulum-v1.zip'}" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_optimize_runs_two_trials(tmp_path, capsys):
     argv = ["train", "--algo", "diffusion_ql", "--env", "sb3_difffp/Saddle-v0", "-n", "150", "-f", str(tmp_path)]
     argv += ["-optimize", "--n-trials", "2", "--n-startup-trials", "2", "--sampler", "random", "--pruner", "none"]

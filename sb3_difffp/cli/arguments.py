@@ -4,8 +4,9 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-from sb3_difffp.common.io import DamagedFileError, parse_yaml, quote
+from sb3_difffp.common.io import DamagedFileError, quote
 from sb3_difffp.common.validation import MAX_ITERATIONS
+from sb3_difffp.common.yaml_files import parse_yaml
 
 # The ranges of the integer options: wide enough that no real use reaches them, narrow enough that a typo with many
 # digits is refused at once, naming the option, rather than failing later inside numpy or torch.

@@ -7,19 +7,24 @@ allowed: the SB3 off-policy arguments, the noise schedule, the exploration noise
 
 import difflib
 import inspect
+import os
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
-from sb3_difffp.common.io import quote
+from sb3_difffp.common.io import one_line, quote
 from sb3_difffp.common.validation import (
     MAX_BATCH_SIZE,
     MAX_BUFFER_SIZE,
     MAX_TIMESTEPS,
     is_bounded,
     is_count,
+    is_finite_number,
     is_int,
     is_number,
 )
@@ -43,11 +48,15 @@ TRAIN_FREQ_UNITS = ("step", "episode")
 def check_off_policy_arguments(**arguments: Any) -> None:
     """
     Refuse the SB3 off-policy arguments among ``arguments`` (learning_rate, buffer_size, learning_starts, batch_size,
-    tau, gamma, train_freq, gradient_steps) that no learner can train with; the others are left to the learner. DiffusionQL and
+    tau, gamma, train_freq, gradient_steps, and the others SB3's constructors store unchecked: n_steps, action_noise,
+    the replay buffer's class and arguments, tensorboard_log, verbose, the gSDE options, SAC's target_update_interval,
+    TD3's policy_delay and target noise) that no learner can train with, and the sizes past what memory holds
+    (:data:`~sb3_difffp.common.validation.MAX_BUFFER_SIZE`, ...); the others are left to the learner. DiffusionQL and
     QSM check theirs on creation; the experiments check every learner's with this before a run starts.
     """
     checks = {
-        "learning_rate": (lambda v: callable(v) or (is_number(v) and v > 0), "a number > 0 or a schedule"),
+        # inf, or a number past float32's range, makes every weight NaN at the first step.
+        "learning_rate": (lambda v: callable(v) or (_is_float32(v) and v > 0), "a number > 0 or a schedule"),
         "buffer_size": (lambda v: is_int(v, 1), "an integer >= 1 (transitions)"),
         "learning_starts": (is_count, "an integer >= 0 (environment steps)"),
         "batch_size": (lambda v: is_int(v, 1), "an integer >= 1"),
@@ -59,6 +68,39 @@ def check_off_policy_arguments(**arguments: Any) -> None:
         ),
         # 0 collects without training, as in SB3.
         "gradient_steps": (lambda v: is_int(v, 0) or (is_int(v) and v == -1), "an integer >= 0, or -1 (as many as steps)"),
+        # The other arguments of SB3's off-policy learners: SB3 stores them as given and uses them only once the run
+        # has started (a tensorboard folder at the first learn, the noise at the first action, n-step returns at the
+        # first batch), where a value of another kind fails inside SB3 or torch with a traceback.
+        "n_steps": (
+            lambda v: is_int(v, 1) and v <= MAX_RETURN_STEPS,
+            f"an integer from 1 to {MAX_RETURN_STEPS} (n-step returns)",
+        ),
+        "action_noise": (lambda v: v is None or isinstance(v, ActionNoise), "None or an SB3 ActionNoise"),
+        "replay_buffer_class": (
+            lambda v: v is None or (isinstance(v, type) and issubclass(v, ReplayBuffer)),
+            "None or a ReplayBuffer class",
+        ),
+        "replay_buffer_kwargs": (lambda v: v is None or isinstance(v, dict), "None or a dict of the buffer's arguments"),
+        "optimize_memory_usage": (lambda v: isinstance(v, bool), "true or false"),
+        "stats_window_size": (
+            lambda v: is_int(v, 1) and v <= MAX_EPISODE_WINDOW,
+            f"an integer from 1 to {MAX_EPISODE_WINDOW}",
+        ),
+        "tensorboard_log": (lambda v: v is None or isinstance(v, (str, os.PathLike)), "None or a folder (a string)"),
+        "verbose": (lambda v: is_int(v, 0) and v <= 2, "0, 1 or 2"),
+        "use_sde": (lambda v: isinstance(v, bool), "true or false"),
+        "use_sde_at_warmup": (lambda v: isinstance(v, bool), "true or false"),
+        "sde_sample_freq": (lambda v: is_int(v, -1) and v <= MAX_TIMESTEPS, "an integer >= -1 (-1: once per rollout)"),
+        "target_update_interval": (lambda v: is_int(v, 1) and v <= MAX_TIMESTEPS, "an integer >= 1 (gradient steps)"),
+        "policy_delay": (lambda v: is_int(v, 1) and v <= MAX_TIMESTEPS, "an integer >= 1 (gradient steps)"),
+        "target_policy_noise": (lambda v: _is_float32(v) and v >= 0, "a number >= 0 (a standard deviation)"),
+        "target_noise_clip": (lambda v: _is_float32(v) and v >= 0, "a number >= 0"),
+        # SAC's: NaN here makes NaN actions at the first gradient step.
+        "ent_coef": (
+            lambda v: (isinstance(v, str) and v.startswith("auto")) or (_is_float32(v) and v >= 0),
+            "'auto', 'auto_<initial value>' or a number >= 0",
+        ),
+        "target_entropy": (lambda v: v == "auto" or _is_float32(v), "'auto' or a number"),
     }
     # What SB3 allocates at once (the buffer when it builds the learner, a batch at each step): a typo of many digits
     # fails there as a MemoryError, or numpy's "Maximum allowed dimension exceeded", once the run has started.
@@ -66,12 +108,41 @@ def check_off_policy_arguments(**arguments: Any) -> None:
         "buffer_size": (MAX_BUFFER_SIZE, "transitions, allocated when the learner is built"),
         "batch_size": (MAX_BATCH_SIZE, "transitions per gradient step"),
         "learning_starts": (MAX_TIMESTEPS, "environment steps"),
+        "gradient_steps": (MAX_TIMESTEPS, "gradient steps per rollout"),
+        # Beyond 1 a step moves a weight by more than its own scale: the networks diverge to NaN actions within the
+        # first best response (SAC at 2.5 on the racing game).
+        "learning_rate": (MAX_LEARNING_RATE, "a larger step moves each weight past its own scale"),
+        # QSM's M_q, which scales the critic's action gradient (the official code's is 50): QSM checks that it is a
+        # number > 0, and at 2**40 the denoiser's target overflows to NaN actions.
+        "q_score_scale": (MAX_SCORE_SCALE, "it scales the critic's action gradient; the official code's is 50"),
     }
     for name, value in arguments.items():
         if name in checks and not checks[name][0](value):
             raise ValueError(f"{name} must be {checks[name][1]}, got {quote(value)}.")
-        if name in limits and value > limits[name][0]:
+        if name in limits and is_number(value) and value > limits[name][0]:
             raise ValueError(f"{name} must be at most {limits[name][0]} ({limits[name][1]}), got {quote(value)}.")
+
+
+MAX_RETURN_STEPS = 10_000
+"""The most steps of an n-step return (``n_steps``): each batch gathers that many transitions per row."""
+MAX_EPISODE_WINDOW = 10**6
+"""The most episodes of SB3's statistics window (``stats_window_size``)."""
+MAX_LEARNING_RATE = 1.0
+"""The largest learning rate (``learning_rate``): beyond it a step moves each weight by more than its scale."""
+MAX_SCORE_SCALE = 1e6
+"""The largest ``q_score_scale`` of QSM (the official code's is 50)."""
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+_INT64_MAX = 2**63 - 1
+
+
+def _is_float32(value: Any) -> bool:
+    """
+    A finite number that torch takes in an operation on float32 tensors: within float32's range, and an integer
+    within int64's (torch converts a Python int to a C integer first).
+    """
+    if isinstance(value, (int, np.integer)) and abs(int(value)) > _INT64_MAX:
+        return False
+    return is_finite_number(value) and abs(value) <= _FLOAT32_MAX
 
 
 def _is_train_freq(value: Any) -> bool:
@@ -166,9 +237,10 @@ def check_device(device: Any) -> None:
         return
     try:
         th.device(device)
-    except (RuntimeError, TypeError) as error:
+    except (RuntimeError, TypeError) as error:  # torch's TypeError lists its signatures, one a line
         raise ValueError(
-            f"device {quote(device)} is not a torch device: give 'auto', 'cpu', 'cuda' or 'cuda:<index>' ({error})."
+            f"device {quote(device)} is not a torch device: give 'auto', 'cpu', 'cuda' or 'cuda:<index>' "
+            f"({quote(one_line(error))})."
         ) from error
 
 

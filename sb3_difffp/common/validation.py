@@ -16,7 +16,21 @@ MAX_ITERATIONS = 10_000
 """
 The most fictitious-play iterations of a run: far beyond any run's (each iteration trains a best response per player
 and plays every new pair of members), so that a typo of many digits is refused rather than taken as a run of years.
+The bounds below are chosen the same way: a value past one would fail inside numpy or torch (an allocation of
+terabytes), or run for years.
 """
+
+
+MAX_TIMESTEPS = 10**9
+"""The most environment steps of one best response, or of a prefill (``br_timesteps``, ``random_prefill``)."""
+MAX_EPISODES = 10**6
+"""The most evaluation games per pair of members (``eval_episodes``)."""
+MAX_ENVS = 1024
+"""The most copies of the game one best response steps at once (``n_envs``)."""
+MAX_BUFFER_SIZE = 10**8
+"""The most transitions of a replay buffer (``buffer_size``): SB3 allocates them all when it builds the learner."""
+MAX_BATCH_SIZE = 2**20
+"""The most transitions of one gradient step's batch (``batch_size``)."""
 
 
 def is_number(value: Any) -> bool:

@@ -1,15 +1,8 @@
 """Experiments: fictitious-play configs in YAML, results folders, tournaments, exploitability on one scale, plots."""
 
-from sb3_difffp.experiments.config import (
-    ALGOS,
-    GAMES,
-    ConfigError,
-    ExperimentConfig,
-    fictitious_play,
-    load_config,
-    run_experiment,
-)
+from sb3_difffp.experiments.config import ALGOS, GAMES, ConfigError, ExperimentConfig, load_config
 from sb3_difffp.experiments.plots import plot_exploitability, plot_normalised_returns
+from sb3_difffp.experiments.running import fictitious_play, run_experiment
 from sb3_difffp.experiments.runs import Run, load_run, load_runs
 from sb3_difffp.experiments.scoring import score_runs, scores_markdown
 from sb3_difffp.experiments.tournament import tournament, tournament_csv, tournament_markdown

@@ -35,31 +35,36 @@ seed, ``seed<k>/``; started again, every seed resumes where it stopped.
 
 import copy
 import functools
-import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from pettingzoo import ParallelEnv
-from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.algorithms import ALGORITHMS, import_trusted, refusal
-from sb3_difffp.common.io import DamagedFileError, one_line, quote, read_yaml, write_atomically
-from sb3_difffp.common.validation import MAX_ITERATIONS, is_int
+from sb3_difffp.common.argument_checks import MAX_LEARNING_RATE
+from sb3_difffp.common.io import DamagedFileError, one_line, quote
+from sb3_difffp.common.validation import (
+    MAX_BATCH_SIZE,
+    MAX_ENVS,
+    MAX_EPISODES,
+    MAX_ITERATIONS,
+    MAX_TIMESTEPS,
+    is_int,
+    is_number,
+)
+from sb3_difffp.common.yaml_files import read_yaml
 from sb3_difffp.envs.games import GAME_ENTRY_POINTS, GAMES, game_named_by, registered_factory
 
 # The hyperparameters' reading and checks live in hyperparams.py; these names were imported from here before.
-from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
+from sb3_difffp.experiments.hyperparams import ConfigError, preprocess_hyperparams, resolve_algo
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
-from sb3_difffp.fictitious_play.distillation import AVERAGES
+from sb3_difffp.fictitious_play.distillation import AVERAGES, DISTILLED_POLICIES
 from sb3_difffp.fictitious_play.meta_solvers import EVALUATIONS, UPDATES, WEIGHTINGS
-from sb3_difffp.fictitious_play.settings import SETTINGS_ADDED_LATER, LearnerArgumentError
-from sb3_difffp.fictitious_play.sharing import policy_spaces
+from sb3_difffp.fictitious_play.settings import SETTINGS_ADDED_LATER
 from sb3_difffp.fictitious_play.wrapper import OPPONENT_SAMPLINGS
-from sb3_difffp.store.run_directory import ExperimentDirectory
 
 ALGOS = tuple(ALGORITHMS)
 """The learners' short names (:data:`sb3_difffp.algorithms.ALGORITHMS`)."""
@@ -225,12 +230,19 @@ def load_config(
     for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
         if not is_int(values[key]) or values[key] < 1:
             raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
-    if values["n_iterations"] > MAX_ITERATIONS:
-        raise fail("n_iterations", f"must be <= {MAX_ITERATIONS}, got {quote(values['n_iterations'])}.")
+    # Far beyond any run: a typo of many digits would run for years, or fail as an allocation of terabytes.
+    for key, limit in (("n_iterations", MAX_ITERATIONS), ("br_timesteps", MAX_TIMESTEPS), ("eval_episodes", MAX_EPISODES)):
+        if values[key] > limit:
+            raise fail(key, f"must be <= {limit}, got {quote(values[key])}.")
+    if values["n_envs"] > MAX_ENVS:
+        raise fail("n_envs", f"must be <= {MAX_ENVS} (copies of the game stepped at once), got {quote(values['n_envs'])}.")
     if values["evaluation"] not in EVALUATIONS:
         raise fail("evaluation", f"is {values['evaluation']!r}: choose one of {', '.join(EVALUATIONS)}.")
-    if not is_int(values["random_prefill"], 0):
-        raise fail("random_prefill", f"must be an integer >= 0 (environment steps), got {values['random_prefill']!r}.")
+    if not is_int(values["random_prefill"], 0) or values["random_prefill"] > MAX_TIMESTEPS:
+        raise fail(
+            "random_prefill",
+            f"must be an integer >= 0 and <= {MAX_TIMESTEPS} (environment steps), got {quote(values['random_prefill'])}.",
+        )
     for key in ("warm_start", "keep_replay_buffer", "deterministic_members"):
         if not isinstance(values[key], bool):
             raise fail(key, f"must be true or false, got {values[key]!r}.")
@@ -247,6 +259,16 @@ def load_config(
         raise fail(
             "distill_kwargs", f"must be a mapping (episodes, gradient_steps, ...) or null, got {values['distill_kwargs']!r}."
         )
+    # The fit's budget and batch, bounded as the run's are (the other checks of distill_kwargs are FictitiousPlay's).
+    distill = values["distill_kwargs"] or {}
+    if not isinstance(distill.get("policy", ""), str):  # a list or a mapping is no name to look up
+        choices = ", ".join(map(repr, DISTILLED_POLICIES))
+        raise fail("distill_kwargs", f"policy must be one of {choices}, got {quote(distill['policy'])}.")
+    limits = {"episodes": MAX_EPISODES, "gradient_steps": MAX_TIMESTEPS, "batch_size": MAX_BATCH_SIZE}
+    limits["learning_rate"] = MAX_LEARNING_RATE  # beyond it the fit's Adam steps overflow float32
+    for key, limit in limits.items():
+        if is_number(distill.get(key)) and distill[key] > limit:
+            raise fail("distill_kwargs", f"{key} must be <= {limit}, got {quote(distill[key])}.")
     seeds = values["seeds"]
     if is_int(seeds):
         seeds = [seeds]
@@ -290,112 +312,3 @@ def load_config(
         for name in names:
             preprocess_hyperparams(hyperparams, name, f"{where}: hyperparams", trust_code)
     return ExperimentConfig(**values, source=where, trust_code=trust_code)
-
-
-def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorithm]] | type[BaseAlgorithm], dict[str, Any]]:
-    """The ``algo`` and ``algo_kwargs`` arguments of FictitiousPlay for this config."""
-    env = config.env_fn()()
-    players = list(env.possible_agents)
-
-    def kwargs_for(player: str) -> dict[str, Any]:
-        algo_name = config.algo[player] if isinstance(config.algo, dict) else config.algo
-        raw = config.hyperparams.get(player, {}) if set(config.hyperparams) == set(players) else config.hyperparams
-        kwargs = preprocess_hyperparams(raw, algo_name, config.source, config.trust_code)
-        if isinstance(kwargs.get("action_noise"), ActionNoiseSpec):
-            kwargs["action_noise"] = kwargs["action_noise"].build(int(math.prod(policy_spaces(env, player)[1].shape)))
-        return kwargs
-
-    names = {player: config.algo[player] if isinstance(config.algo, dict) else config.algo for player in players}
-    algos = {player: resolve_algo(name, config.source, config.trust_code) for player, name in names.items()}
-    env.close()
-    return algos, {player: kwargs_for(player) for player in players}
-
-
-def run_experiment(
-    config: ExperimentConfig | str | os.PathLike | dict[str, Any],
-    out: str | os.PathLike,
-    seeds: list[int] | None = None,
-    progress_bar: bool = False,
-    verbose: int = 0,
-) -> list[Path]:
-    """
-    Run (or resume) fictitious play for every seed of ``config`` into ``out/seed<k>``.
-
-    The first start writes ``out/config.yml``; a later start on the same folder must give the same config, except
-    for a larger ``n_iterations`` (the run goes on) or more seeds.
-
-    :return: the seed folders
-    """
-    if not isinstance(config, ExperimentConfig):
-        config = load_config(config)
-    if seeds is not None and not set(seeds) <= set(config.seeds):
-        raise ConfigError(f"seeds {sorted(set(seeds) - set(config.seeds))} are not among the config's seeds {config.seeds}.")
-    experiment = ExperimentDirectory(out)
-    current = config.as_dict()
-    chosen = config.seeds if seeds is None else seeds
-    # Every check first, the learners built once on the game's spaces, writing nothing: a refused config leaves
-    # nothing behind, and a corrected one starts where it would have.
-    check_stored_config(experiment, config, current)
-    fictitious_play(config, experiment.run(chosen[0]).path, chosen[0], _init_run_folder=False)
-    with experiment.config_lock():  # compared and written by one start at a time
-        check_stored_config(experiment, config, current)
-        write_atomically(experiment.config_file, _yaml().safe_dump(current, sort_keys=False).encode())
-    folders = []
-    for seed in chosen:
-        save_dir = experiment.run(seed).path
-        fictitious_play(config, save_dir, seed, progress_bar=progress_bar, verbose=verbose).learn()
-        folders.append(save_dir)
-    return folders
-
-
-def check_stored_config(experiment: ExperimentDirectory, config: ExperimentConfig, current: dict[str, Any]) -> None:
-    """Refuse a config other than the one the results folder was started with (n_iterations and seeds may grow)."""
-    if experiment.config_file.exists():
-        stored = load_config(experiment.config_file, config.trust_code).as_dict()
-        changed = [key for key in current if key not in ("n_iterations", "seeds") and current[key] != stored[key]]
-        if changed:
-            raise ConfigError(
-                f"{experiment.config_file} was written by a config with other {changed}: resume with the same config "
-                "(n_iterations and seeds may grow), or choose another results folder."
-            )
-
-
-def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed: int, **kwargs: Any) -> Any:
-    """
-    The :class:`~sb3_difffp.fictitious_play.FictitiousPlay` of one seed of ``config`` in ``save_dir``; on a seed
-    folder of a results folder, it opens that run where it stands.
-
-    :param kwargs: further FictitiousPlay arguments (progress_bar, verbose, executor, ...)
-    """
-    from sb3_difffp.fictitious_play import FictitiousPlay
-
-    algos, algo_kwargs = learner_kwargs(config)
-    try:
-        return FictitiousPlay(
-            config.env_fn(),
-            algos,
-            algo_kwargs,
-            n_iterations=config.n_iterations,
-            br_timesteps=config.br_timesteps,
-            weighting=config.weighting,
-            update=config.update,
-            save_dir=save_dir,
-            seed=seed,
-            eval_episodes=config.eval_episodes,
-            n_envs=config.n_envs,
-            warm_start=config.warm_start,
-            keep_replay_buffer=config.keep_replay_buffer,
-            deterministic_members=config.deterministic_members,
-            opponent_sampling=config.opponent_sampling,
-            random_prefill=config.random_prefill,
-            evaluation=config.evaluation,
-            average=config.average,
-            opponent=config.opponent,
-            distill_kwargs=copy.deepcopy(config.distill_kwargs),
-            policy=config.policy,
-            **kwargs,
-        )
-    except LearnerArgumentError as error:  # said of the config's hyperparams, where the user fixes them
-        raise ConfigError(
-            f"{config.source}: hyperparams of {error.agent!r} are refused by {error.learner.__name__}: {error.reason}"
-        ) from error

@@ -99,6 +99,8 @@ def check_hyperparams(kwargs: dict[str, Any], algo: str, where: str, trust_code:
     :raises ConfigError: naming ``where``, the key and what is allowed
     """
     algo_class = resolve_algo(algo, where, trust_code)
+    # rl-zoo3's noise_type and noise_std, checked as they were read: the noise is built once the action size is known.
+    kwargs = {key: None if isinstance(value, ActionNoiseSpec) else value for key, value in kwargs.items()}
     try:
         check_learner_kwargs(algo_class, kwargs)
         check_trains(kwargs)

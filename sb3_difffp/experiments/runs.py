@@ -1,5 +1,5 @@
 """
-Reading results folders: a *run* is a folder written by :func:`~sb3_difffp.experiments.config.run_experiment`
+Reading results folders: a *run* is a folder written by :func:`~sb3_difffp.experiments.running.run_experiment`
 (``config.yml`` and ``seed<k>/``), or one of its seed folders, or the ``save_dir`` of a run made from Python, whose
 ``run.json`` describes it as a config (:mod:`~sb3_difffp.fictitious_play.description`); and tables of rows as CSV.
 """

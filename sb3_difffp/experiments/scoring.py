@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_difffp.experiments.config import ActionNoiseSpec, ConfigError, fictitious_play, preprocess_hyperparams, resolve_algo
+from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
+from sb3_difffp.experiments.running import fictitious_play
 from sb3_difffp.experiments.runs import Run, check_distinct_names
 from sb3_difffp.store.run_directory import RunDirectory
 

@@ -18,7 +18,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sb3_difffp.experiments.config import ConfigError, ExperimentConfig, load_config, read_mapping, run_experiment
+from sb3_difffp.experiments.config import ConfigError, ExperimentConfig, load_config, read_mapping
+from sb3_difffp.experiments.running import run_experiment
 from sb3_difffp.fictitious_play.executors import check_executor, connect_ray
 
 

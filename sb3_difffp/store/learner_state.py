@@ -309,4 +309,7 @@ def kept_learner_state(target: Path, iteration: int, param_hash: str) -> dict[st
             f"{path} is not the learner state of the pool member of iteration {iteration} ({param_hash[:12]}...): it "
             f"records {found!r}."
         )
+    missing = [key for key in STATE_KEYS if not isinstance(record.get(key), str)]
+    if missing:
+        raise CheckpointIntegrityError(f"{path} lists no file name for {missing}: it is damaged. Restore the folder.")
     return {key: record[key] for key in STATE_KEYS}
