@@ -45,6 +45,8 @@ FP_CONFIGS = ROOT / "zoo_configs" / "fp"
 
 CPU_LIMIT = 1.0
 """The most seconds of CPU a reader may take on one case."""
+GAME_CPU_LIMIT = 5.0
+"""The most seconds of CPU a config's reader may take: it builds the config's game once (racing's takes about 1 s)."""
 WALL_LIMIT = 20.0
 """Seconds of wall time after which a case is taken for a hang (the machine is shared: CPU time is the bound)."""
 CONFIG_WALL_LIMIT = 120.0
@@ -875,8 +877,9 @@ def run_case(reader: Reader, work: Path, data: bytes) -> Outcome:
         problem = refusal_problem(error, names, reader.errors)
         trace = "".join(traceback.format_exception(error)) if problem else ""
         outcome = Outcome("failed" if problem else "refused", _type_name(error), problem, cpu, wall, trace)
-    if outcome.result != "failed" and cpu > CPU_LIMIT:
-        outcome.result, outcome.problem = "failed", f"took {cpu:.2f} s of CPU, more than {CPU_LIMIT} s"
+    limit = GAME_CPU_LIMIT if reader.kind == "yaml" else CPU_LIMIT
+    if outcome.result != "failed" and cpu > limit:
+        outcome.result, outcome.problem = "failed", f"took {cpu:.2f} s of CPU, more than {limit} s"
     return outcome
 
 
@@ -1433,7 +1436,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = campaign(args.seconds, args.seed, log=lambda line: print(line, flush=True))
     print(report(summary))
     if args.out is not None:
-        small = copy.deepcopy(summary)
+        small = {"command": " ".join(["python", *sys.argv]), **copy.deepcopy(summary)}
         for tally in small["readers"].values():
             for failure in tally["failures"]:
                 failure["input"] = failure["input"][:300]

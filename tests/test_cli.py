@@ -178,7 +178,7 @@ def test_missing_config_of_a_results_folder(run_copy, capsys):
 def test_plot_of_a_run_with_no_finished_iteration(run_copy, capsys):
     (run_copy / "seed0" / "history.json").unlink()
     assert main(["plot", str(run_copy)]) == 2
-    assert one_line(capsys, "plot").startswith("run: no finished iteration yet, nothing to plot")
+    assert one_line(capsys, "plot").startswith("run: no finished iteration yet in ")
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")

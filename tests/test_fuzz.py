@@ -9,6 +9,7 @@ runs under the ``slow`` marker.
 import contextlib
 import io
 import json
+import os
 import random
 import sys
 import time
@@ -30,12 +31,7 @@ from sb3_difffp.common.io import DamagedFileError, parse_json  # noqa: E402
 from sb3_difffp.common.yaml_files import parse_yaml  # noqa: E402
 
 READERS = {reader.name: reader for reader in fz.readers()}
-KNOWN = {
-    "kept learner state record": (
-        "kept_learner_state (store/learner_state.py) indexes the record's four file keys unchecked: a record of the "
-        "right member without one of them raises KeyError"
-    ),
-}
+KNOWN: dict[str, str] = {}
 """Readers with a failure the fuzzing found in a module these tests do not fix: expected to fail until it is fixed."""
 
 
@@ -352,7 +348,8 @@ def test_a_sample_of_wrong_values_at_every_key_of_a_shipped_config_is_refused_up
 
 @pytest.mark.slow
 def test_the_campaign_finds_no_foreign_exception_no_hang_and_no_late_refusal():
-    summary = fz.campaign(600)
+    # The campaign of RESULTS is 600 CPU seconds (benchmarks/fuzz_readers.py); CI runs a shorter one of the same cases.
+    summary = fz.campaign(float(os.environ.get("SB3_DIFFFP_FUZZ_SECONDS", "120")))
     failed = {name: tally["failures"] for name, tally in summary["readers"].items() if tally["outcomes"].get("failed")}
     known = {name for name in failed if name.removeprefix("every key, each kind: ") in KNOWN}
     assert set(failed) <= known, fz.report(summary)

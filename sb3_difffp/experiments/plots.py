@@ -96,16 +96,17 @@ def check_finished(runs: list[Run]) -> None:
 
     :raises ValueError: naming the runs, or the file
     """
-    finished = False
+    finished, read = False, []
     for run in runs:
         for where, history in _histories(run):
             check_drawable(history, where)
-            finished = finished or bool(history)
+            finished, read = finished or bool(history), [*read, str(where)]
     if not finished:
         names = ", ".join(run.name for run in runs)
+        files = ", ".join(read[:3]) + (f" and {len(read) - 3} more" if len(read) > 3 else "")
         raise ValueError(
-            f"{names}: no finished iteration yet, nothing to plot (an iteration is recorded in history.json once it "
-            "completes: run `sb3-difffp fp` on it, or wait for its first iteration)."
+            f"{names}: no finished iteration yet in {files or 'its history'}, nothing to plot (an iteration is recorded "
+            "in history.json once it completes: run `sb3-difffp fp` on it, or wait for its first iteration)."
         )
 
 
