@@ -413,7 +413,7 @@ def test_a_manifest_whose_box_has_a_huge_string_dtype_is_refused(pool_dir):
     manifest = json.loads((pool_dir / "manifest.json").read_text())
     manifest["members"][0]["action_space"]["dtype"] = "S2000000000"
     (pool_dir / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(ManifestError, match=r"a Box's dtype is a numeric dtype .*, got 'bytes16000000000'") as error:
+    with pytest.raises(ManifestError, match=r"a Box's dtype is the name of a numeric dtype .*, got 'S2000000000'") as error:
         StoredPool.read(pool_dir)
     one_line_naming(error.value, pool_dir / "manifest.json")
 

@@ -251,8 +251,8 @@ class CheckpointPool(StoredPool):
         if n_best_responses is not None and n_best_responses != self.n_best_responses:
             if not 0 <= n_best_responses <= self.n_best_responses:
                 raise ValueError(
-                    f"n_best_responses must be between 0 and {self.n_best_responses} (the pool's best responses), "
-                    f"got {n_best_responses!r}."
+                    f"n_best_responses must be between 0 and {self.n_best_responses} (the best responses of the pool "
+                    f"in {self.directory}), got {n_best_responses!r}."
                 )
             weights = self.weights_after(int(n_best_responses))
         indices = np.flatnonzero(weights > 0)

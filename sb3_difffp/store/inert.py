@@ -65,6 +65,11 @@ def read_verified(path: Path, digest: str, record: str, limit: int = MAX_POLICY_
 # -------------------------------------------------------------------------------------------- the JSON codec
 
 
+BOX_DTYPES = ("bool", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "float16", "float32")
+BOX_DTYPES += ("float64",)
+"""The dtypes a stored Box may have, by name."""
+
+
 def box_to_json(space: spaces.Box) -> dict[str, Any]:
     """A Box as JSON: its bounds, shape and dtype (a pool manifest's form; :func:`space_to_json` adds its type)."""
     return {"low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape), "dtype": space.dtype.name}
@@ -72,12 +77,11 @@ def box_to_json(space: spaces.Box) -> dict[str, Any]:
 
 def box_from_json(data: dict[str, Any]) -> spaces.Box:
     """The Box of :func:`box_to_json`, its bounds checked against its shape."""
-    if not isinstance(data["dtype"], str):
-        raise ValueError(f"a Box's dtype is the name of a numeric dtype, got {quote(data['dtype'])}")
+    # By name only: numpy parses other dtype strings (comma lists, shapes) with its own parser, which a damaged file can
+    # make raise anything; and a string or void dtype's item may be of any size ("S2000000000": 2 GB of one bound).
+    if data["dtype"] not in BOX_DTYPES:
+        raise ValueError(f"a Box's dtype is the name of a numeric dtype ({', '.join(BOX_DTYPES)}), got {quote(data['dtype'])}")
     dtype = np.dtype(data["dtype"])
-    # A string or void dtype's item may be of any size: "S2000000000" would make 2 GB of one bound.
-    if dtype.kind not in "biuf":
-        raise ValueError(f"a Box's dtype is a numeric dtype (bool, integer or float), got {dtype.name!r}")
     low = np.asarray(data["low"], dtype=dtype)
     high = np.asarray(data["high"], dtype=dtype)
     shape = tuple(data["shape"])
