@@ -18,20 +18,11 @@ from pathlib import Path
 
 import pytest
 import yaml
+from test_cli import TINY
 
 from sb3_difffp.cli import build_parser, main
 from sb3_difffp.cli.arguments import MAX_GAMES, MAX_SEED, MAX_THREADS, MAX_TIMESTEPS
 from sb3_difffp.common.validation import MAX_ITERATIONS
-
-TINY = {
-    "game": "hide_and_seek",
-    "algo": "td3",
-    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
-    "n_iterations": 1,
-    "br_timesteps": 50,
-    "eval_episodes": 5,
-    "seeds": [0],
-}
 
 
 def write_config(path: Path, config: dict) -> Path:
