@@ -12,13 +12,12 @@ It uses only the package's public sampler, so two checkouts can be timed one aft
     OMP_NUM_THREADS=1 python benchmarks/chain_speed.py --out benchmarks/logs/chain_speed.json
 """
 
-import argparse
-import json
 import statistics
 import time
 from collections.abc import Callable
 
 import gymnasium as gym
+import harness
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -66,12 +65,12 @@ def time_call(call: Callable[[], th.Tensor], n: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--calls", type=int, default=200, help="calls per timing")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    th.set_num_threads(1)
+    harness.one_thread()
     results = {}
     with th.inference_mode():
         for rows, hidden in SHAPES:
@@ -92,9 +91,8 @@ def main() -> None:
             for name, row in results[shape].items():
                 print(f"{shape:<20} {name:<16} {row['us']:9.0f} us {row['ratio_to_sac_actor']:7.2f}x SAC's actor")
     if args.out:
-        with open(args.out, "w") as file:
-            json.dump({"date": time.strftime("%Y-%m-%d"), "rounds": args.rounds, "calls": args.calls, "shapes": results}, file,
-                      indent=2)  # fmt: skip
+        record = {"date": harness.today(), "rounds": args.rounds, "calls": args.calls, "shapes": results}
+        harness.write_record(args.out, record)
 
 
 if __name__ == "__main__":

@@ -12,11 +12,10 @@ Each is evaluated on the same 10 seeded episodes of Pendulum-v1 per model.
     python benchmarks/deterministic_actions.py benchmarks/logs/pendulum/models/DiffusionQL__seed*.zip
 """
 
-import argparse
-import json
 from pathlib import Path
 
 import gymnasium as gym
+import harness
 import numpy as np
 import torch as th
 
@@ -72,12 +71,12 @@ def evaluate(act, seed: int, episodes: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("models", nargs="+", type=Path)
     parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "logs" / "deterministic_actions.json")
+    parser.add_argument("--out", type=Path, default=harness.LOGS / "deterministic_actions.json")
     args = parser.parse_args()
-    th.set_num_threads(1)
+    harness.one_thread()
     results = {}
     for path in args.models:
         model = DiffusionQL.load(path, device="cpu")
@@ -85,11 +84,8 @@ def main() -> None:
         th.manual_seed(seed)
         results[path.stem] = {mode: evaluate(acting(model, mode), seed, args.episodes) for mode in MODES}
         print(path.stem, {mode: round(value) for mode, value in results[path.stem].items()}, flush=True)
-    args.out.write_text(json.dumps(results, indent=2))
-    print("| model | " + " | ".join(MODES) + " |")
-    print("|---" * (len(MODES) + 1) + "|")
-    for name, row in results.items():
-        print(f"| {name} | " + " | ".join(f"{row[mode]:.0f}" for mode in MODES) + " |")
+    harness.write_record(args.out, results)
+    harness.print_table(["model", *MODES], ([name, *(f"{row[mode]:.0f}" for mode in MODES)] for name, row in results.items()))
 
 
 if __name__ == "__main__":

@@ -13,28 +13,20 @@ at the last iteration and their difference with a 95 % t-interval over the seeds
 """
 
 import argparse
-import json
 import math
 from pathlib import Path
 
+import harness
 import numpy as np
+from fp_one_shot import GAMES, game_fn
 
-DEFAULT_OUT = Path(__file__).parent / "logs" / "distilled_average"
-GAMES = ("hide_and_seek", "saddle", "sum_game_2d")
-
-
-def game_fn(name: str):
-    from sb3_difffp import envs
-
-    return {"hide_and_seek": envs.hide_and_seek, "saddle": envs.saddle_game, "sum_game_2d": envs.sum_game_2d}[name]
+DEFAULT_OUT = harness.LOGS / "distilled_average"
 
 
 def run_one(args: argparse.Namespace, game: str, policy: str, seed: int) -> Path:
-    import torch as th
-
     from sb3_difffp import DiffusionQL, FictitiousPlay
 
-    th.set_num_threads(1)
+    harness.one_thread()
     name = policy + ("_opponent" if args.opponent == "distilled" else "")
     save_dir = Path(args.out) / game / name / f"seed{seed}"
     distill_kwargs = {
@@ -84,11 +76,7 @@ def t_interval(values: list[float]) -> tuple[float, float, float]:
 def summary(args: argparse.Namespace) -> None:
     rows = []
     for variant in sorted(Path(args.out).glob("*/*")):
-        histories = {
-            seed_dir.name: json.loads((seed_dir / "history.json").read_text())
-            for seed_dir in sorted(variant.glob("seed*"))
-            if (seed_dir / "history.json").is_file()
-        }
+        histories = harness.seed_histories(variant)
         finished = {seed: history for seed, history in histories.items() if len(history) >= args.iterations}
         if not finished:
             continue
@@ -120,12 +108,11 @@ def summary(args: argparse.Namespace) -> None:
             f"distilled {np.mean(distilled):.3f}  difference {difference[0]:+.3f} [{low:+.3f}, {high:+.3f}]"
         )
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+        harness.write_record(args.json, rows, indent=1, newline=True)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     for name in ("run", "summary"):
         command = commands.add_parser(name)
@@ -135,7 +122,7 @@ def main() -> None:
     run_parser.add_argument("--games", nargs="+", default=list(GAMES), choices=GAMES)
     run_parser.add_argument("--policies", nargs="+", default=["diffusion"], choices=["diffusion", "gaussian"])
     run_parser.add_argument("--opponent", default="mixture", choices=["mixture", "distilled"])
-    run_parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    harness.seeds_argument(run_parser, nargs="+")
     run_parser.add_argument("--br-timesteps", type=int, default=800)
     run_parser.add_argument("--distill-episodes", type=int, default=1000)
     run_parser.add_argument("--distill-steps", type=int, default=1000)

@@ -8,11 +8,9 @@ Rounds interleave the environments, so that the machine's load falls on all of t
 rounds is reported, in milliseconds per step (one step of both players).
 """
 
-import argparse
-import json
 import time
-from pathlib import Path
 
+import harness
 import numpy as np
 
 
@@ -70,14 +68,12 @@ def time_wrapped(make, steps: int, seed: int = 0) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--out", default=str(Path(__file__).parent / "logs" / "env_step.json"))
+    parser.add_argument("--out", default=str(harness.LOGS / "env_step.json"))
     args = parser.parse_args()
-    import torch as th
-
-    th.set_num_threads(1)
+    harness.one_thread()
     envs = environments()
     timings: dict[str, dict[str, list[float]]] = {name: {"bare": [], "wrapped": []} for name in envs}
     for _ in range(args.rounds):
@@ -88,12 +84,11 @@ def main() -> None:
     result = {
         name: {kind: float(np.median(values)) for kind, values in kinds.items() if values} for name, kinds in timings.items()
     }
-    print("| environment | ms per step, bare | ms per step, wrapped (random opponent) |")
-    print("|---|---|---|")
-    for name, row in result.items():
-        print(f"| {name} | {row['bare']:.3f} | {row.get('wrapped', float('nan')):.3f} |")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"steps": args.steps, "rounds": args.rounds, "ms_per_step": result}, indent=2))
+    harness.print_table(
+        ["environment", "ms per step, bare", "ms per step, wrapped (random opponent)"],
+        ([name, f"{row['bare']:.3f}", f"{row.get('wrapped', float('nan')):.3f}"] for name, row in result.items()),
+    )
+    harness.write_record(args.out, {"steps": args.steps, "rounds": args.rounds, "ms_per_step": result})
 
 
 if __name__ == "__main__":

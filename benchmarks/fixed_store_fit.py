@@ -9,10 +9,10 @@ shares within 0.15 of each peak are what a perfect fit would put there: 0.33 / 0
     OMP_NUM_THREADS=1 python benchmarks/fixed_store_fit.py --schedules geometric --sigma-min 0.02 0.1 --seeds 0 1 2
 """
 
-import argparse
 import json
 from pathlib import Path
 
+import harness
 import numpy as np
 import torch as th
 
@@ -46,23 +46,22 @@ def fit(schedule: str, n_steps: int, seed: int, updates: int, sigma_min: float) 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--schedules", nargs="*", default=["vp", "cosine", "geometric"], choices=diffusion.BETA_SCHEDULES)
     parser.add_argument("--steps", nargs="*", type=int, default=[10], help="diffusion steps T")
     parser.add_argument("--sigma-min", nargs="*", type=float, default=[diffusion.GEOMETRIC_SIGMA_MIN])
-    parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
+    harness.seeds_argument(parser)
     parser.add_argument("--updates", type=int, default=2300)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "logs" / "fixed_store_fit.jsonl")
+    parser.add_argument("--out", type=Path, default=harness.LOGS / "fixed_store_fit.jsonl")
     args = parser.parse_args()
-    th.set_num_threads(1)
+    harness.one_thread()
     for schedule in args.schedules:
         for sigma_min in args.sigma_min if schedule == "geometric" else [diffusion.GEOMETRIC_SIGMA_MIN]:
             for n_steps in args.steps:
                 for seed in args.seeds:
                     row = fit(schedule, n_steps, seed, args.updates, sigma_min)
                     print(json.dumps(row), flush=True)
-                    with open(args.out, "a") as handle:
-                        handle.write(json.dumps(row) + "\n")
+                    harness.append_line(args.out, row)
 
 
 if __name__ == "__main__":

@@ -17,13 +17,12 @@ threshold.
 """
 
 import argparse
-import json
-import multiprocessing
 from pathlib import Path
 
+import harness
 import numpy as np
 
-DEFAULT_OUT = Path(__file__).parent / "logs" / "fp_one_shot"
+DEFAULT_OUT = harness.LOGS / "fp_one_shot"
 GAMES = ("hide_and_seek", "saddle", "sum_game_2d")
 ALGOS = ("DiffusionQL", "QSM", "SAC", "TD3")
 
@@ -47,12 +46,11 @@ def run_job(
     deterministic_members: bool = False,
     nash_uniform_mix: float = 0.0,
 ) -> str:
-    import torch as th
     from stable_baselines3 import SAC, TD3
 
     from sb3_difffp import QSM, DiffusionQL, FictitiousPlay
 
-    th.set_num_threads(1)
+    harness.one_thread()
     if nash_uniform_mix:
         soften_nash_weights(nash_uniform_mix)
     classes = {"DiffusionQL": DiffusionQL, "QSM": QSM, "SAC": SAC, "TD3": TD3}
@@ -118,9 +116,8 @@ def run(args: argparse.Namespace) -> None:
         for update in args.updates
         for algo in args.algos
     ]
-    with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
-        for result in pool.starmap(run_job, jobs, chunksize=1):
-            print("finished", result, flush=True)
+    for result in harness.run_jobs(run_job, jobs, args.workers):
+        print("finished", result, flush=True)
 
 
 def summary(args: argparse.Namespace) -> None:
@@ -134,11 +131,7 @@ def summary(args: argparse.Namespace) -> None:
         game = game_fn(game_dir.name)()
         runs = {}
         for config_dir in sorted(p for p in game_dir.iterdir() if p.is_dir()):
-            histories = {
-                seed_dir.name: json.loads((seed_dir / "history.json").read_text())
-                for seed_dir in sorted(config_dir.glob("seed*"))
-                if (seed_dir / "history.json").exists()
-            }
+            histories = harness.seed_histories(config_dir)
             curves = [[record["nash_conv"] for record in history] for history in histories.values()]
             steps = [[record["br_timesteps"] for record in history] for history in histories.values()]
             if curves:
@@ -158,28 +151,23 @@ def summary(args: argparse.Namespace) -> None:
         }
         print(f"\n### {game_dir.name}: exact NashConv per iteration (mean ± standard error over seeds)\n")
         levels = [thresholds.get(game_dir.name, args.threshold), *args.also_below]
-        print(
-            "| learner | seeds | "
-            + " | ".join(str(k + 1) for k in range(n_iterations))
-            + "".join(f" | env steps to < {level}" for level in levels)
-            + " |"
-        )
-        print("|---" * (n_iterations + 2 + len(levels)) + "|")
+        header = ["learner", "seeds", *(k + 1 for k in range(n_iterations)), *(f"env steps to < {v}" for v in levels)]
+        print(harness.markdown_row(header))
+        print(harness.markdown_rule(len(header)))
         # Exact best responses take no environment steps: their cells give the iteration instead.
         for label, curve in {"exact best responses (grid)": ideal, **exact_rows}.items():
             cells = [iteration_cell(curve, level) for level in levels]
-            print(f"| {label} | - | " + " | ".join(f"{v:.3f}" for v in curve) + "".join(f" | {c}" for c in cells) + " |")
+            print(harness.markdown_row([label, "-", *(f"{v:.3f}" for v in curve), *cells]))
         for name, (curves, steps) in runs.items():
-            mean = curves.mean(axis=0)
-            se = curves.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros_like(mean)
+            mean, se = harness.mean_and_se(curves)
             # Runs still going have fewer iterations: their missing cells are dashes.
             cells = [f"{m:.3f} ± {s:.3f}" for m, s in zip(mean, se)] + ["-"] * (n_iterations - len(mean))
             steps_cells = [steps_cell(curves, steps, level) for level in levels]
-            print(f"| {name} | {len(curves)} | " + " | ".join(cells) + "".join(f" | {c}" for c in steps_cells) + " |")
+            print(harness.markdown_row([name, len(curves), *cells, *steps_cells]))
 
     if args.curves_out:
         note = "exact NashConv after each iteration, per game, run and seed; benchmarks/fp_one_shot.py summary"
-        Path(args.curves_out).write_text(json.dumps({"note": note, "curves": all_curves}, indent=1) + "\n")
+        harness.write_record(args.curves_out, {"note": note, "curves": all_curves}, indent=1, newline=True)
 
 
 def iteration_cell(curve: np.ndarray, level: float) -> str:
@@ -199,7 +187,7 @@ def steps_cell(curves: np.ndarray, steps: np.ndarray, level: float) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     run_parser = commands.add_parser("run")
     run_parser.add_argument("--games", nargs="*", default=list(GAMES), choices=GAMES)
@@ -218,10 +206,10 @@ def main() -> None:
         default=0.0,
         help="the softened Nash variant: the share of uniform weight over the members mixed into every nash weight vector",
     )
-    run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
+    harness.seeds_argument(run_parser)
     run_parser.add_argument("--iterations", type=int, default=10)
     run_parser.add_argument("--br-timesteps", type=int, default=800)
-    run_parser.add_argument("--workers", type=int, default=2)
+    harness.workers_argument(run_parser)
     run_parser.add_argument("--out", default=str(DEFAULT_OUT))
     run_parser.set_defaults(handler=run)
     summary_parser = commands.add_parser("summary")

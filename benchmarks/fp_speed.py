@@ -14,15 +14,13 @@ actions, the opponent's inference) but not the share of the payoff table's evalu
 number of members: a full seed's ratio can differ a little.
 """
 
-import argparse
-import json
 import platform
 import statistics
 import tempfile
 import time
-from datetime import date
 from pathlib import Path
 
+import harness
 from profile_fp import shortened_run
 
 
@@ -36,7 +34,7 @@ def time_seed(config_path: str, iterations: int, br_timesteps: int, seed: int) -
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--configs", nargs="+", required=True, help="fictitious-play configs; the first is the reference")
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--br-timesteps", type=int, default=2500)
@@ -44,9 +42,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="JSON file for the per-round seconds and ratios")
     args = parser.parse_args()
-    import torch
-
-    torch.set_num_threads(1)
+    harness.one_thread()
     seconds: dict[str, list[float]] = {path: [] for path in args.configs}
     for round_ in range(args.rounds):
         for path in args.configs:
@@ -62,7 +58,7 @@ def main() -> None:
         print(f"{path:<50} median {statistics.median(seconds[path]):7.1f} s  {statistics.median(ratios):5.2f}x {reference}")
     if args.out:
         result = {
-            "date": date.today().isoformat(),
+            "date": harness.today(),
             "machine": f"{platform.machine()}, torch threads 1",
             "iterations": args.iterations,
             "br_timesteps": args.br_timesteps,
@@ -71,8 +67,7 @@ def main() -> None:
             "reference": reference,
             "rows": rows,
         }
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
+        harness.write_record(args.out, result, indent=1, newline=True)
 
 
 if __name__ == "__main__":

@@ -17,22 +17,18 @@ are merged into ``<out>/scores/exploitability.csv`` (``--scores-dir`` names anot
 """
 
 import argparse
-import multiprocessing
-import signal
-import sys
 from pathlib import Path
 
+import harness
 import numpy as np
 
-DEFAULT_OUT = Path(__file__).parent / "logs" / "fp_study"
+DEFAULT_OUT = harness.LOGS / "fp_study"
 
 
 def run_job(config_path: str, out: str, seed: int) -> str:
-    import torch as th
-
     from sb3_difffp.experiments import run_experiment
 
-    th.set_num_threads(1)
+    harness.one_thread()
     folder = Path(out) / Path(config_path).stem
     run_experiment(config_path, folder, seeds=[seed])
     return f"{folder} seed {seed}"
@@ -44,21 +40,18 @@ def run(args: argparse.Namespace) -> None:
     jobs = [(config, args.out, seed) for config in args.configs for seed in (args.seeds or load_config(config).seeds)]
     # Seeds first: the first seed of every config finishes before any second seed starts.
     jobs.sort(key=lambda job: job[2])
-    with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
-        for result in pool.starmap(run_job, jobs, chunksize=1):
-            print("finished", result, flush=True)
+    for result in harness.run_jobs(run_job, jobs, args.workers):
+        print("finished", result, flush=True)
 
 
 def score_job(
     seed_dir: str, name: str, k: int, learner: str, hyperparams: dict, timesteps: int, episodes: int, out: str
 ) -> str:
-    import torch as th
-
     from sb3_difffp.common.io import write_atomically
     from sb3_difffp.experiments import load_run, score_runs
     from sb3_difffp.experiments.runs import rows_csv
 
-    th.set_num_threads(1)
+    harness.one_thread()
     rows = score_runs([load_run(seed_dir, name=name)], learner, hyperparams, timesteps, [k], episodes)
     write_atomically(Path(out), rows_csv(rows).encode())
     return f"{name} {Path(seed_dir).name} iteration {k}: {rows[0]['exploitability']:.3f}"
@@ -102,10 +95,10 @@ def score(args: argparse.Namespace) -> None:
             except RunFolderInUseError:
                 print(f"{seed_dir} is in use, scored once its run stops", flush=True)
                 continue
-            done = len(RunDirectory(seed_dir).read_history())
+            completed = len(RunDirectory(seed_dir).read_history())
             for k in args.iterations:
                 target = folder / run.name / f"{seed_dir.name}_{k}.csv"
-                if k <= done and not target.exists():
+                if k <= completed and not harness.done(target):
                     target.parent.mkdir(parents=True, exist_ok=True)
                     jobs.append(
                         (
@@ -122,15 +115,10 @@ def score(args: argparse.Namespace) -> None:
     # Iterations first: every run's curve gets its early points before any run's late ones.
     jobs.sort(key=lambda job: (job[2], job[1], job[0]))
     print(f"{len(jobs)} scoring jobs", flush=True)
-    with multiprocessing.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
-        for result in pool.imap_unordered(_score_job, jobs):
-            print("scored", result, flush=True)
-            merge_scores(folder)
+    for result in harness.run_jobs(score_job, jobs, args.workers):
+        print("scored", result, flush=True)
+        merge_scores(folder)
     print("written to", merge_scores(folder))
-
-
-def _score_job(job: tuple) -> str:
-    return score_job(*job)
 
 
 def summary(args: argparse.Namespace) -> None:
@@ -139,8 +127,9 @@ def summary(args: argparse.Namespace) -> None:
     runs = [load_run(folder) for folder in sorted(Path(args.out).iterdir()) if (folder / "config.yml").exists()]
     histories = {run.name: run.histories() for run in runs}
     n = max((len(h) for hs in histories.values() for h in hs), default=0)
-    print("| best response | seeds done | " + " | ".join(str(k + 1) for k in range(n)) + " |")
-    print("|---" * (n + 2) + "|")
+    header = ["best response", "seeds done", *range(1, n + 1)]
+    print(harness.markdown_row(header))
+    print(harness.markdown_rule(len(header)))
     for name, seeds in histories.items():
         # Per iteration, the seeds that have reached it: a study still running shows its finished seeds' curve.
         cells = []
@@ -149,10 +138,9 @@ def summary(args: argparse.Namespace) -> None:
             if not len(values):
                 cells.append("-")
                 continue
-            se = values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0.0
-            cells.append(f"{values.mean():.2f} ± {se:.2f}")
-        done = sum(len(h) == n for h in seeds)
-        print(f"| {name} | {done} | " + " | ".join(cells) + " |")
+            mean, se = harness.mean_and_se(values)
+            cells.append(f"{mean:.2f} ± {se:.2f}")
+        print(harness.markdown_row([name, sum(len(h) == n for h in seeds), *cells]))
     print(
         "\nwall time per finished seed [min]: "
         + ", ".join(
@@ -164,15 +152,13 @@ def summary(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
-    # A SIGTERM (kill, a session's end) leaves through the pools' `with` blocks, which terminate their workers: the default
-    # handler ends this process alone and leaves the workers training on. The runs resume from their folders.
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    # harness.run_jobs ends the workers with this process on a SIGTERM: the runs resume from their folders.
+    parser = harness.parser(__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     run_parser = commands.add_parser("run")
     run_parser.add_argument("--configs", nargs="+", required=True)
-    run_parser.add_argument("--seeds", nargs="*", type=int, default=None, help="default: each config's seeds")
-    run_parser.add_argument("--workers", type=int, default=2)
+    harness.seeds_argument(run_parser, default=None, help="default: each config's seeds")
+    harness.workers_argument(run_parser)
     run_parser.add_argument("--out", default=str(DEFAULT_OUT))
     run_parser.set_defaults(handler=run)
     score_parser = commands.add_parser("score")
@@ -183,7 +169,7 @@ def main() -> None:
     score_parser.add_argument("--timesteps", type=int, required=True)
     score_parser.add_argument("--eval-episodes", type=int, default=None)
     score_parser.add_argument("--iterations", type=int, nargs="+", required=True)
-    score_parser.add_argument("--workers", type=int, default=2)
+    harness.workers_argument(score_parser)
     score_parser.add_argument(
         "--scores-dir", default="scores", help="the subfolder of --out for the rows (another per scoring learner)"
     )

@@ -595,7 +595,7 @@ def _learner(work: Path) -> Any:
     if model is None or uses >= 200:
         from sb3_difffp.experiments import load_config
         from sb3_difffp.experiments.running import learner_kwargs
-        from sb3_difffp.fictitious_play.settings import SpacesEnv
+        from sb3_difffp.fictitious_play.preflight import SpacesEnv
         from sb3_difffp.fictitious_play.sharing import policy_spaces
 
         config = load_config(FIXTURE_CONFIG)

@@ -12,17 +12,15 @@ skipped: an interrupted study resumes).
     python benchmarks/her.py summary
 """
 
-import argparse
 import json
-import multiprocessing
-import os
 import time
 from pathlib import Path
 
 import gymnasium as gym
+import harness
 import numpy as np
 
-LOGS = Path(__file__).parent / "logs" / "fetchreach"
+LOGS = harness.LOGS / "fetchreach"
 ENV_ID = "FetchReach-v4"
 HYPERPARAMS = {
     "batch_size": 256,
@@ -79,11 +77,9 @@ def success_rate(model, episodes: int, deterministic: bool, seed: int = 10_000) 
 
 
 def run_job(learner: str, seed: int, checkpoints: list[int], episodes: int, out: Path) -> str:
-    import torch as th
-
-    th.set_num_threads(1)
+    harness.one_thread()
     path = out / f"{learner.replace(' ', '_').replace('=', '')}__seed{seed}.json"
-    if path.exists() and "finished" in json.loads(path.read_text()):
+    if harness.done(path, "finished"):
         return f"{learner} seed {seed}: done already"
     model = make_model(learner, seed)
     record = {"learner": learner, "seed": seed, "env": ENV_ID, "hyperparams": HYPERPARAMS, "evals": {}}
@@ -96,20 +92,19 @@ def run_job(learner: str, seed: int, checkpoints: list[int], episodes: int, out:
             "stochastic": success_rate(model, episodes, deterministic=False),
             "train_seconds": time.perf_counter() - start,
         }
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(record, indent=2))
-        os.replace(tmp, path)
+        harness.write_record(path, record)
         print(f"{learner} seed {seed}: {checkpoint} steps, success {record['evals'][str(checkpoint)]}", flush=True)
     record["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
-    path.write_text(json.dumps(record, indent=2))
+    harness.write_record(path, record)
     return f"{learner} seed {seed}: finished"
 
 
 def summary(out: Path) -> None:
     rows = [json.loads(path.read_text()) for path in sorted(out.glob("*__seed*.json"))]
     checkpoints = sorted({int(c) for row in rows for c in row["evals"]})
-    print("| learner | seeds | " + " | ".join(f"{c} steps (det. / stoch.)" for c in checkpoints) + " |")
-    print("|---|---|" + "---|" * len(checkpoints))
+    header = ["learner", "seeds", *(f"{c} steps (det. / stoch.)" for c in checkpoints)]
+    print(harness.markdown_row(header))
+    print(harness.markdown_rule(len(header)))
     for learner in LEARNERS:
         mine = [row for row in rows if row["learner"] == learner]
         if not mine:
@@ -120,19 +115,19 @@ def summary(out: Path) -> None:
             sto = [row["evals"][str(c)]["stochastic"] for row in mine if str(c) in row["evals"]]
             per_seed = ", ".join(f"{v:.2f}" for v in det)
             cells.append(f"{np.mean(det):.2f} / {np.mean(sto):.2f} ({per_seed})" if det else "-")
-        print(f"| {learner} | {len(mine)} | " + " | ".join(cells) + " |")
+        print(harness.markdown_row([learner, len(mine), *cells]))
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run")
     run.add_argument("--learners", nargs="*", default=list(LEARNERS[:2]), choices=list(LEARNERS))
-    run.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
+    harness.seeds_argument(run)
     run.add_argument("--timesteps", type=int, default=20_000)
     run.add_argument("--checkpoints", nargs="*", type=int, default=[5_000, 10_000, 20_000])
     run.add_argument("--eval-episodes", type=int, default=20)
-    run.add_argument("--workers", type=int, default=2)
+    harness.workers_argument(run)
     run.add_argument("--out", type=Path, default=LOGS)
     summarise = commands.add_parser("summary")
     summarise.add_argument("--out", type=Path, default=LOGS)
@@ -140,12 +135,10 @@ def main() -> None:
     if args.command == "summary":
         summary(args.out)
         return
-    args.out.mkdir(parents=True, exist_ok=True)
     checkpoints = [c for c in args.checkpoints if c <= args.timesteps] or [args.timesteps]
     jobs = [(learner, seed, checkpoints, args.eval_episodes, args.out) for seed in args.seeds for learner in args.learners]
-    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-        for line in pool.starmap(run_job, jobs):
-            print(line, flush=True)
+    for line in harness.run_jobs(run_job, jobs, args.workers):
+        print(line, flush=True)
 
 
 if __name__ == "__main__":

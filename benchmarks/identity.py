@@ -10,23 +10,21 @@ perfect, the test asks for 90). The deterministic action draws nothing from torc
 one training.
 """
 
-import argparse
 import json
-from pathlib import Path
 
+import harness
 import numpy as np
-import torch as th
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--algos", nargs="*", default=["QSM", "DiffusionQL"], choices=["QSM", "DiffusionQL"])
-    parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    harness.seeds_argument(parser, default=range(5))
     parser.add_argument(
         "--td3-noise", action="store_true", help="DiffusionQL also gets SB3's action noise 0.1, as SB3's suite gives it TD3's"
     )
     parser.add_argument("--kwargs", type=json.loads, default={}, help="arguments beside the test's, as JSON")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "logs" / "identity.json"))
+    parser.add_argument("--out", default=str(harness.LOGS / "identity.json"))
     args = parser.parse_args()
 
     from stable_baselines3.common.envs import IdentityEnvBox
@@ -35,7 +33,7 @@ def main() -> None:
 
     from sb3_difffp import QSM, DiffusionQL
 
-    th.set_num_threads(1)
+    harness.one_thread()
     results = {}
     for name in args.algos:
         for seed in args.seeds:
@@ -51,7 +49,7 @@ def main() -> None:
                 row[f"best_of_{candidates}"] = float(evaluate_policy(model, env, n_eval_episodes=20, warn=False)[0])
             results[f"{name} seed {seed}"] = row
             print(name, seed, row, flush=True)
-    Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
+    harness.write_record(args.out, results, indent=1, newline=True)
 
 
 if __name__ == "__main__":

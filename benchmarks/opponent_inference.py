@@ -22,17 +22,14 @@ stand-in for a multi-step game such as MPE. Both vectorised envs wrap each copy 
     python benchmarks/opponent_inference.py --rounds 5 --seconds 1.0 --members 8 32 --distilled
 """
 
-import argparse
-import json
-import platform
 import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import harness
 import numpy as np
-import torch as th
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.monitor import Monitor
@@ -47,7 +44,7 @@ from sb3_difffp.fictitious_play import FPOpponentVecEnv, FPOpponentWrapper, Mixt
 from sb3_difffp.fictitious_play.distillation import DISTILLER, POLICY_DEFAULTS, DistilledAverage
 from sb3_difffp.store.policy_files import PolicyArguments, StoredPolicy
 
-DEFAULT_OUT = Path(__file__).parent / "logs" / "opponent_inference.json"
+DEFAULT_OUT = harness.LOGS / "opponent_inference.json"
 LEARNER, OPPONENT = "player_0", "player_1"
 SETUPS = ("bare env", "wrapper", "per-env", "batched")
 KEYS = {"wrapper": "wrapper_steps_per_s", "per-env": "per_env_steps_per_s", "batched": "batched_steps_per_s"}
@@ -227,7 +224,7 @@ def forwards_per_step(make_game: Callable[[], ParallelEnv], opponent: Any, n_env
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds; medians over rounds are reported")
     parser.add_argument("--seconds", type=float, default=1.0, help="time stepped per setup per round")
     parser.add_argument("--n-envs", type=int, default=8, help="envs of the vectorised setups, and members of the mixture")
@@ -237,7 +234,7 @@ def main() -> None:
     parser.add_argument("--distilled", action="store_true", help="also a distilled average of the members' denoiser")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args()
-    th.set_num_threads(args.threads)
+    harness.one_thread(args.threads)
 
     runners: dict[tuple[str, str, str], Runner] = {}
     forwards: dict[tuple[str, str], float] = {}
@@ -268,7 +265,7 @@ def main() -> None:
         f"| game | opponent | bare env | wrapper (1 env) | per-env ({args.n_envs} envs) | batched ({args.n_envs} envs) "
         "| batched / per-env | forwards / step (batched) |"
     )
-    lines = [header, "|" + "---|" * 8]
+    lines = [header, harness.markdown_rule(8)]
     for game_name in args.games:
         bare = statistics.median(raw[(game_name, "-", "bare env")])
         for opponent_name in (key[1] for key in runners if key[0] == game_name and key[2] == "batched"):
@@ -292,15 +289,14 @@ def main() -> None:
     print("Env steps per second of the learner's env (medians over rounds):\n")
     print("\n".join(lines))
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     record = {
         "args": {key: str(value) if isinstance(value, Path) else value for key, value in vars(args).items()},
-        "machine": {"python": platform.python_version(), "torch": th.__version__, "processor": platform.processor()},
+        "machine": harness.machine(),
         "opponent": "DiffusionQL, untrained, net_arch [256, 256], n_diffusion_steps 5",
         "summary": summary,
         "raw_steps_per_s": {" / ".join(key): values for key, values in raw.items()},
     }
-    args.out.write_text(json.dumps(record, indent=2) + "\n")
+    harness.write_record(args.out, record, newline=True)
     print(f"\nWritten to {args.out}")
 
 

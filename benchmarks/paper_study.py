@@ -29,6 +29,7 @@ import json
 import zlib
 from pathlib import Path
 
+import harness
 import numpy as np
 
 from sb3_difffp.experiments.runs import split_run_spec
@@ -47,13 +48,6 @@ def steps_to_level(curve: list[float], steps_per_iteration: float, level: float)
 def resampled_means(rng: np.random.Generator, values: np.ndarray) -> np.ndarray:
     """The means of ``RESAMPLES`` bootstrap draws of ``values`` (its seeds, with replacement)."""
     return rng.choice(values, size=(RESAMPLES, len(values))).mean(axis=1)
-
-
-def mean_and_se(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The mean over seeds (axis 0) and its standard error, zero for a single seed (which draws no error bar)."""
-    mean = values.mean(axis=0)
-    se = values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else np.zeros_like(mean)
-    return mean, se
 
 
 def ratio_interval(baseline: np.ndarray, learner: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
@@ -158,7 +152,7 @@ def speed(args: argparse.Namespace) -> None:
             f"{row['bound']}{row['ratio']:.2f} [{row['low']:.2f}, {row['high']:.2f}] |"
         )
     if args.out:
-        Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
+        harness.write_record(args.out, rows, indent=1, newline=True)
 
 
 def _pyplot():
@@ -192,7 +186,7 @@ def curves(args: argparse.Namespace) -> None:
     for run, seeds in scores.items():
         iterations = sorted(set.intersection(*(set(s) for s in seeds.values())))
         values = np.array([[s[k] for k in iterations] for s in seeds.values()])
-        mean, se = mean_and_se(values)
+        mean, se = harness.mean_and_se(values)
         base, linestyle = styles[run]
         axis.errorbar(
             iterations,
@@ -225,7 +219,7 @@ def print_differences(scores: dict[str, dict[int, dict[int, float]]], learner: s
     print("|---|" + "---|" * (len(scores) + len(others)))
     for k in iterations:
         values = {run: np.array([s[k] for s in seeds.values()]) for run, seeds in scores.items()}
-        means = ["{:.2f} ± {:.2f}".format(*mean_and_se(v)) for _, v in sorted(values.items())]
+        means = ["{:.2f} ± {:.2f}".format(*harness.mean_and_se(v)) for _, v in sorted(values.items())]
         gaps = ["{:+.2f} [{:+.2f}, {:+.2f}]".format(*difference_interval(values[learner], values[o])) for o in others]
         print(f"| {k} | " + " | ".join(means + gaps) + " |")
 
@@ -393,7 +387,7 @@ def edge(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     speed_parser = commands.add_parser("speed")
     speed_parser.add_argument(

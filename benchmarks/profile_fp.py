@@ -12,13 +12,13 @@ responses' ``learn``; the opponent's inference is part of "collect"; the game's 
 counted wherever they are played.
 """
 
-import argparse
 import cProfile
 import dataclasses
-import json
 import pstats
 import tempfile
 from pathlib import Path
+
+import harness
 
 # (part, file suffix, function name): cumulative time of that function
 PARTS = [
@@ -63,7 +63,7 @@ def shortened_run(config_path: str, iterations: int, br_timesteps: int, folder: 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("config", nargs="?")
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--br-timesteps", type=int, default=2500)
@@ -74,9 +74,7 @@ def main() -> None:
     if args.stats is None:
         if args.config is None:
             parser.error("give a config, or --stats FILE")
-        import torch
-
-        torch.set_num_threads(1)
+        harness.one_thread()
         out = Path(args.out or tempfile.mkdtemp())
         out.mkdir(parents=True, exist_ok=True)
         fp = shortened_run(args.config, args.iterations, args.br_timesteps, out / "run", args.seed)
@@ -87,7 +85,7 @@ def main() -> None:
     rows = breakdown(args.stats)
     for row in rows:
         print(f"{row['part']:<58} {row['seconds']:9.1f} s  {100 * row['share']:5.1f} %")
-    Path(args.stats).with_name("breakdown.json").write_text(json.dumps(rows, indent=1) + "\n")
+    harness.write_record(Path(args.stats).with_name("breakdown.json"), rows, indent=1, newline=True)
 
 
 if __name__ == "__main__":

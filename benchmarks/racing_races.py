@@ -12,12 +12,14 @@ yet is skipped, and rows already in ``--out`` are kept, not played again: the sc
 again once they are done, to fill in the rest.
 """
 
-import argparse
 import json
 from collections import Counter
 from pathlib import Path
 
+import harness
 import numpy as np
+
+KEY = ("run", "seed_dir", "iteration")
 
 
 def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -> dict:
@@ -57,24 +59,21 @@ def races(run, seed_dir: Path, n_best_responses: int, n_races: int, seed: int) -
 
 
 def main() -> None:
-    import torch as th
-
-    from sb3_difffp.common.io import write_atomically
     from sb3_difffp.experiments import load_run
     from sb3_difffp.store.run_directory import RunDirectory
 
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("runs", nargs="+", help="racing results folders of `sb3-difffp fp`")
     parser.add_argument("--iterations", type=int, nargs="+", default=[1, 6])
     parser.add_argument("--races", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-    th.set_num_threads(1)
+    harness.one_thread()
     results = json.loads(args.out.read_text()) if args.out is not None and args.out.exists() else []
     # A row is reused only if it was played with the same number of races.
-    done = {(row["run"], row["seed_dir"], row["iteration"]) for row in results if row.get("races") == args.races}
-    results = [row for row in results if (row["run"], row["seed_dir"], row["iteration"]) in done]
+    done = harness.done_keys((row for row in results if row.get("races") == args.races), KEY)
+    results = [row for row in results if harness.key_of(row, KEY) in done]
     for path in args.runs:
         run = load_run(path)
         for seed_dir in run.seed_dirs:
@@ -87,8 +86,7 @@ def main() -> None:
                 results.append(row)
                 print(json.dumps(row), flush=True)
                 if args.out is not None:
-                    args.out.parent.mkdir(parents=True, exist_ok=True)
-                    write_atomically(args.out, (json.dumps(results, indent=1) + "\n").encode())
+                    harness.write_record(args.out, results, indent=1, newline=True)
 
 
 if __name__ == "__main__":

@@ -8,12 +8,12 @@ Each round runs both executors on fresh folders with the same seed (their pools 
 Ray iteration includes starting the workers, so it is reported apart.
 """
 
-import argparse
 import json
 import tempfile
 import time
 from pathlib import Path
 
+import harness
 import numpy as np
 
 
@@ -41,11 +41,11 @@ def iteration_times(executor: str, iterations: int, br_timesteps: int, seed: int
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--br-timesteps", type=int, default=800)
     parser.add_argument("--rounds", type=int, default=2)
-    parser.add_argument("--out", default=str(Path(__file__).parent / "logs" / "ray_executor.json"))
+    parser.add_argument("--out", default=str(harness.LOGS / "ray_executor.json"))
     args = parser.parse_args()
     import os
 
@@ -71,8 +71,7 @@ def main() -> None:
         "settings": vars(args),
     }
     print(json.dumps({key: value for key, value in summary.items() if key != "runs"}, indent=2))
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(summary, indent=2))
+    harness.write_record(args.out, summary)
 
 
 if __name__ == "__main__":

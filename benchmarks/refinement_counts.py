@@ -9,10 +9,10 @@ of its env; that action has been refined (and written back) once for every earli
     python benchmarks/refinement_counts.py --learning-starts 100 --timesteps 20000     # Pendulum's 20k runs
 """
 
-import argparse
 import json
 from pathlib import Path
 
+import harness
 import numpy as np
 
 
@@ -48,7 +48,7 @@ def refinement_counts(
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--learning-starts", type=int, default=10_000)
     parser.add_argument("--timesteps", type=int, default=30_000)
     parser.add_argument("--batch-size", type=int, default=256)
@@ -60,11 +60,9 @@ def main() -> None:
     result = refinement_counts(
         args.learning_starts, args.timesteps, args.batch_size, args.persistence_starts, args.below, args.seed
     )
-    text = json.dumps(result, indent=2)
-    print(text)
+    print(json.dumps(result, indent=2))
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+        harness.write_record(args.out, result, newline=True)
 
 
 if __name__ == "__main__":

@@ -8,11 +8,10 @@ record end before the refinement starts).
     OMP_NUM_THREADS=1 python benchmarks/run_fingerprint.py            # in each checkout, then compare the lines
 """
 
-import argparse
 import hashlib
 
+import harness
 import numpy as np
-import torch as th
 
 from sb3_difffp import DiffusionQL
 
@@ -34,11 +33,11 @@ def fingerprint(net_arch: list[int], steps: int, seed: int) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    th.set_num_threads(1)
+    harness.one_thread()
     for net_arch in ([256, 256], [64, 64]):  # Pendulum's networks and Table 1's
         print(f"2 x {net_arch[0]}: {fingerprint(net_arch, args.steps, args.seed)}")
 

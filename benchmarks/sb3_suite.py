@@ -11,7 +11,6 @@ the outcome of every test id that runs one of our classes to ``--out`` (JSON), w
     python benchmarks/sb3_suite.py --files test_her.py test_dict_env.py -- -x   # some files, extra pytest arguments
 """
 
-import argparse
 import json
 import re
 import shutil
@@ -22,9 +21,11 @@ import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import harness
+
 SB3_VERSION = "2.9.2"
 OURS = ("DiffusionQL", "QSM")
-DEFAULT_OUT = Path(__file__).parent / "logs" / "sb3_suite.json"
+DEFAULT_OUT = harness.LOGS / "sb3_suite.json"
 IMPORT = "from sb3_difffp import DiffusionQL, QSM  # added by benchmarks/sb3_suite.py\n"
 
 # A list or set literal on one line that names TD3, and a line of a multi-line literal that is TD3 (or TD3's entry) alone.
@@ -91,7 +92,7 @@ def outcomes(junit: Path) -> dict[str, str]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--sdist", type=Path, default=None, help="SB3's .tar.gz (default: pip download it)")
     parser.add_argument("--files", nargs="*", default=None, help="only these test files (default: every one naming TD3)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
@@ -126,8 +127,7 @@ def main() -> None:
         "skipped": sorted(name for name, outcome in ours.items() if outcome == "skipped"),
         "outcomes": ours,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2) + "\n")
+    harness.write_record(args.out, record, newline=True)
     print(json.dumps({k: record[k] for k in ("counts", "all_tests", "failed")}, indent=2))
 
 

@@ -12,14 +12,12 @@ deterministically.
         --games 200 --out benchmarks/logs/table1/scorer_actions.json
 """
 
-import argparse
 import json
 from pathlib import Path
 
+import harness
 import numpy as np
-import torch as th
 
-from sb3_difffp.common.io import write_atomically
 from sb3_difffp.experiments import load_run
 from sb3_difffp.fictitious_play.evaluation import play_games
 from sb3_difffp.store.inert import CheckpointIntegrityError
@@ -49,7 +47,7 @@ def mean_se(values: np.ndarray) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("study", type=Path, help="the study's folder (fp_study.py --out)")
     parser.add_argument("--agent", required=True, help="the player whose scoring best responses play")
     parser.add_argument("--iteration", type=int, required=True, help="the scored iteration (the averages after it)")
@@ -57,7 +55,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=123)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-    th.set_num_threads(1)
+    harness.one_thread()
 
     rows = []
     for run_dir in sorted(path for path in args.study.iterdir() if (path / "config.yml").exists()):
@@ -93,7 +91,7 @@ def main() -> None:
         gain = np.array([row["sampled_return"] - row["deterministic_return"] for row in own])
         print(f"| {scorer} | " + " | ".join(cells) + f" | {mean_se(gain)} ({int((gain > 0).sum())} of {len(gain)}) |")
     if args.out:
-        write_atomically(args.out, (json.dumps(rows, indent=1) + "\n").encode())
+        harness.write_record(args.out, rows, indent=1, newline=True)
 
 
 if __name__ == "__main__":

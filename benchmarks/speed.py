@@ -16,12 +16,11 @@ round after round). Ratios are to SAC of the same round.
 """
 
 import argparse
-import json
 import statistics
 import time
 
+import harness
 import numpy as np
-import torch as th
 from configs import CONFIGS, make_model
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -118,7 +117,7 @@ def print_times(models: dict, args: argparse.Namespace) -> dict[str, dict]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--updates", type=int, default=200)
     parser.add_argument("--actions", type=int, default=500)
@@ -128,12 +127,11 @@ def main() -> None:
     parser.add_argument("--configs", nargs="*", default=list(CONFIGS))
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    th.set_num_threads(args.threads)
+    harness.one_thread(args.threads)
     models = {name: make(name) for name in args.configs}
     payload = {"flops": print_flops(models)} if args.flops else print_times(models, args)
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump({"args": vars(args), **payload}, f, indent=2)
+        harness.write_record(args.out, {"args": vars(args), **payload})
 
 
 if __name__ == "__main__":

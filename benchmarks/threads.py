@@ -10,13 +10,12 @@ after ``learning_starts`` uniform-random steps: what a user of the Python API ru
 ``--busy N`` runs N processes that spin on a core meanwhile: another job on the machine, as on a shared one.
 """
 
-import argparse
-import json
 import multiprocessing
 import os
 import statistics
 import time
 
+import harness
 import torch as th
 from stable_baselines3 import SAC
 
@@ -40,7 +39,7 @@ def spin() -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--updates", type=int, default=300)
     parser.add_argument("--learning-starts", type=int, default=100)
@@ -72,20 +71,16 @@ def main() -> None:
             + f"; 1 thread is {medians[1] / medians[default]:.2f}x the default"
         )
     if args.out:
-        with open(args.out, "w") as file:
-            json.dump(
-                {
-                    "default_threads": default,
-                    "busy": args.busy,
-                    "load_average": os.getloadavg(),
-                    "updates": args.updates,
-                    "rounds": args.rounds,
-                    "results": results,
-                    "summary": summary,
-                },
-                file,
-                indent=2,
-            )
+        record = {
+            "default_threads": default,
+            "busy": args.busy,
+            "load_average": os.getloadavg(),
+            "updates": args.updates,
+            "rounds": args.rounds,
+            "results": results,
+            "summary": summary,
+        }
+        harness.write_record(args.out, record)
 
 
 if __name__ == "__main__":

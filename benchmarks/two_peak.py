@@ -13,11 +13,10 @@ A variant of the defaults, and a trace of where the refined store and the policy
     python benchmarks/two_peak.py --layouts uneven --seeds 2 --trace --out /tmp/trace.jsonl
 """
 
-import argparse
 import json
-import os
 from pathlib import Path
 
+import harness
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
@@ -26,7 +25,7 @@ from sb3_difffp import DiffusionQL
 from sb3_difffp.envs import TWO_PEAK_LAYOUTS as LAYOUTS
 from sb3_difffp.envs import TwoPeakBandit
 
-DEFAULT_OUT = Path(__file__).parent / "logs" / "two_peak.jsonl"
+DEFAULT_OUT = harness.LOGS / "two_peak.jsonl"
 
 
 class Trace(BaseCallback):
@@ -74,7 +73,7 @@ def run(layout: str, net: list[int], seed: int, kwargs: dict | None = None, trac
 
 
 def summary(out: Path) -> None:
-    rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
+    rows = harness.read_lines(out)
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault((row["layout"], tuple(row["net"])), []).append(row)
@@ -87,14 +86,14 @@ def summary(out: Path) -> None:
         spec = LAYOUTS[layout]
         actions = ", ".join(f"{row['deterministic']:+.2f}" for row in group)
         cells = [layout, f"{spec['peaks']} ({spec['widths']})", str(list(net)), shares, f"{kept} of {len(group)}", actions]
-        print("| " + " | ".join(cells) + " |")
+        print(harness.markdown_row(cells))
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     parser.add_argument("--layouts", nargs="*", default=list(LAYOUTS), choices=list(LAYOUTS))
     parser.add_argument("--net", nargs="*", type=int, default=[128, 128])
-    parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    harness.seeds_argument(parser, default=range(5))
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--summary", action="store_true", help="print the markdown table of --out and stop")
     parser.add_argument("--kwargs", type=json.loads, default={}, help="DiffusionQL arguments beside the defaults, as JSON")
@@ -103,21 +102,15 @@ def main() -> None:
     if args.summary:
         summary(args.out)
         return
-    th.set_num_threads(1)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    done = set()
-    if args.out.exists():
-        done = {(r["layout"], tuple(r["net"]), r["seed"]) for r in map(json.loads, args.out.read_text().splitlines()) if r}
+    harness.one_thread()
+    done = harness.done_keys(harness.read_lines(args.out), ("layout", "net", "seed"))
     for layout in args.layouts:
         for seed in args.seeds:
             if (layout, tuple(args.net), seed) in done:
                 continue
             row = run(layout, args.net, seed, args.kwargs, args.trace)
             print(json.dumps(row), flush=True)
-            with open(args.out, "a") as handle:  # one whole line per run: an interrupted study loses at most the run
-                handle.write(json.dumps(row) + "\n")
-                handle.flush()
-                os.fsync(handle.fileno())
+            harness.append_line(args.out, row)  # one whole line per run: an interrupted study loses at most the run
 
 
 if __name__ == "__main__":

@@ -69,6 +69,29 @@ class CommandHelp(SphinxDirective):
         return [block]
 
 
+class SettingsTable(SphinxDirective):
+    """
+    ``{settings-table}``: the settings a config holds, as a table of key, default and what it is, from their one
+    declaration (``FPSettings``), so that the page never disagrees with the package.
+    """
+
+    def run(self) -> list[nodes.Node]:
+        import dataclasses
+
+        from sb3_difffp.fictitious_play.settings import FPSettings
+
+        def shown(value: object) -> str:
+            return "`null`" if value is None else f"`{str(value).lower() if isinstance(value, bool) else value}`"
+
+        rows = ["| key | default | what it is | option of `sb3-difffp fp` |", "|---|---|---|---|"]
+        for item in dataclasses.fields(FPSettings):
+            if item.metadata["config"]:
+                option = f"`--{item.name.replace('_', '-')}`" if item.metadata["cli"] else ""
+                rows.append(f"| `{item.name}` | {shown(item.default)} | {item.metadata['help']} | {option} |")
+        return self.parse_text_to_nodes("\n".join(rows))
+
+
 def setup(app):
     app.add_directive("command-help", CommandHelp)
+    app.add_directive("settings-table", SettingsTable)
     return {"parallel_read_safe": True}

@@ -1,3 +1,9 @@
+import hashlib
+import importlib
+import os
+import shutil
+import stat
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -9,7 +15,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_difffp import QSM, DiffusionQL
 from sb3_difffp.diffusion.ddpm import NoiseSchedule
 from sb3_difffp.diffusion.denoiser import Denoiser
-from sb3_difffp.fictitious_play.settings import SpacesEnv as SpacesEnv  # the tests' one-step env of given spaces
+from sb3_difffp.fictitious_play.preflight import SpacesEnv as SpacesEnv  # the tests' one-step env of given spaces
 
 # The algorithms that share the diffusion actor-critic base class: generic tests run for each of them.
 MODEL_LIST = [DiffusionQL, QSM]
@@ -108,3 +114,120 @@ def capped(monkeypatch, tmp_path):
     (tmp_path / "zoo_configs").symlink_to(ROOT / "zoo_configs")
     monkeypatch.chdir(tmp_path)
     return tmp_path
+
+
+# -- tiny fictitious-play runs ----------------------------------------------------------------------------------------
+
+# The tiny config of the experiment and CLI tests: TD3 best responses of one 16-unit layer on hide and seek, one
+# iteration in about a second. A test file's variant is dict(TINY_CONFIG, ...), with only what it changes.
+TINY_CONFIG = {
+    "game": "hide_and_seek",
+    "algo": "td3",
+    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
+    "n_iterations": 1,
+    "br_timesteps": 50,
+    "eval_episodes": 5,
+    "seeds": [0],
+}
+# Its hyperparameters as FictitiousPlay takes them (TD3 writes nothing into them: one dict serves every run).
+TINY_TD3 = dict(learning_starts=20, policy_kwargs=dict(net_arch=[16]))
+# Tinier SAC best responses (one 8-unit layer, batches of 16 from a 200-step buffer) on hide and seek, as a config and
+# as FictitiousPlay's algo_kwargs (tiny_sac_kwargs).
+TINY_SAC_CONFIG = {
+    "game": "hide_and_seek",
+    "algo": "sac",
+    "hyperparams": {"learning_starts": 20, "batch_size": 16, "buffer_size": 200, "policy_kwargs": "dict(net_arch=[8])"},
+    "n_iterations": 1,
+    "br_timesteps": 40,
+    "eval_episodes": 4,
+    "seeds": [0],
+}
+
+
+def tiny_sac_kwargs() -> dict[str, Any]:
+    """TINY_SAC_CONFIG's hyperparameters as FictitiousPlay takes them; a fresh dict a call (SB3 writes into policy_kwargs)."""
+    return dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200)
+
+
+def sac_kwargs(**overrides: Any) -> dict[str, Any]:
+    """SAC of one 16-unit layer learning after 50 steps, with a 1000-step buffer; a fresh dict a call."""
+    return {**dict(policy_kwargs=dict(net_arch=[16]), learning_starts=50, buffer_size=1000), **overrides}
+
+
+def make_fictitious_play(save_dir: Any, **overrides: Any) -> Any:
+    """Two iterations of 100 steps of SAC best responses (sac_kwargs) on hide and seek, seed 0; overrides replace any."""
+    from stable_baselines3 import SAC
+
+    from sb3_difffp.envs.one_shot import hide_and_seek
+    from sb3_difffp.fictitious_play import FictitiousPlay
+
+    kwargs: dict[str, Any] = dict(
+        env_fn=hide_and_seek,
+        algo=SAC,
+        algo_kwargs=sac_kwargs(),
+        n_iterations=2,
+        br_timesteps=100,
+        eval_episodes=10,
+        save_dir=save_dir,
+        seed=0,
+    )
+    kwargs.update(overrides)
+    return FictitiousPlay(**kwargs)
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory):
+    """A results folder of one finished iteration of TINY_CONFIG, made once a session: tests break copies of it."""
+    from sb3_difffp.experiments import run_experiment
+
+    out = tmp_path_factory.mktemp("finished") / "run"
+    run_experiment(TINY_CONFIG, out)
+    return out
+
+
+@pytest.fixture
+def run_copy(finished_run, tmp_path):
+    """A copy of finished_run, at tmp_path / "run", for a test to break."""
+    shutil.copytree(finished_run, tmp_path / "run")
+    return tmp_path / "run"
+
+
+@pytest.fixture
+def module_folder(tmp_path, monkeypatch):
+    """
+    tmp_path as the working folder and first on the Python path: ``module_folder(name, source)`` writes the module
+    ``name`` there and returns the folder; the modules written are forgotten (``sys.modules``) after the test.
+    """
+    names: list[str] = []
+
+    def write(name: str, source: str) -> Path:
+        (tmp_path / f"{name}.py").write_text(source)
+        importlib.invalidate_caches()  # the folder may have been searched before the module was there
+        names.append(name)
+        return tmp_path
+
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    yield write
+    for name in names:
+        sys.modules.pop(name, None)
+
+
+# -- folders compared before and after a refusal --------------------------------------------------------------------
+
+RUN_SETTINGS = {"fingerprint": {}, "seed": 0}
+"""The least ``run.json`` a run folder holds: a JSON object with a fingerprint."""
+
+
+def tree(root: Path) -> dict[str, Any]:
+    """Every entry under ``root`` (itself included), links not followed: its kind, mode, size, mtime and bytes."""
+    entries = {}
+    for path in [root, *sorted(root.rglob("*"))]:
+        status = path.lstat()
+        entry: dict[str, Any] = {"mode": status.st_mode, "size": status.st_size, "mtime_ns": status.st_mtime_ns}
+        if stat.S_ISREG(status.st_mode):
+            entry["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+        elif stat.S_ISLNK(status.st_mode):
+            entry["target"] = os.readlink(path)
+        entries[str(path.relative_to(root.parent))] = entry
+    return entries

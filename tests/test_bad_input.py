@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 import yaml
+from conftest import TINY_CONFIG as TINY  # a config that runs in about a second
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from test_cli import TINY  # a config that runs in about a second
 from test_fault_injection import make_run
 
 from sb3_difffp.cli import main
@@ -129,29 +129,39 @@ class UndeclaredZeroSum(OneShotZeroSumGame):
         ({"algo_kwargs": {"gradient_steps": 0}}, "gradient_steps 0 never trains the best response"),
         ({"algo_kwargs": {"train_freq": 100}}, r"train_freq 100 steps is more than the best response's 40 steps"),
         ({"algo_kwargs": {"ent_coef": "auto_x"}}, "refused by SAC: could not convert string to float: 'x'"),
-        ({"keep_replay_buffer": True}, "keep_replay_buffer=True needs warm_start=True"),
-        ({"opponent_sampling": "agent"}, "Unknown opponent_sampling 'agent': choose one of 'episode', 'step'"),
-        ({"random_prefill": -1}, "random_prefill must be an integer >= 0, got -1"),
-        ({"evaluation": "exact"}, "Unknown evaluation 'exact': choose one of 'payoffs', 'episodes'"),
-        ({"average": "distiled"}, "Unknown average 'distiled': choose one of 'mixture', 'distilled'"),
-        ({"opponent": "nfsp"}, "Unknown opponent 'nfsp': choose one of 'mixture', 'distilled'"),
+        ({"keep_replay_buffer": True}, "keep_replay_buffer needs warm_start"),
+        ({"opponent_sampling": "agent"}, "opponent_sampling is 'agent': choose one of episode, step"),
+        ({"random_prefill": -1}, "random_prefill must be an integer >= 0 and <= 1000000000, got -1"),
+        # The config's bounds are the API's: one declaration (FPSettings) for both.
+        ({"eval_episodes": 10**7}, "eval_episodes must be an integer >= 1 and <= 1000000, got 10000000"),
+        ({"n_envs": 2000}, "n_envs must be an integer >= 1 and <= 1024, got 2000"),
+        ({"br_timesteps": 10**10}, "br_timesteps must be an integer >= 1 and <= 1000000000 or a function"),
+        ({"random_prefill": 10**10}, "random_prefill must be an integer >= 0 and <= 1000000000, got 10000000000"),
+        (
+            {"average": "distilled", "distill_kwargs": {"episodes": 10**7}},
+            "distill_kwargs episodes must be an integer >= 1 and <= 1000000, got 10000000",
+        ),
+        ({"warm_start": 1}, "warm_start must be true or false, got 1"),
+        ({"evaluation": "exact"}, "evaluation is 'exact': choose one of payoffs, episodes"),
+        ({"average": "distiled"}, "average is 'distiled': choose one of mixture, distilled"),
+        ({"opponent": "nfsp"}, "opponent is 'nfsp': choose one of mixture, distilled"),
         ({"opponent": "distilled"}, "opponent is set but average='mixture' distils nothing: give average='distilled' too"),
         ({"distill_kwargs": {"episodes": 10}}, "distill_kwargs is set but average='mixture' distils nothing"),
         (
             {"average": "distilled", "distill_kwargs": {"episode": 10}},
-            "Unknown distill_kwargs key 'episode': did you mean 'episodes'",
+            "distill_kwargs key 'episode' is unknown: did you mean 'episodes'",
         ),
         (
             {"average": "distilled", "distill_kwargs": {"gradient_steps": 0}},
-            "distill_kwargs gradient_steps must be an integer >= 1, got 0",
+            "distill_kwargs gradient_steps must be an integer >= 1 and <= 1000000000, got 0",
         ),
         (
             {"average": "distilled", "distill_kwargs": {"learning_rate": -1}},
-            "distill_kwargs learning_rate must be a number > 0, got -1",
+            "distill_kwargs learning_rate must be a number > 0 and <= 1.0, got -1",
         ),
         (
             {"average": "distilled", "distill_kwargs": {"policy": "gmm"}},
-            "Unknown distill_kwargs policy 'gmm': choose one of 'diffusion', 'gaussian'",
+            "distill_kwargs policy is 'gmm': choose one of 'diffusion', 'gaussian'",
         ),
         (
             {"average": "distilled", "distill_kwargs": {"policy_kwargs": {"n_diffusion_steps": 0}}},
@@ -200,7 +210,7 @@ def test_a_reward_that_is_not_finite_stops_an_evaluation():
 @pytest.mark.parametrize(
     "change, message",
     [
-        ({"keep_replay_buffer": True}, "keep_replay_buffer=True needs warm_start=True"),
+        ({"keep_replay_buffer": True}, "'keep_replay_buffer' needs warm_start"),
         ({"hyperparams": {"device": "tpu9"}}, "device 'tpu9' is not a torch device"),
         ({"hyperparams": {"train_freq": 500}}, "train_freq 500 steps is more than the best response's 50 steps"),
     ],
@@ -238,3 +248,20 @@ def test_train_refuses_an_unknown_env_or_device_in_one_line(capsys, arguments, m
     assert main(["train", *arguments, "--timesteps", "10"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("sb3-difffp train: ") and message in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("error", [MemoryError("Unable to allocate 75.0 GiB for an array"), OverflowError("int too big")])
+def test_a_learner_that_cannot_be_built_is_refused_in_one_line(tmp_path, error):
+    """A learner whose arguments exhaust memory (or overflow) as it is built is refused naming it, before any write."""
+    from stable_baselines3 import SAC
+
+    class Hungry(SAC):
+        def __init__(self, *args, **kwargs):
+            raise error
+
+    with pytest.raises(
+        ValueError, match=rf"algo_kwargs of 'player_0' are refused by Hungry: {type(error).__name__}: "
+    ) as refused:
+        make_run(tmp_path / "run", algo=Hungry)
+    assert len(str(refused.value).splitlines()) == 1
+    assert not (tmp_path / "run").exists()

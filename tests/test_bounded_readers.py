@@ -14,9 +14,9 @@ import tracemalloc
 import numpy as np
 import pytest
 import yaml
+from conftest import TINY_CONFIG as TINY  # a config that runs in about a second
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from test_cli import TINY  # a config that runs in about a second
 
 from sb3_difffp.cli import main
 from sb3_difffp.common import io
@@ -185,21 +185,12 @@ def test_read_bounded_refuses_what_is_not_a_regular_file(tmp_path):
 # -- every reader of a run folder --------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    """A results folder of one finished iteration, copied by each test that breaks it."""
-    from sb3_difffp.experiments import run_experiment
-
-    out = tmp_path_factory.mktemp("finished") / "run"
-    run_experiment(TINY, out)
-    return out
-
-
 @pytest.fixture
-def results(finished, tmp_path):
+def results(finished_run, tmp_path):
+    """A copy of conftest's finished run of TINY, for a test to break."""
     import shutil
 
-    shutil.copytree(finished, tmp_path / "results")
+    shutil.copytree(finished_run, tmp_path / "results")
     return tmp_path / "results"
 
 

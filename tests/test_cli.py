@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import TINY_CONFIG
 
 from sb3_difffp import QSM, DiffusionQL
 from sb3_difffp.cli import main
@@ -90,31 +91,9 @@ def test_bad_arguments(argv, message, capsys):
 # ------------------------------------------------------------------------------------------------------------------
 # every verb fails in one line on a broken or unreadable folder
 
-TINY = {
-    "game": "hide_and_seek",
-    "algo": "td3",
-    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
-    "n_iterations": 1,
-    "br_timesteps": 50,
-    "eval_episodes": 5,
-    "seeds": [0],
-}
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    """A results folder of one finished iteration, copied by each test that breaks it."""
-    from sb3_difffp.experiments import run_experiment
-
-    out = tmp_path_factory.mktemp("finished") / "run"
-    run_experiment(TINY, out)
-    return out
-
-
-@pytest.fixture
-def run_copy(finished_run, tmp_path):
-    shutil.copytree(finished_run, tmp_path / "run")
-    return tmp_path / "run"
+# TINY (conftest.TINY_CONFIG) runs in about a second; finished_run, a finished run of it, and run_copy, a copy of that
+# for a test to break, are conftest's fixtures.
+TINY = TINY_CONFIG
 
 
 def one_line(capsys, verb: str) -> str:
@@ -126,6 +105,17 @@ def one_line(capsys, verb: str) -> str:
 def write_config(path: Path, config: dict) -> Path:
     path.write_text(yaml.safe_dump(config))
     return path
+
+
+@pytest.mark.parametrize("key", ["exploitability", "seconds", "player_1/average_return_se"])
+def test_history_record_without_an_entry(run_copy, capsys, key):
+    """A record that lost an entry is refused on resume in one line naming the file and the entry, not a KeyError."""
+    history = run_copy / "seed0" / "history.json"
+    records = json.loads(history.read_text())
+    del records[0][key]
+    history.write_text(json.dumps(records))
+    assert main(["fp", str(write_config(run_copy.parent / "tiny.yml", TINY)), "--out", str(run_copy)]) == 2
+    assert one_line(capsys, "fp").startswith(f"{history} has no {key!r} in iteration 1: every record holds")
 
 
 def test_truncated_history(run_copy, capsys):

@@ -18,11 +18,12 @@ from pathlib import Path
 
 import pytest
 import yaml
-from test_cli import TINY
+from conftest import TINY_CONFIG as TINY
 
 from sb3_difffp.cli import build_parser, main
 from sb3_difffp.cli.arguments import MAX_GAMES, MAX_SEED, MAX_THREADS, MAX_TIMESTEPS
 from sb3_difffp.common.validation import MAX_ITERATIONS
+from sb3_difffp.fictitious_play.settings import FPSettings
 
 
 def write_config(path: Path, config: dict) -> Path:
@@ -170,6 +171,12 @@ BOUNDED_OPTIONS = [
     ("exploitability", "--threads", 1, MAX_THREADS),
     ("plot", "--trajectories", 0, MAX_ITERATIONS),
     ("plot", "--seed", 0, MAX_SEED),
+    # fp's option of each integer setting, with its setting's range
+    *(
+        ("fp", "--" + name.replace("_", "-"), *cli)
+        for name, cli, _ in FPSettings.options()
+        if isinstance(cli, tuple) and isinstance(cli[0], int)
+    ),
 ]
 
 
@@ -222,15 +229,6 @@ def test_n_iterations_is_bounded(tmp_path, capsys):
 
 # ------------------------------------------------------------------------------------------------------------------
 # plot refuses a history it cannot draw
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    from sb3_difffp.experiments import run_experiment
-
-    out = tmp_path_factory.mktemp("finished") / "run"
-    run_experiment(TINY, out)
-    return out
 
 
 def test_plot_draws_a_finished_run(finished_run, tmp_path, capsys):

@@ -65,13 +65,14 @@ class Constant:
 def test_a_mixture_of_two_pure_strategies_distils_to_their_weights(weights, tolerance):
     from sb3_difffp.common.uniform import UniformRandomPolicy
     from sb3_difffp.envs.one_shot import hide_and_seek
-    from sb3_difffp.fictitious_play.distillation import check_distillation, distil_mixture
+    from sb3_difffp.fictitious_play.distill_checks import check_distillation
+    from sb3_difffp.fictitious_play.distillation import distil_mixture
     from sb3_difffp.fictitious_play.mixture import MixturePolicy
 
     game = hide_and_seek()
     observation_space, action_space = game.observation_space("player_0"), game.action_space("player_0")
     fit = {"episodes": 600, "policy_kwargs": {"net_arch": {"pi": [128, 128], "qf": [4]}}}
-    settings = check_distillation("distilled", "mixture", fit, {"player_0": observation_space}, {"player_0": action_space})
+    settings = check_distillation("distilled", fit, {"player_0": observation_space}, {"player_0": action_space})
     profile = {
         "player_0": MixturePolicy([Constant(-0.6), Constant(0.6)], weights, seed=0, observation_space=observation_space),
         "player_1": UniformRandomPolicy(action_space, seed=0),
@@ -101,7 +102,8 @@ def test_the_games_of_a_distillation_are_seeded_with_python_integers():
     # gymnasium's seeding (MPE's reset) refuses numpy integers, which the members' quotas are.
     from sb3_difffp.common.uniform import UniformRandomPolicy
     from sb3_difffp.envs.one_shot import hide_and_seek
-    from sb3_difffp.fictitious_play.distillation import check_distillation, distil_mixture
+    from sb3_difffp.fictitious_play.distill_checks import check_distillation
+    from sb3_difffp.fictitious_play.distillation import distil_mixture
     from sb3_difffp.fictitious_play.mixture import MixturePolicy
 
     def strict_game():
@@ -117,7 +119,7 @@ def test_the_games_of_a_distillation_are_seeded_with_python_integers():
 
     game = hide_and_seek()
     spaces = game.observation_space("player_0"), game.action_space("player_0")
-    settings = check_distillation("distilled", "mixture", TINY_FIT, {"player_0": spaces[0]}, {"player_0": spaces[1]})
+    settings = check_distillation("distilled", TINY_FIT, {"player_0": spaces[0]}, {"player_0": spaces[1]})
     profile = {
         "player_0": MixturePolicy([Constant(-0.5), Constant(0.5)], [0.5, 0.5], seed=0, observation_space=spaces[0]),
         "player_1": UniformRandomPolicy(spaces[1], seed=0),
@@ -130,13 +132,12 @@ def test_a_distilled_policy_plays_the_quotas_of_its_members(monkeypatch):
     from sb3_difffp.common.uniform import UniformRandomPolicy
     from sb3_difffp.envs.one_shot import hide_and_seek
     from sb3_difffp.fictitious_play import distillation
+    from sb3_difffp.fictitious_play.distill_checks import check_distillation
     from sb3_difffp.fictitious_play.mixture import MixturePolicy
 
     game = hide_and_seek()
     observation_space, action_space = game.observation_space("player_0"), game.action_space("player_0")
-    settings = distillation.check_distillation(
-        "distilled", "mixture", TINY_FIT, {"player_0": observation_space}, {"player_0": action_space}
-    )
+    settings = check_distillation("distilled", TINY_FIT, {"player_0": observation_space}, {"player_0": action_space})
     profile = {
         "player_0": MixturePolicy([Constant(-0.6), Constant(0.6)], [0.3, 0.7], seed=0, observation_space=observation_space),
         "player_1": UniformRandomPolicy(action_space, seed=0),
@@ -155,20 +156,21 @@ def test_a_distilled_policy_plays_the_quotas_of_its_members(monkeypatch):
 def test_bad_distill_kwargs_name_the_value_and_what_is_allowed():
     from gymnasium import spaces
 
-    from sb3_difffp.fictitious_play.distillation import DISTILL_DEFAULTS, check_distillation
+    from sb3_difffp.fictitious_play.distill_checks import check_distillation
+    from sb3_difffp.fictitious_play.distillation import DISTILL_DEFAULTS
 
     box = {"p": spaces.Box(-1, 1, (1,))}
-    assert check_distillation("mixture", "mixture", None, box, box) is None
-    assert check_distillation("distilled", "distilled", None, box, box) == DISTILL_DEFAULTS  # the defaults, filled in
-    with pytest.raises(ValueError, match="Unknown distill_kwargs key 'batchsize': did you mean 'batch_size'"):
-        check_distillation("distilled", "mixture", {"batchsize": 3}, box, box)
+    assert check_distillation("mixture", None, box, box) is None
+    assert check_distillation("distilled", None, box, box) == DISTILL_DEFAULTS  # the defaults, filled in
+    with pytest.raises(ValueError, match="distill_kwargs key 'batchsize' is unknown: did you mean 'batch_size'"):
+        check_distillation("distilled", {"batchsize": 3}, box, box)
     with pytest.raises(ValueError, match=r"distill_kwargs must be a dict \(keys policy, episodes"):
-        check_distillation("distilled", "mixture", [1], box, box)
+        check_distillation("distilled", [1], box, box)
     for tau in (0, 1.5, "0.1"):
         with pytest.raises(ValueError, match=r"distill_kwargs tau must be a number in \(0, 1\]"):
-            check_distillation("distilled", "mixture", {"tau": tau}, box, box)
+            check_distillation("distilled", {"tau": tau}, box, box)
     with pytest.raises(ValueError, match="refused by the diffusion policy of 'p': Unknown prediction 'x0'"):
-        check_distillation("distilled", "mixture", {"policy_kwargs": {"prediction": "x0"}}, box, box)
+        check_distillation("distilled", {"policy_kwargs": {"prediction": "x0"}}, box, box)
 
 
 # -- a run ------------------------------------------------------------------------------------------------------------
@@ -265,20 +267,6 @@ def test_a_changed_distilled_file_is_refused(tmp_path, finished):
     weights.write_bytes(bytes(data))
     with pytest.raises(CheckpointIntegrityError, match=r"iteration_0002\.safetensors is not the file recorded in"):
         make_run(save_dir).average_policy("player_1")
-
-
-def test_a_mixture_run_made_before_distillation_resumes_at_its_defaults(tmp_path):
-    make_run(tmp_path, n_iterations=1, average="mixture", distill_kwargs=None).learn()
-    run_file = tmp_path / "run.json"
-    settings = json.loads(run_file.read_text())
-    for key in ("average", "opponent", "distill_kwargs"):
-        del settings["fingerprint"][key]
-    run_file.write_text(json.dumps(settings))
-    fp = make_run(tmp_path, average="mixture", distill_kwargs=None).learn()
-    assert fp.iteration == 2 and not (tmp_path / "distilled").exists()
-    assert type(fp.average_policy("player_0")).__name__ == "MixturePolicy"
-    with pytest.raises(ValueError, match=r"average 'mixture' \(this run: 'distilled'\)"):
-        make_run(tmp_path)
 
 
 @pytest.mark.slow

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import TINY_CONFIG
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import LinearSchedule
 
@@ -26,15 +27,7 @@ from sb3_difffp.experiments.config import preprocess_hyperparams
 from sb3_difffp.experiments.running import learner_kwargs
 from sb3_difffp.experiments.runs import split_run_spec
 
-TINY = {
-    "game": "hide_and_seek",
-    "algo": "td3",
-    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
-    "n_iterations": 2,
-    "br_timesteps": 50,
-    "eval_episodes": 5,
-    "seeds": [0],
-}
+TINY = dict(TINY_CONFIG, n_iterations=2)
 
 
 def write(path: Path, config: dict) -> Path:
@@ -128,7 +121,7 @@ def test_rl_zoo_style_hyperparams():
         ({"opponent_sampling": "agent"}, "'opponent_sampling' is 'agent': choose one of episode, step"),
         ({"random_prefill": -5}, "'random_prefill' must be an integer >= 0"),
         ({"evaluation": "exact"}, "'evaluation' is 'exact': choose one of payoffs, episodes"),
-        ({"n_iterations": 0}, "'n_iterations' must be an integer >= 1"),
+        ({"n_iterations": -1}, "'n_iterations' must be an integer >= 0 and <= 10000, got -1"),
         ({"br_timesteps": 1.5}, "'br_timesteps' must be an integer >= 1"),
         ({"seeds": [0, 0]}, "'seeds' must be a list of distinct integers >= 0"),
         ({"warm_start": "yes"}, "'warm_start' must be true or false"),

@@ -10,6 +10,7 @@ the folder must hold what an uninterrupted run's does: the histories without the
 """
 
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -24,35 +25,30 @@ from typing import Any
 
 import pytest
 import yaml
+from conftest import TINY_SAC_CONFIG, make_fictitious_play, tiny_sac_kwargs
 
 HERE = Path(__file__).resolve()
 AGENTS = ["player_0", "player_1"]
 
 
 def make_run(save_dir: Path, **overrides: Any) -> Any:
-    """Two iterations of tiny SAC best responses on hide and seek (``reference_learner="sac"``: a tiny SAC too)."""
-    from stable_baselines3 import SAC
+    """
+    Two iterations of tiny SAC best responses on hide and seek (``reference_learner="sac"``: a tiny SAC too, of 40 steps
+    unless the options say otherwise; ``grid_size``: hide and seek on that grid).
+    """
+    kwargs: dict[str, Any] = {"algo_kwargs": tiny_sac_kwargs(), "br_timesteps": 40, "eval_episodes": 4, **overrides}
+    # By name: the options travel to the child process as JSON.
+    if "grid_size" in kwargs:
+        from sb3_difffp.envs.one_shot import hide_and_seek
 
-    from sb3_difffp.envs.one_shot import hide_and_seek
-    from sb3_difffp.fictitious_play import FictitiousPlay
+        kwargs["env_fn"] = functools.partial(hide_and_seek, grid_size=kwargs.pop("grid_size"))
+    if kwargs.get("reference_learner") == "sac":
+        from stable_baselines3 import SAC
 
-    kwargs: dict[str, Any] = dict(
-        env_fn=hide_and_seek,
-        algo=SAC,
-        algo_kwargs=dict(TINY_SAC),
-        n_iterations=2,
-        br_timesteps=40,
-        eval_episodes=4,
-        save_dir=save_dir,
-        seed=0,
-    )
-    kwargs.update(overrides)
-    if kwargs.get("reference_learner") == "sac":  # by name: the options travel to the child process as JSON
-        kwargs.update(reference_learner=SAC, reference_kwargs=dict(TINY_SAC), reference_timesteps=40)
-    return FictitiousPlay(**kwargs)
+        kwargs = {"reference_kwargs": tiny_sac_kwargs(), "reference_timesteps": 40, **kwargs, "reference_learner": SAC}
+    return make_fictitious_play(save_dir, **kwargs)  # SAC, two iterations, seed 0
 
 
-TINY_SAC = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200)
 TINY_FIT = {"episodes": 40, "gradient_steps": 30, "batch_size": 16, "policy_kwargs": {"net_arch": {"pi": [16], "qf": [4]}}}
 # The options that write beside the pools, in two runs: the learners' kept state (with its replay buffer) and the
 # distilled averages; and a warm start without a buffer, with alternating updates, the profile scored by games
@@ -315,28 +311,40 @@ def test_a_warm_started_run_killed_around_its_history_resumes_as_an_uninterrupte
     assert kill_forked_and_resume(tmp_path / "run", expected, stage, n, name, **options)
 
 
+# The kills at every write run on cheaper settings than make_run's: best responses (and reference learners) of 8 steps
+# that train from the 5th, shorter distillation fits, and hide and seek on a coarser grid for the exact NashConv. Which
+# files a run writes, and in which order, does not depend on them (the test checks that a run of make_run's own settings
+# writes as often), so every kill point is still there, at a fraction of the cost.
+CHEAP_SAC = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=4, batch_size=16, buffer_size=200)
+CHEAPER = dict(algo_kwargs=CHEAP_SAC, br_timesteps=8, grid_size=51)
+CHEAP_FIT = dict(TINY_FIT, episodes=10, gradient_steps=5)
+EVERY_WRITE = [
+    ({}, CHEAPER),
+    (WARM_DISTILLED, dict(CHEAPER, distill_kwargs=CHEAP_FIT)),
+    (WARM_EPISODES, dict(CHEAPER, reference_kwargs=CHEAP_SAC, reference_timesteps=8)),
+]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("options", [{}, WARM_DISTILLED, WARM_EPISODES], ids=["plain", "warm-distilled", "warm-episodes"])
-def test_a_run_killed_at_every_write_resumes_as_an_uninterrupted_run(tmp_path, tmp_path_factory, options):
+@pytest.mark.parametrize("options, cheaper", EVERY_WRITE, ids=["plain", "warm-distilled", "warm-episodes"])
+def test_a_run_killed_at_every_write_resumes_as_an_uninterrupted_run(tmp_path, tmp_path_factory, options, cheaper):
     # Every rename and removal in the run folder, one kill each, until the run ends before the kill.
-    expected = uninterrupted_state(tmp_path_factory, **options)
+    cheap = {**options, **cheaper}
+    expected = uninterrupted_state(tmp_path_factory, **cheap)
     n = 1
-    while kill_forked_and_resume(tmp_path / f"write_{n:03d}", expected, "write", n, **options):
+    while kill_forked_and_resume(tmp_path / f"write_{n:03d}", expected, "write", n, **cheap):
         n += 1
     assert n > 40  # every write of both iterations was a kill point
+    # make_run's own settings make as many writes: a run of them is killed at the last, and ends before one more.
+    status, said = run_forked(tmp_path / "last", "write", n - 1, **options)
+    assert status == -signal.SIGKILL, said
+    status, said = run_forked(tmp_path / "after_the_last", "write", n, **options)
+    assert status == 0, said
 
 
 # -- two writers ----------------------------------------------------------------------------------------------------
 
-CONFIG = {
-    "game": "hide_and_seek",
-    "algo": "sac",
-    "hyperparams": {"learning_starts": 20, "batch_size": 16, "buffer_size": 200, "policy_kwargs": "dict(net_arch=[8])"},
-    "n_iterations": 2,
-    "br_timesteps": 40,
-    "eval_episodes": 4,
-    "seeds": [0],
-}
+CONFIG = dict(TINY_SAC_CONFIG, n_iterations=2)  # make_run's settings, as a config
 
 WAITING_CHILD = """
 import sys, time
@@ -466,16 +474,16 @@ def test_other_settings_are_refused_by_name(finished):
     make_run(finished, n_iterations=2, verbose=0, torch_threads=None, progress_bar=False).learn()
 
 
-def test_a_run_made_before_a_setting_existed_resumes_at_its_default(finished):
+def test_a_fingerprint_without_a_setting_is_refused_naming_it(finished):
+    """No setting is assumed at a default: a fingerprint that lacks one was changed, or made by other code."""
     make_run(finished, n_iterations=1).learn()
     run_file = finished / "run.json"
     settings = json.loads(run_file.read_text())
     for key in ("opponent_sampling", "random_prefill"):
         del settings["fingerprint"][key]
     run_file.write_text(json.dumps(settings))
-    make_run(finished).learn()  # the defaults: the same run
-    with pytest.raises(ValueError, match=r"opponent_sampling 'episode' \(this run: 'step'\)"):
-        make_run(finished, opponent_sampling="step")
+    with pytest.raises(ValueError, match=r"opponent_sampling '<unset>' \(this run: 'episode'\); random_prefill '<unset>'"):
+        make_run(finished).learn()
 
 
 def budget(k: int) -> int:
@@ -553,9 +561,9 @@ def test_config_yml_is_compared_and_written_under_a_lock(tmp_path, monkeypatch, 
     import filelock
 
     from sb3_difffp import cli
-    from sb3_difffp.store import run_directory
+    from sb3_difffp.store import experiment_directory
 
-    monkeypatch.setattr(run_directory, "CONFIG_LOCK_TIMEOUT", 0.2)
+    monkeypatch.setattr(experiment_directory, "CONFIG_LOCK_TIMEOUT", 0.2)
     config = tmp_path / "config.yml"
     config.write_text(yaml.safe_dump(CONFIG))
     out = tmp_path / "out"

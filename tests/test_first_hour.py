@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINY_TD3
 from stable_baselines3 import TD3
 
 import sb3_difffp.experiments
@@ -40,7 +41,7 @@ def test_the_main_job_says_which_rule_it_runs_and_why_in_one_line(monkeypatch, c
 
 def tiny_run(save_dir: Path, **overrides) -> FictitiousPlay:
     kwargs = dict(n_iterations=1, br_timesteps=60, eval_episodes=3, save_dir=save_dir, seed=0, **overrides)
-    return FictitiousPlay(hide_and_seek, TD3, dict(learning_starts=20, policy_kwargs=dict(net_arch=[16])), **kwargs)
+    return FictitiousPlay(hide_and_seek, TD3, TINY_TD3, **kwargs)
 
 
 def test_the_api_says_what_it_does_every_few_seconds(monkeypatch, capsys, tmp_path):

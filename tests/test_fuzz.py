@@ -270,9 +270,9 @@ HIDE_AND_SEEK = fz.tiny(yaml.safe_load((fz.FP_CONFIGS / "hide_and_seek.yml").rea
 @pytest.mark.parametrize(
     "change, key, allowed",
     [
-        ({"eval_episodes": 10**30}, "'eval_episodes'", "must be <= 1000000"),
-        ({"br_timesteps": 10**30}, "'br_timesteps'", "must be <= 1000000000"),
-        ({"n_envs": 2**40}, "'n_envs'", "must be <= 1024"),
+        ({"eval_episodes": 10**30}, "'eval_episodes'", "must be an integer >= 1 and <= 1000000,"),
+        ({"br_timesteps": 10**30}, "'br_timesteps'", "must be an integer >= 1 and <= 1000000000 "),
+        ({"n_envs": 2**40}, "'n_envs'", "must be an integer >= 1 and <= 1024,"),
         ({"random_prefill": 10**30}, "'random_prefill'", "<= 1000000000"),
         ({"hyperparams": {"batch_size": 2**40}}, "batch_size", "must be at most 1048576"),
         ({"hyperparams": {"buffer_size": 2**40}}, "buffer_size", "must be at most 100000000"),
@@ -294,9 +294,21 @@ HIDE_AND_SEEK = fz.tiny(yaml.safe_load((fz.FP_CONFIGS / "hide_and_seek.yml").rea
         ({"algo": "td3", "hyperparams": {"target_noise_clip": 1e300}}, "target_noise_clip", "must be a number >= 0"),
         ({"algo": "sac", "hyperparams": {"target_update_interval": {}}}, "target_update_interval", "must be an integer"),
         ({"algo": "sac", "hyperparams": {"use_sde": {"a": 1}}}, "use_sde", "must be true or false"),
-        ({"average": "distilled", "distill_kwargs": {"gradient_steps": 10**30}}, "gradient_steps", "must be <="),
-        ({"average": "distilled", "distill_kwargs": {"policy": []}}, "policy", "must be one of 'diffusion', 'gaussian'"),
-        ({"average": "distilled", "distill_kwargs": {"learning_rate": 1e300}}, "learning_rate", "must be <= 1.0"),
+        (
+            {"average": "distilled", "distill_kwargs": {"gradient_steps": 10**30}},
+            "gradient_steps",
+            "must be an integer >= 1 and <= 1000000000,",
+        ),
+        (
+            {"average": "distilled", "distill_kwargs": {"policy": []}},
+            "policy",
+            "policy is []: choose one of 'diffusion', 'gaussian'",
+        ),
+        (
+            {"average": "distilled", "distill_kwargs": {"learning_rate": 1e300}},
+            "learning_rate",
+            "must be a number > 0 and <= 1.0",
+        ),
         ({"hyperparams": {"zoo": ["x"]}}, "zoo", "give an environment id of the zoo file"),
     ],
 )

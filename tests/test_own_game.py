@@ -10,6 +10,7 @@ import re
 
 import pytest
 import yaml
+from conftest import TINY_CONFIG, TINY_TD3
 from stable_baselines3 import TD3
 from torch import nn
 
@@ -19,16 +20,8 @@ from sb3_difffp.envs.one_shot import hide_and_seek
 from sb3_difffp.experiments import ConfigError, load_config, load_run, tournament, tournament_markdown
 from sb3_difffp.fictitious_play.description import describe_run
 
-TINY = {
-    "game": "hide_and_seek",
-    "algo": "td3",
-    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
-    "n_iterations": 1,
-    "br_timesteps": 40,
-    "eval_episodes": 3,
-    "seeds": [0],
-}
-TD3_KWARGS = dict(learning_starts=20, policy_kwargs=dict(net_arch=[16]))
+TINY = dict(TINY_CONFIG, br_timesteps=40, eval_episodes=3)
+TD3_KWARGS = TINY_TD3
 # A game the package does not ship: hide-and-seek's payoff scaled, without outcomes; importing it leaves a mark.
 MY_GAMES = """
 import pathlib
@@ -44,14 +37,8 @@ def make_game(scale=1.0):
 
 
 @pytest.fixture
-def my_games(tmp_path, monkeypatch):
-    (tmp_path / "my_games.py").write_text(MY_GAMES)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.chdir(tmp_path)
-    yield tmp_path
-    import sys
-
-    sys.modules.pop("my_games", None)
+def my_games(module_folder):
+    return module_folder("my_games", MY_GAMES)
 
 
 def api_run(save_dir, env_fn=hide_and_seek, algo_kwargs=TD3_KWARGS, **overrides):

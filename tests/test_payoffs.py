@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import make_fictitious_play
 from stable_baselines3 import SAC, TD3
 
 from sb3_difffp.common.predict import seeded_predict
@@ -193,19 +194,7 @@ def test_unplayed_pairs_are_refused(tmp_path):
 
 
 def make_nash_fp(save_dir: Path, **overrides: Any) -> FictitiousPlay:
-    kwargs: dict[str, Any] = dict(
-        env_fn=hide_and_seek,
-        algo=TD3,
-        algo_kwargs=dict(policy_kwargs=dict(net_arch=[16]), learning_starts=50, buffer_size=1000),
-        n_iterations=2,
-        br_timesteps=100,
-        eval_episodes=8,
-        weighting="nash",
-        save_dir=save_dir,
-        seed=0,
-    )
-    kwargs.update(overrides)
-    return FictitiousPlay(**kwargs)
+    return make_fictitious_play(save_dir, **{"algo": TD3, "eval_episodes": 8, "weighting": "nash", **overrides})
 
 
 def pool_state(save_dir: Path) -> dict[str, list[tuple]]:
@@ -280,7 +269,7 @@ def test_nash_on_a_general_sum_game_is_refused(tmp_path):
 
     with pytest.raises(ValueError, match="needs a zero-sum game, and this game says it is not"):
         FictitiousPlay(parallel_env, SAC, weighting="nash", save_dir=tmp_path)
-    with pytest.raises(ValueError, match="Unknown weighting rule 'nahs'"):
+    with pytest.raises(ValueError, match="weighting is 'nahs': choose one of fictitious, linear, self_play, nash"):
         FictitiousPlay(hide_and_seek, SAC, weighting="nahs", save_dir=tmp_path)
 
 

@@ -3,26 +3,13 @@
 import sys
 
 import pytest
-from stable_baselines3 import SAC
+from conftest import make_fictitious_play
 
-from sb3_difffp.envs import hide_and_seek
 from sb3_difffp.experiments import ConfigError
-from sb3_difffp.fictitious_play import CheckpointPool, FictitiousPlay
+from sb3_difffp.fictitious_play import CheckpointPool
 
-
-def make_fp(save_dir, **overrides):
-    kwargs = dict(
-        env_fn=hide_and_seek,
-        algo=SAC,
-        algo_kwargs=dict(policy_kwargs=dict(net_arch=[16]), learning_starts=50, buffer_size=1000),
-        n_iterations=2,
-        br_timesteps=100,
-        eval_episodes=10,
-        save_dir=save_dir,
-        seed=0,
-    )
-    kwargs.update(overrides)
-    return FictitiousPlay(**kwargs)
+# Two iterations of 100 steps of SAC best responses on hide and seek, seed 0.
+make_fp = make_fictitious_play
 
 
 def pools(save_dir):

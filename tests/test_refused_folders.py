@@ -4,43 +4,18 @@ it was (its files' bytes, every entry's mode, size and modification time, and no
 own temporaries, in its own folders; its clean-ups follow no link put in place of a folder while it runs.
 """
 
-import hashlib
 import json
 import os
-import stat
 from pathlib import Path
-from typing import Any
 
 import pytest
 import yaml
+from conftest import RUN_SETTINGS, TINY_SAC_CONFIG, tiny_sac_kwargs, tree
 
-from sb3_difffp.store.run_directory import ExperimentDirectory, ForeignFolderError, RunDirectory, RunFolderLinkError
+from sb3_difffp.store.experiment_directory import ExperimentDirectory
+from sb3_difffp.store.run_directory import ForeignFolderError, RunDirectory, RunFolderLinkError
 
-CONFIG = {
-    "game": "hide_and_seek",
-    "algo": "sac",
-    "hyperparams": {"learning_starts": 20, "batch_size": 16, "buffer_size": 200, "policy_kwargs": "dict(net_arch=[8])"},
-    "n_iterations": 1,
-    "br_timesteps": 40,
-    "eval_episodes": 4,
-    "seeds": [0],
-}
-RUN_SETTINGS = {"fingerprint": {}, "seed": 0}
-"""The least ``run.json`` a run folder holds: a JSON object with a fingerprint."""
-
-
-def tree(root: Path) -> dict[str, Any]:
-    """Every entry under ``root`` (itself included), links not followed: its kind, mode, size, mtime and bytes."""
-    entries = {}
-    for path in [root, *sorted(root.rglob("*"))]:
-        status = path.lstat()
-        entry: dict[str, Any] = {"mode": status.st_mode, "size": status.st_size, "mtime_ns": status.st_mtime_ns}
-        if stat.S_ISREG(status.st_mode):
-            entry["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
-        elif stat.S_ISLNK(status.st_mode):
-            entry["target"] = os.readlink(path)
-        entries[str(path.relative_to(root.parent))] = entry
-    return entries
+CONFIG = TINY_SAC_CONFIG
 
 
 def users_folder(path: Path) -> Path:
@@ -146,13 +121,13 @@ def test_fictitious_play_onto_a_foreign_folder_leaves_it_as_it_was(foreign):
     from sb3_difffp.fictitious_play import FictitiousPlay
 
     before = tree(foreign)
-    kwargs = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16, buffer_size=200)
+    kwargs = tiny_sac_kwargs()
     with pytest.raises(ForeignFolderError, match=rf"{foreign} is not a run folder"):
         FictitiousPlay(hide_and_seek, SAC, kwargs, n_iterations=1, br_timesteps=40, eval_episodes=4, save_dir=foreign)
     assert tree(foreign) == before
-    fp = FictitiousPlay(hide_and_seek, SAC, kwargs, n_iterations=1, br_timesteps=40, save_dir=foreign, _init_run_folder=False)
+    # Without opening the folder (what `sb3-difffp fp` checks first): refused at construction all the same.
     with pytest.raises(ForeignFolderError, match=rf"{foreign} is not a run folder"):
-        fp.learn()
+        FictitiousPlay(hide_and_seek, SAC, kwargs, n_iterations=1, br_timesteps=40, save_dir=foreign, _init_run_folder=False)
     assert tree(foreign) == before
 
 

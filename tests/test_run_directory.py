@@ -16,7 +16,9 @@ from sb3_difffp.common.io import (
     write_atomically,
     write_json_atomically,
 )
-from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderLinkError
+from sb3_difffp.store.experiment_directory import ExperimentDirectory
+from sb3_difffp.store.layout import RUN_FORMAT
+from sb3_difffp.store.run_directory import RunDirectory, RunFolderLinkError
 
 
 def test_paths(tmp_path):
@@ -34,8 +36,8 @@ def test_paths(tmp_path):
 def test_records_round_trip(tmp_path):
     run = RunDirectory(tmp_path).create()
     assert run.read_run() is None and run.read_history() == []
-    run.write_run({"seed": 3, "agents": ["a", "b"]})
-    assert run.read_run() == {"seed": 3, "agents": ["a", "b"]}
+    run.write_run({"format": RUN_FORMAT, "seed": 3, "agents": ["a", "b"]})
+    assert run.read_run() == {"format": RUN_FORMAT, "seed": 3, "agents": ["a", "b"]}
     history = [{"iteration": 1, "exploitability": 0.5, "a/x": 1.0}, {"iteration": 2, "exploitability": 0.25, "b/y": 2}]
     run.write_history(history)
     assert run.read_history() == history

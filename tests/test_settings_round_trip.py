@@ -11,6 +11,7 @@ given a value below, or listed among those a config cannot hold or those that do
 import functools
 import inspect
 import json
+import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -228,8 +229,9 @@ def test_every_verb_says_why_a_run_has_no_config(tmp_path, capsys, name):
         assert len(err.splitlines()) == 1 and why in err, err
 
 
-# Settings a resume with another value is not refused for, though they change the run: the fingerprint leaves them out.
-NOT_COMPARED_ON_RESUME = {"env_fn", "keep_replay_buffer"}
+# Settings a resume with another value is not refused for, though they change the run: the fingerprint leaves them out
+# (the game's factory has two names, the API's and the config's, for one game).
+NOT_COMPARED_ON_RESUME = {"env_fn"}
 
 
 @pytest.mark.parametrize(
@@ -248,7 +250,80 @@ def test_a_resume_with_another_value_is_refused(tmp_path, name):
 
     def settings(names: tuple[str, ...]) -> dict[str, Any]:
         values = {**BASE, **{other: DESCRIBED[other][0] for other in names}, "save_dir": tmp_path}
-        return run_settings(FictitiousPlay(**values, _init_run_folder=False))
+        fp = FictitiousPlay(**values, _init_run_folder=False)
+        return run_settings(fp.agents, fp.seed, fp.algos, fp.settings, fp.algo_kwargs)
 
     # Against the same run with the setting at its default: with average's, the fit goes too (it would fit nothing).
     assert settings(ALONE[name]) != settings(() if name == "average" else NEEDS.get(name, ()))
+
+
+@pytest.mark.parametrize("stored", [None, 1, 3, "2"])
+def test_a_run_folder_of_another_format_is_refused_by_every_verb(tmp_path, capsys, stored):
+    """No reader of other layouts: a ``run.json`` of another format is refused in one line naming both versions."""
+    from sb3_difffp.store.layout import RUN_FORMAT
+
+    save_dir = tmp_path / "run"
+    FictitiousPlay(**{**BASE, "n_iterations": 0, "save_dir": save_dir})
+    run_file = save_dir / "run.json"
+    recorded = json.loads(run_file.read_text())
+    assert recorded["format"] == RUN_FORMAT
+    if stored is None:
+        del recorded["format"]  # a folder of the releases before the format was recorded
+    else:
+        recorded["format"] = stored
+    run_file.write_text(json.dumps(recorded))
+    before = run_file.read_bytes()
+    shown = 1 if stored is None else repr(stored) if isinstance(stored, str) else stored
+    message = f"{run_file} is a run folder of format {shown}, and this version of sb3-difffp reads format {RUN_FORMAT}"
+    with pytest.raises(ValueError, match=re.escape(message)):
+        FictitiousPlay(**{**BASE, "save_dir": save_dir})
+    for argv in (["exploitability", str(save_dir), *SCORER], ["plot", str(save_dir)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert len(err.splitlines()) == 1 and message in err, err
+    assert run_file.read_bytes() == before
+
+
+def test_the_settings_are_declared_once():
+    """Each setting's default, check and doc is its field's; the API, the config and the fingerprint follow them."""
+    import dataclasses
+
+    from sb3_difffp.experiments.config import ExperimentConfig
+    from sb3_difffp.fictitious_play import FPSettings, SettingError
+
+    parameters = inspect.signature(FictitiousPlay.__init__).parameters
+    for item in dataclasses.fields(FPSettings):
+        assert parameters[item.name].default == (None if item.name == "reference_kwargs" else item.default), item.name
+        assert FPSettings.doc(item.name)
+    assert set(FPSettings.names(config=True)) <= {*REQUIRED_KEYS, *OPTIONAL_KEYS}
+    assert ExperimentConfig(game="hide_and_seek", algo="sac").settings() == FPSettings()
+    assert set(FPSettings().fingerprint({"p": {}})) == {"algo_kwargs", *FPSettings.names()} - {"n_iterations"}
+    with pytest.raises(SettingError, match="eval_episodes must be an integer >= 1 and <= 1000000, got 0") as refused:
+        FPSettings(eval_episodes=0)
+    assert (refused.value.name, refused.value.reason) == ("eval_episodes", "must be an integer >= 1 and <= 1000000, got 0.")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        FPSettings().eval_episodes = 3  # type: ignore[misc]
+    assert FPSettings().replace(update="alternating").update == "alternating"
+    with pytest.raises(SettingError, match="update is 'both'"):
+        FPSettings().replace(update="both")
+
+
+@pytest.mark.parametrize(
+    "option, value, setting",
+    [
+        ("--deterministic-members", None, ("deterministic_members", True)),
+        ("--eval-episodes", "3", ("eval_episodes", 3)),
+        ("--n-iterations", "2", ("n_iterations", 2)),
+        ("--opponent-sampling", "step", ("opponent_sampling", "step")),
+    ],
+)
+def test_each_scalar_setting_has_an_option_of_fp(tmp_path, monkeypatch, option, value, setting):
+    """``sb3-difffp fp --<setting>`` replaces the config's value, and the run is made with it."""
+    config = tmp_path / "tiny.yml"
+    config.write_text(yaml.safe_dump({"game": "hide_and_seek", "algo": "td3", "n_iterations": 1, "br_timesteps": 30}))
+    made = spy(monkeypatch, running_module, "fictitious_play", lambda args, result: args[0])
+    monkeypatch.setattr(running_module, "run_experiment", lambda config, out, **kwargs: made.append(config) or [])
+    argv = ["fp", str(config), "--out", str(tmp_path / "out"), option, *([value] if value else [])]
+    assert main(argv) == 0
+    name, expected = setting
+    assert getattr(made[-1], name) == expected

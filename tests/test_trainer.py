@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 import torch as th
+from conftest import make_fictitious_play, sac_kwargs
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from stable_baselines3 import PPO, SAC, TD3
@@ -34,25 +35,13 @@ BOX = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 BR_TIMESTEPS = 100
 
 
-def tiny_kwargs(**overrides: Any) -> dict[str, Any]:
-    # A fresh dict per run: SB3 writes into policy_kwargs.
-    return {**dict(policy_kwargs=dict(net_arch=[16]), learning_starts=50, buffer_size=1000), **overrides}
+# A fresh dict per run: SB3 writes into policy_kwargs.
+tiny_kwargs = sac_kwargs
 
 
 def make_fp(save_dir: Path, **overrides: Any) -> FictitiousPlay:
     """Two iterations of SAC best responses on hide and seek: the configuration every comparison shares."""
-    kwargs: dict[str, Any] = dict(
-        env_fn=hide_and_seek,
-        algo=SAC,
-        algo_kwargs=tiny_kwargs(),
-        n_iterations=2,
-        br_timesteps=BR_TIMESTEPS,
-        eval_episodes=20,
-        save_dir=save_dir,
-        seed=0,
-    )
-    kwargs.update(overrides)
-    return FictitiousPlay(**kwargs)
+    return make_fictitious_play(save_dir, **{"br_timesteps": BR_TIMESTEPS, "eval_episodes": 20, **overrides})
 
 
 def on_disk(save_dir: Path, agents: tuple[str, ...] = tuple(AGENTS)) -> tuple[dict[str, list[tuple]], list[dict[str, Any]]]:
@@ -453,7 +442,7 @@ def test_an_evaluation_by_episodes_estimates_the_payoff_tables_eq_3_at_a_constan
 
 
 def test_keep_replay_buffer_needs_warm_start(tmp_path):
-    with pytest.raises(ValueError, match=r"keep_replay_buffer=True needs warm_start=True"):
+    with pytest.raises(ValueError, match=r"keep_replay_buffer needs warm_start"):
         make_fp(tmp_path, keep_replay_buffer=True)
 
 
@@ -582,7 +571,7 @@ def test_alternating_updates_train_the_second_player_against_the_updated_average
         ("player_1", 1, hashes["player_0"][:3]),
     ]
     assert len(fp.history) == 2 and "nash_conv" in fp.history[-1]
-    with pytest.raises(ValueError, match="Unknown update 'both'"):
+    with pytest.raises(ValueError, match="update is 'both': choose one of simultaneous, alternating"):
         make_fp(tmp_path / "bad", update="both")
 
 
@@ -708,19 +697,19 @@ def test_fictitious_play_converges_on_hide_and_seek(tmp_path):
         (dict(algo=lambda *args, **kwargs: None), "must be an SB3 off-policy algorithm class"),
         (dict(algo=dict(player_0=SAC)), r"algo as a dict needs exactly the players \['player_0', 'player_1'\]"),
         (dict(algo=dict(player_0=SAC, player_1=PPO)), "learner of 'player_1' must be"),
-        (dict(n_iterations=-1), "n_iterations must be an integer >= 0, got -1"),
+        (dict(n_iterations=-1), "n_iterations must be an integer >= 0 and <= 10000, got -1"),
         (dict(n_iterations=1.5), "n_iterations must be an integer >= 0"),
         (dict(n_iterations=10**9), "n_iterations must be an integer >= 0 and <= 10000, got 1000000000"),
-        (dict(eval_episodes=0), "eval_episodes must be an integer >= 1, got 0"),
-        (dict(n_envs=0), "n_envs must be an integer >= 1, got 0"),
+        (dict(eval_episodes=0), "eval_episodes must be an integer >= 1 and <= 1000000, got 0"),
+        (dict(n_envs=0), "n_envs must be an integer >= 1 and <= 1024, got 0"),
         (dict(n_envs=True), "n_envs must be an integer >= 1"),
-        (dict(br_timesteps=0), "br_timesteps must be an integer >= 1 or a function of the iteration, got 0"),
+        (dict(br_timesteps=0), "br_timesteps must be an integer >= 1 and <= 1000000000 or a function of the iteration, got 0"),
         (dict(br_timesteps=10.0), "br_timesteps must be an integer >= 1"),
         (dict(algo_kwargs=dict(env="Pendulum-v1")), "sets 'env', which FictitiousPlay sets itself"),
         (dict(algo_kwargs=dict(seed=3)), "sets 'seed', which FictitiousPlay sets itself"),
         (dict(algo_kwargs=dict(policy="MlpPolicy")), "sets 'policy'"),
         (dict(algo_kwargs=dict(player_0={}, player_1=dict(seed=3))), "algo_kwargs of 'player_1' sets 'seed'"),
-        (dict(weighting="fp"), "Unknown weighting rule 'fp'"),
+        (dict(weighting="fp"), "weighting is 'fp': choose one of fictitious, linear, self_play, nash, or pass a callable"),
         (dict(env_fn=lambda: TinyGame(n_players=3)), "two-player ParallelEnv.*got 3"),
         (dict(env_fn=lambda: TinyGame(action_space=spaces.Discrete(3))), "Discrete action space"),
     ],

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import TINY_CONFIG, TINY_TD3
 from gymnasium import spaces
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -29,15 +30,7 @@ from sb3_difffp.fictitious_play import CheckpointPool
 from sb3_difffp.store.policy_files import registered_classes
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = {
-    "game": "hide_and_seek",
-    "algo": "td3",
-    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
-    "n_iterations": 1,
-    "br_timesteps": 40,
-    "eval_episodes": 3,
-    "seeds": [0],
-}
+TINY = dict(TINY_CONFIG, br_timesteps=40, eval_episodes=3)
 # What a hostile sender might write: functions reached through a module, builtins, module globals, attribute walks
 # into registered modules and classes, a registered object that is no game or learner, and a module of its own.
 PAYLOADS = [
@@ -93,13 +86,9 @@ class MySAC(SAC):
 
 
 @pytest.fixture
-def sender(tmp_path, monkeypatch):
+def sender(module_folder):
     """A folder on the Python path with the payload module; the marks that payloads would leave there."""
-    (tmp_path / "payload.py").write_text(PAYLOAD_MODULE)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.chdir(tmp_path)
-    yield tmp_path
-    sys.modules.pop("payload", None)
+    return module_folder("payload", PAYLOAD_MODULE)
 
 
 def marks(folder: Path) -> list[str]:
@@ -184,8 +173,7 @@ def finished_run(tmp_path_factory):
 def python_run(tmp_path_factory):
     """The save_dir of a run made from Python, whose run.json records its config with the factory's own spelling."""
     save_dir = tmp_path_factory.mktemp("python") / "run"
-    kwargs = dict(learning_starts=20, policy_kwargs=dict(net_arch=[16]))
-    FictitiousPlay(hide_and_seek, TD3, kwargs, n_iterations=1, br_timesteps=40, eval_episodes=3, save_dir=save_dir).learn()
+    FictitiousPlay(hide_and_seek, TD3, TINY_TD3, n_iterations=1, br_timesteps=40, eval_episodes=3, save_dir=save_dir).learn()
     return save_dir
 
 
@@ -332,12 +320,8 @@ def test_the_shipped_configs_load_without_trust_and_as_they_are(path):
 
 
 @pytest.fixture
-def my_games(tmp_path, monkeypatch):
-    (tmp_path / "my_games.py").write_text(MY_GAMES)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.chdir(tmp_path)
-    yield tmp_path
-    sys.modules.pop("my_games", None)
+def my_games(module_folder):
+    return module_folder("my_games", MY_GAMES)
 
 
 def test_module_factory_needs_trust_code_and_may_walk_with_it(my_games):

@@ -312,6 +312,7 @@ def test_train_saves_a_loadable_model(trained_folder):
     assert saved["policy_improvement"] == "action_gradient"
 
 
+@pytest.mark.slow  # trained_folder's rl-zoo3 training: 12 s on 2 loaded cores
 def test_enjoy_runs_the_trained_model(trained_folder, capsys):
     pytest.importorskip("requests", reason="rl-zoo3's enjoy imports requests, which rl-zoo3 does not declare")
     assert (

@@ -1,13 +1,14 @@
 """``sb3-difffp fp`` and ``sb3-difffp sweep``: fictitious-play experiments from a config, one or many at a time."""
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import torch as th
 
-from sb3_difffp.cli.arguments import MAX_THREADS, MAX_VERBOSE, SEED, THREADS, VERBOSE, _add_trust_code
+from sb3_difffp.cli.arguments import MAX_THREADS, MAX_VERBOSE, SEED, THREADS, VERBOSE, _add_trust_code, bounded_int
 from sb3_difffp.cli.progress import Heartbeat
-from sb3_difffp.fictitious_play.meta_solvers import WEIGHTINGS
+from sb3_difffp.fictitious_play.settings import FPSettings
 from sb3_difffp.store.run_directory import RunDirectory
 
 
@@ -15,10 +16,9 @@ def _fp(args: argparse.Namespace) -> int:
     from sb3_difffp.experiments import DEFAULT_EXPERIMENT, DEFAULT_RULE, load_config, run_experiment
 
     config = load_config(args.config if args.config is not None else DEFAULT_EXPERIMENT, args.trust_code)
-    if args.update is not None:
-        config.update = args.update
-    if args.weighting is not None:
-        config.weighting = args.weighting
+    given = {name: getattr(args, name) for name, _, _ in FPSettings.options() if getattr(args, name) is not None}
+    if given:  # the options replace the config's values, checked again
+        config = dataclasses.replace(config, **given)
     name = Path(args.config).stem if args.config is not None else "default"
     out = Path(args.out) if args.out is not None else Path("runs") / name
     print(
@@ -26,7 +26,7 @@ def _fp(args: argparse.Namespace) -> int:
         f"{config.n_iterations} "
         f"iterations of {config.br_timesteps} steps, seeds {config.seeds} -> {out}"
     )
-    if args.config is None and args.weighting is None and args.update is None:
+    if args.config is None and not given:
         print(DEFAULT_RULE)
     th.set_num_threads(args.threads)
     # With --verbose 1 the run itself says every few seconds what it is doing (FictitiousPlay's heartbeat).
@@ -65,18 +65,17 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     fp.add_argument("config", nargs="?", default=None, help="the config (zoo_configs/fp/*.yml); none: a small default")
     fp.add_argument("--out", default=None, help="results folder (default: runs/<config name>)")
     fp.add_argument("--seeds", type=SEED, nargs="+", default=None, help="run only these of the config's seeds")
-    fp.add_argument(
-        "--update",
-        choices=["simultaneous", "alternating"],
-        default=None,
-        help="the best responses' order, in place of the config's update (default: the config's)",
-    )
-    fp.add_argument(
-        "--weighting",
-        choices=list(WEIGHTINGS),
-        default=None,
-        help="the averaging rule, in place of the config's weighting; nash: the meta-game's equilibrium (zero-sum games)",
-    )
+    for name, cli, doc in FPSettings.options():  # one option per scalar setting, in place of the config's value
+        flag = "--" + name.replace("_", "-")
+        if cli is bool:
+            fp.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=f"{doc} (default: the config's)")
+        elif isinstance(cli[0], int):
+            low, high = cli
+            fp.add_argument(
+                flag, type=bounded_int(low, high), default=None, help=f"{doc}, {low} to {high} (default: the config's)"
+            )
+        else:
+            fp.add_argument(flag, choices=list(cli), default=None, help=f"{doc} (default: the config's)")
     fp.add_argument("--threads", type=THREADS, default=1, help=f"torch CPU threads, 1 to {MAX_THREADS} (default: 1)")
     fp.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="hide the progress bar")
     fp.add_argument(

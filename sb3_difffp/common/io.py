@@ -1,6 +1,8 @@
 """
 Writes that a killed process cannot leave half done: every file of a run folder is written to a temporary name
-beside its destination, flushed to disk, then renamed onto it (a rename within a folder is atomic). And reads that a
+beside its destination, flushed to disk, then renamed onto it (a rename within a folder is atomic); and that stay where
+they were meant to go: a folder whose writes must stay inside another one (a run folder's ``staging/``, its pools) is
+reached through descriptors opened without following links (:func:`open_folders_with`). And reads that a
 hostile file cannot turn into a hang or a traceback: every file is read through :func:`read_bounded` (a regular file
 only, its size checked before a byte is read, the read stopped at the limit), every JSON and YAML document is bounded
 in size and depth by checks linear in its size, YAML aliases and repeated keys are refused, and an error is one line
@@ -8,13 +10,16 @@ naming the file that quotes at most :data:`QUOTE_LIMIT` characters of a value.
 """
 
 import contextlib
+import errno
 import gc
 import io
 import json
 import os
 import re
+import secrets
 import stat
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -66,13 +71,57 @@ def remove_temporaries(folder: str | Path, names: re.Pattern[str], dir_fd: int |
     return sorted(removed)
 
 
+FolderOpener = Callable[[Path, Path], contextlib.AbstractContextManager[int | None]]
+"""
+``opener(folder, target)``: a context manager of a descriptor of ``folder`` for writing ``target`` in it (the folder
+made if it is missing), or of None for a folder it does not guard (then the path is used as it is).
+"""
+_folder_opener: FolderOpener | None = None
+# What tempfile.mkstemp draws a temporary's random part from (and _TEMPORARY_NAME matches).
+_NAME_CHARACTERS = "abcdefghijklmnopqrstuvwxyz0123456789_"
+
+
+def open_folders_with(opener: FolderOpener | None) -> None:
+    """
+    Have :func:`write_atomically` and :func:`make_folders` reach every folder they write in through ``opener``
+    (:data:`FolderOpener`), or by its path again with None. :mod:`sb3_difffp.store.folder_guard`, which knows a run
+    folder's layout, sets it when it is imported: every write into a run's own folders then goes through folders opened
+    without following links, whoever makes it (the trainer, a best response's worker process).
+    """
+    global _folder_opener
+    _folder_opener = opener
+
+
+def _opened_folder(folder: Path, target: Path) -> contextlib.AbstractContextManager[int | None]:
+    return contextlib.nullcontext(None) if _folder_opener is None else _folder_opener(folder, target)
+
+
+def make_folders(folder: str | os.PathLike) -> None:
+    """
+    Make ``folder`` and the folders above it that are missing (``mkdir -p``); a folder that :func:`open_folders_with`
+    guards is made through the descriptor of the one above it, so a link put in place of one is refused, not followed.
+
+    :raises OSError: naming the folder (a read-only folder, a file in its place)
+    """
+    folder = Path(folder)
+    with _opened_folder(folder, folder) as fd:
+        if fd is None:
+            folder.mkdir(parents=True, exist_ok=True)
+
+
 def write_atomically(path: Path, data: bytes) -> None:
     """
-    Write ``data`` to a temporary file beside ``path``, flush it to disk, then rename it onto ``path``.
+    Write ``data`` to a temporary file beside ``path``, flush it to disk, then rename it onto ``path``; in a folder that
+    :func:`open_folders_with` guards, through that folder's descriptor (the temporary made without following a link, the
+    rename within the folder opened, so a link in place of ``path`` is replaced, never written through).
 
     :raises OSError: naming ``path`` (a read-only folder, a full disk, ...)
     """
     path = Path(path)
+    with _opened_folder(path.parent, path) as fd:
+        if fd is not None:
+            _write_in_folder(fd, path, data)
+            return
     try:
         fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TEMPORARY_SUFFIX)
     except OSError as error:
@@ -89,6 +138,52 @@ def write_atomically(path: Path, data: bytes) -> None:
         if isinstance(error, OSError):
             raise _naming(error, path) from error
         raise
+
+
+def _write_in_folder(fd: int, path: Path, data: bytes) -> None:
+    """
+    :func:`write_atomically` of ``path`` into the folder opened as ``fd``: the temporary is made there, without following
+    a link; the rename is by path (what a fault-injection test observes, as of every write), once the path is checked,
+    right before it, to lead to that same folder still.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):  # as mkstemp: another name for a name taken (by another writer's temporary)
+        # secrets, not random: a run seeds random, and its results must not depend on how many files it wrote.
+        temporary = f".{path.name}.{''.join(secrets.choice(_NAME_CHARACTERS) for _ in range(8))}{TEMPORARY_SUFFIX}"
+        try:
+            file_fd = os.open(temporary, flags, 0o600, dir_fd=fd)
+            break
+        except FileExistsError:
+            continue
+        except OSError as error:
+            raise _naming(error, path) from error
+    else:
+        raise FileExistsError(errno.EEXIST, "no free temporary name beside the file", str(path))
+    try:
+        with os.fdopen(file_fd, "wb") as file:
+            file.write(data)
+            file.flush()
+            os.fsync(file.fileno())
+        if not _leads_to(path.parent, fd):  # the folder was swapped (for a link) since it was opened
+            with _opened_folder(path.parent, path):  # the refusal that names the link, if a link is in the way
+                pass
+            raise OSError(errno.ESTALE, "its folder was replaced while it was written; nothing was renamed", str(path))
+        os.replace(path.parent / temporary, path)
+    except BaseException as error:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary, dir_fd=fd)
+        if isinstance(error, OSError):
+            raise _naming(error, path) from error
+        raise
+
+
+def _leads_to(folder: Path, fd: int) -> bool:
+    """Whether the path ``folder`` leads to the folder open as ``fd`` (the same file on the same device)."""
+    try:
+        here, there = os.stat(folder), os.fstat(fd)
+    except OSError:
+        return False
+    return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
 
 
 def _naming(error: OSError, path: Path) -> OSError:

@@ -7,10 +7,13 @@ Python's ``bool`` is an ``int``: ``n_iterations=True`` is a mistake, not 1.
 """
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+
+from sb3_difffp.common.io import quote
 
 MAX_ITERATIONS = 10_000
 """
@@ -31,6 +34,74 @@ MAX_BUFFER_SIZE = 10**8
 """The most transitions of a replay buffer (``buffer_size``): SB3 allocates them all when it builds the learner."""
 MAX_BATCH_SIZE = 2**20
 """The most transitions of one gradient step's batch (``batch_size``)."""
+
+
+BUILD_ERRORS = (TypeError, ValueError, AssertionError, KeyError, RuntimeError, MemoryError, OverflowError)
+"""What building a learner or a policy from a sender's arguments may raise, short of a bug: each becomes one line that
+names the arguments (a buffer of more memory than the machine has, a width past what an index holds)."""
+
+
+class SettingError(ValueError):
+    """A setting's value is refused: :attr:`name` (the setting) and :attr:`reason` (what is wrong, what is allowed)."""
+
+    def __init__(self, name: str, reason: str):
+        super().__init__(f"{name} {reason}")
+        self.name, self.reason = name, reason
+
+
+Check = Callable[[str, Any], Any]
+"""A setting's check: ``check(name, value)`` returns the value (an int for a numpy integer) or raises SettingError."""
+
+
+def integer_setting(low: int, high: int) -> Check:
+    """The check of an integer setting from ``low`` to ``high``."""
+
+    def check(name: str, value: Any) -> int:
+        if not is_int(value, low) or value > high:
+            raise SettingError(name, f"must be an integer >= {low} and <= {high}, got {quote(value)}.")
+        return int(value)
+
+    return check
+
+
+def steps_setting(optional: bool = False) -> Check:
+    """A number of environment steps, or a function of the iteration (called, and checked, where it is used)."""
+
+    def check(name: str, value: Any) -> Any:
+        if (optional and value is None) or callable(value):
+            return value
+        if not is_int(value, 1) or value > MAX_TIMESTEPS:
+            raise SettingError(
+                name, f"must be an integer >= 1 and <= {MAX_TIMESTEPS} or a function of the iteration, got {quote(value)}."
+            )
+        return int(value)
+
+    return check
+
+
+def choice_setting(choices: tuple[str, ...]) -> Check:
+    """The check of a setting that is one of ``choices``."""
+
+    def check(name: str, value: Any) -> str:
+        if not isinstance(value, str) or value not in choices:
+            raise SettingError(name, f"is {quote(value)}: choose one of {', '.join(choices)}.")
+        return value
+
+    return check
+
+
+def flag_setting(name: str, value: Any) -> bool:
+    """The check of a setting that is true or false (not 1 or "yes")."""
+    if not isinstance(value, bool):
+        raise SettingError(name, f"must be true or false, got {quote(value)}.")
+    return value
+
+
+def kwargs_setting(name: str, value: Any) -> dict[str, Any]:
+    """The check of a setting of keyword arguments: a dict, or None for none."""
+    if value is not None and not isinstance(value, dict):
+        raise SettingError(name, f"must be a dict of keyword arguments, got {quote(value)}.")
+    return dict(value or {})
 
 
 def is_number(value: Any) -> bool:

@@ -43,17 +43,8 @@ from typing import Any
 from pettingzoo import ParallelEnv
 
 from sb3_difffp.algorithms import ALGORITHMS, import_trusted, refusal
-from sb3_difffp.common.argument_checks import MAX_LEARNING_RATE
 from sb3_difffp.common.io import DamagedFileError, one_line, quote
-from sb3_difffp.common.validation import (
-    MAX_BATCH_SIZE,
-    MAX_ENVS,
-    MAX_EPISODES,
-    MAX_ITERATIONS,
-    MAX_TIMESTEPS,
-    is_int,
-    is_number,
-)
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.common.yaml_files import read_yaml
 from sb3_difffp.envs.games import GAME_ENTRY_POINTS, GAMES, game_named_by, registered_factory
 
@@ -61,55 +52,29 @@ from sb3_difffp.envs.games import GAME_ENTRY_POINTS, GAMES, game_named_by, regis
 from sb3_difffp.experiments.hyperparams import ConfigError, preprocess_hyperparams, resolve_algo
 from sb3_difffp.experiments.hyperparams import parse_policy_kwargs as parse_policy_kwargs
 from sb3_difffp.experiments.hyperparams import zoo_hyperparams as zoo_hyperparams
-from sb3_difffp.fictitious_play.distillation import AVERAGES, DISTILLED_POLICIES
-from sb3_difffp.fictitious_play.meta_solvers import EVALUATIONS, UPDATES, WEIGHTINGS
-from sb3_difffp.fictitious_play.settings import SETTINGS_ADDED_LATER
-from sb3_difffp.fictitious_play.wrapper import OPPONENT_SAMPLINGS
+from sb3_difffp.fictitious_play.settings import FPSettings, SettingError
 
 ALGOS = tuple(ALGORITHMS)
 """The learners' short names (:data:`sb3_difffp.algorithms.ALGORITHMS`)."""
 REQUIRED_KEYS = ("game", "algo", "n_iterations", "br_timesteps")
-OPTIONAL_KEYS = {
-    "env_kwargs": {},
-    "hyperparams": {},
-    "weighting": "fictitious",
-    "update": "simultaneous",
-    "eval_episodes": 50,
-    "n_envs": 1,
-    "warm_start": False,
-    "keep_replay_buffer": False,
-    "deterministic_members": False,
-    **SETTINGS_ADDED_LATER,  # opponent_sampling ... distill_kwargs: FictitiousPlay's defaults, which old runs had
-    "seeds": [0],
-    "policy": "MlpPolicy",
-}
+OPTIONAL_KEYS = ("env_kwargs", "hyperparams", *(name for name in FPSettings.names(config=True) if name not in REQUIRED_KEYS))
+OPTIONAL_KEYS += ("seeds",)
+"""A config's other keys: the game's and learners' arguments, every setting a config holds, and the seeds."""
 
 
-@dataclass
-class ExperimentConfig:
-    """A validated fictitious-play config (see the module docstring for the keys)."""
+@dataclass(frozen=True, kw_only=True)
+class ExperimentConfig(FPSettings):
+    """
+    A validated fictitious-play config (see the module docstring for the keys): the run's settings
+    (:class:`~sb3_difffp.fictitious_play.settings.FPSettings`, checked as they are made) with the game, the learners
+    and the seeds.
+    """
 
     game: str
     algo: str | dict[str, str]
-    n_iterations: int
-    br_timesteps: int
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     hyperparams: dict[str, Any] = field(default_factory=dict)
-    weighting: str = "fictitious"
-    update: str = "simultaneous"
-    eval_episodes: int = 50
-    n_envs: int = 1
-    warm_start: bool = False
-    keep_replay_buffer: bool = False
-    deterministic_members: bool = False
-    opponent_sampling: str = "episode"
-    random_prefill: int = 0
-    evaluation: str = "payoffs"
-    average: str = "mixture"
-    opponent: str = "mixture"
-    distill_kwargs: dict[str, Any] | None = None
     seeds: list[int] = field(default_factory=lambda: [0])
-    policy: str = "MlpPolicy"
     source: str = "<dict>"
     trust_code: bool = field(default=False, compare=False)
 
@@ -117,10 +82,13 @@ class ExperimentConfig:
         """A picklable factory of the game with its env_kwargs, any of them replaced by ``overrides``."""
         return functools.partial(game_factory(self.game, self.trust_code), **{**self.env_kwargs, **overrides})
 
+    def settings(self) -> FPSettings:
+        """The run's settings alone."""
+        return FPSettings.of(self)
+
     def as_dict(self) -> dict[str, Any]:
         """The config as its YAML file holds it."""
-        keys = (*REQUIRED_KEYS, *OPTIONAL_KEYS)
-        return {key: copy.deepcopy(getattr(self, key)) for key in keys}
+        return {key: copy.deepcopy(getattr(self, key)) for key in (*REQUIRED_KEYS, *OPTIONAL_KEYS)}
 
 
 def game_factory(name: Any, trust_code: bool = False) -> Callable[..., ParallelEnv]:
@@ -216,8 +184,10 @@ def load_config(
     missing = [key for key in REQUIRED_KEYS if key not in data]
     if missing:
         raise ConfigError(f"{where}: missing key(s) {missing} (required: {list(REQUIRED_KEYS)}).")
-    values = {key: data.get(key, copy.deepcopy(default)) for key, default in OPTIONAL_KEYS.items()}
-    values.update({key: data[key] for key in REQUIRED_KEYS})
+    values = {key: data[key] for key in (*REQUIRED_KEYS, *OPTIONAL_KEYS) if key in data}
+    values.setdefault("env_kwargs", {})
+    values.setdefault("hyperparams", {})
+    values.setdefault("seeds", [0])
 
     if isinstance(values["game"], str):  # a shipped game's own factory, as a run made from Python records it
         values["game"] = game_named_by(values["game"]) or values["game"]
@@ -227,48 +197,10 @@ def load_config(
         raise ConfigError(f"{where}: {error}") from error
     if not isinstance(values["env_kwargs"], dict):
         raise fail("env_kwargs", f"must be a mapping of the game's keyword arguments, got {values['env_kwargs']!r}.")
-    for key in ("n_iterations", "br_timesteps", "eval_episodes", "n_envs"):
-        if not is_int(values[key]) or values[key] < 1:
-            raise fail(key, f"must be an integer >= 1, got {values[key]!r}.")
-    # Far beyond any run: a typo of many digits would run for years, or fail as an allocation of terabytes.
-    for key, limit in (("n_iterations", MAX_ITERATIONS), ("br_timesteps", MAX_TIMESTEPS), ("eval_episodes", MAX_EPISODES)):
-        if values[key] > limit:
-            raise fail(key, f"must be <= {limit}, got {quote(values[key])}.")
-    if values["n_envs"] > MAX_ENVS:
-        raise fail("n_envs", f"must be <= {MAX_ENVS} (copies of the game stepped at once), got {quote(values['n_envs'])}.")
-    if values["evaluation"] not in EVALUATIONS:
-        raise fail("evaluation", f"is {values['evaluation']!r}: choose one of {', '.join(EVALUATIONS)}.")
-    if not is_int(values["random_prefill"], 0) or values["random_prefill"] > MAX_TIMESTEPS:
-        raise fail(
-            "random_prefill",
-            f"must be an integer >= 0 and <= {MAX_TIMESTEPS} (environment steps), got {quote(values['random_prefill'])}.",
-        )
-    for key in ("warm_start", "keep_replay_buffer", "deterministic_members"):
-        if not isinstance(values[key], bool):
-            raise fail(key, f"must be true or false, got {values[key]!r}.")
-    if values["weighting"] not in WEIGHTINGS:
-        raise fail("weighting", f"is {values['weighting']!r}: choose one of {', '.join(WEIGHTINGS)}.")
-    if values["update"] not in UPDATES:
-        raise fail("update", f"is {values['update']!r}: choose one of {', '.join(UPDATES)}.")
-    if values["opponent_sampling"] not in OPPONENT_SAMPLINGS:
-        raise fail("opponent_sampling", f"is {values['opponent_sampling']!r}: choose one of {', '.join(OPPONENT_SAMPLINGS)}.")
-    for key in ("average", "opponent"):
-        if values[key] not in AVERAGES:
-            raise fail(key, f"is {values[key]!r}: choose one of {', '.join(AVERAGES)}.")
-    if values["distill_kwargs"] is not None and not isinstance(values["distill_kwargs"], dict):
-        raise fail(
-            "distill_kwargs", f"must be a mapping (episodes, gradient_steps, ...) or null, got {values['distill_kwargs']!r}."
-        )
-    # The fit's budget and batch, bounded as the run's are (the other checks of distill_kwargs are FictitiousPlay's).
-    distill = values["distill_kwargs"] or {}
-    if not isinstance(distill.get("policy", ""), str):  # a list or a mapping is no name to look up
-        choices = ", ".join(map(repr, DISTILLED_POLICIES))
-        raise fail("distill_kwargs", f"policy must be one of {choices}, got {quote(distill['policy'])}.")
-    limits = {"episodes": MAX_EPISODES, "gradient_steps": MAX_TIMESTEPS, "batch_size": MAX_BATCH_SIZE}
-    limits["learning_rate"] = MAX_LEARNING_RATE  # beyond it the fit's Adam steps overflow float32
-    for key, limit in limits.items():
-        if is_number(distill.get(key)) and distill[key] > limit:
-            raise fail("distill_kwargs", f"{key} must be <= {limit}, got {quote(distill[key])}.")
+    try:  # every setting's own check (FPSettings)
+        FPSettings.of({key: value for key, value in values.items() if key in FPSettings.names(config=True)})
+    except SettingError as error:
+        raise fail(error.name, error.reason) from error
     seeds = values["seeds"]
     if is_int(seeds):
         seeds = [seeds]

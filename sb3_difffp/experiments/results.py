@@ -15,7 +15,7 @@ from sb3_difffp.experiments.plots import (
 from sb3_difffp.experiments.runs import Run, game_variant, load_run, rows_csv
 from sb3_difffp.experiments.scoring import mean_and_standard_error, score_runs, scores_markdown
 from sb3_difffp.experiments.tournament import tournament, tournament_csv, tournament_markdown
-from sb3_difffp.store.run_directory import HISTORY_FILE
+from sb3_difffp.store.layout import HISTORY_FILE
 
 __all__ = [
     "HISTORY_FILE",

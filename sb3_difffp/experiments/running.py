@@ -16,9 +16,10 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_difffp.common.io import write_atomically
 from sb3_difffp.experiments.config import ExperimentConfig, load_config
 from sb3_difffp.experiments.hyperparams import ActionNoiseSpec, ConfigError, preprocess_hyperparams, resolve_algo
-from sb3_difffp.fictitious_play.settings import LearnerArgumentError
+from sb3_difffp.fictitious_play.preflight import LearnerArgumentError
+from sb3_difffp.fictitious_play.settings import FPSettings
 from sb3_difffp.fictitious_play.sharing import policy_spaces
-from sb3_difffp.store.run_directory import ExperimentDirectory
+from sb3_difffp.store.experiment_directory import ExperimentDirectory
 
 
 def learner_kwargs(config: ExperimentConfig) -> tuple[dict[str, type[BaseAlgorithm]] | type[BaseAlgorithm], dict[str, Any]]:
@@ -54,6 +55,8 @@ def run_experiment(
     for a larger ``n_iterations`` (the run goes on) or more seeds.
 
     :return: the seed folders
+    :raises ForeignFolderError: for an ``out`` that is neither new, nor empty, nor an experiment's folder
+        (:meth:`~sb3_difffp.store.run_directory.ExperimentDirectory.refuse_foreign`), before anything is written there
     """
     if not isinstance(config, ExperimentConfig):
         config = load_config(config)
@@ -63,7 +66,8 @@ def run_experiment(
     current = config.as_dict()
     chosen = config.seeds if seeds is None else seeds
     # Every check first, the learners built once on the game's spaces, writing nothing: a refused config leaves
-    # nothing behind, and a corrected one starts where it would have.
+    # nothing behind, and a corrected one starts where it would have. Someone's own folder is refused first.
+    experiment.refuse_foreign()
     check_stored_config(experiment, config, current)
     fictitious_play(config, experiment.run(chosen[0]).path, chosen[0], _init_run_folder=False)
     with experiment.config_lock():  # compared and written by one start at a time
@@ -104,24 +108,9 @@ def fictitious_play(config: ExperimentConfig, save_dir: str | os.PathLike, seed:
             config.env_fn(),
             algos,
             algo_kwargs,
-            n_iterations=config.n_iterations,
-            br_timesteps=config.br_timesteps,
-            weighting=config.weighting,
-            update=config.update,
             save_dir=save_dir,
             seed=seed,
-            eval_episodes=config.eval_episodes,
-            n_envs=config.n_envs,
-            warm_start=config.warm_start,
-            keep_replay_buffer=config.keep_replay_buffer,
-            deterministic_members=config.deterministic_members,
-            opponent_sampling=config.opponent_sampling,
-            random_prefill=config.random_prefill,
-            evaluation=config.evaluation,
-            average=config.average,
-            opponent=config.opponent,
-            distill_kwargs=copy.deepcopy(config.distill_kwargs),
-            policy=config.policy,
+            **{name: copy.deepcopy(getattr(config, name)) for name in FPSettings.names()},
             **kwargs,
         )
     except LearnerArgumentError as error:  # said of the config's hyperparams, where the user fixes them

@@ -20,7 +20,9 @@ from sb3_difffp.fictitious_play.distillation import AVERAGES, DistilledAverage
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.store.distilled import distilled_record_path, load_distilled
-from sb3_difffp.store.run_directory import CONFIG_FILE, ExperimentDirectory, RunDirectory
+from sb3_difffp.store.experiment_directory import ExperimentDirectory
+from sb3_difffp.store.layout import CONFIG_FILE
+from sb3_difffp.store.run_directory import RunDirectory
 
 
 @dataclass

@@ -43,11 +43,7 @@ def expand_sweep(source: str | os.PathLike | dict[str, Any], trust_code: bool = 
             parts = [str(game)] * isinstance(axes["game"], list) + [str(algo)] * isinstance(axes["algo"], list)
             name = "_".join(parts) or str(game)
             entry = dict(data, game=game, algo=algo)
-            try:
-                configs[name] = load_config(entry, trust_code)
-            except ConfigError as error:
-                raise ConfigError(f"{where} ({name}): {str(error).removeprefix('<dict>: ')}") from error
-            configs[name].source = f"{where} ({name})"
+            configs[name] = load_config(entry, trust_code, where=f"{where} ({name})")
     return configs
 
 

@@ -11,6 +11,7 @@ from sb3_difffp.fictitious_play.meta_solvers import WEIGHTING_RULES, WEIGHTINGS,
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.settings import FPSettings, SettingError
 from sb3_difffp.fictitious_play.sharing import SharedPolicyVecEnv
 from sb3_difffp.fictitious_play.trainer import FictitiousPlay
 from sb3_difffp.fictitious_play.wrapper import FPOpponentVecEnv, FPOpponentWrapper
@@ -23,10 +24,12 @@ __all__ = [
     "Exploitability",
     "FPOpponentVecEnv",
     "FPOpponentWrapper",
+    "FPSettings",
     "FictitiousPlay",
     "MixturePolicy",
     "PayoffTable",
     "PlayerImprovement",
+    "SettingError",
     "SharedPolicyVecEnv",
     "expected_return",
     "fp_weights",

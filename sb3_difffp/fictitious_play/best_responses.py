@@ -10,7 +10,6 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.fictitious_play.distillation import distilled_reference
 from sb3_difffp.fictitious_play.executors import BestResponseJob, run_jobs, staged_learner_state
-from sb3_difffp.fictitious_play.meta_solvers import uses_payoffs
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.seeding import best_response_seed
 from sb3_difffp.store.inert import CheckpointIntegrityError
@@ -139,11 +138,11 @@ def record_payoffs(fp: "FictitiousPlay", k: int, best_responses: dict[str, BaseA
 
 def needs_payoffs(fp: "FictitiousPlay") -> bool:
     """Whether the run plays its payoff table: for the Nash meta-solver's weights, or to score by it (Eq. 3)."""
-    return uses_payoffs(fp.weighting) or fp.evaluation == "payoffs"
+    return fp.meta_solver.uses_payoffs or fp.evaluation == "payoffs"
 
 
 def write_weights(fp: "FictitiousPlay") -> None:
     """A ``"nash"`` pool's weights change as the other pool grows: its manifest shows them as they are now."""
-    if uses_payoffs(fp.weighting):
+    if fp.meta_solver.uses_payoffs:
         for pool in fp.pools.values():
             pool.write_weights()

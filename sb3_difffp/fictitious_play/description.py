@@ -15,6 +15,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from sb3_difffp.common.imports import class_path, import_object
+from sb3_difffp.fictitious_play.settings import UNRECORDED_KWARGS, FPSettings
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay
@@ -23,8 +24,6 @@ CONFIG_KEY = "config"
 """The key of ``run.json`` that holds the run as a config."""
 UNAVAILABLE_KEY = "config_unavailable"
 """The key of ``run.json`` that says why the run has no config, and what to do."""
-# Learner arguments that change nothing the run's results depend on (the fingerprint leaves them out too).
-UNRECORDED_KWARGS = ("verbose", "tensorboard_log")
 
 
 class NotDescribable(ValueError):
@@ -46,21 +45,26 @@ def run_config(fp: "FictitiousPlay") -> dict[str, Any]:
     :raises NotDescribable: naming the first setting a config cannot hold
     """
     game, env_kwargs = describe_factory(fp.env_fn)
-    for name, value in (("br_timesteps", fp.br_timesteps), ("weighting", fp.weighting), ("policy", fp.policy)):
-        if callable(value) and not isinstance(value, str):
-            raise NotDescribable(f"{name} is a Python object ({value!r}), which a config cannot name: give a {_kind(name)}.")
-    if fp.reference_learner is not None:
+    settings = fp.settings
+    if settings.reference_learner is not None:
         raise NotDescribable(
             "reference_learner is set, and a config has no key for it: score the run with `sb3-difffp exploitability` "
             "or FictitiousPlay.score() instead."
         )
-    # Both are in the fingerprint, so a config without them would not open the run, though alone they score nothing.
-    for name, value in (("reference_kwargs", fp.reference_kwargs or None), ("reference_timesteps", fp.reference_timesteps)):
-        if value is not None:
+    # In the fingerprint, so a config without them would not open the run, though alone they score nothing.
+    for name in FPSettings.names(config=False):
+        if name != "reference_learner" and getattr(settings, name) != getattr(FPSettings(), name):
             raise NotDescribable(
                 f"{name} is set without a reference_learner, where it changes nothing, and a config has no key for it: "
                 "leave it out."
             )
+    described = {}
+    for name in FPSettings.names(config=True):
+        value = getattr(settings, name)
+        if callable(value):  # a function of the iteration, a rule's function, a policy class
+            raise NotDescribable(f"{name} is a Python object ({value!r}), which a config cannot name: give a {_kind(name)}.")
+        # distill_kwargs with every default filled in, as the fingerprint holds it: the config gives the same fit back.
+        described[name] = plain(value, name)
     algos = {agent: class_path(cls) for agent, cls in fp.algos.items()}
     hyperparams = {
         agent: plain({key: kwargs[key] for key in kwargs if key not in UNRECORDED_KWARGS}, f"algo_kwargs of {agent!r}")
@@ -69,27 +73,11 @@ def run_config(fp: "FictitiousPlay") -> dict[str, Any]:
     first, second = fp.agents
     return {
         "game": game,
-        "algo": algos[first] if algos[first] == algos[second] else algos,
-        "n_iterations": fp.n_iterations,
-        "br_timesteps": int(fp.br_timesteps),
         "env_kwargs": env_kwargs,
+        "algo": algos[first] if algos[first] == algos[second] else algos,
         "hyperparams": hyperparams[first] if hyperparams[first] == hyperparams[second] else hyperparams,
-        "weighting": fp.weighting,
-        "update": fp.update,
-        "eval_episodes": fp.eval_episodes,
-        "n_envs": fp.n_envs,
-        "warm_start": bool(fp.warm_start),
-        "keep_replay_buffer": bool(fp.keep_replay_buffer),
-        "deterministic_members": fp.deterministic_members,
-        "opponent_sampling": fp.opponent_sampling,
-        "random_prefill": fp.random_prefill,
-        "evaluation": fp.evaluation,
-        "average": fp.average,
-        "opponent": fp.opponent,
-        # With every default filled in, as the fingerprint holds it: the config gives the same fit back.
-        "distill_kwargs": plain(fp.distill_kwargs, "distill_kwargs"),
+        **described,
         "seeds": [fp.seed],
-        "policy": fp.policy,
     }
 
 

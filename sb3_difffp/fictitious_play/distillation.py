@@ -23,7 +23,6 @@ weights; a fresh optimizer), its budget is ``distill_kwargs``, and its seed its 
 (:func:`~sb3_difffp.fictitious_play.seeding.distillation_seed`).
 """
 
-import difflib
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,14 +36,13 @@ from stable_baselines3.common.policies import BasePolicy
 from sb3_difffp.common.gaussian import SquashedGaussianPolicy
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.predict import Observation, check_seed, global_rngs_preserved, seeded_predict
-from sb3_difffp.common.validation import is_int, is_number
 from sb3_difffp.diffusion.ddpm import x0_variances
 from sb3_difffp.diffusion.policies import DiffusionPolicy
 from sb3_difffp.fictitious_play.evaluation import play_games
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.seeding import distillation_seed, draw_seed
 from sb3_difffp.store.distilled import load_distilled, read_distilled_record, save_distilled
-from sb3_difffp.store.policy_files import PolicyArguments, StoredPolicy, encode_value
+from sb3_difffp.store.policy_files import PolicyArguments, StoredPolicy
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay
@@ -92,68 +90,6 @@ POLICY_DEFAULTS: dict[str, dict[str, Any]] = {
     "gaussian": {"net_arch": [256, 256]},
 }
 _EPISODES_PER_CALL = 100  # games played side by side in one call: memory stays bounded whatever the budget
-
-
-def check_distillation(
-    average: Any,
-    opponent: Any,
-    distill_kwargs: Any,
-    observation_spaces: dict[str, spaces.Space],
-    action_spaces: dict[str, spaces.Space],
-) -> dict[str, Any] | None:
-    """
-    Refuse a bad ``average``, ``opponent`` or ``distill_kwargs`` of :class:`~sb3_difffp.fictitious_play.FictitiousPlay`
-    (an unknown key named with the closest one), and build each player's policy once on its spaces, so that a bad
-    ``policy_kwargs`` fails now, before anything is written.
-
-    :return: ``distill_kwargs`` with every default filled in (the fingerprint's form), None for ``average="mixture"``
-    """
-    for name, value, allowed in (("average", average, AVERAGES), ("opponent", opponent, OPPONENTS)):
-        if value not in allowed:
-            raise ValueError(f"Unknown {name} {value!r}: choose one of {', '.join(map(repr, allowed))}.")
-    if average == "mixture":
-        for name, value in (("opponent", opponent != "mixture"), ("distill_kwargs", distill_kwargs is not None)):
-            if value:
-                raise ValueError(f"{name} is set but average='mixture' distils nothing: give average='distilled' too.")
-        return None
-    given = {} if distill_kwargs is None else distill_kwargs
-    if not isinstance(given, dict):
-        raise ValueError(f"distill_kwargs must be a dict (keys {', '.join(DISTILL_DEFAULTS)}), got {given!r}.")
-    for key in given:
-        if key not in DISTILL_DEFAULTS:
-            close = difflib.get_close_matches(str(key), list(DISTILL_DEFAULTS), n=1)
-            hint = f"did you mean {close[0]!r}?" if close else f"the keys are {', '.join(DISTILL_DEFAULTS)}."
-            raise ValueError(f"Unknown distill_kwargs key {key!r}: {hint}")
-    settings = {**DISTILL_DEFAULTS, **given}
-    if settings["policy"] not in DISTILLED_POLICIES:
-        choices = ", ".join(map(repr, DISTILLED_POLICIES))
-        raise ValueError(f"Unknown distill_kwargs policy {settings['policy']!r}: choose one of {choices}.")
-    for key in ("episodes", "gradient_steps", "batch_size"):
-        if not is_int(settings[key], 1):
-            raise ValueError(f"distill_kwargs {key} must be an integer >= 1, got {settings[key]!r}.")
-        settings[key] = int(settings[key])
-    rate = settings["learning_rate"]
-    if not (is_number(rate) and 0 < rate < float("inf")):
-        raise ValueError(f"distill_kwargs learning_rate must be a number > 0, got {rate!r}.")
-    tau = settings["tau"]
-    if not (is_number(tau) and 0 < tau <= 1):
-        raise ValueError(f"distill_kwargs tau must be a number in (0, 1] (1: the last step's weights), got {tau!r}.")
-    settings["tau"] = float(tau)
-    if not isinstance(settings["policy_kwargs"], dict):
-        raise ValueError(f"distill_kwargs policy_kwargs must be a dict, got {settings['policy_kwargs']!r}.")
-    settings["learning_rate"] = float(rate)
-    settings["policy_kwargs"] = dict(settings["policy_kwargs"])
-    encode_value(policy_kwargs(settings), "distill_kwargs policy_kwargs")  # a policy file must be able to hold them
-    for agent, space in observation_spaces.items():
-        try:
-            new_policy(settings, space, action_spaces[agent], seed=0)
-        except (TypeError, ValueError, AssertionError, KeyError, RuntimeError) as error:
-            reason = " ".join(str(error).split()) or type(error).__name__
-            kind = settings["policy"]
-            raise ValueError(
-                f"distill_kwargs policy_kwargs are refused by the {kind} policy of {agent!r}: {reason}."
-            ) from None
-    return settings
 
 
 def policy_kwargs(settings: dict[str, Any]) -> dict[str, Any]:

@@ -184,11 +184,15 @@ class MetaSolver(Protocol):
 
     ``label`` is what a pool's manifest records of the rule (a name, or ``{"callable": "module:QualName"}``);
     ``uses_payoffs`` says whether the weights are solved from the run's payoff table (so its pairs must be played
-    before the weights are asked for, and a pool's weights change as the other pool grows).
+    before the weights are asked for, and a pool's weights change as the other pool grows); ``named``, whether the
+    label names the rule in every process (not for a callable object without a name); ``weighting``, the rule as
+    given.
     """
 
     label: str | dict[str, str]
     uses_payoffs: bool
+    named: bool
+    weighting: "str | MixingRate"
 
     def weights(self, agent: str, n_best_responses: int) -> np.ndarray: ...
 
@@ -206,6 +210,8 @@ class MixingRateSolver:
         resolve_weighting(weighting)  # refuses an unknown name or a non-callable now
         self.weighting = weighting
         self.label: str | dict[str, str] = weighting if isinstance(weighting, str) else {"callable": rule_path(weighting)}
+        # A callable object without a name is recorded by its repr, which another process does not reproduce.
+        self.named = isinstance(weighting, str) or hasattr(weighting, "__qualname__")
 
     def weights(self, agent: str, n_best_responses: int) -> np.ndarray:
         return fp_weights(self.weighting, n_best_responses)
@@ -226,30 +232,36 @@ class NashSolver:
     uses_payoffs = True
     label = "nash"
     weighting = "nash"
+    named = True
 
-    def __init__(self, payoffs: "PayoffTable"):
+    def __init__(self, payoffs: "PayoffTable | None" = None):
         self.payoffs = payoffs
 
     def weights(self, agent: str, n_best_responses: int) -> np.ndarray:
+        if self.payoffs is None:
+            raise ValueError("weighting='nash' solves its weights from the run's payoff table: pass payoffs=PayoffTable(...).")
         return self.payoffs.nash_weights(agent, n_best_responses)
 
     def __repr__(self) -> str:
         return f"NashSolver({str(self.payoffs.path)!r})"
 
 
-def meta_solver(weighting: str | MixingRate, payoffs: "PayoffTable | None" = None) -> MetaSolver:
+def meta_solver(weighting: "str | MixingRate | MetaSolver", payoffs: "PayoffTable | None" = None) -> MetaSolver:
     """
-    The meta-solver of a ``weighting=`` argument: the one place its names are read.
+    The meta-solver of a ``weighting=`` argument, resolved once (a run holds it, and its parts ask it, not the name):
+    the one place its names are read.
 
-    :param weighting: a name of :data:`WEIGHTINGS` or a callable ``alpha(k)``
-    :param payoffs: the run's payoff table, which ``"nash"`` solves its weights from
-    :raises ValueError: for an unknown name (listing the known ones), or ``"nash"`` without a payoff table
+    :param weighting: a name of :data:`WEIGHTINGS`, a callable ``alpha(k)``, or a meta-solver (returned as it is, or
+        a ``"nash"`` one bound to ``payoffs``)
+    :param payoffs: the run's payoff table, which ``"nash"`` solves its weights from (may be given later:
+        :meth:`NashSolver.weights` needs it)
+    :raises ValueError: for an unknown name, listing the known ones
     """
+    if isinstance(weighting, (MixingRateSolver, NashSolver)):
+        return NashSolver(payoffs) if weighting.uses_payoffs and payoffs is not None else weighting
     if uses_payoffs(weighting):
-        if payoffs is None:
-            raise ValueError(f"weighting={weighting!r} needs the run's payoff table: pass payoffs=PayoffTable(...).")
         return NashSolver(payoffs)
-    return MixingRateSolver(weighting)
+    return MixingRateSolver(weighting)  # type: ignore[arg-type]
 
 
 def rule_path(weighting: Any) -> str:

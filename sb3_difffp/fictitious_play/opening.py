@@ -6,11 +6,11 @@ and the payoff table made or reopened, and what a killed run left tidied (docs/d
 from typing import TYPE_CHECKING, Any
 
 from sb3_difffp.fictitious_play.best_responses import finish_keeping_learner_states
-from sb3_difffp.fictitious_play.description import CONFIG_KEY, UNAVAILABLE_KEY, describe_run
-from sb3_difffp.fictitious_play.meta_solvers import meta_solver, uses_payoffs
+from sb3_difffp.fictitious_play.description import describe_run
+from sb3_difffp.fictitious_play.meta_solvers import MetaSolver
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.settings import SETTINGS_ADDED_LATER, run_settings
+from sb3_difffp.fictitious_play.settings import run_settings
 from sb3_difffp.store.checks import check_missing_pool, check_progress, check_settings
 
 if TYPE_CHECKING:
@@ -27,15 +27,11 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
     :raises ValueError: for other settings, naming each one, or files that disagree, naming the file
     """
     fp.run_dir.create()
-    settings = run_settings(fp)
+    settings = run_settings(fp.agents, fp.seed, fp.algos, fp.settings, fp.algo_kwargs)
     stored = fp.run_dir.read_run()
     history = fp.run_dir.read_history()
     if stored is not None:
-        if isinstance(stored.get("fingerprint"), dict):  # a run made before a setting existed was made at its default
-            stored["fingerprint"] = {**SETTINGS_ADDED_LATER, **stored["fingerprint"]}
         check_settings(fp.run_dir, stored, settings)
-        if CONFIG_KEY not in stored and UNAVAILABLE_KEY not in stored:  # a folder written before runs described themselves
-            fp.run_dir.write_run({**fp.run_dir.read_run(), **describe_run(fp)})  # type: ignore[dict-item]
     fp.payoffs = PayoffTable.open(fp.run_dir.payoffs_file, fp.agents, fp.eval_episodes, fp.seed, fp.deterministic_members)
     existing = {agent: _load_pool(fp, agent) for agent in fp.agents if fp.run_dir.has_pool(agent)}
     if stored is None:
@@ -52,7 +48,7 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
         if agent not in existing:
             check_missing_pool(fp.run_dir, agent, history, existing)
     pools = {agent: existing[agent] if agent in existing else _new_pool(fp, agent) for agent in fp.agents}
-    check_progress(fp.run_dir, fp.agents, _rule_label(fp), pools, history, fp.update)
+    check_progress(fp.run_dir, fp.agents, _rule_label(fp.meta_solver), pools, history, fp.update)
     changed = False
     for agent, pool in pools.items():
         fp.payoffs.check_pool(agent, pool.member_ids())
@@ -63,7 +59,7 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
             changed |= fp.payoffs.register(agent, position, identity)
     if changed:
         fp.payoffs.save()
-    if uses_payoffs(fp.weighting):  # the pools' weights need their pairs: a lost table is played again
+    if fp.meta_solver.uses_payoffs:  # the pools' weights need their pairs: a lost table is played again
         fp.payoffs.play(fp.env_fn, lambda agent, position: pools[agent].policy(position))
     if fp.warm_start and history:  # a run killed after its last history record, before it kept the learner states
         finish_keeping_learner_states(fp, pools, len(history) - 1)
@@ -73,17 +69,15 @@ def open_run(fp: "FictitiousPlay") -> tuple[dict[str, CheckpointPool], list[dict
     return pools, history
 
 
-def _rule_label(fp: "FictitiousPlay") -> str | dict[str, str] | None:
+def _rule_label(solver: MetaSolver) -> str | dict[str, str] | None:
     """The rule as the pools' manifests record it (None for a callable object without a name: not compared)."""
-    if isinstance(fp.weighting, str) or hasattr(fp.weighting, "__qualname__"):
-        return meta_solver(fp.weighting, fp.payoffs).label
-    return None
+    return solver.label if solver.named else None
 
 
 def _load_pool(fp: "FictitiousPlay", agent: str) -> CheckpointPool:
     # The run's rule, for a callable the manifest cannot name: the weights are checked against it.
-    weighting = None if isinstance(fp.weighting, str) else fp.weighting
-    payoffs = fp.payoffs if uses_payoffs(fp.weighting) else None
+    weighting = fp.weighting if isinstance(fp.meta_solver.label, dict) else None
+    payoffs = fp.payoffs if fp.meta_solver.uses_payoffs else None
     return CheckpointPool.load(fp.run_dir.pool(agent), weighting=weighting, trust_classes=fp._trust_classes, payoffs=payoffs)
 
 
@@ -93,9 +87,9 @@ def _new_pool(fp: "FictitiousPlay", agent: str) -> CheckpointPool:
         fp.run_dir.pool(agent),
         agent,
         fp.action_spaces[agent],
-        weighting=fp.weighting,
+        weighting=fp.meta_solver,
         seed=fp.seed,
         observation_space=fp.observation_spaces[agent],
         trust_classes=fp._trust_classes,
-        payoffs=fp.payoffs if uses_payoffs(fp.weighting) else None,
+        payoffs=fp.payoffs if fp.meta_solver.uses_payoffs else None,
     )

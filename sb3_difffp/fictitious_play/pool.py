@@ -67,8 +67,10 @@ class CheckpointPool(StoredPool):
         payoffs: PayoffTable | None = None,
     ):
         solver = meta_solver(weighting, payoffs)  # refuses an unknown rule before anything is made
+        if solver.uses_payoffs and payoffs is None:
+            raise ValueError("weighting='nash' needs the run's payoff table: pass payoffs=PayoffTable(...).")
         super().__init__(directory, agent, action_space, solver.label, seed, observation_space, trust_classes)
-        self.weighting: str | MixingRate | None = weighting
+        self.weighting: str | MixingRate | None = solver.weighting
         self.solver: MetaSolver | None = solver
         if solver.uses_payoffs and self.payoffs.register(agent, 0, uniform_id(seed)):
             self.payoffs.save()

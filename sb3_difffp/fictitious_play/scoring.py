@@ -19,7 +19,7 @@ from sb3_difffp.fictitious_play.exploitability import (
     negative_note,
     table_exploitability,
 )
-from sb3_difffp.fictitious_play.settings import check_score_arguments
+from sb3_difffp.fictitious_play.preflight import check_score_arguments
 
 if TYPE_CHECKING:
     from sb3_difffp.fictitious_play.trainer import FictitiousPlay

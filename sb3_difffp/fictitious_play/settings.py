@@ -1,304 +1,372 @@
 """
-The settings of a fictitious-play run: their checks, made before anything is written, and what ``run.json`` records
-of them (the run's identity and the fingerprint of every setting that decides its results).
+The settings of fictitious play, declared once: :class:`FPSettings` holds each with its default, its check and its
+doc. Everything else is derived from its fields: the keyword arguments of
+:class:`~sb3_difffp.fictitious_play.FictitiousPlay` build it, a config's keys are its fields that a config holds
+(:mod:`sb3_difffp.experiments.config`), ``sb3-difffp fp`` has an option per scalar one, and a run's ``run.json``
+records the run's identity and the fingerprint of every field that decides its results (a resume with other values
+is refused, naming each).
+
+Not settings: the game and the learners (``env_fn``, ``algo``, ``algo_kwargs``: arguments of their own, as SB3's
+``env`` and ``policy``), the seed (a config runs several with one set of settings), and how a run is carried out
+(``save_dir``, threads, executor, progress, logs), which change no result.
 """
 
-import copy
-import functools
-import warnings
-from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, Any
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
-import gymnasium as gym
-import numpy as np
-from gymnasium import spaces
-from pettingzoo import ParallelEnv
-from stable_baselines3.common.base_class import BaseAlgorithm
-
-from sb3_difffp.common.argument_checks import check_learner_kwargs, check_trains
-from sb3_difffp.common.predict import global_rngs_preserved
-from sb3_difffp.common.validation import MAX_ITERATIONS, is_int
-from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
-from sb3_difffp.fictitious_play.exact import ExactGame
-from sb3_difffp.fictitious_play.executors import check_executor, is_off_policy_class
-from sb3_difffp.fictitious_play.meta_solvers import check_update, check_weighting, uses_payoffs
-from sb3_difffp.fictitious_play.sharing import policy_spaces
-from sb3_difffp.fictitious_play.wrapper import check_two_player_env
+from sb3_difffp.common.io import quote
+from sb3_difffp.common.validation import (
+    MAX_ENVS,
+    MAX_EPISODES,
+    MAX_ITERATIONS,
+    MAX_TIMESTEPS,
+    Check,
+    SettingError,
+    choice_setting,
+    flag_setting,
+    integer_setting,
+    kwargs_setting,
+    steps_setting,
+)
+from sb3_difffp.fictitious_play.distill_checks import check_distill_kwargs
+from sb3_difffp.fictitious_play.distillation import AVERAGES, OPPONENTS
+from sb3_difffp.fictitious_play.executors import is_off_policy_class
+from sb3_difffp.fictitious_play.meta_solvers import EVALUATIONS, UPDATES, WEIGHTINGS, check_weighting
+from sb3_difffp.fictitious_play.wrapper import OPPONENT_SAMPLINGS
 from sb3_difffp.store.fingerprint import as_stored, stable
-
-if TYPE_CHECKING:
-    from sb3_difffp.fictitious_play.trainer import FictitiousPlay
+from sb3_difffp.store.layout import RUN_FORMAT
 
 
-def inspect_game(
-    env_fn: Callable[[], ParallelEnv], weighting: Any
-) -> tuple[list[str], dict[str, spaces.Space], dict[str, spaces.Space], ExactGame | None]:
-    """
-    The players of the game ``env_fn`` builds, their policies' observation and action spaces (one agent's, for a team
-    that shares its policy: :mod:`~sb3_difffp.fictitious_play.sharing`), and the game itself if it has
-    an exact analysis (kept open for it); refuses a game that is not a two-player Box game, an unknown weighting,
-    and a weighting that needs a zero-sum game on a game that does not declare ``zero_sum = True``.
-    """
-    env = env_fn()
-    agents = list(getattr(env, "possible_agents", []))
-    check_two_player_env(env, agents[0] if agents else "")
-    exact = env if isinstance(env, ExactGame) else None
+def _weighting(name: str, value: Any) -> Any:
+    if isinstance(value, str) and value not in WEIGHTINGS:
+        raise SettingError(name, f"is {quote(value)}: choose one of {', '.join(WEIGHTINGS)}, or pass a callable alpha(k).")
     try:
-        check_observations(env, {agent: env.observation_space(agent) for agent in agents})
-    except Exception:
-        env.close()
-        raise
-    # What each player's policy sees and does: one agent's rows where a team shares it (parameter sharing).
-    observation_spaces = {agent: policy_spaces(env, agent)[0] for agent in agents}
-    action_spaces = {agent: policy_spaces(env, agent)[1] for agent in agents}
-    check_weighting(weighting)  # refuses an unknown rule, or a callable whose first rates are not in (0, 1], now
-    zero_sum = getattr(getattr(env, "unwrapped", env), "zero_sum", None)
-    if uses_payoffs(weighting) and zero_sum is not True:
-        env.close()
-        said = "says it is not (zero_sum=False)" if zero_sum is False else f"does not declare it (zero_sum={zero_sum!r})"
-        raise ValueError(
-            f"weighting={weighting!r} needs a zero-sum game, and this game {said}: set zero_sum = True on a game whose "
-            "two rewards always sum to a constant (racing: zero_sum=True), or choose a weighting rule such as 'fictitious'."
-        )
-    if exact is None:
-        env.close()
-    return agents, observation_spaces, action_spaces, exact
+        check_weighting(value)  # a callable's first rates in (0, 1]
+    except (TypeError, ValueError) as error:
+        raise SettingError(name, f"is refused: {error}") from error
+    return value
 
 
-def check_observations(env: ParallelEnv, observation_spaces: dict[str, spaces.Space]) -> None:
+def _policy(name: str, value: Any) -> Any:
+    if not isinstance(value, (str, type)):
+        raise SettingError(name, f"must be a policy alias such as 'MlpPolicy' or a policy class, got {quote(value)}.")
+    return value
+
+
+def _distill_kwargs(name: str, value: Any) -> Any:
+    if value is not None:
+        check_distill_kwargs(value)
+    return value
+
+
+def _reference_learner(name: str, value: Any) -> Any:
+    if value is not None and not is_off_policy_class(value):
+        raise SettingError(name, f"must be an SB3 off-policy algorithm class, got {quote(value)}.")
+    return value
+
+
+def setting(
+    default: Any,
+    check: Check,
+    help: str,
+    *,
+    doc: str | None = None,
+    config: bool = True,
+    fingerprint: bool = True,
+    cli: Any = None,
+) -> Any:
     """
-    Reset the game once and refuse observations that are not of their player's declared shape: a learner's buffer is
-    made for the declared one, and the first best response would fail deep inside it.
+    A field of :class:`FPSettings`: its default, its check (``check(name, value)`` returns the value, or raises
+    :class:`SettingError`), a phrase of help (the option's) and its doc (the API's; default: the help).
+
+    :param config: a config holds it (under the field's name)
+    :param fingerprint: it decides a run's results: a resume with another value is refused
+    :param cli: the option of ``sb3-difffp fp`` that replaces the config's value: ``(low, high)`` for an integer,
+        a tuple of names for a choice, ``bool`` for a flag; None: no option
     """
-    observations, _ = env.reset(seed=0)
-    for agent, space in observation_spaces.items():
-        shape = np.shape(observations.get(agent)) if isinstance(observations, dict) else None
-        if shape != space.shape:
-            raise ValueError(
-                f"Player {agent!r} observes arrays of shape {shape} where its observation_space declares {space.shape}: "
-                "make the game's observation_space(agent) describe what reset and step return."
+    metadata = {"check": check, "help": help, "doc": doc or help, "config": config, "fingerprint": fingerprint, "cli": cli}
+    return field(default=default, metadata=metadata)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FPSettings:
+    """
+    Every setting of fictitious play, checked as it is made (:class:`SettingError` names the setting and what is
+    allowed), shared by every seed of a run: :class:`~sb3_difffp.fictitious_play.FictitiousPlay`'s docstring lists
+    each (from the fields' docs, ``FPSettings.doc(name)``).
+    """
+
+    n_iterations: int = setting(
+        10,
+        integer_setting(0, MAX_ITERATIONS),
+        "number of FP iterations K",
+        fingerprint=False,
+        cli=(0, MAX_ITERATIONS),
+    )
+    br_timesteps: int | Callable[[int], int] = setting(
+        10_000,
+        steps_setting(),
+        "environment steps of each best response, or a function of the iteration",
+        cli=(1, MAX_TIMESTEPS),
+        doc=("environment steps of each best response, or a function of the iteration k (0-based)"),
+    )
+    weighting: Any = setting(
+        "fictitious",
+        _weighting,
+        "the averaging rule, or the meta-solver",
+        cli=WEIGHTINGS,
+        doc=(
+            'the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k); or "nash", PSRO\'s Nash '
+            "meta-solver: each pool weighted by its player's equilibrium strategy in the zero-sum meta-game among the "
+            "pools' members (the run's payoff table, ``payoffs.json``; ties broken toward the fictitious-play weights). "
+            "Zero-sum games only: a game whose ``zero_sum`` attribute is False is refused, and so is a table whose returns "
+            "do not sum to a constant"
+        ),
+    )
+    update: str = setting(
+        "simultaneous",
+        choice_setting(UPDATES),
+        "the order of an iteration's best responses",
+        cli=UPDATES,
+        doc=(
+            'the order of an iteration\'s best responses: ``"simultaneous"`` (Algorithm 1, both against ``pi_k``) or '
+            '``"alternating"`` (Gauss-Seidel: the first player\'s best response against ``pi^1_k`` joins its pool, then '
+            "the second player's is trained against the updated ``pi^0_{k+1}``). With alternating updates the second "
+            "player's term of Eq. 3 in the history plays a best response trained against ``pi^0_{k+1}`` against ``pi^0_k``: "
+            "a lower bound of that term (the exact NashConv of an exact game is unaffected)"
+        ),
+    )
+    eval_episodes: int = setting(
+        50,
+        integer_setting(1, MAX_EPISODES),
+        "evaluation episodes per pair of mixture members",
+        cli=(1, MAX_EPISODES),
+    )
+    n_envs: int = setting(
+        1,
+        integer_setting(1, MAX_ENVS),
+        "parallel copies of the game per best response",
+        cli=(1, MAX_ENVS),
+        doc=("parallel copies of the game per best response (opponent inference batched across them)"),
+    )
+    warm_start: bool = setting(
+        False,
+        flag_setting,
+        "start each best response where the player's previous one ended",
+        cli=bool,
+        doc=(
+            "start each best response where that player's previous best response ended: its weights (the whole policy, "
+            "critics and targets included, from the pool's verified safetensors file), its optimizers and torch variables "
+            "(SAC's entropy coefficient), kept as inert files in ``learners/<player>/``; the step counters start at 0 (the "
+            "warm-up and the exploration schedule run again)"
+        ),
+    )
+    keep_replay_buffer: bool = setting(
+        False,
+        flag_setting,
+        "with warm_start, the replay buffer too",
+        cli=bool,
+        doc=("with ``warm_start``, the replay buffer too (its filled rows, as arrays; not for HER)"),
+    )
+    deterministic_members: bool = setting(
+        False,
+        flag_setting,
+        "the pools' members play their deterministic actions",
+        cli=bool,
+        doc=(
+            "the pools' members play their deterministic actions (``predict(deterministic=True)``) wherever they act, as "
+            "opponents of a best response and in every evaluation, so that an average strategy is a mixture of pure "
+            "strategies and its randomness is the weights' alone (PSRO's view; ``\"nash\"`` weights then mix the members "
+            "exactly as the meta-game says). Default: each member plays its own stochastic policy"
+        ),
+    )
+    opponent_sampling: str = setting(
+        "episode",
+        choice_setting(OPPONENT_SAMPLINGS),
+        "when the opponent's average draws its member",
+        cli=OPPONENT_SAMPLINGS,
+        doc=(
+            "when, while a best response trains, the opponent's average strategy draws the member that plays: "
+            '``"episode"`` (one member per episode, the mixture played as a behaviour strategy) or ``"step"`` (a member '
+            "drawn again before each of its actions, as the paper's public code plays it). Evaluations and the "
+            "exploitability always play one member per episode"
+        ),
+    )
+    random_prefill: int = setting(
+        0,
+        integer_setting(0, MAX_TIMESTEPS),
+        "uniform-random steps that fill an empty replay buffer first",
+        cli=(0, MAX_TIMESTEPS),
+        doc=(
+            "uniform-random steps that fill a best response's empty replay buffer before it learns (against its opponent, "
+            "no gradient step, not counted in ``br_timesteps``); with ``keep_replay_buffer`` only each player's first best "
+            "response takes them, and the later ones keep them: the continuing learner of the paper's public code, whose "
+            "buffer is filled with random steps once"
+        ),
+    )
+    evaluation: str = setting(
+        "payoffs",
+        choice_setting(EVALUATIONS),
+        "how the history scores each profile",
+        cli=EVALUATIONS,
+        doc=(
+            'how the history scores each profile by Eq. 3: ``"payoffs"`` (exact over both mixtures\' weights, from the '
+            "payoff table: every pair of members played on ``eval_episodes`` games, a cost that grows with the square of "
+            'the iterations) or ``"episodes"`` (``eval_episodes`` games of the profile itself, each mixture drawing a '
+            "member per episode: an estimate, at the same cost every iteration, for runs of many iterations; with a "
+            "mixing-rate weighting the payoff table is then never played)"
+        ),
+    )
+    average: str = setting(
+        "mixture",
+        choice_setting(AVERAGES),
+        "what the average policy is",
+        cli=AVERAGES,
+        doc=(
+            'what :meth:`average_policy` is: ``"mixture"``, the pool\'s mixture, or ``"distilled"``: after each '
+            "iteration's update, each player's average is also fitted into one diffusion policy from its mixture's own play "
+            "(:mod:`~sb3_difffp.fictitious_play.distillation`, kept in ``distilled/<player>/``), scored beside the mixture "
+            "(history keys ``distilled/...``)"
+        ),
+    )
+    opponent: str = setting(
+        "mixture",
+        choice_setting(OPPONENTS),
+        "what best responses train against",
+        cli=OPPONENTS,
+        doc=(
+            'what best responses train against: the other player\'s ``"mixture"``, or its ``"distilled"`` average '
+            "(NFSP's use: the opponent costs one policy whatever the pool's size; needs ``average=\"distilled\"``)"
+        ),
+    )
+    distill_kwargs: dict[str, Any] | None = setting(
+        None,
+        _distill_kwargs,
+        "with average='distilled', the fit",
+        doc=(
+            'with ``average="distilled"``, the fit: ``policy`` (``"diffusion"``, or ``"gaussian"``, the control), '
+            "``episodes`` of the mixture's play per player and iteration, ``gradient_steps``, ``batch_size``, "
+            "``learning_rate`` and ``policy_kwargs`` (defaults: :data:`~sb3_difffp.fictitious_play.distillation. "
+            "DISTILL_DEFAULTS`)"
+        ),
+    )
+    policy: str | type = setting(
+        "MlpPolicy",
+        _policy,
+        "the policy alias or class given to the learner",
+        doc=("the policy alias or class given to the learner"),
+    )
+    reference_learner: type | None = setting(
+        None,
+        _reference_learner,
+        "a second scoring of every profile by a fresh best response",
+        config=False,
+        doc=(
+            "optional second scoring of every profile: a fresh best response of this SB3 off-policy algorithm class against "
+            "``pi^-i_k`` replaces ``BR_i`` in Eq. 3 (keys ``reference/...``). Each algorithm's own best response flatters a "
+            'weak learner (the paper\'s "apparent" convergence of SAC and TD3); one shared, strong learner scores every '
+            "run on the same scale. :meth:`score` does the same afterwards, for any profile."
+        ),
+    )
+    reference_kwargs: dict[str, Any] = setting(
+        None,
+        kwargs_setting,
+        "keyword arguments of the reference learner",
+        config=False,
+    )
+    reference_timesteps: int | Callable[[int], int] | None = setting(
+        None,
+        steps_setting(optional=True),
+        "the reference learner's training steps (default: br_timesteps)",
+        config=False,
+        doc=("its training steps (default: ``br_timesteps``)"),
+    )
+
+    def __post_init__(self) -> None:
+        for item in dataclasses.fields(FPSettings):
+            # Frozen: each value is set once, as its check returns it (an int for a numpy integer).
+            object.__setattr__(self, item.name, item.metadata["check"](item.name, getattr(self, item.name)))
+        if self.keep_replay_buffer and not self.warm_start:
+            raise SettingError(
+                "keep_replay_buffer",
+                "needs warm_start: the buffer is kept for the next best response of the same player, which starts from "
+                "the previous one's weights and optimizers.",
             )
+        if self.average == "mixture":
+            for name, given in (("opponent", self.opponent != "mixture"), ("distill_kwargs", self.distill_kwargs is not None)):
+                if given:
+                    raise SettingError(name, "is set but average='mixture' distils nothing: give average='distilled' too.")
+
+    @classmethod
+    def names(cls, *, config: bool | None = None) -> list[str]:
+        """The settings' names, in order; ``config``: only those a config holds (True) or does not (False)."""
+        return [f.name for f in dataclasses.fields(cls) if config is None or f.metadata.get("config") == config]
+
+    @classmethod
+    def doc(cls, name: str) -> str:
+        """One setting's doc."""
+        return next(f.metadata["doc"] for f in dataclasses.fields(cls) if f.name == name)
+
+    @classmethod
+    def options(cls) -> list[tuple[str, Any, str]]:
+        """The settings ``sb3-difffp fp`` has an option for: ``(name, cli, help)``, ``cli`` as :func:`setting` gives it."""
+        return [(f.name, f.metadata["cli"], f.metadata["help"]) for f in dataclasses.fields(cls) if f.metadata["cli"]]
+
+    @classmethod
+    def param_docs(cls, indent: str = "    ") -> str:
+        """The settings as the ``:param name: doc`` lines of a reST docstring (FictitiousPlay's)."""
+        import textwrap
+
+        lines = []
+        for f in dataclasses.fields(cls):
+            wrapped = textwrap.wrap(f":param {f.name}: {f.metadata['doc']}", 116, break_on_hyphens=False)
+            lines += [indent + wrapped[0], *(indent + "    " + line for line in wrapped[1:])]
+        return "\n".join(lines)
+
+    @classmethod
+    def of(cls, values: Any) -> "FPSettings":
+        """The settings of an object or a mapping that has (at least) every field: a config, say."""
+        get = values.get if isinstance(values, dict) else lambda name: getattr(values, name)
+        return cls(**{name: get(name) for name in cls.names() if not isinstance(values, dict) or name in values})
+
+    def replace(self, **changes: Any) -> "FPSettings":
+        """These settings with ``changes``, checked again."""
+        return dataclasses.replace(self, **changes)
+
+    def fingerprint(self, algo_kwargs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+        """
+        What decides a run's results, as stable JSON data (:mod:`~sb3_difffp.store.fingerprint`): the learners'
+        keyword arguments (without ``verbose`` and ``tensorboard_log``) and every field with ``fingerprint=True``.
+        """
+        kwargs = {
+            agent: stable({key: value for key, value in arguments.items() if key not in UNRECORDED_KWARGS})
+            for agent, arguments in algo_kwargs.items()
+        }
+        fields = {f.name: stable(getattr(self, f.name)) for f in dataclasses.fields(self) if f.metadata["fingerprint"]}
+        return as_stored({"algo_kwargs": kwargs, **fields})
 
 
-class LearnerArgumentError(ValueError):
-    """A player's learner refuses its keyword arguments: :attr:`agent`, :attr:`learner` (its class) and :attr:`reason`."""
-
-    def __init__(self, agent: str, learner: type, reason: str, argument: str = "algo_kwargs"):
-        super().__init__(f"{argument} of {agent!r} are refused by {learner.__name__}: {reason}")
-        self.agent, self.learner, self.reason = agent, learner, reason
-
-
-class SpacesEnv(gym.Env):
-    """
-    A one-step environment with the given spaces and random observations: what :func:`check_learners` builds learners
-    on (never stepped there), and a way to see how an algorithm treats a pair of spaces.
-    """
-
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space):
-        self.observation_space = observation_space
-        self.action_space = action_space
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        super().reset(seed=seed)
-        return self.observation_space.sample(), {}
-
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        return self.observation_space.sample(), 0.0, True, False, {}
-
-
-def check_learners(
-    algos: dict[str, type[BaseAlgorithm]],
-    algo_kwargs: dict[str, dict[str, Any]],
-    policy: str | type,
-    policy_spaces: tuple[dict[str, spaces.Space], dict[str, spaces.Space]],
-    n_envs: int,
-    br_timesteps: Any,
-    reference: tuple[type[BaseAlgorithm] | None, dict[str, Any] | None, Any] = (None, None, None),
-) -> None:
-    """
-    Build each player's learner once, with its keyword arguments, on that player's spaces: a value of the right name
-    but of a wrong type or range fails here, before anything is written, not at the first best response. The keyword
-    arguments are checked first (:func:`~sb3_difffp.common.argument_checks.check_learner_kwargs`, and a best response
-    must train within its first budget of ``br_timesteps``), and so is the ``reference`` scorer's (its class, keyword
-    arguments and budget, where there is one). The global random states are left as they were, and the learners are
-    thrown away.
-
-    :raises LearnerArgumentError: naming the player, the learner and what it refused
-    """
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    observation_spaces, action_spaces = policy_spaces
-    timesteps = budget(None, br_timesteps, 0)
-    learners = [(agent, algo_class, algo_kwargs[agent], timesteps, "algo_kwargs") for agent, algo_class in algos.items()]
-    reference_learner, reference_kwargs, reference_timesteps = reference
-    if reference_learner is not None:
-        timesteps = budget(reference_timesteps, br_timesteps, 0)
-        learners += [
-            (agent, reference_learner, dict(reference_kwargs or {}), timesteps, "reference_kwargs") for agent in algos
-        ]
-    for agent, algo_class, kwargs, timesteps, argument in learners:
-        try:
-            check_learner_kwargs(algo_class, kwargs)
-            check_trains(kwargs, timesteps)
-        except ValueError as error:
-            raise LearnerArgumentError(agent, algo_class, str(error), argument) from error
-        env = DummyVecEnv([functools.partial(SpacesEnv, observation_spaces[agent], action_spaces[agent])] * n_envs)
-        try:
-            with global_rngs_preserved(), warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                algo_class(policy, env, **{**copy.deepcopy(kwargs), "verbose": 0})
-        except (TypeError, ValueError, AssertionError, KeyError, RuntimeError) as error:
-            reason = " ".join(str(error).split()) or type(error).__name__
-            raise LearnerArgumentError(agent, algo_class, reason, argument) from error
-        finally:
-            env.close()
-
-
-def per_agent(value: Any, name: str, agents: list[str]) -> dict[str, Any]:
-    """``value`` for each player: a dict keyed by exactly the players, or one value for both."""
-    if isinstance(value, dict):
-        if set(value) != set(agents):
-            raise ValueError(f"{name} as a dict needs exactly the players {agents}, got {sorted(value)}.")
-        return dict(value)
-    return dict.fromkeys(agents, value)
-
-
-def budget(reference_timesteps: Any, br_timesteps: Any, iteration: int) -> int:
-    """
-    The training steps of a best response at ``iteration``: ``br_timesteps``, or ``reference_timesteps`` for a
-    reference scoring where given (each a number or a function of the iteration, checked here).
-    """
-    steps_of = br_timesteps if reference_timesteps is None else reference_timesteps
-    steps = steps_of(iteration) if callable(steps_of) else steps_of
-    if not is_int(steps, 1):
-        name = "br_timesteps" if reference_timesteps is None else "reference_timesteps"
-        raise ValueError(f"{name}({iteration}) must be an integer >= 1, got {steps!r}.")
-    return int(steps)
+UNRECORDED_KWARGS = ("verbose", "tensorboard_log")
+"""Learner arguments that change nothing a run's results depend on: in neither its fingerprint nor its config."""
 
 
 def check_iterations(n_iterations: Any, name: str = "n_iterations") -> int:
     """``n_iterations`` as an int, refused outside 0 .. :data:`~sb3_difffp.common.validation.MAX_ITERATIONS`."""
-    if not is_int(n_iterations, 0) or n_iterations > MAX_ITERATIONS:
-        raise ValueError(f"{name} must be an integer >= 0 and <= {MAX_ITERATIONS}, got {n_iterations!r}.")
-    return int(n_iterations)
+    return integer_setting(0, MAX_ITERATIONS)(name, n_iterations)
 
 
-def check_arguments(
-    seed: Any,
-    n_iterations: Any,
-    br_timesteps: Any,
-    eval_episodes: Any,
-    n_envs: Any,
-    update: Any,
-    warm_start: Any,
-    keep_replay_buffer: Any,
-    reference_learner: Any,
-    reference_timesteps: Any,
-    executor: Any,
-    random_prefill: Any = 0,
-) -> None:
-    """Refuse a bad argument of :class:`~sb3_difffp.fictitious_play.FictitiousPlay`, saying what is allowed."""
-    for name, value, minimum in (
-        ("seed", seed, 0),
-        ("n_iterations", n_iterations, 0),
-        ("eval_episodes", eval_episodes, 1),
-        ("n_envs", n_envs, 1),
-        ("random_prefill", random_prefill, 0),
-    ):
-        if not is_int(value, minimum):
-            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-    check_iterations(n_iterations)
-    if not (callable(br_timesteps) or is_int(br_timesteps, 1)):
-        raise ValueError(f"br_timesteps must be an integer >= 1 or a function of the iteration, got {br_timesteps!r}.")
-    check_update(update)
-    if keep_replay_buffer and not warm_start:
-        raise ValueError(
-            "keep_replay_buffer=True needs warm_start=True: the buffer is kept for the next best response of the same "
-            "player, which starts from the previous one's weights and optimizers."
-        )
-    if reference_learner is not None and not is_off_policy_class(reference_learner):
-        raise ValueError(f"reference_learner must be an SB3 off-policy algorithm class, got {reference_learner!r}.")
-    if reference_timesteps is not None and not (callable(reference_timesteps) or is_int(reference_timesteps, 1)):
-        raise ValueError(f"reference_timesteps must be an integer >= 1 or a function, got {reference_timesteps!r}.")
-    check_executor(executor)
-
-
-def warn_warm_start(algos: Iterable[type[BaseAlgorithm]], warm_start: bool) -> None:
-    """Warm starts of diffusion best responses were measured no better than fresh ones: say so where they are asked."""
-    diffusion = sorted({cls.__name__ for cls in algos if issubclass(cls, DiffusionOffPolicyAlgorithm)})
-    if warm_start and diffusion:
-        warnings.warn(
-            f"warm_start=True with {', '.join(diffusion)} best responses: warm-started diffusion best responses "
-            "were measured no better than fresh ones, and unstable (the documentation: the fictitious-play guide, "
-            "'Warm starts', and the one-shot games' study it links).",
-            UserWarning,
-            stacklevel=3,
-        )
-
-
-def check_score_arguments(learner: Any, n: Any, done: int, episodes: Any, timesteps: Any) -> int:
-    """The checks of :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score`; returns the profile's iteration."""
-    if not is_int(n, 0) or n > done:
-        raise ValueError(f"n_best_responses must be an integer from 0 to {done} (the iterations done), got {n!r}.")
-    if not is_off_policy_class(learner):
-        raise ValueError(f"The scoring learner must be an SB3 off-policy algorithm class, got {learner!r}.")
-    if not is_int(episodes, 1):
-        raise ValueError(f"eval_episodes must be an integer >= 1, got {episodes!r}.")
-    if timesteps is not None and not is_int(timesteps, 1):
-        raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}.")
-    return int(n)
-
-
-SETTINGS_ADDED_LATER = {
-    "opponent_sampling": "episode",
-    "random_prefill": 0,
-    "evaluation": "payoffs",
-    "average": "mixture",
-    "opponent": "mixture",
-    "distill_kwargs": None,
-}
-"""Settings of the fingerprint that earlier run folders do not record, with the value those runs had: their default."""
-
-
-def run_settings(fp: "FictitiousPlay") -> dict[str, Any]:
-    """What ``run.json`` holds: the run's identity (compared one by one) and the fingerprint."""
+def run_settings(
+    agents: list[str], seed: int, algos: dict[str, type], settings: FPSettings, algo_kwargs: dict[str, dict[str, Any]]
+) -> dict[str, Any]:
+    """What ``run.json`` holds: its format, the run's identity (compared one by one) and the fingerprint."""
+    weighting = settings.weighting
     return {
-        "agents": fp.agents,
-        "seed": fp.seed,
-        "weighting": fp.weighting if isinstance(fp.weighting, str) else getattr(fp.weighting, "__qualname__", "callable"),
-        "algos": {agent: f"{cls.__module__}:{cls.__qualname__}" for agent, cls in fp.algos.items()},
-        "fingerprint": fingerprint(fp),
+        "format": RUN_FORMAT,
+        "agents": agents,
+        "seed": seed,
+        "weighting": weighting if isinstance(weighting, str) else getattr(weighting, "__qualname__", "callable"),
+        "algos": {agent: f"{cls.__module__}:{cls.__qualname__}" for agent, cls in algos.items()},
+        "fingerprint": settings.fingerprint(algo_kwargs),
     }
-
-
-def fingerprint(fp: "FictitiousPlay") -> dict[str, Any]:
-    """
-    The settings that decide a run's results, as stable JSON data (:mod:`~sb3_difffp.store.fingerprint`): a resume
-    with other ones is refused. Not in it: ``n_iterations`` (a run may go on), the executor, torch's threads, the
-    progress bar, ``verbose`` and ``tensorboard_log`` (also as learner arguments).
-    """
-    return as_stored(
-        {
-            "weighting": stable(fp.weighting),
-            "br_timesteps": stable(fp.br_timesteps),
-            "algo_kwargs": {
-                agent: stable({key: value for key, value in kwargs.items() if key not in ("verbose", "tensorboard_log")})
-                for agent, kwargs in fp.algo_kwargs.items()
-            },
-            "eval_episodes": fp.eval_episodes,
-            "n_envs": fp.n_envs,
-            "policy": stable(fp.policy),
-            "warm_start": bool(fp.warm_start),
-            "reference_learner": stable(fp.reference_learner),
-            "reference_kwargs": stable(fp.reference_kwargs),
-            "reference_timesteps": stable(fp.reference_timesteps),
-            "update": fp.update,
-            "deterministic_members": fp.deterministic_members,
-            "opponent_sampling": fp.opponent_sampling,
-            "random_prefill": fp.random_prefill,
-            "evaluation": fp.evaluation,
-            "average": fp.average,
-            "opponent": fp.opponent,
-            "distill_kwargs": stable(fp.distill_kwargs),
-        }
-    )

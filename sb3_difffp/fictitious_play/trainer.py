@@ -28,6 +28,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_difffp.common.io import read_json, write_json_atomically
 from sb3_difffp.common.progress import Heartbeat
 from sb3_difffp.common.threads import torch_threads
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.averages import AverageStrategies
 from sb3_difffp.fictitious_play.best_responses import (
     best_response_job,
@@ -36,30 +37,24 @@ from sb3_difffp.fictitious_play.best_responses import (
     train_or_load,
     write_weights,
 )
-from sb3_difffp.fictitious_play.distillation import check_distillation, distil_average
-from sb3_difffp.fictitious_play.executors import learners_per_agent, own_classes
+from sb3_difffp.fictitious_play.distill_checks import check_distillation
+from sb3_difffp.fictitious_play.distillation import distil_average
+from sb3_difffp.fictitious_play.executors import check_executor, learners_per_agent, own_classes
 from sb3_difffp.fictitious_play.history import IterationReport, TensorboardHistory
-from sb3_difffp.fictitious_play.meta_solvers import MixingRate, check_evaluation
+from sb3_difffp.fictitious_play.meta_solvers import MixingRate, meta_solver
 from sb3_difffp.fictitious_play.opening import open_run
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
+from sb3_difffp.fictitious_play.preflight import budget, check_learners, inspect_game, per_agent, warn_warm_start
 from sb3_difffp.fictitious_play.scoring import history_exploitability, reference_record, score_profile
-from sb3_difffp.fictitious_play.settings import (
-    budget,
-    check_arguments,
-    check_iterations,
-    check_learners,
-    fingerprint,
-    inspect_game,
-    per_agent,
-    warn_warm_start,
-)
-from sb3_difffp.fictitious_play.wrapper import check_opponent_sampling
+from sb3_difffp.fictitious_play.settings import FPSettings, check_iterations
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
 from sb3_difffp.store.run_directory import RunDirectory, holding_the_lock
 
 __all__ = ["FictitiousPlay"]
+
+SETTING_NAMES = frozenset(FPSettings.names())
 
 
 class FictitiousPlay(AverageStrategies):
@@ -70,63 +65,11 @@ class FictitiousPlay(AverageStrategies):
     :param algo: the best-response learner, an SB3 off-policy algorithm class (DiffusionQL, QSM, SAC, TD3, ...), or
         a dict agent -> class to use a different one per player
     :param algo_kwargs: keyword arguments of the learner (besides policy, env, seed), or a dict agent -> kwargs
-    :param n_iterations: number of FP iterations K
-    :param br_timesteps: environment steps of each best response, or a function of the iteration k (0-based)
-    :param weighting: the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k); or "nash", PSRO's
-        Nash meta-solver: each pool weighted by its player's equilibrium strategy in the zero-sum meta-game among the
-        pools' members (the run's payoff table, ``payoffs.json``; ties broken toward the fictitious-play weights).
-        Zero-sum games only: a game whose ``zero_sum`` attribute is False is refused, and so is a table whose returns
-        do not sum to a constant
-    :param update: the order of an iteration's best responses: ``"simultaneous"`` (Algorithm 1, both against
-        ``pi_k``) or ``"alternating"`` (Gauss-Seidel: the first player's best response against ``pi^1_k`` joins its
-        pool, then the second player's is trained against the updated ``pi^0_{k+1}``). With alternating updates the
-        second player's term of Eq. 3 in the history plays a best response trained against ``pi^0_{k+1}`` against
-        ``pi^0_k``: a lower bound of that term (the exact NashConv of an exact game is unaffected)
+    :settings:
     :param save_dir: where pools, best responses, history and logs live; a run started again on it resumes
     :param seed: seed of the run; best response i of iteration k is seeded with ``best_response_seed(seed, k, i)``
-    :param eval_episodes: evaluation episodes per pair of mixture members
-    :param n_envs: parallel copies of the game per best response (opponent inference batched across them)
-    :param warm_start: start each best response where that player's previous best response ended: its weights (the
-        whole policy, critics and targets included, from the pool's verified safetensors file), its optimizers and
-        torch variables (SAC's entropy coefficient), kept as inert files in ``learners/<player>/``; the step counters
-        start at 0 (the warm-up and the exploration schedule run again)
-    :param keep_replay_buffer: with ``warm_start``, the replay buffer too (its filled rows, as arrays; not for HER)
-    :param deterministic_members: the pools' members play their deterministic actions (``predict(deterministic=True)``)
-        wherever they act, as opponents of a best response and in every evaluation, so that an average strategy is a
-        mixture of pure strategies and its randomness is the weights' alone (PSRO's view; ``"nash"`` weights then mix
-        the members exactly as the meta-game says). Default: each member plays its own stochastic policy
-    :param opponent_sampling: when, while a best response trains, the opponent's average strategy draws the member
-        that plays: ``"episode"`` (one member per episode, the mixture played as a behaviour strategy) or ``"step"``
-        (a member drawn again before each of its actions, as the paper's public code plays it). Evaluations and the
-        exploitability always play one member per episode
-    :param random_prefill: uniform-random steps that fill a best response's empty replay buffer before it learns
-        (against its opponent, no gradient step, not counted in ``br_timesteps``); with ``keep_replay_buffer`` only
-        each player's first best response takes them, and the later ones keep them: the continuing learner of the
-        paper's public code, whose buffer is filled with random steps once
-    :param evaluation: how the history scores each profile by Eq. 3: ``"payoffs"`` (exact over both mixtures'
-        weights, from the payoff table: every pair of members played on ``eval_episodes`` games, a cost that grows with
-        the square of the iterations) or ``"episodes"`` (``eval_episodes`` games of the profile itself, each mixture
-        drawing a member per episode: an estimate, at the same cost every iteration, for runs of many iterations;
-        with a mixing-rate weighting the payoff table is then never played)
-    :param average: what :meth:`average_policy` is: ``"mixture"``, the pool's mixture, or ``"distilled"``: after each
-        iteration's update, each player's average is also fitted into one diffusion policy from its mixture's own play
-        (:mod:`~sb3_difffp.fictitious_play.distillation`, kept in ``distilled/<player>/``), scored beside the mixture
-        (history keys ``distilled/...``)
-    :param opponent: what best responses train against: the other player's ``"mixture"``, or its ``"distilled"``
-        average (NFSP's use: the opponent costs one policy whatever the pool's size; needs ``average="distilled"``)
-    :param distill_kwargs: with ``average="distilled"``, the fit: ``policy`` (``"diffusion"``, or ``"gaussian"``, the
-        control), ``episodes`` of the mixture's play per player and iteration, ``gradient_steps``, ``batch_size``,
-        ``learning_rate`` and ``policy_kwargs`` (defaults: :data:`~sb3_difffp.fictitious_play.distillation.
-        DISTILL_DEFAULTS`)
-    :param policy: the policy alias or class given to the learner
     :param torch_threads: torch's CPU threads while training (pinned, so that a seed gives the same run anywhere)
     :param progress_bar: show a progress bar over iterations
-    :param reference_learner: optional second scoring of every profile: a fresh best response of this SB3 off-policy
-        algorithm class against ``pi^-i_k`` replaces ``BR_i`` in Eq. 3 (keys ``reference/...``). Each algorithm's own
-        best response flatters a weak learner (the paper's "apparent" convergence of SAC and TD3); one shared, strong
-        learner scores every run on the same scale. :meth:`score` does the same afterwards, for any profile.
-    :param reference_kwargs: keyword arguments of the reference learner
-    :param reference_timesteps: its training steps (default: ``br_timesteps``)
     :param tensorboard_log: a folder for tensorboard logs of the history (None: none)
     :param verbose: 0 silent, 1 one line per iteration
     :param executor: ``"local"`` trains the two best responses of an iteration one after the other in this process;
@@ -148,7 +91,7 @@ class FictitiousPlay(AverageStrategies):
         update: str = "simultaneous",
         save_dir: str | os.PathLike = "fp_run",
         seed: int = 0,
-        eval_episodes: int = 100,
+        eval_episodes: int = 50,
         n_envs: int = 1,
         warm_start: bool = False,
         keep_replay_buffer: bool = False,
@@ -171,64 +114,58 @@ class FictitiousPlay(AverageStrategies):
         ray_address: str | None = None,
         _init_run_folder: bool = True,
     ):
+        # Every setting checked and held once; the run reads them as attributes (__getattr__).
+        self.settings = FPSettings(
+            n_iterations=n_iterations,
+            br_timesteps=br_timesteps,
+            weighting=weighting,
+            update=update,
+            eval_episodes=eval_episodes,
+            n_envs=n_envs,
+            warm_start=warm_start,
+            keep_replay_buffer=keep_replay_buffer,
+            deterministic_members=deterministic_members,
+            opponent_sampling=opponent_sampling,
+            random_prefill=random_prefill,
+            evaluation=evaluation,
+            average=average,
+            opponent=opponent,
+            distill_kwargs=distill_kwargs,
+            policy=policy,
+            reference_learner=reference_learner,
+            reference_kwargs=reference_kwargs,
+            reference_timesteps=reference_timesteps,
+        )
+        if not is_int(seed, 0):
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}.")
+        check_executor(executor)
         self.env_fn = env_fn
-        self.agents, self.observation_spaces, self.action_spaces, self._exact = inspect_game(env_fn, weighting)
+        self.meta_solver = meta_solver(self.settings.weighting)  # the rule resolved once; bound to the run's table
+        self.agents, self.observation_spaces, self.action_spaces, self._exact = inspect_game(env_fn, self.meta_solver)
         self.algos = per_agent(algo, "algo", self.agents)
         self.algo_kwargs = learners_per_agent(self.algos, algo_kwargs, self.agents)
         # The classes this run was given (as classes, by its owner) may be named by its own files.
         self._trust_classes = own_classes(self.algos.values(), policy)
-
-        check_arguments(
-            seed,
-            n_iterations,
-            br_timesteps,
-            eval_episodes,
-            n_envs,
-            update,
-            warm_start,
-            keep_replay_buffer,
-            reference_learner,
-            reference_timesteps,
-            executor,
-            random_prefill,
-        )
         check_learners(
             self.algos,
             self.algo_kwargs,
             policy,
             (self.observation_spaces, self.action_spaces),
-            int(n_envs),
+            self.settings.n_envs,
             br_timesteps,
-            (reference_learner, reference_kwargs, reference_timesteps),
+            (reference_learner, self.settings.reference_kwargs, reference_timesteps),
         )
         warn_warm_start(self.algos.values(), warm_start)
-        spaces_of = self.observation_spaces, self.action_spaces
-        self.distill_kwargs = check_distillation(average, opponent, distill_kwargs, *spaces_of)
-        self.average, self.opponent = average, opponent
+        # The fit with its defaults filled in (the fingerprint's form), its policies built once on the players' spaces.
+        fit = check_distillation(average, distill_kwargs, self.observation_spaces, self.action_spaces)
+        self.settings = self.settings.replace(distill_kwargs=fit)
         self._distilled: dict[tuple[str, int], StoredPolicy] = {}  # the distilled averages read, by (player, iteration)
 
-        self.n_iterations = int(n_iterations)
-        self.br_timesteps = br_timesteps
-        self.weighting = weighting
-        self.update = update
         self.save_dir = Path(save_dir)
         self.seed = int(seed)
-        self.eval_episodes = int(eval_episodes)
-        self.n_envs = int(n_envs)
-        self.warm_start = warm_start
-        self.keep_replay_buffer = keep_replay_buffer
-        self.deterministic_members = bool(deterministic_members)
-        self.opponent_sampling = check_opponent_sampling(opponent_sampling)
-        self.random_prefill = int(random_prefill)
-        check_evaluation(evaluation)
-        self.evaluation = evaluation
-        self.policy = policy
         self.torch_threads = torch_threads
         self.progress_bar = progress_bar
         self.verbose = verbose
-        self.reference_learner = reference_learner
-        self.reference_kwargs = dict(reference_kwargs or {})
-        self.reference_timesteps = reference_timesteps
         self.tensorboard_log = tensorboard_log
         self._tensorboard = TensorboardHistory(tensorboard_log)
         self.executor, self.ray_address = executor, ray_address
@@ -241,12 +178,20 @@ class FictitiousPlay(AverageStrategies):
         if _init_run_folder:
             with self.run_dir.lock():
                 self.pools, self.history = open_run(self)
+        else:  # nothing written, but a folder that is not a run's is refused now, as it would be then
+            self.run_dir.refuse_foreign()
 
     # -- set-up ---------------------------------------------------------------------------------------------------
 
+    def __getattr__(self, name: str) -> Any:
+        # A setting reads as an attribute of the run (fp.eval_episodes), held once in fp.settings.
+        if name in SETTING_NAMES and "settings" in self.__dict__:
+            return getattr(self.__dict__["settings"], name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     def fingerprint(self) -> dict[str, Any]:
-        """The settings that decide the run's results (:func:`~sb3_difffp.fictitious_play.settings.fingerprint`)."""
-        return fingerprint(self)
+        """The settings that decide the run's results (:meth:`~sb3_difffp.fictitious_play.settings.FPSettings.fingerprint`)."""
+        return self.settings.fingerprint(self.algo_kwargs)
 
     def _reopen(self) -> None:
         """Under the lock: read the folder again (another process may have written it since), with its checks."""
@@ -396,3 +341,7 @@ class FictitiousPlay(AverageStrategies):
         self._reopen()
         with torch_threads(self.torch_threads):
             return score_profile(self, learner, learner_kwargs, timesteps, n_best_responses, eval_episodes, average)
+
+
+# The settings' docs are their fields' (FPSettings): written once, shown here among the other arguments.
+FictitiousPlay.__doc__ = (FictitiousPlay.__doc__ or "").replace("    :settings:", FPSettings.param_docs())

@@ -4,13 +4,14 @@ their manifests and digests, the payoff table's file, the inert policy files, th
 the checks a resume makes. It imports only :mod:`sb3_difffp.common` and libraries: it knows no learner, no weighting rule.
 """
 
+from sb3_difffp.store.experiment_directory import ExperimentDirectory
 from sb3_difffp.store.folder_guard import ForeignFolderError, RunFolderLinkError
 from sb3_difffp.store.inert import CheckpointIntegrityError
 from sb3_difffp.store.manifest import ManifestError, PoolMember, parameter_hash
 from sb3_difffp.store.payoff_file import PayoffTableError, StoredPayoffs
 from sb3_difffp.store.policy_files import StoredPolicy, UntrustedClassError
 from sb3_difffp.store.pool import StoredPool
-from sb3_difffp.store.run_directory import ExperimentDirectory, RunDirectory, RunFolderInUseError
+from sb3_difffp.store.run_directory import RunDirectory, RunFolderInUseError
 
 __all__ = [
     "CheckpointIntegrityError",

@@ -55,6 +55,19 @@ def check_missing_pool(
         )
 
 
+def record_keys(agents: list[str]) -> list[str]:
+    """The entries every history record holds (what a resumed run and the analysis read from it)."""
+    per_player = ("best_response_return", "average_return", "exploitability")
+    return [
+        "iteration",
+        "br_timesteps",
+        *(f"{agent}/{key}{se}" for agent in agents for key in per_player for se in ("", "_se")),
+        "exploitability",
+        "exploitability_se",
+        "seconds",
+    ]
+
+
 def check_progress(
     run_dir: RunDirectory,
     agents: list[str],
@@ -79,6 +92,13 @@ def check_progress(
             raise ValueError(
                 f"{run_dir.history_file} holds iteration {quote(record.get('iteration'))} as record {position + 1}: "
                 "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
+            )
+        missing = [key for key in record_keys(agents) if key not in record]
+        if missing:
+            raise ValueError(
+                f"{run_dir.history_file} has no {', '.join(map(repr, missing))} in iteration {position + 1}: every record "
+                "holds the iteration, its br_timesteps and seconds, the exploitability and each player's returns and "
+                "exploitability (with standard errors). The file was changed after the run wrote it."
             )
         for key, value in record.items():
             if not (is_finite_number(value) and isinstance(key, str)):

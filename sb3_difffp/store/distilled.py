@@ -17,7 +17,7 @@ record, each file's digest checked before it is decoded, the parameters checked 
 from pathlib import Path
 from typing import Any
 
-from sb3_difffp.common.io import DamagedFileError, read_json, write_json_atomically
+from sb3_difffp.common.io import DamagedFileError, make_folders, read_json, write_json_atomically
 from sb3_difffp.store.inert import CheckpointIntegrityError, is_digest
 from sb3_difffp.store.layout import RECORD_SUFFIX
 from sb3_difffp.store.manifest import parameter_hash
@@ -46,7 +46,7 @@ def save_distilled(directory: Path, iteration: int, policy: StoredPolicy, fitted
     :return: the policy's parameter hash
     """
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    make_folders(directory)
     files = policy.save(directory, distilled_stem(iteration))
     param_hash = parameter_hash(policy)
     record = {

@@ -2,8 +2,9 @@
 The safety of a run folder's writes and removals. A run writes only into a folder that is new, empty, or a run folder
 (:func:`refuse_foreign`), checked before anything in it is made or removed, so a mistyped ``save_dir`` never has a run
 write or clean up among someone else's files; it refuses a run folder that holds links (:func:`refuse_links`), whose
-writes would happen elsewhere; and it removes only its own temporaries and staged files, in its own folders, through
-folders opened without following links, so a link put in a folder's place later is refused, never followed.
+writes would happen elsewhere; and it removes only its own temporaries and staged files, and writes only into its own
+folders, through folders opened without following links, so a link put in a folder's place later is refused, never
+followed (:func:`~sb3_difffp.common.io.write_atomically` writes through :func:`opened_for_writing`).
 """
 
 import contextlib
@@ -14,7 +15,7 @@ import stat
 from collections.abc import Iterator
 from pathlib import Path
 
-from sb3_difffp.common.io import is_temporary, read_json
+from sb3_difffp.common.io import is_temporary, open_folders_with, read_json
 from sb3_difffp.common.io import remove_temporaries as remove_temporaries_in
 from sb3_difffp.store.layout import RUN_ENTRIES, RUN_FILE
 
@@ -67,6 +68,11 @@ def refuse_foreign(path: Path) -> None:
         f"{path} is not a run folder: it holds {shown}, and no {RUN_FILE} of a run. A run starts only in a "
         "new or empty folder, or resumes in its own; nothing was written or removed there. Choose another folder."
     )
+
+
+def is_run_folder(path: Path) -> bool:
+    """Whether ``path`` holds the ``run.json`` of a run (a plain file, a JSON object with a fingerprint): reads only it."""
+    return _holds_run_file(path)
 
 
 def _holds_run_file(path: Path) -> bool:
@@ -127,29 +133,71 @@ def remove_staged(path: Path, iteration: int) -> list[Path]:
     return removed
 
 
+def _run_folder_of(folder: Path) -> tuple[Path, tuple[str, ...]] | None:
+    """
+    The run folder that ``folder`` is one of the own folders of (``staging/``, ``pools/<player>/``, ...: the keys of
+    :data:`_OWN_FILES`), and the names that lead from it to ``folder``; None for any other folder. Told by the names of
+    the path as it is written (a link among them is not followed to find the run folder), and by the ``run.json`` that
+    the run folder holds as a plain file (a folder named ``staging`` elsewhere is not a run's).
+    """
+    for pattern in _OWN_FILES:
+        names = folder.parts[len(folder.parts) - len(pattern) :] if pattern else ()
+        if not pattern or len(names) != len(pattern) or ".." in names:
+            continue
+        if all(wanted in ("*", name) for wanted, name in zip(pattern, names, strict=True)):
+            root = Path(*folder.parts[: len(folder.parts) - len(pattern)])
+            with contextlib.suppress(OSError, ValueError):
+                if stat.S_ISREG(os.lstat(root / RUN_FILE).st_mode):
+                    return root, names
+    return None
+
+
+def opened_for_writing(folder: Path, target: Path) -> contextlib.AbstractContextManager[int | None]:
+    """
+    For :func:`~sb3_difffp.common.io.write_atomically` and :func:`~sb3_difffp.common.io.make_folders`: a descriptor of
+    ``folder``, if it is one of a run folder's own folders (:func:`_run_folder_of`), each folder opened from the run
+    folder without following a link and made if it is missing, so that writing ``target`` through it stays inside the
+    run folder; None for another folder (written by its path).
+
+    :raises RunFolderLinkError: naming the link and ``target``, if the run folder or a folder on the way is a link
+    """
+    found = _run_folder_of(folder)
+    if found is None:
+        return contextlib.nullcontext(None)
+    return _opened(found[0], *found[1], target=target)
+
+
 @contextlib.contextmanager
-def _opened(path: Path, *parts: str) -> Iterator[int | None]:
+def _opened(path: Path, *parts: str, target: Path | None = None) -> Iterator[int | None]:
     """
     A descriptor of the folder ``parts`` of the run folder ``path`` (None if it is missing), each folder opened from the
     one above it without following a link: what is done through it stays inside the run folder.
 
+    :param target: for a write, the file (or folder) it makes: the folders ``parts`` are made where missing, and a
+        refusal names it as not written
     :raises RunFolderLinkError: if the run folder or one of ``parts`` is a link (or not a folder)
     """
     fd: int | None = None
     try:
         for depth, part in enumerate((str(path), *parts)):
             try:
+                if target is not None and depth:
+                    with contextlib.suppress(FileExistsError):  # made here, or already there (then checked by the open)
+                        os.mkdir(part, dir_fd=fd)
                 opened = os.open(part, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW, dir_fd=fd)
             except FileNotFoundError:
+                if target is not None:  # the run folder itself is gone: nothing is made in its place
+                    raise
                 yield None
                 return
             except OSError as error:
                 if error.errno not in (errno.ELOOP, errno.ENOTDIR):
                     raise
                 where = path.joinpath(*parts[:depth])
+                undone = "" if target is None else f", and nothing was written to {target}"
                 raise RunFolderLinkError(
                     f"{where} is a symbolic link (or not a folder): a run folder is read and written only inside "
-                    "itself. Replace the link by the folder it points to, or start the run in another folder."
+                    f"itself{undone}. Replace the link by the folder it points to, or start the run in another folder."
                 ) from None
             if fd is not None:
                 os.close(fd)
@@ -158,6 +206,11 @@ def _opened(path: Path, *parts: str) -> Iterator[int | None]:
     finally:
         if fd is not None:
             os.close(fd)
+
+
+# Every write of the package into a run's own folders goes through them (whichever process writes: the hook is set
+# wherever the run folder's modules are imported).
+open_folders_with(opened_for_writing)
 
 
 def _subfolders(fd: int) -> list[str]:

@@ -31,6 +31,7 @@ from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.io import (
     MAX_JSON_BYTES,
     DamagedFileError,
+    make_folders,
     one_line,
     parse_json,
     quote,
@@ -38,6 +39,7 @@ from sb3_difffp.common.io import (
     write_atomically,
 )
 from sb3_difffp.store.inert import MAX_STATE_BYTES, CheckpointIntegrityError, file_digest, read_verified
+from sb3_difffp.store.layout import RECORD_SUFFIX
 
 STATE_FORMAT = "sb3_difffp.LearnerState"
 STATE_VERSION = 1
@@ -121,7 +123,7 @@ def save_learner_state(model: BaseAlgorithm, directory: Path, stem: str, replay_
     # np.array, not np.ascontiguousarray, which makes a 0-d array (Adam's step) 1-d.
     weights = save_arrays({key: np.array(value, order="C") for key, value in tensors.items()})
     document = json.dumps(arguments, sort_keys=True).encode()
-    directory.mkdir(parents=True, exist_ok=True)
+    make_folders(directory)
     write_atomically(directory / f"{stem}.state.safetensors", weights)
     write_atomically(directory / f"{stem}.state.json", document)
     return {
@@ -136,7 +138,10 @@ def _read_verified(directory: Path, name: Any, digest: Any, where: str, limit: i
     """:func:`~sb3_difffp.store.inert.read_verified` of a file that a record names in ``directory``."""
     if not isinstance(name, str) or Path(name).name != name:
         raise CheckpointIntegrityError(f"{where} lists the learner-state file {quote(name)}, not a file name.")
-    return read_verified(directory / name, digest, where, limit)
+    try:
+        return read_verified(directory / name, digest, where, limit)
+    except FileNotFoundError as error:  # its message names the file and the record; a state's refusal is this error
+        raise CheckpointIntegrityError(f"{error} Restore the run folder, or start the run in another save_dir.") from None
 
 
 def _read_state(directory: Path, files: dict[str, Any], where: str) -> tuple[bytes, bytes]:
@@ -148,11 +153,42 @@ def _read_state(directory: Path, files: dict[str, Any], where: str) -> tuple[byt
     return weights, document
 
 
-def _fitting(array: np.ndarray, like: np.ndarray, what: str, where: str) -> np.ndarray:
+class _Source:
+    """
+    The two files of a learner state being loaded, and the record that lists them: every message names the file whose
+    content it refuses (``state.json`` for the structure, ``state.safetensors`` for an array), and the record.
+    """
+
+    def __init__(self, directory: Path, files: dict[str, Any], record: str):
+        self.tensors = directory / files["state"]
+        self.arguments = directory / files["state_arguments"]
+        self.record = record
+
+    def error(self, path: Path, what: str) -> CheckpointIntegrityError:
+        """The refusal of ``path`` (one of the two files) for ``what``, as one line that says what to do."""
+        return CheckpointIntegrityError(
+            f"{path} {what}: it is a learner state that {self.record} lists. Restore the run folder, or start the run "
+            "in another save_dir."
+        )
+
+
+class _Tensors(dict):
+    """The arrays of a state's tensors file: a missing one is refused naming that file."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], source: _Source):
+        super().__init__(arrays)
+        self.source = source
+
+    def __missing__(self, key: str) -> np.ndarray:
+        raise self.source.error(self.source.tensors, f"holds no array {quote(key)}, which {self.source.arguments.name} lists")
+
+
+def _fitting(array: np.ndarray, like: np.ndarray, what: str, source: _Source) -> np.ndarray:
     if array.shape != like.shape or array.dtype != like.dtype:
-        raise CheckpointIntegrityError(
-            f"The learner state of {where} does not fit the learner: {what} has shape {array.shape} and dtype "
-            f"{array.dtype}, the learner's {like.shape} and {like.dtype} (another architecture or buffer)."
+        raise source.error(
+            source.tensors,
+            f"does not fit the learner: {what} has shape {array.shape} and dtype {array.dtype}, the learner's "
+            f"{like.shape} and {like.dtype} (another architecture or buffer)",
         )
     return array
 
@@ -165,48 +201,50 @@ def load_learner_state(model: BaseAlgorithm, directory: Path, files: dict[str, s
 
     Allocates about twice the tensors file's size (its bytes, then its arrays), besides the learner's own arrays.
 
-    :param where: the record that lists the files, for messages
-    :raises CheckpointIntegrityError: for a file that is missing, too large or not the recorded bytes, or a state that
-        does not fit
+    :param where: the record that lists the files, for messages (each also names the file it refuses)
+    :raises CheckpointIntegrityError: naming the file, for a file that is missing, too large or not the recorded
+        bytes, or a state that cannot be decoded or does not fit
     """
     weights, document = _read_state(directory, files, where)
+    source = _Source(directory, files, where)  # the names are checked by _read_state
     try:
-        arguments = parse_json(document, where)
-        tensors = load_arrays(weights)
-    except Exception as error:  # JSON's errors and safetensors' own: the bytes are not a state this code wrote
-        raise CheckpointIntegrityError(
-            f"The learner state of {where} cannot be decoded ({quote(one_line(error))})."
-        ) from error
+        arguments = parse_json(document, source.arguments)
+    except DamagedFileError as error:  # it names state.json: the bytes are the recorded ones, but not a state's JSON
+        raise source.error(source.arguments, f"cannot be decoded ({quote(one_line(error))})") from error
+    try:
+        tensors = _Tensors(load_arrays(weights), source)
+    except Exception as error:  # safetensors' own errors: the bytes are not a state this code wrote
+        raise source.error(source.tensors, f"cannot be decoded as safetensors ({quote(one_line(error))})") from error
     if not isinstance(arguments, dict) or arguments.get("format") != STATE_FORMAT or arguments.get("version") != STATE_VERSION:
-        raise CheckpointIntegrityError(f"The learner state of {where} is not a {STATE_FORMAT} of version {STATE_VERSION}.")
+        raise source.error(source.arguments, f"is not a {STATE_FORMAT} of version {STATE_VERSION}")
     if arguments.get("algorithm") != class_path(type(model)):
-        raise CheckpointIntegrityError(
-            f"The learner state of {where} is one of {arguments.get('algorithm')!r}, not of {class_path(type(model))!r}."
+        raise source.error(
+            source.arguments, f"is the state of {quote(arguments.get('algorithm'))}, not of {class_path(type(model))!r}"
         )
     names, variables = model._get_torch_save_params()
     try:
-        _load_optimizers(model, [name for name in names if name != "policy"], arguments["optimizers"], tensors, where)
+        _load_optimizers(model, [name for name in names if name != "policy"], arguments["optimizers"], tensors, source)
         if list(arguments["variables"]) != list(variables):
-            raise CheckpointIntegrityError(f"The learner state of {where} holds the variables {arguments['variables']}.")
+            raise source.error(source.arguments, f"holds the variables {quote(arguments['variables'])}, not {variables}")
         for name in variables:
             variable = getattr(model, name)
-            value = _fitting(tensors[f"variable/{name}"], variable.detach().cpu().numpy(), name, where)
+            value = _fitting(tensors[f"variable/{name}"], variable.detach().cpu().numpy(), name, source)
             with th.no_grad():
                 variable.copy_(th.as_tensor(value))
         if arguments["replay_buffer"] is not None:
-            _load_buffer(model.replay_buffer, arguments["replay_buffer"], tensors, where)  # type: ignore[arg-type]
+            _load_buffer(model.replay_buffer, arguments["replay_buffer"], tensors, source)  # type: ignore[arg-type]
     except (KeyError, TypeError, ValueError, AttributeError, IndexError, MemoryError) as error:
         if isinstance(error, CheckpointIntegrityError):
             raise
-        what = quote(one_line(repr(error)))
-        raise CheckpointIntegrityError(f"The learner state of {where} is incomplete or invalid ({what}).") from error
+        # A missing array is refused by _Tensors: what is left is the structure that state.json holds.
+        raise source.error(source.arguments, f"is incomplete or invalid ({quote(one_line(repr(error)))})") from error
 
 
 def _load_optimizers(
-    model: BaseAlgorithm, names: list[str], stored: dict[str, Any], tensors: dict[str, np.ndarray], where: str
+    model: BaseAlgorithm, names: list[str], stored: dict[str, Any], tensors: dict[str, np.ndarray], source: _Source
 ) -> None:
     if sorted(stored) != sorted(names):
-        raise CheckpointIntegrityError(f"The learner state of {where} holds the optimizers {sorted(stored)}, not {names}.")
+        raise source.error(source.arguments, f"holds the optimizers {quote(sorted(stored))}, not {names}")
     for name in names:
         optimizer = model
         for part in name.split("."):
@@ -214,11 +252,11 @@ def _load_optimizers(
         own = optimizer.state_dict()  # type: ignore[attr-defined]
         groups = stored[name]["param_groups"]
         if [group["params"] for group in groups] != [group["params"] for group in own["param_groups"]]:
-            raise CheckpointIntegrityError(f"The optimizer {name} of {where} has other parameter groups than the learner's.")
+            raise source.error(source.arguments, f"gives the optimizer {name} other parameter groups than the learner's")
         for group, own_group in zip(groups, own["param_groups"], strict=True):
             for key, value in group.items():
                 if not isinstance(value, (int, float, bool, str, list, type(None))):
-                    raise CheckpointIntegrityError(f"The optimizer {name} of {where} holds {key}={value!r}.")
+                    raise source.error(source.arguments, f"gives the optimizer {name} {key}={quote(value)}")
                 if isinstance(own_group.get(key), tuple):
                     group[key] = tuple(value)  # JSON has no tuples (Adam's betas)
         parameters = [p for group in optimizer.param_groups for p in group["params"]]  # type: ignore[attr-defined]
@@ -229,26 +267,28 @@ def _load_optimizers(
             for key in keys:
                 value = tensors[f"optimizer/{name}/{index}/{key}"]
                 like = parameter.detach().cpu().numpy() if value.ndim else value  # "step" is a scalar
-                entry[key] = th.as_tensor(_fitting(value, like, f"{name} state {index}/{key}", where))
+                entry[key] = th.as_tensor(_fitting(value, like, f"{name} state {index}/{key}", source))
             state[int(index)] = entry
         optimizer.load_state_dict({"state": state, "param_groups": groups})  # type: ignore[attr-defined]
 
 
-def _load_buffer(buffer: ReplayBuffer, stored: dict[str, Any], tensors: dict[str, np.ndarray], where: str) -> None:
+def _load_buffer(buffer: ReplayBuffer, stored: dict[str, Any], tensors: dict[str, np.ndarray], source: _Source) -> None:
     _check_storable(buffer)
     expected = {"class": class_path(type(buffer)), "buffer_size": int(buffer.buffer_size), "n_envs": int(buffer.n_envs)}
     found = {key: stored.get(key) for key in expected}
     if found != expected:
-        raise CheckpointIntegrityError(f"The replay buffer of {where} is {found}, the learner's {expected}.")
+        raise source.error(source.arguments, f"records the replay buffer {quote(found)}, the learner's {expected}")
     pos, full = stored["pos"], stored["full"]
     if not (isinstance(pos, int) and 0 <= pos < buffer.buffer_size and isinstance(full, bool)):
-        raise CheckpointIntegrityError(f"The replay buffer of {where} has the position {pos!r} (full: {full!r}).")
+        raise source.error(source.arguments, f"records the replay buffer's position {quote(pos)} (full: {quote(full)})")
     arrays = _buffer_arrays(buffer)
     if sorted(stored["arrays"]) != sorted(arrays):
-        raise CheckpointIntegrityError(f"The replay buffer of {where} holds {stored['arrays']}, not {sorted(arrays)}.")
+        raise source.error(
+            source.arguments, f"records the replay buffer's arrays {quote(stored['arrays'])}, not {sorted(arrays)}"
+        )
     rows = buffer.buffer_size if full else pos
     for key, array in arrays.items():
-        array[:rows] = _fitting(tensors[f"buffer/{key}"], array[:rows], f"the buffer's {key}", where)
+        array[:rows] = _fitting(tensors[f"buffer/{key}"], array[:rows], f"the buffer's {key}", source)
     buffer.pos, buffer.full = pos, full
 
 
@@ -267,9 +307,12 @@ def keep_learner_state(source: Path, files: dict[str, str], target: Path, iterat
 
     :raises CheckpointIntegrityError: if a staged file is not the bytes ``files`` records
     """
-    where = f"the staged record of iteration {iteration}"
+    # The staged record beside the files (<stem>.record.json), which every message names with the file it refuses.
+    name = files.get("state")
+    stem = name[: -len(".state.safetensors")] if isinstance(name, str) and name.endswith(".state.safetensors") else None
+    where = str(source / f"{stem}{RECORD_SUFFIX}") if stem else f"the staged record of iteration {iteration}"
     weights, document = _read_state(source, files, where)
-    target.mkdir(parents=True, exist_ok=True)
+    make_folders(target)
     write_atomically(target / "state.safetensors", weights)
     write_atomically(target / "state.json", document)
     record = {

@@ -22,7 +22,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_difffp.common.io import DamagedFileError, one_line, read_json, write_atomically
+from sb3_difffp.common.io import DamagedFileError, make_folders, one_line, read_json, write_atomically
 from sb3_difffp.common.predict import SupportsPredict
 from sb3_difffp.common.uniform import UniformRandomPolicy
 from sb3_difffp.common.validation import check_box, is_int, validate_weights
@@ -114,7 +114,7 @@ class StoredPool:
 
     def create(self) -> None:
         """Make the directory and write the new pool's manifest."""
-        self.directory.mkdir(parents=True, exist_ok=True)
+        make_folders(self.directory)  # in a run folder, without following a link put in place of pools/
         self._write_manifest(self._members)
 
     @classmethod

@@ -16,8 +16,8 @@ A run folder (:class:`RunDirectory`, the ``save_dir`` of :class:`~sb3_difffp.fic
                           (deleted once the history records it and its learner states are kept)
     scores/<scoring>/     best responses and results of a reference scoring, one folder per learner and budget
 
-An experiment folder (:class:`ExperimentDirectory`, the ``--out`` of ``sb3-difffp fp``) holds ``config.yml`` and
-one run folder per seed, ``seed<k>/``; ``config.lock`` is held while ``config.yml`` is compared and written.
+An experiment folder (:class:`~sb3_difffp.store.experiment_directory.ExperimentDirectory`, the ``--out`` of
+``sb3-difffp fp``) holds ``config.yml`` and one run folder per seed, ``seed<k>/``.
 
 A run writes only into a folder that is new, empty, or a run folder, checked before anything in it is made or removed,
 and removes only its own files, through folders opened without following links (:mod:`~sb3_difffp.store.folder_guard`).
@@ -27,7 +27,6 @@ import contextlib
 import datetime
 import functools
 import os
-import re
 import socket
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -35,13 +34,19 @@ from typing import Any
 
 import filelock
 
-from sb3_difffp.common.io import DamagedFileError, read_bounded, read_json, write_atomically, write_json_atomically
+from sb3_difffp.common.io import (
+    DamagedFileError,
+    make_folders,
+    quote,
+    read_bounded,
+    read_json,
+    write_atomically,
+    write_json_atomically,
+)
 from sb3_difffp.store import folder_guard
 from sb3_difffp.store.folder_guard import ForeignFolderError as ForeignFolderError
 from sb3_difffp.store.folder_guard import RunFolderLinkError as RunFolderLinkError
 from sb3_difffp.store.layout import (
-    CONFIG_FILE,
-    CONFIG_LOCK_FILE,
     HISTORY_FILE,
     LOCK_FILE,
     MANIFEST_FILE,
@@ -49,11 +54,8 @@ from sb3_difffp.store.layout import (
     PAYOFFS_FILE,
     PROGRESS_FILE,
     RUN_FILE,
+    RUN_FORMAT,
 )
-
-CONFIG_LOCK_TIMEOUT = 30.0
-"""Seconds a start waits for another start's comparison and write of ``config.yml`` (which take milliseconds)."""
-_SEED_FOLDER = re.compile(r"seed\d+")
 
 
 class RunFolderInUseError(RuntimeError):
@@ -102,7 +104,7 @@ class RunDirectory:
         """
         self.refuse_foreign()
         self.refuse_links()
-        self.staging.mkdir(parents=True, exist_ok=True)
+        make_folders(self.staging)
         self.remove_temporaries()
         return self
 
@@ -251,7 +253,17 @@ class RunDirectory:
 
         :raises DamagedFileError: naming the file if it is not a JSON object
         """
-        return read_json(self.run_file, dict, "a JSON object (the run's settings)") if self.run_file.exists() else None
+        if not self.run_file.exists():
+            return None
+        settings = read_json(self.run_file, dict, "a JSON object (the run's settings)")
+        if settings.get("format") != RUN_FORMAT:
+            # No reader of older layouts: a folder of another version is refused before anything else is read of it.
+            raise DamagedFileError(
+                f"{self.run_file} is a run folder of format {quote(settings.get('format', 1))}, and this version of "
+                f"sb3-difffp reads format {RUN_FORMAT}: open it with the sb3-difffp version that made it, or run it "
+                "again in another folder."
+            )
+        return settings
 
     def write_run(self, settings: dict[str, Any]) -> None:
         write_json_atomically(self.run_file, settings)
@@ -298,73 +310,3 @@ def progress_table(history: list[dict[str, Any]]) -> bytes:
     lines = [",".join(keys)]
     lines += [",".join(str(record.get(key, "")) for key in keys) for record in history]
     return ("\n".join(lines) + "\n").encode("utf-8")
-
-
-class ExperimentDirectory:
-    """
-    An experiment's folder: ``config.yml`` and one :class:`RunDirectory` per seed, ``seed<k>/``.
-
-    :param path: the folder
-    """
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-
-    def __repr__(self) -> str:
-        return f"ExperimentDirectory({str(self.path)!r})"
-
-    @property
-    def config_file(self) -> Path:
-        return self.path / CONFIG_FILE
-
-    @contextlib.contextmanager
-    def config_lock(self) -> Iterator["ExperimentDirectory"]:
-        """
-        Hold ``config.lock`` while ``config.yml`` is compared with a config and written: starts on one folder at the
-        same time (the seeds split between processes, each of which then locks its own run folder) all see one config,
-        and a start with another config is refused rather than racing the first one's write. Makes the folder, once
-        each of its ``seed<k>`` entries is known to be an empty or run folder (:meth:`RunDirectory.refuse_foreign`):
-        an experiment whose seed folder a run would refuse gets nothing written, ``config.yml`` included.
-
-        :raises ForeignFolderError: for a ``seed<k>`` entry that is neither, before anything is written
-        :raises RunFolderInUseError: if another process has held it for :data:`CONFIG_LOCK_TIMEOUT` seconds
-        """
-        if self.path.is_dir():
-            for name in sorted(os.listdir(self.path)):
-                if _SEED_FOLDER.fullmatch(name):
-                    RunDirectory(self.path / name).refuse_foreign()
-        self.path.mkdir(parents=True, exist_ok=True)
-        lock = filelock.FileLock(self.path / CONFIG_LOCK_FILE, timeout=CONFIG_LOCK_TIMEOUT)
-        try:
-            lock.acquire()
-        except filelock.Timeout:
-            raise RunFolderInUseError(
-                f"{self.path / CONFIG_LOCK_FILE} has been held by another process for {CONFIG_LOCK_TIMEOUT:g} s: "
-                f"another start is writing {self.config_file}. Try again once it has started."
-            ) from None
-        try:
-            yield self
-        finally:
-            lock.release()
-
-    def run(self, seed: int) -> RunDirectory:
-        """The run folder of ``seed``."""
-        return RunDirectory(self.path / f"seed{seed}")
-
-    def runs(self) -> list[RunDirectory]:
-        """The run folders in which a run has started (their pools exist), in the order of their names."""
-        return [RunDirectory(path) for path in sorted(self.path.glob("seed*")) if RunDirectory(path).has_pools()]
-
-    @classmethod
-    def of(cls, path: str | Path) -> tuple["ExperimentDirectory", list[RunDirectory]] | None:
-        """
-        The experiment folder ``path`` with its started runs, or the experiment above a run folder ``path`` with that
-        run alone; None if ``path`` is neither.
-        """
-        path = Path(path)
-        if (path / CONFIG_FILE).exists():
-            experiment = cls(path)
-            return experiment, experiment.runs()
-        if (path.parent / CONFIG_FILE).exists() and RunDirectory(path).has_pools():
-            return cls(path.parent), [RunDirectory(path)]
-        return None
