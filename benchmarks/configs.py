@@ -125,6 +125,9 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL noise=0": (DiffusionQL, {"exploration_noise_std": 0.0}),
     # The default of the previous release: a constant noise of 0.1.
     "DiffusionQL noise=0.1": (DiffusionQL, {"exploration_noise_std": 0.1}),
+    # The acting noise tuned to SAC's target entropy -dim(A) (DACER's mechanism), by each estimate of the entropy.
+    "DiffusionQL noise=auto": (DiffusionQL, {"exploration_noise_std": "auto"}),
+    "DiffusionQL noise=auto gmm": (DiffusionQL, {"exploration_noise_std": "auto", "entropy_estimator": "gmm"}),
     "DiffusionQL noise=0.2": (DiffusionQL, {"exploration_noise_std": 0.2}),
     "DiffusionQL clip=1": (DiffusionQL, {"max_grad_norm": 1.0}),
     "DiffusionQL policy store": (PolicyStoreDiffusionQL, {}),

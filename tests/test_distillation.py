@@ -271,12 +271,11 @@ def test_a_changed_distilled_file_is_refused(tmp_path, finished):
 
 @pytest.mark.slow
 def test_best_responses_train_against_the_distilled_opponent(tmp_path):
-    from sb3_difffp.fictitious_play.best_responses import best_response_job
     from sb3_difffp.store.distilled import read_distilled_record
 
     fp = make_run(tmp_path, opponent="distilled", update="alternating", n_iterations=1).learn()
-    assert best_response_job(fp, "player_0", 0).opponent_distilled is None  # after 0 iterations: the uniform member
-    job = best_response_job(fp, "player_0", 1)
+    assert fp.oracle.job(fp.pools, "player_0", 0).opponent_distilled is None  # after 0 iterations: the uniform member
+    job = fp.oracle.job(fp.pools, "player_0", 1)
     directory, iteration, param_hash = job.opponent_distilled
     assert directory == fp.run_dir.distilled("player_1")
     assert iteration == 1 and param_hash == read_distilled_record(directory, 1)["param_hash"]
@@ -284,7 +283,7 @@ def test_best_responses_train_against_the_distilled_opponent(tmp_path):
     assert type(opponent.policies[0]).__name__ == "DistilledAverage"
     # alternating: the second player's best response of iteration 2 trains against the first's distilled average of 2
     fp.learn(2)
-    assert best_response_job(fp, "player_1", 1, opponent_best_responses=2).opponent_distilled[1] == 2
+    assert fp.oracle.job(fp.pools, "player_1", 1, opponent_best_responses=2).opponent_distilled[1] == 2
 
 
 def test_the_gaussian_control_is_kept_and_reloaded(tmp_path):

@@ -125,7 +125,7 @@ def test_runs_made_from_python_open_in_the_analysis_commands(my_games, capsys):
 def test_a_run_that_a_config_cannot_describe_records_why(tmp_path, overrides, message):
     env_fn = overrides.pop("env_fn", hide_and_seek)
     fp = api_run(tmp_path / "run", env_fn, _init_run_folder=False, **overrides)
-    description = describe_run(fp)
+    description = describe_run(fp.env_fn, fp.settings, fp.agents, fp.algos, fp.algo_kwargs, fp.seed)
     assert list(description) == ["config_unavailable"]
     assert re.search(message, description["config_unavailable"]), description
 

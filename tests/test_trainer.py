@@ -401,14 +401,13 @@ def test_a_stray_staged_file_is_not_read_and_a_foreign_record_is_refused(tmp_pat
 
 
 def test_opponent_sampling_reaches_the_best_responses_environments(tmp_path):
-    from sb3_difffp.fictitious_play.best_responses import best_response_job
-
     fp = make_fp(tmp_path / "run", opponent_sampling="step", n_iterations=1)
-    env = best_response_job(fp, "player_0", 0).environment()
+    env = fp.oracle.job(fp.pools, "player_0", 0).environment()
     assert [wrapper.opponent_sampling for wrapper in env.fp_envs] == ["step"]
     fp.learn()
     assert json.loads((tmp_path / "run" / "run.json").read_text())["fingerprint"]["opponent_sampling"] == "step"
-    default = best_response_job(make_fp(tmp_path / "other"), "player_0", 0).environment()
+    other = make_fp(tmp_path / "other")
+    default = other.oracle.job(other.pools, "player_0", 0).environment()
     assert default.fp_envs[0].opponent_sampling == "episode"
 
 

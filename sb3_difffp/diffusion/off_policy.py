@@ -12,7 +12,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
-from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
+from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
@@ -38,28 +38,24 @@ from sb3_difffp.diffusion.buffers import (
 )
 from sb3_difffp.diffusion.critics import StackedCritic
 from sb3_difffp.diffusion.ddpm import check_diffusion_arguments
-from sb3_difffp.diffusion.policies import DiffusionPolicy, repeat_rows
-
-# train/policy_spread: measured every SPREAD_EVERY gradient steps on SPREAD_STATES states of the batch, SPREAD_SAMPLES
-# chain samples each (one chain over 128 rows every 250 updates: a small share of the training time).
-SPREAD_EVERY = 250
-SPREAD_STATES = 16
-SPREAD_SAMPLES = 8
-
+from sb3_difffp.diffusion.exploration import (
+    ENTROPY_EVERY,
+    ENTROPY_STATES,
+    SPREAD_EVERY,
+    SPREAD_STATES,
+    EntropyTunedNoise,
+    ExplorationNoise,
+    batch_rows,
+    check_entropy_estimator,
+    resolve_target_entropy,
+)
+from sb3_difffp.diffusion.policies import DiffusionPolicy
 
 SCHEDULE_KEYS = ("n_diffusion_steps", "beta_schedule")
 """The algorithm's arguments that its policy is built with (the actor's noise schedule)."""
 
 
-def batch_rows(observations: th.Tensor | dict[str, th.Tensor], rows: int | th.Tensor) -> th.Tensor | dict[str, th.Tensor]:
-    """Rows of a batch of observations (a tensor, or a dict of tensors): the first ``rows``, or those an index selects."""
-    index = slice(rows) if isinstance(rows, int) else rows
-    if isinstance(observations, dict):
-        return {key: value[index] for key, value in observations.items()}
-    return observations[index]
-
-
-class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
+class DiffusionOffPolicyAlgorithm(ExplorationNoise, OffPolicyAlgorithm):
     """
     Base of the diffusion actor-critic algorithms (DiffusionQL, QSM).
 
@@ -93,8 +89,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         *args: Any,
         n_diffusion_steps: int,
         beta_schedule: str,
-        exploration_noise_std: float | tuple[float, float],
+        exploration_noise_std: float | tuple[float, float] | str,
         exploration_decay_steps: int = 0,
+        target_entropy: float | str = "auto",
+        entropy_estimator: str = "knn",
         max_grad_norm: float | None = None,
         policy_delay: int = 1,
         **kwargs: Any,
@@ -111,7 +109,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             train_freq=train_freq,
             gradient_steps=gradient_steps,
         )
-        exploration_noise_range(exploration_noise_std, exploration_decay_steps)
+        if exploration_noise_std != "auto":  # "auto": tuned to target_entropy (diffusion.exploration)
+            exploration_noise_range(exploration_noise_std, exploration_decay_steps)
+        check_entropy_estimator(entropy_estimator)
+        resolve_target_entropy(target_entropy, 1)
         if max_grad_norm is not None and not (is_number(max_grad_norm) and max_grad_norm > 0):
             raise ValueError(f"max_grad_norm must be None (no clipping) or a number > 0, got {max_grad_norm!r}.")
         if not (is_count(policy_delay) and policy_delay >= 1):
@@ -142,6 +143,8 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.beta_schedule = beta_schedule
         self.exploration_noise_std = exploration_noise_std
         self.exploration_decay_steps = int(exploration_decay_steps)
+        self.target_entropy, self.entropy_estimator = target_entropy, entropy_estimator
+        self.noise_tuner: EntropyTunedNoise | None = None
         self._owns_action_noise = False
         self.max_grad_norm = None if max_grad_norm is None else float(max_grad_norm)
         self.policy_delay = int(policy_delay)
@@ -218,8 +221,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             self.policy_kwargs = user_policy_kwargs
         self._create_aliases()
         self._target_pairs = self._make_target_pairs()
-        noise_range = exploration_noise_range(self.exploration_noise_std, self.exploration_decay_steps)
-        if self.action_noise is None and max(noise_range) > 0:
+        if self.exploration_noise_std == "auto":
+            target = resolve_target_entropy(self.target_entropy, int(np.prod(self.action_space.shape)))
+            self.noise_tuner = EntropyTunedNoise(target, self.entropy_estimator)
+        if self.action_noise is None and self._explores():
             # Exploration: Gaussian noise on the chain's sample while collecting, in the policy's [-1, 1] scale (SB3 adds
             # action noise there and clips). Without it the diffusion policy's spread collapses within a few thousand
             # steps, as a noise-free TD3's would. predict() is left as the policy's own distribution.
@@ -236,44 +241,6 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
         algorithm that the actor owns (a policy saved or rebuilt alone must sample the same way).
         """
         return {**self.policy_kwargs, **{key: getattr(self, key) for key in SCHEDULE_KEYS}}
-
-    def current_exploration_noise_std(self) -> float:
-        """
-        The standard deviation of the acting noise at this point of training: ``exploration_noise_std`` if it is one
-        number, else linear from its first to its second value over the first ``exploration_decay_steps`` environment
-        steps (``num_timesteps``, counted from the start as SB3's DQN counts its exploration schedule), then the second.
-        (A given ``action_noise`` is used as it is instead.)
-        """
-        # From the attributes (not a cached pair): load() restores them, and a model saved before the pair existed too.
-        initial, final = exploration_noise_range(self.exploration_noise_std, self.exploration_decay_steps)
-        if self.exploration_decay_steps == 0:
-            return final
-        return initial + (final - initial) * min(1.0, self.num_timesteps / self.exploration_decay_steps)
-
-    def _update_exploration_noise(self) -> None:
-        """Set the owned acting noise to :meth:`current_exploration_noise_std` (a given ``action_noise`` is left alone)."""
-        if not self._owns_action_noise:
-            return
-        # With several envs SB3 has wrapped the noise, one copy per env.
-        noises = self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise) else [self.action_noise]
-        std = self.current_exploration_noise_std()
-        for noise in noises:
-            noise._sigma[:] = std  # type: ignore[union-attr]
-
-    def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
-        result = super()._setup_learn(*args, **kwargs)
-        # learn() may have reset num_timesteps, and a loaded model's noise must match its step count.
-        self._update_exploration_noise()
-        return result
-
-    def _on_step(self) -> None:
-        """After each environment step: the acting noise of the next one. Counted in environment steps, a long
-        uniform-random warm-up (a large ``learning_starts``) spends the early, large noise: the warm-up explores."""
-        super()._on_step()
-        # Past the anneal (or with a constant noise) the std no longer changes: the step that crossed its end (several
-        # envs step n_envs at a time) or _setup_learn set its final value.
-        if self.num_timesteps - self.n_envs < self.exploration_decay_steps:
-            self._update_exploration_noise()
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
@@ -300,6 +267,10 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
                 self._update_targets()
             if self._n_updates % SPREAD_EVERY == 0:
                 self._policy_spread = self.policy_spread(batch_rows(replay_data.observations, SPREAD_STATES))
+            if self.noise_tuner is not None and self._n_updates % ENTROPY_EVERY == 0:
+                entropy, _ = self.noise_tuner.tune(self.actor, batch_rows(replay_data.observations, ENTROPY_STATES))
+                logs["policy_entropy"].append(entropy)
+                self._update_exploration_noise()
             self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/policy_spread", self._policy_spread)
@@ -315,17 +286,6 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
             return
         parameters = [param for group in optimizer.param_groups for param in group["params"]]
         logs[key].append(th.nn.utils.clip_grad_norm_(parameters, self.max_grad_norm).item())
-
-    def policy_spread(self, observations: th.Tensor, n_samples: int = SPREAD_SAMPLES) -> float:
-        """
-        The policy's per-state spread: the standard deviation of ``n_samples`` chain samples at each observation, in
-        the [-1, 1] scale, averaged over the observations and the action dimensions (logged as ``train/policy_spread``;
-        the exploration noise is not part of it).
-        """
-        with th.inference_mode():
-            actions = self.actor.sample(repeat_rows(observations, n_samples))
-            actions = actions.reshape(-1, n_samples, actions.shape[-1])
-        return actions.std(dim=1).mean().item()
 
     def _target_actions(self, next_observations: th.Tensor) -> th.Tensor:
         """The actions ``a'`` of the critic target, sampled from the EMA target actor (called without grad)."""
@@ -389,7 +349,12 @@ class DiffusionOffPolicyAlgorithm(OffPolicyAlgorithm):
                 stat_target.copy_(stat)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor", "actor_target", "critic", "critic_target", "_target_pairs"]
+        excluded = ["actor", "actor_target", "critic", "critic_target", "_target_pairs", "noise_tuner"]
+        return [*super()._excluded_save_params(), *excluded]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "actor.optimizer", "critic.optimizer"], []
+        # The tuned noise as SAC's entropy coefficient: its optimizer's state and its log, rebuilt by _setup_model.
+        tuned = self.noise_tuner is not None
+        return ["policy", "actor.optimizer", "critic.optimizer", *["noise_tuner.optimizer"] * tuned], [
+            "noise_tuner.log_alpha"
+        ] * tuned

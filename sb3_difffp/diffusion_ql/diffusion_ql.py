@@ -9,7 +9,8 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_difffp.common.validation import is_count, is_number
 from sb3_difffp.diffusion.buffers import DiffusionReplayBufferSamples
-from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm, batch_rows
+from sb3_difffp.diffusion.exploration import batch_rows
+from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.diffusion_ql.policies import CnnPolicy, DiffusionQLPolicy, MlpPolicy, MultiInputPolicy
 
 SelfDiffusionQL = TypeVar("SelfDiffusionQL", bound="DiffusionQL")
@@ -118,10 +119,16 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         replay target on HalfCheetah it did not bring the default's returns back: benchmarks/studies/1_learners.md)
     :param target_noise_clip: the noise of ``target_policy_noise`` is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
-        a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, or one
-        number for a constant noise (0 disables it: DIPO's behaviour)
+        a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, one
+        number for a constant noise (0 disables it: DIPO's behaviour), or ``"auto"``: tuned so that the acting
+        distribution's entropy meets ``target_entropy``, as SAC tunes its entropy coefficient and DACER its noise
+        (logged as ``train/exploration_noise_std`` and ``train/policy_entropy``)
     :param exploration_decay_steps: environment steps (from the start, warm-up included) over which a pair
         ``exploration_noise_std`` goes from its initial to its final value
+    :param target_entropy: with ``exploration_noise_std="auto"``, the acting distribution's entropy (nats) that the
+        noise is tuned to; ``"auto"``: SAC's ``-dim(A)``
+    :param entropy_estimator: how that entropy is estimated from chain samples: ``"knn"`` (Kozachenko-Leonenko),
+        ``"gmm"`` (a Gaussian mixture, DACER's) or ``"gaussian"`` (:mod:`~sb3_difffp.diffusion.exploration`)
     :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
         each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
     :param policy_delay: the actor (and the targets) are updated once every ``policy_delay`` critic updates (TD3's
@@ -174,8 +181,10 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         target_action_source: str = "actor",
         target_policy_noise: float = 0.0,
         target_noise_clip: float = 0.5,
-        exploration_noise_std: float | tuple[float, float] = (0.6, 0.1),
+        exploration_noise_std: float | tuple[float, float] | str = (0.6, 0.1),
         exploration_decay_steps: int = 5000,
+        target_entropy: float | str = "auto",
+        entropy_estimator: str = "knn",
         max_grad_norm: float | None = None,
         policy_delay: int = 1,
         stats_window_size: int = 100,
@@ -247,6 +256,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             beta_schedule=beta_schedule,
             exploration_noise_std=exploration_noise_std,
             exploration_decay_steps=exploration_decay_steps,
+            target_entropy=target_entropy,
+            entropy_estimator=entropy_estimator,
             max_grad_norm=max_grad_norm,
             policy_delay=policy_delay,
         )

@@ -12,13 +12,11 @@ game (``game: my_games:make_game``) and learner; the experiments layer reads it 
 
 import functools
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from sb3_difffp.common.imports import class_path, import_object
 from sb3_difffp.fictitious_play.settings import UNRECORDED_KWARGS, FPSettings
-
-if TYPE_CHECKING:
-    from sb3_difffp.fictitious_play.trainer import FictitiousPlay
 
 CONFIG_KEY = "config"
 """The key of ``run.json`` that holds the run as a config."""
@@ -30,22 +28,44 @@ class NotDescribable(ValueError):
     """A setting of the run that a config cannot hold: the message names it and says what to pass instead."""
 
 
-def describe_run(fp: "FictitiousPlay") -> dict[str, Any]:
-    """``{"config": {...}}`` for ``run.json``, or ``{"config_unavailable": "why, and what to do"}``."""
+def describe_run(
+    env_fn: Callable[..., Any],
+    settings: FPSettings,
+    agents: list[str],
+    algos: Mapping[str, type],
+    algo_kwargs: Mapping[str, dict[str, Any]],
+    seed: int,
+) -> dict[str, Any]:
+    """
+    ``{"config": {...}}`` for ``run.json``, or ``{"config_unavailable": "why, and what to do"}``: the arguments are
+    :func:`run_config`'s.
+    """
     try:
-        return {CONFIG_KEY: run_config(fp)}
+        return {CONFIG_KEY: run_config(env_fn, settings, agents, algos, algo_kwargs, seed)}
     except NotDescribable as error:
         return {UNAVAILABLE_KEY: str(error)}
 
 
-def run_config(fp: "FictitiousPlay") -> dict[str, Any]:
+def run_config(
+    env_fn: Callable[..., Any],
+    settings: FPSettings,
+    agents: list[str],
+    algos: Mapping[str, type],
+    algo_kwargs: Mapping[str, dict[str, Any]],
+    seed: int,
+) -> dict[str, Any]:
     """
     The run as a config's keys (``config.yml``'s, with one seed).
 
+    :param env_fn: the run's game factory (:func:`describe_factory`)
+    :param settings: the run's settings
+    :param agents: the players, in order
+    :param algos: agent -> its learner's class
+    :param algo_kwargs: agent -> its learner's keyword arguments
+    :param seed: the run's seed
     :raises NotDescribable: naming the first setting a config cannot hold
     """
-    game, env_kwargs = describe_factory(fp.env_fn)
-    settings = fp.settings
+    game, env_kwargs = describe_factory(env_fn)
     if settings.reference_learner is not None:
         raise NotDescribable(
             "reference_learner is set, and a config has no key for it: score the run with `sb3-difffp exploitability` "
@@ -65,19 +85,19 @@ def run_config(fp: "FictitiousPlay") -> dict[str, Any]:
             raise NotDescribable(f"{name} is a Python object ({value!r}), which a config cannot name: give a {_kind(name)}.")
         # distill_kwargs with every default filled in, as the fingerprint holds it: the config gives the same fit back.
         described[name] = plain(value, name)
-    algos = {agent: class_path(cls) for agent, cls in fp.algos.items()}
+    names = {agent: class_path(cls) for agent, cls in algos.items()}
     hyperparams = {
         agent: plain({key: kwargs[key] for key in kwargs if key not in UNRECORDED_KWARGS}, f"algo_kwargs of {agent!r}")
-        for agent, kwargs in fp.algo_kwargs.items()
+        for agent, kwargs in algo_kwargs.items()
     }
-    first, second = fp.agents
+    first, second = agents
     return {
         "game": game,
         "env_kwargs": env_kwargs,
-        "algo": algos[first] if algos[first] == algos[second] else algos,
+        "algo": names[first] if names[first] == names[second] else names,
         "hyperparams": hyperparams[first] if hyperparams[first] == hyperparams[second] else hyperparams,
         **described,
-        "seeds": [fp.seed],
+        "seeds": [seed],
     }
 
 

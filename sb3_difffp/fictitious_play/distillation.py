@@ -23,9 +23,10 @@ weights; a fresh optimizer), its budget is ``distill_kwargs``, and its seed its 
 (:func:`~sb3_difffp.fictitious_play.seeding.distillation_seed`).
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -40,12 +41,11 @@ from sb3_difffp.diffusion.ddpm import x0_variances
 from sb3_difffp.diffusion.policies import DiffusionPolicy
 from sb3_difffp.fictitious_play.evaluation import play_games
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.seeding import distillation_seed, draw_seed
 from sb3_difffp.store.distilled import load_distilled, read_distilled_record, save_distilled
 from sb3_difffp.store.policy_files import PolicyArguments, StoredPolicy
-
-if TYPE_CHECKING:
-    from sb3_difffp.fictitious_play.trainer import FictitiousPlay
+from sb3_difffp.store.run_directory import RunDirectory
 
 AVERAGES = ("mixture", "distilled")
 """What :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.average_policy` returns: the pool's mixture or one policy."""
@@ -254,73 +254,109 @@ def distil_mixture(
     return policy
 
 
-def distilled_opponents(fp: "FictitiousPlay", agent: str, k: int) -> int:
+@dataclass(frozen=True)
+class DistilledAverages:
     """
-    How many best responses the other player's mixture held when ``agent``'s average after iteration ``k + 1`` was
-    distilled: ``k`` for the first player under alternating updates (distilled before the second's best response,
-    which trains against it), else ``k + 1``.
+    One run's distilled averages (``average="distilled"``): each player's average after an iteration fitted into one
+    policy (:func:`distil_mixture`) and saved in ``distilled/<player>/``, each read back from its verified files once
+    and kept. The pools it distils are passed to each call: a run that is opened again reads them again.
+
+    :param env_fn: builds the game the mixtures' pairs are played in
+    :param player_spaces: agent -> its policy's observation and action spaces, in player order
+    :param fit: the fit, every default filled in (the run's ``distill_kwargs``; None where the run distils nothing)
+    :param fitted_with: the fit as the run's fingerprint records it: what each distilled average's record names
+    :param update: the run's update order (``"alternating"``: the first player's average is distilled before the
+        second player's best response, which may train against it)
+    :param seed: the run's seed, which each fit's derives from
+    :param deterministic: the members play their deterministic actions (the run's ``deterministic_members``)
+    :param run_dir: the run folder
+    :param trust_classes: the classes the files may name besides the allowlists (the run's own)
     """
-    return k if fp.update == "alternating" and agent == fp.agents[0] else k + 1
+
+    env_fn: Callable[[], ParallelEnv]
+    player_spaces: Mapping[str, tuple[spaces.Space, spaces.Space]]
+    fit: dict[str, Any] | None
+    fitted_with: Any
+    update: str
+    seed: int
+    deterministic: bool
+    run_dir: RunDirectory
+    trust_classes: tuple[str, ...]
+    read: dict[tuple[str, int], StoredPolicy] = field(default_factory=dict, repr=False, compare=False)
+    """The distilled averages read so far, by (player, iteration)."""
+
+    @property
+    def agents(self) -> list[str]:
+        """The players, in order."""
+        return list(self.player_spaces)
+
+    def opponents(self, agent: str, k: int) -> int:
+        """
+        How many best responses the other player's mixture held when ``agent``'s average after iteration ``k + 1`` was
+        distilled: ``k`` for the first player under alternating updates (distilled before the second's best response,
+        which trains against it), else ``k + 1``.
+        """
+        return k if self.update == "alternating" and agent == self.agents[0] else k + 1
+
+    def distil(self, pools: Mapping[str, CheckpointPool], agent: str, k: int) -> DistilledAverage:
+        """
+        ``agent``'s average strategy after iteration ``k + 1``, distilled (or read back, verified, if a run stopped after
+        it was saved): pairs of ``pi^agent_{k+1}``'s own play, a fit started from the average after iteration ``k``.
+
+        :param pools: the players' pools, holding the members of iteration ``k + 1``
+        """
+        index = self.agents.index(agent)
+        other = self.agents[1 - index]
+        n_other = self.opponents(agent, k)
+        own_pool, other_pool = pools[agent], pools[other]
+        fitted_to = {
+            "members": own_pool.member_ids()[: k + 2],
+            "weights": own_pool.weights_after(k + 1).tolist(),
+            "opponent_members": other_pool.member_ids()[: n_other + 1],
+            "opponent_weights": other_pool.weights_after(n_other).tolist(),
+            "distill_kwargs": self.fitted_with,
+        }
+        directory = self.run_dir.distilled(agent)
+        if (record := read_distilled_record(directory, k + 1)) is not None and record.get("fitted_to") == fitted_to:
+            return self.policy(pools, agent, k + 1)
+        settings = self.fit
+        assert settings is not None
+        profile = {agent: own_pool.mixture(n_best_responses=k + 1), other: other_pool.mixture(n_best_responses=n_other)}
+        # Warm start: the weights of the average after iteration k (the first fit starts afresh).
+        previous = self.policy(pools, agent, k).stored.policy if k > 0 else None
+        seed = distillation_seed(self.seed, k, index)
+        policy = distil_mixture(
+            self.env_fn, agent, profile, self.player_spaces[agent], settings, seed, self.deterministic, previous
+        )
+        kwargs = policy_kwargs(settings)
+        if callable(getattr(policy, "sampling_kwargs", None)):  # as a pool member records them: defaults included
+            kwargs.update(policy.sampling_kwargs())
+        if isinstance(policy, DiffusionPolicy):
+            kwargs["x0_variances"] = policy.actor.x0_variances  # fitted with the weights: the file rebuilds the same sampler
+        arguments = PolicyArguments(class_path(type(policy)), policy.observation_space, policy.action_space, kwargs, DISTILLER)
+        save_distilled(directory, k + 1, StoredPolicy(policy, arguments), fitted_to)
+        self.read.pop((agent, k + 1), None)
+        return self.policy(pools, agent, k + 1)
+
+    def policy(self, pools: Mapping[str, CheckpointPool], agent: str, n: int, seed: int | None = None) -> Any:
+        """
+        ``agent``'s distilled average after ``n`` iterations, read from its verified files once and kept; after 0, its
+        pool's uniform initial member (a single member is its own average).
+        """
+        if n == 0:
+            return pools[agent].policy(0)
+        if (agent, n) not in self.read:
+            self.read[(agent, n)] = load_distilled(self.run_dir.distilled(agent), n, frozenset(self.trust_classes))
+        return DistilledAverage(self.read[(agent, n)], n, seed)
 
 
-def distil_average(fp: "FictitiousPlay", agent: str, k: int) -> DistilledAverage:
+def distilled_reference(directory: Path, n: int) -> tuple[Path, int, str]:
     """
-    ``agent``'s average strategy after iteration ``k + 1``, distilled (or read back, verified, if a run stopped after
-    it was saved): pairs of ``pi^agent_{k+1}``'s own play, a fit started from the average after iteration ``k``.
+    What a best response's job trains against to face a distilled average after ``n >= 1`` iterations
+    (``BestResponseJob.opponent_distilled``): its player's folder ``directory``, the iteration and the digest its
+    record holds.
     """
-    index = fp.agents.index(agent)
-    other = fp._other(agent)
-    n_other = distilled_opponents(fp, agent, k)
-    own_pool, other_pool = fp.pools[agent], fp.pools[other]
-    fitted_to = {
-        "members": own_pool.member_ids()[: k + 2],
-        "weights": own_pool.weights_after(k + 1).tolist(),
-        "opponent_members": other_pool.member_ids()[: n_other + 1],
-        "opponent_weights": other_pool.weights_after(n_other).tolist(),
-        "distill_kwargs": fp.fingerprint()["distill_kwargs"],
-    }
-    directory = fp.run_dir.distilled(agent)
-    if (record := read_distilled_record(directory, k + 1)) is not None and record.get("fitted_to") == fitted_to:
-        return distilled_policy(fp, agent, k + 1)
-    settings = fp.distill_kwargs
-    assert settings is not None
-    profile = {agent: own_pool.mixture(n_best_responses=k + 1), other: other_pool.mixture(n_best_responses=n_other)}
-    # Warm start: the weights of the average after iteration k (the first fit starts afresh).
-    previous = distilled_policy(fp, agent, k).stored.policy if k > 0 else None
-    seed = distillation_seed(fp.seed, k, index)
-    player_spaces = (fp.observation_spaces[agent], fp.action_spaces[agent])
-    policy = distil_mixture(fp.env_fn, agent, profile, player_spaces, settings, seed, fp.deterministic_members, previous)
-    kwargs = policy_kwargs(settings)
-    if callable(getattr(policy, "sampling_kwargs", None)):  # as a pool member records them: defaults included
-        kwargs.update(policy.sampling_kwargs())
-    if isinstance(policy, DiffusionPolicy):
-        kwargs["x0_variances"] = policy.actor.x0_variances  # fitted with the weights: the file rebuilds the same sampler
-    arguments = PolicyArguments(class_path(type(policy)), policy.observation_space, policy.action_space, kwargs, DISTILLER)
-    save_distilled(directory, k + 1, StoredPolicy(policy, arguments), fitted_to)
-    fp._distilled.pop((agent, k + 1), None)
-    return distilled_policy(fp, agent, k + 1)
-
-
-def distilled_reference(fp: "FictitiousPlay", agent: str, n: int) -> tuple[Path, int, str]:
-    """
-    What a best response's job trains against to face ``agent``'s distilled average after ``n >= 1`` iterations
-    (``BestResponseJob.opponent_distilled``): its folder, the iteration and the digest its record holds.
-    """
-    directory = fp.run_dir.distilled(agent)
     record = read_distilled_record(directory, n)
     if record is None:
         raise FileNotFoundError(f"The distilled average after iteration {n} is missing from {directory}.")
     return directory, n, record["param_hash"]
-
-
-def distilled_policy(fp: "FictitiousPlay", agent: str, n: int, seed: int | None = None) -> Any:
-    """
-    ``agent``'s distilled average after ``n`` iterations, read from its verified files once and kept; after 0, the
-    pool's uniform initial member (a single member is its own average).
-    """
-    if n == 0:
-        return fp.pools[agent].policy(0)
-    if (agent, n) not in fp._distilled:
-        stored = load_distilled(fp.run_dir.distilled(agent), n, frozenset(fp._trust_classes))
-        fp._distilled[(agent, n)] = stored
-    return DistilledAverage(fp._distilled[(agent, n)], n, seed)

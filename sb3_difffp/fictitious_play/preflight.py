@@ -23,6 +23,7 @@ from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.fictitious_play.exact import ExactGame
 from sb3_difffp.fictitious_play.executors import is_off_policy_class
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver
+from sb3_difffp.fictitious_play.settings import FPSettings
 from sb3_difffp.fictitious_play.sharing import policy_spaces
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
 
@@ -105,33 +106,30 @@ class SpacesEnv(gym.Env):
 def check_learners(
     algos: dict[str, type[BaseAlgorithm]],
     algo_kwargs: dict[str, dict[str, Any]],
-    policy: str | type,
     policy_spaces: tuple[dict[str, spaces.Space], dict[str, spaces.Space]],
-    n_envs: int,
-    br_timesteps: Any,
-    reference: tuple[type[BaseAlgorithm] | None, dict[str, Any] | None, Any] = (None, None, None),
+    settings: FPSettings,
 ) -> None:
     """
     Build each player's learner once, with its keyword arguments, on that player's spaces: a value of the right name
     but of a wrong type or range fails here, before anything is written, not at the first best response. The keyword
     arguments are checked first (:func:`~sb3_difffp.common.argument_checks.check_learner_kwargs`, and a best response
-    must train within its first budget of ``br_timesteps``), and so is the ``reference`` scorer's (its class, keyword
-    arguments and budget, where there is one). The global random states are left as they were, and the learners are
-    thrown away.
+    must train within its first budget of ``br_timesteps``), and so is the reference scorer's (the settings'
+    ``reference_learner``, its keyword arguments and budget, where there is one). The global random states are left
+    as they were, and the learners are thrown away.
 
+    :param settings: the run's settings (``policy``, ``n_envs``, the budgets and the reference scorer)
     :raises LearnerArgumentError: naming the player, the learner and what it refused
     """
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     observation_spaces, action_spaces = policy_spaces
-    timesteps = budget(None, br_timesteps, 0)
+    policy, n_envs, reference_learner = settings.policy, settings.n_envs, settings.reference_learner
+    timesteps = settings.best_response_timesteps(0)
     learners = [(agent, algo_class, algo_kwargs[agent], timesteps, "algo_kwargs") for agent, algo_class in algos.items()]
-    reference_learner, reference_kwargs, reference_timesteps = reference
     if reference_learner is not None:
-        timesteps = budget(reference_timesteps, br_timesteps, 0)
-        learners += [
-            (agent, reference_learner, dict(reference_kwargs or {}), timesteps, "reference_kwargs") for agent in algos
-        ]
+        timesteps = settings.best_response_timesteps(0, reference=True)
+        reference_kwargs = settings.reference_kwargs or {}
+        learners += [(agent, reference_learner, dict(reference_kwargs), timesteps, "reference_kwargs") for agent in algos]
     for agent, algo_class, kwargs, timesteps, argument in learners:
         try:
             check_learner_kwargs(algo_class, kwargs)
@@ -159,19 +157,6 @@ def per_agent(value: Any, name: str, agents: list[str]) -> dict[str, Any]:
             raise ValueError(f"{name} as a dict needs exactly the players {agents}, got {sorted(value)}.")
         return dict(value)
     return dict.fromkeys(agents, value)
-
-
-def budget(reference_timesteps: Any, br_timesteps: Any, iteration: int) -> int:
-    """
-    The training steps of a best response at ``iteration``: ``br_timesteps``, or ``reference_timesteps`` for a
-    reference scoring where given (each a number or a function of the iteration, checked here).
-    """
-    steps_of = br_timesteps if reference_timesteps is None else reference_timesteps
-    steps = steps_of(iteration) if callable(steps_of) else steps_of
-    if not is_int(steps, 1):
-        name = "br_timesteps" if reference_timesteps is None else "reference_timesteps"
-        raise ValueError(f"{name}({iteration}) must be an integer >= 1, got {steps!r}.")
-    return int(steps)
 
 
 def warn_warm_start(algos: Iterable[type[BaseAlgorithm]], warm_start: bool) -> None:

@@ -27,6 +27,7 @@ from sb3_difffp.common.validation import (
     choice_setting,
     flag_setting,
     integer_setting,
+    is_int,
     kwargs_setting,
     steps_setting,
 )
@@ -334,6 +335,18 @@ class FPSettings:
     def replace(self, **changes: Any) -> "FPSettings":
         """These settings with ``changes``, checked again."""
         return dataclasses.replace(self, **changes)
+
+    def best_response_timesteps(self, iteration: int, reference: bool = False) -> int:
+        """
+        The training steps of a best response of ``iteration`` (0-based): ``br_timesteps``, or for a reference scoring
+        ``reference_timesteps`` where given (each a number or a function of the iteration, whose value is checked here).
+        """
+        name = "reference_timesteps" if reference and self.reference_timesteps is not None else "br_timesteps"
+        steps_of = getattr(self, name)
+        steps = steps_of(iteration) if callable(steps_of) else steps_of
+        if not is_int(steps, 1):
+            raise ValueError(f"{name}({iteration}) must be an integer >= 1, got {steps!r}.")
+        return int(steps)
 
     def fingerprint(self, algo_kwargs: dict[str, dict[str, Any]]) -> dict[str, Any]:
         """

@@ -29,25 +29,29 @@ from sb3_difffp.common.io import read_json, write_json_atomically
 from sb3_difffp.common.progress import Heartbeat
 from sb3_difffp.common.threads import torch_threads
 from sb3_difffp.common.validation import is_int
-from sb3_difffp.fictitious_play.averages import AverageStrategies
+from sb3_difffp.fictitious_play.averages import distil_and_score, distilled_average, profile_nash_conv
 from sb3_difffp.fictitious_play.best_responses import (
-    best_response_job,
+    BestResponseOracle,
+    Models,
     keep_learner_states,
+    needs_payoffs,
     record_payoffs,
-    train_or_load,
     write_weights,
 )
 from sb3_difffp.fictitious_play.distill_checks import check_distillation
-from sb3_difffp.fictitious_play.distillation import distil_average
+from sb3_difffp.fictitious_play.distillation import DistilledAverages
 from sb3_difffp.fictitious_play.executors import check_executor, learners_per_agent, own_classes
+from sb3_difffp.fictitious_play.exploitability import ProfileScorer
 from sb3_difffp.fictitious_play.history import IterationReport, TensorboardHistory
 from sb3_difffp.fictitious_play.meta_solvers import MixingRate, meta_solver
-from sb3_difffp.fictitious_play.opening import open_run
+from sb3_difffp.fictitious_play.mixture import MixturePolicy
+from sb3_difffp.fictitious_play.opening import RunOpener
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.preflight import budget, check_learners, inspect_game, per_agent, warn_warm_start
-from sb3_difffp.fictitious_play.scoring import history_exploitability, reference_record, score_profile
+from sb3_difffp.fictitious_play.preflight import check_learners, inspect_game, per_agent, warn_warm_start
+from sb3_difffp.fictitious_play.scoring import RunProfiles, iteration_scores, profile_scorer
 from sb3_difffp.fictitious_play.settings import FPSettings, check_iterations
+from sb3_difffp.store.distilled import distilled_iterations
 from sb3_difffp.store.manifest import parameter_hash
 from sb3_difffp.store.policy_files import StoredPolicy
 from sb3_difffp.store.run_directory import RunDirectory, holding_the_lock
@@ -57,7 +61,7 @@ __all__ = ["FictitiousPlay"]
 SETTING_NAMES = frozenset(FPSettings.names())
 
 
-class FictitiousPlay(AverageStrategies):
+class FictitiousPlay:
     """
     Fictitious play in a two-player game, each best response learned from scratch by an SB3 algorithm.
 
@@ -114,70 +118,49 @@ class FictitiousPlay(AverageStrategies):
         ray_address: str | None = None,
         _init_run_folder: bool = True,
     ):
-        # Every setting checked and held once; the run reads them as attributes (__getattr__).
-        self.settings = FPSettings(
-            n_iterations=n_iterations,
-            br_timesteps=br_timesteps,
-            weighting=weighting,
-            update=update,
-            eval_episodes=eval_episodes,
-            n_envs=n_envs,
-            warm_start=warm_start,
-            keep_replay_buffer=keep_replay_buffer,
-            deterministic_members=deterministic_members,
-            opponent_sampling=opponent_sampling,
-            random_prefill=random_prefill,
-            evaluation=evaluation,
-            average=average,
-            opponent=opponent,
-            distill_kwargs=distill_kwargs,
-            policy=policy,
-            reference_learner=reference_learner,
-            reference_kwargs=reference_kwargs,
-            reference_timesteps=reference_timesteps,
-        )
+        # Each setting is the keyword argument of its name, checked and held once; read as attributes (__getattr__).
+        settings = FPSettings.of(locals())
         if not is_int(seed, 0):
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}.")
         check_executor(executor)
         self.env_fn = env_fn
-        self.meta_solver = meta_solver(self.settings.weighting)  # the rule resolved once; bound to the run's table
+        self.meta_solver = meta_solver(settings.weighting)  # the rule resolved once; bound to the run's table
         self.agents, self.observation_spaces, self.action_spaces, self._exact = inspect_game(env_fn, self.meta_solver)
         self.algos = per_agent(algo, "algo", self.agents)
         self.algo_kwargs = learners_per_agent(self.algos, algo_kwargs, self.agents)
         # The classes this run was given (as classes, by its owner) may be named by its own files.
-        self._trust_classes = own_classes(self.algos.values(), policy)
-        check_learners(
-            self.algos,
-            self.algo_kwargs,
-            policy,
-            (self.observation_spaces, self.action_spaces),
-            self.settings.n_envs,
-            br_timesteps,
-            (reference_learner, self.settings.reference_kwargs, reference_timesteps),
-        )
+        self._trust_classes = trusted = own_classes(self.algos.values(), policy)
+        check_learners(self.algos, self.algo_kwargs, (self.observation_spaces, self.action_spaces), settings)
         warn_warm_start(self.algos.values(), warm_start)
         # The fit with its defaults filled in (the fingerprint's form), its policies built once on the players' spaces.
         fit = check_distillation(average, distill_kwargs, self.observation_spaces, self.action_spaces)
-        self.settings = self.settings.replace(distill_kwargs=fit)
-        self._distilled: dict[tuple[str, int], StoredPolicy] = {}  # the distilled averages read, by (player, iteration)
+        self.settings = settings = settings.replace(distill_kwargs=fit)
 
         self.save_dir = Path(save_dir)
-        self.seed = int(seed)
-        self.torch_threads = torch_threads
-        self.progress_bar = progress_bar
-        self.verbose = verbose
-        self.tensorboard_log = tensorboard_log
-        self._tensorboard = TensorboardHistory(tensorboard_log)
+        self.seed = seed = int(seed)
+        self.torch_threads, self.progress_bar, self.verbose = torch_threads, progress_bar, verbose
+        self.tensorboard_log, self._tensorboard = tensorboard_log, TensorboardHistory(tensorboard_log)
         self.executor, self.ray_address = executor, ray_address
-
-        self.run_dir = RunDirectory(self.save_dir)
+        self.run_dir = run_dir = RunDirectory(self.save_dir)
+        # The parts of Algorithm 1, given once what they need (the pools, table and history are passed to each call).
+        agents, algos, kwargs = self.agents, self.algos, self.algo_kwargs
+        spaces = {agent: (self.observation_spaces[agent], self.action_spaces[agent]) for agent in agents}
+        self.oracle = BestResponseOracle(
+            env_fn, agents, algos, kwargs, settings, seed, run_dir, trusted, torch_threads, executor, ray_address
+        )
+        self._opener = RunOpener(run_dir, env_fn, agents, spaces, algos, kwargs, settings, self.meta_solver, seed, trusted)
+        fitted_with = self.fingerprint()["distill_kwargs"]
+        self._distilled = DistilledAverages(
+            env_fn, spaces, fit, fitted_with, settings.update, seed, settings.deterministic_members, run_dir, trusted
+        )
+        self._plays_payoffs = needs_payoffs(self.meta_solver, settings.evaluation)
         self.payoffs: PayoffTable
         self.pools: dict[str, CheckpointPool] = {}
         self.history: list[dict[str, Any]] = []
         self.progress = Heartbeat("fictitious play", enabled=False)  # what learn() or score() does now (at(...))
         if _init_run_folder:
             with self.run_dir.lock():
-                self.pools, self.history = open_run(self)
+                self.pools, self.history, self.payoffs = self._opener.open()
         else:  # nothing written, but a folder that is not a run's is refused now, as it would be then
             self.run_dir.refuse_foreign()
 
@@ -195,20 +178,10 @@ class FictitiousPlay(AverageStrategies):
 
     def _reopen(self) -> None:
         """Under the lock: read the folder again (another process may have written it since), with its checks."""
-        pools, history = open_run(self)
-        changed = any(pools[agent].members != self.pools.get(agent, pools[agent]).members for agent in self.agents)
-        if not self.pools or history != self.history or changed:
-            self.pools, self.history = pools, history
-        else:  # the same pools, with their loaded members: they solve "nash" weights from the table read now
-            for pool in self.pools.values():
-                if pool.payoffs is not None:
-                    pool.payoffs = self.payoffs
+        self.pools, self.history, self.payoffs = self._opener.reopen(self.pools, self.history)
 
-    def _other(self, agent: str) -> str:
-        return self.agents[1] if agent == self.agents[0] else self.agents[0]
-
-    def _timesteps(self, iteration: int, reference: bool = False) -> int:
-        return budget(self.reference_timesteps if reference else None, self.br_timesteps, iteration)
+    def _scorer(self) -> ProfileScorer:
+        return profile_scorer(self.env_fn, self.pools, self.seed, self.settings, self.torch_threads)
 
     # -- Algorithm 1 ----------------------------------------------------------------------------------------------
 
@@ -247,48 +220,47 @@ class FictitiousPlay(AverageStrategies):
         self.history.append(record)
         self.run_dir.write_history(self.history)
         if self.warm_start:
-            # After the history, from the staged files: the iteration's learner states replace the ones it started
-            # from only once it is recorded (a run killed before then redoes it from those), and a run killed before
-            # they are all kept keeps them when it is opened again (open_run).
-            keep_learner_states(self, k)
+            # After the history, from the staged files: the states replace those the iteration started from once it is
+            # recorded (a run killed before redoes it from those; one killed after keeps them when it is opened again).
+            keep_learner_states(self.run_dir, self.agents, k)
         self._tensorboard.write(record)
         self.run_dir.remove_staged(k)
         return record
 
     @holding_the_lock
-    def compute_best_responses(self, k: int) -> dict[str, BaseAlgorithm | StoredPolicy]:
+    def compute_best_responses(self, k: int) -> Models:
         """Line 4 of Algorithm 1: each player's best response to the other's average ``pi_k`` (pools as they are now)."""
         if self.update == "alternating":
             first, second = self.agents
-            models = train_or_load(self, [best_response_job(self, first, k)])
+            models = self.oracle.train_or_load([self.oracle.job(self.pools, first, k)], self.progress)
             # Line 5 for the first player now: the second best-responds to pi^0_{k+1} (Gauss-Seidel).
-            record_payoffs(self, k, models)
+            record_payoffs(self.payoffs, self.pools, k, models, self.env_fn, self.progress, self._plays_payoffs)
             if self.pools[first].n_best_responses == k:  # not taken before the run was stopped
                 self.pools[first].add(models[first], iteration=k + 1)
-            write_weights(self)
+            write_weights(self.meta_solver, self.pools)
             if self.average == "distilled":  # the second best-responds to it with opponent="distilled"
-                distil_average(self, first, k)
-            models |= train_or_load(self, [best_response_job(self, second, k, opponent_best_responses=k + 1)])
+                self._distilled.distil(self.pools, first, k)
+            models |= self.oracle.train_or_load([self.oracle.job(self.pools, second, k, k + 1)], self.progress)
             return {agent: models[agent] for agent in self.agents}
-        return train_or_load(self, [best_response_job(self, agent, k) for agent in self.agents])
+        return self.oracle.train_or_load([self.oracle.job(self.pools, agent, k) for agent in self.agents], self.progress)
 
     @holding_the_lock
-    def update_average_policies(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> None:
+    def update_average_policies(self, k: int, best_responses: Models) -> None:
         """
         Line 5 of Algorithm 1: add ``BR_{k+1}`` to each pool with the weighting rule's ``alpha_k`` (with ``"nash"``, the
         pools' weights are the meta-game's equilibrium, its new pairs played first).
         """
-        record_payoffs(self, k, best_responses)
+        record_payoffs(self.payoffs, self.pools, k, best_responses, self.env_fn, self.progress, self._plays_payoffs)
         for agent, model in best_responses.items():
             latest = self.pools[agent].latest
             if latest.iteration == k + 1 and latest.param_hash == parameter_hash(StoredPolicy.of(model)):
                 continue  # added already: the first player's with alternating updates, or before a run was killed
             # Iteration numbers start at 1: the uniform initial member is iteration 0.
             self.pools[agent].add(model, iteration=k + 1)
-        write_weights(self)
+        write_weights(self.meta_solver, self.pools)
 
     @holding_the_lock
-    def evaluate(self, k: int, best_responses: dict[str, BaseAlgorithm | StoredPolicy]) -> dict[str, Any]:
+    def evaluate(self, k: int, best_responses: Models) -> dict[str, Any]:
         """
         Eq. 3 for the profile ``pi_k`` the best responses were trained against:
         ``eps_i = f_i(BR_i, pi^-i_k) - f_i(pi^i_k, pi^-i_k)``, total = sum, with standard errors, from the payoff
@@ -299,12 +271,9 @@ class FictitiousPlay(AverageStrategies):
             return read_json(path, dict, "a JSON object (the iteration's evaluation)")
         start = time.perf_counter()
         self.progress.at(f"iteration {k + 1}: evaluation (Eq. 3)")
-        record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self._timesteps(k)}
-        record_payoffs(self, k, best_responses)
-        result = history_exploitability(self, k, best_responses)
-        record.update(result.record())
-        if self.reference_learner is not None:
-            record.update(reference_record(self, k, result.average_returns))
+        record: dict[str, Any] = {"iteration": k + 1, "br_timesteps": self.settings.best_response_timesteps(k)}
+        record_payoffs(self.payoffs, self.pools, k, best_responses, self.env_fn, self.progress, self._plays_payoffs)
+        record.update(iteration_scores(self._scorer(), self.settings, self.payoffs, self.run_dir.staging, k, best_responses))
         record["seconds"] = time.perf_counter() - start
         write_json_atomically(path, record)
         return record
@@ -340,7 +309,55 @@ class FictitiousPlay(AverageStrategies):
         """
         self._reopen()
         with torch_threads(self.torch_threads):
-            return score_profile(self, learner, learner_kwargs, timesteps, n_best_responses, eval_episodes, average)
+            profiles = RunProfiles(self._scorer(), self.settings, self.history, self._distilled, self.run_dir)
+            return profiles.score(learner, learner_kwargs, timesteps, n_best_responses, eval_episodes, average, self.verbose)
+
+    def mixture_policy(self, agent: str, seed: int | None = None, n_best_responses: int | None = None) -> MixturePolicy:
+        """
+        Player ``agent``'s average strategy as its pool's mixture (one member drawn per episode), now or as it was
+        after ``n_best_responses`` iterations, whatever the run's ``average``.
+        """
+        if agent not in self.pools:
+            raise ValueError(f"Unknown player {agent!r}: the players are {self.agents}.")
+        return self.pools[agent].mixture(seed=seed, n_best_responses=n_best_responses)
+
+    def average_policy(self, agent: str, seed: int | None = None, n_best_responses: int | None = None) -> Any:
+        """
+        Player ``agent``'s average strategy, now or as it was after ``n_best_responses`` iterations: with
+        ``average="mixture"`` its pool's mixture (:meth:`mixture_policy`); with ``average="distilled"`` the policy it
+        was distilled into (a :class:`~sb3_difffp.fictitious_play.distillation.DistilledAverage`, read from its verified
+        files; after 0 iterations the uniform initial member), its samples seeded from ``seed``.
+        """
+        if self.average == "mixture" or agent not in self.pools:
+            return self.mixture_policy(agent, seed, n_best_responses)
+        return distilled_average(self._distilled, self.pools, agent, seed, n_best_responses, self.iteration)
+
+    def distilled_iterations(self, agent: str) -> list[int]:
+        """The iterations after which ``agent``'s distilled average is on disk."""
+        return distilled_iterations(self.run_dir.distilled(agent))
+
+    def exact_nash_conv(self, samples_per_member: int | None = None, average: str = "mixture") -> float:
+        """
+        The exact NashConv of the current average profile on a game with an exact analysis (an
+        :class:`~sb3_difffp.fictitious_play.exact.ExactGame`, such as the one-shot games): each member's actions are
+        sampled on the game's constant observation, weighted by the member's weight. With ``average="distilled"``, of
+        the distilled profile: as many samples of each distilled policy as its pool has members, times
+        ``samples_per_member``, and at least :data:`~sb3_difffp.fictitious_play.averages.EXACT_DISTILLED_SAMPLES`.
+        """
+        n, policies = samples_per_member or self.eval_episodes, None if average == "mixture" else self.average_policy
+        return profile_nash_conv(self._exact, self._scorer(), self.observation_spaces, n, policies)
+
+    def update_distilled_averages(self, k: int, best_responses: dict[str, Any]) -> dict[str, float]:
+        """
+        Distil each player's average after iteration ``k + 1`` (or read it back), and score the distilled profile: Eq. 3
+        of the profile of iteration ``k``'s distilled averages with the iteration's best responses (keys
+        ``distilled/...``, :func:`~sb3_difffp.fictitious_play.averages.distil_and_score`), and, on an exact game, the
+        exact NashConv of the new distilled profile (``distilled/nash_conv``).
+        """
+        record = distil_and_score(self._distilled, self.pools, k, best_responses, self.eval_episodes)
+        if self._exact is not None:
+            record["distilled/nash_conv"] = self.exact_nash_conv(average="distilled")
+        return record
 
 
 # The settings' docs are their fields' (FPSettings): written once, shown here among the other arguments.

@@ -64,9 +64,16 @@ class QSM(DiffusionOffPolicyAlgorithm):
     :param target_noise_clip: the noise is clipped to [-target_noise_clip, target_noise_clip] before the
         actions are clamped to [-1, 1]
     :param exploration_noise_std: standard deviation of the acting noise when ``action_noise`` is None
-        (official: 0.1; 0 disables it), or a pair (initial, final) annealed over ``exploration_decay_steps``
+        (official: 0.1; 0 disables it), a pair (initial, final) annealed over ``exploration_decay_steps``, or
+        ``"auto"``: tuned so that the acting distribution's entropy meets ``target_entropy``, as SAC tunes its entropy
+        coefficient (logged as ``train/exploration_noise_std`` and ``train/policy_entropy``)
     :param exploration_decay_steps: environment steps (from the start, warm-up included) over which a pair
         ``exploration_noise_std`` goes linearly from its initial to its final value
+    :param target_entropy: with ``exploration_noise_std="auto"``, the entropy (nats) of the acting distribution that
+        the noise is tuned to; ``"auto"``: SAC's ``-dim(A)``
+    :param entropy_estimator: with ``exploration_noise_std="auto"``, how that entropy is estimated from chain samples:
+        ``"knn"`` (Kozachenko-Leonenko), ``"gmm"`` (a Gaussian mixture, DACER's) or ``"gaussian"``
+        (:mod:`~sb3_difffp.diffusion.exploration`)
     :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
         each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
     :param policy_delay: the actor (and the targets) are updated once every ``policy_delay`` critic updates (TD3's
@@ -110,8 +117,10 @@ class QSM(DiffusionOffPolicyAlgorithm):
         q_score_normalization: str = "batch",
         target_policy_noise: float = 0.1,
         target_noise_clip: float = 0.5,
-        exploration_noise_std: float | tuple[float, float] = 0.1,
+        exploration_noise_std: float | tuple[float, float] | str = 0.1,
         exploration_decay_steps: int = 0,
+        target_entropy: float | str = "auto",
+        entropy_estimator: str = "knn",
         max_grad_norm: float | None = None,
         policy_delay: int = 1,
         stats_window_size: int = 100,
@@ -157,6 +166,8 @@ class QSM(DiffusionOffPolicyAlgorithm):
             beta_schedule=beta_schedule,
             exploration_noise_std=exploration_noise_std,
             exploration_decay_steps=exploration_decay_steps,
+            target_entropy=target_entropy,
+            entropy_estimator=entropy_estimator,
             max_grad_norm=max_grad_norm,
             policy_delay=policy_delay,
         )
