@@ -49,8 +49,11 @@ GAME_CPU_LIMIT = 5.0
 """The most seconds of CPU a config's reader may take: it builds the config's game once (racing's takes about 1 s)."""
 WALL_LIMIT = 20.0
 """Seconds of wall time after which a case is taken for a hang (the machine is shared: CPU time is the bound)."""
-CONFIG_WALL_LIMIT = 120.0
-"""Seconds of wall time after which ``sb3-difffp fp`` on a tiny budget is taken for a hang (it takes a few)."""
+CONFIG_CPU_LIMIT = 120.0
+"""Seconds of CPU after which ``sb3-difffp fp`` on a tiny budget is taken for a hang (it takes a few, 30 at most)."""
+CONFIG_WALL_LIMIT = 1200.0
+"""Seconds of wall time after which it is taken for a blocked one: ten times its CPU bound, since a loaded machine
+gives a case a fifth of a core or less (the CPU bound is what says it runs too long)."""
 MEMORY_HEADROOM = 6 * 2**30
 """The address space a config case may take beyond the process's own: a value that asks for more fails at once."""
 
@@ -797,6 +800,25 @@ class Hung(BaseException):
 
 
 @contextlib.contextmanager
+def cpu_limit(seconds: float) -> Iterator[None]:
+    """Raise :class:`Hung` in the block once it has used ``seconds`` of this process's CPU (main thread only)."""
+    if not hasattr(signal, "setitimer") or not _in_main_thread():
+        yield
+        return
+
+    def expire(signum: int, frame: Any) -> None:
+        raise Hung(f"still running after {seconds} s of CPU")
+
+    previous = signal.signal(signal.SIGPROF, expire)
+    signal.setitimer(signal.ITIMER_PROF, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.signal(signal.SIGPROF, previous)
+
+
+@contextlib.contextmanager
 def wall_limit(seconds: float) -> Iterator[None]:
     """Raise :class:`Hung` in the block once ``seconds`` have passed (in the main thread; elsewhere, no limit)."""
     if not hasattr(signal, "setitimer") or not _in_main_thread():
@@ -1271,7 +1293,14 @@ def config_case(config: dict[str, Any], folder: Path, out_exists: bool = False) 
     stderr = io.StringIO()
     status = None
     try:
-        with wall_limit(CONFIG_WALL_LIMIT), memory_capped(), tiny_budget(), _quiet(), working_in(folder):
+        with (
+            wall_limit(CONFIG_WALL_LIMIT),
+            cpu_limit(CONFIG_CPU_LIMIT),
+            memory_capped(),
+            tiny_budget(),
+            _quiet(),
+            working_in(folder),
+        ):
             try:
                 load_config(path)
             except ConfigError as refused:

@@ -65,7 +65,7 @@ def test_a_target_above_the_policys_entropy_raises_the_noise():
         (dict(target_entropy="high"), "target_entropy must be 'auto'"),
         (dict(target_entropy=float("nan")), "target_entropy must be 'auto'"),
         (dict(entropy_estimator="kde"), "Unknown entropy_estimator 'kde': choose one of 'knn', 'gmm', 'gaussian'"),
-        (dict(exploration_noise_std="automatic"), "exploration_noise_std must be a number >= 0"),
+        (dict(exploration_noise_std="automatic"), "exploration_noise_std must be a finite number >= 0"),
     ],
 )
 @pytest.mark.parametrize("model_class", MODEL_LIST)
@@ -107,3 +107,20 @@ def test_the_tuned_noise_moves_and_survives_save_and_load(model_class, tmp_path)
     assert np.array_equal(
         model.predict(observations, deterministic=True)[0], loaded.predict(observations, deterministic=True)[0]
     )
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_the_tuned_noise_is_kept_with_a_warm_start(model_class, tmp_path):
+    """Fictitious play's kept learner state (inert files) holds the tuned noise and its optimizer, as SB3's save does."""
+    from sb3_difffp.store.learner_state import load_learner_state, save_learner_state
+
+    def build():
+        kwargs = dict(exploration_noise_std="auto", learning_starts=30, batch_size=16, n_diffusion_steps=3, seed=1)
+        return model_class("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), **kwargs)
+
+    model = build().learn(60)
+    files = save_learner_state(model, tmp_path, "state", replay_buffer=False)
+    fresh = build()
+    assert fresh.noise_tuner.alpha != model.noise_tuner.alpha
+    load_learner_state(fresh, tmp_path, files, "the kept state")
+    assert fresh.noise_tuner.alpha == model.noise_tuner.alpha

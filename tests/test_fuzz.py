@@ -292,6 +292,8 @@ HIDE_AND_SEEK = fz.tiny(yaml.safe_load((fz.FP_CONFIGS / "hide_and_seek.yml").rea
         ({"hyperparams": {"device": 2.5}}, "device 2.5", "is not a torch device"),
         ({"algo": "td3", "hyperparams": {"target_policy_noise": ""}}, "target_policy_noise", "must be a number >= 0"),
         ({"algo": "td3", "hyperparams": {"target_noise_clip": 1e300}}, "target_noise_clip", "must be a number >= 0"),
+        # An infinite acting noise made every action NaN, refused only once the run had started.
+        ({"algo": "diffusion_ql", "hyperparams": {"exploration_noise_std": float("inf")}}, "exploration_noise_std", "finite"),
         ({"algo": "sac", "hyperparams": {"target_update_interval": {}}}, "target_update_interval", "must be an integer"),
         ({"algo": "sac", "hyperparams": {"use_sde": {"a": 1}}}, "use_sde", "must be true or false"),
         (

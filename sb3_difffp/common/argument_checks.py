@@ -194,9 +194,9 @@ def exploration_noise_range(exploration_noise_std: Any, decay_steps: Any) -> tup
         stds = tuple(float(std) if is_number(std) else float("nan") for std in exploration_noise_std)  # type: ignore[assignment]
     else:
         stds = (float("nan"), float("nan"))
-    if not all(std >= 0 for std in stds):
+    if not all(0 <= std < float("inf") for std in stds):  # NaN fails too; an infinite noise makes every action NaN
         raise ValueError(
-            "exploration_noise_std must be a number >= 0 (a constant noise) or a pair (initial, final) of numbers >= 0 "
+            "exploration_noise_std must be a finite number >= 0 (a constant noise) or a pair (initial, final) of them "
             f"(annealed over exploration_decay_steps environment steps), got {exploration_noise_std!r}."
         )
     if not is_count(decay_steps):

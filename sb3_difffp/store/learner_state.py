@@ -25,6 +25,7 @@ from safetensors.numpy import load as load_arrays
 from safetensors.numpy import save as save_arrays
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.save_util import recursive_getattr
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_difffp.common.imports import class_path
@@ -95,7 +96,7 @@ def save_learner_state(model: BaseAlgorithm, directory: Path, stem: str, replay_
                 tensors[f"optimizer/{name}/{index}/{key}"] = th.as_tensor(value).detach().cpu().numpy()
         optimizers[name] = {"param_groups": state_dict["param_groups"], "state": entries}
     for name in variables:
-        tensors[f"variable/{name}"] = getattr(model, name).detach().cpu().numpy()
+        tensors[f"variable/{name}"] = recursive_getattr(model, name).detach().cpu().numpy()
     buffer_record = None
     if replay_buffer:
         buffer = model.replay_buffer
@@ -227,7 +228,7 @@ def load_learner_state(model: BaseAlgorithm, directory: Path, files: dict[str, s
         if list(arguments["variables"]) != list(variables):
             raise source.error(source.arguments, f"holds the variables {quote(arguments['variables'])}, not {variables}")
         for name in variables:
-            variable = getattr(model, name)
+            variable = recursive_getattr(model, name)
             value = _fitting(tensors[f"variable/{name}"], variable.detach().cpu().numpy(), name, source)
             with th.no_grad():
                 variable.copy_(th.as_tensor(value))
