@@ -133,10 +133,10 @@ class CheckpointPool(StoredPool):
         pool.weighting = stored
         pool.solver = None
         if stored is not None:
-            table = None
-            if stored == "nash":
-                table = payoffs if payoffs is not None else pool._run_payoffs()
-            pool.solver = meta_solver(stored, table)
+            solver = meta_solver(stored)
+            if solver.uses_payoffs:  # solved from the run's table: the one given, or the run folder's
+                solver = meta_solver(solver, payoffs if payoffs is not None else pool._run_payoffs())
+            pool.solver = solver
         # A table the caller gives may still be filled (a run whose table was lost plays its pairs again): it must
         # list the pool's members, and the weights are solved when they are used.
         pool.check_weights(solve=payoffs is None)
