@@ -208,7 +208,9 @@ def test_exploration_noise_options(model_class):
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
-@pytest.mark.parametrize("value", [-0.1, "0.1", float("nan"), float("inf"), (0.5, float("inf")), (0.5,), (0.5, -0.1), [0.5, "0.1"], (0.6, 0.3, 0.1)])
+@pytest.mark.parametrize(
+    "value", [-0.1, "0.1", float("nan"), float("inf"), (0.5, float("inf")), (0.5,), (0.5, -0.1), [0.5, "0.1"], (0.6, 0.3, 0.1)]
+)
 def test_bad_exploration_noise(model_class, value):
     with pytest.raises(ValueError, match=r"exploration_noise_std must be a finite number >= 0 \(a constant noise\) or a pair"):
         model_class("MlpPolicy", "Pendulum-v1", exploration_noise_std=value)
