@@ -800,41 +800,34 @@ class Hung(BaseException):
 
 
 @contextlib.contextmanager
-def cpu_limit(seconds: float) -> Iterator[None]:
+def _timer_limit(timer: str, seconds: float, what: str) -> Iterator[None]:
+    """Raise :class:`Hung` in the block once the ``signal.ITIMER_<timer>`` clock has counted ``seconds``."""
+    if not hasattr(signal, "setitimer") or not _in_main_thread():  # elsewhere, no limit
+        yield
+        return
+    signum = {"REAL": signal.SIGALRM, "PROF": signal.SIGPROF}[timer]
+    itimer = getattr(signal, f"ITIMER_{timer}")
+
+    def expire(signum: int, frame: Any) -> None:
+        raise Hung(f"still running after {seconds} s{what}")
+
+    previous = signal.signal(signum, expire)
+    signal.setitimer(itimer, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(itimer, 0)
+        signal.signal(signum, previous)
+
+
+def cpu_limit(seconds: float) -> contextlib.AbstractContextManager[None]:
     """Raise :class:`Hung` in the block once it has used ``seconds`` of this process's CPU (main thread only)."""
-    if not hasattr(signal, "setitimer") or not _in_main_thread():
-        yield
-        return
-
-    def expire(signum: int, frame: Any) -> None:
-        raise Hung(f"still running after {seconds} s of CPU")
-
-    previous = signal.signal(signal.SIGPROF, expire)
-    signal.setitimer(signal.ITIMER_PROF, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_PROF, 0)
-        signal.signal(signal.SIGPROF, previous)
+    return _timer_limit("PROF", seconds, " of CPU")
 
 
-@contextlib.contextmanager
-def wall_limit(seconds: float) -> Iterator[None]:
+def wall_limit(seconds: float) -> contextlib.AbstractContextManager[None]:
     """Raise :class:`Hung` in the block once ``seconds`` have passed (in the main thread; elsewhere, no limit)."""
-    if not hasattr(signal, "setitimer") or not _in_main_thread():
-        yield
-        return
-
-    def expire(signum: int, frame: Any) -> None:
-        raise Hung(f"still running after {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
+    return _timer_limit("REAL", seconds, "")
 
 
 def _in_main_thread() -> bool:

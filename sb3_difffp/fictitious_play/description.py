@@ -72,8 +72,9 @@ def run_config(
             "or FictitiousPlay.score() instead."
         )
     # In the fingerprint, so a config without them would not open the run, though alone they score nothing.
+    defaults = FPSettings()
     for name in FPSettings.names(config=False):
-        if name != "reference_learner" and getattr(settings, name) != getattr(FPSettings(), name):
+        if name != "reference_learner" and getattr(settings, name) != getattr(defaults, name):
             raise NotDescribable(
                 f"{name} is set without a reference_learner, where it changes nothing, and a config has no key for it: "
                 "leave it out."
