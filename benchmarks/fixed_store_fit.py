@@ -22,12 +22,12 @@ from sb3_difffp.envs import TWO_PEAK_LAYOUTS, TwoPeakBandit
 
 
 def fit(schedule: str, n_steps: int, seed: int, updates: int, sigma_min: float) -> dict:
-    # make_beta_schedule reads the geometric schedule's finest level when the actor is built.
-    diffusion.GEOMETRIC_SIGMA_MIN = sigma_min
     env = TwoPeakBandit(**TWO_PEAK_LAYOUTS["uneven"])
     model = DiffusionQL(
         "MlpPolicy", env, seed=seed, beta_schedule=schedule, n_diffusion_steps=n_steps, policy_kwargs=dict(net_arch=[128, 128])
     )
+    # The actor's schedule is its own part: another finest level is another schedule of the same steps.
+    model.actor.schedule = diffusion.NoiseSchedule(schedule, n_steps, sigma_min=sigma_min)
     rng = np.random.default_rng(seed)
     size = 2300
     store = np.where(rng.random(size) < 0.33, env.peaks[0], env.peaks[1]) + 0.05 * rng.standard_normal(size)

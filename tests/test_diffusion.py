@@ -51,6 +51,38 @@ def test_geometric_noise_levels(n_steps):
     np.testing.assert_allclose(ratios, ratios[0], rtol=1e-5)
 
 
+@pytest.mark.parametrize("sigma_min", [0.02, 0.1])
+def test_geometric_finest_level_is_a_parameter(sigma_min):
+    sigmas = np.sqrt(1.0 - NoiseSchedule("geometric", 10, sigma_min=sigma_min).alphas_cumprod)
+    np.testing.assert_allclose(sigmas[0], sigma_min, rtol=1e-6)
+    # The other schedules have no such level: the same betas whatever it is.
+    np.testing.assert_array_equal(make_beta_schedule("vp", 10, sigma_min), make_beta_schedule("vp", 10))
+
+
+@pytest.mark.parametrize("sigma_min", [0.0, -0.1, 1.0])
+def test_geometric_finest_level_out_of_range(sigma_min):
+    with pytest.raises(ValueError, match=r"sigma_min must be in \(0, 0\.99"):
+        make_beta_schedule("geometric", 10, sigma_min)
+
+
+def test_package_default_schedule():
+    """One default noise schedule: DiffusionQL's, the policies', the actor's and the distilled average's."""
+    import inspect
+
+    from sb3_difffp import DiffusionQL
+    from sb3_difffp.diffusion.actor import DiffusionActor
+    from sb3_difffp.diffusion.ddpm import DEFAULT_BETA_SCHEDULE, DEFAULT_DIFFUSION_STEPS
+    from sb3_difffp.diffusion.policies import DiffusionPolicy
+    from sb3_difffp.fictitious_play.distillation import POLICY_DEFAULTS
+
+    for owner in (DiffusionQL, DiffusionActor, DiffusionPolicy):
+        parameters = inspect.signature(owner.__init__).parameters
+        assert parameters["n_diffusion_steps"].default == DEFAULT_DIFFUSION_STEPS == 10
+        assert parameters["beta_schedule"].default == DEFAULT_BETA_SCHEDULE == "geometric"
+    assert POLICY_DEFAULTS["diffusion"]["n_diffusion_steps"] == DEFAULT_DIFFUSION_STEPS
+    assert POLICY_DEFAULTS["diffusion"]["beta_schedule"] == DEFAULT_BETA_SCHEDULE
+
+
 def test_unknown_schedule():
     with pytest.raises(ValueError, match="'vp', 'cosine', 'linear'"):
         make_beta_schedule("quadratic", 5)

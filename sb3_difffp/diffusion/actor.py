@@ -10,7 +10,15 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
-from sb3_difffp.diffusion.ddpm import SAMPLE_CLIPS, NoiseSchedule, SampleClip, ddpm_loss, ddpm_sample
+from sb3_difffp.diffusion.ddpm import (
+    DEFAULT_BETA_SCHEDULE,
+    DEFAULT_DIFFUSION_STEPS,
+    SAMPLE_CLIPS,
+    NoiseSchedule,
+    SampleClip,
+    ddpm_loss,
+    ddpm_sample,
+)
 from sb3_difffp.diffusion.denoiser import Denoiser, Prediction
 from sb3_difffp.diffusion.observation_noise import observation_noise
 
@@ -48,8 +56,8 @@ class DiffusionActor(BasePolicy):
     :param net_arch: hidden layers of the denoiser
     :param features_extractor: network that extracts features from the observation
     :param features_dim: number of features
-    :param n_diffusion_steps: number of diffusion steps T
-    :param beta_schedule: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"``
+    :param n_diffusion_steps: number of diffusion steps T (the package's default, 10)
+    :param beta_schedule: ``"geometric"`` (the package's default), ``"vp"``, ``"cosine"`` or ``"linear"``
     :param sample_clip: ``"x0"``, ``"xt"`` or ``"none"`` (see :func:`~sb3_difffp.diffusion.ddpm.ddpm_sample`)
     :param activation_fn: activation of the denoiser
     :param time_embedding_dim: size of the diffusion-step embedding
@@ -68,8 +76,8 @@ class DiffusionActor(BasePolicy):
         net_arch: list[int],
         features_extractor: nn.Module,
         features_dim: int,
-        n_diffusion_steps: int = 5,
-        beta_schedule: str = "vp",
+        n_diffusion_steps: int = DEFAULT_DIFFUSION_STEPS,
+        beta_schedule: str = DEFAULT_BETA_SCHEDULE,
         sample_clip: SampleClip = "x0",
         activation_fn: type[nn.Module] = nn.ReLU,
         time_embedding_dim: int = 16,

@@ -41,11 +41,16 @@ GEOMETRIC_SIGMA_MAX = math.sqrt(1.0 - math.exp(-(VP_BETA_MIN + VP_BETA_MAX) / 2)
 # Largest single-step beta: keeps every posterior coefficient finite while letting short schedules reach abar_T ~ 0.
 MAX_BETA = 0.999
 MAX_DIFFUSION_STEPS = 1_000
+DEFAULT_DIFFUSION_STEPS = 10
+DEFAULT_BETA_SCHEDULE = "geometric"
+"""The noise schedule a diffusion policy of the package has unless told otherwise (DiffusionQL, the distilled average, a
+policy built on its own): 10 steps, the geometric schedule, whose finest level (0.05) is narrower than a sharp mode.
+QSM keeps the vp schedule of its official code (:class:`~sb3_difffp.qsm.QSM`)."""
 """The most diffusion steps a schedule has (DDPM's own T; DIPO uses 100): each step is a denoiser pass per action, and
 the schedule's arrays and a policy file's chain are sized by it."""
 
 
-def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
+def make_beta_schedule(name: str, n_steps: int, sigma_min: float = GEOMETRIC_SIGMA_MIN) -> np.ndarray:
     """
     The variances ``beta_1..beta_T`` of the forward process, in float64.
 
@@ -66,6 +71,7 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
 
     :param name: one of ``"vp"``, ``"cosine"``, ``"linear"``, ``"geometric"``
     :param n_steps: the number of diffusion steps T (at least 1)
+    :param sigma_min: the geometric schedule's finest noise level ``sigma_1``, in (0, ``sigma_T``) (unused by the others)
     :return: array of shape (T,)
     """
     if not is_int(n_steps, 1) or n_steps > MAX_DIFFUSION_STEPS:
@@ -87,11 +93,10 @@ def make_beta_schedule(name: str, n_steps: int) -> np.ndarray:
         # With T = 1 the single step takes the schedule's end value, so abar_1 is small too.
         betas = np.linspace(scale * 1e-4, scale * 0.02, t_count, dtype=np.float64) if t_count > 1 else np.array([scale * 0.02])
     elif name == "geometric":
+        if not 0.0 < sigma_min < GEOMETRIC_SIGMA_MAX:
+            raise ValueError(f"sigma_min must be in (0, {GEOMETRIC_SIGMA_MAX:.4f}) (vp's coarsest level), got {sigma_min!r}.")
         # With T = 1 the single step goes to the coarsest level, as the other schedules' single step does.
-        if t_count > 1:
-            sigmas = np.geomspace(GEOMETRIC_SIGMA_MIN, GEOMETRIC_SIGMA_MAX, t_count)
-        else:
-            sigmas = np.array([GEOMETRIC_SIGMA_MAX])
+        sigmas = np.geomspace(sigma_min, GEOMETRIC_SIGMA_MAX, t_count) if t_count > 1 else np.array([GEOMETRIC_SIGMA_MAX])
         alphas_cumprod = 1.0 - sigmas**2
         betas = 1.0 - alphas_cumprod / np.concatenate([[1.0], alphas_cumprod[:-1]])
     else:
@@ -116,14 +121,15 @@ class NoiseSchedule(nn.Module):
 
     :param beta_schedule: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"`` (see :func:`make_beta_schedule`)
     :param n_steps: the number of diffusion steps T
+    :param sigma_min: the geometric schedule's finest noise level (:func:`make_beta_schedule`)
     """
 
     sqrt_alphas_cumprod: th.Tensor
     sqrt_one_minus_alphas_cumprod: th.Tensor
 
-    def __init__(self, beta_schedule: str, n_steps: int):
+    def __init__(self, beta_schedule: str, n_steps: int, sigma_min: float = GEOMETRIC_SIGMA_MIN):
         super().__init__()
-        betas = make_beta_schedule(beta_schedule, n_steps)
+        betas = make_beta_schedule(beta_schedule, n_steps, sigma_min)
         self.beta_schedule = beta_schedule
         self.n_steps = len(betas)
         alphas = 1.0 - betas

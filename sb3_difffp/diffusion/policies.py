@@ -21,7 +21,7 @@ from torch import nn
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.diffusion.actor import DiffusionActor
 from sb3_difffp.diffusion.critics import StackedCritic
-from sb3_difffp.diffusion.ddpm import SampleClip
+from sb3_difffp.diffusion.ddpm import DEFAULT_BETA_SCHEDULE, DEFAULT_DIFFUSION_STEPS, SampleClip
 from sb3_difffp.diffusion.denoiser import Prediction
 
 # The constructor options that decide how the policy samples: the schedule, the clipping, the step embedding and the
@@ -54,8 +54,9 @@ class DiffusionPolicy(BasePolicy):
     :param lr_schedule: learning-rate schedule (of the actor and critic optimizers)
     :param net_arch: hidden layers, a list for both networks or ``dict(pi=[...], qf=[...])``
     :param activation_fn: activation of every network
-    :param n_diffusion_steps: number of diffusion steps T of the actor
-    :param beta_schedule: noise schedule of the actor: ``"vp"``, ``"cosine"``, ``"linear"`` or ``"geometric"``
+    :param n_diffusion_steps: number of diffusion steps T of the actor (the package's default, 10)
+    :param beta_schedule: noise schedule of the actor: ``"geometric"`` (the package's default), ``"vp"``, ``"cosine"`` or
+        ``"linear"`` (:func:`~sb3_difffp.diffusion.ddpm.make_beta_schedule`)
     :param sample_clip: clipping of the reverse chain: ``"x0"``, ``"xt"`` or ``"none"``
     :param time_embedding_dim: size of the diffusion-step embedding
     :param deterministic_seed: seed of the noise of deterministic predictions
@@ -91,8 +92,8 @@ class DiffusionPolicy(BasePolicy):
         lr_schedule: Schedule,
         net_arch: list[int] | dict[str, list[int]] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
-        n_diffusion_steps: int = 5,
-        beta_schedule: str = "vp",
+        n_diffusion_steps: int = DEFAULT_DIFFUSION_STEPS,
+        beta_schedule: str = DEFAULT_BETA_SCHEDULE,
         sample_clip: SampleClip = "x0",
         time_embedding_dim: int = 16,
         deterministic_seed: int = 0,

@@ -9,6 +9,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_difffp.common.validation import is_count, is_number
 from sb3_difffp.diffusion.buffers import DiffusionReplayBufferSamples
+from sb3_difffp.diffusion.ddpm import DEFAULT_BETA_SCHEDULE, DEFAULT_DIFFUSION_STEPS
 from sb3_difffp.diffusion.exploration import batch_rows
 from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.diffusion_ql.policies import CnnPolicy, DiffusionQLPolicy, MlpPolicy, MultiInputPolicy
@@ -79,10 +80,9 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param policy_improvement: ``"action_gradient"`` (DIPO) or ``"q_loss"`` (Diffusion-QL)
     :param n_diffusion_steps: number of diffusion steps T (Diffusion-QL uses 5, DIPO 100; 5 is too coarse to
         fit two sharp modes, see benchmarks/studies/1_learners.md)
-    :param beta_schedule: noise schedule: ``"geometric"`` (the default: noise levels from 0.05 up, each step
-        the same factor apart, so the chain's last step does not average nearby modes), ``"vp"`` (Diffusion-QL,
-        whose finest noise level is 0.24 at T = 10), ``"cosine"`` (DIPO) or ``"linear"``; see
-        :func:`~sb3_difffp.diffusion.ddpm.make_beta_schedule`
+    :param beta_schedule: ``"geometric"`` (the default: noise levels from 0.05 up, each step the same factor apart, so
+        the chain's last step does not average nearby modes), ``"vp"`` (Diffusion-QL, whose finest level is 0.24 at
+        T = 10), ``"cosine"`` (DIPO) or ``"linear"`` (:func:`~sb3_difffp.diffusion.ddpm.make_beta_schedule`)
     :param action_gradient_steps: Adam steps K on the refined actions per gradient step (DIPO: 20)
     :param action_lr: learning rate of those Adam steps (DIPO: 0.03)
     :param action_grad_norm: maximum norm of the batch's action gradient, or ``"auto"`` for
@@ -167,8 +167,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         optimize_memory_usage: bool = False,
         n_steps: int = 1,
         policy_improvement: str = "action_gradient",
-        n_diffusion_steps: int = 10,
-        beta_schedule: str = "geometric",
+        n_diffusion_steps: int = DEFAULT_DIFFUSION_STEPS,
+        beta_schedule: str = DEFAULT_BETA_SCHEDULE,
         action_gradient_steps: int = 2,
         action_lr: float = 0.03,
         action_grad_norm: float | str = "auto",

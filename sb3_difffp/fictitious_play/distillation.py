@@ -37,7 +37,7 @@ from stable_baselines3.common.policies import BasePolicy
 from sb3_difffp.common.gaussian import SquashedGaussianPolicy
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.predict import Observation, check_seed, global_rngs_preserved, seeded_predict
-from sb3_difffp.diffusion.ddpm import x0_variances
+from sb3_difffp.diffusion.ddpm import DEFAULT_BETA_SCHEDULE, DEFAULT_DIFFUSION_STEPS, x0_variances
 from sb3_difffp.diffusion.policies import DiffusionPolicy
 from sb3_difffp.fictitious_play.evaluation import play_games
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
@@ -81,8 +81,8 @@ POLICY_DEFAULTS: dict[str, dict[str, Any]] = {
     # sqrt(1 / abar_T - 1) = 12.5, and that step decides how much mass each mode gets (50/50 data fitted to 0.44-0.55).
     "diffusion": {
         "net_arch": {"pi": [256, 256], "qf": [16]},
-        "n_diffusion_steps": 10,
-        "beta_schedule": "geometric",
+        "n_diffusion_steps": DEFAULT_DIFFUSION_STEPS,
+        "beta_schedule": DEFAULT_BETA_SCHEDULE,
         "prediction": "v",
         "n_critics": 1,
         "deterministic_candidates": 1,

@@ -9,6 +9,7 @@ from torch.nn import functional as F
 
 from sb3_difffp.common.validation import is_number
 from sb3_difffp.diffusion.buffers import DiffusionReplayBufferSamples
+from sb3_difffp.diffusion.ddpm import DEFAULT_DIFFUSION_STEPS
 from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.qsm.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, QSMPolicy
 
@@ -55,8 +56,9 @@ class QSM(DiffusionOffPolicyAlgorithm):
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient replay buffer
     :param n_steps: n-step returns for the critic target
-    :param n_diffusion_steps: number of diffusion steps T (official: 5)
-    :param beta_schedule: noise schedule: ``"vp"`` (official and the default), ``"cosine"``, ``"linear"`` or ``"geometric"``
+    :param n_diffusion_steps: number of diffusion steps T (the package's default, 10; official: 5)
+    :param beta_schedule: noise schedule: ``"vp"`` (the official code's, and the default), ``"cosine"``, ``"linear"`` or
+        ``"geometric"``
     :param q_score_scale: M_q, the scale of the critic's action gradient the denoiser matches (official: 50, with
         ``q_score_normalization="none"``)
     :param q_score_normalization: ``"batch"`` (scale-free, the default) or ``"none"`` (the official target)
@@ -111,7 +113,7 @@ class QSM(DiffusionOffPolicyAlgorithm):
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
         n_steps: int = 1,
-        n_diffusion_steps: int = 10,
+        n_diffusion_steps: int = DEFAULT_DIFFUSION_STEPS,
         beta_schedule: str = "vp",
         q_score_scale: float = 3.0,
         q_score_normalization: str = "batch",
