@@ -9,8 +9,11 @@ env seeded ``10000 + seed``, apart from training and the same for every configur
 A job resumes where it was killed, to the bit: at every checkpoint it keeps its whole training state (the policy's
 weights, the optimizers, the replay buffer, the counters) as inert files beside its record, and every stretch of
 training starts from a boundary that a resumed job reproduces exactly (the training env reset and every generator
-reseeded from the seed and the step: :func:`start_stretch`). The price is one episode cut short per checkpoint, as a
-time limit would (its last transition still bootstraps).
+reseeded from the seed and the step: ``training_state``). The price is one episode cut short per checkpoint, as
+a time limit would (its last transition still bootstraps).
+
+The suite runs from a worktree pinned to its commit (``harness.checkout_warnings`` says how, and ``suite`` warns
+otherwise): each job's process imports the package and ``configs.py`` as they are when the job starts.
 
     python benchmarks/learning.py suite --algorithms SAC TD3 TQC --workers 2    # the suite "mujoco" (see SUITES)
     python benchmarks/learning.py csv                                            # its tracked summary file
@@ -21,23 +24,21 @@ time limit would (its last transition still bootstraps).
 """
 
 import argparse
-import json
-import multiprocessing
-import platform
-import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import harness
 import numpy as np
+import training_state
 
-REPOSITORY = Path(__file__).resolve().parent.parent
-LOGS = Path(__file__).parent / "logs"
 # The learners at their defaults; the named variants of benchmarks/configs.py are asked for with --configs.
 DEFAULT_CONFIGS = ["SAC", "TD3", "DiffusionQL", "QSM"]
 EVAL_SEED_OFFSET = 10_000
 RECORD_FORMAT = 2  # 2: the training state kept at each checkpoint, the commit and versions recorded
+VERSIONS = ("sb3-difffp", "torch", "stable_baselines3", "sb3_contrib", "rl_zoo3", "gymnasium", "mujoco", "numpy")
 
 
 @dataclass(frozen=True)
@@ -64,129 +65,29 @@ SEEDS_BY_ALGORITHM = {"CrossQ": (0, 1, 2)}
 
 def default_out(env_id: str) -> Path:
     """``logs/pendulum`` for Pendulum-v1 (where its studies have always been), ``logs/<env id>`` for any other task."""
-    return LOGS / ("pendulum" if env_id == "Pendulum-v1" else env_id.lower())
+    return harness.LOGS / ("pendulum" if env_id == "Pendulum-v1" else env_id.lower())
 
 
 def suite_out(suite: str, env_id: str) -> Path:
-    return LOGS / "suite" / suite / env_id.lower()
-
-
-def job_path(out: Path, config: str, seed: int) -> Path:
-    return out / f"{config.replace(' ', '_').replace('=', '').replace('/', '-')}__seed{seed}.json"
-
-
-def read_record(path: Path) -> dict | None:
-    """The job's record, or None before its first checkpoint."""
-    from sb3_difffp.common.io import read_json
-
-    return read_json(path, dict, "a job record") if path.exists() else None
+    return harness.LOGS / "suite" / suite / env_id.lower()
 
 
 def is_finished(path: Path, checkpoints: list[int] | None = None) -> bool:
     """Whether the job of ``path`` has finished, or (given ``checkpoints``) has been evaluated at every one of them."""
-    record = read_record(path)
+    record = harness.read_record(path)
     if record is None:
         return False
-    if checkpoints is not None and all(str(c) in record["evals"] for c in checkpoints):
-        return True
-    return "finished" in record
+    return "finished" in record or (checkpoints is not None and all(str(c) in record["evals"] for c in checkpoints))
 
 
-# -- what a record says of where it was made ------------------------------------------------------------------------
+def config_hash(config: str, env_id: str) -> str:
+    """The hash of configuration ``config``'s full settings on ``env_id``: a record's and the CSV's ``config``."""
+    from configs import full_settings_of
+
+    return harness.settings_hash(full_settings_of(config, env_id)[0])
 
 
-def package_commit() -> str:
-    """The checkout's commit, with ``+dirty`` when the package or the benchmarks differ from it."""
-
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=REPOSITORY, capture_output=True, text=True, check=False).stdout.strip()
-
-    commit = git("rev-parse", "--short=12", "HEAD") or "unknown"
-    return commit + ("+dirty" if git("status", "--porcelain", "--", "sb3_difffp", "benchmarks/configs.py") else "")
-
-
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    found = {"python": platform.python_version()}
-    for name in ("sb3-difffp", "torch", "stable_baselines3", "sb3_contrib", "rl_zoo3", "gymnasium", "mujoco", "numpy"):
-        try:
-            found[name] = version(name)
-        except PackageNotFoundError:
-            found[name] = "absent"
-    return found
-
-
-def settings_hash(settings: dict[str, Any]) -> str:
-    import hashlib
-
-    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
-
-
-# -- a job: training stretches between checkpoints, each resumable ---------------------------------------------------
-
-
-def stretch_seed(seed: int, step: int) -> int:
-    """The seed of the training stretch that starts at ``step``: every generator is reseeded from it."""
-    return seed * 1_000_003 + step
-
-
-def start_stretch(model: Any, seed: int, step: int) -> None:
-    """
-    Put ``model`` at the start of a training stretch as a resumed job would find it: Python's, NumPy's and torch's
-    generators, the action space's and the training env's reseeded from :func:`stretch_seed`, and the env reset at the
-    next ``learn`` (its open episode ends there, as at a time limit: its last transition was stored as not done).
-    """
-    model.set_random_seed(stretch_seed(seed, step))
-    model._last_obs = None
-
-
-def save_state(model: Any, directory: Path, step: int) -> dict[str, Any]:
-    """The training state at ``step``: the policy's tensors, then the optimizers, variables and buffer, inert files."""
-    from safetensors.torch import save
-
-    from sb3_difffp.common.io import write_atomically
-    from sb3_difffp.store.inert import file_digest
-    from sb3_difffp.store.learner_state import save_learner_state
-
-    stem = f"step{step}"
-    weights = save({key: value.detach().contiguous() for key, value in model.policy.state_dict().items()})
-    directory.mkdir(parents=True, exist_ok=True)
-    write_atomically(directory / f"{stem}.policy.safetensors", weights)
-    files = save_learner_state(model, directory, stem, replay_buffer=True)
-    return {
-        "step": step,
-        "policy": f"{stem}.policy.safetensors",
-        "policy_sha256": file_digest(weights),
-        **files,
-        "counters": {"num_timesteps": model.num_timesteps, "_n_updates": model._n_updates, "_episode_num": model._episode_num},
-    }
-
-
-def load_state(model: Any, directory: Path, state: dict[str, Any], where: str) -> None:
-    """Give ``model`` the training state that ``state`` (a record's) lists, every file checked against its digest."""
-    from safetensors.torch import load
-
-    from sb3_difffp.store.inert import read_verified
-    from sb3_difffp.store.learner_state import load_learner_state
-
-    weights = load(read_verified(directory / state["policy"], state["policy_sha256"], where))
-    model.policy.load_state_dict(weights, strict=True)
-    load_learner_state(model, directory, state, where)
-    counters = state["counters"]
-    if sorted(counters) != ["_episode_num", "_n_updates", "num_timesteps"] or not all(
-        isinstance(value, int) for value in counters.values()
-    ):
-        raise ValueError(f"{where}: the training state's counters {counters} are not the three integers it keeps.")
-    for name, value in counters.items():
-        setattr(model, name, value)
-
-
-def drop_older_states(directory: Path, keep: int) -> None:
-    for path in directory.glob("step*.*"):
-        step = path.name.split(".")[0][4:]
-        if step.isdigit() and int(step) != keep:
-            path.unlink()
+# -- a job: training stretches between checkpoints, each resumable (training_state) ----------------------------------
 
 
 def evaluate(model: Any, env_id: str, seed: int, step: int, episodes: int) -> dict[str, float]:
@@ -198,7 +99,7 @@ def evaluate(model: Any, env_id: str, seed: int, step: int, episodes: int) -> di
 
     returns = {}
     for mode in ("deterministic", "stochastic"):
-        set_random_seed(stretch_seed(seed, step) + 1)  # a stochastic policy's draws: the same on a resumed job
+        set_random_seed(training_state.stretch_seed(seed, step) + 1)  # a stochastic policy's draws: the same on a resumed job
         eval_env = Monitor(gym.make(env_id))
         eval_env.reset(seed=EVAL_SEED_OFFSET + seed)
         eval_env.action_space.seed(EVAL_SEED_OFFSET + seed)
@@ -215,14 +116,13 @@ def run_job(
     Train configuration ``config`` on ``env_id`` with ``seed`` to each of ``checkpoints``, evaluating at each, into
     ``<out>/<job>.json`` and its folder of training states, continuing from the last checkpoint a record holds.
     """
-    import torch as th
     from configs import full_settings_of, make_model
 
-    th.set_num_threads(1)
-    path = job_path(Path(out), config, seed)
+    harness.one_thread()
+    path = harness.job_path(out, config, seed)
     states = path.with_suffix(".state")
     checkpoints = sorted(checkpoints)
-    record = read_record(path)
+    record = harness.read_record(path)
     if record is not None and record.get("format") != RECORD_FORMAT:
         raise ValueError(f"{path} is a record of another harness (format {record.get('format')}): move it away to rerun.")
     model = make_model(config, env_id, seed)
@@ -234,28 +134,28 @@ def run_job(
             "env": env_id,
             "seed": seed,
             "timesteps": checkpoints[-1],
-            "config_hash": settings_hash(settings),
+            "config_hash": harness.settings_hash(settings),
             "settings": settings,
             "zoo_entry": entry,
-            "commit": package_commit(),
-            "versions": versions(),
+            "commit": harness.checkout_commit(),
+            "versions": harness.versions(VERSIONS),
             "evals": {},
             "evals_stochastic": {},
             "train_seconds": {},
         }
-    elif record["config_hash"] != settings_hash(settings):
+    elif record["config_hash"] != harness.settings_hash(settings):
         raise ValueError(f"{path} was made with other settings of {config!r} than benchmarks/configs.py's now: move it away.")
     train_seconds = max(record["train_seconds"].values(), default=0.0)
     if "state" in record:
-        load_state(model, states, record["state"], str(path))
+        training_state.load_state(model, states, record["state"], str(path))
     for checkpoint in checkpoints:
         if checkpoint <= model.num_timesteps:
             continue
-        start_stretch(model, seed, model.num_timesteps)
+        training_state.start_stretch(model, seed, model.num_timesteps)
         start = time.perf_counter()
         model.learn(checkpoint - model.num_timesteps, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - start
-        state = save_state(model, states, checkpoint)  # before the record: a kill in between redoes this stretch
+        state = training_state.save_state(model, states, checkpoint)  # before the record: a kill in between redoes it
         returns = evaluate(model, env_id, seed, checkpoint, eval_episodes)
         record["evals"][str(checkpoint)] = returns["deterministic"]
         record["evals_stochastic"][str(checkpoint)] = returns["stochastic"]
@@ -263,9 +163,9 @@ def run_job(
         if hasattr(model, "policy_spread"):
             record.setdefault("policy_spread", {})[str(checkpoint)] = model.logger.name_to_value.get("train/policy_spread")
         record["state"] = state
-        record.setdefault("commits", {})[str(checkpoint)] = package_commit()
-        write_record(path, record)
-        drop_older_states(states, checkpoint)
+        record.setdefault("commits", {})[str(checkpoint)] = harness.checkout_commit()
+        harness.write_record(path, record)
+        training_state.drop_older_states(states, checkpoint)
         print(
             f"{env_id} {config} seed {seed}: {checkpoint} steps, return {returns['deterministic']:.1f} (deterministic), "
             f"{returns['stochastic']:.1f} (stochastic), {train_seconds:.0f} s",
@@ -275,22 +175,16 @@ def run_job(
         (Path(out) / "models").mkdir(exist_ok=True)
         model.save(Path(out) / "models" / path.stem)
     record["seconds_per_step"] = train_seconds / model.num_timesteps
-    record.setdefault("finished", time.strftime("%Y-%m-%d %H:%M:%S"))
-    write_record(path, record)
+    record.setdefault("finished", harness.now())
+    harness.write_record(path, record)
     return str(path)
 
 
-def write_record(path: Path, record: dict) -> None:
-    from sb3_difffp.common.io import write_json_atomically
-
-    write_json_atomically(path, record)  # a killed job leaves no half-written result
-
-
 def run_pool(jobs: list[tuple], workers: int) -> None:
+    """:func:`run_job` of every job in ``workers`` processes, started in order (seed-major); a failed job stops no other."""
     print(f"{len(jobs)} jobs to run", flush=True)
-    with multiprocessing.get_context("spawn").Pool(workers, maxtasksperchild=1) as pool:
-        for result in pool.starmap(run_job, jobs, chunksize=1):
-            print("wrote", result, flush=True)
+    for result in harness.run_jobs(run_job, jobs, workers, keep_going=True):
+        print("wrote", result, flush=True)
 
 
 def run(args: argparse.Namespace) -> None:
@@ -302,7 +196,7 @@ def run(args: argparse.Namespace) -> None:
         (config, seed, checkpoints, args.eval_episodes, str(out), args.env, args.save_models)
         for seed in args.seeds
         for config in args.configs
-        if not is_finished(job_path(out, config, seed), checkpoints)
+        if not is_finished(harness.job_path(out, config, seed), checkpoints)
     ]
     run_pool(jobs, args.workers)
 
@@ -328,15 +222,9 @@ def suite_jobs(suite_name: str, algorithms: list[str], envs: list[str] | None, s
     The jobs of ``algorithms`` on the suite not yet finished, here or in the tracked CSV (a job with rows at every
     checkpoint, at the configuration's settings of now): seed by seed, each task's algorithms side by side.
     """
-    from configs import full_settings_of
-
     suite = SUITES[suite_name]
     tracked = tracked_jobs(suite_name)
-    hashes = {
-        (config, env_id): settings_hash(full_settings_of(config, env_id)[0])
-        for config in algorithms
-        for env_id in envs or suite.tasks
-    }
+    hashes = {(config, env_id): config_hash(config, env_id) for config in algorithms for env_id in envs or suite.tasks}
     jobs = []
     for seed in seeds if seeds is not None else suite.seeds:
         for env_id in envs or suite.tasks:
@@ -346,12 +234,14 @@ def suite_jobs(suite_name: str, algorithms: list[str], envs: list[str] | None, s
                 out = suite_out(suite_name, env_id)
                 checkpoints = suite.checkpoints(env_id)
                 in_csv = all((config, env_id, seed, hashes[config, env_id], c) in tracked for c in checkpoints)
-                if not in_csv and not is_finished(job_path(out, config, seed), checkpoints):
+                if not in_csv and not is_finished(harness.job_path(out, config, seed), checkpoints):
                     jobs.append((config, seed, checkpoints, suite.eval_episodes, str(out), env_id))
     return jobs
 
 
 def suite(args: argparse.Namespace) -> None:
+    for warning in harness.checkout_warnings(harness.checkout_commit(), "benchmarks/learning.py suite ..."):
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
     for env_id in args.envs or SUITES[args.suite].tasks:
         suite_out(args.suite, env_id).mkdir(parents=True, exist_ok=True)
     random_returns(args.suite)
@@ -362,11 +252,13 @@ def random_returns(suite_name: str) -> Path:
     """The uniform-random policy's mean return on each task and seed's evaluation episodes (the score's zero)."""
     import gymnasium as gym
 
-    from sb3_difffp.common.io import write_json_atomically
-
     suite = SUITES[suite_name]
-    path = LOGS / "suite" / suite_name / "random.json"
-    found = read_record(path) or {"commit": package_commit(), "versions": versions(), "returns": {}}
+    path = harness.LOGS / "suite" / suite_name / "random.json"
+    found = harness.read_record(path) or {
+        "commit": harness.checkout_commit(),
+        "versions": harness.versions(VERSIONS),
+        "returns": {},
+    }
     for env_id in suite.tasks:
         for seed in suite.seeds:
             key = f"{env_id} {seed}"
@@ -385,7 +277,7 @@ def random_returns(suite_name: str) -> Path:
                     done = terminated or truncated
                 totals.append(total)
             found["returns"][key] = float(np.mean(totals))
-            write_json_atomically(path, found)
+            harness.write_record(path, found)
     return path
 
 
@@ -395,7 +287,7 @@ def random_returns(suite_name: str) -> Path:
 def summary(args: argparse.Namespace) -> None:
     from suite_results import markdown_summary
 
-    records = [r for p in sorted(Path(args.out or default_out(args.env)).glob("*.json")) if (r := read_record(p))]
+    records = [r for p in sorted(Path(args.out or default_out(args.env)).glob("*.json")) if (r := harness.read_record(p))]
     print(markdown_summary(records, args.checkpoints))
 
 
@@ -406,9 +298,9 @@ def csv(args: argparse.Namespace) -> None:
         r
         for env_id in SUITES[args.suite].tasks
         for p in sorted(suite_out(args.suite, env_id).glob("*.json"))
-        if (r := read_record(p))
+        if (r := harness.read_record(p))
     ]
-    random = read_record(LOGS / "suite" / args.suite / "random.json")
+    random = harness.read_record(harness.LOGS / "suite" / args.suite / "random.json")
     path = write_suite_csv(records, random, Path(args.csv or default_csv(args.suite)))
     print(f"wrote {path} ({len(records)} jobs)")
 
@@ -432,15 +324,15 @@ def compare(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     run_parser = commands.add_parser("run", help="configurations on one task (screening)")
     run_parser.add_argument("--configs", nargs="*", default=DEFAULT_CONFIGS)
-    run_parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    harness.seeds_argument(run_parser, default=(0, 1, 2, 3, 4))
     run_parser.add_argument("--timesteps", type=int, default=20_000)
     run_parser.add_argument("--checkpoints", nargs="*", type=int, default=[5_000, 10_000, 20_000])
     run_parser.add_argument("--eval-episodes", type=int, default=10)
-    run_parser.add_argument("--workers", type=int, default=2)
+    harness.workers_argument(run_parser)
     run_parser.add_argument("--env", default="Pendulum-v1")
     run_parser.add_argument("--out", default=None, help="results folder (default: logs/pendulum or logs/<env id>)")
     run_parser.add_argument("--save-models", action="store_true", help="keep each final model in <out>/models")
@@ -449,8 +341,8 @@ def main() -> None:
     suite_parser.add_argument("--suite", default="mujoco", choices=sorted(SUITES))
     suite_parser.add_argument("--algorithms", nargs="+", required=True, help="configurations of benchmarks/configs.py")
     suite_parser.add_argument("--envs", nargs="*", default=None, help="a part of the suite's tasks (default: all)")
-    suite_parser.add_argument("--seeds", nargs="*", type=int, default=None, help="default: the suite's (CrossQ 0-2)")
-    suite_parser.add_argument("--workers", type=int, default=2)
+    harness.seeds_argument(suite_parser, default=None, help="default: the suite's (CrossQ 0-2)")
+    harness.workers_argument(suite_parser)
     suite_parser.set_defaults(handler=suite)
     summary_parser = commands.add_parser("summary", help="markdown tables of a run folder")
     summary_parser.add_argument("--env", default="Pendulum-v1")

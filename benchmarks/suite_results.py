@@ -1,7 +1,7 @@
 """
 The learning suite's results: its tracked CSV (one row per algorithm, task, seed, step and evaluation mode), the
-normalised scores, rliable's IQM and optimality gap with stratified-bootstrap intervals, the figures, and the
-comparison that guards a default (``benchmarks/learning.py csv | report | compare``).
+normalised scores, rliable's IQM and optimality gap with stratified-bootstrap intervals, the report (its figures in
+``suite_figures``), and the comparison that guards a default (``benchmarks/learning.py csv | report | compare``).
 
 The score of a return on a task is ``(return - random) / (SAC's final IQM - random)``: ``random`` is the uniform
 policy's mean return over the same evaluation episodes, SAC's final IQM its interquartile mean over seeds at the
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import harness
 import numpy as np
 from scipy.stats import trim_mean
 
@@ -46,18 +47,8 @@ def record_rows(record: dict[str, Any]) -> list[dict[str, Any]]:
     for mode, key in zip(MODES, ("evals", "evals_stochastic")):
         for step, value in record.get(key, {}).items():
             commit = record.get("commits", {}).get(step, record["commit"])
-            rows.append(
-                {
-                    "algorithm": record["config"],
-                    "env": record["env"],
-                    "seed": int(record["seed"]),
-                    "step": int(step),
-                    "mode": mode,
-                    "return": float(value),
-                    "commit": commit,
-                    "config": record["config_hash"],
-                }
-            )
+            cells = (record["config"], record["env"], int(record["seed"]), int(step), mode, float(value), commit)
+            rows.append(dict(zip(COLUMNS, (*cells, record["config_hash"]), strict=True)))
     return rows
 
 
@@ -66,18 +57,8 @@ def random_rows(returns: dict[str, float], commit: str) -> list[dict[str, Any]]:
     rows = []
     for key, value in returns.items():
         env, seed = key.rsplit(" ", 1)
-        rows.append(
-            {
-                "algorithm": RANDOM,
-                "env": env,
-                "seed": int(seed),
-                "step": 0,
-                "mode": "stochastic",
-                "return": float(value),
-                "commit": commit,
-                "config": "uniform",
-            }
-        )
+        cells = (RANDOM, env, int(seed), 0, "stochastic", float(value), commit, "uniform")
+        rows.append(dict(zip(COLUMNS, cells, strict=True)))
     return rows
 
 
@@ -91,8 +72,6 @@ def write_suite_csv(records: Iterable[dict[str, Any]], random: dict[str, Any] | 
     ``random`` record) added or put in their place. A row is one (algorithm, env, seed, step, mode, config): rows of
     other configurations and commits stay, so that a release's numbers remain to compare the next change with.
     """
-    from sb3_difffp.common.io import write_atomically
-
     rows = {_key(row): row for row in read_suite_csv(path)} if path.exists() else {}
     new = [row for record in records for row in record_rows(record)]
     if random:
@@ -104,9 +83,7 @@ def write_suite_csv(records: Iterable[dict[str, Any]], random: dict[str, Any] | 
     for key in sorted(rows):
         row = rows[key]
         writer.writerow({**row, "return": f"{float(row['return']):.6g}"})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomically(path, text.getvalue().encode())
-    return path
+    return harness.write_atomically(path, text.getvalue().encode())
 
 
 def read_suite_csv(path: Path) -> list[dict[str, Any]]:
@@ -265,7 +242,7 @@ def suite_report(rows: list[dict[str, Any]], suite: Any, figures: str | None = N
     for mode in MODES:
         tasks = scale.tasks(mode)
         lines += [f"\n{mode} evaluation, final checkpoint: median / IQM of the return over seeds (seeds), score IQM\n"]
-        lines += ["| algorithm | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
+        lines += [harness.markdown_row(["algorithm", *tasks]), harness.markdown_rule(len(tasks) + 1)]
         for name, selection in selections.items():
             cells = []
             for env in tasks:
@@ -275,11 +252,12 @@ def suite_report(rows: list[dict[str, Any]], suite: Any, figures: str | None = N
                     cells.append(f"{np.median(finals):.0f} / {iqm(finals):.0f} ({len(finals)}), {score:.2f}")
                 else:
                     cells.append("")
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            lines.append(harness.markdown_row([name, *cells]))
     lines += [
         "\nacross tasks (the tasks every seed of the row finished): IQM and optimality gap, [95 % stratified bootstrap]\n"
     ]
-    lines += ["| algorithm | mode | tasks | seeds | IQM | optimality gap |", "|---|---|---|---|---|---|"]
+    header = ["algorithm", "mode", "tasks", "seeds", "IQM", "optimality gap"]
+    lines += [harness.markdown_row(header), harness.markdown_rule(len(header))]
     for mode in MODES:
         for name, selection in selections.items():
             tasks = [env for env in scale.tasks(mode) if selection.final(env, mode, suite.tasks[env])]
@@ -287,68 +265,13 @@ def suite_report(rows: list[dict[str, Any]], suite: Any, figures: str | None = N
             if matrix is None:
                 continue
             (point, low, high), (gap, gap_low, gap_high) = aggregate_intervals(matrix, reps)
-            lines.append(
-                f"| {name} | {mode} | {len(tasks)} | {matrix.shape[0]} | {point:.2f} [{low:.2f}, {high:.2f}] | "
-                f"{gap:.2f} [{gap_low:.2f}, {gap_high:.2f}] |"
-            )
+            iqm_cell, gap_cell = f"{point:.2f} [{low:.2f}, {high:.2f}]", f"{gap:.2f} [{gap_low:.2f}, {gap_high:.2f}]"
+            lines.append(harness.markdown_row([name, mode, len(tasks), matrix.shape[0], iqm_cell, gap_cell]))
     if figures:
+        from suite_figures import draw_figures
+
         lines.append("\n" + "\n".join(f"figure: {path}" for path in draw_figures(selections, scale, Path(figures), reps)))
     return "\n".join(lines)
-
-
-def draw_figures(selections: dict[str, Selection], scale: Scale, folder: Path, reps: int) -> list[Path]:
-    """Each mode's performance profile (final scores) and IQM of the scores against the fraction of the budget."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from rliable import library as rly
-    from rliable import plot_utils
-
-    folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    fractions = np.linspace(0.1, 1.0, 10)
-    for mode in MODES:
-        tasks = scale.tasks(mode)
-        matrices = {name: score_matrix(selection, scale, mode, tasks) for name, selection in selections.items()}
-        matrices = {name: matrix for name, matrix in matrices.items() if matrix is not None}
-        if not matrices:
-            continue
-        taus = np.linspace(0.0, 2.0, 81)
-        profiles, profile_cis = rly.create_performance_profile(matrices, taus, reps=reps)
-        fig, ax = plt.subplots(figsize=(6, 4))
-        plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=profile_cis, ax=ax)
-        ax.set_title(f"performance profile, {mode} evaluation ({', '.join(tasks)})", fontsize=8)
-        ax.legend(list(profiles), fontsize=8)
-        written.append(_save(fig, folder / f"performance_profile_{mode}.png"))
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for name, selection in selections.items():
-            points = []
-            for fraction in fractions:
-                # Pendulum is evaluated at quarters of its budget: at the other fractions it sits out.
-                present = [env for env in tasks if round(scale.budgets[env] * fraction) % 5_000 == 0]
-                matrix = score_matrix(selection, scale, mode, present, fraction)
-                if matrix is not None:
-                    points.append((fraction, *aggregate_intervals(matrix, reps // 5)[0]))
-            if points:
-                x, y, low, high = (np.array(column) for column in zip(*points))
-                ax.plot(x, y, marker="o", label=name)
-                ax.fill_between(x, low, high, alpha=0.15)
-        ax.set_xlabel("fraction of each task's budget (MuJoCo 50k steps, Pendulum 20k)")
-        ax.set_ylabel("IQM of the normalised score")
-        ax.set_title(f"IQM against steps, {mode} evaluation, 95 % stratified bootstrap", fontsize=8)
-        ax.legend(fontsize=8)
-        written.append(_save(fig, folder / f"iqm_steps_{mode}.png"))
-    return written
-
-
-def _save(fig: Any, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 # -- the rule for changing a default ----------------------------------------------------------------------------------
@@ -379,8 +302,8 @@ def compare_configurations(
             lines.append(f"\n{current}: no task that both finished.")
             verdicts.append(False)
             continue
-        lines += [f"\n{current} evaluation, final checkpoint\n", "| task | candidate median | baseline median | change |"]
-        lines.append("|---|---|---|---|")
+        header = ["task", "candidate median", "baseline median", "change"]
+        lines += [f"\n{current} evaluation, final checkpoint\n", harness.markdown_row(header), harness.markdown_rule(4)]
         worst = np.inf
         for env in tasks:
             a = np.median(list(first.final(env, current, suite.tasks[env]).values()))
@@ -388,7 +311,7 @@ def compare_configurations(
             floor = scale.random[env]
             change = (a - floor) / (b - floor) - 1 if b > floor else np.inf if a > b else -np.inf if a < b else 0.0
             worst = min(worst, change)
-            lines.append(f"| {env} | {a:.1f} | {b:.1f} | {change:+.1%} |")
+            lines.append(harness.markdown_row([env, f"{a:.1f}", f"{b:.1f}", f"{change:+.1%}"]))
         a_matrix, b_matrix = score_matrix(first, scale, current, tasks), score_matrix(second, scale, current, tasks)
         assert a_matrix is not None and b_matrix is not None  # every task has a final seed of both
         rng = np.random.default_rng(0)
@@ -416,11 +339,11 @@ def compare_configurations(
 
 
 def mean_ci(values: list[float]) -> str:
-    array = np.asarray(values, dtype=float)
-    if len(array) < 2:
-        return f"{array.mean():.0f} (n=1)"
-    half = T_975.get(len(array) - 1, 1.96) * array.std(ddof=1) / np.sqrt(len(array))
-    return f"{array.mean():.0f} ± {half:.0f}"
+    """The mean over seeds ± the half-width of its 95 % Student t interval (``(n=1)`` for a single seed)."""
+    mean, se = harness.mean_and_se(values)
+    if len(values) < 2:
+        return f"{mean:.0f} (n=1)"
+    return f"{mean:.0f} ± {T_975.get(len(values) - 1, 1.96) * se:.0f}"
 
 
 def iqm_interval(values: list[float], reps: int = 2000) -> str:
@@ -447,20 +370,17 @@ def markdown_summary(records: list[dict[str, Any]], only: list[int] | None = Non
         tables.append(("deterministic, one sample (best-of-N configurations)", "evals_one_sample"))
     for title, key in tables:
         lines.append(f"\n{title} evaluation: mean ± 95% t-interval over seeds; IQM [95% bootstrap interval]\n")
-        lines.append(
-            "| configuration | seeds | " + " | ".join(f"{c // 1000}k mean | {c // 1000}k IQM" for c in checkpoints) + " |"
-        )
-        lines.append("|---" * (2 * len(checkpoints) + 2) + "|")
+        cells = [f"{c // 1000}k {kind}" for c in checkpoints for kind in ("mean", "IQM")]
+        lines += [harness.markdown_row(["configuration", "seeds", *cells]), harness.markdown_rule(len(cells) + 2)]
         for config, rows in by_config.items():
             cells = []
             for c in checkpoints:
                 values = [r[key][str(c)] for r in rows if str(c) in r.get(key, {})]
                 cells += [mean_ci(values), iqm_interval(values)] if values else ["", ""]
-            lines.append(f"| {config} | {len(rows)} | " + " | ".join(cells) + " |")
+            lines.append(harness.markdown_row([config, len(rows), *cells]))
     lines.append("\nper seed, deterministic evaluation at " + " / ".join(f"{c // 1000}k" for c in checkpoints) + "\n")
     seeds = sorted({r["seed"] for r in records})
-    lines.append("| configuration | " + " | ".join(f"seed {s}" for s in seeds) + " |")
-    lines.append("|---" * (len(seeds) + 1) + "|")
+    lines += [harness.markdown_row(["configuration", *(f"seed {s}" for s in seeds)]), harness.markdown_rule(len(seeds) + 1)]
     for config, rows in by_config.items():
         by_seed = {r["seed"]: r for r in rows}
         cells = [
@@ -469,5 +389,5 @@ def markdown_summary(records: list[dict[str, Any]], only: list[int] | None = Non
             else ""
             for s in seeds
         ]
-        lines.append(f"| {config} | " + " | ".join(cells) + " |")
+        lines.append(harness.markdown_row([config, *cells]))
     return "\n".join(lines)

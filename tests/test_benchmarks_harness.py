@@ -1,7 +1,9 @@
 """The benchmarks' shared steps (``benchmarks/harness.py``): records written whole, the resume checks, the machine's record."""
 
 import argparse
+import hashlib
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -89,3 +91,37 @@ def test_mean_and_se_gives_no_error_bar_for_one_seed():
 
 def test_run_jobs_runs_every_job_in_spawned_workers():
     assert sorted(harness.run_jobs(pow, [(2, 3), (3, 2), (2, 0)], workers=2)) == [1, 8, 9]
+
+
+def test_run_jobs_keeps_going_past_a_failed_job_and_names_it(capfd):
+    results = []
+    with pytest.raises(RuntimeError, match=r"1 jobs failed \(their tracebacks above\): \[\(-1.0,\)\]"):
+        results.extend(harness.run_jobs(math.sqrt, [(4.0,), (-1.0,), (9.0,)], workers=2, keep_going=True))
+    assert sorted(results) == [2.0, 3.0]
+    err = capfd.readouterr().err
+    assert "job (-1.0,) failed:" in err and "ValueError: math domain error" in err  # its traceback, as it failed
+
+
+def test_settings_hash_and_job_path_are_the_records_names(tmp_path):
+    # sha256 of '{"a": 1, "b": [2]}' (keys sorted), its first 12 hex digits: the learning suite's config column.
+    assert harness.settings_hash({"b": [2], "a": 1}) == hashlib.sha256(b'{"a": 1, "b": [2]}').hexdigest()[:12]
+    assert harness.job_path(tmp_path, "DiffusionQL noise=0.1 a/b", 3) == tmp_path / "DiffusionQL_noise0.1_a-b__seed3.json"
+
+
+def test_read_record_is_none_before_a_record_and_refuses_a_record_that_is_not_an_object(tmp_path):
+    assert harness.read_record(tmp_path / "none.json") is None
+    harness.write_record(tmp_path / "list.json", [1, 2])
+    with pytest.raises(ValueError, match=r"list\.json must hold a job record, got list"):
+        harness.read_record(tmp_path / "list.json")
+
+
+def test_checkout_warnings_advise_a_pinned_worktree_for_an_edited_checkout():
+    here = harness.REPOSITORY / "sb3_difffp"
+    assert harness.checkout_warnings("c0ffee000000", "benchmarks/learning.py suite", here) == []
+    (warning,) = harness.checkout_warnings("c0ffee000000+dirty", "benchmarks/learning.py suite", here)
+    assert "differ from its commit (c0ffee000000+dirty)" in warning and "git worktree add --detach ../suite HEAD" in warning
+    assert warning.endswith("PYTHONPATH=$PWD python benchmarks/learning.py suite")
+    (elsewhere,) = harness.checkout_warnings("c0ffee000000", "benchmarks/learning.py suite", Path("/elsewhere/sb3_difffp"))
+    assert elsewhere.startswith("the jobs would import sb3_difffp from /elsewhere/sb3_difffp, not from the checkout")
+    commit = harness.checkout_commit()
+    assert commit == "unknown" or len(commit.removesuffix("+dirty")) == 12

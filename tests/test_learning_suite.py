@@ -14,6 +14,7 @@ BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
 
 import configs  # noqa: E402
+import harness  # noqa: E402
 import learning  # noqa: E402
 import suite_results  # noqa: E402
 
@@ -73,11 +74,11 @@ def test_csv_has_the_suite_columns_and_keeps_other_configurations(tmp_path):
 
 def test_the_csv_command_writes_the_run_folders_rows_and_a_fresh_checkout_skips_them(tmp_path, monkeypatch):
     # The run folders stay on the machine that ran them: a checkout without them must take the tracked rows as done.
-    monkeypatch.setattr(learning, "LOGS", tmp_path / "logs")
+    monkeypatch.setattr(harness, "LOGS", tmp_path / "logs")
     monkeypatch.setattr(learning, "SUITES", {"toy": SUITE})
     monkeypatch.setattr(learning, "default_csv", lambda suite: tmp_path / "results" / f"{suite}.csv")
     monkeypatch.setattr(configs, "full_settings_of", lambda config, env_id: ({"config": config}, None))
-    settings_hash = learning.settings_hash({"config": "SAC"})
+    settings_hash = harness.settings_hash({"config": "SAC"})
     done = job_record("SAC", "Easy-v0", 0, {5_000: 10.0, 10_000: 20.0}, config_hash=settings_hash)
     half = job_record("SAC", "Hard-v0", 0, {5_000: 1.0}, config_hash=settings_hash)
     for record in (done, half):
@@ -93,6 +94,23 @@ def test_the_csv_command_writes_the_run_folders_rows_and_a_fresh_checkout_skips_
     shutil.rmtree(tmp_path / "logs")
     jobs = learning.suite_jobs("toy", ["SAC"], None, [0])
     assert [(job[0], job[5]) for job in jobs] == [("SAC", "Hard-v0")]  # Easy's rows are all there, Hard's are not
+
+
+def test_the_suite_warns_when_its_jobs_would_import_an_edited_working_tree(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(harness, "LOGS", tmp_path / "logs")
+    monkeypatch.setattr(learning, "SUITES", {"toy": SUITE})
+    monkeypatch.setattr(learning, "random_returns", lambda suite: None)
+    monkeypatch.setattr(learning, "suite_jobs", lambda *args: [])
+    monkeypatch.setattr(learning, "run_pool", lambda jobs, workers: None)
+    args = type("Args", (), {"suite": "toy", "envs": None, "algorithms": ["SAC"], "seeds": None, "workers": 1})()
+    monkeypatch.setattr(harness, "checkout_commit", lambda: "c0ffee000000")
+    learning.suite(args)
+    assert "differ from its commit" not in capsys.readouterr().err
+    monkeypatch.setattr(harness, "checkout_commit", lambda: "c0ffee000000+dirty")
+    learning.suite(args)
+    err = capsys.readouterr().err
+    assert err.startswith("warning: this checkout's package or benchmarks/configs.py differ from its commit (c0ffee000000+")
+    assert "git worktree add --detach ../suite HEAD" in err and "PYTHONPATH=$PWD python benchmarks/learning.py suite" in err
 
 
 def test_csv_with_other_columns_is_refused_naming_the_file(tmp_path):
@@ -197,11 +215,11 @@ def test_a_resumed_job_gives_the_uninterrupted_one_to_the_bit(tmp_path, config):
     learning.run_job(config, 0, checkpoints, 1, str(tmp_path / "whole"), "Pendulum-v1")
     learning.run_job(config, 0, checkpoints[:1], 1, str(tmp_path / "parts"), "Pendulum-v1")  # as if killed after 150
     learning.run_job(config, 0, checkpoints, 1, str(tmp_path / "parts"), "Pendulum-v1")
-    whole, parts = (json.loads(learning.job_path(tmp_path / name, config, 0).read_text()) for name in ("whole", "parts"))
+    whole, parts = (json.loads(harness.job_path(tmp_path / name, config, 0).read_text()) for name in ("whole", "parts"))
     assert whole["evals"] == parts["evals"] and whole["evals_stochastic"] == parts["evals_stochastic"]
     assert whole["state"]["policy_sha256"] == parts["state"]["policy_sha256"]
     assert whole["state"]["state_sha256"] == parts["state"]["state_sha256"]  # optimizers, log_ent_coef, buffer
-    assert sorted(p.name for p in learning.job_path(tmp_path / "parts", config, 0).with_suffix(".state").iterdir()) == [
+    assert sorted(p.name for p in harness.job_path(tmp_path / "parts", config, 0).with_suffix(".state").iterdir()) == [
         "step300.policy.safetensors",
         "step300.state.json",
         "step300.state.safetensors",
@@ -213,14 +231,14 @@ def test_a_tampered_training_state_is_refused_naming_the_file(tmp_path):
     from sb3_difffp.store.inert import CheckpointIntegrityError
 
     learning.run_job("SAC", 0, [120], 1, str(tmp_path), "Pendulum-v1")
-    state = learning.job_path(tmp_path, "SAC", 0).with_suffix(".state") / "step120.policy.safetensors"
+    state = harness.job_path(tmp_path, "SAC", 0).with_suffix(".state") / "step120.policy.safetensors"
     state.write_bytes(state.read_bytes()[:-1] + b"\0")
     with pytest.raises(CheckpointIntegrityError, match=r"step120\.policy\.safetensors is not the file recorded"):
         learning.run_job("SAC", 0, [120, 240], 1, str(tmp_path), "Pendulum-v1")
 
 
 def test_a_job_of_other_settings_is_refused(tmp_path):
-    path = learning.job_path(tmp_path, "SAC", 0)
+    path = harness.job_path(tmp_path, "SAC", 0)
     path.write_text(json.dumps({**job_record("SAC", "Pendulum-v1", 0, {150: 1.0}), "config_hash": "elsewhere"}))
     with pytest.raises(ValueError, match="made with other settings of 'SAC'"):
         learning.run_job("SAC", 0, [150, 300], 1, str(tmp_path), "Pendulum-v1")
