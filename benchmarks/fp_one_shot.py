@@ -49,10 +49,9 @@ def run_job(
     from stable_baselines3 import SAC, TD3
 
     from sb3_difffp import QSM, DiffusionQL, FictitiousPlay
+    from sb3_difffp.fictitious_play.meta_solvers import NashSolver
 
     harness.one_thread()
-    if nash_uniform_mix:
-        soften_nash_weights(nash_uniform_mix)
     classes = {"DiffusionQL": DiffusionQL, "QSM": QSM, "SAC": SAC, "TD3": TD3}
     suffix = ("" if update == "simultaneous" else f"_{update}") + ("_warm" if warm_start else "")
     suffix += "_deterministic" if deterministic_members else ""
@@ -66,7 +65,8 @@ def run_job(
         kwargs,
         n_iterations=iterations,
         br_timesteps=br_timesteps,
-        weighting=weighting,
+        # The softened Nash meta-solver: (1 - mix) x + mix / n over the n members, x the meta-game's equilibrium.
+        weighting=NashSolver(uniform_mix=nash_uniform_mix) if weighting == "nash" and nash_uniform_mix else weighting,
         update=update,
         warm_start=warm_start,
         keep_replay_buffer=warm_start,
@@ -77,22 +77,6 @@ def run_job(
     )
     fp.learn()
     return str(save_dir)
-
-
-def soften_nash_weights(mix: float) -> None:
-    """
-    The softened Nash meta-solver this study measures (not a weighting of the package): in this process every
-    ``"nash"`` weight vector becomes ``(1 - mix) x + mix / n`` over its n members, x the meta-game's equilibrium.
-    """
-    from sb3_difffp.fictitious_play.payoffs import PayoffTable
-
-    solve = PayoffTable.nash_weights
-
-    def softened(self: PayoffTable, agent: str, n_best_responses: int) -> np.ndarray:
-        weights = solve(self, agent, n_best_responses)
-        return (1.0 - mix) * weights + mix / len(weights)
-
-    PayoffTable.nash_weights = softened  # type: ignore[method-assign]
 
 
 def run(args: argparse.Namespace) -> None:

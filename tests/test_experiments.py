@@ -112,7 +112,7 @@ def test_rl_zoo_style_hyperparams():
     ("change", "match"),
     [
         ({"gamee": "x"}, r"unknown key\(s\) \['gamee'\]: allowed keys are"),
-        ({"game": "chess"}, "'game' is 'chess': choose one of hide_and_seek, saddle, sum_game_2d, mpe_adversary, racing"),
+        ({"game": "chess"}, "'game' is 'chess': choose one of hide_and_seek, saddle, sum_game_2d, .*mpe_adversary, racing"),
         ({"algo": "ppo"}, "unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3"),
         ({"algo": "stable_baselines3:PPO"}, "algo 'stable_baselines3:PPO' is not a registered learner"),
         ({"algo": {"player_0": "sac"}}, r"per player must name exactly the game's players \['player_0', 'player_1'\]"),

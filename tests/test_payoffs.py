@@ -173,7 +173,7 @@ def test_a_general_sum_table_is_refused(tmp_path):
     data = json.loads((tmp_path / "payoffs.json").read_text())
     data["pairs"][1][3] += 0.5  # player 1's return of one pair no longer the negative of player 0's
     (tmp_path / "payoffs.json").write_text(json.dumps(data))
-    with pytest.raises(ValueError, match="weighting='nash' needs a zero-sum game"):
+    with pytest.raises(ValueError, match="The meta-solvers need a zero-sum game"):
         PayoffTable.load(tmp_path / "payoffs.json").nash_weights("player_0", 2)
     # The table as played is zero-sum: the same weights solve.
     np.testing.assert_allclose(table.nash_weights("player_0", 2), [1 / 3] * 3, atol=1e-7)

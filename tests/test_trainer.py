@@ -304,7 +304,7 @@ def test_more_iterations_continue_the_run(tmp_path, reference, capsys, monkeypat
     assert [len(pool) for pool in resumed.pools.values()] == [3, 3]
     assert on_disk(tmp_path) == on_disk(reference.save_dir)
     out = capsys.readouterr().out
-    assert "iteration 2: exploitability" in out and "exact NashConv" in out and "iteration 1" not in out
+    assert "iteration 2: exact NashConv" in out and "; exploitability" in out and "iteration 1" not in out
 
 
 @pytest.mark.parametrize(
@@ -708,7 +708,10 @@ def test_fictitious_play_converges_on_hide_and_seek(tmp_path):
         (dict(algo_kwargs=dict(seed=3)), "sets 'seed', which FictitiousPlay sets itself"),
         (dict(algo_kwargs=dict(policy="MlpPolicy")), "sets 'policy'"),
         (dict(algo_kwargs=dict(player_0={}, player_1=dict(seed=3))), "algo_kwargs of 'player_1' sets 'seed'"),
-        (dict(weighting="fp"), "weighting is 'fp': choose one of fictitious, linear, self_play, nash, or pass a callable"),
+        (
+            dict(weighting="fp"),
+            "weighting is 'fp': choose one of fictitious, linear, self_play, nash, prd, cce, or pass a callable",
+        ),
         (dict(env_fn=lambda: TinyGame(n_players=3)), "two-player ParallelEnv.*got 3"),
         (dict(env_fn=lambda: TinyGame(action_space=spaces.Discrete(3))), "Discrete action space"),
     ],

@@ -6,14 +6,21 @@ Two kinds, behind one protocol (:class:`MetaSolver`), in the manner of OpenSpiel
   counting the best responses already in the average and ``alpha_0 = 1``, so the initial member ``pi_0`` (a
   uniform-random policy) has weight 0 once the first best response joins: ``"fictitious"``, ``"linear"``,
   ``"self_play"`` or any callable ``alpha(k)`` (:class:`MixingRateSolver`);
-- ``"nash"``: the equilibrium of the empirical zero-sum meta-game among the pools' members, solved from the run's
-  payoff table (PSRO's Nash meta-solver, :class:`NashSolver`).
+- a meta-solver of the empirical meta-game among the pools' members, solved from the run's payoff table whenever the
+  weights are asked for (:class:`PayoffSolver`; PSRO's meta-solvers, Lanctot et al. 2017, and JPSRO's, Marris et al.
+  2021): ``"nash"`` (:class:`NashSolver`), ``"prd"`` (:class:`PRDSolver`) and ``"cce"`` (:class:`CCESolver`). Each
+  takes the meta-game as a payoff tensor (:mod:`~sb3_difffp.fictitious_play.meta_games`) and gives every player's
+  meta-strategy; a pool's weights are its player's.
 
-:func:`meta_solver` maps a ``weighting=`` argument to its solver; it is the one place the names are read. The pools
-store the weights they are handed (:class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`); the exact fictitious
-play of :func:`~sb3_difffp.fictitious_play.matrix_games.matrix_fictitious_play` uses the same rates.
+:func:`meta_solver` maps a ``weighting=`` argument to its solver; it is the one place the names are read. A solver
+with options is given as an object (``weighting=NashSolver(uniform_mix=0.05)``), whose label (``"nash(uniform_mix=
+0.05)"``, what a pool's manifest records) reads back as the same solver. The pools store the weights they are handed
+(:class:`~sb3_difffp.fictitious_play.pool.CheckpointPool`); the exact fictitious play of
+:func:`~sb3_difffp.fictitious_play.matrix_games.matrix_fictitious_play` uses the same rules.
 """
 
+import ast
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -21,9 +28,11 @@ import numpy as np
 
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.common.validation import is_int
+from sb3_difffp.fictitious_play.payoff_solvers import CCESolver, NashSolver, PayoffSolver, PRDSolver
 
 if TYPE_CHECKING:  # the payoff table imports this module's fp_weights
     from sb3_difffp.fictitious_play.payoffs import PayoffTable
+
 
 MixingRate = Callable[[int], float]
 
@@ -56,23 +65,17 @@ WEIGHTING_RULES: dict[str, MixingRate] = {
 }
 
 
-META_SOLVERS = ("nash",)
-"""The weightings that are not mixing rates: ``"nash"`` weights each pool by the equilibrium of the empirical zero-sum
-meta-game among the pools' members (PSRO with a Nash meta-solver; :mod:`~sb3_difffp.fictitious_play.payoffs`)."""
-
-WEIGHTINGS = (*WEIGHTING_RULES, *META_SOLVERS)
-"""Every name ``weighting=`` takes."""
-
-
 def uses_payoffs(weighting: object) -> bool:
-    """Whether ``weighting`` names a meta-solver whose weights come from the payoff table, not from a mixing rate."""
-    return isinstance(weighting, str) and weighting in META_SOLVERS
+    """Whether ``weighting`` is a meta-solver whose weights come from the payoff table, not a mixing rate: a
+    :class:`PayoffSolver`, or its name or label."""
+    return payoff_solver(weighting) is not None
 
 
 def check_weighting(weighting: object) -> None:
     """
-    Refuse a weighting that is neither a name of :data:`WEIGHTINGS` nor a callable ``alpha(k)``, naming the choices,
-    and a callable whose first rates ``alpha_0 .. alpha_2`` are not numbers in (0, 1] (before a run writes anything).
+    Refuse a weighting that is neither a name of :data:`WEIGHTINGS` (or a meta-solver's label) nor a callable
+    ``alpha(k)`` nor a :class:`PayoffSolver`, naming the choices, and a callable whose first rates ``alpha_0 ..
+    alpha_2`` are not numbers in (0, 1] (before a run writes anything).
     """
     if not uses_payoffs(weighting):
         resolve_weighting(weighting)  # type: ignore[arg-type]
@@ -111,12 +114,12 @@ def resolve_weighting(weighting: str | MixingRate) -> MixingRate:
     :param weighting: a name in :data:`WEIGHTING_RULES` or a callable ``alpha(k) -> float``
     :raises ValueError: for an unknown name, listing the known ones
     """
+    if uses_payoffs(weighting):
+        raise ValueError(
+            f"The weighting {weighting!r} is a meta-solver, not a mixing rate: its weights are solved from the payoff "
+            "table of the pools' members (sb3_difffp.fictitious_play.payoffs)."
+        )
     if isinstance(weighting, str):
-        if uses_payoffs(weighting):
-            raise ValueError(
-                f"The weighting {weighting!r} is a meta-solver, not a mixing rate: its weights are solved from the payoff "
-                "table of the pools' members (sb3_difffp.fictitious_play.payoffs)."
-            )
         if weighting not in WEIGHTING_RULES:
             raise ValueError(
                 f"Unknown weighting rule {weighting!r}: choose one of {', '.join(map(repr, WEIGHTINGS))}, "
@@ -182,7 +185,8 @@ class MetaSolver(Protocol):
     """
     The weights of one player's average strategy after ``n`` best responses: ``[pi_0, BR_1, ..., BR_n]``.
 
-    ``label`` is what a pool's manifest records of the rule (a name, or ``{"callable": "module:QualName"}``);
+    ``label`` is what a pool's manifest records of the rule (a name, a meta-solver's ``"name(option=value, ...)"``, or
+    ``{"callable": "module:QualName"}``);
     ``uses_payoffs`` says whether the weights are solved from the run's payoff table (so its pairs must be played
     before the weights are asked for, and a pool's weights change as the other pool grows); ``named``, whether the
     label names the rule in every process (not for a callable object without a name); ``weighting``, the rule as
@@ -220,30 +224,48 @@ class MixingRateSolver:
         return f"MixingRateSolver({weighting_name(self.weighting)!r})"
 
 
-class NashSolver:
+PAYOFF_SOLVERS: dict[str, type[PayoffSolver]] = {solver.name: solver for solver in (NashSolver, PRDSolver, CCESolver)}
+"""The meta-solvers whose weights come from the payoff table, by the name ``weighting=`` takes."""
+
+META_SOLVERS = tuple(PAYOFF_SOLVERS)
+"""The weightings that are not mixing rates: ``"nash"``, ``"prd"`` and ``"cce"`` weight each pool by its player's
+meta-strategy in the empirical meta-game among the pools' members (:class:`PayoffSolver`)."""
+
+WEIGHTINGS = (*WEIGHTING_RULES, *META_SOLVERS)
+"""Every name ``weighting=`` takes."""
+
+# A meta-solver's label with options: name(key=literal, ...), read back by literal_eval only (nothing in it runs).
+_LABEL = re.compile(r"(\w+)\((.*)\)")
+
+
+def payoff_solver(weighting: object) -> PayoffSolver | None:
     """
-    PSRO's Nash meta-solver: each player's equilibrium strategy in the zero-sum meta-game among the pools' members,
-    solved from the run's payoff table whenever it is asked (:meth:`~sb3_difffp.fictitious_play.payoffs.PayoffTable.
-    nash_weights`; ties broken toward the fictitious-play weights).
+    The payoff-table meta-solver that ``weighting`` is or names (a name of :data:`META_SOLVERS` or a label
+    ``"name(option=value, ...)"``), unbound; None for a mixing rate.
 
-    :param payoffs: the run's payoff table
+    :raises ValueError: for a label with an unknown option or a value that is not a literal
     """
-
-    uses_payoffs = True
-    label = "nash"
-    weighting = "nash"
-    named = True
-
-    def __init__(self, payoffs: "PayoffTable | None" = None):
-        self.payoffs = payoffs
-
-    def weights(self, agent: str, n_best_responses: int) -> np.ndarray:
-        if self.payoffs is None:
-            raise ValueError("weighting='nash' solves its weights from the run's payoff table: pass payoffs=PayoffTable(...).")
-        return self.payoffs.nash_weights(agent, n_best_responses)
-
-    def __repr__(self) -> str:
-        return f"NashSolver({str(self.payoffs.path)!r})"
+    if isinstance(weighting, PayoffSolver):
+        return weighting
+    if not isinstance(weighting, str):
+        return None
+    if weighting in PAYOFF_SOLVERS:
+        return PAYOFF_SOLVERS[weighting]()
+    match = _LABEL.fullmatch(weighting)
+    if match is None or match[1] not in PAYOFF_SOLVERS:
+        return None
+    solver = PAYOFF_SOLVERS[match[1]]
+    try:
+        options = dict(
+            (key.strip(), ast.literal_eval(value.strip()))
+            for key, _, value in (item.partition("=") for item in match[2].split(","))
+        )
+        return solver(**options)
+    except (SyntaxError, TypeError, ValueError) as error:
+        raise ValueError(
+            f"The meta-solver label {weighting!r} is not valid ({error}): the options of {match[1]!r} are "
+            f"{', '.join(solver.defaults)}, each given as option=value."
+        ) from error
 
 
 def meta_solver(weighting: "str | MixingRate | MetaSolver", payoffs: "PayoffTable | None" = None) -> MetaSolver:
@@ -251,16 +273,17 @@ def meta_solver(weighting: "str | MixingRate | MetaSolver", payoffs: "PayoffTabl
     The meta-solver of a ``weighting=`` argument, resolved once (a run holds it, and its parts ask it, not the name):
     the one place its names are read.
 
-    :param weighting: a name of :data:`WEIGHTINGS`, a callable ``alpha(k)``, or a meta-solver (returned as it is, or
-        a ``"nash"`` one bound to ``payoffs``)
-    :param payoffs: the run's payoff table, which ``"nash"`` solves its weights from (may be given later:
-        :meth:`NashSolver.weights` needs it)
+    :param weighting: a name of :data:`WEIGHTINGS` or a meta-solver's label, a callable ``alpha(k)``, or a
+        meta-solver (returned as it is, or a :class:`PayoffSolver` bound to ``payoffs``, its options kept)
+    :param payoffs: the run's payoff table, which a :class:`PayoffSolver` solves its weights from (may be given
+        later: :meth:`PayoffSolver.weights` needs it)
     :raises ValueError: for an unknown name, listing the known ones
     """
-    if isinstance(weighting, (MixingRateSolver, NashSolver)):
-        return NashSolver(payoffs) if weighting.uses_payoffs and payoffs is not None else weighting
-    if uses_payoffs(weighting):
-        return NashSolver(payoffs)
+    if isinstance(weighting, MixingRateSolver):
+        return weighting
+    solver = payoff_solver(weighting)
+    if solver is not None:
+        return solver.bind(payoffs) if payoffs is not None else solver
     return MixingRateSolver(weighting)  # type: ignore[arg-type]
 
 

@@ -36,22 +36,24 @@ class CheckpointPool(StoredPool):
 
     A new pool holds only the initial member: a seeded :class:`~sb3_difffp.common.uniform.UniformRandomPolicy` of
     weight 1, which needs no file. Every :meth:`add` saves a best response's policy and applies the FP update
-    ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` with ``alpha_k`` from the weighting rule, or, with ``"nash"``,
-    the meta-game's equilibrium. Members are rebuilt lazily and verified (:meth:`~sb3_difffp.store.pool.StoredPool.
-    policy`); the manifest's format is :class:`~sb3_difffp.store.pool.StoredPool`'s.
+    ``pi_{k+1} = (1 - alpha_k) pi_k + alpha_k BR_{k+1}`` with ``alpha_k`` from the weighting rule, or, with a
+    meta-solver (``"nash"``, ``"prd"``, ``"cce"``), the player's meta-strategy in the meta-game. Members are rebuilt
+    lazily and verified (:meth:`~sb3_difffp.store.pool.StoredPool.policy`); the manifest's format is
+    :class:`~sb3_difffp.store.pool.StoredPool`'s.
 
     :param directory: where the checkpoints and the manifest go (created if needed; must not hold a manifest yet:
         reopen an existing pool with :meth:`load`)
     :param agent: the player whose strategy this is (recorded in the manifest)
     :param action_space: the player's Box action space, with finite bounds (the uniform member samples it)
-    :param weighting: ``"fictitious"``, ``"linear"``, ``"self_play"`` or a callable ``alpha(k)``; or ``"nash"``, whose
-        weights are solved from ``payoffs`` whenever they are needed (the manifest's copy is not read)
+    :param weighting: ``"fictitious"``, ``"linear"``, ``"self_play"`` or a callable ``alpha(k)``; or a meta-solver
+        (``"nash"``, ``"prd"``, ``"cce"``, or a :class:`~sb3_difffp.fictitious_play.meta_solvers.PayoffSolver` with
+        options), whose weights are solved from ``payoffs`` whenever they are needed (the manifest's copy is not read)
     :param seed: seed of the uniform member
     :param observation_space: the player's observation space, if a Box: lets the uniform member tell a single
         observation from a batch by SB3's rule (without it, arrays of two or more dimensions are batches)
     :param trust_classes: ``"module:QualName"`` names of classes its members may name besides the allowlists (the
         learner classes of the caller's own, as :meth:`load` takes them)
-    :param payoffs: with ``weighting="nash"``, the run's payoff table (:class:`~sb3_difffp.fictitious_play.payoffs.
+    :param payoffs: with a meta-solver, the run's payoff table (:class:`~sb3_difffp.fictitious_play.payoffs.
         PayoffTable`), which lists the pool's members as they join
     """
 
@@ -60,7 +62,7 @@ class CheckpointPool(StoredPool):
         directory: str | os.PathLike,
         agent: str,
         action_space: spaces.Box,
-        weighting: str | MixingRate = "fictitious",
+        weighting: str | MixingRate | MetaSolver = "fictitious",
         seed: int = 0,
         observation_space: spaces.Box | None = None,
         trust_classes: Iterable[str] | None = None,
@@ -68,7 +70,7 @@ class CheckpointPool(StoredPool):
     ):
         solver = meta_solver(weighting, payoffs)  # refuses an unknown rule before anything is made
         if solver.uses_payoffs and payoffs is None:
-            raise ValueError("weighting='nash' needs the run's payoff table: pass payoffs=PayoffTable(...).")
+            raise ValueError(f"weighting={solver.label!r} needs the run's payoff table: pass payoffs=PayoffTable(...).")
         super().__init__(directory, agent, action_space, solver.label, seed, observation_space, trust_classes)
         self.weighting: str | MixingRate | None = solver.weighting
         self.solver: MetaSolver | None = solver
@@ -78,13 +80,14 @@ class CheckpointPool(StoredPool):
 
     @property
     def payoffs(self) -> PayoffTable | None:
-        """The payoff table a ``"nash"`` pool's weights are solved from (None for a mixing rate)."""
+        """The payoff table a meta-solver's pool's weights are solved from (None for a mixing rate)."""
         return getattr(self.solver, "payoffs", None)
 
     @payoffs.setter
     def payoffs(self, table: PayoffTable) -> None:
-        # A reopened run reads its table again: a "nash" pool solves its weights from the table read now.
-        self.solver = meta_solver("nash", table)
+        # A reopened run reads its table again: a meta-solver's pool solves its weights from the table read now.
+        assert self.solver is not None and self.solver.uses_payoffs
+        self.solver = meta_solver(self.solver, table)
 
     @classmethod
     def load(
@@ -109,7 +112,7 @@ class CheckpointPool(StoredPool):
         :param trust_classes: ``"module:QualName"`` names of policy, algorithm or argument classes to accept besides
             the allowlists of :mod:`~sb3_difffp.store.policy_files` (importing a class runs its module)
         :param trusted: accept any class the files name: only for a pool you trust
-        :param payoffs: for a ``"nash"`` pool, the payoff table its weights are solved from (default: the run folder's
+        :param payoffs: for a meta-solver's pool, the payoff table its weights are solved from (default: the run folder's
             ``payoffs.json``, read and checked against the pool's members)
         :raises FileNotFoundError: if there is no manifest
         :raises ManifestError: if the manifest is not valid JSON or not a valid pool
@@ -178,7 +181,7 @@ class CheckpointPool(StoredPool):
         from the rule, not trusted from the manifest. A pool whose rule is a callable that cannot be imported by name,
         reopened without ``weighting=``, is not checked (its rule is unknown).
 
-        A ``"nash"`` pool's weights are solved from the payoff table instead (never read from the manifest): the table
+        A meta-solver's pool's weights are solved from the payoff table instead (never read from the manifest): the table
         must list the pool's members in order, and (with ``solve``) have played their pairs.
 
         :raises ManifestError: naming the manifest, with the weights it holds and the rule's
@@ -189,7 +192,7 @@ class CheckpointPool(StoredPool):
             try:
                 self.payoffs.check_pool(self.agent, self.member_ids())
                 if solve:
-                    self.payoffs.nash_weights(self.agent, self.n_best_responses)
+                    self.solver.weights(self.agent, self.n_best_responses)
             except PayoffTableError as error:
                 raise ManifestError(
                     f"The weights of the pool manifest {self.manifest_path} cannot be solved: {error}"
@@ -214,9 +217,9 @@ class CheckpointPool(StoredPool):
 
     @property
     def weights(self) -> np.ndarray:
-        """The members' weights, in member order (a new array): for ``"nash"``, solved from the payoff table now."""
+        """The members' weights, in member order (a new array): for a meta-solver, solved from the payoff table now."""
         if self.payoffs is not None:
-            return self.payoffs.nash_weights(self.agent, self.n_best_responses)
+            return self.solver.weights(self.agent, self.n_best_responses)  # type: ignore[union-attr]
         return self.stored_weights
 
     def __repr__(self) -> str:
@@ -264,8 +267,8 @@ class CheckpointPool(StoredPool):
     def add(self, model: BaseAlgorithm | StoredPolicy, iteration: int) -> PoolMember:  # type: ignore[override]
         """
         Save a best response into the pool and apply the FP update: the new member gets ``alpha_k`` (k best
-        responses were in the pool before it) and every other weight is scaled by ``1 - alpha_k``; with ``"nash"``
-        every weight is the meta-game's equilibrium, the new member's pairs played first.
+        responses were in the pool before it) and every other weight is scaled by ``1 - alpha_k``; with a meta-solver
+        every weight is the meta-game's meta-strategy, the new member's pairs played first.
 
         Adding the latest member's iteration again replaces that member (same weight, new files and hash): a resumed
         run may retrain and re-add the iteration it was killed in. See :meth:`~sb3_difffp.store.pool.StoredPool.add`
@@ -290,7 +293,7 @@ class CheckpointPool(StoredPool):
                     f"{position}: register it and play its pairs first (PayoffTable.register, PayoffTable.play), as "
                     "FictitiousPlay does."
                 )
-            weights = self.payoffs.nash_weights(self.agent, position)  # refuses pairs not played
+            weights = self.solver.weights(self.agent, position)  # type: ignore[union-attr]  # refuses pairs not played
         elif replace:
             weights = self.stored_weights
         else:
@@ -299,6 +302,6 @@ class CheckpointPool(StoredPool):
         return super().add(model, iteration, weights, encoded)
 
     def write_weights(self) -> None:  # type: ignore[override]
-        """Rewrite the manifest with the weights as they are now: a ``"nash"`` pool's change as the other pool grows
+        """Rewrite the manifest with the weights as they are now: a meta-solver's pool's change as the other pool grows
         (the manifest's copy is for readers; the weights are solved from the payoff table whenever they are used)."""
         super().write_weights(self.weights)
