@@ -22,6 +22,16 @@ MODEL_LIST = [DiffusionQL, QSM]
 SMALL = dict(net_arch=[32, 32])
 
 
+class ConstantPolicy:
+    """A policy of one-dimensional actions that plays ``action`` on every observation (as float32, as SB3's do)."""
+
+    def __init__(self, action: float):
+        self.action = action
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        return np.full((len(observation), 1), self.action, dtype=np.float32), state
+
+
 class PointMassOracle(Denoiser):
     """
     The exact noise predictor of a point mass at ``target``: ``eps = (x_t - sqrt(abar_t) c) / sqrt(1 - abar_t)``, or

@@ -1,5 +1,6 @@
 """
-Environments: the two-peak bandit, the continuous one-shot zero-sum games, and the paper's two benchmarks.
+Environments: the two-peak bandit, the continuous one-shot zero-sum and general-sum games, and the paper's two
+benchmarks.
 
 The benchmarks follow PettingZoo's naming, ``mpe_adversary_v0.parallel_env(...)`` and
 ``racing_v0.parallel_env(...)``; they need the ``games`` extra (``pip install 'sb3-difffp[games]'``), imported
@@ -13,16 +14,22 @@ from sb3_difffp.envs import (
     registration,  # noqa: F401 (importing it registers the sb3_difffp/... Gymnasium ids)
 )
 from sb3_difffp.envs.bandit import TWO_PEAK_LAYOUTS, TwoPeakBandit
+from sb3_difffp.envs.general_sum import OneShotGeneralSumGame
+from sb3_difffp.envs.general_sum_games import CournotGame, battle_of_the_sexes, cournot
 from sb3_difffp.envs.mpe_adversary import MPEAdversaryEnv
 from sb3_difffp.envs.one_shot import OneShotZeroSumGame, hide_and_seek, saddle_game, sum_game_2d
 from sb3_difffp.envs.racing import RacingEnv
 
 __all__ = [
     "TWO_PEAK_LAYOUTS",
+    "CournotGame",
     "MPEAdversaryEnv",
+    "OneShotGeneralSumGame",
     "OneShotZeroSumGame",
     "RacingEnv",
     "TwoPeakBandit",
+    "battle_of_the_sexes",
+    "cournot",
     "hide_and_seek",
     "mpe_adversary_v0",
     "racing_v0",

@@ -1,5 +1,5 @@
 """
-The table of the two-player games, by name: how to build each, whether it renders, and its players.
+The table of the games, by name: how to build each, whether it renders, and its players.
 
 The layers above (experiment configs, the single-agent Gymnasium ids) name a game by its key here. Each factory
 imports its game's module when called, so that reading the table needs none of the games' optional dependencies
@@ -37,6 +37,18 @@ def _sum_game_2d(**kwargs: Any) -> ParallelEnv:
     return sum_game_2d(**kwargs)
 
 
+def _cournot(**kwargs: Any) -> ParallelEnv:
+    from sb3_difffp.envs.general_sum_games import cournot
+
+    return cournot(**kwargs)
+
+
+def _battle_of_the_sexes(**kwargs: Any) -> ParallelEnv:
+    from sb3_difffp.envs.general_sum_games import battle_of_the_sexes
+
+    return battle_of_the_sexes(**kwargs)
+
+
 def _mpe_adversary(**kwargs: Any) -> ParallelEnv:
     from sb3_difffp.envs import mpe_adversary_v0
 
@@ -51,8 +63,8 @@ def _racing(**kwargs: Any) -> ParallelEnv:
 
 class Game(NamedTuple):
     """
-    A two-player game: how to build it, whether it renders (the one-shot games do not), its players, the
-    ``possible_agents`` of the environments it builds, in their order (known without building one, which for the
+    A game: how to build it, whether it renders (the one-shot games do not), its players, the ``possible_agents`` of
+    the environments it builds with its default arguments, in their order (known without building one, which for the
     benchmarks needs their optional dependencies), and its public factories as ``"module:function"``, where they are
     defined and where users import them from (what a run made from Python with one records, read back as this game:
     :func:`game_named_by`).
@@ -60,7 +72,7 @@ class Game(NamedTuple):
 
     make: Callable[..., ParallelEnv]
     renders: bool
-    players: tuple[str, str]
+    players: tuple[str, ...]
     factories: tuple[str, ...] = ()
 
 
@@ -68,6 +80,10 @@ GAMES: dict[str, Game] = {
     "hide_and_seek": Game(_hide_and_seek, False, ("player_0", "player_1"), ("sb3_difffp.envs.one_shot:hide_and_seek",)),
     "saddle": Game(_saddle, False, ("player_0", "player_1"), ("sb3_difffp.envs.one_shot:saddle_game",)),
     "sum_game_2d": Game(_sum_game_2d, False, ("player_0", "player_1"), ("sb3_difffp.envs.one_shot:sum_game_2d",)),
+    "cournot": Game(_cournot, False, ("player_0", "player_1"), ("sb3_difffp.envs.general_sum_games:cournot",)),
+    "battle_of_the_sexes": Game(
+        _battle_of_the_sexes, False, ("player_0", "player_1"), ("sb3_difffp.envs.general_sum_games:battle_of_the_sexes",)
+    ),
     "mpe_adversary": Game(
         _mpe_adversary,
         True,

@@ -19,17 +19,11 @@ from pettingzoo import ParallelEnv
 
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
+from sb3_difffp.envs.grid_analysis import DEFAULT_GRID_SIZE, action_grid, as_distribution, check_grid_size, expected_payoffs
 
 Payoff = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 PLAYERS = ("player_0", "player_1")
-
-# The grid analysis builds a (G, G) payoff matrix, so G = grid_size ** action_dim must stay in the thousands.
-MAX_GRID_ACTION_DIM = 2
-DEFAULT_GRID_SIZE = {1: 401, 2: 41}
-
-# Payoff evaluations are done in blocks of about this many (a, b) pairs, to bound memory on large samples.
-PAIRS_PER_BLOCK = 1 << 20
 
 
 class OneShotZeroSumGame(ParallelEnv):
@@ -60,8 +54,7 @@ class OneShotZeroSumGame(ParallelEnv):
 
     def __init__(self, payoff: Payoff, action_dim: int = 1, name: str = "one_shot_zero_sum", grid_size: int | None = None):
         check_positive_int("action_dim", action_dim)
-        if grid_size is not None and not is_int(grid_size, 2):
-            raise ValueError(f"grid_size must be an integer >= 2 (points per action dimension) or None, got {grid_size!r}.")
+        check_grid_size(grid_size)
         if not callable(payoff):
             raise TypeError(f"payoff must be a callable payoff(a, b) -> reward of player_0, got {type(payoff).__name__}.")
         self.payoff = payoff
@@ -148,27 +141,15 @@ class OneShotZeroSumGame(ParallelEnv):
         The grid of candidate actions, shape (G, d): ``grid_size`` evenly spaced points of ``[-1, 1]`` for
         ``d = 1``, their product (coordinate 0 varying slowest) for ``d = 2``. Read-only, cached.
         """
-        if self.action_dim > MAX_GRID_ACTION_DIM:
-            raise ValueError(
-                f"The exact analysis works on a grid of grid_size ** action_dim points and a (G, G) payoff matrix: it "
-                f"supports action_dim 1 or 2, this game has action_dim {self.action_dim}. The environment itself works "
-                f"for any action_dim."
-            )
         if self._grid is None:
-            axis = np.linspace(-1.0, 1.0, self.grid_size)
-            mesh = np.meshgrid(*([axis] * self.action_dim), indexing="ij")
-            grid = np.stack(mesh, axis=-1).reshape(-1, self.action_dim)
-            grid.setflags(write=False)
-            self._grid = grid
+            self._grid = action_grid(self.grid_size, self.action_dim)
         return self._grid
 
     def payoff_matrix(self) -> np.ndarray:
         """The payoff to player_0 on the grid, ``M[i, j] = u(grid[i], grid[j])``, shape (G, G). Read-only, cached."""
         if self._payoff_matrix is None:
             grid = self.grid()
-            matrix = np.empty((len(grid), len(grid)))
-            for rows, block in self._payoff_blocks(grid, grid):
-                matrix[rows] = block
+            matrix = expected_payoffs(self.payoff, [grid, grid], [None, None])
             matrix.setflags(write=False)
             self._payoff_matrix = matrix
         return self._payoff_matrix
@@ -268,60 +249,15 @@ class OneShotZeroSumGame(ParallelEnv):
 
     def _as_distribution(self, actions: Any, weights: Any, what: str) -> tuple[np.ndarray, np.ndarray]:
         """Clipped action samples (n, d) and their normalised weights (n,), repeated rows merged."""
-        actions = np.asarray(actions, dtype=np.float64)
-        if actions.ndim == 1 and self.action_dim == 1:
-            actions = actions[:, None]
-        if actions.ndim != 2 or actions.shape[1] != self.action_dim or len(actions) == 0:
-            raise ValueError(
-                f"{what} must be action samples of shape (n, {self.action_dim}) with n >= 1"
-                f"{' (or (n,))' if self.action_dim == 1 else ''}, got shape {actions.shape}."
-            )
-        if not np.all(np.isfinite(actions)):
-            raise ValueError(f"{what} must be finite.")
-        # The environment clips actions, so the analysis scores what the environment would pay.
-        actions = np.clip(actions, -1.0, 1.0)
-        if weights is None:
-            weights = np.ones(len(actions))
-        else:
-            weights = np.asarray(weights, dtype=np.float64)
-            weights_name = what.replace("actions", "weights")
-            if weights.shape != (len(actions),):
-                raise ValueError(
-                    f"{weights_name} must hold one weight per sample, shape ({len(actions)},), got shape {weights.shape}."
-                )
-            if not np.all(np.isfinite(weights)) or np.any(weights < 0) or weights.sum() <= 0:
-                raise ValueError(
-                    f"{weights_name} must be finite and non-negative with a positive sum (they are normalised), got {weights}."
-                )
-        # Mixtures of a few members hold many equal rows: merging them makes every analysis cost O(unique rows).
-        unique, inverse = np.unique(actions, axis=0, return_inverse=True)
-        merged = np.bincount(inverse.reshape(-1), weights=weights, minlength=len(unique))
-        return unique, merged / merged.sum()
-
-    def _payoff_blocks(self, a: np.ndarray, b: np.ndarray):
-        """Yield ``(rows, U)`` with ``U[i, j] = u(a[rows][i], b[j])``, over blocks of rows of ``a``."""
-        rows_per_block = max(1, PAIRS_PER_BLOCK // len(b))
-        for start in range(0, len(a), rows_per_block):
-            rows = slice(start, min(start + rows_per_block, len(a)))
-            block_a = a[rows]
-            values = np.asarray(
-                self.payoff(np.repeat(block_a, len(b), axis=0), np.tile(b, (len(block_a), 1))), dtype=np.float64
-            )
-            yield rows, values.reshape(len(block_a), len(b))
+        return as_distribution(actions, weights, self.action_dim, what)
 
     def _expected_payoffs_of_rows(self, a: np.ndarray, b: np.ndarray, w_b: np.ndarray) -> np.ndarray:
         """``E_{b~w_b} u(a_i, b)`` for each row ``a_i``, shape (len(a),)."""
-        values = np.empty(len(a))
-        for rows, block in self._payoff_blocks(a, b):
-            values[rows] = block @ w_b
-        return values
+        return expected_payoffs(self.payoff, [a, b], [None, w_b])
 
     def _expected_payoffs_of_columns(self, a: np.ndarray, w_a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``E_{a~w_a} u(a, b_j)`` for each row ``b_j``, shape (len(b),)."""
-        values = np.zeros(len(b))
-        for rows, block in self._payoff_blocks(a, b):
-            values += w_a[rows] @ block
-        return values
+        return expected_payoffs(self.payoff, [a, b], [w_a, None])
 
 
 # ----------------------------------------------------------------------------------------------------------------

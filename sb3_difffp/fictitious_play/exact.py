@@ -1,10 +1,10 @@
 """
-The exact NashConv of games that compute it themselves (the one-shot games): a profile of mixtures, each member's
-actions sampled on the game's constant observation and weighted by its member's weight.
+The exact NashConv of games that compute it themselves (the one-shot games, of two or more players): a profile of
+mixtures, each member's actions sampled on the game's constant observation and weighted by its member's weight.
 """
 
 from collections.abc import Mapping
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from gymnasium import spaces
@@ -17,18 +17,15 @@ from sb3_difffp.fictitious_play.mixture import MixturePolicy
 @runtime_checkable
 class ExactGame(Protocol):
     """
-    A two-player game that computes the exact NashConv of a profile of sampled actions, as the one-shot games do
-    (:class:`~sb3_difffp.envs.one_shot.OneShotZeroSumGame`, best responses searched over a grid).
+    A game that computes the exact NashConv of a profile of sampled actions, as the one-shot games do (best responses
+    searched over a grid): ``nash_conv(actions_0, ..., actions_{n-1}, weights_0, ..., weights_{n-1})``, the players'
+    weighted samples in player order, then their weights. For two players that is
+    :meth:`~sb3_difffp.envs.one_shot.OneShotZeroSumGame.nash_conv`'s ``(actions_0, actions_1, weights_0, weights_1)``;
+    :class:`~sb3_difffp.envs.general_sum.OneShotGeneralSumGame` takes it for any number of players.
     """
 
-    def nash_conv(
-        self,
-        actions_0: np.ndarray,
-        actions_1: np.ndarray,
-        weights_0: np.ndarray | None = None,
-        weights_1: np.ndarray | None = None,
-    ) -> float:
-        """The NashConv of the profile of the two weighted empirical distributions of actions."""
+    def nash_conv(self, *samples: Any) -> float:
+        """The NashConv of the profile of the players' weighted empirical distributions of actions."""
         ...
 
 
@@ -45,6 +42,7 @@ def exact_nash_conv(
     the game's constant (zero) observation, each sample weighted by its member's weight over the number of samples
     (with ``deterministic``, each member's deterministic action, a point mass).
 
+    :param game: the game, for any number of players (the profile's, :class:`ExactGame`)
     :param average_policies: agent -> its average strategy, in player order
     :param observation_spaces: agent -> its observation space (the shape and dtype of the zero observation)
     :param seed: the run's seed, which the samples' seeds derive from
@@ -61,5 +59,5 @@ def exact_nash_conv(
             actions.append(np.asarray(member_actions).reshape(n, -1))
             action_weights.append(np.full(n, weight / n))
         samples.append((np.concatenate(actions), np.concatenate(action_weights)))
-    (actions_0, weights_0), (actions_1, weights_1) = samples
-    return float(game.nash_conv(actions_0, actions_1, weights_0, weights_1))
+    # Every player's samples, then every player's weights: (actions_0, actions_1, weights_0, weights_1) for two.
+    return float(game.nash_conv(*(actions for actions, _ in samples), *(weights for _, weights in samples)))
