@@ -35,10 +35,17 @@ def test_train_shows_progress(monkeypatch, capsys):
         return learn(self, total_timesteps, callback=callback, progress_bar=progress_bar, **kwargs)
 
     monkeypatch.setattr(DiffusionQL, "learn", spy)
+    monkeypatch.setattr(progress, "bar_shows", lambda: True)  # stderr a terminal
     argv = ["train", "--timesteps", "20", "--eval-episodes", "1"]
     assert main(argv) == 0
     assert seen[-1] == (True, None)
     assert capsys.readouterr().out.startswith("training diffusion_ql on Pendulum-v1 for 20 steps")
+
+    monkeypatch.setattr(progress, "bar_shows", lambda: False)  # stderr a file: lines, not a bar of every redraw
+    assert main(argv) == 0
+    assert seen[-1][0] is False and isinstance(seen[-1][1], progress.ProgressLines)
+    capsys.readouterr()
+    monkeypatch.setattr(progress, "bar_shows", lambda: True)
 
     monkeypatch.setattr(progress, "progress_bar_available", lambda: False)
     monkeypatch.setattr(progress, "PROGRESS_SECONDS", 0.0)  # a line every step

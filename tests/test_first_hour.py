@@ -48,9 +48,10 @@ def test_the_api_says_what_it_does_every_few_seconds(monkeypatch, capsys, tmp_pa
     monkeypatch.setattr(progress, "HEARTBEAT_SECONDS", 0.01)
     fp = tiny_run(tmp_path / "run", verbose=1).learn()
     out = capsys.readouterr().out
-    assert "fictitious play: iteration 1: best response of player_0 and player_1, running for " in out
-    assert "fictitious play: iteration 1: payoff table (each new member against the other pool's), running for " in out
-    assert "iteration 1: exploitability " in out
+    done = "0 of 1 iterations done (0 %), running for "
+    assert f"fictitious play: iteration 1: best response of player_0 and player_1, {done}" in out
+    assert f"fictitious play: iteration 1: payoff table (each new member against the other pool's), {done}" in out
+    assert "iteration 1: exact NashConv " in out and "; exploitability " in out and " (learned lower bound" in out
 
     score = fp.score(TD3, dict(learning_starts=20), timesteps=30)
     out = capsys.readouterr().out

@@ -17,6 +17,7 @@ status 130 and 143.
 
 import argparse
 import contextlib
+import difflib
 import json
 import re
 import shlex
@@ -32,14 +33,53 @@ from sb3_difffp.cli import exploitability, fp, plot, tournament, train
 from sb3_difffp.store.run_directory import RunFolderInUseError
 
 
+def plain_text(text: str) -> str:
+    """
+    reST as a terminal shows it: a literal in double backquotes becomes its text, and a cross-reference (a role such
+    as ``:class:``) the name it shows, so that help taken from a docstring reads as prose.
+    """
+    text = re.sub(r":[\w:]+:`~?(?:[^`<]*<)?([^`>]+)>?`", lambda found: found[1].rsplit(".", 1)[-1], text)
+    return re.sub(r"``(.+?)``", r"\1", text, flags=re.DOTALL)
+
+
+def suggestion(given: str, allowed: Sequence[str], quoted: bool = False) -> str:
+    """
+    ``"; did you mean --timesteps?"`` for the allowed word closest to ``given`` (in quotes, for a choice), or nothing
+    if none is close.
+    """
+    close = difflib.get_close_matches(given, allowed, n=1, cutoff=0.6)
+    return f"; did you mean {repr(close[0]) if quoted else close[0]}?" if close else ""
+
+
 class OneLineParser(argparse.ArgumentParser):
-    """argparse's parser whose errors are one line on stderr (the error and where the help is), exit status 2."""
+    """
+    argparse's parser whose errors are one line on stderr (the error and where the help is), exit status 2, with the
+    closest choice to a mistyped one.
+    """
 
     def error(self, message: str) -> NoReturn:
         # A range refused by an option's type (cli.arguments.bounded_int) reads "--threads must be >= 1 ...", not
         # argparse's "argument --threads: must be >= 1 ...".
         message = re.sub(r"^argument (\S+): (must be )", r"\1 \2", message)
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)$", message)
+        if choice:
+            message += suggestion(choice[1], re.findall(r"'([^']*)'", choice[2]), quoted=True)
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+    def refuse_unknown(self, extras: list[str], before: Sequence[str] = ()) -> NoReturn:
+        """
+        Refuse what this parser (a verb's) did not recognise, naming the closest option of its own: a mistyped flag
+        is the verb's, not the top-level command's (argparse blames the latter, and suggests nothing).
+
+        :param before: options that belong before the verb (``--debug``)
+        """
+        unknown = extras[0]
+        flag = unknown.split("=", 1)[0]
+        if flag in before:
+            self.error(f"{flag} goes before the command: sb3-difffp {flag} {self.prog.split()[-1]} ...")
+        options = [option for action in self._actions for option in action.option_strings]
+        what = "argument" if flag.startswith("-") else "extra argument"
+        self.error(f"unrecognized {what} {unknown}{suggestion(flag, options) if flag.startswith('-') else ''}")
 
 
 class Terminated(KeyboardInterrupt):
@@ -93,7 +133,9 @@ def stopped_line(command: str, argv: Sequence[str], interrupt: KeyboardInterrupt
 
 def build_parser() -> argparse.ArgumentParser:
     """The command's parser: each verb's module adds its subcommand, in the order the help lists them."""
-    parser = OneLineParser(prog="sb3-difffp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(
+        prog="sb3-difffp", description=plain_text(__doc__ or ""), formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     commands = parser.add_subparsers(dest="command", parser_class=OneLineParser)
     for verbs in (train, fp, tournament, exploitability, plot):
         verbs.add_parser(commands)
@@ -121,7 +163,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="on an error, its full traceback, not one line (give it first: sb3-difffp --debug fp ...)",
     )
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(argv)
+    args, extras = parser.parse_known_args(argv)
+    if extras:  # said by the verb they were given to, with the closest of its options
+        verbs = next(action for action in parser._actions if isinstance(action, argparse._SubParsersAction))
+        verb = verbs.choices.get(args.command) if args.command is not None else None
+        (verb if isinstance(verb, OneLineParser) else parser).refuse_unknown(extras, ("--debug",))
     if args.command is None:
         parser.print_help()
         return 2

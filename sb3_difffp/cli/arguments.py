@@ -61,6 +61,34 @@ ITERATION = bounded_int(0, MAX_ITERATIONS)
 """An iteration of a run: 0 (the uniform initial members) to :data:`~sb3_difffp.common.validation.MAX_ITERATIONS`."""
 
 
+def yaml_mapping(flag: str, check: Callable[[Any], Any]) -> Callable[[str], Any]:
+    """
+    An argparse ``type``: a YAML mapping (``'{episodes: 20, gradient_steps: 100}'``) or ``null``, read as safe YAML
+    (bounded, no aliases, nothing in it run), then checked by ``check`` (a setting's own), whose refusal is the
+    option's error.
+
+    :param flag: the option, for messages
+    """
+    import yaml
+
+    def parse(text: str) -> Any:
+        try:
+            value = parse_yaml(text, f"the value of {flag}")
+        except DamagedFileError as error:
+            raise argparse.ArgumentTypeError(str(error)) from error
+        except yaml.YAMLError as error:
+            raise argparse.ArgumentTypeError(f"must be YAML such as '{{key: value}}', got {quote(text)}") from error
+        if value is not None and not isinstance(value, dict):
+            raise argparse.ArgumentTypeError(f"must be a YAML mapping such as '{{key: value}}', or null, got {quote(text)}")
+        try:
+            return check(value)
+        except ValueError as error:  # SettingError: what is wrong, and what is allowed (the option names the setting)
+            raise argparse.ArgumentTypeError(getattr(error, "reason", str(error))) from error
+
+    parse.__name__ = "YAML mapping"
+    return parse
+
+
 def _key_value(text: str) -> tuple[str, Any]:
     """``key:value`` as rl-zoo3 writes env kwargs, the value read as YAML (``oval``, ``400``, ``0.2``, ``true``)."""
     import yaml

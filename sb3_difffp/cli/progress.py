@@ -1,4 +1,7 @@
-"""How the commands of ``sb3-difffp`` show that they are progressing: lines of training progress and a heartbeat."""
+"""
+How the commands of ``sb3-difffp`` show that they are progressing: a progress bar on a terminal, and where stderr is
+a file or a pipe (whose copy of a bar would be one line of every redraw) lines of training progress and a heartbeat.
+"""
 
 import sys
 import time
@@ -9,6 +12,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 # The heartbeat is the Python API's too (FictitiousPlay(verbose=1)): it lives in common and the commands use it.
 from sb3_difffp.common.progress import HEARTBEAT_SECONDS as HEARTBEAT_SECONDS
 from sb3_difffp.common.progress import Heartbeat as Heartbeat
+from sb3_difffp.common.progress import time_left
 
 # `sb3-difffp train` without rich: a line this often.
 PROGRESS_SECONDS = 5.0
@@ -16,8 +20,9 @@ PROGRESS_SECONDS = 5.0
 
 class ProgressLines(BaseCallback):
     """
-    A line on stdout every ``interval`` seconds of training (steps done, steps per second), the progress of
-    ``sb3-difffp train`` where SB3's progress bar is not available (it needs tqdm and rich).
+    A line on stdout every ``interval`` seconds of training (steps done, the fraction, steps per second and the time
+    left at that pace), the progress of ``sb3-difffp train`` where SB3's progress bar is not available (it needs tqdm
+    and rich) or would not be seen as one (:func:`bar_shows`).
     """
 
     def __init__(self, total_timesteps: int, interval: float | None = None, file: Any = None):
@@ -34,13 +39,24 @@ class ProgressLines(BaseCallback):
         now = time.perf_counter()
         if now - self._last >= self.interval:
             self._last = now
-            steps = self.model.num_timesteps
-            print(
-                f"{steps}/{self.total_timesteps} steps, {steps / (now - self._start):.0f} steps/s",
-                file=self.file or sys.stdout,
-                flush=True,
-            )
+            print(self.line(self.model.num_timesteps, now - self._start), file=self.file or sys.stdout, flush=True)
         return True
+
+    def line(self, steps: int, seconds: float) -> str:
+        """``"1200/3000 steps, 40 %, 120 steps/s, about 15 s left"``: ``steps`` done in ``seconds``."""
+        total, rate = self.total_timesteps, steps / seconds if seconds > 0 else 0.0
+        left = f", {time_left(1 / rate, max(total - steps, 0), 0.0)}" if rate > 0 and steps < total else ""
+        return f"{steps}/{total} steps, {100 * steps / total:.0f} %, {rate:.0f} steps/s{left}"
+
+
+def bar_shows(stream: Any = None) -> bool:
+    """
+    Whether a progress bar on ``stream`` (default: stderr, where bars go) is seen as one: on a terminal. Into a file
+    or a pipe every redraw is kept, one line of them all, so the commands write plain lines there instead.
+    """
+    stream = sys.stderr if stream is None else stream
+    isatty = getattr(stream, "isatty", None)
+    return bool(isatty and isatty())
 
 
 def progress_bar_available() -> bool:

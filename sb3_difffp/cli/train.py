@@ -3,6 +3,7 @@
 import argparse
 import time
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import torch as th
@@ -26,7 +27,8 @@ def _train(args: argparse.Namespace) -> int:
     model = model_class("MlpPolicy", args.env, seed=args.seed, verbose=args.verbose, device=args.device)
     # Looked up on the progress module at each call, so that a replacement there (without rich, in a test) is the
     # one used.
-    bar = args.progress_bar and progress.progress_bar_available()
+    # SB3's bar on a terminal only: written to a file, every redraw would be kept (ProgressLines instead).
+    bar = args.progress_bar and progress.progress_bar_available() and progress.bar_shows()
     callback = progress.ProgressLines(args.timesteps) if args.progress_bar and not bar else None
     start = time.perf_counter()
     with warnings.catch_warnings():
@@ -42,8 +44,13 @@ def _train(args: argparse.Namespace) -> int:
     )
     if args.save:
         model.save(args.save)
-        print(f"saved to {args.save}")
+        print(f"saved to {saved_path(args.save)}")
     return 0
+
+
+def saved_path(path: str) -> Path:
+    """Where SB3's ``save(path)`` writes: ``path`` itself if it has a suffix, else ``path`` with ``.zip`` added."""
+    return Path(path) if Path(path).suffix else Path(f"{path}.zip")
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -62,12 +69,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--device", default="auto", help="torch device: auto, cpu or cuda (default: auto)")
     # One thread: these networks are small, and torch's threads spin against any other load on the cores.
     train.add_argument("--threads", type=THREADS, default=1, help=f"torch CPU threads, 1 to {MAX_THREADS} (default: 1)")
-    train.add_argument("--save", default=None, help="save the trained model to this path")
+    train.add_argument("--save", default=None, help="save the trained model to this path (.zip added if it has no suffix)")
     train.add_argument(
         "--no-progress-bar",
         dest="progress_bar",
         action="store_false",
-        help="hide the progress (a progress bar, or a line every 5 s where rich is not installed)",
+        help="hide the progress (a progress bar on a terminal, else a line every 5 s: into a file, or without rich)",
     )
     train.add_argument("--progress-bar", dest="progress_bar", action="store_true", help=argparse.SUPPRESS)  # the default
     train.add_argument("--verbose", type=VERBOSE, default=0, help="SB3 verbosity: 0 none, 1 info, 2 debug (default: 0)")

@@ -1,6 +1,7 @@
 """
 Saying that a long call is still at work: a line every few seconds, with what it is doing now, for the command line
-and for the Python API alike (``FictitiousPlay(..., verbose=1)``, ``progress_bar=True``).
+and for the Python API alike (``FictitiousPlay(..., verbose=1)``, ``progress_bar=True``), and where the call counts
+its work (iterations, profiles), the fraction done and an estimate of the time left.
 """
 
 import sys
@@ -18,13 +19,24 @@ def elapsed(seconds: float) -> str:
     return f"{minutes} min {rest} s" if minutes else f"{rest} s"
 
 
+def time_left(per_unit: float, remaining: int, into_current: float) -> str:
+    """
+    The estimate of a heartbeat's line: ``remaining`` units to finish at ``per_unit`` seconds each (the pace so far),
+    ``into_current`` seconds of the first of them spent already; never less than the units after the current one.
+    """
+    seconds = max(per_unit * remaining - into_current, per_unit * (remaining - 1), 0.0)
+    return f"about {elapsed(seconds)} left" if seconds >= 1 else "almost done"
+
+
 class Heartbeat:
     """
     While the block runs, a line every ``interval`` seconds (``fictitious play: iteration 2, best response of player_1,
-    running for 1 min 20 s``): a call whose own lines come once per iteration or per finished run says meanwhile
-    that it is alive, and what it is doing (:meth:`at`). Lines are written with tqdm's ``write``, which keeps a
-    progress bar of this process intact; with ``bar`` (a tqdm bar) the stage and the time go into the bar's postfix
-    instead, so that the bar moves within seconds of the start.
+    1 of 5 iterations done (20 %), running for 1 min 20 s, about 5 min 20 s left``): a call whose own lines come once
+    per iteration or per finished run says meanwhile that it is alive, what it is doing (:meth:`at`) and, once it has
+    counted its work (:meth:`count`), how far it is and how long the rest should take at its pace so far. Lines are
+    written with tqdm's ``write``, which keeps a progress bar of this process intact; with ``bar`` (a tqdm bar, which
+    shows the fraction and its own estimate) the stage and the time go into the bar's postfix instead, so that the
+    bar moves within seconds of the start.
 
     :param label: what runs (``sb3-difffp fp``, ``fictitious play``)
     :param interval: seconds between lines (default: :data:`HEARTBEAT_SECONDS`)
@@ -41,6 +53,11 @@ class Heartbeat:
         self.bar = bar
         self.stage = ""
         self._start = time.perf_counter()
+        # The work counted (count()): units done and in all, and the time and units done when counting began and at
+        # the last unit finished, for the pace.
+        self._done, self._total, self._unit = 0, 0, ""
+        self._first: tuple[float, int] | None = None
+        self._last = 0.0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._beat, daemon=True)
 
@@ -50,10 +67,38 @@ class Heartbeat:
         if self.enabled and self.bar is not None:
             self.bar.set_postfix_str(stage)
 
+    def count(self, done: int, total: int, unit: str) -> None:
+        """
+        How far the call is: ``done`` of ``total`` ``unit`` (``"iterations"``). The first count sets where the pace is
+        measured from (a resumed run's earlier iterations took none of this call's time); each later one that is
+        further on is a unit finished now.
+        """
+        now = time.perf_counter()
+        if self._first is None:
+            self._first = (now, done)
+            self._last = now
+        elif done > self._done:
+            self._last = now
+        self._done, self._total, self._unit = done, total, unit
+
+    def fraction(self) -> str:
+        """``"1 of 5 iterations done (20 %)"``; empty before :meth:`count`."""
+        if self._first is None or self._total <= 0:
+            return ""
+        return f"{self._done} of {self._total} {self._unit} done ({100 * self._done / self._total:.0f} %)"
+
+    def estimate(self) -> str:
+        """The time left at the pace so far (``"about 5 min 20 s left"``); empty until a unit was finished here."""
+        started, done_then = self._first or (0.0, self._done)
+        if not done_then < self._done < self._total:
+            return ""
+        per_unit = (self._last - started) / (self._done - done_then)
+        return time_left(per_unit, self._total - self._done, time.perf_counter() - self._last)
+
     def line(self) -> str:
         """The line the heartbeat writes now."""
-        stage = f"{self.stage}, " if self.stage else ""
-        return f"{self.label}: {stage}running for {elapsed(time.perf_counter() - self._start)}"
+        running = f"running for {elapsed(time.perf_counter() - self._start)}"
+        return f"{self.label}: " + ", ".join(part for part in (self.stage, self.fraction(), running, self.estimate()) if part)
 
     def _beat(self) -> None:
         from tqdm import tqdm

@@ -15,6 +15,7 @@ from sb3_difffp.common.io import DamagedFileError, quote, write_atomically
 from sb3_difffp.common.validation import is_finite_number
 from sb3_difffp.experiments.runs import Run
 from sb3_difffp.experiments.scoring import mean_and_standard_error
+from sb3_difffp.fictitious_play.history import cancel, player_terms
 from sb3_difffp.store.run_directory import RunDirectory
 
 
@@ -115,34 +116,68 @@ def seeds_label(n_seeds: int) -> str:
     return "1 seed" if n_seeds == 1 else f"{n_seeds} seeds, mean ± s.e."
 
 
-def _curve(axis: Any, run: Run, values: np.ndarray) -> None:
-    """A run's curve across seeds: the mean, and a band of one standard error where there are several seeds."""
+def _curve(axis: Any, run: Run, values: np.ndarray, what: str = "") -> None:
+    """
+    A run's curve across seeds: the mean, and a band of one standard error where there are several seeds.
+
+    :param what: what of the run it is, after its name in the legend (a player's)
+    """
     mean, se = mean_and_standard_error(values)
     iterations = np.arange(1, len(mean) + 1)
-    axis.plot(iterations, mean, marker="o", label=f"{run.name} ({seeds_label(len(values))})")
+    axis.plot(iterations, mean, marker="o", label=f"{run.name}{' ' + what if what else ''} ({seeds_label(len(values))})")
     if len(values) > 1:
         axis.fill_between(iterations, mean - se, mean + se, alpha=0.25, color=axis.lines[-1].get_color())
 
 
+EXACT_TITLE = "exact NashConv of the average after each iteration (grid)"
+BOUND_TITLE = "exploitability: a learned lower bound\n(Eq. 3 by each iteration's own best responses)"
+TERMS_TITLE = "each player's term of Eq. 3 (learned)\nof opposite signs, which cancel in the sum"
+ALTERNATING_NOTE = (
+    "With alternating updates ({runs}) the second player's best response is trained against the first player's next "
+    "average, not the one it is scored against: its term is a looser lower bound still."
+)
+
+
+def cancelling_terms(run: Run) -> dict[str, np.ndarray]:
+    """
+    Each player's term of Eq. 3 per iteration (across seeds, as :func:`curves`), if at some iteration their means have
+    opposite signs (their sum then hides both); else nothing.
+    """
+    histories = run.histories()
+    agents = list(player_terms(histories[0][0])) if histories and histories[0] else []
+    terms = {agent: curves(run, f"{agent}/exploitability") for agent in agents}
+    means = {agent: mean_and_standard_error(values)[0] for agent, values in terms.items() if values.size}
+    if len(means) < 2 or not any(cancel({a: m[i] for a, m in means.items()}) for i in range(min(map(len, means.values())))):
+        return {}
+    return terms
+
+
 def exploitability_figure(runs: list[Run]) -> Any:
     """
-    Exploitability (Eq. 3) per iteration, the mean across seeds with one standard error (no band for one seed);
-    exact NashConv beside it where the game has one.
+    Per iteration, the mean across seeds with one standard error (no band for one seed): the exact NashConv first
+    where the game has one, then Eq. 3 by the run's own best responses, a learned lower bound, and, where the players'
+    terms cancel in it, each player's term.
     """
     check_finished(runs)
-    keys = [("exploitability", "exploitability (Eq. 3, own best responses)")]
+    panels: list[tuple[str, str, list[tuple[Run, np.ndarray, str]]]] = []
     if any(curves(run, "nash_conv").size for run in runs):
-        keys.append(("nash_conv", "exact NashConv (grid)"))
-    figure, axes = _figure(len(keys), (6, 4))
-    for axis, (key, title) in zip(axes[0], keys):
-        for run in runs:
-            values = curves(run, key)
+        panels.append((EXACT_TITLE, "NashConv", [(run, curves(run, "nash_conv"), "") for run in runs]))
+    panels.append((BOUND_TITLE, "exploitability (lower bound)", [(run, curves(run, "exploitability"), "") for run in runs]))
+    terms = [(run, values, agent) for run in runs for agent, values in cancelling_terms(run).items()]
+    if terms:
+        panels.append((TERMS_TITLE, "a player's exploitability (lower bound)", terms))
+    figure, axes = _figure(len(panels), (6, 4))
+    for axis, (title, label, drawn) in zip(axes[0], panels):
+        for run, values, what in drawn:
             if values.size:
-                _curve(axis, run, values)
+                _curve(axis, run, values, what)
         _iteration_axis(axis)
         axis.set_title(title)
-        axis.set_ylabel(key.replace("_", " ") if key == "exploitability" else "NashConv")
+        axis.set_ylabel(label)
         axis.legend()
+    alternating = [run.name for run in runs if getattr(run.config, "update", None) == "alternating"]
+    if alternating:
+        figure.suptitle(ALTERNATING_NOTE.format(runs=", ".join(alternating)), fontsize=9)
     return figure
 
 

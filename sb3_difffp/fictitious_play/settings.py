@@ -2,7 +2,7 @@
 The settings of fictitious play, declared once: :class:`FPSettings` holds each with its default, its check and its
 doc. Everything else is derived from its fields: the keyword arguments of
 :class:`~sb3_difffp.fictitious_play.FictitiousPlay` build it, a config's keys are its fields that a config holds
-(:mod:`sb3_difffp.experiments.config`), ``sb3-difffp fp`` has an option per scalar one, and a run's ``run.json``
+(:mod:`sb3_difffp.experiments.config`), ``sb3-difffp fp`` has an option for every one, and a run's ``run.json``
 records the run's identity and the fingerprint of every field that decides its results (a resume with other values
 is refused, naming each).
 
@@ -85,7 +85,8 @@ def setting(
     :param config: a config holds it (under the field's name)
     :param fingerprint: it decides a run's results: a resume with another value is refused
     :param cli: the option of ``sb3-difffp fp`` that replaces the config's value: ``(low, high)`` for an integer,
-        a tuple of names for a choice, ``bool`` for a flag; None: no option
+        a tuple of names for a choice, ``bool`` for a flag, ``dict`` for a YAML mapping, ``str`` for a name, ``type``
+        for a learner's name; None: no option
     """
     metadata = {"check": check, "help": help, "doc": doc or help, "config": config, "fingerprint": fingerprint, "cli": cli}
     return field(default=default, metadata=metadata)
@@ -246,6 +247,7 @@ class FPSettings:
         None,
         _distill_kwargs,
         "with average='distilled', the fit",
+        cli=dict,
         doc=(
             'with ``average="distilled"``, the fit: ``policy`` (``"diffusion"``, or ``"gaussian"``, the control), '
             "``episodes`` of the mixture's play per player and iteration, ``gradient_steps``, ``batch_size``, "
@@ -257,6 +259,7 @@ class FPSettings:
         "MlpPolicy",
         _policy,
         "the policy alias or class given to the learner",
+        cli=str,
         doc=("the policy alias or class given to the learner"),
     )
     reference_learner: type | None = setting(
@@ -264,6 +267,7 @@ class FPSettings:
         _reference_learner,
         "a second scoring of every profile by a fresh best response",
         config=False,
+        cli=type,
         doc=(
             "optional second scoring of every profile: a fresh best response of this SB3 off-policy algorithm class against "
             "``pi^-i_k`` replaces ``BR_i`` in Eq. 3 (keys ``reference/...``). Each algorithm's own best response flatters a "
@@ -276,12 +280,14 @@ class FPSettings:
         kwargs_setting,
         "keyword arguments of the reference learner",
         config=False,
+        cli=dict,
     )
     reference_timesteps: int | Callable[[int], int] | None = setting(
         None,
         steps_setting(optional=True),
         "the reference learner's training steps (default: br_timesteps)",
         config=False,
+        cli=(1, MAX_TIMESTEPS),
         doc=("its training steps (default: ``br_timesteps``)"),
     )
 
@@ -314,6 +320,11 @@ class FPSettings:
     def options(cls) -> list[tuple[str, Any, str]]:
         """The settings ``sb3-difffp fp`` has an option for: ``(name, cli, help)``, ``cli`` as :func:`setting` gives it."""
         return [(f.name, f.metadata["cli"], f.metadata["help"]) for f in dataclasses.fields(cls) if f.metadata["cli"]]
+
+    @classmethod
+    def check(cls, name: str, value: Any) -> Any:
+        """One setting's own check of ``value`` (its value as checked, or :class:`SettingError`)."""
+        return next(f.metadata["check"] for f in dataclasses.fields(cls) if f.name == name)(name, value)
 
     @classmethod
     def param_docs(cls, indent: str = "    ") -> str:
