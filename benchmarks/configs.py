@@ -109,6 +109,9 @@ ENV_KWARGS: dict[str, dict[str, Any]] = {
     env_id: {"learning_starts": 10_000} for env_id in ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5")
 }
 
+# DiffusionQL's refinement_radius, policy_delay and target_policy_noise / target_noise_clip lost in every measurement
+# and left it after commit 4dab60a: their configurations ("DiffusionQL radius=None", "radius=0.5", "policy_delay=2",
+# "policy_delay=2 target k=2", "replay target smoothed", "K=1 lr=0.06 replay target smoothed") run at that commit.
 # name -> (algorithm class, keyword arguments). Everything not named takes the algorithm's default. {"zoo": FILE}
 # takes rl-zoo3's entry of the task from rl_zoo3/hyperparams/FILE.yml, under the other keys given.
 CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
@@ -139,8 +142,6 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL clip=1 noise=0.3": (DiffusionQL, {"max_grad_norm": 1.0, "exploration_noise_std": 0.3}),
     "DiffusionQL learning_starts=1000": (DiffusionQL, {"learning_starts": 1000}),
     "DiffusionQL clip=1 noise=0.2": (DiffusionQL, {"max_grad_norm": 1.0, "exploration_noise_std": 0.2}),
-    "DiffusionQL radius=None": (DiffusionQL, {"refinement_radius": None}),
-    "DiffusionQL radius=0.5": (DiffusionQL, {"refinement_radius": 0.5}),
     "DiffusionQL T=5": (DiffusionQL, {"n_diffusion_steps": 5}),
     "DiffusionQL lr=1e-3": (DiffusionQL, {"learning_rate": 1e-3}),
     # Same training as "DiffusionQL"; the deterministic action is the best of 8 observation-keyed samples by the critics.
@@ -173,9 +174,6 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL target k=2": (DiffusionQL, {"target_diffusion_steps": 2}),
     "DiffusionQL target k=3": (DiffusionQL, {"target_diffusion_steps": 3}),
     "DiffusionQL full target chain": (DiffusionQL, {"target_diffusion_steps": None}),
-    # TD3's delayed policy updates: the actor's refinement and fit, and the targets, every second critic update.
-    "DiffusionQL policy_delay=2": (DiffusionQL, {"policy_delay": 2}),
-    "DiffusionQL policy_delay=2 target k=2": (DiffusionQL, {"policy_delay": 2, "target_diffusion_steps": 2}),
     "DiffusionQL K=5": (DiffusionQL, {"action_gradient_steps": 5}),
     # One refinement step at twice the rate: Adam's first step from a fresh state moves each coordinate by about the
     # rate times the gradient's sign, so while the sign holds this is the default's two steps for one critic pass.
@@ -194,12 +192,6 @@ CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
     "DiffusionQL K=1 lr=0.06 replay target": (
         DiffusionQL,
         {"action_gradient_steps": 1, "action_lr": 0.06, "target_action_source": "replay"},
-    ),
-    # and TD3's target policy smoothing (noise 0.2 clipped at 0.5) on a': a refined action chased the critics' errors
-    "DiffusionQL replay target smoothed": (DiffusionQL, {"target_action_source": "replay", "target_policy_noise": 0.2}),
-    "DiffusionQL K=1 lr=0.06 replay target smoothed": (
-        DiffusionQL,
-        {"action_gradient_steps": 1, "action_lr": 0.06, "target_action_source": "replay", "target_policy_noise": 0.2},
     ),
     # and the rows the buffer holds no a' for (truncated episode ends, the newest row) through a 1-pass DDIM chain
     "DiffusionQL K=1 lr=0.06 replay target 1-pass rest": (

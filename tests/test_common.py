@@ -422,7 +422,7 @@ def test_bad_max_grad_norm(model_class, value):
         model_class("MlpPolicy", "Pendulum-v1", max_grad_norm=value)
 
 
-@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("model_class", [QSM])  # DiffusionQL's measurements retired it
 def test_policy_delay_updates_the_actor_and_targets_every_kth_step(model_class, tmp_path):
     # TD3's delayed policy updates: of 6 gradient steps with policy_delay=3, the critic moves at each, the actor
     # and both targets at the first and the fourth only.
@@ -442,7 +442,7 @@ def test_policy_delay_updates_the_actor_and_targets_every_kth_step(model_class, 
     assert model_class.load(tmp_path / "model").policy_delay == 3
 
 
-@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("model_class", [QSM])
 @pytest.mark.parametrize("value", [0, -1, 1.5, "2", True])
 def test_bad_policy_delay(model_class, value):
     with pytest.raises(ValueError, match=r"policy_delay must be an integer >= 1"):

@@ -25,12 +25,8 @@ from sb3_difffp.envs import TWO_PEAK_LAYOUTS, TwoPeakBandit
         (dict(refinement_starts=2.5), r"refinement_starts must be an integer >= 0"),
         (dict(persistence_starts=-1), r"persistence_starts must be an integer >= 0"),
         (dict(persistence_starts=0.5), r"persistence_starts must be an integer >= 0"),
-        (dict(refinement_radius=0.0), r"refinement_radius must be None \(no limit\) or a number > 0"),
-        (dict(refinement_radius="0.25"), r"refinement_radius must be None \(no limit\) or a number > 0"),
         (dict(target_diffusion_steps=0), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
         (dict(target_diffusion_steps=1.5), r"target_diffusion_steps must be None \(the full chain\) or an integer >= 1"),
-        (dict(target_policy_noise=-0.1), r"target_policy_noise must be a number >= 0 \(0: none\), got -0.1"),
-        (dict(target_noise_clip=0.0), r"target_noise_clip must be a number > 0, got 0.0"),
         (dict(target_action_source="buffer"), r"Unknown target_action_source 'buffer': choose one of 'actor', 'replay'"),
         (
             dict(target_action_source="replay", policy_improvement="q_loss"),
@@ -72,7 +68,7 @@ def record_samples(monkeypatch, buffer):
 
 
 def test_persist_refined_actions(monkeypatch):
-    model = collect(persist_refined_actions=True, action_gradient_steps=3, refinement_radius=None)
+    model = collect(persist_refined_actions=True, action_gradient_steps=3)
     buffer = model.replay_buffer
     actions_before = buffer.actions.copy()
     samples = record_samples(monkeypatch, buffer)
@@ -98,17 +94,12 @@ def test_persist_refined_actions(monkeypatch):
     assert np.all(np.abs(buffer.refined_actions[rows] - actions_before[rows]) <= 6 * model.action_lr * 1.01)
 
 
-@pytest.mark.parametrize("radius", [0.05, 0.2])
-def test_refinement_stays_within_the_radius(radius):
-    # 40 updates of 5 Adam steps of 0.03 could move a row by up to 6: the store stays within the radius of the action
-    # taken, and the rows that were refined reach its edge.
-    model = collect(persist_refined_actions=True, action_gradient_steps=5, refinement_radius=radius)
-    model.train(gradient_steps=40, batch_size=64)
-    buffer = model.replay_buffer
-    shift = np.abs(buffer.refined_actions - buffer.actions)[:200]
-    assert shift.max() <= radius + 1e-6
-    assert shift.max() >= radius - 1e-6
-    assert np.all(np.abs(buffer.refined_actions) <= 1.0)
+@pytest.mark.parametrize("name", ["refinement_radius", "target_policy_noise", "target_noise_clip", "policy_delay"])
+def test_options_the_measurements_retired_are_gone(name):
+    # Each lost in every measurement (the learning studies): DiffusionQL takes them no more, as Python refuses any
+    # unknown keyword argument.
+    with pytest.raises(TypeError, match=name):
+        DiffusionQL("MlpPolicy", "Pendulum-v1", **{name: 1})
 
 
 def test_refinement_starts():
@@ -147,7 +138,7 @@ def test_short_run_writes_back():
 
 
 def test_refinement_without_radius_goes_further():
-    model = collect(persist_refined_actions=True, action_gradient_steps=5, refinement_radius=None)
+    model = collect(persist_refined_actions=True, action_gradient_steps=5)
     model.train(gradient_steps=40, batch_size=64)
     assert np.abs(model.replay_buffer.refined_actions - model.replay_buffer.actions).max() > 0.3
 
@@ -249,25 +240,6 @@ def test_replay_target_takes_the_stored_refined_action_of_s_prime(n_steps, monke
     # Only the rows without a stored action went through the actor's chain, in one call.
     assert chain_rows == [int((~found).sum())]
     assert np.abs(actions[~found]).max() <= 1
-
-
-@pytest.mark.parametrize("target_action_source", ["actor", "replay"])
-def test_target_policy_smoothing_adds_clipped_noise_to_a_prime(target_action_source):
-    # TD3's target policy smoothing: a' + clip(N(0, sigma), -c, c), kept in [-1, 1]; the same a' underneath.
-    noisy = collect(True, target_action_source=target_action_source, target_policy_noise=0.3, target_noise_clip=0.2)
-    plain = collect(True, target_action_source=target_action_source)
-    samples = noisy.replay_buffer.sample(256)
-    th.manual_seed(5)
-    with th.no_grad():
-        clean = plain._critic_target_actions(samples)
-    th.manual_seed(5)
-    with th.no_grad():
-        smoothed = noisy._critic_target_actions(samples)
-    moved = smoothed - clean
-    assert moved.abs().max() <= 0.2 + 1e-6 and smoothed.abs().max() <= 1
-    inside = (clean.abs() < 0.8).flatten()  # rows the clamp to [-1, 1] cannot have touched
-    assert (moved.flatten()[inside].abs() > 0).all()
-    assert 0.1 < (moved.flatten()[inside].abs() >= 0.2 - 1e-6).float().mean() < 0.8  # sigma 0.3 > c: clipped often
 
 
 def test_replay_target_skips_the_chain_for_terminal_rows(monkeypatch):

@@ -31,8 +31,8 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
 
     - ``"action_gradient"`` (DIPO, Yang et al. 2023, arXiv 2305.13122, the improvement DiffFP uses): the
       batch's refined actions take ``action_gradient_steps`` Adam steps up ``min_j Q_j(s, a)``, with the
-      gradient norm clipped and the actions clamped to [-1, 1] (and to ``refinement_radius`` of the action
-      taken, if given); the actor then fits them with the DDPM loss. The critic always learns from the
+      gradient norm clipped and the actions clamped to [-1, 1]; the actor then fits them with the DDPM loss.
+      The critic always learns from the
       actions actually taken; refined actions live in a second store of the replay buffer and are written
       back only with ``persist_refined_actions=True``. The first ``refinement_starts`` gradient steps fit
       the actions taken instead: an untrained critic's maximum is arbitrary, and persisted refinement would
@@ -90,9 +90,6 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
     :param persist_refined_actions: write the refined actions back into the buffer's refined store, so
         refinement accumulates over updates (DIPO's paper; the default, see benchmarks/studies/1_learners.md); False
         refines the stored actions afresh each time (DIPO's released code, whose write-back has no effect)
-    :param refinement_radius: if given, a refined action stays within this distance (per dimension, in the
-        [-1, 1] scale) of the action taken; None (the default) leaves it free. A radius keeps the store near
-        the data but slows learning (measured on Pendulum: benchmarks/studies/1_learners.md)
     :param refinement_starts: gradient steps during which the actor fits the actions taken, before refinement
         begins
     :param persistence_starts: gradient steps during which refined actions are not written back (each update
@@ -113,11 +110,6 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         (of ``target_diffusion_steps`` passes if set); a terminal row needs none.
         Needs ``policy_improvement="action_gradient"``: without refinement the store holds the actions taken, and the
         target would be the behaviour policy's
-    :param target_policy_noise: standard deviation of the Gaussian noise added to the critic target's ``a'`` (TD3's target
-        policy smoothing, Fujimoto et al. 2018, in the [-1, 1] scale; 0, the default: none). A stored refined action was
-        pushed up the critics, their errors included: the noise makes the target average ``Q'`` around it (with the
-        replay target on HalfCheetah it did not bring the default's returns back: benchmarks/studies/1_learners.md)
-    :param target_noise_clip: the noise of ``target_policy_noise`` is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param exploration_noise_std: standard deviation of the Gaussian acting noise when ``action_noise`` is None:
         a pair (initial, final) annealed linearly over the first ``exploration_decay_steps`` environment steps, one
         number for a constant noise (0 disables it: DIPO's behaviour), or ``"auto"``: tuned so that the acting
@@ -131,8 +123,6 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         ``"gmm"`` (a Gaussian mixture, DACER's) or ``"gaussian"`` (:mod:`~sb3_difffp.diffusion.exploration`)
     :param max_grad_norm: if given, the gradient norms of the critics and of the actor are clipped to it before
         each optimizer step (logged as ``train/critic_grad_norm`` and ``train/actor_grad_norm``); None: no clipping
-    :param policy_delay: the actor (and the targets) are updated once every ``policy_delay`` critic updates (TD3's
-        delayed policy updates, Fujimoto et al. 2018); 1, the default, updates them at every gradient step
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments of the policy (``net_arch``, ``activation_fn``, ``sample_clip``, ...)
@@ -173,20 +163,16 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         action_lr: float = 0.03,
         action_grad_norm: float | str = "auto",
         persist_refined_actions: bool = True,
-        refinement_radius: float | None = None,
         refinement_starts: int = 100,
         persistence_starts: int = 1000,
         eta: float = 1.0,
         target_diffusion_steps: int | None = None,
         target_action_source: str = "actor",
-        target_policy_noise: float = 0.0,
-        target_noise_clip: float = 0.5,
         exploration_noise_std: float | tuple[float, float] | str = (0.6, 0.1),
         exploration_decay_steps: int = 5000,
         target_entropy: float | str = "auto",
         entropy_estimator: str = "knn",
         max_grad_norm: float | None = None,
-        policy_delay: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -205,8 +191,6 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             raise ValueError(f"action_lr must be > 0, got {action_lr!r}.")
         if action_grad_norm != "auto" and not (is_number(action_grad_norm) and action_grad_norm > 0):
             raise ValueError(f"action_grad_norm must be 'auto' or a number > 0, got {action_grad_norm!r}.")
-        if refinement_radius is not None and not (is_number(refinement_radius) and refinement_radius > 0):
-            raise ValueError(f"refinement_radius must be None (no limit) or a number > 0, got {refinement_radius!r}.")
         if not is_count(refinement_starts):
             raise ValueError(f"refinement_starts must be an integer >= 0 (gradient steps), got {refinement_starts!r}.")
         if not is_count(persistence_starts):
@@ -220,10 +204,6 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         if target_action_source not in TARGET_ACTION_SOURCES:
             allowed = ", ".join(map(repr, TARGET_ACTION_SOURCES))
             raise ValueError(f"Unknown target_action_source {target_action_source!r}: choose one of {allowed}.")
-        if not (is_number(target_policy_noise) and target_policy_noise >= 0):
-            raise ValueError(f"target_policy_noise must be a number >= 0 (0: none), got {target_policy_noise!r}.")
-        if not (is_number(target_noise_clip) and target_noise_clip > 0):
-            raise ValueError(f"target_noise_clip must be a number > 0, got {target_noise_clip!r}.")
         if target_action_source == "replay" and policy_improvement != "action_gradient":
             raise ValueError(
                 "target_action_source='replay' needs policy_improvement='action_gradient': with "
@@ -259,21 +239,17 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             target_entropy=target_entropy,
             entropy_estimator=entropy_estimator,
             max_grad_norm=max_grad_norm,
-            policy_delay=policy_delay,
         )
         self.policy_improvement = policy_improvement
         self.action_gradient_steps = int(action_gradient_steps)
         self.action_lr = action_lr
         self.action_grad_norm = action_grad_norm
         self.persist_refined_actions = persist_refined_actions
-        self.refinement_radius = None if refinement_radius is None else float(refinement_radius)
         self.refinement_starts = int(refinement_starts)
         self.persistence_starts = int(persistence_starts)
         self.eta = eta
         self.target_diffusion_steps = None if target_diffusion_steps is None else int(target_diffusion_steps)
         self.target_action_source = target_action_source
-        self.target_policy_noise = float(target_policy_noise)
-        self.target_noise_clip = float(target_noise_clip)
 
         if _init_setup_model:
             self._setup_model()
@@ -291,7 +267,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
             # stored action there within a few dozen updates (a two-peak reward then keeps one peak): until then the
             # actor fits the actions taken, and the critic learns from a broad policy's data.
             return self.actor.loss(replay_data.observations, replay_data.actions)
-        refined = self._refine_actions(replay_data.observations, replay_data.refined_actions, replay_data.actions)
+        refined = self._refine_actions(replay_data.observations, replay_data.refined_actions)
         logs["action_refinement"].append((refined - replay_data.refined_actions).abs().mean().item())
         # Before persistence_starts, refinement starts again from the actions taken at every update: the critic
         # is still finding its maxima, and written-back actions would follow its first guess for good.
@@ -309,18 +285,12 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         planned = max(0, int(self._total_timesteps) - self.learning_starts)
         return min(self.persistence_starts, planned // 3)
 
-    def _refine_actions(self, observations: th.Tensor, actions: th.Tensor, taken_actions: th.Tensor) -> th.Tensor:
+    def _refine_actions(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """
         DIPO's action gradient: K Adam steps of the batch's actions up ``min_j Q_j(s, a)``, the batch's gradient
-        norm clipped to ``action_grad_norm``, the actions clamped after each step to [-1, 1] and to within
-        ``refinement_radius`` of the actions taken.
+        norm clipped to ``action_grad_norm``, the actions clamped to [-1, 1] after each step.
         """
-        if self.refinement_radius is None:
-            low, high = -1.0, 1.0
-        else:
-            low = (taken_actions - self.refinement_radius).clamp(min=-1.0)
-            high = (taken_actions + self.refinement_radius).clamp(max=1.0)
-        refined = th.clamp(actions, low, high).requires_grad_(True)
+        refined = th.clamp(actions, -1.0, 1.0).requires_grad_(True)
         if self.action_gradient_steps == 0:
             return refined.detach()
         max_norm = self._max_action_grad_norm()
@@ -338,7 +308,7 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
                 exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
                 denom = (exp_avg_sq.sqrt() / (1 - beta2**step) ** 0.5).add_(eps)
                 refined.addcdiv_(exp_avg, denom, value=-self.action_lr / (1 - beta1**step))
-                refined.copy_(th.clamp(refined, low, high))
+                refined.copy_(th.clamp(refined, -1.0, 1.0))
         return refined.detach()
 
     def _target_actions(self, next_observations: th.Tensor) -> th.Tensor:
@@ -347,17 +317,6 @@ class DiffusionQL(DiffusionOffPolicyAlgorithm):
         return self.actor_target.sample(next_observations, ddim=True, ddim_steps=self.target_diffusion_steps)
 
     def _critic_target_actions(self, replay_data: DiffusionReplayBufferSamples) -> th.Tensor:
-        next_actions = self._source_target_actions(replay_data)
-        if self.target_policy_noise > 0:
-            # TD3's target policy smoothing: a stored refined action was pushed up the online critics, errors included,
-            # and clipped Gaussian noise makes the target average Q' over its neighbourhood instead of its peak.
-            noise = (th.randn_like(next_actions) * self.target_policy_noise).clamp(
-                -self.target_noise_clip, self.target_noise_clip
-            )
-            next_actions = (next_actions + noise).clamp(-1.0, 1.0)
-        return next_actions
-
-    def _source_target_actions(self, replay_data: DiffusionReplayBufferSamples) -> th.Tensor:
         if self.target_action_source == "actor":
             return super()._critic_target_actions(replay_data)
         stored, found = self.replay_buffer.next_refined_actions(replay_data)  # type: ignore[union-attr]
