@@ -110,8 +110,9 @@ ENV_KWARGS: dict[str, dict[str, Any]] = {
 }
 
 # DiffusionQL's refinement_radius, policy_delay and target_policy_noise / target_noise_clip lost in every measurement
-# and left it after commit b4a7209 (the last with them): their configurations ("DiffusionQL radius=None", "radius=0.5", "policy_delay=2",
-# "policy_delay=2 target k=2", "replay target smoothed", "K=1 lr=0.06 replay target smoothed") run at that commit.
+# and left it after commit b4a7209 (the last with them): their configurations ("DiffusionQL radius=None",
+# "radius=0.5", "policy_delay=2", "policy_delay=2 target k=2", "replay target smoothed", "K=1 lr=0.06 replay target
+# smoothed") run at that commit.
 # name -> (algorithm class, keyword arguments). Everything not named takes the algorithm's default. {"zoo": FILE}
 # takes rl-zoo3's entry of the task from rl_zoo3/hyperparams/FILE.yml, under the other keys given.
 CONFIGS: dict[str, tuple[type, dict[str, Any]]] = {
