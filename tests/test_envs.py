@@ -16,7 +16,7 @@ from sb3_difffp.envs.games import GAMES
 
 ENVS = Path(sb3_difffp.envs.__file__).resolve().parent
 REPO = ENVS.parents[1]
-OPTIONAL = {"mpe_adversary": "mpe2", "racing": "highway_env"}
+OPTIONAL = {"mpe_adversary": "mpe2", "simple_tag": "mpe2", "racing": "highway_env"}
 
 
 def imported_modules(path: Path) -> set[str]:

@@ -6,13 +6,15 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from pettingzoo.test import parallel_api_test
 from stable_baselines3 import SAC
+from stable_baselines3.common.vec_env import DummyVecEnv
 from test_wrapper import ConstantPolicy, ObservationPolicy
 
-from sb3_difffp.fictitious_play import FictitiousPlay, FPOpponentVecEnv
+from sb3_difffp.fictitious_play import FictitiousPlay, FPOpponentVecEnv, FPOpponentWrapper
 from sb3_difffp.fictitious_play.evaluation import play_episodes
 from sb3_difffp.fictitious_play.mixture import MixturePolicy
-from sb3_difffp.fictitious_play.sharing import SharedPolicyVecEnv, policy_spaces, shared_slots
+from sb3_difffp.fictitious_play.sharing import SharedPolicyVecEnv, TeamParallelEnv, policy_spaces, shared_slots
 
 SLOTS = 3
 
@@ -197,3 +199,32 @@ def test_a_bad_sharing_declaration_is_refused(tmp_path, sharing, message):
     with pytest.raises(ValueError, match=message):
         FictitiousPlay(lambda: TeamGame(sharing=sharing), SAC, save_dir=tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_team_is_a_parallel_env_of_its_agents_each_acting_in_its_row():
+    team = TeamParallelEnv(FPOpponentWrapper(TeamGame(), "team", ConstantPolicy(0.5)), SLOTS, "team")
+    assert team.possible_agents == ["team_0", "team_1", "team_2"]
+    assert team.observation_space("team_1") is team.observation_space("team_2") and team.action_space("team_0").shape == (1,)
+    parallel_api_test(team, num_cycles=10)
+    observations, _ = team.reset(seed=0)
+    assert {agent: observation.tolist() for agent, observation in observations.items()} == {
+        "team_0": [0.0],
+        "team_1": [10.0],
+        "team_2": [20.0],
+    }
+    actions = {"team_0": np.array([0.1]), "team_1": np.array([0.2]), "team_2": np.array([-0.3])}
+    _, rewards, terminations, truncations, infos = team.step(actions)
+    assert rewards == dict.fromkeys(team.possible_agents, pytest.approx(-0.4, abs=1e-6))  # the team's reward, each
+    np.testing.assert_allclose(infos["team_2"]["team_action"], [0.1, 0.2, -0.3], atol=1e-6)  # row k: agent k's action
+    assert infos["team_0"]["solo_action"] == 0.5 and infos["team_0"]["TimeLimit.truncated"] is False
+    assert not any(terminations.values()) and not any(truncations.values())
+    with pytest.raises(ValueError, match=r"step\(\) needs one action for each of \['team_0', 'team_1', 'team_2'\]"):
+        team.step({"team_0": np.array([0.1])})
+
+
+def test_the_learners_view_of_a_team_needs_its_game_copies_and_their_rows():
+    copies = DummyVecEnv([lambda: FPOpponentWrapper(TeamGame(), "team", ConstantPolicy(0.5))])
+    with pytest.raises(TypeError, match="SharedPolicyVecEnv takes the FPOpponentVecEnv of the learner's game copies, got"):
+        SharedPolicyVecEnv(copies, SLOTS)
+    with pytest.raises(ValueError, match=r"A team of 2 agents needs observations with one row per agent, shape \(2, ...\)"):
+        TeamParallelEnv(FPOpponentWrapper(TeamGame(), "team", ConstantPolicy(0.5)), 2, "team")

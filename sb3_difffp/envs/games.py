@@ -55,6 +55,12 @@ def _mpe_adversary(**kwargs: Any) -> ParallelEnv:
     return mpe_adversary_v0.parallel_env(**kwargs)
 
 
+def _simple_tag(**kwargs: Any) -> ParallelEnv:
+    from sb3_difffp.envs import simple_tag_v0
+
+    return simple_tag_v0.parallel_env(**kwargs)
+
+
 def _racing(**kwargs: Any) -> ParallelEnv:
     from sb3_difffp.envs import racing_v0
 
@@ -89,6 +95,12 @@ GAMES: dict[str, Game] = {
         True,
         ("ego", "adversary"),
         ("sb3_difffp.envs.mpe_adversary:parallel_env", "sb3_difffp.envs.mpe_adversary_v0:parallel_env"),
+    ),
+    "simple_tag": Game(
+        _simple_tag,
+        True,
+        ("pursuers", "evader"),
+        ("sb3_difffp.envs.simple_tag:parallel_env", "sb3_difffp.envs.simple_tag_v0:parallel_env"),
     ),
     "racing": Game(
         _racing,

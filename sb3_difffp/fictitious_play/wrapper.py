@@ -247,6 +247,15 @@ class FPOpponentVecEnv(DummyVecEnv):
         super().__init__([lambda env=env: env for env in envs])
 
     def step_wait(self) -> Any:
+        self.compute_opponent_actions()
+        return super().step_wait()
+
+    def compute_opponent_actions(self) -> None:
+        """
+        The opponent's actions of the next step in every copy where it still plays, batched by member, handed to each
+        copy (:meth:`FPOpponentWrapper.set_opponent_action`); with ``opponent_sampling="step"``, each copy first draws
+        the member of this step.
+        """
         live = [i for i, env in enumerate(self.fp_envs) if env.opponent_agent in env.env.agents]
         for i in live:
             self.fp_envs[i].draw_step_member()
@@ -264,4 +273,3 @@ class FPOpponentVecEnv(DummyVecEnv):
             for rows, actions in zip(groups, outputs):
                 for row, action in zip(rows, from_rows(actions, len(rows), slots)):
                     self.fp_envs[live[row]].set_opponent_action(action)
-        return super().step_wait()
