@@ -100,21 +100,10 @@ class RewardAtStep(OneShotZeroSumGame):
         return observations, {**rewards, "player_1": self.value}, terminations, truncations, infos
 
 
-class UndeclaredZeroSum(OneShotZeroSumGame):
-    """A zero-sum game that does not say so, as a game without the attribute (``getattr`` gives None)."""
-
-    zero_sum = None
-
-
 @pytest.mark.parametrize(
     "overrides, message",
     [
         ({"env_fn": UnboundedActions}, r"Player 'player_0' has an unbounded action space"),
-        (
-            {"env_fn": lambda: UndeclaredZeroSum(lambda a, b: (a * b).sum(axis=1)), "weighting": "nash"},
-            r"weighting='nash' needs a zero-sum game, and this game does not declare it \(zero_sum=None\): set "
-            r"zero_sum = True on a game whose two rewards always sum to a constant",
-        ),
         ({"env_fn": WrongObservationShape}, r"Player 'player_0' observes arrays of shape \(3,\) where .* declares \(1,\)"),
         ({"weighting": lambda k: 2.0}, r"returned alpha_0 = 2.0: a mixing rate must lie in \(0, 1\]"),
         ({"weighting": lambda k: float("nan")}, r"returned alpha_0 = nan"),
@@ -226,15 +215,6 @@ def test_a_refused_config_writes_nothing_and_the_corrected_one_runs(tmp_path, ca
     assert not out.exists()
     path.write_text(yaml.safe_dump(good))
     assert main(["fp", str(path), "--out", str(out), "--verbose", "0", "--no-progress-bar"]) == 0
-
-
-def test_nash_on_a_game_that_is_not_zero_sum_writes_nothing(tmp_path, capsys):
-    pytest.importorskip("highway_env")
-    path = tmp_path / "racing.yml"
-    path.write_text(yaml.safe_dump({**TINY, "game": "racing", "weighting": "nash"}))
-    assert main(["fp", str(path), "--out", str(tmp_path / "out"), "--verbose", "0"]) == 2
-    assert "needs a zero-sum game" in capsys.readouterr().err
-    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize(

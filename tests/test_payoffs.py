@@ -168,13 +168,17 @@ def test_bad_tables_are_refused(tmp_path):
         PayoffTable.load(tmp_path / "broken.json")
 
 
-def test_a_general_sum_table_is_refused(tmp_path):
+def test_a_table_that_is_not_zero_sum_is_solved_as_the_general_sum_game_it_is(tmp_path):
     table = rps_table(tmp_path / "payoffs.json")
+    np.testing.assert_array_equal(table.meta_game("player_0", 2), np.stack([RPS, -RPS]))  # zero-sum: [M, -M]
     data = json.loads((tmp_path / "payoffs.json").read_text())
     data["pairs"][1][3] += 0.5  # player 1's return of one pair no longer the negative of player 0's
     (tmp_path / "payoffs.json").write_text(json.dumps(data))
-    with pytest.raises(ValueError, match="The meta-solvers need a zero-sum game"):
-        PayoffTable.load(tmp_path / "payoffs.json").nash_weights("player_0", 2)
+    general = PayoffTable.load(tmp_path / "payoffs.json")
+    theirs = -RPS.copy()
+    theirs[0, 1] += 0.5
+    np.testing.assert_array_equal(general.meta_game("player_0", 2), np.stack([RPS, theirs]))  # each player's own
+    assert general.nash_weights("player_0", 2).sum() == pytest.approx(1.0)
     # The table as played is zero-sum: the same weights solve.
     np.testing.assert_allclose(table.nash_weights("player_0", 2), [1 / 3] * 3, atol=1e-7)
 
@@ -264,11 +268,12 @@ def test_a_nash_run_resumes_to_the_identical_pools(tmp_path, update):
     assert pool_state(tmp_path / "lost") == pool_state(tmp_path / "whole")
 
 
-def test_nash_on_a_general_sum_game_is_refused(tmp_path):
+def test_nash_on_a_general_sum_game_is_accepted(tmp_path):
+    pytest.importorskip("highway_env")
     from sb3_difffp.envs.racing import parallel_env
 
-    with pytest.raises(ValueError, match="needs a zero-sum game, and this game says it is not"):
-        FictitiousPlay(parallel_env, SAC, weighting="nash", save_dir=tmp_path)
+    # Racing's default reward is general-sum: 'nash' solves its meta-games as they are.
+    assert FictitiousPlay(parallel_env, SAC, weighting="nash", save_dir=tmp_path, _init_run_folder=False).agents
     with pytest.raises(ValueError, match="weighting is 'nahs': choose one of fictitious, linear, self_play, nash"):
         FictitiousPlay(hide_and_seek, SAC, weighting="nahs", save_dir=tmp_path)
 

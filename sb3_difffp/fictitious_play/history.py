@@ -3,14 +3,17 @@ and ``progress.csv`` are written by the run folder, :mod:`sb3_difffp.store`).
 
 A record holds the iteration, its best responses' budget, Eq. 3 of the profile the best responses were trained
 against (:meth:`~sb3_difffp.fictitious_play.exploitability.Exploitability.record`, and ``reference/...`` for a
-reference learner), the exact NashConv on games that compute one, and the iteration's seconds.
+reference learner), the exact NashConv on games that compute one, and the iteration's seconds. Under a rule whose
+answer is a joint distribution over the members' profiles (``"cce"``) it holds that joint's CCE gap too, learned
+(``cce/...``) and, on games that compute one, exact (``cce_gap``): :mod:`~sb3_difffp.fictitious_play.cce_scores`.
+Eq. 3 is the NashConv of general-sum games as well, each player's term from its own returns.
 
-How a record is said (:func:`headline`): the exact NashConv first where the game gives one; Eq. 3 with learned best
-responses is a lower bound, and is said to be one. A learned best response gains at most what an exact one would, so
-each player's term, and their sum, is at most the profile's exploitability (up to the noise of the games that measure
-it); with alternating updates the second player's best response is trained against the first player's next average,
-not the one it is scored against, which loosens its term further. When the players' terms have opposite signs, their
-sum hides them: both are shown.
+How a record is said (:func:`headline`): the exact NashConv first where the game gives one (then the exact CCE gap);
+Eq. 3 with learned best responses is a lower bound, and is said to be one, and so is the learned CCE gap. A learned
+best response gains at most what an exact one would, so each player's term, and their sum, is at most the profile's
+exploitability (up to the noise of the games that measure it); with alternating updates the second player's best
+response is trained against the first player's next average, not the one it is scored against, which loosens its term
+further. When the players' terms have opposite signs, their sum hides them: both are shown.
 """
 
 import sys
@@ -32,12 +35,12 @@ LOWER_BOUND_NOTE = (
 """What the first line of a run's report adds: what kind of number its exploitability is."""
 
 
-def player_terms(record: dict[str, Any], prefix: str = "") -> dict[str, float]:
-    """Each player's term of Eq. 3 in a record (``{prefix}{agent}/exploitability``), in player order."""
+def player_terms(record: dict[str, Any], prefix: str = "", term: str = "exploitability") -> dict[str, float]:
+    """Each player's term of Eq. 3 in a record (``{prefix}{agent}/{term}``), in player order."""
     terms = {}
     for key, value in record.items():
-        agent = key.removeprefix(prefix).removesuffix("/exploitability")
-        if key == f"{prefix}{agent}/exploitability" and f"{prefix}{agent}/best_response_return" in record:
+        agent = key.removeprefix(prefix).removesuffix(f"/{term}")
+        if key == f"{prefix}{agent}/{term}" and f"{prefix}{agent}/best_response_return" in record:
             terms[agent] = value
     return terms
 
@@ -48,23 +51,28 @@ def cancel(terms: dict[str, float]) -> bool:
     return len(signs) == 2
 
 
-def bound(record: dict[str, Any], prefix: str = "", label: str = "exploitability") -> str:
+def bound(record: dict[str, Any], prefix: str = "", label: str = "exploitability", term: str = "exploitability") -> str:
     """
-    ``exploitability 0.0023 (learned lower bound; player_0 +0.5143, player_1 -0.5120)``: Eq. 3 of a record said as
-    the lower bound it is, with the players' terms where they cancel.
+    ``exploitability 0.0023 (learned lower bound; player_0 +0.5143, player_1 -0.5120)``: Eq. 3 of a record (or
+    another sum of players' terms: ``{prefix}{term}`` and ``{prefix}{agent}/{term}``) said as the lower bound it is,
+    with the players' terms where they cancel.
     """
-    terms = player_terms(record, prefix)
+    terms = player_terms(record, prefix, term)
     shown = "; " + ", ".join(f"{agent} {value:+.{DIGITS}f}" for agent, value in terms.items()) if cancel(terms) else ""
-    return f"{label} {record[prefix + 'exploitability']:.{DIGITS}f} (learned lower bound{shown})"
+    return f"{label} {record[prefix + term]:.{DIGITS}f} (learned lower bound{shown})"
 
 
 def headline(record: dict[str, Any]) -> str:
     """
-    What a record says, most certain number first: the exact NashConv where the game gives one, then Eq. 3 as a
-    learned lower bound (:func:`bound`), then a reference learner's Eq. 3 where the run has one.
+    What a record says, most certain number first: the exact NashConv where the game gives one and the exact CCE gap
+    where the record has one, then Eq. 3 as a learned lower bound (:func:`bound`) and the learned CCE gap, then a
+    reference learner's Eq. 3 where the run has one.
     """
     parts = [f"exact NashConv {record['nash_conv']:.{DIGITS}f}"] if "nash_conv" in record else []
+    parts += [f"exact CCE gap {record['cce_gap']:.{DIGITS}f}"] if "cce_gap" in record else []
     parts.append(bound(record))
+    if "cce/gap" in record:
+        parts.append(bound(record, "cce/", "CCE gap", "gap"))
     if "reference/exploitability" in record:
         parts.append(bound(record, "reference/", "by the reference learner"))
     return "; ".join(parts)

@@ -268,6 +268,22 @@ def payoff_solver(weighting: object) -> PayoffSolver | None:
         ) from error
 
 
+def check_fits(solver: "MetaSolver", n_players: int) -> None:
+    """
+    Refuse a meta-solver that does not solve the meta-games of a game of ``n_players`` players, in one line naming
+    the rules that do. Every rule takes a game of any sum: the Nash solver is the linear programme's where the
+    meta-game is zero-sum (constant-sum) and the general-sum programme's elsewhere, but solves two players only.
+    """
+    if not isinstance(solver, PayoffSolver) or solver.fits(n_players):
+        return
+    fitting = [*WEIGHTING_RULES, *(name for name, rule in PAYOFF_SOLVERS.items() if rule().fits(n_players))]
+    most = f"games of at most {solver.max_players} players" if solver.max_players else "no game"
+    raise ValueError(
+        f"weighting={solver.label!r} solves {most}, and this game has {n_players}: choose one of "
+        f"{', '.join(map(repr, fitting))}."
+    )
+
+
 def meta_solver(weighting: "str | MixingRate | MetaSolver", payoffs: "PayoffTable | None" = None) -> MetaSolver:
     """
     The meta-solver of a ``weighting=`` argument, resolved once (a run holds it, and its parts ask it, not the name):

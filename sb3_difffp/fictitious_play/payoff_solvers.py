@@ -11,10 +11,13 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
+from scipy.optimize import linprog, minimize
 
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.equilibria import (
     CCE_SELECTIONS,
+    _checked,
+    _deviation_gains,
     coarse_correlated_equilibrium,
     marginals,
     projected_replicator_dynamics,
@@ -49,6 +52,11 @@ class PayoffSolver:
 
     name: ClassVar[str]
     defaults: ClassVar[dict[str, Any]] = {"uniform_mix": 0.0}
+    max_players: ClassVar[int | None] = None
+    """The most players of a game the solver solves (None: any number): what :meth:`fits` reads."""
+    joint: ClassVar[bool] = False
+    """Whether the rule's answer is a joint distribution over profiles (:meth:`joint_strategy`), each pool its
+    player's marginal of it, rather than one strategy per player."""
     uses_payoffs = True
     named = True
 
@@ -77,9 +85,17 @@ class PayoffSolver:
         """The same solver (its options) solving from ``payoffs``."""
         return type(self)(payoffs, **{key: getattr(self, key) for key in self.defaults})
 
+    def fits(self, n_players: int) -> bool:
+        """Whether the solver solves the meta-games of a game of ``n_players`` players, of any sum."""
+        return self.max_players is None or n_players <= self.max_players
+
     def solve(self, payoffs: np.ndarray, priors: Priors = None) -> list[np.ndarray]:
         """Every player's strategy in the meta-game ``payoffs``, shape ``(n, A_1, ..., A_n)``."""
         raise NotImplementedError
+
+    def joint_strategy(self, payoffs: np.ndarray) -> np.ndarray:
+        """The joint distribution over profiles that a rule of :attr:`joint` gives (refused by the others)."""
+        raise ValueError(f"weighting={self.label!r} gives one strategy per player, not a joint distribution over profiles.")
 
     def meta_strategies(self, payoffs: np.ndarray, priors: Priors = None) -> list[np.ndarray]:
         """:meth:`solve`'s strategies, each mixed with ``uniform_mix`` of uniform weight."""
@@ -113,6 +129,7 @@ class NashSolver(PayoffSolver):
     """
 
     name = "nash"
+    max_players = 2
 
     def solve(self, payoffs: np.ndarray, priors: Priors = None) -> list[np.ndarray]:
         tensor = check_payoff_tensor(payoffs)
@@ -170,7 +187,8 @@ class CCESolver(PayoffSolver):
     of :func:`~sb3_difffp.fictitious_play.equilibria.coarse_correlated_equilibrium` (default the maximum-Gini one,
     JPSRO's MGCCE). A pool's weights are its player's marginal of ``mu``: a best response against the others'
     marginal of ``mu`` is the deviation that the CCE's condition tests (committing to one strategy before the
-    recommendation is drawn), so against the marginals no pool's best response gains more than the CCE allows.
+    recommendation is drawn), so against the marginals no pool's best response gains more than the CCE allows. A run's
+    history scores the joint itself (:meth:`joint_strategy`) by its CCE gap.
 
     :param payoffs: the run's payoff table
     :param selection: ``"gini"``, ``"entropy"`` or ``"welfare"`` (:data:`~sb3_difffp.fictitious_play.equilibria.
@@ -180,6 +198,7 @@ class CCESolver(PayoffSolver):
 
     name = "cce"
     defaults: ClassVar[dict[str, Any]] = {"selection": "gini", "uniform_mix": 0.0}
+    joint = True
 
     def __init__(self, payoffs: "PayoffTable | None" = None, selection: str = "gini", uniform_mix: float = 0.0):
         super().__init__(payoffs, uniform_mix)
@@ -188,4 +207,48 @@ class CCESolver(PayoffSolver):
         self.selection = selection
 
     def solve(self, payoffs: np.ndarray, priors: Priors = None) -> list[np.ndarray]:
-        return marginals(coarse_correlated_equilibrium(payoffs, self.selection))
+        return marginals(self._equilibrium(payoffs))
+
+    def joint_strategy(self, payoffs: np.ndarray) -> np.ndarray:
+        """
+        The rule's joint distribution ``(1 - m) mu + m U``, ``U`` uniform over the profiles (``m = uniform_mix``):
+        its marginals are exactly :meth:`meta_strategies`' ``(1 - m) x_i + m / A_i``, the pools' weights.
+        """
+        mu = self._equilibrium(payoffs)
+        return (1.0 - self.uniform_mix) * mu + self.uniform_mix / mu.size if self.uniform_mix else mu
+
+    def _equilibrium(self, payoffs: np.ndarray) -> np.ndarray:
+        tensor = check_payoff_tensor(payoffs)
+        try:
+            return coarse_correlated_equilibrium(tensor, self.selection)
+        except RuntimeError:
+            if self.selection != "gini":
+                raise
+            return _max_gini_from_a_cce(tensor)
+
+
+def _max_gini_from_a_cce(tensor: np.ndarray) -> np.ndarray:
+    """
+    The maximum-Gini CCE of :func:`~sb3_difffp.fictitious_play.equilibria.coarse_correlated_equilibrium`, its quadratic
+    programme started from a CCE (a linear programme's) instead of the uniform distribution: from an infeasible start
+    SLSQP can stop short (it did on meta-games of a Cournot market, whose profits are a few hundredths: "Inequality
+    constraints incompatible", "Iteration limit reached"), and from a feasible one it did not.
+    """
+    gains = _deviation_gains(tensor / max(1.0, float(np.abs(tensor).max())))
+    size, limits = gains.shape[1], np.zeros(len(gains))
+    feasible = linprog(np.zeros(size), A_ub=gains, b_ub=limits, A_eq=np.ones((1, size)), b_eq=[1.0], method="highs")
+    if not feasible.success:  # every Nash equilibrium is a CCE: this is the solver's failure
+        raise RuntimeError(f"The linear programme of a CCE failed: {feasible.message}")
+    result = minimize(
+        lambda mu: float(mu @ mu),
+        feasible.x,
+        jac=lambda mu: 2.0 * mu,
+        method="SLSQP",
+        bounds=[(0.0, 1.0)] * size,
+        constraints=[
+            {"type": "ineq", "fun": lambda mu: limits - gains @ mu, "jac": lambda mu: -gains},
+            {"type": "eq", "fun": lambda mu: mu.sum() - 1.0, "jac": lambda mu: np.ones((1, size))},
+        ],
+        options={"ftol": 1e-15, "maxiter": 1000},
+    )
+    return _checked(result, gains, limits, "maximum-Gini").reshape(tensor.shape[1:])

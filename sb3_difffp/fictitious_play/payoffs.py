@@ -4,8 +4,15 @@ Fictitious play scores its profiles (Eq. 3) from the expected returns of members
 two pools' members played once on games seeded for that pair (the table and its file: :mod:`sb3_difffp.store.
 payoff_file`). The same table is the empirical meta-game of PSRO (Lanctot et al. 2017): with a meta-solver
 (``weighting="nash"``, ``"prd"``, ``"cce"``: :mod:`~sb3_difffp.fictitious_play.payoff_solvers`) each pool's weights
-are its player's meta-strategy in the zero-sum game between the members (:meth:`PayoffTable.meta_game`), solved and
-recomputed from the table whenever they are needed (:meth:`PayoffTable.solution`), never read from a manifest.
+are its player's meta-strategy in the game between the members (:meth:`PayoffTable.meta_game`), solved and
+recomputed from the table whenever they are needed (:meth:`PayoffTable.solution`), never read from a manifest; a rule
+whose answer is a joint distribution over the members' profiles (``"cce"``) gives it too
+(:meth:`PayoffTable.joint_solution`).
+
+The table keeps every player's own expected return of every pair, so a game of either sum is one table and one file:
+where the returns of the pairs sum to one constant (a zero-sum game, ``zero_sum = True``) the meta-game is the
+zero-sum game it always was, ``[M, -M]``; elsewhere (a general-sum game such as a Cournot market) it is the two
+players' own returns, ``[f_i, f_-i]``.
 """
 
 from collections.abc import Callable
@@ -26,7 +33,7 @@ from sb3_difffp.store.payoff_file import PayoffTableError, StoredPayoffs
 class PayoffTable(StoredPayoffs):
     """
     The run's payoff table (:class:`~sb3_difffp.store.payoff_file.StoredPayoffs`, same arguments), whose missing
-    pairs it plays and whose zero-sum meta-game it gives its meta-solvers.
+    pairs it plays and whose meta-game, zero-sum or general-sum, it gives its meta-solvers.
     """
 
     def __init__(self, *args: Any, **kwargs: Any):
@@ -71,11 +78,13 @@ class PayoffTable(StoredPayoffs):
         """
         The empirical meta-game of ``agent``'s first ``n_best_responses`` best responses and its initial member
         against as many of the other player's (with alternating updates, the first player's newest best response
-        meets one member fewer), ``agent`` first: the payoff tensor ``np.stack([M, -M])``
-        (:mod:`~sb3_difffp.fictitious_play.meta_games`) of the zero-sum payoff ``M = (f_i - f_-i) / 2``.
+        meets one member fewer), ``agent`` first, as a payoff tensor (:mod:`~sb3_difffp.fictitious_play.meta_games`):
+        where the players' returns sum to one constant over the pairs (a zero-sum game), ``np.stack([M, -M])`` of the
+        zero-sum payoff ``M = (f_i - f_-i) / 2``, as it has always been; elsewhere (a general-sum game)
+        ``np.stack([f_i, f_-i])``, each player's own returns. The two forms have the same equilibria where both apply
+        (``f_i = M + c / 2`` for the constant ``c``).
 
         :raises PayoffTableError: if those pairs were not played
-        :raises ValueError: if the game is not zero-sum (``f_0 + f_1`` differs between pairs)
         """
         rows = n_best_responses + 1
         if rows > len(self.members[agent]):
@@ -89,13 +98,9 @@ class PayoffTable(StoredPayoffs):
         other = self.agents[1 - self.agents.index(agent)]
         own, _ = self.block(agent, rows, columns)
         theirs = self.block(other, columns, rows)[0].T
-        if not is_constant_sum(np.stack([own, theirs])):
-            total = own + theirs
-            raise ValueError(
-                f"The meta-solvers need a zero-sum game, but the players' returns in {self.path} sum to values from "
-                f"{total.min():.6g} to {total.max():.6g}: use a zero-sum game (e.g. racing's zero_sum=True), or a "
-                "mixing-rate weighting such as 'fictitious'."
-            )
+        game = np.stack([own, theirs])
+        if not is_constant_sum(game):
+            return game
         payoff = (own - theirs) / 2.0
         return np.stack([payoff, -payoff])
 
@@ -106,7 +111,6 @@ class PayoffTable(StoredPayoffs):
         changes.
 
         :raises PayoffTableError: if those pairs were not played
-        :raises ValueError: if the game is not zero-sum
         """
         key = (solver.label, agent, int(n_best_responses))
         if key not in self._solutions:
@@ -118,6 +122,22 @@ class PayoffTable(StoredPayoffs):
                 game = self.meta_game(agent, n_best_responses)
                 priors = [fp_weights("fictitious", size - 1) for size in game.shape[1:]]
                 self._solutions[key] = np.asarray(solver.meta_strategies(game, priors)[0], dtype=float)
+        return self._solutions[key].copy()
+
+    def joint_solution(self, solver: PayoffSolver, n_best_responses: int) -> np.ndarray:
+        """
+        The joint distribution over the members' profiles of a rule whose answer is one (``solver.joint``, the CCE):
+        ``mu[i, j]`` for the first player's member ``i`` and the second's member ``j``, in player order, of the meta-game
+        of each player's first ``n_best_responses`` best responses and initial member (:meth:`meta_game` with the first
+        player first). Its marginals are the pools' weights (the second player's, whose own meta-game is solved with it
+        first, to the solver's tolerance). Kept until the table changes.
+
+        :raises PayoffTableError: if those pairs were not played
+        :raises ValueError: for a rule of one strategy per player
+        """
+        key = (solver.label, "joint", int(n_best_responses))
+        if key not in self._solutions:
+            self._solutions[key] = np.asarray(solver.joint_strategy(self.meta_game(self.agents[0], n_best_responses)))
         return self._solutions[key].copy()
 
     def nash_weights(self, agent: str, n_best_responses: int) -> np.ndarray:

@@ -1,7 +1,12 @@
 """
 What a fictitious-play run checks before it writes anything, beyond its settings' own checks
 (:class:`~sb3_difffp.fictitious_play.settings.FPSettings`): the game (two players, Box spaces, observations of the
-declared shapes, zero-sum where the rule needs it) and each player's learner, built once with its arguments.
+declared shapes, a meta-solver that solves a game of its players) and each player's learner, built once with its
+arguments.
+
+A game of either sum is played: its ``zero_sum`` attribute (True where the players' rewards always sum to a constant)
+says what kind it is, and the payoff table keeps every player's own returns either way, so each meta-solver sees the
+meta-game as it is (:meth:`~sb3_difffp.fictitious_play.payoffs.PayoffTable.meta_game`).
 """
 
 import copy
@@ -22,7 +27,7 @@ from sb3_difffp.common.validation import BUILD_ERRORS, is_int
 from sb3_difffp.diffusion.off_policy import DiffusionOffPolicyAlgorithm
 from sb3_difffp.fictitious_play.exact import ExactGame
 from sb3_difffp.fictitious_play.executors import is_off_policy_class
-from sb3_difffp.fictitious_play.meta_solvers import MetaSolver
+from sb3_difffp.fictitious_play.meta_solvers import MetaSolver, check_fits
 from sb3_difffp.fictitious_play.settings import FPSettings
 from sb3_difffp.fictitious_play.sharing import policy_spaces
 from sb3_difffp.fictitious_play.wrapper import check_two_player_env
@@ -34,8 +39,9 @@ def inspect_game(
     """
     The players of the game ``env_fn`` builds, their policies' observation and action spaces (one agent's, for a team
     that shares its policy: :mod:`~sb3_difffp.fictitious_play.sharing`), and the game itself if it has
-    an exact analysis (kept open for it); refuses a game that is not a two-player Box game, and a meta-solver that
-    needs a zero-sum game on a game that does not declare ``zero_sum = True``.
+    an exact analysis (kept open for it); refuses a game that is not a two-player Box game, and a meta-solver that does
+    not solve a game of its players (:func:`~sb3_difffp.fictitious_play.meta_solvers.check_fits`), naming the rules
+    that do.
     """
     env = env_fn()
     agents = list(getattr(env, "possible_agents", []))
@@ -43,20 +49,13 @@ def inspect_game(
     exact = env if isinstance(env, ExactGame) else None
     try:
         check_observations(env, {agent: env.observation_space(agent) for agent in agents})
+        check_fits(solver, len(agents))
     except Exception:
         env.close()
         raise
     # What each player's policy sees and does: one agent's rows where a team shares it (parameter sharing).
     observation_spaces = {agent: policy_spaces(env, agent)[0] for agent in agents}
     action_spaces = {agent: policy_spaces(env, agent)[1] for agent in agents}
-    zero_sum = getattr(getattr(env, "unwrapped", env), "zero_sum", None)
-    if solver.uses_payoffs and zero_sum is not True:
-        env.close()
-        said = "says it is not (zero_sum=False)" if zero_sum is False else f"does not declare it (zero_sum={zero_sum!r})"
-        raise ValueError(
-            f"weighting={solver.weighting!r} needs a zero-sum game, and this game {said}: set zero_sum = True on a game whose "
-            "two rewards always sum to a constant (racing: zero_sum=True), or choose a weighting rule such as 'fictitious'."
-        )
     if exact is None:
         env.close()
     return agents, observation_spaces, action_spaces, exact

@@ -15,6 +15,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_difffp.common.progress import Heartbeat
+from sb3_difffp.fictitious_play.cce_scores import joint_scores
 from sb3_difffp.fictitious_play.distillation import AVERAGES, DistilledAverages, distilled_reference
 from sb3_difffp.fictitious_play.evaluation import expected_returns
 from sb3_difffp.fictitious_play.exploitability import (
@@ -24,6 +25,7 @@ from sb3_difffp.fictitious_play.exploitability import (
     negative_note,
     table_exploitability,
 )
+from sb3_difffp.fictitious_play.meta_solvers import payoff_solver
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.preflight import check_score_arguments
@@ -77,11 +79,13 @@ def iteration_scores(
 ) -> dict[str, Any]:
     """
     The keys of iteration ``k + 1``'s record that score ``pi_k``: Eq. 3 as the history records it
-    (:func:`history_exploitability`), and with a ``reference_learner`` its ``reference/...`` keys
-    (:func:`reference_record`).
+    (:func:`history_exploitability`), under a rule whose answer is a joint distribution (``"cce"``) the CCE gap of
+    that joint from the payoff table (``cce/...``, :func:`~sb3_difffp.fictitious_play.cce_scores.joint_scores`), and
+    with a ``reference_learner`` its ``reference/...`` keys (:func:`reference_record`).
     """
     result = history_exploitability(scorer, settings, payoffs, k, best_responses)
     record = result.record()
+    record.update(joint_scores(payoff_solver(settings.weighting), payoffs, k))
     if settings.reference_learner is not None:
         record.update(reference_record(scorer, settings, staging, k, result.average_returns))
     return record

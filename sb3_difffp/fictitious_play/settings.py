@@ -120,11 +120,12 @@ class FPSettings:
         "the averaging rule, or the meta-solver",
         cli=WEIGHTINGS,
         doc=(
-            'the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k); or "nash", PSRO\'s Nash '
-            "meta-solver: each pool weighted by its player's equilibrium strategy in the zero-sum meta-game among the "
-            "pools' members (the run's payoff table, ``payoffs.json``; ties broken toward the fictitious-play weights). "
-            "Zero-sum games only: a game whose ``zero_sum`` attribute is False is refused, and so is a table whose returns "
-            "do not sum to a constant"
+            'the averaging rule: "fictitious", "linear", "self_play" or a callable alpha(k); or a meta-solver of the '
+            "meta-game among the pools' members (the run's payoff table, ``payoffs.json``): \"nash\", PSRO's Nash "
+            "(each pool weighted by its player's equilibrium strategy: by linear programme on a zero-sum meta-game, ties "
+            "broken toward the fictitious-play weights; by mixed-integer programme otherwise, the equilibrium of most "
+            'welfare), "prd" (projected replicator dynamics) or "cce" (the maximum-Gini coarse correlated equilibrium, '
+            "each pool weighted by its player's marginal)"
         ),
     )
     update: str = setting(

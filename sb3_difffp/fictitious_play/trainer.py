@@ -10,10 +10,12 @@ One iteration k, in OpenSpiel's two named steps:
    run's meta-solver (:mod:`~sb3_difffp.fictitious_play.meta_solvers`).
 
 Between the two, :meth:`FictitiousPlay.evaluate` scores the profile ``pi_k`` the best responses were trained against
-(Eq. 3) from the run's payoff table (:mod:`~sb3_difffp.fictitious_play.payoffs`); on games with an exact analysis the
-exact NashConv of ``pi_{k+1}`` is recorded too. Every step is written to the run folder (:mod:`sb3_difffp.store`)
-as it completes, so :meth:`FictitiousPlay.learn` on the same ``save_dir`` picks up at the first step not on disk; one
-process writes a folder at a time (its lock), and a folder whose files disagree with the run's settings is refused.
+(Eq. 3, the NashConv of a game of either sum) from the run's payoff table (:mod:`~sb3_difffp.fictitious_play.payoffs`);
+on games with an exact analysis the exact NashConv of ``pi_{k+1}`` is recorded too, and under a rule whose answer is a
+joint distribution (``"cce"``) its CCE gap (:mod:`~sb3_difffp.fictitious_play.cce_scores`). Every step is written to
+the run folder (:mod:`sb3_difffp.store`) as it completes, so :meth:`FictitiousPlay.learn` on the same ``save_dir``
+picks up at the first step not on disk; one process writes a folder at a time (its lock), and a folder whose files
+disagree with the run's settings is refused.
 """
 
 import os
@@ -38,6 +40,7 @@ from sb3_difffp.fictitious_play.best_responses import (
     record_payoffs,
     write_weights,
 )
+from sb3_difffp.fictitious_play.cce_scores import exact_cce
 from sb3_difffp.fictitious_play.distill_checks import check_distillation
 from sb3_difffp.fictitious_play.distillation import DistilledAverages
 from sb3_difffp.fictitious_play.executors import check_executor, learners_per_agent, own_classes
@@ -216,6 +219,7 @@ class FictitiousPlay:
             record.update(self.update_distilled_averages(k, best_responses))
         if self._exact is not None:
             record["nash_conv"] = self.exact_nash_conv()
+            record |= exact_cce(self._exact, self._scorer(), self.payoffs, self.meta_solver, self.observation_spaces)
         record["seconds"] = time.perf_counter() - start + (record["seconds"] if evaluated_before else 0.0)
         self.history.append(record)
         self.run_dir.write_history(self.history)

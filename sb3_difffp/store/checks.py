@@ -68,6 +68,16 @@ def record_keys(agents: list[str]) -> list[str]:
     ]
 
 
+def cce_keys(agents: list[str]) -> list[str]:
+    """
+    The entries of the CCE gap that a record holds all of or none (a run whose rule answers with a joint
+    distribution records them; its earlier records, from before they were recorded, may lack them).
+    """
+    per_player = ("best_response_return", "joint_return", "gap")
+    terms = [f"cce/{agent}/{key}{se}" for agent in agents for key in per_player for se in ("", "_se")]
+    return [*terms, "cce/gap", "cce/gap_se"]
+
+
 def check_progress(
     run_dir: RunDirectory,
     agents: list[str],
@@ -93,12 +103,14 @@ def check_progress(
                 f"{run_dir.history_file} holds iteration {quote(record.get('iteration'))} as record {position + 1}: "
                 "its records must be iterations 1, 2, ... in order. The file was changed after the run wrote it."
             )
-        missing = [key for key in record_keys(agents) if key not in record]
+        required = record_keys(agents) + (cce_keys(agents) if any(key.startswith("cce/") for key in record) else [])
+        missing = [key for key in required if key not in record]
         if missing:
             raise ValueError(
                 f"{run_dir.history_file} has no {', '.join(map(repr, missing))} in iteration {position + 1}: every record "
                 "holds the iteration, its br_timesteps and seconds, the exploitability and each player's returns and "
-                "exploitability (with standard errors). The file was changed after the run wrote it."
+                "exploitability (with standard errors), and one with a CCE gap all its terms. The file was changed after "
+                "the run wrote it."
             )
         for key, value in record.items():
             if not (is_finite_number(value) and isinstance(key, str)):

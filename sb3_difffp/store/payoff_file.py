@@ -19,6 +19,11 @@ The file, ``<run>/payoffs.json``, is inert JSON (replaced atomically)::
 response is its :func:`~sb3_difffp.store.manifest.parameter_hash`); a pair ``[i, j, ...]`` holds the mean
 return of each player over the pair's games, and its variance over episodes (``ddof=1``), for player 0's member
 ``i`` against player 1's member ``j``.
+
+Each player's own return is kept, never one number per pair, so one format serves a game of either sum: a zero-sum
+game's pairs sum to one constant (``mean_0 + mean_1``), a general-sum game's (a Cournot market, racing's default
+reward) need not, and a general-sum game's meta-game is the two players' returns themselves
+(:meth:`~sb3_difffp.fictitious_play.payoffs.PayoffTable.meta_game`). Both are read and checked alike, entry by entry.
 """
 
 import json

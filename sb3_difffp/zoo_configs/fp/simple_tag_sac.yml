@@ -1,7 +1,7 @@
 # Fictitious play on MPE simple_tag with sac best responses, sized for 2 CPU cores (2 x 64 networks): three pursuers
 # sharing one policy (each acts from its own observation; the team's learner takes three transitions per game step)
-# against one evader. The game is general-sum (the evader's boundary penalty goes to nobody), so the weights are
-# fictitious play's own: weighting nash needs a zero-sum game. A tournament counts a pursuers' win when they tag the
+# against one evader. The game is general-sum (the evader's boundary penalty goes to nobody); the weights are
+# fictitious play's own (nash, prd and cce solve its meta-game too). A tournament counts a pursuers' win when they tag the
 # evader at least once in the 25 steps.
 #
 #   sb3-difffp fp zoo_configs/fp/simple_tag_sac.yml --out runs/simple_tag_sac
