@@ -25,7 +25,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from sb3_difffp.cli import main
 from sb3_difffp.common.imports import class_path
 from sb3_difffp.envs.games import game_named_by
-from sb3_difffp.envs.one_shot import hide_and_seek
+from sb3_difffp.envs.one_shot import hide_and_seek, saddle_game
 from sb3_difffp.experiments import running as running_module
 from sb3_difffp.experiments import runs as runs_module
 from sb3_difffp.experiments.config import OPTIONAL_KEYS, REQUIRED_KEYS, ExperimentConfig
@@ -229,35 +229,22 @@ def test_every_verb_says_why_a_run_has_no_config(tmp_path, capsys, name):
         assert len(err.splitlines()) == 1 and why in err, err
 
 
-# Settings a resume with another value is not refused for, though they change the run: the fingerprint leaves them out
-# (the game's factory has two names, the API's and the config's, for one game).
-NOT_COMPARED_ON_RESUME = {"env_fn"}
-
-
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(name, marks=pytest.mark.xfail(strict=True, reason="not in the fingerprint"))
-        if name in NOT_COMPARED_ON_RESUME
-        else name
-        for name in ALONE
-        if name != "n_iterations"  # a run may go on
-    ],
-)
+@pytest.mark.parametrize("name", [name for name in ALONE if name != "n_iterations"])  # a run may go on
 def test_a_resume_with_another_value_is_refused(tmp_path, name):
     """What ``run.json`` compares on a resume (the run's identity and fingerprint) tells each setting's value apart."""
+    from sb3_difffp.fictitious_play.description import game_identity
     from sb3_difffp.fictitious_play.settings import run_settings
 
     def settings(names: tuple[str, ...]) -> dict[str, Any]:
         values = {**BASE, **{other: DESCRIBED[other][0] for other in names}, "save_dir": tmp_path}
         fp = FictitiousPlay(**values, _init_run_folder=False)
-        return run_settings(fp.agents, fp.seed, fp.algos, fp.settings, fp.algo_kwargs)
+        return run_settings(fp.agents, fp.seed, fp.algos, fp.settings, fp.algo_kwargs, game_identity(fp.env_fn))
 
     # Against the same run with the setting at its default: with average's, the fit goes too (it would fit nothing).
     assert settings(ALONE[name]) != settings(() if name == "average" else NEEDS.get(name, ()))
 
 
-@pytest.mark.parametrize("stored", [None, 1, 3, "2"])
+@pytest.mark.parametrize("stored", [None, 1, 2, 4, "3"])
 def test_a_run_folder_of_another_format_is_refused_by_every_verb(tmp_path, capsys, stored):
     """No reader of other layouts: a ``run.json`` of another format is refused in one line naming both versions."""
     from sb3_difffp.store.layout import RUN_FORMAT
@@ -327,3 +314,21 @@ def test_each_scalar_setting_has_an_option_of_fp(tmp_path, monkeypatch, option, 
     assert main(argv) == 0
     name, expected = setting
     assert getattr(made[-1], name) == expected
+
+
+def test_the_game_is_compared_on_a_resume(tmp_path):
+    """A run resumed on another game (or the same game with other keyword arguments) is refused, naming the game."""
+    FictitiousPlay(**{**BASE, "n_iterations": 0, "save_dir": tmp_path})
+    for other in (saddle_game, functools.partial(hide_and_seek, grid_size=51)):
+        with pytest.raises(ValueError, match=r"run\.json was written by a run with game=.*hide_and_seek"):
+            FictitiousPlay(**{**BASE, "env_fn": other, "n_iterations": 0, "save_dir": tmp_path})
+
+
+def test_a_config_and_the_api_give_one_game_identity():
+    """The config's game builds the run by the factory the API passes: one identity, so either resumes the other."""
+    from sb3_difffp.experiments.config import game_factory
+    from sb3_difffp.fictitious_play.description import game_identity
+
+    assert game_identity(game_factory("hide_and_seek")) == game_identity(hide_and_seek)
+    assert game_identity(functools.partial(hide_and_seek, grid_size=51))["env_kwargs"] == {"grid_size": 51}
+    assert isinstance(game_identity(lambda: hide_and_seek()), str)  # a lambda: known by its name only

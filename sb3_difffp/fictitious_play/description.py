@@ -16,7 +16,9 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from sb3_difffp.common.imports import class_path, import_object
+from sb3_difffp.envs.games import game_named_by
 from sb3_difffp.fictitious_play.settings import UNRECORDED_KWARGS, FPSettings
+from sb3_difffp.store.fingerprint import as_stored, stable
 
 CONFIG_KEY = "config"
 """The key of ``run.json`` that holds the run as a config."""
@@ -104,6 +106,20 @@ def run_config(
 
 def _kind(name: str) -> str:
     return {"br_timesteps": "number of steps", "weighting": "rule's name", "policy": "policy alias such as 'MlpPolicy'"}[name]
+
+
+def game_identity(env_fn: Any) -> Any:
+    """
+    The game as a resume compares it: a shipped game by its name (:data:`~sb3_difffp.envs.games.GAMES`, whose public
+    factory the API passes and whose table entry a config builds), any other by its factory's ``"module:QualName"``,
+    with the keyword arguments; a factory a config cannot name (a lambda, a local function) by its stable rendering
+    (:func:`~sb3_difffp.store.fingerprint.stable`), which knows a function by its name only.
+    """
+    try:
+        factory, env_kwargs = describe_factory(env_fn)
+    except NotDescribable:
+        return as_stored(stable(env_fn))
+    return as_stored({"factory": game_named_by(factory) or factory, "env_kwargs": stable(env_kwargs)})
 
 
 def describe_factory(env_fn: Any) -> tuple[str, dict[str, Any]]:

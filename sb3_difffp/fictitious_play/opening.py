@@ -11,7 +11,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sb3_difffp.fictitious_play.best_responses import finish_keeping_learner_states
-from sb3_difffp.fictitious_play.description import describe_run
+from sb3_difffp.fictitious_play.description import describe_run, game_identity
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
@@ -71,7 +71,7 @@ class RunOpener:
         """
         run_dir, agents, settings, solver = self.run_dir, self.agents, self.settings, self.solver
         run_dir.create()
-        recorded = run_settings(agents, self.seed, self.algos, settings, self.algo_kwargs)
+        recorded = run_settings(agents, self.seed, self.algos, settings, self.algo_kwargs, game_identity(self.env_fn))
         stored = run_dir.read_run()
         history = run_dir.read_history()
         if stored is not None:

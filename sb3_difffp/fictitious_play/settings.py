@@ -383,14 +383,16 @@ def check_iterations(n_iterations: Any, name: str = "n_iterations") -> int:
 
 
 def run_settings(
-    agents: list[str], seed: int, algos: dict[str, type], settings: FPSettings, algo_kwargs: dict[str, dict[str, Any]]
+    agents: list[str], seed: int, algos: dict[str, type], settings: FPSettings, algo_kwargs: dict[str, Any], game: Any
 ) -> dict[str, Any]:
-    """What ``run.json`` holds: its format, the run's identity (compared one by one) and the fingerprint."""
+    """What ``run.json`` holds: its format, the run's identity (compared one by one; ``game`` as
+    :func:`~sb3_difffp.fictitious_play.description.game_identity` gives it) and the fingerprint."""
     weighting = settings.weighting
     return {
         "format": RUN_FORMAT,
         "agents": agents,
         "seed": seed,
+        "game": game,
         "weighting": weighting if isinstance(weighting, str) else getattr(weighting, "__qualname__", "callable"),
         "algos": {agent: f"{cls.__module__}:{cls.__qualname__}" for agent, cls in algos.items()},
         "fingerprint": settings.fingerprint(algo_kwargs),

@@ -7,8 +7,9 @@ found from a pool's or a scoring's folder alone (its run's payoff table, a scori
 from pathlib import Path
 
 RUN_FILE = "run.json"
-RUN_FORMAT = 2
-"""The version of a run folder's layout, which ``run.json`` records under ``"format"``: a folder of another is refused."""
+RUN_FORMAT = 3
+"""The version of a run folder's layout, which ``run.json`` records under ``"format"``: a folder of another is refused.
+3: the game (its factory and keyword arguments) is part of the run's identity."""
 LOCK_FILE = "run.lock"
 OWNER_FILE = "run.lock.owner"
 HISTORY_FILE = "history.json"
