@@ -113,6 +113,16 @@ def test_yaml_block_is_a_valid_config(body, line, capped):
     load_config(path)
 
 
+def test_the_config_shown_is_the_one_shipped():
+    """The README's YAML block is the shipped config it names, key for key: the route shown is the route shipped."""
+    import yaml
+
+    (body, line), *_ = YAML
+    shipped = ROOT / "zoo_configs" / "fp" / "hide_and_seek.yml"
+    assert "zoo_configs/fp/hide_and_seek.yml" in README.read_text()
+    assert yaml.safe_load(body) == yaml.safe_load(shipped.read_text()), f"README.md line {line} and {shipped} differ"
+
+
 SHELL = [
     (body, tag, line)
     for language, body, tag, line in BLOCKS
