@@ -112,7 +112,7 @@ def test_rl_zoo_style_hyperparams():
     ("change", "match"),
     [
         ({"gamee": "x"}, r"unknown key\(s\) \['gamee'\]: allowed keys are"),
-        ({"game": "chess"}, "'game' is 'chess': choose one of hide_and_seek, saddle, sum_game_2d, .*mpe_adversary, racing"),
+        ({"game": "chess"}, "'game' is 'chess': choose one of hide_and_seek, saddle, sum_game_2d, .*racing"),
         ({"algo": "ppo"}, "unknown algo 'ppo': choose one of diffusion_ql, qsm, sac, td3"),
         ({"algo": "stable_baselines3:PPO"}, "algo 'stable_baselines3:PPO' is not a registered learner"),
         ({"algo": {"player_0": "sac"}}, r"per player must name exactly the game's players \['player_0', 'player_1'\]"),
@@ -543,9 +543,10 @@ def test_fp_weighting_option_overrides_the_config(tmp_path):
     assert yaml.safe_load((tmp_path / "run" / "config.yml").read_text())["weighting"] == "nash"
     manifest = json.loads((tmp_path / "run" / "seed0" / "pools" / "player_0" / "manifest.json").read_text())
     assert manifest["weighting"] == "nash" and (tmp_path / "run" / "seed0" / "payoffs.json").is_file()
-    # Racing's default reward is not zero-sum: refused in one line before anything is trained.
-    racing = write(tmp_path / "racing.yml", dict(TINY, game="racing", weighting="nash"))
-    assert main(["fp", str(racing), "--out", str(tmp_path / "racing"), "--verbose", "0"]) == 2
+    # The option takes the registry's rules only: an unknown one is refused by the parser before anything is written.
+    with pytest.raises(SystemExit) as refused:
+        main(["fp", str(config), "--out", str(tmp_path / "other"), "--weighting", "uniform", "--verbose", "0"])
+    assert refused.value.code == 2 and not (tmp_path / "other").exists()
 
 
 def test_check_of_the_learners_leaves_the_random_streams_alone(tmp_path):

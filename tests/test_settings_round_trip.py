@@ -329,6 +329,7 @@ def test_a_config_and_the_api_give_one_game_identity():
     from sb3_difffp.experiments.config import game_factory
     from sb3_difffp.fictitious_play.description import game_identity
 
-    assert game_identity(game_factory("hide_and_seek")) == game_identity(hide_and_seek)
+    shipped = game_identity(hide_and_seek)
+    assert game_identity(game_factory("hide_and_seek")) == shipped == game_identity(lambda: hide_and_seek())
     assert game_identity(functools.partial(hide_and_seek, grid_size=51))["env_kwargs"] == {"grid_size": 51}
-    assert isinstance(game_identity(lambda: hide_and_seek()), str)  # a lambda: known by its name only
+    assert game_identity(saddle_game) != game_identity(hide_and_seek)  # one class, two games: told apart by name

@@ -16,7 +16,6 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from sb3_difffp.common.imports import class_path, import_object
-from sb3_difffp.envs.games import game_named_by
 from sb3_difffp.fictitious_play.settings import UNRECORDED_KWARGS, FPSettings
 from sb3_difffp.store.fingerprint import as_stored, stable
 
@@ -108,18 +107,20 @@ def _kind(name: str) -> str:
     return {"br_timesteps": "number of steps", "weighting": "rule's name", "policy": "policy alias such as 'MlpPolicy'"}[name]
 
 
-def game_identity(env_fn: Any) -> Any:
+def game_identity(env_fn: Any) -> dict[str, Any]:
     """
-    The game as a resume compares it: a shipped game by its name (:data:`~sb3_difffp.envs.games.GAMES`, whose public
-    factory the API passes and whose table entry a config builds), any other by its factory's ``"module:QualName"``,
-    with the keyword arguments; a factory a config cannot name (a lambda, a local function) by its stable rendering
-    (:func:`~sb3_difffp.store.fingerprint.stable`), which knows a function by its name only.
+    The game as a resume compares it: the environment's class and ``metadata["name"]`` (one game is built to read
+    them) and the keyword arguments of a ``functools.partial`` ``env_fn``. The factory's own name is left out: the API
+    passes a game's public factory and a config builds it by its table entry, two names of one game.
     """
+    env = env_fn()
     try:
-        factory, env_kwargs = describe_factory(env_fn)
-    except NotDescribable:
-        return as_stored(stable(env_fn))
-    return as_stored({"factory": game_named_by(factory) or factory, "env_kwargs": stable(env_kwargs)})
+        game = getattr(env, "unwrapped", env)
+        name = getattr(game, "metadata", {}).get("name")
+    finally:
+        env.close()
+    env_kwargs = env_fn.keywords if isinstance(env_fn, functools.partial) else {}
+    return as_stored({"class": stable(type(game)), "name": stable(name), "env_kwargs": stable(env_kwargs)})
 
 
 def describe_factory(env_fn: Any) -> tuple[str, dict[str, Any]]:
