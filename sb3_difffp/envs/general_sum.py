@@ -56,7 +56,7 @@ class OneShotGeneralSumGame(ParallelEnv):
     :param grid_size: grid points per action dimension (>= 2); default 401 for ``action_dim`` 1, 41 for 2
     """
 
-    zero_sum = False  # the rewards need not sum to a constant: weighting="nash" (zero-sum meta-games) refuses the game
+    zero_sum = False  # the rewards need not sum to a constant: the payoff table keeps both players' returns
 
     def __init__(
         self,

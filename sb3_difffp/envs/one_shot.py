@@ -50,7 +50,7 @@ class OneShotZeroSumGame(ParallelEnv):
         ``action_dim`` 1 (spacing 0.005) and 41 for ``action_dim`` 2 (a 1681-point grid)
     """
 
-    zero_sum = True  # the players' rewards sum to 0 (what weighting="nash" of fictitious play needs)
+    zero_sum = True  # the players' rewards sum to 0: one number per pair of the payoff table, Eq. 3 as it stands
 
     def __init__(self, payoff: Payoff, action_dim: int = 1, name: str = "one_shot_zero_sum", grid_size: int | None = None):
         check_positive_int("action_dim", action_dim)

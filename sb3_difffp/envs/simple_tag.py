@@ -51,7 +51,7 @@ class SimpleTagEnv(ParallelEnv):
     much; the evader also pays mpe2's boundary penalty for straying from the centre, 0 inside ``|x| < 0.9`` then
     rising to 10 a coordinate (mpe2's ``bound``: ``10 (|x| - 0.9)`` up to 1, then ``min(exp(2|x| - 2), 10)``), which
     nobody receives. So the game is **general-sum** (``zero_sum = False``): the two rewards sum to minus the evader's
-    boundary penalty, which the pursuers do not gain; ``weighting="nash"`` (zero-sum meta-games) refuses it.
+    boundary penalty, which the pursuers do not gain; the payoff-based rules solve its general-sum meta-game.
 
     **Episodes** last ``max_cycles`` steps (mpe2's 25 by default: the world has no terminal state), reported as a
     truncation. The last step's info of each player holds ``"outcome"`` from its side: the pursuers win if a pursuer
