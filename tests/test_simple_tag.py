@@ -113,9 +113,11 @@ def test_an_evader_never_touched_wins_at_the_time_limit():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"n_pursuers": 0}, "n_pursuers must be an integer >= 1, got 0"),
-        ({"n_obstacles": -1}, "n_obstacles must be an integer >= 0, got -1"),
-        ({"n_obstacles": True}, "n_obstacles must be an integer >= 0, got True"),
+        ({"n_pursuers": 0}, "n_pursuers must be an integer >= 1 and <= 16, got 0"),
+        ({"n_pursuers": 17}, "n_pursuers must be an integer >= 1 and <= 16, got 17"),
+        ({"n_obstacles": -1}, "n_obstacles must be an integer >= 0 and <= 16, got -1"),
+        ({"n_obstacles": True}, "n_obstacles must be an integer >= 0 and <= 16, got True"),
+        ({"n_obstacles": 10**6}, "n_obstacles must be an integer >= 0 and <= 16, got 1000000"),
         ({"max_cycles": 0}, "max_cycles must be an integer >= 1, got 0"),
         ({"action_mode": "polar"}, "Unknown action_mode 'polar': choose one of 'xy', 'raw'"),
         ({"render_mode": "human"}, "Unknown render_mode 'human': choose None or 'rgb_array'"),

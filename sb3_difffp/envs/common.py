@@ -13,10 +13,11 @@ StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dic
 """What a PettingZoo ``ParallelEnv.step`` returns: observations, rewards, terminations, truncations and infos by agent."""
 
 
-def check_positive_int(name: str, value: Any) -> None:
-    """Refuse ``value`` unless it is an integer >= 1 (not a bool), naming the argument ``name``."""
-    if not is_int(value, 1):
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")
+def check_positive_int(name: str, value: Any, at_most: int | None = None) -> None:
+    """Refuse ``value`` unless it is an integer >= 1 (not a bool) and at most ``at_most``, naming the argument ``name``."""
+    if not is_int(value, 1) or (at_most is not None and value > at_most):
+        bound = "" if at_most is None else f" and <= {at_most}"
+        raise ValueError(f"{name} must be an integer >= 1{bound}, got {value!r}.")
 
 
 def as_env_action(

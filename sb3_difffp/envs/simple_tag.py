@@ -16,8 +16,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from sb3_difffp.common.validation import is_int
 from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
 from sb3_difffp.envs.mpe_adversary import ACTION_MODES, RAW_ACTION_DIM, RENDER_MODES
+
+MAX_ENTITIES = 16
+"""The most pursuers, and the most obstacles, a world holds (mpe2's simple_tag has 3 and 2)."""
 
 PURSUERS, EVADER = "pursuers", "evader"
 TAG_REWARD = 10.0  # mpe2's reward to each pursuer, and penalty to the evader, per pursuer touching the evader
@@ -81,10 +85,11 @@ class SimpleTagEnv(ParallelEnv):
         action_mode: str = "xy",
         render_mode: str | None = None,
     ):
-        check_positive_int("n_pursuers", n_pursuers)
+        # mpe2 steps every pair of entities: a world of hundreds takes seconds to build and a step far longer.
+        check_positive_int("n_pursuers", n_pursuers, at_most=MAX_ENTITIES)
         check_positive_int("max_cycles", max_cycles)
-        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, int | np.integer) or n_obstacles < 0:
-            raise ValueError(f"n_obstacles must be an integer >= 0, got {n_obstacles!r}.")
+        if not is_int(n_obstacles, 0) or n_obstacles > MAX_ENTITIES:
+            raise ValueError(f"n_obstacles must be an integer >= 0 and <= {MAX_ENTITIES}, got {n_obstacles!r}.")
         if action_mode not in ACTION_MODES:
             raise ValueError(f"Unknown action_mode {action_mode!r}: choose one of {', '.join(map(repr, ACTION_MODES))}.")
         if render_mode is not None and render_mode not in RENDER_MODES:
