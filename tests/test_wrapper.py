@@ -537,9 +537,16 @@ def vec_env_of(game: ParallelEnv, learner: str, opponent: Any) -> FPOpponentVecE
 
 
 @pytest.mark.parametrize("build", [FPOpponentWrapper, vec_env_of])
-def test_three_players_refused(build):
+def test_one_opponent_in_three_players_refused(build):
     game = RepeatedGame(possible_agents=("player_0", "player_1", "player_2"))
-    with pytest.raises(ValueError, match=r"two-player ParallelEnv \(exactly two possible_agents\), got 3"):
+    with pytest.raises(ValueError, match=r"A game of 3 players needs one opponent for each other player: give a dict"):
+        build(game, "player_0", ConstantPolicy(0.0))
+
+
+@pytest.mark.parametrize("build", [FPOpponentWrapper, vec_env_of])
+def test_one_player_refused(build):
+    game = RepeatedGame(possible_agents=("player_0",))
+    with pytest.raises(ValueError, match=r"two or more distinct possible_agents, got 1"):
         build(game, "player_0", ConstantPolicy(0.0))
 
 
