@@ -13,6 +13,12 @@ The table keeps every player's own expected return of every pair, so a game of e
 where the returns of the pairs sum to one constant (a zero-sum game, ``zero_sum = True``) the meta-game is the
 zero-sum game it always was, ``[M, -M]``; elsewhere (a general-sum game such as a Cournot market) it is the two
 players' own returns, ``[f_i, f_-i]``.
+
+A game of n >= 3 players keeps a profile of n members where two keep a pair, and every player's return of it; its
+meta-game is the tensor of the n players' own returns over every profile, in player order (shape
+``(n, A_0, ..., A_{n-1})``), solved by a rule for n players (``"prd"``, ``"cce"``, or a mixing rate). A new member is
+played against every profile of the other players' members, ``(k + 2)^n - (k + 1)^n`` profiles after iteration k (see
+:mod:`sb3_difffp.store.payoff_file`).
 """
 
 from collections.abc import Callable
@@ -26,7 +32,7 @@ from sb3_difffp.fictitious_play.evaluation import play_episodes
 from sb3_difffp.fictitious_play.meta_games import is_constant_sum
 from sb3_difffp.fictitious_play.meta_solvers import fp_weights
 from sb3_difffp.fictitious_play.payoff_solvers import NashSolver, PayoffSolver
-from sb3_difffp.fictitious_play.seeding import pair_seed
+from sb3_difffp.fictitious_play.seeding import profile_seed
 from sb3_difffp.store.payoff_file import PayoffTableError, StoredPayoffs
 
 
@@ -50,23 +56,22 @@ class PayoffTable(StoredPayoffs):
         save_every: int = 16,
     ) -> int:
         """
-        Play every missing pair on its ``n_episodes`` games (:func:`~sb3_difffp.fictitious_play.seeding.pair_seed`),
-        saving the table as it goes.
+        Play every missing pair (profile) on its ``n_episodes`` games
+        (:func:`~sb3_difffp.fictitious_play.seeding.profile_seed`), saving the table as it goes.
 
-        :param env_fn: builds the two-player game
+        :param env_fn: builds the game
         :param policy: ``policy(agent, iteration)``, the member of that player and iteration
         :param save_every: pairs between two saves (a killed run plays at most these again)
         :return: the number of pairs played
         """
         missing = self.missing()
-        first, second = self.agents
-        for count, (i, j) in enumerate(missing, start=1):
-            seed = pair_seed(self.seed, i, j)
-            policies = {first: policy(first, i), second: policy(second, j)}
+        for count, profile in enumerate(missing, start=1):
+            seed = profile_seed(self.seed, profile)
+            policies = {agent: policy(agent, member) for agent, member in zip(self.agents, profile)}
             returns = play_episodes(env_fn, policies, self.n_episodes, seed, self.deterministic)
             means = [float(returns[agent].mean()) for agent in self.agents]
             variances = [float(returns[agent].var(ddof=1)) if self.n_episodes > 1 else 0.0 for agent in self.agents]
-            self._pairs[(i, j)] = (*means, *variances)  # type: ignore[assignment]
+            self.record(profile, means, variances)
             if count % save_every == 0:
                 self.save()
         if missing:
@@ -84,9 +89,20 @@ class PayoffTable(StoredPayoffs):
         ``np.stack([f_i, f_-i])``, each player's own returns. The two forms have the same equilibria where both apply
         (``f_i = M + c / 2`` for the constant ``c``).
 
+        In a game of n >= 3 players (simultaneous updates only) it is the tensor of every player's own returns over
+        the profiles of each player's first ``n_best_responses + 1`` members, in player order whatever ``agent``.
+
         :raises PayoffTableError: if those pairs were not played
         """
         rows = n_best_responses + 1
+        if self.n_players > 2:
+            for player in self.agents:
+                if rows > len(self.members[player]):
+                    raise PayoffTableError(
+                        f"The payoff table {self.path} lists {len(self.members[player])} members of {player!r}, not "
+                        f"the {rows} that the weights after {n_best_responses} best responses need."
+                    )
+            return np.stack([self.tensor(player, [rows] * self.n_players)[0] for player in self.agents])
         if rows > len(self.members[agent]):
             raise PayoffTableError(
                 f"The payoff table {self.path} lists {len(self.members[agent])} members of {agent!r}, not the "
@@ -121,7 +137,9 @@ class PayoffTable(StoredPayoffs):
             else:
                 game = self.meta_game(agent, n_best_responses)
                 priors = [fp_weights("fictitious", size - 1) for size in game.shape[1:]]
-                self._solutions[key] = np.asarray(solver.meta_strategies(game, priors)[0], dtype=float)
+                # Two players: ``agent`` is the meta-game's first; more: the tensor is in player order.
+                index = 0 if self.n_players == 2 else self.agents.index(agent)
+                self._solutions[key] = np.asarray(solver.meta_strategies(game, priors)[index], dtype=float)
         return self._solutions[key].copy()
 
     def joint_solution(self, solver: PayoffSolver, n_best_responses: int) -> np.ndarray:

@@ -7,7 +7,8 @@ so that adding a step (an evaluation, a reference scoring, an exact NashConv) le
 - :func:`evaluation_seed`: the games on which Eq. 3 scores the profile of iteration k;
 - :func:`reference_best_response_seed`: a scoring learner's best response (``reference_learner``,
   :meth:`~sb3_difffp.fictitious_play.FictitiousPlay.score`), apart from the run's own;
-- :func:`pair_seed`: the games of one pair of pool members in the run's payoff table
+- :func:`pair_seed`: the games of one pair of pool members in the run's payoff table (:func:`profile_seed`: of one
+  profile of n members)
   (:mod:`~sb3_difffp.fictitious_play.payoffs`), the same whenever the pair is played;
 - :func:`exact_sample_seed`: the action samples of one mixture member for the exact NashConv of a one-shot game;
 - :func:`distillation_seed`: the games, the initial weights and the batches of player i's distilled average after
@@ -65,6 +66,17 @@ def pair_seed(seed: int, row: int, column: int) -> int:
     """The seed of the games of player 0's member ``row`` against player 1's member ``column`` (their iterations)."""
     # Below 2**31: the games are reset with this seed plus the episode's index.
     return _stream(seed, _PAIR_OFFSET + row, column) % (GAME_SEED_BOUND // 2)
+
+
+def profile_seed(seed: int, profile: tuple[int, ...]) -> int:
+    """
+    The seed of the games of one profile of members (their iterations, one per player, in player order): for two
+    players :func:`pair_seed` itself; for more, a stream of its own from every index.
+    """
+    if len(profile) == 2:
+        return pair_seed(seed, *profile)
+    state = np.random.SeedSequence([seed, _PAIR_OFFSET + int(profile[0]), *map(int, profile[1:])]).generate_state(1)[0]
+    return int(state) % (GAME_SEED_BOUND // 2)
 
 
 def distillation_seed(seed: int, iteration: int, player: int) -> int:

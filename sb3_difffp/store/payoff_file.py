@@ -1,4 +1,4 @@
-"""A run's payoff table on disk: the members of both pools and the expected returns of every pair played.
+"""A run's payoff table on disk: the members of every pool and the expected returns of every profile played.
 
 Fictitious play scores its profiles (Eq. 3) from the expected returns of members against members: a best response
 against the opponent's average ``pi^-i_k`` is ``sum_j w_j f_i(BR_i, m_j)`` and the average profile is
@@ -24,8 +24,16 @@ Each player's own return is kept, never one number per pair, so one format serve
 game's pairs sum to one constant (``mean_0 + mean_1``), a general-sum game's (a Cournot market, racing's default
 reward) need not, and a general-sum game's meta-game is the two players' returns themselves
 (:meth:`~sb3_difffp.fictitious_play.payoffs.PayoffTable.meta_game`). Both are read and checked alike, entry by entry.
+
+A game of n >= 3 players keeps a profile of members, one per player, where two players keep a pair: its
+``"pairs"`` entries are ``[i_0, ..., i_{n-1}, mean_0, ..., mean_{n-1}, variance_0, ..., variance_{n-1}]`` (3n numbers),
+and its ``"version"`` is :data:`PROFILES_VERSION`, so that a reader of two-player tables refuses it by name. A
+two-player table is version 1 whatever release writes it. An iteration plays only the profiles that involve a new
+member (as PSRO does): ``(k + 2)^n - (k + 1)^n`` after iteration k, ``(K + 1)^n`` in all after K iterations, each on
+``episodes`` games; :data:`MAX_PROFILES` bounds the total a run of n >= 3 players may ask for.
 """
 
+import itertools
 import json
 import math
 import os
@@ -38,6 +46,13 @@ from sb3_difffp.common.io import DamagedFileError, quote, read_json, write_atomi
 
 PAYOFFS_FORMAT = "sb3_difffp.PayoffTable"
 PAYOFFS_VERSION = 1
+PROFILES_VERSION = 2
+"""The version of a table of n >= 3 players (profiles of n members); a two-player table stays version 1."""
+MAX_PROFILES = 200_000
+"""
+The most profiles a run of n >= 3 players may play in all, ``(n_iterations + 1)^n``: some 57 iterations of three
+players, 20 of four, each profile about 50 bytes a player in the file (within :data:`MAX_PAYOFFS_BYTES`).
+"""
 MAX_PAYOFFS_BYTES = 64 * 2**20
 """
 The largest payoff table read: it grows as the square of the iterations, about 100 bytes a pair, so it holds some
@@ -57,22 +72,33 @@ class StoredPayoffs:
     meta-game from them.
 
     :param path: the table's file (written when the first pair is played, or a member registered)
-    :param agents: the two players, in order: player 0's members are the rows
+    :param agents: the players (two or more), in order: player 0's members are the rows (a profile's first index)
     :param n_episodes: the games played per pair
     :param seed: the run's seed, which the pairs' seeds derive from
     :param deterministic: the members play their deterministic actions (a run's ``deterministic_members``)
     """
 
     def __init__(self, path: str | os.PathLike, agents: list[str], n_episodes: int, seed: int, deterministic: bool = False):
-        if len(agents) != 2 or len(set(agents)) != 2:
-            raise ValueError(f"A payoff table needs two distinct players, got {agents!r}.")
+        if len(agents) < 2 or len(set(agents)) != len(agents):
+            raise ValueError(f"A payoff table needs two or more distinct players, got {agents!r}.")
         self.path = Path(path)
         self.agents = list(agents)
         self.n_episodes = int(n_episodes)
         self.seed = int(seed)
         self.deterministic = bool(deterministic)
         self.members: dict[str, list[str]] = {agent: [] for agent in self.agents}
-        self._pairs: dict[tuple[int, int], tuple[float, float, float, float]] = {}
+        # profile (one member index per player) -> (the players' means..., their variances...)
+        self._pairs: dict[tuple[int, ...], tuple[float, ...]] = {}
+
+    @property
+    def n_players(self) -> int:
+        """The number of players."""
+        return len(self.agents)
+
+    @property
+    def version(self) -> int:
+        """The file's version: :data:`PAYOFFS_VERSION` for two players, :data:`PROFILES_VERSION` for more."""
+        return PAYOFFS_VERSION if self.n_players == 2 else PROFILES_VERSION
 
     # ----------------------------------------------------------------------------------------------- files
 
@@ -120,14 +146,20 @@ class StoredPayoffs:
     def _decode(cls, path: Path, data: Any) -> Any:
         if not isinstance(data, dict) or data.get("format") != PAYOFFS_FORMAT:
             raise PayoffTableError(f"{path} is not a payoff table (its format is not {PAYOFFS_FORMAT!r}).")
-        if data.get("version") != PAYOFFS_VERSION:
+        if data.get("version") not in (PAYOFFS_VERSION, PROFILES_VERSION):
             raise PayoffTableError(
-                f"The payoff table {path} has version {quote(data.get('version'))}; this release reads {PAYOFFS_VERSION}."
+                f"The payoff table {path} has version {quote(data.get('version'))}; this release reads "
+                f"{PAYOFFS_VERSION} (two players) and {PROFILES_VERSION} (three or more)."
             )
         agents = data["agents"]
         episodes, seed = data["episodes"], data["seed"]
-        if not (isinstance(agents, list) and all(isinstance(a, str) for a in agents)):
-            raise ValueError("agents must be a list of two names")
+        if not (isinstance(agents, list) and all(isinstance(a, str) for a in agents)) or len(agents) < 2:
+            raise ValueError("agents must be a list of two or more names")
+        if (len(agents) == 2) != (data["version"] == PAYOFFS_VERSION):
+            raise ValueError(
+                f"a table of {len(agents)} players has version {PAYOFFS_VERSION if len(agents) == 2 else PROFILES_VERSION}, "
+                f"not {data['version']}"
+            )
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in (episodes, seed)) or episodes < 1 or seed < 0:
             raise ValueError("episodes must be an integer >= 1 and seed an integer >= 0")
         deterministic = data.get("deterministic", False)
@@ -142,32 +174,33 @@ class StoredPayoffs:
             if not (isinstance(ids, list) and all(isinstance(i, str) and i for i in ids)):
                 raise ValueError(f"members of {quote(agent)} must be a list of names")
             table.members[agent] = list(ids)
-        sizes = [len(table.members[agent]) for agent in agents]
+        sizes, n = [len(table.members[agent]) for agent in agents], len(agents)
         for pair in data["pairs"]:
-            if not (isinstance(pair, list) and len(pair) == 6):
-                raise ValueError(f"a pair must be [i, j, mean_0, mean_1, variance_0, variance_1], got {quote(pair)}")
-            i, j, *values = pair
-            valid_index = all(isinstance(v, int) and not isinstance(v, bool) for v in (i, j))
-            if not valid_index or not (0 <= i < sizes[0] and 0 <= j < sizes[1]):
-                raise ValueError(f"the pair {quote(pair)} names no pair of listed members")
+            if not (isinstance(pair, list) and len(pair) == 3 * n):
+                form = "[i, j, mean_0, mean_1, variance_0, variance_1]" if n == 2 else f"{n} indices, {n} means, {n} variances"
+                raise ValueError(f"a {'pair' if n == 2 else 'profile'} must be {form}, got {quote(pair)}")
+            indices, values = pair[:n], pair[n:]
+            valid_index = all(isinstance(v, int) and not isinstance(v, bool) for v in indices)
+            if not valid_index or not all(0 <= i < size for i, size in zip(indices, sizes)):
+                raise ValueError(f"the pair {quote(pair)} names no {'pair' if n == 2 else 'profile'} of listed members")
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
                 raise ValueError(f"the pair {quote(pair)} holds a value that is not a finite number")
-            if values[2] < 0 or values[3] < 0:
+            if any(v < 0 for v in values[n:]):
                 raise ValueError(f"the pair {quote(pair)} holds a negative variance")
-            table._pairs[(i, j)] = tuple(float(v) for v in values)  # type: ignore[assignment]
+            table._pairs[tuple(indices)] = tuple(float(v) for v in values)
         return table
 
     def save(self) -> None:
         """Write the table (to a temporary name, then renamed)."""
         data = {
             "format": PAYOFFS_FORMAT,
-            "version": PAYOFFS_VERSION,
+            "version": self.version,
             "agents": self.agents,
             "episodes": self.n_episodes,
             "seed": self.seed,
             "deterministic": self.deterministic,
             "members": self.members,
-            "pairs": [[i, j, *values] for (i, j), values in sorted(self._pairs.items())],
+            "pairs": [[*profile, *values] for profile, values in sorted(self._pairs.items())],
         }
         write_atomically(self.path, (json.dumps(data) + "\n").encode("utf-8"))
 
@@ -232,12 +265,35 @@ class StoredPayoffs:
 
     # ----------------------------------------------------------------------------------------------- playing
 
-    def missing(self) -> list[tuple[int, int]]:
-        """The pairs of listed members not played yet, in order."""
-        rows, columns = (len(self.members[agent]) for agent in self.agents)
-        return [(i, j) for i in range(rows) for j in range(columns) if (i, j) not in self._pairs]
+    def missing(self) -> list[tuple[int, ...]]:
+        """The pairs (profiles) of listed members not played yet, in order: those that involve a new member."""
+        ranges = [range(len(self.members[agent])) for agent in self.agents]
+        return [profile for profile in itertools.product(*ranges) if profile not in self._pairs]
+
+    def record(self, profile: tuple[int, ...], means: list[float], variances: list[float]) -> None:
+        """Keep a played profile's means and variances, one per player, in player order."""
+        self._pairs[tuple(int(i) for i in profile)] = (*map(float, means), *map(float, variances))
 
     # ----------------------------------------------------------------------------------------------- reading
+
+    def tensor(self, agent: str, sizes: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """
+        ``agent``'s mean returns and their variances over episodes in every profile of each player's first ``sizes``
+        members (player order), as arrays of shape ``sizes``.
+
+        :raises PayoffTableError: if a profile of the block was not played
+        """
+        index = self.agents.index(agent)
+        means, variances = np.empty(sizes), np.empty(sizes)
+        for profile in itertools.product(*(range(size) for size in sizes)):
+            if profile not in self._pairs:
+                raise PayoffTableError(
+                    f"The payoff table {self.path} has not played the profile {list(profile)} of members of "
+                    f"{self.agents}: play its profiles first."
+                )
+            values = self._pairs[profile]
+            means[profile], variances[profile] = values[index], values[self.n_players + index]
+        return means, variances
 
     def block(self, agent: str, rows: int, columns: int) -> tuple[np.ndarray, np.ndarray]:
         """
