@@ -34,9 +34,14 @@ AGENTS = ["player_0", "player_1"]
 def make_run(save_dir: Path, **overrides: Any) -> Any:
     """
     Two iterations of tiny SAC best responses on hide and seek (``reference_learner="sac"``: a tiny SAC too, of 40 steps
-    unless the options say otherwise; ``grid_size``: hide and seek on that grid).
+    unless the options say otherwise; ``grid_size``: hide and seek on that grid; ``firms``: a Cournot market of that many
+    firms instead).
     """
     kwargs: dict[str, Any] = {"algo_kwargs": tiny_sac_kwargs(), "br_timesteps": 40, "eval_episodes": 4, **overrides}
+    if "firms" in kwargs:
+        from sb3_difffp.envs.general_sum_games import cournot
+
+        kwargs["env_fn"] = functools.partial(cournot, n_firms=kwargs.pop("firms"))
     # By name: the options travel to the child process as JSON.
     if "grid_size" in kwargs:
         from sb3_difffp.envs.one_shot import hide_and_seek
@@ -157,11 +162,12 @@ def run_forked(save_dir: Path, stage: str, n: int, name: str = "", **options: An
 def folder_state(save_dir: Path) -> dict[str, Any]:
     """What must not depend on where a run was killed (wall-clock seconds left out): every other byte of its files."""
     history = json.loads((save_dir / "history.json").read_text())
+    agents = sorted(path.name for path in (save_dir / "pools").iterdir())
     progress = list(csv.DictReader(io.StringIO((save_dir / "progress.csv").read_text())))
     return {
         "history": [{key: value for key, value in record.items() if key != "seconds"} for record in history],
         "progress": [{key: value for key, value in row.items() if key != "seconds"} for row in progress],
-        "manifests": {agent: json.loads((save_dir / "pools" / agent / "manifest.json").read_text()) for agent in AGENTS},
+        "manifests": {agent: json.loads((save_dir / "pools" / agent / "manifest.json").read_text()) for agent in agents},
         "run": json.loads((save_dir / "run.json").read_text()),
         "payoffs": json.loads((save_dir / "payoffs.json").read_text()),
         "files": sorted(
@@ -257,6 +263,27 @@ def uninterrupted_nash(tmp_path_factory) -> dict[str, Any]:
 )
 def test_a_nash_run_killed_resumes_as_an_uninterrupted_run(tmp_path, uninterrupted_nash, stage, n, name):
     kill_and_resume(tmp_path, uninterrupted_nash, stage, n, name, weighting="nash")
+
+
+THREE_FIRMS = dict(firms=3, weighting="cce")
+"""A run of three players: a Cournot market of three firms under the CCE rule, its table of profiles of three members."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "stage, n, name",
+    [
+        ("add", 5, ""),  # between player_0's and player_1's pool additions of iteration 2 (player_2's not made either)
+        ("rename", 3, "payoffs.json"),  # inside the table's first save of iteration 2: 16 of its 19 new profiles played
+        ("history", 2, ""),  # after iteration 2's pools' update, before its history write
+    ],
+)
+def test_a_three_player_run_killed_resumes_as_an_uninterrupted_run(tmp_path, tmp_path_factory, stage, n, name):
+    uninterrupted = uninterrupted_state(tmp_path_factory, **THREE_FIRMS)
+    assert sorted(uninterrupted["manifests"]) == ["player_0", "player_1", "player_2"]
+    assert len(uninterrupted["payoffs"]["pairs"]) == 3**3 and uninterrupted["payoffs"]["version"] == 2
+    assert all("nash_conv" in record and "cce_gap" in record for record in uninterrupted["history"])
+    kill_and_resume(tmp_path, uninterrupted, stage, n, name, **THREE_FIRMS)
 
 
 # -- every write, warm starts included ------------------------------------------------------------------------------

@@ -34,7 +34,7 @@ Models = dict[str, BaseAlgorithm | StoredPolicy]
 class BestResponseOracle:
     """
     Line 4 of Algorithm 1 for one run: a player's best response of an iteration as a job of its own learner, against
-    the other player's average as the pools given to :meth:`job` hold it, trained now or read back from ``staging/``.
+    the other players' averages as the pools given to :meth:`job` hold them, trained now or read back from ``staging/``.
 
     :param env_fn: builds the game
     :param agents: the players, in order (a best response's seed derives from its player's position)
@@ -72,7 +72,10 @@ class BestResponseOracle:
         :param pools: the players' pools as they are now
         """
         settings = self.settings
-        other = self.agents[1] if agent == self.agents[0] else self.agents[0]
+        others = [player for player in self.agents if player != agent]
+        # Two players: the opponent's pool; more: every other player's, by player (each seat filled from its own).
+        opponent_pool = pools[others[0]].directory if len(others) == 1 else {o: pools[o].directory for o in others}
+        other = others[0]
         job = BestResponseJob(
             env_fn=self.env_fn,
             agent=agent,
@@ -81,7 +84,7 @@ class BestResponseOracle:
             algo_kwargs=self.algo_kwargs[agent],
             seed=best_response_seed(self.seed, k, self.agents.index(agent)),
             timesteps=settings.best_response_timesteps(k),
-            opponent_pool=pools[other].directory,
+            opponent_pool=opponent_pool,
             n_envs=settings.n_envs,
             path=self.run_dir.staged(k, agent, ""),
             torch_threads=self.torch_threads,

@@ -41,9 +41,12 @@ def table_cce_gap(table: PayoffTable, k: int, joint: np.ndarray) -> Exploitabili
     player's :class:`~sb3_difffp.fictitious_play.exploitability.PlayerImprovement` holds ``f_i(BR_i, mu_-i)`` and, as
     its ``average_return``, ``E_mu f_i``.
 
-    :param joint: ``mu_k``, shape ``(k + 1, k + 1)``, the first player's members as rows
+    :param joint: ``mu_k``, shape ``(k + 1, k + 1)``, the first player's members as rows (n players: ``(k + 1,) * n``,
+        in player order, the others' marginal of it the sum over the player's own axis)
     """
     mu = np.asarray(joint, dtype=float)
+    if table.n_players > 2:
+        return _n_player_cce_gap(table, k, mu)
     if mu.shape != (k + 1, k + 1):
         raise ValueError(f"The joint profile after {k} best responses has shape ({k + 1}, {k + 1}), got {mu.shape}.")
     n = table.n_episodes
@@ -54,6 +57,21 @@ def table_cce_gap(table: PayoffTable, k: int, joint: np.ndarray) -> Exploitabili
         means, variances = table.block(agent, k + 2, k + 1)
         best_response_returns[agent] = (float(means[k + 1] @ other), float(np.sqrt(variances[k + 1] @ other**2 / n)))
         joint_returns[agent] = (float((own * means[: k + 1]).sum()), float(np.sqrt((own**2 * variances[: k + 1]).sum() / n)))
+    return exploitability_from_returns(best_response_returns, joint_returns)
+
+
+def _n_player_cce_gap(table: PayoffTable, k: int, mu: np.ndarray) -> Exploitability:
+    n, players = table.n_episodes, table.n_players
+    if mu.shape != (k + 1,) * players:
+        raise ValueError(f"The joint profile after {k} best responses has shape {(k + 1,) * players}, got {mu.shape}.")
+    best_response_returns, joint_returns = {}, {}
+    for index, agent in enumerate(table.agents):
+        other = mu.sum(axis=index)  # the others' marginal: what the deviation commits against
+        means, variances = table.tensor(agent, [k + 2 if i == index else k + 1 for i in range(players)])
+        br_means, br_variances = np.take(means, k + 1, axis=index), np.take(variances, k + 1, axis=index)
+        best_response_returns[agent] = (float((br_means * other).sum()), float(np.sqrt((br_variances * other**2).sum() / n)))
+        own_means, own_variances = np.take(means, range(k + 1), axis=index), np.take(variances, range(k + 1), axis=index)
+        joint_returns[agent] = (float((own_means * mu).sum()), float(np.sqrt((own_variances * mu**2).sum() / n)))
     return exploitability_from_returns(best_response_returns, joint_returns)
 
 
@@ -97,7 +115,7 @@ def exact_cce_gap(
     """
     The exact CCE gap of the joint ``joint`` over the members' profiles (module docstring), by ``game.cce_gap``.
 
-    :param joint: shape ``(A_0, A_1)``: the weight of each pair of the two players' first members
+    :param joint: shape ``(A_0, A_1, ...)``: the weight of each profile of the players' first members
     :param members: agent -> its members (policies, at least as many as ``joint`` weighs), in player and pool order
     :param seed: the run's seed, which the samples' seeds derive from
     """
@@ -111,9 +129,9 @@ def exact_cce_gap(
             actions, _ = seeded_predict(member, observation, seeding.exact_sample_seed(seed, index, position), deterministic)
             player.append(np.asarray(actions, dtype=np.float64).reshape(n, -1))
         samples.append(player)
-    pairs = [(i, j) for i, j in zip(*np.nonzero(joint > 0))]
-    profiles = np.concatenate([np.stack([samples[0][i], samples[1][j]], axis=1) for i, j in pairs])
-    weights = np.concatenate([np.full(n, joint[i, j] / n) for i, j in pairs])
+    pairs = list(zip(*np.nonzero(joint > 0)))
+    profiles = np.concatenate([np.stack([samples[p][i] for p, i in enumerate(pair)], axis=1) for pair in pairs])
+    weights = np.concatenate([np.full(n, joint[pair] / n) for pair in pairs])
     return float(game.cce_gap(profiles, weights / weights.sum()))
 
 

@@ -93,12 +93,13 @@ def run_config(
         agent: plain({key: kwargs[key] for key in kwargs if key not in UNRECORDED_KWARGS}, f"algo_kwargs of {agent!r}")
         for agent, kwargs in algo_kwargs.items()
     }
-    first, second = agents
+    # One value where every player's is the same (any number of players), else one per player.
+    first = agents[0]
     return {
         "game": game,
         "env_kwargs": env_kwargs,
-        "algo": names[first] if names[first] == names[second] else names,
-        "hyperparams": hyperparams[first] if hyperparams[first] == hyperparams[second] else hyperparams,
+        "algo": names[first] if all(names[agent] == names[first] for agent in agents) else names,
+        "hyperparams": hyperparams[first] if all(hyperparams[a] == hyperparams[first] for a in agents) else hyperparams,
         **described,
         "seeds": [seed],
     }

@@ -6,7 +6,10 @@ the weights, ``sum_j w_j f(., m_j)``, every pairing of members on the same evalu
 scored with one seed see the same games.
 """
 
+import functools
+import itertools
 import math
+import operator
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -165,21 +168,19 @@ def expected_returns(
     :return: agent name -> (mean, standard error)
     """
     agents = list(policies)
-    if len(agents) != 2:
-        raise ValueError(f"expected_returns needs one policy for each of two players, got {agents}.")
-    (first, second), strategies = agents, {agent: MixturePolicy.of(policies[agent]) for agent in agents}
+    if len(agents) < 2:
+        raise ValueError(f"expected_returns needs one policy for each of two or more players, got {agents}.")
+    strategies = {agent: MixturePolicy.of(policies[agent]) for agent in agents}
     means, variances = dict.fromkeys(agents, 0.0), dict.fromkeys(agents, 0.0)
-    for member, weight in zip(strategies[first].policies, strategies[first].weights):
-        if weight == 0:
-            continue
-        for other_member, other_weight in zip(strategies[second].policies, strategies[second].weights):
-            if other_weight == 0:
-                continue
-            returns = play_episodes(env_fn, {first: member, second: other_member}, n_episodes, seed, deterministic)
-            w = weight * other_weight
-            for agent in agents:
-                means[agent] += w * returns[agent].mean()
-                variances[agent] += w**2 * returns[agent].var(ddof=1) / n_episodes if n_episodes > 1 else 0.0
+    # Every profile of members of positive weight, the first player's slowest (n players: the product of mixtures).
+    choices = [[(m, w) for m, w in zip(strategies[a].policies, strategies[a].weights) if w != 0] for a in agents]
+    for profile in itertools.product(*choices):
+        members = {agent: member for agent, (member, _) in zip(agents, profile)}
+        returns = play_episodes(env_fn, members, n_episodes, seed, deterministic)
+        w = functools.reduce(operator.mul, (weight for _, weight in profile))
+        for agent in agents:
+            means[agent] += w * returns[agent].mean()
+            variances[agent] += w**2 * returns[agent].var(ddof=1) / n_episodes if n_episodes > 1 else 0.0
     return {agent: (float(means[agent]), float(np.sqrt(variances[agent]))) for agent in agents}
 
 
@@ -194,10 +195,13 @@ def expected_return(
 ) -> tuple[float, float]:
     """
     ``f_agent(policy, opponent)``: the agent's expected undiscounted return, exact over both mixtures' weights
-    (see :func:`expected_returns`), with its standard error.
+    (see :func:`expected_returns`), with its standard error; in a game of n >= 3 players ``opponent`` is a dict from
+    each other player to its policy or mixture.
 
     :return: (mean, standard error)
     """
+    if isinstance(opponent, Mapping):
+        return expected_returns(env_fn, {agent: policy, **opponent}, n_episodes, seed, deterministic)[agent]
     env = env_fn()
     other = next(a for a in env.possible_agents if a != agent)
     env.close()

@@ -1,18 +1,15 @@
 """
 Where best responses are trained: in this process (``"local"``) or as Ray tasks (``"ray"``).
 
-A best response is a self-contained job, :class:`BestResponseJob`: it reads the opponent's pool from disk, trains,
-and writes its policy to the run's staging folder as inert files (:mod:`~sb3_difffp.store.policy_files`),
-then a record of them (their digests, and what the job was) written last. A staged best response is read back only
-through its record, only if the record is the job's, and only after each file's digest matched: a file in
-``staging/`` that no record of this job lists is never read (the job trains again and overwrites it).
-
-The two best responses of an iteration see the same ``pi_k`` and are independent (Algorithm 1, line 4), so they can
-run at the same time, on any machine that reads and writes the run's ``save_dir`` (a shared file system on a cluster).
-
-The same seed gives the same best responses with either executor: each job seeds its learner with its own seed and
-pins torch's CPU threads (Ray sets ``OMP_NUM_THREADS=1`` in its workers, which changes nothing here, since the
-thread count is set inside the job).
+A best response is a self-contained job, :class:`BestResponseJob`: it reads the opponents' pools from disk, trains,
+and writes its policy to the run's staging folder as inert files (:mod:`~sb3_difffp.store.policy_files`), then a
+record of them (their digests, and what the job was) written last. A staged best response is read back only through
+its record, only if the record is the job's, and only after each file's digest matched: a file in ``staging/`` that
+no record of this job lists is never read (the job trains again and overwrites it). The best responses of an
+iteration see the same ``pi_k`` and are independent (Algorithm 1, line 4), so they can run at the same time, on any
+machine that reads and writes the run's ``save_dir`` (a shared file system on a cluster). The same seed gives the
+same best responses with either executor: each job seeds its learner with its own seed and pins torch's CPU threads
+(Ray's ``OMP_NUM_THREADS=1`` in its workers changes nothing, since the thread count is set inside the job).
 """
 
 import copy
@@ -58,7 +55,7 @@ class BestResponseJob:
     :param algo_kwargs: the learner's keyword arguments (copied before use)
     :param seed: the learner's and the environments' seed
     :param timesteps: the training budget
-    :param opponent_pool: the other player's pool directory (its mixture ``pi^-agent_k``)
+    :param opponent_pool: the other player's pool directory (its mixture ``pi^-agent_k``); n >= 3 players: by player
     :param opponent_best_responses: play the opponent's average strategy as it was after this many iterations
         (default: its pool as it is)
     :param n_envs: copies of the game, opponent inference batched across them
@@ -93,7 +90,7 @@ class BestResponseJob:
     algo_kwargs: dict[str, Any]
     seed: int
     timesteps: int
-    opponent_pool: Path
+    opponent_pool: Path | dict[str, Path]
     n_envs: int
     path: Path
     torch_threads: int | None = 1
@@ -115,10 +112,7 @@ class BestResponseJob:
         one per agent of a team that shares the learner's policy
         (:class:`~sb3_difffp.fictitious_play.sharing.SharedPolicyVecEnv`).
         """
-        pool = CheckpointPool.load(self.opponent_pool, trust_classes=self.trust_classes)
-        opponent: Any = (
-            pool if self.opponent_best_responses is None else pool.mixture(n_best_responses=self.opponent_best_responses)
-        )
+        opponent: Any = self._per_opponent(self._opponent)
         if self.opponent_distilled is not None:
             directory, iteration, param_hash = self.opponent_distilled
             opponent = DistilledAverage(load_distilled(directory, iteration, frozenset(self.trust_classes)), iteration)
@@ -134,6 +128,16 @@ class BestResponseJob:
         slots = shared_slots(env.fp_envs[0].env, self.agent)
         return env if slots is None else SharedPolicyVecEnv(env, slots)
 
+    def _per_opponent(self, read: Callable[[Path], Any]) -> Any:
+        """``read`` of the opponent's pool directory; in a game of n >= 3 players, of each other player's, by player."""
+        if isinstance(self.opponent_pool, dict):
+            return {agent: read(directory) for agent, directory in self.opponent_pool.items()}
+        return read(self.opponent_pool)
+
+    def _opponent(self, directory: Path) -> Any:
+        pool = CheckpointPool.load(directory, trust_classes=self.trust_classes)
+        return pool if self.opponent_best_responses is None else pool.mixture(n_best_responses=self.opponent_best_responses)
+
     @property
     def record_path(self) -> Path:
         """The record of the saved best response, written after its files."""
@@ -143,7 +147,7 @@ class BestResponseJob:
         """Whether this job's best response was saved (its record exists; a file without a record is not read)."""
         return self.record_path.is_file()
 
-    def _identity(self, opponent_hashes: list[str]) -> dict[str, Any]:
+    def _identity(self, opponent_hashes: list[str] | dict[str, list[str]]) -> dict[str, Any]:
         """What a record must say for the saved best response to be this job's."""
         identity = {
             "agent": self.agent,
@@ -160,15 +164,18 @@ class BestResponseJob:
             identity["warm_start_state_sha256"] = self.warm_start_state[1]["state_sha256"]
         return identity
 
-    def _opponent_hashes(self) -> list[str]:
-        """The parameter hashes of the opponent's members this job trains against (the uniform member as "uniform")."""
-        pool = CheckpointPool.load(self.opponent_pool, trust_classes=self.trust_classes)
+    def _opponent_hashes(self) -> list[str] | dict[str, list[str]]:
+        """The parameter hashes of the opponents' members this job trains against (the uniform member as "uniform")."""
+        return self._per_opponent(self._pool_hashes)
+
+    def _pool_hashes(self, directory: Path) -> list[str]:
+        pool = CheckpointPool.load(directory, trust_classes=self.trust_classes)
         n = self.opponent_best_responses
         if n is None:
             n = pool.n_best_responses if self.iteration is None else self.iteration
         return [member.param_hash or "uniform" for member in pool.members[: n + 1]]
 
-    def save_trained(self, model: BaseAlgorithm, opponent_hashes: list[str]) -> None:
+    def save_trained(self, model: BaseAlgorithm, opponent_hashes: list[str] | dict[str, list[str]]) -> None:
         """Save the learner's policy under :attr:`path`, then the record that lists its files and digests."""
         policy = StoredPolicy.of(model)
         files = policy.save(self.path.parent, self.path.name)

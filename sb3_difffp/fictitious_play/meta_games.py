@@ -115,3 +115,11 @@ def cce_gap(payoffs: np.ndarray, joint: np.ndarray) -> float:
         deviations = np.moveaxis(tensor[i], i, 0).reshape(tensor.shape[1 + i], -1) @ others.reshape(-1)
         gap += max(float(deviations.max()) - expected, 0.0)
     return gap
+
+
+def outer(*vectors: np.ndarray) -> np.ndarray:
+    """The outer product of probability vectors: the weight of each profile of independent choices."""
+    result = np.ones(())
+    for vector in vectors:
+        result = np.multiply.outer(result, vector)
+    return result

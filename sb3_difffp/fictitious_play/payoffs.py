@@ -90,19 +90,21 @@ class PayoffTable(StoredPayoffs):
         (``f_i = M + c / 2`` for the constant ``c``).
 
         In a game of n >= 3 players (simultaneous updates only) it is the tensor of every player's own returns over
-        the profiles of each player's first ``n_best_responses + 1`` members, in player order whatever ``agent``.
+        the profiles of each player's first ``n_best_responses + 1`` members, in player order whatever ``agent`` (of
+        a player whose pool has not taken its newest member yet, as after a run stopped between the pools' additions,
+        the members it lists).
 
         :raises PayoffTableError: if those pairs were not played
         """
         rows = n_best_responses + 1
         if self.n_players > 2:
-            for player in self.agents:
-                if rows > len(self.members[player]):
-                    raise PayoffTableError(
-                        f"The payoff table {self.path} lists {len(self.members[player])} members of {player!r}, not "
-                        f"the {rows} that the weights after {n_best_responses} best responses need."
-                    )
-            return np.stack([self.tensor(player, [rows] * self.n_players)[0] for player in self.agents])
+            if rows > len(self.members[agent]):
+                raise PayoffTableError(
+                    f"The payoff table {self.path} lists {len(self.members[agent])} members of {agent!r}, not "
+                    f"the {rows} that the weights after {n_best_responses} best responses need."
+                )
+            sizes = [rows if player == agent else min(rows, len(self.members[player])) for player in self.agents]
+            return np.stack([self.tensor(player, sizes)[0] for player in self.agents])
         if rows > len(self.members[agent]):
             raise PayoffTableError(
                 f"The payoff table {self.path} lists {len(self.members[agent])} members of {agent!r}, not the "
@@ -137,9 +139,14 @@ class PayoffTable(StoredPayoffs):
             else:
                 game = self.meta_game(agent, n_best_responses)
                 priors = [fp_weights("fictitious", size - 1) for size in game.shape[1:]]
-                # Two players: ``agent`` is the meta-game's first; more: the tensor is in player order.
-                index = 0 if self.n_players == 2 else self.agents.index(agent)
-                self._solutions[key] = np.asarray(solver.meta_strategies(game, priors)[index], dtype=float)
+                strategies = solver.meta_strategies(game, priors)
+                if self.n_players == 2:  # ``agent`` is the meta-game's first
+                    self._solutions[key] = np.asarray(strategies[0], dtype=float)
+                elif len(set(game.shape[1:])) > 1:  # a pool ahead of the others: its own weights only
+                    self._solutions[key] = np.asarray(strategies[self.agents.index(agent)], dtype=float)
+                else:  # the tensor is in player order: one solve gives every player's weights
+                    for player, strategy in zip(self.agents, strategies):
+                        self._solutions[(solver.label, player, int(n_best_responses))] = np.asarray(strategy, dtype=float)
         return self._solutions[key].copy()
 
     def joint_solution(self, solver: PayoffSolver, n_best_responses: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """
 What a fictitious-play run checks before it writes anything, beyond its settings' own checks
-(:class:`~sb3_difffp.fictitious_play.settings.FPSettings`): the game (two players, Box spaces, observations of the
+(:class:`~sb3_difffp.fictitious_play.settings.FPSettings`): the game (two or more players, Box spaces, observations of the
 declared shapes, a meta-solver that solves a game of its players) and each player's learner, built once with its
 arguments.
 
@@ -30,7 +30,8 @@ from sb3_difffp.fictitious_play.executors import is_off_policy_class
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver, check_fits
 from sb3_difffp.fictitious_play.settings import FPSettings
 from sb3_difffp.fictitious_play.sharing import policy_spaces
-from sb3_difffp.fictitious_play.wrapper import check_two_player_env
+from sb3_difffp.fictitious_play.wrapper import check_game_env
+from sb3_difffp.store.payoff_file import MAX_PROFILES
 
 
 def inspect_game(
@@ -39,13 +40,13 @@ def inspect_game(
     """
     The players of the game ``env_fn`` builds, their policies' observation and action spaces (one agent's, for a team
     that shares its policy: :mod:`~sb3_difffp.fictitious_play.sharing`), and the game itself if it has
-    an exact analysis (kept open for it); refuses a game that is not a two-player Box game, and a meta-solver that does
-    not solve a game of its players (:func:`~sb3_difffp.fictitious_play.meta_solvers.check_fits`), naming the rules
-    that do.
+    an exact analysis (kept open for it); refuses a game that is not a Box game of two or more players, and a
+    meta-solver that does not solve a game of its players (:func:`~sb3_difffp.fictitious_play.meta_solvers.
+    check_fits`), naming the rules that do.
     """
     env = env_fn()
     agents = list(getattr(env, "possible_agents", []))
-    check_two_player_env(env, agents[0] if agents else "")
+    check_game_env(env, agents[0] if agents else "")
     exact = env if isinstance(env, ExactGame) else None
     try:
         check_observations(env, {agent: env.observation_space(agent) for agent in agents})
@@ -59,6 +60,31 @@ def inspect_game(
     if exact is None:
         env.close()
     return agents, observation_spaces, action_spaces, exact
+
+
+N_PLAYER_SETTINGS = {"update": "simultaneous", "average": "mixture", "opponent": "mixture", "reference_learner": None}
+"""What a run of n >= 3 players plays with: these settings at these values (the others are for two players)."""
+
+
+def check_n_players(n_players: int, settings: FPSettings) -> None:
+    """
+    Refuse, for a game of n >= 3 players, a setting that is defined for two players only (:data:`N_PLAYER_SETTINGS`)
+    and a run whose payoff table would hold more than :data:`~sb3_difffp.store.payoff_file.MAX_PROFILES` profiles.
+    """
+    if n_players <= 2:
+        return
+    for name, allowed in N_PLAYER_SETTINGS.items():
+        if getattr(settings, name) != allowed:
+            raise ValueError(
+                f"{name}={getattr(settings, name)!r} is for two-player games; a game of {n_players} players runs with "
+                f"{name}={allowed!r}."
+            )
+    profiles = (settings.n_iterations + 1) ** n_players
+    if profiles > MAX_PROFILES:
+        raise ValueError(
+            f"n_iterations={settings.n_iterations} with {n_players} players fills a payoff table of {profiles} profiles "
+            f"((n_iterations + 1)^{n_players}); at most {MAX_PROFILES} are played: run fewer iterations."
+        )
 
 
 def check_observations(env: ParallelEnv, observation_spaces: dict[str, spaces.Space]) -> None:

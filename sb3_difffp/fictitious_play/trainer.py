@@ -51,7 +51,7 @@ from sb3_difffp.fictitious_play.mixture import MixturePolicy
 from sb3_difffp.fictitious_play.opening import RunOpener
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
-from sb3_difffp.fictitious_play.preflight import check_learners, inspect_game, per_agent, warn_warm_start
+from sb3_difffp.fictitious_play.preflight import check_learners, check_n_players, inspect_game, per_agent, warn_warm_start
 from sb3_difffp.fictitious_play.scoring import RunProfiles, iteration_scores, profile_scorer
 from sb3_difffp.fictitious_play.settings import FPSettings, check_iterations
 from sb3_difffp.store.distilled import distilled_iterations
@@ -66,9 +66,10 @@ SETTING_NAMES = frozenset(FPSettings.names())
 
 class FictitiousPlay:
     """
-    Fictitious play in a two-player game, each best response learned from scratch by an SB3 algorithm.
+    Fictitious play in a game of n >= 2 players, each best response learned from scratch by an SB3 algorithm against
+    the other players' averages (every other seat filled from its pool).
 
-    :param env_fn: builds one two-player PettingZoo ParallelEnv (Box spaces)
+    :param env_fn: builds one PettingZoo ParallelEnv of two or more players (Box spaces)
     :param algo: the best-response learner, an SB3 off-policy algorithm class (DiffusionQL, QSM, SAC, TD3, ...), or
         a dict agent -> class to use a different one per player
     :param algo_kwargs: keyword arguments of the learner (besides policy, env, seed), or a dict agent -> kwargs
@@ -129,6 +130,7 @@ class FictitiousPlay:
         self.env_fn = env_fn
         self.meta_solver = meta_solver(settings.weighting)  # the rule resolved once; bound to the run's table
         self.agents, self.observation_spaces, self.action_spaces, self._exact = inspect_game(env_fn, self.meta_solver)
+        check_n_players(len(self.agents), settings)
         self.algos = per_agent(algo, "algo", self.agents)
         self.algo_kwargs = learners_per_agent(self.algos, algo_kwargs, self.agents)
         # The classes this run was given (as classes, by its owner) may be named by its own files.
