@@ -274,13 +274,15 @@ def test_a_tiny_fictitious_play_run_of_two_firms(tmp_path):
     assert np.isfinite(record["nash_conv"]) and record["nash_conv"] > 0
 
 
-def test_the_loop_refuses_three_firms(tmp_path):
+def test_the_loop_refuses_nash_on_three_firms(tmp_path):
     from stable_baselines3 import TD3
 
     from sb3_difffp.fictitious_play import FictitiousPlay
 
-    with pytest.raises(ValueError, match=r"two-player ParallelEnv \(exactly two possible_agents\), got 3"):
-        FictitiousPlay(env_fn=lambda: cournot(3), algo=TD3, n_iterations=1, br_timesteps=40, save_dir=tmp_path / "run")
+    with pytest.raises(ValueError, match=r"weighting='nash' solves games of at most 2 players, and this game has 3: .*'cce'"):
+        FictitiousPlay(
+            env_fn=lambda: cournot(3), algo=TD3, n_iterations=1, br_timesteps=40, weighting="nash", save_dir=tmp_path / "run"
+        )
 
 
 # ----------------------------------------------------------------------------------------------------------------

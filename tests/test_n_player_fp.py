@@ -89,3 +89,40 @@ def test_a_three_firm_run_learns_every_seat_and_records_the_exact_nash_conv(tmp_
 def test_two_player_settings_refused_in_one_line(tmp_path, overrides, message):
     with pytest.raises(ValueError, match=message):
         market_run(tmp_path / "run", _init_run_folder=False, **overrides)
+
+
+MARKET_CONFIG = {
+    "game": "cournot",
+    "env_kwargs": {"n_firms": 3},
+    "algo": "td3",
+    "hyperparams": {"learning_starts": 20, "policy_kwargs": "dict(net_arch=[16])"},
+    "n_iterations": 2,
+    "br_timesteps": 40,
+    "eval_episodes": 4,
+    "weighting": "cce",
+    "seeds": [0],
+}
+
+
+@pytest.mark.slow
+def test_every_cli_verb_opens_a_three_firm_run(tmp_path, capsys):
+    import yaml
+
+    from sb3_difffp.cli import main
+
+    config = tmp_path / "market.yml"
+    config.write_text(yaml.safe_dump(MARKET_CONFIG))
+    out = tmp_path / "results"
+    assert main(["fp", str(config), "--out", str(out), "--no-progress-bar"]) == 0
+    history = json.loads((out / "seed0" / "history.json").read_text())
+    assert [record["iteration"] for record in history] == [1, 2]
+    assert all(f"{agent}/exploitability" in record and "cce/gap" in record for record in history for agent in AGENTS)
+    assert "exact NashConv" in capsys.readouterr().out
+    assert main(["plot", str(out)]) == 0
+    assert (out / "exploitability.png").is_file()
+    scoring = ["exploitability", str(out), "--learner", "td3", "--timesteps", "40", "--hyperparams", "learning_starts:20"]
+    assert main(scoring) == 0
+    said = capsys.readouterr().out
+    assert "| player_0 | player_1 | player_2 |" in said
+    assert main(["tournament", f"a={out}", f"b={out}"]) == 2
+    assert "A tournament plays head-to-head games of two players; this game has 3" in capsys.readouterr().err

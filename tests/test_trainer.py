@@ -712,7 +712,7 @@ def test_fictitious_play_converges_on_hide_and_seek(tmp_path):
             dict(weighting="fp"),
             "weighting is 'fp': choose one of fictitious, linear, self_play, nash, prd, cce, or pass a callable",
         ),
-        (dict(env_fn=lambda: TinyGame(n_players=3)), "two-player ParallelEnv.*got 3"),
+        (dict(env_fn=lambda: TinyGame(n_players=1)), "two or more distinct possible_agents, got 1"),
         (dict(env_fn=lambda: TinyGame(action_space=spaces.Discrete(3))), "Discrete action space"),
     ],
 )

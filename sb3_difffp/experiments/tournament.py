@@ -75,7 +75,13 @@ def tournament(
             f"({len(runs)} runs), got {average!r}."
         )
     env_fn = game_variant(runs[0].config, env_kwargs) if env_kwargs else runs[0].config.env_fn()
-    first_agent, second_agent = env_fn().possible_agents
+    players = list(env_fn().possible_agents)
+    if len(players) != 2:
+        raise ValueError(
+            f"A tournament plays head-to-head games of two players; this game has {len(players)} ({players}): score its "
+            "runs with sb3-difffp exploitability, or compare their histories with sb3-difffp plot."
+        )
+    first_agent, second_agent = players
     rows = []
     for i, first in enumerate(runs):
         for j, second in enumerate(runs):
