@@ -123,7 +123,9 @@ class BestResponseOracle:
                 to_train.append(job)
         if to_train:
             iteration = "" if to_train[0].iteration is None else f"iteration {to_train[0].iteration + 1}: "
-            progress.at(f"{iteration}best response of {' and '.join(job.agent for job in to_train)}")
+            names = [job.agent for job in to_train]
+            listed = " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
+            progress.at(f"{iteration}best response of {listed}")
         for job, model in zip(to_train, run_jobs(to_train, self.executor, self.ray_address)):
             models[job.agent] = model
         return {job.agent: models[job.agent] for job in jobs}
@@ -194,7 +196,8 @@ def record_payoffs(
         return best_responses[agent]
 
     if play:
-        progress.at(f"iteration {k + 1}: payoff table (each new member against the other pool's)")
+        against = "the other pool's" if len(pools) == 2 else "every profile of the other pools' members"
+        progress.at(f"iteration {k + 1}: payoff table (each new member against {against})")
     played = payoffs.play(env_fn, member) if play else 0
     if not played and changed:
         payoffs.save()

@@ -3,9 +3,11 @@
 One iteration k, in OpenSpiel's two named steps:
 
 1. :meth:`FictitiousPlay.compute_best_responses`: each player i trains a best response ``BR^i_{k+1}`` to the other
-   player's average strategy ``pi^-i_k`` (a pool of past best responses, one member drawn per episode inside
-   :class:`~sb3_difffp.fictitious_play.wrapper.FPOpponentVecEnv`), with any SB3 off-policy algorithm, seeded from
-   (seed, k, player). The two best responses are independent: both see ``pi_k``.
+   players' average strategies ``pi^-i_k`` (each a pool of past best responses, one member drawn per episode inside
+   :class:`~sb3_difffp.fictitious_play.wrapper.FPOpponentVecEnv`, every other seat from its own pool in a game of n
+   players), with any SB3 off-policy algorithm, seeded from (seed, k, player). The best responses are independent:
+   all see ``pi_k``. A game of n >= 3 players updates simultaneously, its pools' mixtures as the averages, and its
+   payoff table holds profiles of n members (:mod:`~sb3_difffp.fictitious_play.payoffs`).
 2. :meth:`FictitiousPlay.update_average_policies`: ``pi^i_{k+1} = (1 - alpha_k) pi^i_k + alpha_k BR^i_{k+1}``, by the
    run's meta-solver (:mod:`~sb3_difffp.fictitious_play.meta_solvers`).
 
