@@ -77,6 +77,19 @@ def test_a_three_firm_run_learns_every_seat_and_records_the_exact_nash_conv(tmp_
     assert market_run(tmp_path / "run").history == fp.history
 
 
+def test_a_reference_learner_scores_every_seat(tmp_path):
+    from stable_baselines3 import TD3
+
+    kwargs = dict(learning_starts=20, policy_kwargs=dict(net_arch=[16]))
+    fp = market_run(tmp_path / "run", n_iterations=1, reference_learner=TD3, reference_kwargs=kwargs, reference_timesteps=40)
+    (record,) = fp.learn().history
+    terms = [record[f"reference/{agent}/exploitability"] for agent in AGENTS]
+    assert record["reference/exploitability"] == pytest.approx(sum(terms))
+    # The profile's own returns are the run's: only the best responses differ.
+    for agent in AGENTS:
+        assert record[f"reference/{agent}/average_return"] == pytest.approx(record[f"{agent}/average_return"], abs=0.05)
+
+
 @pytest.mark.parametrize(
     "overrides, message",
     [

@@ -62,7 +62,7 @@ def inspect_game(
     return agents, observation_spaces, action_spaces, exact
 
 
-N_PLAYER_SETTINGS = {"update": "simultaneous", "average": "mixture", "opponent": "mixture", "reference_learner": None}
+N_PLAYER_SETTINGS = {"update": "simultaneous", "average": "mixture", "opponent": "mixture"}
 """What a run of n >= 3 players plays with: these settings at these values (the others are for two players)."""
 
 
