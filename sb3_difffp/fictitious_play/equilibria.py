@@ -262,21 +262,36 @@ def _deviation_gains(tensor: np.ndarray) -> np.ndarray:
 
 
 def _max_gini(gains: np.ndarray, limits: np.ndarray) -> np.ndarray:
-    """The ``mu`` of least ``sum mu^2`` with ``gains @ mu <= limits`` (a QP), by SLSQP from the uniform distribution."""
+    """
+    The ``mu`` of least ``sum mu^2`` with ``gains @ mu <= limits`` (a QP), by SLSQP from the uniform distribution, and
+    where that stops short, again from a feasible point (a linear programme's): from an infeasible start SLSQP can
+    fail ("Inequality constraints incompatible", "Iteration limit reached"; it did on meta-games of a Cournot market,
+    whose profits are a few hundredths), from a feasible one it did not.
+    """
     size = gains.shape[1]
-    result = minimize(
-        lambda mu: float(mu @ mu),
-        np.full(size, 1.0 / size),
-        jac=lambda mu: 2.0 * mu,
-        method="SLSQP",
-        bounds=[(0.0, 1.0)] * size,
-        constraints=[
-            {"type": "ineq", "fun": lambda mu: limits - gains @ mu, "jac": lambda mu: -gains},
-            {"type": "eq", "fun": lambda mu: mu.sum() - 1.0, "jac": lambda mu: np.ones((1, size))},
-        ],
-        options={"ftol": 1e-15, "maxiter": 1000},
-    )
-    return _checked(result, gains, limits, "maximum-Gini")
+
+    def solve(start: np.ndarray) -> np.ndarray:
+        result = minimize(
+            lambda mu: float(mu @ mu),
+            start,
+            jac=lambda mu: 2.0 * mu,
+            method="SLSQP",
+            bounds=[(0.0, 1.0)] * size,
+            constraints=[
+                {"type": "ineq", "fun": lambda mu: limits - gains @ mu, "jac": lambda mu: -gains},
+                {"type": "eq", "fun": lambda mu: mu.sum() - 1.0, "jac": lambda mu: np.ones((1, size))},
+            ],
+            options={"ftol": 1e-15, "maxiter": 1000},
+        )
+        return _checked(result, gains, limits, "maximum-Gini")
+
+    try:
+        return solve(np.full(size, 1.0 / size))
+    except RuntimeError:
+        feasible = linprog(np.zeros(size), A_ub=gains, b_ub=limits, A_eq=np.ones((1, size)), b_eq=[1.0], method="highs")
+        if not feasible.success:  # every Nash equilibrium is a CCE: this is the solver's failure
+            raise RuntimeError(f"The linear programme of a CCE failed: {feasible.message}") from None
+        return solve(feasible.x)
 
 
 def _max_entropy(gains: np.ndarray, limits: np.ndarray) -> np.ndarray:

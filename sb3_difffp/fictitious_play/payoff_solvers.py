@@ -11,13 +11,10 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-from scipy.optimize import linprog, minimize
 
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.fictitious_play.equilibria import (
     CCE_SELECTIONS,
-    _checked,
-    _deviation_gains,
     coarse_correlated_equilibrium,
     marginals,
     projected_replicator_dynamics,
@@ -218,37 +215,4 @@ class CCESolver(PayoffSolver):
         return (1.0 - self.uniform_mix) * mu + self.uniform_mix / mu.size if self.uniform_mix else mu
 
     def _equilibrium(self, payoffs: np.ndarray) -> np.ndarray:
-        tensor = check_payoff_tensor(payoffs)
-        try:
-            return coarse_correlated_equilibrium(tensor, self.selection)
-        except RuntimeError:
-            if self.selection != "gini":
-                raise
-            return _max_gini_from_a_cce(tensor)
-
-
-def _max_gini_from_a_cce(tensor: np.ndarray) -> np.ndarray:
-    """
-    The maximum-Gini CCE of :func:`~sb3_difffp.fictitious_play.equilibria.coarse_correlated_equilibrium`, its quadratic
-    programme started from a CCE (a linear programme's) instead of the uniform distribution: from an infeasible start
-    SLSQP can stop short (it did on meta-games of a Cournot market, whose profits are a few hundredths: "Inequality
-    constraints incompatible", "Iteration limit reached"), and from a feasible one it did not.
-    """
-    gains = _deviation_gains(tensor / max(1.0, float(np.abs(tensor).max())))
-    size, limits = gains.shape[1], np.zeros(len(gains))
-    feasible = linprog(np.zeros(size), A_ub=gains, b_ub=limits, A_eq=np.ones((1, size)), b_eq=[1.0], method="highs")
-    if not feasible.success:  # every Nash equilibrium is a CCE: this is the solver's failure
-        raise RuntimeError(f"The linear programme of a CCE failed: {feasible.message}")
-    result = minimize(
-        lambda mu: float(mu @ mu),
-        feasible.x,
-        jac=lambda mu: 2.0 * mu,
-        method="SLSQP",
-        bounds=[(0.0, 1.0)] * size,
-        constraints=[
-            {"type": "ineq", "fun": lambda mu: limits - gains @ mu, "jac": lambda mu: -gains},
-            {"type": "eq", "fun": lambda mu: mu.sum() - 1.0, "jac": lambda mu: np.ones((1, size))},
-        ],
-        options={"ftol": 1e-15, "maxiter": 1000},
-    )
-    return _checked(result, gains, limits, "maximum-Gini").reshape(tensor.shape[1:])
+        return coarse_correlated_equilibrium(check_payoff_tensor(payoffs), self.selection)
