@@ -27,8 +27,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_difffp.common.predict import seeded_predict
-from sb3_difffp.fictitious_play import seeding
+from sb3_difffp.fictitious_play.exact import member_samples
 from sb3_difffp.fictitious_play.exploitability import Exploitability, ProfileScorer, exploitability_from_returns
 from sb3_difffp.fictitious_play.meta_solvers import MetaSolver
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
@@ -122,13 +121,8 @@ def exact_cce_gap(
     n = samples_per_member
     samples = []
     for index, (agent, policies) in enumerate(members.items()):
-        space = observation_spaces[agent]
-        observation = np.zeros((n, *space.shape), dtype=space.dtype)
-        player = []
-        for position, member in enumerate(policies[: joint.shape[index]]):
-            actions, _ = seeded_predict(member, observation, seeding.exact_sample_seed(seed, index, position), deterministic)
-            player.append(np.asarray(actions, dtype=np.float64).reshape(n, -1))
-        samples.append(player)
+        player = member_samples(policies[: joint.shape[index]], observation_spaces[agent], index, n, seed, deterministic)
+        samples.append([np.asarray(actions, dtype=np.float64) for actions in player])
     pairs = list(zip(*np.nonzero(joint > 0)))
     profiles = np.concatenate([np.stack([samples[p][i] for p, i in enumerate(pair)], axis=1) for pair in pairs])
     weights = np.concatenate([np.full(n, joint[pair] / n) for pair in pairs])

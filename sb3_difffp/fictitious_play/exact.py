@@ -3,7 +3,7 @@ The exact NashConv of games that compute it themselves (the one-shot games, of t
 mixtures, each member's actions sampled on the game's constant observation and weighted by its member's weight.
 """
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -29,6 +29,22 @@ class ExactGame(Protocol):
         ...
 
 
+def member_samples(
+    members: Sequence[Any], space: spaces.Box, index: int, n: int, seed: int, deterministic: bool = False
+) -> list[np.ndarray]:
+    """
+    Each member's ``n`` actions on the game's constant (zero) observation, shape ``(n, action size)``: the samples the
+    exact measures (NashConv, the CCE gap) weigh, member ``position`` of player ``index`` seeded by
+    :func:`~sb3_difffp.fictitious_play.seeding.exact_sample_seed`.
+    """
+    observation = np.zeros((n, *space.shape), dtype=space.dtype)
+    found = []
+    for position, member in enumerate(members):
+        actions, _ = seeded_predict(member, observation, seeding.exact_sample_seed(seed, index, position), deterministic)
+        found.append(np.asarray(actions).reshape(n, -1))
+    return found
+
+
 def exact_nash_conv(
     game: ExactGame,
     average_policies: Mapping[str, MixturePolicy],
@@ -50,14 +66,8 @@ def exact_nash_conv(
     n = samples_per_member
     samples = []
     for index, (agent, mixture) in enumerate(average_policies.items()):
-        space = observation_spaces[agent]
-        observation = np.zeros((n, *space.shape), dtype=space.dtype)
-        actions, action_weights = [], []
-        for position, (member, weight) in enumerate(zip(mixture.policies, mixture.weights)):
-            member_seed = seeding.exact_sample_seed(seed, index, position)
-            member_actions, _ = seeded_predict(member, observation, member_seed, deterministic=deterministic)
-            actions.append(np.asarray(member_actions).reshape(n, -1))
-            action_weights.append(np.full(n, weight / n))
+        actions = member_samples(mixture.policies, observation_spaces[agent], index, n, seed, deterministic)
+        action_weights = [np.full(n, weight / n) for weight in mixture.weights]
         samples.append((np.concatenate(actions), np.concatenate(action_weights)))
     # Every player's samples, then every player's weights: (actions_0, actions_1, weights_0, weights_1) for two.
     return float(game.nash_conv(*(actions for actions, _ in samples), *(weights for _, weights in samples)))
