@@ -5,12 +5,14 @@ committed with every cell's output.
 """
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import TINY_TD3
 from stable_baselines3 import TD3
+from stable_baselines3.common.callbacks import BaseCallback
 
 import sb3_difffp.experiments
 from sb3_difffp import FictitiousPlay
@@ -39,6 +41,16 @@ def test_the_main_job_says_which_rule_it_runs_and_why_in_one_line(monkeypatch, c
     assert DEFAULT_RULE not in capsys.readouterr().out
 
 
+class StepsSeen(BaseCallback):
+    """Counts the training steps it is called at."""
+
+    steps = 0
+
+    def _on_step(self) -> bool:
+        self.steps += 1
+        return True
+
+
 def tiny_run(save_dir: Path, **overrides) -> FictitiousPlay:
     kwargs = dict(n_iterations=1, br_timesteps=60, eval_episodes=3, save_dir=save_dir, seed=0, **overrides)
     return FictitiousPlay(hide_and_seek, TD3, TINY_TD3, **kwargs)
@@ -53,10 +65,17 @@ def test_the_api_says_what_it_does_every_few_seconds(monkeypatch, capsys, tmp_pa
     assert f"fictitious play: iteration 1: payoff table (each new member against the other pool's), {done}" in out
     assert "iteration 1: exact NashConv " in out and "; exploitability " in out and " (learned lower bound" in out
 
-    score = fp.score(TD3, dict(learning_starts=20), timesteps=30)
+    seen = StepsSeen()
+    score = fp.score(TD3, dict(learning_starts=20), timesteps=30, callback=seen)
     out = capsys.readouterr().out
     stage = "scoring the average after 1 iterations with TD3 best responses of 30 steps"
-    assert f"fictitious play: {stage}, running for " in out
+    # The fraction of the scoring best responses' steps (one per player), counted as they train.
+    lines = [line for line in out.splitlines() if line.startswith(f"fictitious play: {stage}, ")]
+    fractions = [re.search(r", (\d+) of 60 best-response steps done \((\d+) %\), running for ", line) for line in lines]
+    assert lines and all(fractions), lines
+    done = [int(found.group(1)) for found in fractions]
+    assert done == sorted(done) and done[-1] > 0
+    assert seen.steps == 60  # the caller's callback still sees every step
     assert f"{stage}: exploitability {score['exploitability']:.4f} ± " in out
     negative = min(score["exploitability"], score["player_0/exploitability"], score["player_1/exploitability"]) < 0
     assert (NEGATIVE_EXPLOITABILITY_NOTE in out) == negative

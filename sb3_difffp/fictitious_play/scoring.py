@@ -13,7 +13,7 @@ from typing import Any
 
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from sb3_difffp.common.progress import Heartbeat
 from sb3_difffp.fictitious_play.cce_scores import joint_scores
@@ -30,6 +30,7 @@ from sb3_difffp.fictitious_play.meta_solvers import payoff_solver
 from sb3_difffp.fictitious_play.payoffs import PayoffTable
 from sb3_difffp.fictitious_play.pool import CheckpointPool
 from sb3_difffp.fictitious_play.preflight import check_score_arguments
+from sb3_difffp.fictitious_play.progress import BestResponseSteps
 from sb3_difffp.fictitious_play.settings import FPSettings
 from sb3_difffp.store.run_directory import RunDirectory
 
@@ -147,6 +148,10 @@ class RunProfiles:
 
         with Heartbeat("fictitious play", enabled=verbose > 0, file=sys.stdout) as heartbeat:
             heartbeat.at(stage)
+            # One best response per player: the heartbeat counts their steps, for the fraction done and the time left.
+            if verbose > 0:
+                counted = BestResponseSteps(heartbeat, len(agents) * steps)
+                callback = counted if callback is None else CallbackList([callback, counted])
             scorer = replace(self.scorer, callback=callback)
             result = scorer.score(self.run_dir.scores_root, n, learner, kwargs, steps, episodes, returns, distilled)
         if verbose > 0:
