@@ -307,7 +307,11 @@ def test_a_run_made_from_python_opens_without_trust(python_run, tmp_path, capsys
     assert main(["plot", str(tmp_path / "run")]) == 0
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "zoo_configs" / "fp").glob("*.yml")), ids=lambda path: path.name)
+@pytest.mark.parametrize(
+    "path",
+    sorted((ROOT / "zoo_configs" / "fp").rglob("*.yml")),
+    ids=lambda path: path.relative_to(ROOT / "zoo_configs" / "fp").as_posix(),
+)
 def test_the_shipped_configs_load_without_trust_and_as_they_are(path):
     written = yaml.safe_load(path.read_text())
     try:
