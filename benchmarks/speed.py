@@ -1,7 +1,7 @@
 """Per-update and per-action cost of DiffusionQL against SB3's SAC and TD3, measured side by side.
 
-Each configuration gets a model on Pendulum-v1 whose buffer holds 1000 uniform-random transitions;
-then, interleaving the configurations round after round (the machine is shared and noisy), we time
+Each configuration gets a model on Pendulum-v1 (``--env``: another task) whose buffer holds 1000 uniform-random
+transitions; then, interleaving the configurations round after round (the machine is shared and noisy), we time
 ``train(gradient_steps=n)`` and single-observation ``predict``, and with ``--learn-steps n`` the wall time per
 environment step of ``learn(n)`` (collection, updates and SB3's bookkeeping together, continuing the same model
 round after round). Ratios are to SAC of the same round.
@@ -13,6 +13,7 @@ round after round). Ratios are to SAC of the same round.
     python benchmarks/speed.py --rounds 5 --updates 200 --actions 500 --out benchmarks/logs/speed.json
     python benchmarks/speed.py --rounds 5 --updates 0 --actions 0 --learn-steps 300 --configs SAC DiffusionQL
     python benchmarks/speed.py --flops --configs SAC DiffusionQL "DiffusionQL target k=2"
+    python benchmarks/speed.py --env HalfCheetah-v5 --updates 0 --actions 0 --learn-steps 300 --configs SAC DiffusionQL
 """
 
 import argparse
@@ -25,8 +26,8 @@ from configs import CONFIGS, make_model
 from torch.utils.flop_counter import FlopCounterMode
 
 
-def make(name: str, seed: int = 0):
-    model = make_model(name, "Pendulum-v1", seed, learning_starts=1000)
+def make(name: str, env_id: str = "Pendulum-v1", seed: int = 0):
+    model = make_model(name, env_id, seed, learning_starts=1000)
     model.learn(1000)  # fills the buffer with uniform-random steps, no update yet
     if hasattr(model, "refinement_starts"):
         model.refinement_starts = 0  # time the whole update, refinement included, not the first updates without it
@@ -122,13 +123,14 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=200)
     parser.add_argument("--actions", type=int, default=500)
     parser.add_argument("--learn-steps", type=int, default=0, help="also time learn(n) per environment step (0: not)")
+    parser.add_argument("--env", default="Pendulum-v1", help="the task (its rl-zoo3 hyperparameters, as the suite's)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--flops", action="store_true", help="count floating-point operations instead of timing")
     parser.add_argument("--configs", nargs="*", default=list(CONFIGS))
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     harness.one_thread(args.threads)
-    models = {name: make(name) for name in args.configs}
+    models = {name: make(name, args.env) for name in args.configs}
     payload = {"flops": print_flops(models)} if args.flops else print_times(models, args)
     if args.out:
         harness.write_record(args.out, {"args": vars(args), **payload})

@@ -1,16 +1,35 @@
 """
-What the two-player environments share: the type of a PettingZoo parallel step, the action check, and the
-argument checks of their constructors.
+What the package's environments share: their PettingZoo base (the spaces per agent), the type of a parallel step,
+the action check, and the argument checks of their constructors.
 """
 
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
 
 from sb3_difffp.common.validation import is_int
 
 StepResult = tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]
 """What a PettingZoo ``ParallelEnv.step`` returns: observations, rewards, terminations, truncations and infos by agent."""
+
+
+class BoxSpacesParallelEnv(ParallelEnv):
+    """
+    A PettingZoo ``ParallelEnv`` whose spaces are fixed at construction, in ``observation_spaces`` and
+    ``action_spaces`` (agent -> ``Box``): the per-agent accessors read them (PettingZoo's own defaults do too, but warn
+    that an environment should define them).
+    """
+
+    observation_spaces: dict[str, spaces.Box]
+    action_spaces: dict[str, spaces.Box]
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
 
 
 def check_positive_int(name: str, value: Any, at_most: int | None = None) -> None:

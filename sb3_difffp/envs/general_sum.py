@@ -15,10 +15,9 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
 
 from sb3_difffp.common.validation import is_int
-from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
+from sb3_difffp.envs.common import BoxSpacesParallelEnv, StepResult, as_env_action, check_positive_int
 from sb3_difffp.envs.grid_analysis import DEFAULT_GRID_SIZE, Payoffs, action_grid, as_distribution, check_grid_size
 from sb3_difffp.envs.grid_analysis import expected_payoffs as contract
 
@@ -32,7 +31,7 @@ Distribution = tuple[np.ndarray, np.ndarray]
 """One player's distinct actions (S, d) and their normalised weights (S,)."""
 
 
-class OneShotGeneralSumGame(ParallelEnv):
+class OneShotGeneralSumGame(BoxSpacesParallelEnv):
     """
     A continuous general-sum game of ``n`` players played once: each player ``i`` picks ``x_i`` in ``[-1, 1]^d`` and
     receives ``u_i(x_0, ..., x_{n-1})``.
@@ -129,12 +128,6 @@ class OneShotGeneralSumGame(ParallelEnv):
 
     # ------------------------------------------------------------------------------------------------------------
     # The PettingZoo ParallelEnv
-
-    def observation_space(self, agent: str) -> spaces.Box:
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Box:
-        return self.action_spaces[agent]
 
     def _observations(self) -> dict[str, np.ndarray]:
         return {agent: np.zeros(1, dtype=np.float32) for agent in self.possible_agents}

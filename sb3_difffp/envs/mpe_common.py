@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from sb3_difffp.envs.common import StepResult, as_env_action
+from sb3_difffp.envs.common import BoxSpacesParallelEnv, StepResult, as_env_action
 
 ACTION_MODES = ("xy", "raw")
 RENDER_MODES = ("rgb_array",)
@@ -69,7 +69,7 @@ def import_scenario(owner: str, *modules: str) -> ModuleType:
     raise ImportError(f"{owner} needs mpe2: pip install 'sb3-difffp[games]'.") from error
 
 
-class MPETwoPlayerEnv(ParallelEnv):
+class MPETwoPlayerEnv(BoxSpacesParallelEnv):
     """
     Two players on an mpe2 world (continuous actions), each player one or more of mpe2's agents.
 
@@ -128,12 +128,6 @@ class MPETwoPlayerEnv(ParallelEnv):
         """The shape of a player's observation or action, from one agent's size: rows for a sharing team, else flat."""
         n_agents = len(self._mpe_agents[player])
         return (n_agents, per_agent) if player in self.parameter_sharing else (n_agents * per_agent,)
-
-    def observation_space(self, agent: str) -> spaces.Box:
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Box:
-        return self.action_spaces[agent]
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None

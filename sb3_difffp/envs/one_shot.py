@@ -15,10 +15,9 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
 
 from sb3_difffp.common.validation import is_int
-from sb3_difffp.envs.common import StepResult, as_env_action, check_positive_int
+from sb3_difffp.envs.common import BoxSpacesParallelEnv, StepResult, as_env_action, check_positive_int
 from sb3_difffp.envs.grid_analysis import DEFAULT_GRID_SIZE, action_grid, as_distribution, check_grid_size, expected_payoffs
 
 Payoff = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -26,7 +25,7 @@ Payoff = Callable[[np.ndarray, np.ndarray], np.ndarray]
 PLAYERS = ("player_0", "player_1")
 
 
-class OneShotZeroSumGame(ParallelEnv):
+class OneShotZeroSumGame(BoxSpacesParallelEnv):
     """
     A continuous two-player zero-sum game played once: player_0 picks ``a``, player_1 picks ``b``, both in
     ``[-1, 1]^d``, and player_0 receives ``u(a, b)``, player_1 ``-u(a, b)``.
@@ -98,12 +97,6 @@ class OneShotZeroSumGame(ParallelEnv):
 
     # ------------------------------------------------------------------------------------------------------------
     # The PettingZoo ParallelEnv
-
-    def observation_space(self, agent: str) -> spaces.Box:
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Box:
-        return self.action_spaces[agent]
 
     def _observations(self) -> dict[str, np.ndarray]:
         return {agent: np.zeros(1, dtype=np.float32) for agent in PLAYERS}

@@ -12,10 +12,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
 
 from sb3_difffp.common.validation import is_finite_number, is_int
-from sb3_difffp.envs.common import StepResult, as_env_action
+from sb3_difffp.envs.common import BoxSpacesParallelEnv, StepResult, as_env_action
 from sb3_difffp.envs.racing.config import (
     AGENTS,
     ATTACKER_START,
@@ -41,7 +40,7 @@ def _simulators() -> dict[str, type]:
     return simulator.SIMULATORS
 
 
-class RacingEnv(ParallelEnv):
+class RacingEnv(BoxSpacesParallelEnv):
     """
     Two cars, ``"attacker"`` and ``"defender"``, race on one of highway-env's tracks (:data:`TRACKS`).
 
@@ -192,19 +191,13 @@ class RacingEnv(ParallelEnv):
         self._poses: dict[str, tuple[float, float, float, int]] = {}
         self._steps = 0
 
-    # ------------------------------------------------------------------------------------------------------------
-    # The PettingZoo ParallelEnv
-
-    def observation_space(self, agent: str) -> spaces.Box:
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Box:
-        return self.action_spaces[agent]
-
     @property
     def lap_length(self) -> float:
         """The length of one lap along the reference line [m]."""
         return self.track.lap_length
+
+    # ------------------------------------------------------------------------------------------------------------
+    # The PettingZoo ParallelEnv
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
