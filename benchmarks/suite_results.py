@@ -287,11 +287,13 @@ def compare_configurations(
     return above random; across tasks the IQM of the scores of each, their difference and ratio with 95 %
     stratified-bootstrap intervals (each side's seeds resampled within each task), and the verdict: the candidate
     passes when the difference's interval lies above 0 and no task's median is more than 10 % below the baseline's.
+    The rule decides on the whole suite: with fewer tasks or seeds than the suite's (a screen) the verdict is withheld,
+    whatever the screen says.
     """
     scale = Scale(rows, suite.tasks)
     first, second = select(rows, candidate), select(rows, baseline)
     lines = [f"candidate {candidate} (config {first.config}) against baseline {baseline} (config {second.config})"]
-    verdicts = []
+    verdicts, shortfalls = [], set()
     for current in MODES if mode == "both" else (mode,):
         tasks = [
             env
@@ -322,6 +324,11 @@ def compare_configurations(
         ratio = interval(a_iqm / b_iqm, a_samples / b_samples) if b_iqm > 0 and np.all(b_samples > 0) else None
         passed = difference[1] > 0 and worst >= -MEDIAN_TOLERANCE
         verdicts.append(passed)
+        if len(tasks) < len(suite.tasks):
+            shortfalls.add(f"{len(tasks)} of the suite's {len(suite.tasks)} tasks")
+        for side, matrix in (("candidate", a_matrix), ("baseline", b_matrix)):
+            if matrix.shape[0] < len(suite.seeds):
+                shortfalls.add(f"the {side} on {matrix.shape[0]} of the suite's {len(suite.seeds)} seeds")
         lines.append(
             f"\nIQM of the scores over {len(tasks)} tasks: candidate {a_iqm:.3f} ({a_matrix.shape[0]} seeds), baseline "
             f"{b_iqm:.3f} ({b_matrix.shape[0]} seeds); difference {difference[0]:+.3f} [{difference[1]:+.3f}, "
@@ -331,7 +338,11 @@ def compare_configurations(
             + ("passes" if passed else "does not pass")
             + " (the difference's interval above 0, no task's median more than 10 % below)"
         )
-    lines.append("\nverdict: " + ("the candidate may become the default" if all(verdicts) else "keep the baseline"))
+    if shortfalls:
+        screen = "passes" if all(verdicts) else "does not pass"
+        lines.append(f"\nverdict: none, a screen ({', '.join(sorted(shortfalls))}); the screen {screen}")
+    else:
+        lines.append("\nverdict: " + ("the candidate may become the default" if all(verdicts) else "keep the baseline"))
     return "\n".join(lines)
 
 

@@ -168,6 +168,17 @@ def test_compare_refuses_a_candidate_with_one_task_more_than_ten_percent_below(t
     assert "deterministic: does not pass" in text and "verdict: keep the baseline" in text
 
 
+def test_compare_withholds_the_verdict_on_a_screen(tmp_path):
+    # Ahead on every seed, but on 3 of the suite's 5 seeds and one of its two tasks: a screen, not a decision.
+    rows = suite_rows(tmp_path, {"SAC": {"Easy-v0": [10, 11, 12]}, "New": {"Easy-v0": [20, 21, 22]}})
+    text = suite_results.compare_configurations(rows, "New", "SAC", SUITE, mode="deterministic", reps=500)
+    assert "deterministic: passes" in text
+    assert text.splitlines()[-1] == (
+        "verdict: none, a screen (1 of the suite's 2 tasks, the baseline on 3 of the suite's 5 seeds, the candidate on "
+        "3 of the suite's 5 seeds); the screen passes"
+    )
+
+
 def test_compare_selects_by_commit_or_configuration_prefix(tmp_path):
     rows = suite_rows(tmp_path, {"SAC": {"Easy-v0": [10, 11, 12], "Hard-v0": [10, 11, 12]}})
     assert suite_results.select(rows, "SAC@abc").config == "abc123"
