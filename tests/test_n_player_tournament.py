@@ -154,6 +154,14 @@ def test_outcomes_give_every_players_win_rate(played, monkeypatch):
     assert "wins as player_0, over its fields" in tournament_markdown(rows, summary)
 
 
+def test_progress_counts_every_entrant_seat_and_fields_games(markets):
+    counts = []
+    runs = [load_run(markets / "a"), load_run(markets / "b")]
+    tournament(runs, n_games=2, seed=1, n_resamples=20, progress=lambda played, total: counts.append((played, total)))
+    # 2 entrants x 3 seats x 1 field x 2 games = 12; a's 2 seeds against b's 1: one game per pair of seeds.
+    assert counts == [(played, 12) for played in range(13)]
+
+
 def test_a_distilled_average_is_refused_in_one_line_naming_the_mixture(markets, played, capsys):
     runs, _ = played
     message = r"average='distilled' is for two-player games; a tournament of 3 players plays every run's mixture"

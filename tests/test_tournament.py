@@ -1,11 +1,13 @@
 """Tournaments over several seeds: every pair of seeds plays, and win rates get two-level bootstrap intervals."""
 
 import importlib
+import re
 
 import numpy as np
 import pytest
 import test_experiments
 
+from sb3_difffp.cli import main
 from sb3_difffp.experiments import load_run, run_experiment, tournament
 from sb3_difffp.experiments.tournament import bootstrap_win_rate, role_summary
 from sb3_difffp.fictitious_play.evaluation import play_games
@@ -116,6 +118,20 @@ def test_each_run_plays_its_members_as_it_did_in_the_run(two_seed_runs, monkeypa
     seen.clear()
     tournament(two_seed_runs, n_games=4, n_resamples=10, deterministic=False)
     assert all(not any(modes.values()) for modes in seen)
+
+
+def test_progress_counts_the_games_played_up_to_all_of_them(two_seed_runs, monkeypatch, capsys):
+    counts = []
+    tournament(two_seed_runs, n_games=10, n_resamples=10, progress=lambda played, total: counts.append((played, total)))
+    # Two ordered pairings of 10 games, each over 2 x 2 pairs of seeds (3, 3, 2, 2 games): a count after each pair.
+    assert counts == [(0, 20), (3, 20), (6, 20), (8, 20), (10, 20), (13, 20), (16, 20), (18, 20), (20, 20)]
+    # The command's heartbeat says how many of them are played.
+    monkeypatch.setattr("sb3_difffp.common.progress.HEARTBEAT_SECONDS", 0.001)
+    folders = [str(run.seed_dirs[0].parent) for run in two_seed_runs]
+    assert main(["tournament", *folders, "--games", "10", "--resamples", "10"]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("sb3-difffp tournament: ")]
+    done = [int(found.group(1)) for line in lines if (found := re.search(r": (\d+) of 20 games done \(\d+ %\), ", line))]
+    assert done and done == sorted(done), lines
 
 
 def test_play_games_refuses_a_per_player_mode_without_every_player(two_seed_runs):

@@ -36,7 +36,8 @@ def _tournament(args: argparse.Namespace) -> int:
     if args.env_kwargs:
         print(f"games on {runs[0].config.game} with env_kwargs {args.env_kwargs} in place of the runs' own")
     try:
-        with Heartbeat("sb3-difffp tournament"):
+        # Its lines count the games played, with the fraction done and the time left.
+        with Heartbeat("sb3-difffp tournament") as heartbeat:
             rows = tournament(
                 runs,
                 n_games=args.games,
@@ -45,6 +46,7 @@ def _tournament(args: argparse.Namespace) -> int:
                 env_kwargs=args.env_kwargs,
                 n_resamples=args.resamples,
                 average=args.average[0] if len(args.average) == 1 else args.average,
+                progress=lambda played, total: heartbeat.count(played, total, "games"),
             )
     except ValueError as error:  # different games, env_kwargs the policies cannot play, a bad --resamples or --average
         print(f"sb3-difffp tournament: {error}", file=sys.stderr)

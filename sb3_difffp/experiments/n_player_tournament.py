@@ -39,6 +39,20 @@ def is_field_rows(rows: list[dict[str, Any]]) -> bool:
     return bool(rows) and "entrant" in rows[0]
 
 
+class GamesPlayed:
+    """A tournament's games played so far, told to its ``progress`` callback (played, in all) at the start and as they
+    grow."""
+
+    def __init__(self, total: int, progress: Callable[[int, int], None] | None):
+        self.total, self.done, self.progress = total, 0, progress
+        self.add(0)
+
+    def add(self, games: int) -> None:
+        self.done += games
+        if self.progress is not None:
+            self.progress(self.done, self.total)
+
+
 def field_tournament(
     runs: list[Run],
     env_fn: Callable[[], ParallelEnv],
@@ -49,6 +63,7 @@ def field_tournament(
     averages: Sequence[str],
     n_resamples: int,
     confidence: float,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """
     The games of :func:`~sb3_difffp.experiments.tournament.tournament` for a game of n >= 3 players (its arguments,
@@ -71,11 +86,11 @@ def field_tournament(
             f"average={refused[0]!r} is for two-player games; a tournament of {len(players)} players plays every run's "
             "mixture (average='mixture', --average mixture)."
         )
-    played = []
+    played, count = [], GamesPlayed(n_games * len(runs) * len(players) * (len(runs) - 1), progress)
     for i, entrant in enumerate(runs):
         for s, seat in enumerate(players):
             for field in runs[:i] + runs[i + 1 :]:
-                records = _play(entrant, s, field, env_fn, players, n_games, seed, deterministic)
+                records = _play(entrant, s, field, env_fn, players, n_games, seed, deterministic, count)
                 played.append((entrant, seat, field, records))
     n = len(players)
     decided = any(any(record[2 : 2 + n]) for *_, records in played for record in records)
@@ -104,13 +119,15 @@ def _play(
     n_games: int,
     seed: int,
     deterministic: bool | None,
+    count: GamesPlayed,
 ) -> list[tuple]:
-    """The games of one row: the entrant in seat ``s``, the field in every other, over the pairs of their seeds."""
+    """The games of one row: the entrant in seat ``s``, the field in every other, over the pairs of their seeds (each
+    pair's games added to ``count``)."""
     m, n = len(entrant.seed_dirs), len(field.seed_dirs)
     per_cell = np.bincount(np.arange(n_games) % (m * n), minlength=m * n)
     records = []
-    for cell, count in enumerate(per_cell):
-        if not count:
+    for cell, games in enumerate(per_cell):
+        if not games:
             continue
         a, b = divmod(cell, n)
         game_seed = seed + 1000 * cell
@@ -123,8 +140,9 @@ def _play(
             agent: run.config.deterministic_members if deterministic is None else deterministic
             for agent, (run, _) in zip(players, sources)
         }
-        returns, outcomes = play_games(env_fn, policies, int(count), seed=game_seed, deterministic=modes)
-        for e in range(count):
+        returns, outcomes = play_games(env_fn, policies, int(games), seed=game_seed, deterministic=modes)
+        count.add(int(games))
+        for e in range(games):
             said = [str(outcomes[agent][e]) if outcomes[agent][e] in OUTCOMES else "" for agent in players]
             records.append(
                 (entrant.seed_dirs[a].name, field.seed_dirs[b].name, *said, *(float(returns[agent][e]) for agent in players))

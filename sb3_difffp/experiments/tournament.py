@@ -9,13 +9,14 @@ be too narrow. A game of n >= 3 players plays each run in every seat against eac
 """
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from sb3_difffp.common.validation import is_int
 from sb3_difffp.experiments.n_player_tournament import (
+    GamesPlayed,
     field_games_csv,
     field_markdown,
     field_summary,
@@ -43,6 +44,7 @@ def tournament(
     n_resamples: int = 2000,
     confidence: float = 0.95,
     average: str | Sequence[str] = "mixture",
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """
     Head-to-head games of the runs' final average policies, every ordered pair of distinct runs, so each run plays
@@ -65,6 +67,8 @@ def tournament(
     :param average: which average policy each run plays: its pools' ``"mixture"``, or the ``"distilled"`` policy of a run
         made with ``average: distilled`` (:meth:`~sb3_difffp.experiments.runs.Run.average_policy`); one for every run,
         or a list of one per run (a run's distilled average against its own mixture: the run twice, by two names)
+    :param progress: called with the games played so far and the games in all, once before the first and after each
+        pair of seeds' games (``sb3-difffp tournament`` counts them on its heartbeat)
     :raises ValueError: for fewer than two runs, two runs of one name, runs of different games, or a distilled average
         in a game of n >= 3 players (such a run has none)
     :return: for two players, one row per pairing: first, second (run names), first_agent, second_agent, games,
@@ -92,8 +96,11 @@ def tournament(
     env_fn = game_variant(runs[0].config, env_kwargs) if env_kwargs else runs[0].config.env_fn()
     players = list(env_fn().possible_agents)
     if len(players) > 2:
-        return field_tournament(runs, env_fn, players, n_games, seed, deterministic, averages, n_resamples, confidence)
+        return field_tournament(
+            runs, env_fn, players, n_games, seed, deterministic, averages, n_resamples, confidence, progress
+        )
     first_agent, second_agent = players
+    played = GamesPlayed(n_games * len(runs) * (len(runs) - 1), progress)
     rows = []
     for i, first in enumerate(runs):
         for j, second in enumerate(runs):
@@ -117,6 +124,7 @@ def tournament(
                     second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1, average=averages[j]),
                 }
                 returns, outcomes = play_games(env_fn, policies, int(count), seed=game_seed, deterministic=modes)
+                played.add(int(count))
                 for e in range(count):
                     outcome = outcomes[first_agent][e]
                     if outcome not in OUTCOMES:
