@@ -76,6 +76,9 @@ def test_the_api_says_what_it_does_every_few_seconds(monkeypatch, capsys, tmp_pa
     done = [int(found.group(1)) for found in fractions]
     assert done == sorted(done) and done[-1] > 0
     assert seen.steps == 60  # the caller's callback still sees every step
+    listed = StepsSeen()
+    fp.score(TD3, dict(learning_starts=20), timesteps=20, callback=[listed])  # SB3 takes a list of callbacks too
+    assert listed.steps == 40 and "of 40 best-response steps done" in capsys.readouterr().out
     assert f"{stage}: exploitability {score['exploitability']:.4f} ± " in out
     negative = min(score["exploitability"], score["player_0/exploitability"], score["player_1/exploitability"]) < 0
     assert (NEGATIVE_EXPLOITABILITY_NOTE in out) == negative

@@ -151,7 +151,8 @@ class RunProfiles:
             # One best response per player: the heartbeat counts their steps, for the fraction done and the time left.
             if verbose > 0:
                 counted = BestResponseSteps(heartbeat, len(agents) * steps)
-                callback = counted if callback is None else CallbackList([callback, counted])
+                given = [] if callback is None else list(callback) if isinstance(callback, list) else [callback]
+                callback = CallbackList([*given, counted]) if given else counted
             scorer = replace(self.scorer, callback=callback)
             result = scorer.score(self.run_dir.scores_root, n, learner, kwargs, steps, episodes, returns, distilled)
         if verbose > 0:
