@@ -86,11 +86,11 @@ def field_tournament(
             f"average={refused[0]!r} is for two-player games; a tournament of {len(players)} players plays every run's "
             "mixture (average='mixture', --average mixture)."
         )
-    played, count = [], GamesPlayed(n_games * len(runs) * len(players) * (len(runs) - 1), progress)
+    played, tally = [], GamesPlayed(n_games * len(runs) * len(players) * (len(runs) - 1), progress)
     for i, entrant in enumerate(runs):
         for s, seat in enumerate(players):
             for field in runs[:i] + runs[i + 1 :]:
-                records = _play(entrant, s, field, env_fn, players, n_games, seed, deterministic, count)
+                records = _play(entrant, s, field, env_fn, players, n_games, seed, deterministic, tally)
                 played.append((entrant, seat, field, records))
     n = len(players)
     decided = any(any(record[2 : 2 + n]) for *_, records in played for record in records)
@@ -119,10 +119,10 @@ def _play(
     n_games: int,
     seed: int,
     deterministic: bool | None,
-    count: GamesPlayed,
+    tally: GamesPlayed,
 ) -> list[tuple]:
     """The games of one row: the entrant in seat ``s``, the field in every other, over the pairs of their seeds (each
-    pair's games added to ``count``)."""
+    pair's games added to ``tally``)."""
     m, n = len(entrant.seed_dirs), len(field.seed_dirs)
     per_cell = np.bincount(np.arange(n_games) % (m * n), minlength=m * n)
     records = []
@@ -141,7 +141,7 @@ def _play(
             for agent, (run, _) in zip(players, sources)
         }
         returns, outcomes = play_games(env_fn, policies, int(games), seed=game_seed, deterministic=modes)
-        count.add(int(games))
+        tally.add(int(games))
         for e in range(games):
             said = [str(outcomes[agent][e]) if outcomes[agent][e] in OUTCOMES else "" for agent in players]
             records.append(

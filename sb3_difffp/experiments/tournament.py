@@ -100,7 +100,7 @@ def tournament(
             runs, env_fn, players, n_games, seed, deterministic, averages, n_resamples, confidence, progress
         )
     first_agent, second_agent = players
-    played = GamesPlayed(n_games * len(runs) * (len(runs) - 1), progress)
+    tally = GamesPlayed(n_games * len(runs) * (len(runs) - 1), progress)
     rows = []
     for i, first in enumerate(runs):
         for j, second in enumerate(runs):
@@ -124,7 +124,7 @@ def tournament(
                     second_agent: second.average_policy(second.seed_dirs[b], second_agent, game_seed + 1, average=averages[j]),
                 }
                 returns, outcomes = play_games(env_fn, policies, int(count), seed=game_seed, deterministic=modes)
-                played.add(int(count))
+                tally.add(int(count))
                 for e in range(count):
                     outcome = outcomes[first_agent][e]
                     if outcome not in OUTCOMES:
